@@ -1,0 +1,107 @@
+"""Ground channel, links and connectivity (DESIGN.md section 3), and UAV
+detection (section 4). Plain numpy, vectorised over node pairs.
+
+SNR from i at j: ``snr_ij = P_i d_ij^-eta nu_ij / (N0 B)``; link i->j when
+``snr_ij >= target``. Equivalently, i reaches j when ``P_i >= thr_ij`` with the
+*link threshold* ``thr_ij = target N0 B d_ij^eta / nu_ij`` (W). Everything
+below works on that matrix (diagonal = inf).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import ScenarioConfig
+
+
+def place_nodes(config: ScenarioConfig, rng: np.random.Generator) -> np.ndarray:
+    """Ground node positions (N, 3) m: uniform in a square of ``cluster_side_m``
+    centred in the area, at height 0."""
+    g = config.ground
+    centre = config.area_m / 2.0
+    xy = centre + rng.uniform(-g.cluster_side_m / 2.0, g.cluster_side_m / 2.0, size=(g.num_nodes, 2))
+    return np.concatenate([xy, np.zeros((g.num_nodes, 1))], axis=1)
+
+
+def pairwise_distance(node_positions: np.ndarray) -> np.ndarray:
+    """Euclidean distances (N, N) m between ground nodes."""
+    diff = node_positions[:, None, :] - node_positions[None, :, :]
+    return np.sqrt((diff * diff).sum(axis=-1))
+
+
+def mean_link_threshold(config: ScenarioConfig, distance: np.ndarray) -> np.ndarray:
+    """``target N0 B d^eta`` (W): the power for a link with unit fading; inf on the diagonal."""
+    g = config.ground
+    with np.errstate(divide="ignore"):
+        base = g.target_snr_linear * g.noise_power_w * distance ** g.ground_path_loss_exponent
+    np.fill_diagonal(base, np.inf)
+    return base
+
+
+def draw_fading(config: ScenarioConfig, num_nodes: int, rng: np.random.Generator) -> np.ndarray:
+    """Reciprocal small-scale fading power gains nu (N, N): Exp(1) above the
+    diagonal, mirrored; ones for ``fading="none"``. Diagonal is 1 (unused)."""
+    if config.ground.fading == "none":
+        return np.ones((num_nodes, num_nodes))
+    upper = np.triu(rng.standard_exponential((num_nodes, num_nodes)), 1)
+    nu = upper + upper.T
+    np.fill_diagonal(nu, 1.0)
+    return nu
+
+
+def required_power(threshold: np.ndarray, links: int) -> np.ndarray:
+    """tau_i(k): the smallest power giving node i at least ``links`` out-links, (N,) W:
+    the k-th smallest threshold in row i."""
+    return np.partition(threshold, links - 1, axis=1)[:, links - 1]
+
+
+def out_link_matrix(power: np.ndarray, threshold: np.ndarray) -> np.ndarray:
+    """Boolean (N, N): i reaches j at SNR >= target."""
+    return power[:, None] >= threshold
+
+
+def out_links(power: np.ndarray, threshold: np.ndarray) -> np.ndarray:
+    """|C_i|, the number of nodes each node reaches, (N,) int."""
+    return (power[:, None] >= threshold).sum(axis=1)
+
+
+def two_way_links(power: np.ndarray, threshold: np.ndarray) -> np.ndarray:
+    """Boolean (N, N): both i->j and j->i hold (threshold is symmetric when fading is reciprocal)."""
+    reach = power[:, None] >= threshold
+    return reach & reach.T
+
+
+def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of an undirected boolean graph by repeated squaring
+    of its reachability matrix. Returns (count, label per node), each label the
+    smallest node index in the node's component."""
+    n = adjacency.shape[0]
+    reach = (adjacency | np.eye(n, dtype=bool)).astype(np.float32)
+    while True:
+        nxt = (reach @ reach > 0).astype(np.float32)
+        if np.array_equal(nxt, reach):
+            break
+        reach = nxt
+    labels = np.argmax(reach > 0, axis=1)
+    return int((labels == np.arange(n)).sum()), labels
+
+
+def air_gain(config: ScenarioConfig, uav_positions: np.ndarray, node_positions: np.ndarray) -> np.ndarray:
+    """Air-ground power gain d_ln^-eta' (L, N), line of sight, no fading."""
+    diff = uav_positions[:, None, :] - node_positions[None, :, :]
+    d2 = (diff * diff).sum(axis=-1)
+    eta = config.detection.air_path_loss_exponent
+    return 1.0 / d2 if eta == 2.0 else d2 ** (-eta / 2.0)
+
+
+def received_power(gain: np.ndarray, power: np.ndarray) -> np.ndarray:
+    """Aggregate power R_l at each UAV, (L,) W."""
+    return gain @ power
+
+
+def detected(config: ScenarioConfig, gain: np.ndarray, power: np.ndarray) -> bool:
+    """Whether any UAV detects the network under the configured detector."""
+    p_det = config.detection.detection_threshold_w
+    if config.detection.detector == "aggregate":
+        return bool((gain @ power).max() > p_det)
+    return bool((gain * power[None, :]).max() > p_det)
