@@ -17,6 +17,7 @@ from . import __version__
 COMMAND_MODULES = [
     "covert_uav.cmd_simulate",
     "covert_uav.cmd_predictors",
+    "covert_uav.cmd_eval",
     "covert_uav.cmd_benchmark",
     "covert_uav.cmd_rl",
 ]
