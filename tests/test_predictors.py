@@ -1,0 +1,250 @@
+"""Predictors: known answers, exactness on the models they assume, input checking, eval-predictors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import predictors
+from covert_uav import cli
+from covert_uav.cmd_eval import eps_pred_varying
+from predictors.constant_turn import ConstantTurn
+from predictors.constant_velocity import ConstantVelocity
+from predictors.data import make_windows
+from predictors.dmd import DelayDMD, NotFittedError
+from predictors.last_seen import LastSeen
+from predictors.metrics import eps_pred, rmse_by_horizon
+
+
+@pytest.fixture(scope="module")
+def ready() -> dict[str, predictors.Predictor]:
+    """Every registered predictor, loaded once (dmd fits its default model in about a second)."""
+    return {name: predictors.get(name) for name in predictors.available()}
+
+
+@pytest.fixture(scope="module")
+def paper_windows():
+    return make_windows("paper", "test", 1)
+
+
+def circles(turn_per_step: np.ndarray, step_m: float, length: int, seed: int = 0) -> np.ndarray:
+    """Exact constant-turn flights (length, L, 3): displacement k is step_m * e^{i(phi0 + k delta_l)}."""
+    rng = np.random.default_rng(seed)
+    L = len(turn_per_step)
+    phi0 = rng.uniform(0, 2 * np.pi, L)
+    k = np.arange(length - 1)[:, None]
+    steps = step_m * np.exp(1j * (phi0 + k * turn_per_step))
+    planar = rng.uniform(0, 1000, L) + 1j * rng.uniform(0, 1000, L) + np.concatenate([np.zeros((1, L)), np.cumsum(steps, axis=0)])
+    return np.stack([planar.real, planar.imag, np.full(planar.shape, 300.0)], axis=-1)
+
+
+# --- every registered predictor -------------------------------------------------------
+
+
+def test_every_registered_predictor_returns_forecast_shapes(ready):
+    track = circles(np.array([0.025, -0.01, 0.0, 0.05]), 2.0, 10)
+    for name, predictor in ready.items():
+        forecast = predictor.predict(track, 7)
+        assert forecast.shape == (7, 4, 3), name
+        assert np.isfinite(forecast).all(), name
+        assert predictor.predict_batch(np.stack([track, track + 5.0]), 3).shape == (2, 3, 4, 3), name
+
+
+def test_registry_lists_the_classical_predictors():
+    assert {"last_seen", "constant_velocity", "constant_turn", "dmd"} <= set(predictors.available())
+    assert isinstance(predictors.get("constant_turn"), ConstantTurn)
+    assert isinstance(predictors.get("dmd"), DelayDMD)
+
+
+def test_batched_equals_one_by_one(ready, paper_windows):
+    tracks = paper_windows.tracks[:5]
+    for name, predictor in ready.items():
+        batched = predictor.predict_batch(tracks, 20)
+        single = np.stack([predictor.predict(t, 20) for t in tracks])
+        np.testing.assert_allclose(batched, single, rtol=0, atol=1e-9, err_msg=name)
+
+
+def test_short_track_nan_and_wrong_shape_are_value_errors_naming_the_problem(ready):
+    track = circles(np.full(3, 0.02), 2.0, 10)
+    for name, predictor in ready.items():
+        with pytest.raises(ValueError, match="H=1"):
+            predictor.predict_batch(track[None, :1], 5)
+        bad = track.copy()
+        bad[4, 1, 0] = np.nan
+        with pytest.raises(ValueError, match="finite"):
+            predictor.predict(bad, 5)
+        with pytest.raises(ValueError, match=r"shape \(H, L, 3\)"):
+            predictor.predict(track[..., :2], 5)
+        with pytest.raises(ValueError, match=r"shape \(B, H, L, 3\)"):
+            predictor.predict_batch(track, 5)
+        with pytest.raises(ValueError, match="horizon"):
+            predictor.predict(track, 0)
+
+
+def test_track_shorter_than_a_predictor_needs_names_the_minimum():
+    track = circles(np.full(2, 0.02), 2.0, 2)
+    with pytest.raises(ValueError, match="at least 3, got H=2"):
+        ConstantTurn().predict(track, 5)
+    with pytest.raises(ValueError, match="at least 5, got H=4"):
+        DelayDMD(delays=4).fit(circles(np.full(2, 0.02), 2.0, 50)).predict(circles(np.full(2, 0.02), 2.0, 4), 5)
+
+
+# --- classical predictors: known answers -----------------------------------------------
+
+
+def test_last_seen_holds_the_last_position():
+    track = np.array([[[0.0, 0.0, 300.0]], [[1.0, 2.0, 300.0]], [[3.0, 5.0, 300.0]]])
+    expected = np.array([[[3.0, 5.0, 300.0]]] * 4)
+    np.testing.assert_array_equal(LastSeen().predict(track, 4), expected)
+
+
+def test_constant_velocity_extends_the_last_step():
+    track = np.array([[[0.0, 0.0, 300.0]], [[1.0, 2.0, 300.0]], [[3.0, 5.0, 300.0]]])  # last step (2, 3, 0)
+    expected = np.array([[[5.0, 8.0, 300.0]], [[7.0, 11.0, 300.0]], [[9.0, 14.0, 300.0]]])
+    np.testing.assert_allclose(ConstantVelocity().predict(track, 3), expected, atol=1e-12)
+
+
+def test_constant_turn_is_exact_on_circles_of_different_rates():
+    turns = np.array([0.025, -0.03, 0.2, 1e-7])  # rad per step, both directions, nearly straight
+    flight = circles(turns, 2.0, 10 + 80)
+    for fit_steps in (2, 4, None):
+        forecast = ConstantTurn(fit_steps).predict(flight[:10], 80)
+        np.testing.assert_allclose(forecast, flight[10:], rtol=0, atol=1e-8, err_msg=f"fit_steps={fit_steps}")
+    speed, delta, _ = ConstantTurn().turn_rates(flight[None, :10])
+    np.testing.assert_allclose(delta[0], turns, atol=1e-12)
+    np.testing.assert_allclose(speed[0], 2.0, atol=1e-12)
+
+
+def test_constant_turn_is_exact_on_a_straight_line_without_dividing_by_zero():
+    t = np.arange(15, dtype=float)[:, None]
+    flight = np.stack([100.0 + 3.0 * t, 50.0 - 4.0 * t, 300.0 + 0.5 * t], axis=-1)  # (15, 1, 3), 5 m/step, climbing
+    with np.errstate(all="raise"):
+        forecast = ConstantTurn().predict(flight[:5], 10)
+    np.testing.assert_allclose(forecast, flight[5:], rtol=0, atol=1e-9)
+
+
+def test_constant_turn_is_nearly_exact_on_the_paper_swarm(paper_windows):
+    forecast = ConstantTurn().predict_batch(paper_windows.tracks, 80)
+    rmse = rmse_by_horizon(forecast, paper_windows.futures)
+    assert rmse[-1] < 0.1, rmse  # only the 1 mm/s wind is not modelled
+
+
+def test_constant_turn_rejects_bad_fit_steps():
+    with pytest.raises(ValueError, match="fit_steps must be an integer >= 2 or None, got 1"):
+        ConstantTurn(fit_steps=1)
+
+
+# --- DelayDMD --------------------------------------------------------------------------
+
+
+def linear_flights(num: int, length: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (num, length, 2, 3) whose displacements follow d_{t+1} = M1 d_t + M2 d_{t-1}; and [[M1, M2], [I, 0]].
+
+    The system is the same for every call; ``seed`` draws the initial displacements and positions."""
+    system = np.random.default_rng(12345)
+    m1 = 0.6 * np.linalg.qr(system.normal(size=(3, 3)))[0]
+    m2 = 0.3 * np.linalg.qr(system.normal(size=(3, 3)))[0]
+    rng = np.random.default_rng(seed)
+    d = np.empty((num, length - 1, 2, 3))
+    d[:, :2] = rng.normal(size=(num, 2, 2, 3))
+    for t in range(2, length - 1):
+        d[:, t] = d[:, t - 1] @ m1.T + d[:, t - 2] @ m2.T
+    start = rng.uniform(0, 100, size=(num, 1, 2, 3))
+    positions = np.concatenate([start, start + np.cumsum(d, axis=1)], axis=1)
+    return positions, np.block([[m1, m2], [np.eye(3), np.zeros((3, 3))]])
+
+
+def test_dmd_recovers_a_linear_system_exactly():
+    train, operator = linear_flights(20, 12, seed=1)
+    model = DelayDMD(delays=2).fit(train)
+    np.testing.assert_allclose(model.operator_, operator, rtol=0, atol=1e-8)
+    assert model.n_pairs_ == 20 * 2 * (12 - 3)
+    test, _ = linear_flights(3, 30, seed=2)
+    forecast = model.predict_batch(test[:, :6], 24)
+    np.testing.assert_allclose(forecast, test[:, 6:], rtol=0, atol=1e-8)
+
+
+def test_dmd_accepts_trajectories_lists_and_windows():
+    train, operator = linear_flights(4, 40, seed=3)
+    from_list = DelayDMD(delays=2).fit([train[0], train[1, :20], train[2:]])
+    np.testing.assert_allclose(from_list.operator_, operator, rtol=0, atol=1e-8)
+    windows = make_windows("paper", "train", 1, flight_steps=200, stride=90)
+    assert DelayDMD(delays=3).fit(windows).operator_.shape == (9, 9)
+
+
+def test_dmd_learns_the_paper_turn_and_simulate_matches_predict(paper_windows):
+    model = DelayDMD(delays=2).fit(make_windows("paper", "train", 1, stride=90))
+    forecast = model.predict_batch(paper_windows.tracks, 80)
+    assert rmse_by_horizon(forecast, paper_windows.futures)[-1] < 1.0  # one shared turn rate is linear
+    states = model._states(paper_windows.tracks[:1, -3:])[:, -1]  # (1, L, 6)
+    steps = model.simulate(states[0], 5)[:, :, :3]  # (L, 5, 3)
+    np.testing.assert_allclose(forecast[0, :5], paper_windows.tracks[0, -1] + np.cumsum(steps, axis=1).transpose(1, 0, 2))
+
+
+def test_unfitted_dmd_says_so():
+    track = circles(np.full(2, 0.02), 2.0, 10)
+    for model in (DelayDMD(), predictors.get("dmd", untrained=True)):
+        assert not hasattr(model, "operator_")
+        with pytest.raises(NotFittedError, match="not fitted yet: call fit"):
+            model.predict(track, 5)
+        with pytest.raises(NotFittedError, match="not fitted"):
+            model.simulate(np.zeros((1, 27)), 3)
+
+
+def test_dmd_rejects_bad_arguments_and_data():
+    with pytest.raises(ValueError, match="delays must be an integer >= 1, got 0"):
+        DelayDMD(delays=0).fit(linear_flights(2, 10, 0)[0])
+    with pytest.raises(ValueError, match="ridge must be a number >= 0, got -1"):
+        DelayDMD(ridge=-1.0).fit(linear_flights(2, 10, 0)[0])
+    with pytest.raises(ValueError, match="at least delays \\+ 2 = 11 positions"):
+        DelayDMD(delays=9).fit(linear_flights(2, 10, 0)[0])
+    with pytest.raises(ValueError, match=r"shape \(T, L, 3\) or \(M, T, L, 3\)"):
+        DelayDMD().fit(np.zeros((10, 3)))
+
+
+def test_dmd_default_model_is_deterministic(ready):
+    again = DelayDMD.load_default()
+    np.testing.assert_array_equal(again.operator_, ready["dmd"].operator_)
+
+
+# --- eval-predictors -------------------------------------------------------------------
+
+
+def test_eps_pred_varying_leaves_out_the_constant_coordinate():
+    rng = np.random.default_rng(0)
+    truth = rng.uniform(0, 10, size=(2, 5, 3, 3))
+    truth[..., 2] = 300.0
+    forecast = truth + rng.normal(size=truth.shape)
+    lo, hi = np.array([0.0, 0.0, 300.0]), np.array([10.0, 20.0, 300.0])
+    scaled = (forecast - truth)[:, 1:, :, :2] / np.array([10.0, 20.0])
+    expected = (scaled**2).sum(axis=1).mean()
+    assert eps_pred_varying(forecast, truth, lo, hi) == pytest.approx(expected, rel=1e-12)
+    flat = forecast.copy()
+    flat[..., 2] = 300.0
+    assert eps_pred(flat, truth, lo, hi) == pytest.approx(expected * 2 / 3, rel=1e-12)
+
+
+def test_eval_predictors_runs_end_to_end(tmp_path, monkeypatch):
+    monkeypatch.setitem(predictors.REGISTRY, "not_shipped", "predictors.no_such_model:Missing")
+    names = "last_seen,constant_velocity,constant_turn,not_shipped"
+    rc = cli.main(["eval-predictors", "--flights", "1", "--predictors", names, "--out", str(tmp_path)])
+    assert rc == 0
+    for file in ("results.json", "results.csv", "fig4_trajectories.png"):
+        assert (tmp_path / file).stat().st_size > 0, file
+    rows = json.loads((tmp_path / "results.json").read_text())["rows"]
+    assert len(rows) == 3 * 4
+    assert {r["preset"] for r in rows} == {"paper", "flocking", "patrol"}
+    assert all(r["status"] == "missing" for r in rows if r["predictor"] == "not_shipped")
+    by = {(r["preset"], r["predictor"]): r for r in rows}
+    assert by["paper", "constant_turn"]["rmse_m"]["80"] < 0.1
+    assert by["paper", "last_seen"]["rmse_m"]["1"] == pytest.approx(2.0, rel=1e-3)  # 20 m/s for 0.1 s
+    assert by["flocking", "constant_turn"]["eps_pred"] < by["flocking", "last_seen"]["eps_pred"]
+    assert (tmp_path / "results.csv").read_text().count("\n") == 1 + 12
+
+
+def test_eval_predictors_rejects_unknown_names(tmp_path, capsys):
+    rc = cli.main(["eval-predictors", "--flights", "1", "--predictors", "last_seen,nope", "--out", str(tmp_path)])
+    assert rc == 2
+    assert "unknown name(s) ['nope']" in capsys.readouterr().err
