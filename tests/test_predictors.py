@@ -58,12 +58,17 @@ def test_registry_lists_the_classical_predictors():
     assert isinstance(predictors.get("dmd"), DelayDMD)
 
 
+NUMPY_PREDICTORS = ("last_seen", "constant_velocity", "constant_turn", "dmd")
+
+
 def test_batched_equals_one_by_one(ready, paper_windows):
     tracks = paper_windows.tracks[:5]
     for name, predictor in ready.items():
         batched = predictor.predict_batch(tracks, 20)
         single = np.stack([predictor.predict(t, 20) for t in tracks])
-        np.testing.assert_allclose(batched, single, rtol=0, atol=1e-9, err_msg=name)
+        # float64 numpy predictors agree to rounding; learned (float32) ones to a millimetre
+        atol = 1e-9 if name in NUMPY_PREDICTORS else 1e-3
+        np.testing.assert_allclose(batched, single, rtol=0, atol=atol, err_msg=name)
 
 
 def test_short_track_nan_and_wrong_shape_are_value_errors_naming_the_problem(ready):
