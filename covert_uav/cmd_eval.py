@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
 
     console = Console()
     if not console.is_terminal:  # a pipe or a log file: do not squeeze the table into 80 columns
-        console = Console(width=max(console.width, 120))
+        console = Console(width=max(console.width, 140))
     _print_table(rows, args.flights, console, Table)
     meta = {"flights_per_preset": args.flights, "split": "test", "track_length": int(windows["paper"].tracks.shape[1]),
             "horizon": P, "horizons_reported": list(HORIZONS), "scaling": SCALING,
