@@ -43,7 +43,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "eval-predictors",
         help="RMSE and eps_pred of every predictor on held-out flights; Fig. 4",
-        description=__doc__.split("\n\n")[1],
+        description=(
+            "Forecast 80 steps on test-split windows of the paper, flocking and patrol (robustness) presets; "
+            "report RMSE (m) at steps 1, 10, 20, 40, 80 and eps_pred at p = 80; write results.json, "
+            "results.csv and Fig. 4 (true against forecast trajectories) to --out."
+        ),
     )
     parser.add_argument("--flights", type=int, default=10,
                         help="test flights per preset, 1200 steps each, 56 windows per flight (default 10)")
