@@ -38,15 +38,15 @@ def mean_link_threshold(config: ScenarioConfig, distance: np.ndarray) -> np.ndar
     return base
 
 
-def draw_fading(config: ScenarioConfig, num_nodes: int, rng: np.random.Generator) -> np.ndarray:
-    """Reciprocal small-scale fading power gains nu (N, N): Exp(1) above the
-    diagonal, mirrored; ones for ``fading="none"``. Diagonal is 1 (unused)."""
+def draw_fading(config: ScenarioConfig, num_nodes: int, num_steps: int, rng: np.random.Generator) -> np.ndarray:
+    """Reciprocal small-scale fading power gains nu (num_steps, N, N), one draw per
+    step: Exp(1) above the diagonal, mirrored (nu_ij = nu_ji); ones for
+    ``fading="none"``. The diagonal is 1 (unused)."""
+    shape = (num_steps, num_nodes, num_nodes)
     if config.ground.fading == "none":
-        return np.ones((num_nodes, num_nodes))
-    upper = np.triu(rng.standard_exponential((num_nodes, num_nodes)), 1)
-    nu = upper + upper.T
-    np.fill_diagonal(nu, 1.0)
-    return nu
+        return np.ones(shape)
+    upper = np.triu(rng.standard_exponential(shape), 1)
+    return upper + upper.transpose(0, 2, 1) + np.eye(num_nodes)
 
 
 def required_power(threshold: np.ndarray, links: int) -> np.ndarray:
@@ -72,23 +72,28 @@ def two_way_links(power: np.ndarray, threshold: np.ndarray) -> np.ndarray:
 
 
 def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
-    """Connected components of an undirected boolean graph by repeated squaring
-    of its reachability matrix. Returns (count, label per node), each label the
-    smallest node index in the node's component."""
+    """Connected components of an undirected boolean graph (N, N) by min-label
+    propagation: each node repeatedly takes the smallest label among itself
+    and its neighbours. Returns (count, label per node), each label the
+    smallest node index in the node's component. Vectorised over node pairs;
+    the loop runs once per hop of the graph's diameter."""
     n = adjacency.shape[0]
-    reach = (adjacency | np.eye(n, dtype=bool)).astype(np.float32)
+    cost = np.where(adjacency, 0.0, np.inf)
+    cost.flat[:: n + 1] = 0.0
+    labels = np.arange(n, dtype=float)
     while True:
-        nxt = (reach @ reach > 0).astype(np.float32)
-        if np.array_equal(nxt, reach):
+        new = (cost + labels).min(axis=1)
+        if (new == labels).all():
             break
-        reach = nxt
-    labels = np.argmax(reach > 0, axis=1)
-    return int((labels == np.arange(n)).sum()), labels
+        labels = new
+    labels = labels.astype(int)
+    return int(np.count_nonzero(labels == np.arange(n))), labels
 
 
 def air_gain(config: ScenarioConfig, uav_positions: np.ndarray, node_positions: np.ndarray) -> np.ndarray:
-    """Air-ground power gain d_ln^-eta' (L, N), line of sight, no fading."""
-    diff = uav_positions[:, None, :] - node_positions[None, :, :]
+    """Air-ground power gain d_ln^-eta' (..., L, N) for UAV positions (..., L, 3):
+    line of sight, no fading."""
+    diff = uav_positions[..., :, None, :] - node_positions
     d2 = (diff * diff).sum(axis=-1)
     eta = config.detection.air_path_loss_exponent
     return 1.0 / d2 if eta == 2.0 else d2 ** (-eta / 2.0)

@@ -134,11 +134,47 @@ class UAVSwarm:
         """Advance ``num_steps`` steps; return the positions after each, shape (num_steps, L, 3)."""
         out = np.empty((num_steps, self.config.uav.num_uavs, 3))
         out[:, :, 2] = self.config.uav.uav_altitude_m
-        for k in range(num_steps):
+        k = 0
+        while k < num_steps:
+            done = self._consensus_block(out[k:])
+            if done:
+                k += done
+                continue
             self.step()
             out[k, :, 0] = self.x
             out[k, :, 1] = self.y
+            k += 1
         return out
+
+    def _consensus_block(self, out: np.ndarray) -> int:
+        """Closed form of the paper model once consensus is reached: when every
+        UAV has the same turn rate and all are neighbours of all, each flies
+        the circle phi_k = phi + k dt omega, so a whole block of steps is one
+        cumulative sum. Fills ``out`` as far as the swarm stays complete and
+        returns the number of steps filled (0: take an ordinary step)."""
+        cfg = self.config.uav
+        if cfg.mobility != "paper" or cfg.turn_consensus != "turn_rate" or len(out) < 2:
+            return 0
+        if self.omega.max() != self.omega.min() or not self.neighbours()[self._not_self].all():
+            return 0
+        m, dt = len(out), self._dt
+        phi = self.phi[None, :] + (dt * np.arange(m))[:, None] * self.omega[None, :]  # heading used at step k+1
+        x = self.x + np.cumsum(dt * (cfg.uav_speed_mps * np.cos(phi) + self._wind[0]), axis=0)
+        y = self.y + np.cumsum(dt * (cfg.uav_speed_mps * np.sin(phi) + self._wind[1]), axis=0)
+        # step k+1 averages over the neighbours at the positions before it (k = 0 is the current one)
+        before_x = np.concatenate([self.x[None], x[:-1]])
+        before_y = np.concatenate([self.y[None], y[:-1]])
+        dx = before_x[:, :, None] - before_x[:, None, :]
+        dy = before_y[:, :, None] - before_y[:, None, :]
+        complete = (dx * dx + dy * dy <= self._d2).all(axis=(1, 2))
+        n = m if complete.all() else int(np.argmin(complete))
+        if n == 0:
+            return 0
+        out[:n, :, 0] = x[:n]
+        out[:n, :, 1] = y[:n]
+        self.x, self.y = x[n - 1].copy(), y[n - 1].copy()
+        self.phi = phi[n - 1] + dt * self.omega
+        return n
 
 
 def simulate_trajectory(

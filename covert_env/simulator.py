@@ -17,6 +17,7 @@ same for a given seed whatever the predictor or the powers.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -42,6 +43,22 @@ def resolve_predictor(predictor: Any) -> Any:
             f"predict(track, horizon), got {predictor!r}"
         )
     return predictor
+
+
+@dataclass(frozen=True)
+class Window:
+    """Everything about steps ``start+1 .. start+S`` that does not depend on the
+    powers, computed at the sensing instant ``start`` in one vectorised pass
+    (S = sensing_interval). Row j is step start + j + 1."""
+
+    start: int
+    uav_positions: np.ndarray  # (S, L, 3) m, true
+    forecast: np.ndarray  # (S, L, 3) m, the CU's forecast
+    threshold: np.ndarray  # (S, N, N) W, true link thresholds (with that step's fading)
+    known_threshold: np.ndarray  # (S, N, N) W, what the CU can use (true, or an outage target)
+    required_power: np.ndarray  # (S, N) W, tau_i(C) from known_threshold
+    gain: np.ndarray  # (S, L, N) true air-ground gains
+    forecast_gain: np.ndarray  # (S, L, N) gains to the forecast positions
 
 
 class CovertSimulator:
@@ -70,74 +87,86 @@ class CovertSimulator:
         self._traj_t0 = -(H - 1)
         self.t = 0
         self._ready = True
-        self._next_fading()
         self._sense()
-        zeros = np.zeros(cfg.ground.num_nodes)
-        self._record(zeros, self._threshold_next, measure=False)
+        N = cfg.ground.num_nodes
+        self.uav_positions = self._traj[-self._traj_t0]
+        self.tx_power = np.zeros(N)
+        self.out_links = np.zeros(N, dtype=int)
+        self.two_way = np.zeros((N, N), dtype=bool)
+        self.num_components = N
+        self.received_power = np.zeros(cfg.uav.num_uavs)
+        self.rx_ratio = 0.0
+        self.detected = False
 
     # ------------------------------------------------------------------- step
     def step(self, power: np.ndarray) -> None:
         """Apply transmit powers (N,) W at the next time step."""
         if not self._ready:
             raise RuntimeError("call reset() before step()")
+        w, j = self.window, self.t - self.sensed_at
         self.t += 1
-        threshold = self._threshold_next
-        self._next_fading()
-        self._record(power, threshold, measure=True)
+        self.uav_positions = w.uav_positions[j]
+        self.tx_power = power
+        reach = power[:, None] >= w.threshold[j]
+        self.out_links = reach.sum(axis=1)
+        self.two_way = reach & reach.T
+        self.num_components = channel.components(self.two_way)[0]
+        gain = w.gain[j]
+        self.received_power = gain @ power
+        p_det = self.config.detection.detection_threshold_w
+        self.rx_ratio = float(self.received_power.max()) / p_det
+        if self.config.detection.detector == "aggregate":
+            self.detected = self.rx_ratio > 1.0
+        else:
+            self.detected = bool((gain * power).max() > p_det)
         if self.t - self.sensed_at >= self.config.sensing.sensing_interval:
             self._sense()
 
     # ---------------------------------------------------------------- helpers
-    def _positions_at(self, t: int) -> np.ndarray:
-        k = t - self._traj_t0
-        if k >= len(self._traj):
-            self._extend(k - len(self._traj) + 1)
-            k = t - self._traj_t0
-        return self._traj[k]
-
-    def _extend(self, at_least: int) -> None:
-        """Roll the swarm ahead in blocks; forget what no track can need any more."""
-        block = max(at_least, self.config.sensing.prediction_horizon + self.config.sensing.sensing_interval)
-        keep_from = max(0, self.t - self.config.sensing.track_length - self._traj_t0)
+    def _ensure_trajectory(self, t_end: int) -> None:
+        """Roll the swarm ahead so that time ``t_end`` exists; forget what no track needs."""
+        missing = t_end - (self._traj_t0 + len(self._traj) - 1)
+        if missing <= 0:
+            return
+        s = self.config.sensing
+        keep_from = max(0, self.t - s.track_length - self._traj_t0)
+        block = max(missing, s.prediction_horizon + s.sensing_interval)
         self._traj = np.concatenate([self._traj[keep_from:], self._swarm.rollout(block)])
         self._traj_t0 += keep_from
 
-    def _next_fading(self) -> None:
-        nu = channel.draw_fading(self.config, self.config.ground.num_nodes, self.rng)
-        self._threshold_next = self._mean_threshold / nu
-
     def _sense(self) -> None:
-        """A sensing instant: the CU receives tracks and forecasts the next p steps."""
-        s = self.config.sensing
+        """A sensing instant: the CU receives tracks and forecasts the next p steps;
+        the window of the next S steps is computed."""
+        cfg = self.config
+        s = cfg.sensing
+        S = s.sensing_interval
         self.sensed_at = self.t
-        k = self.t - self._traj_t0
-        self._positions_at(self.t + s.prediction_horizon)  # make sure the future exists
+        self._ensure_trajectory(self.t + s.prediction_horizon)
         k = self.t - self._traj_t0
         self.track = self._traj[k - s.track_length + 1 : k + 1].copy()
         if self.predictor == ORACLE:
             self.forecast = self._traj[k + 1 : k + 1 + s.prediction_horizon].copy()
         else:
             self.forecast = np.asarray(self.predictor.predict(self.track, s.prediction_horizon), dtype=float)
-
-    def _record(self, power: np.ndarray, threshold: np.ndarray, measure: bool) -> None:
-        cfg = self.config
-        self.uav_positions = self._positions_at(self.t)
-        self.tx_power = power
-        reach = power[:, None] >= threshold
-        self.out_links = reach.sum(axis=1)
-        self.two_way = reach & reach.T
-        if measure:
-            self.num_components, _ = channel.components(self.two_way)
+        N = cfg.ground.num_nodes
+        threshold = self._mean_threshold / channel.draw_fading(cfg, N, S, self.rng)
+        if cfg.ground.fading_known or cfg.ground.fading == "none":
+            known = threshold
         else:
-            self.num_components = cfg.ground.num_nodes
-        gain = channel.air_gain(cfg, self.uav_positions, self.node_positions)
-        self.received_power = gain @ power
-        p_det = cfg.detection.detection_threshold_w
-        self.rx_ratio = float(self.received_power.max() / p_det)
-        if cfg.detection.detector == "aggregate":
-            self.detected = self.rx_ratio > 1.0
-        else:
-            self.detected = bool((gain * power).max() > p_det)
+            known = np.broadcast_to(self._outage_threshold, threshold.shape)
+        C = cfg.ground.required_links
+        true_positions = self._traj[k + 1 : k + 1 + S]
+        forecast = self.forecast[:S]
+        self.window = Window(
+            start=self.t,
+            uav_positions=true_positions,
+            forecast=forecast,
+            threshold=threshold,
+            known_threshold=known,
+            required_power=np.partition(known, C - 1, axis=2)[:, :, C - 1],
+            gain=channel.air_gain(cfg, true_positions, self.node_positions),
+            forecast_gain=channel.air_gain(cfg, forecast, self.node_positions),
+        )
 
     # ------------------------------------------------- what the CU knows now
     @property
@@ -153,9 +182,12 @@ class CovertSimulator:
     def known_threshold_next(self) -> np.ndarray:
         """Link thresholds (N, N) W the CU can use for step t+1: the true ones when
         fading is known, the outage-target ones otherwise."""
-        if self.config.ground.fading_known or self.config.ground.fading == "none":
-            return self._threshold_next
-        return self._outage_threshold
+        return self.window.known_threshold[self.t - self.sensed_at]
+
+    @property
+    def required_power_next(self) -> np.ndarray:
+        """tau_i(C) (N,) W for step t+1 from the known thresholds."""
+        return self.window.required_power[self.t - self.sensed_at]
 
     @property
     def satisfied(self) -> np.ndarray:
@@ -172,13 +204,26 @@ class CovertSimulator:
             "uav_positions": self.uav_positions.copy(),
             "node_positions": self.node_positions.copy(),
             "tx_power": np.array(self.tx_power, dtype=float),
-            "received_power": self.received_power.copy(),
+            "received_power": self.received_power,
             "rx_ratio": self.rx_ratio,
             "detected": self.detected,
-            "out_links": self.out_links.copy(),
-            "connected": self.connected,
+            "out_links": self.out_links,
+            "connected": self.num_components == 1,
             "num_components": self.num_components,
-            "link_satisfaction": float(self.satisfied.mean()),
+            "link_satisfaction": float(np.count_nonzero(self.out_links >= self.config.ground.required_links)) / len(self.out_links),
             "forecast_next": self.forecast_next.copy(),
-            "steps_since_sensing": self.steps_since_sensing,
+            "steps_since_sensing": self.t - self.sensed_at,
         }
+
+
+def shared_reward(sim: CovertSimulator) -> float:
+    """RewardConfig's shared reward for the last step."""
+    r = sim.config.reward
+    g = sim.config.ground
+    power_fraction = float(sim.tx_power.sum()) / (g.num_nodes * g.max_power_w)
+    satisfied = np.count_nonzero(sim.out_links >= g.required_links) / g.num_nodes
+    return (
+        r.satisfaction_reward * satisfied
+        - r.detection_penalty * float(sim.detected)
+        - r.power_penalty * power_fraction
+    )

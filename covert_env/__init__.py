@@ -1,0 +1,43 @@
+"""covert_env: the simulator and its environments.
+
+* :func:`parallel_env` / :func:`env`: PettingZoo, one agent per ground node.
+* :class:`CovertCommEnv`: Gymnasium, the central unit; registered as
+  ``CovertComm-v0`` when this package is imported, so
+  ``gymnasium.make("covert_env:CovertComm-v0")`` works without an import.
+* :class:`CovertSimulator`, :func:`make_config`: the plain-numpy model underneath.
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+from .actions import action_to_power, power_to_action
+from .config import PRESETS, ScenarioConfig, make_config
+from .gym_env import CovertCommEnv
+from .pettingzoo_env import CovertParallelEnv, env, parallel_env, raw_env
+from .simulator import CovertSimulator
+
+__version__ = "0.1.0"
+
+DEFAULT_MAX_EPISODE_STEPS = 800
+
+if "CovertComm-v0" not in registry:
+    register(
+        id="CovertComm-v0",
+        entry_point="covert_env.gym_env:CovertCommEnv",
+        max_episode_steps=DEFAULT_MAX_EPISODE_STEPS,
+    )
+
+__all__ = [
+    "PRESETS",
+    "CovertCommEnv",
+    "CovertParallelEnv",
+    "CovertSimulator",
+    "ScenarioConfig",
+    "action_to_power",
+    "env",
+    "make_config",
+    "parallel_env",
+    "power_to_action",
+    "raw_env",
+]

@@ -1,0 +1,52 @@
+"""The action mapping: one number in [-1, 1] per node -> transmit power (W).
+
+Powers span several decades (microwatts to 0.1 W), so the mapping is
+logarithmic: ``P = Pmax * 10 ** (-decades * (1 - a) / 2)`` for ``a`` in
+(-1, 1], and ``a = -1`` is silence (``P = 0``). With the defaults
+(Pmax = 0.1 W, 5 decades) a = 1 is 0.1 W, a = 0 is 0.32 mW and a -> -1 is 1 uW.
+Finite out-of-range actions are clipped to [-1, 1]; NaN or inf raise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import ScenarioConfig
+
+
+#: the smallest action that transmits: about Pmax * 10^-decades
+LOWEST_ACTION = -1.0 + 1e-6  # representable in float32
+
+
+def check_action(action: np.ndarray, num_nodes: int) -> np.ndarray:
+    """Validate a (N,) action; return it clipped to [-1, 1] as float64."""
+    a = np.asarray(action, dtype=float)
+    if a.shape != (num_nodes,):
+        if a.size != num_nodes:
+            raise ValueError(f"action must have shape ({num_nodes},), got shape {a.shape}")
+        a = a.reshape(num_nodes)
+    if not np.isfinite(a.sum()):  # one reduction; NaN or inf anywhere makes the sum non-finite
+        bad = np.flatnonzero(~np.isfinite(a))
+        raise ValueError(f"action must be finite; got {a[bad].tolist()} at node index(es) {bad.tolist()}")
+    return np.minimum(np.maximum(a, -1.0), 1.0)
+
+
+def action_to_power(action: np.ndarray, config: ScenarioConfig) -> np.ndarray:
+    """Actions in [-1, 1] (already checked) -> powers in W; -1 is silence."""
+    half_span = config.power_decades * np.log(10.0) / 2.0
+    power = np.exp(half_span * action + (np.log(config.ground.max_power_w) - half_span))
+    power[action <= -1.0] = 0.0
+    return power
+
+
+def power_to_action(power: np.ndarray, config: ScenarioConfig) -> np.ndarray:
+    """Inverse mapping, for controllers that compute powers in W. Zero maps to
+    -1 (silence); a positive power below the lowest level Pmax*10^-decades is
+    rounded up to that level (a link is never lost to rounding); above Pmax, 1."""
+    p = np.asarray(power, dtype=float)
+    if not np.isfinite(p).all() or (p < 0).any():
+        raise ValueError(f"power must be finite and >= 0 W, got {p.tolist()}")
+    pmax = config.ground.max_power_w
+    with np.errstate(divide="ignore"):
+        a = 1.0 + 2.0 * np.log10(np.maximum(p, 1e-300) / pmax) / config.power_decades
+    return np.where(p <= 0.0, -1.0, np.clip(a, LOWEST_ACTION, 1.0))
