@@ -72,21 +72,21 @@ def two_way_links(power: np.ndarray, threshold: np.ndarray) -> np.ndarray:
 
 
 def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
-    """Connected components of an undirected boolean graph (N, N) by min-label
-    propagation: each node repeatedly takes the smallest label among itself
-    and its neighbours. Returns (count, label per node), each label the
-    smallest node index in the node's component. Vectorised over node pairs;
-    the loop runs once per hop of the graph's diameter."""
+    """Connected components of an undirected boolean graph (N, N), by squaring
+    its reachability matrix (M <- min(M @ M, 1) doubles the hops covered), so
+    the loop runs about log2(diameter) times. Returns (count, label per node),
+    each label the smallest node index in the node's component."""
     n = adjacency.shape[0]
-    cost = np.where(adjacency, 0.0, np.inf)
-    cost.flat[:: n + 1] = 0.0
-    labels = np.arange(n, dtype=float)
+    reach = adjacency.astype(np.float32)
+    reach.flat[:: n + 1] = 1.0
     while True:
-        new = (cost + labels).min(axis=1)
-        if (new == labels).all():
+        if reach[0].min() > 0.0:  # node 0 reaches everyone: one component
+            return 1, np.zeros(n, dtype=int)
+        squared = np.minimum(reach @ reach, 1.0)
+        if np.array_equal(squared, reach):
             break
-        labels = new
-    labels = labels.astype(int)
+        reach = squared
+    labels = np.argmax(reach > 0.0, axis=1)
     return int(np.count_nonzero(labels == np.arange(n))), labels
 
 
