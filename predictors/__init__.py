@@ -16,6 +16,8 @@ from .base import Predictor, check_horizon, check_tracks
 REGISTRY: dict[str, str] = {
     "last_seen": "predictors.last_seen:LastSeen",
     "constant_velocity": "predictors.constant_velocity:ConstantVelocity",
+    "gkae": "predictors.gkae:GKAEPredictor",
+    "kae": "predictors.gkae:KAEPredictor",
     "constant_turn": "predictors.constant_turn:ConstantTurn",
     "dmd": "predictors.dmd:DelayDMD",
 }
