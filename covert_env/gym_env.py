@@ -107,8 +107,7 @@ class CovertCommEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        if options:
-            raise ValueError(f"reset options are not supported, got {sorted(options)}; pass configuration to the constructor")
+        # ``options`` is accepted for API compatibility and ignored: configuration goes to the constructor.
         self.sim.reset(self.np_random)
         if self.render_mode == "human":
             self.render()
