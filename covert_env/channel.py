@@ -72,21 +72,37 @@ def two_way_links(power: np.ndarray, threshold: np.ndarray) -> np.ndarray:
 
 
 def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
-    """Connected components of an undirected boolean graph (N, N), by squaring
-    its reachability matrix (M <- min(M @ M, 1) doubles the hops covered), so
-    the loop runs about log2(diameter) times. Returns (count, label per node),
-    each label the smallest node index in the node's component."""
+    """Connected components of an undirected boolean graph (N, N).
+
+    Returns (count, label per node), each label the smallest node index in
+    the node's component. A breadth-first sweep from node 0 by vector-matrix
+    products settles the common connected case in about diameter steps; a
+    disconnected graph is then labelled by min-label propagation. Neither uses
+    matrix-matrix products, whose multithreaded BLAS path is slow for the
+    small matrices of one step."""
     n = adjacency.shape[0]
-    reach = adjacency.astype(np.float32)
-    reach.flat[:: n + 1] = 1.0
-    while True:
-        if reach[0].min() > 0.0:  # node 0 reaches everyone: one component
-            return 1, np.zeros(n, dtype=int)
-        squared = np.minimum(reach @ reach, 1.0)
-        if np.array_equal(squared, reach):
+    a = adjacency.astype(np.float32)
+    reached = a[0].copy()
+    reached[0] = 1.0
+    count = np.count_nonzero(reached)
+    while count < n:
+        grown = reached @ a
+        grown += reached
+        new_count = np.count_nonzero(grown)
+        if new_count == count:
             break
-        reach = squared
-    labels = np.argmax(reach > 0.0, axis=1)
+        reached, count = np.minimum(grown, 1.0, out=grown), new_count
+    if count == n:
+        return 1, np.zeros(n, dtype=int)
+    cost = np.where(adjacency, 0.0, np.inf)
+    cost.flat[:: n + 1] = 0.0
+    labels = np.arange(n, dtype=float)
+    while True:
+        new = (cost + labels).min(axis=1)
+        if (new == labels).all():
+            break
+        labels = new
+    labels = labels.astype(int)
     return int(np.count_nonzero(labels == np.arange(n))), labels
 
 

@@ -12,6 +12,8 @@ window (:class:`covert_env.simulator.Window`), so a step only slices.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from gymnasium import spaces
 
@@ -37,7 +39,7 @@ def to_db(gain: np.ndarray) -> np.ndarray:
 def log_ratio(rx_ratio: float) -> float:
     if rx_ratio <= 0.0:
         return RATIO_LOG_LOW
-    return min(max(float(np.log10(rx_ratio)), RATIO_LOG_LOW), RATIO_LOG_HIGH)
+    return min(max(math.log10(rx_ratio), RATIO_LOG_LOW), RATIO_LOG_HIGH)
 
 
 def relative(sim: CovertSimulator, positions: np.ndarray) -> np.ndarray:

@@ -69,6 +69,7 @@ class CovertSimulator:
         self.predictor = resolve_predictor(predictor)
         self.t = 0
         self._ready = False
+        self._required_links = config.ground.required_links
 
     # ------------------------------------------------------------------ reset
     def reset(self, rng: np.random.Generator) -> None:
@@ -94,6 +95,7 @@ class CovertSimulator:
         self.out_links = np.zeros(N, dtype=int)
         self.two_way = np.zeros((N, N), dtype=bool)
         self.num_components = N
+        self.num_satisfied = 0
         self.received_power = np.zeros(cfg.uav.num_uavs)
         self.rx_ratio = 0.0
         self.detected = False
@@ -109,6 +111,7 @@ class CovertSimulator:
         self.tx_power = power
         reach = power[:, None] >= w.threshold[j]
         self.out_links = reach.sum(axis=1)
+        self.num_satisfied = int(np.count_nonzero(self.out_links >= self._required_links))
         self.two_way = reach & reach.T
         self.num_components = channel.components(self.two_way)[0]
         gain = w.gain[j]
@@ -210,7 +213,7 @@ class CovertSimulator:
             "out_links": self.out_links,
             "connected": self.num_components == 1,
             "num_components": self.num_components,
-            "link_satisfaction": float(np.count_nonzero(self.out_links >= self.config.ground.required_links)) / len(self.out_links),
+            "link_satisfaction": self.num_satisfied / len(self.out_links),
             "forecast_next": self.forecast_next.copy(),
             "steps_since_sensing": self.t - self.sensed_at,
         }
@@ -221,7 +224,7 @@ def shared_reward(sim: CovertSimulator) -> float:
     r = sim.config.reward
     g = sim.config.ground
     power_fraction = float(sim.tx_power.sum()) / (g.num_nodes * g.max_power_w)
-    satisfied = np.count_nonzero(sim.out_links >= g.required_links) / g.num_nodes
+    satisfied = sim.num_satisfied / g.num_nodes
     return (
         r.satisfaction_reward * satisfied
         - r.detection_penalty * float(sim.detected)
