@@ -13,6 +13,14 @@ against are the observation's ``uav_forecast``: which predictor produced
 them is the environment's ``predictor=`` option, so any controller runs with
 any predictor (or the oracle).
 
+After every :meth:`Controller.predict` the optimisers leave
+
+* ``last_status``: ``"ok"`` when the planned powers meet the problem's
+  constraints at the forecast UAV positions, otherwise the reason
+  (``"detected_at_forecast"``, ``"over_pmax"``, or a controller's own word);
+* ``last_forecast_ratio``: ``max_l R_l / P_det`` at the forecast positions
+  for the powers returned (no margin).
+
 A new controller is one file with a subclass implementing :meth:`powers`.
 """
 
@@ -25,11 +33,16 @@ import numpy as np
 
 from covert_env.actions import power_to_action
 from covert_env.config import ScenarioConfig
-from covert_env.observation import central_space
+from covert_env.observation import DBM_HIGH, central_space
 
 #: relative headroom added to every planned link power, so that float32
 #: observations and actions never round a needed power just below its threshold
 LINK_HEADROOM = 1e-3
+
+#: statuses shared by the controllers
+OK = "ok"
+DETECTED_AT_FORECAST = "detected_at_forecast"
+OVER_PMAX = "over_pmax"
 
 
 class Controller(ABC):
@@ -38,8 +51,12 @@ class Controller(ABC):
     name: str = ""
 
     def __init__(self, config: ScenarioConfig):
+        if not isinstance(config, ScenarioConfig):
+            raise ValueError(f"config must be a ScenarioConfig (covert_env.make_config), got {config!r}")
         self.config = config
         self._space = central_space(config)
+        self.last_status: str = OK
+        self.last_forecast_ratio: float = 0.0
 
     def predict(
         self,
@@ -51,6 +68,7 @@ class Controller(ABC):
         """SB3-style: (action (N,) float32 in [-1, 1], None)."""
         obs = self.check_observation(observation)
         power = np.asarray(self.powers(obs), dtype=float)
+        self.last_forecast_ratio = self.forecast_ratio(obs, power)
         return power_to_action(power, self.config).astype(np.float32), None
 
     @abstractmethod
@@ -68,20 +86,39 @@ class Controller(ABC):
             raise ValueError(f"observation is missing key(s) {missing}; expected keys {list(self._space.spaces)}")
         out = {}
         for key, space in self._space.spaces.items():
-            value = np.asarray(observation[key])
+            try:
+                value = np.asarray(observation[key], dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"observation[{key!r}] must be a numeric array, got {type(observation[key]).__name__}"
+                ) from None
             if value.shape != space.shape:
                 raise ValueError(f"observation[{key!r}] must have shape {space.shape}, got {value.shape}")
             if not np.isfinite(value).all():
                 raise ValueError(f"observation[{key!r}] must be finite, got non-finite values")
-            out[key] = value.astype(float)
+            out[key] = value
         return out
+
+    # --- scenario constants ----------------------------------------------------------------
+
+    @property
+    def max_power_w(self) -> float:
+        return self.config.ground.max_power_w
+
+    @property
+    def detection_threshold_w(self) -> float:
+        return self.config.detection.detection_threshold_w
+
+    @property
+    def required_links(self) -> int:
+        return self.config.ground.required_links
 
     # --- helpers shared by the optimisers ------------------------------------------------
 
     def link_thresholds_w(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """(N, N) W with headroom; unreachable or self entries are inf."""
         thr = 10.0 ** ((obs["link_threshold_dbm"] - 30.0) / 10.0) * (1.0 + LINK_HEADROOM)
-        thr[obs["link_threshold_dbm"] >= 60.0] = np.inf
+        thr[obs["link_threshold_dbm"] >= DBM_HIGH] = np.inf
         np.fill_diagonal(thr, np.inf)
         return thr
 
@@ -92,6 +129,33 @@ class Controller(ABC):
     def air_gain(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """(L, N) linear gains from each node to each forecast UAV position."""
         return 10.0 ** (obs["uav_gain_db"] / 10.0)
+
+    def worst_case_gain(self, obs: Mapping[str, np.ndarray], margin_m: float) -> np.ndarray:
+        """(L, N) gains with each UAV anywhere within ``margin_m`` (horizontal) of its
+        forecast, at its forecast altitude: the gain at the closest such point.
+        With margin_m = 0 this is the forecast gain."""
+        if not (np.isfinite(margin_m) and margin_m >= 0.0):
+            raise ValueError(f"margin_m must be a finite number >= 0 m, got {margin_m!r}")
+        uav = obs["uav_forecast"]  # (L, 3), z = altitude above the ground nodes
+        offset = uav[:, None, :2] - obs["node_xy"][None, :, :]
+        horizontal = np.sqrt((offset * offset).sum(axis=-1))
+        closest = np.maximum(horizontal - margin_m, 0.0)
+        d2 = closest * closest + uav[:, 2:3] ** 2
+        d2 = np.maximum(d2, 1e-6)  # a UAV at ground level on top of a node: finite, huge gain
+        return d2 ** (-self.config.detection.air_path_loss_exponent / 2.0)
+
+    def rx_ratios(self, gain: np.ndarray, power: np.ndarray) -> np.ndarray:
+        """What each UAV would measure against P_det, (L,): the aggregate ``R_l / P_det``
+        or, with ``detector="per_node"``, the strongest single node's."""
+        if self.config.detection.detector == "aggregate":
+            received = gain @ power
+        else:
+            received = (gain * power[None, :]).max(axis=1)
+        return received / self.detection_threshold_w
+
+    def forecast_ratio(self, obs: Mapping[str, np.ndarray], power: np.ndarray) -> float:
+        """max over UAVs of :meth:`rx_ratios` at the forecast positions."""
+        return float(self.rx_ratios(self.air_gain(obs), power).max())
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"

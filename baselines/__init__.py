@@ -1,0 +1,59 @@
+"""Power controllers behind one interface (:class:`Controller`).
+
+``baselines.get(name, config, **options)`` returns a ready controller for a
+scenario config; ``baselines.available()`` lists the names. Every controller
+plans against the observation's ``uav_forecast``, so any controller runs
+with any of the environment's predictors.
+
+=============  =====================================================================
+name           what it solves
+=============  =====================================================================
+uniform        paper P2': one power for all, ``max_n tau_n(C)`` (closed form)
+per_node       paper P2, out-links: ``P_n = tau_n(C)`` (closed form)
+two_way        P2 with >= C two-way links per node: MILP (HiGHS), min max received power
+covert_first   most satisfied nodes, undetected at the forecast with a margin: MILP
+full_power     every node at Pmax (bound)
+silence        every node silent (bound)
+rl             the shipped PPO policy (baselines/rl_policy.py)
+=============  =====================================================================
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from covert_env.config import ScenarioConfig, make_config
+
+from .base import Controller
+
+# name -> "module:Class"; imported on demand so that torch loads only for the RL policy.
+REGISTRY: dict[str, str] = {
+    "uniform": "baselines.uniform:UniformPower",
+    "per_node": "baselines.per_node:PerNodePower",
+    "two_way": "baselines.two_way:TwoWayPower",
+    "covert_first": "baselines.covert_first:CovertFirst",
+    "full_power": "baselines.bounds:FullPower",
+    "silence": "baselines.bounds:Silence",
+    "rl": "baselines.rl_policy:RLPolicy",
+}
+
+
+def available() -> list[str]:
+    """Names accepted by :func:`get`."""
+    return sorted(REGISTRY)
+
+
+def get(name: str, config: ScenarioConfig | str | None = "paper", **options: Any) -> Controller:
+    """A ready controller by registry name. ``config``: a :class:`ScenarioConfig` or a
+    preset name; ``options`` go to the controller's constructor."""
+    if name not in REGISTRY:
+        raise ValueError(f"unknown controller {name!r}; expected one of {available()}")
+    if not isinstance(config, ScenarioConfig):
+        config = make_config(config)
+    module_name, cls_name = REGISTRY[name].split(":")
+    cls = getattr(importlib.import_module(module_name), cls_name)
+    return cls(config, **options)
+
+
+__all__ = ["Controller", "REGISTRY", "available", "get"]

@@ -1,0 +1,133 @@
+"""Covertness first: the most satisfied nodes that the forecast UAVs cannot detect."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from .base import OK, OVER_PMAX, Controller
+from .milp import solve
+
+#: status when some nodes are silenced to stay below P_det at the forecast
+REDUCED = "reduced"
+#: relative slack below P_det: an action in float32 can round a power up by about 4e-7
+ROUNDING_SLACK = 1e-5
+
+
+class CovertFirst(Controller):
+    """Maximise the number of nodes with C out-links subject to no detection at
+    the forecast UAV positions, with a safety margin (DESIGN.md section 6).
+
+    With out-links a node is satisfied exactly when it sends at least
+    tau_n(C), so each node either sends tau_n(C) or is silent (s_n binary);
+    the MILP is: max sum_n s_n subject to, for every UAV l,
+    ``sum_n g_ln tau_n s_n <= P_det * 10^(-margin_db/10)`` (aggregate
+    detector; per node under ``detector="per_node"``), with the smallest
+    worst-case ratio as a tie-break.
+
+    The margin covers forecast error. Each UAV may be anywhere within a
+    horizontal radius r of its forecast, and g_ln is the gain at the closest
+    such point (conservative for the aggregate: each node's worst case is
+    taken separately). The radius grows with the forecast's age, since errors
+    grow with the horizon::
+
+        r = margin_m + margin_rate_mps * age_steps * dt_s
+
+    with age_steps = forecast_age * sensing_interval. Defaults: 10 m + 2.5 m/s
+    (10 m at a sensing instant, 30 m after 8 s), about the error of the
+    learned predictors at 80 steps; size them from a predictor's measured RMSE
+    (``covert-uav eval-predictors``). Set both to 0 to trust the forecast
+    exactly (right for the oracle).
+
+    ``last_status``: ``"ok"`` when every node is satisfied, ``"reduced"``
+    when some are silenced to stay covert, ``"over_pmax"`` when some node
+    needs more than Pmax (it stays silent). ``last_silenced`` counts the
+    nodes that could have been satisfied within Pmax but were silenced.
+    """
+
+    name = "covert_first"
+
+    def __init__(
+        self,
+        config,
+        margin_m: float = 10.0,
+        margin_rate_mps: float = 2.5,
+        margin_db: float = 0.0,
+        time_limit_s: float = 1.0,
+    ):
+        super().__init__(config)
+        for key, value in (("margin_m", margin_m), ("margin_rate_mps", margin_rate_mps), ("margin_db", margin_db)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
+                raise ValueError(f"{key} must be a finite number >= 0, got {value!r}")
+        if isinstance(time_limit_s, bool) or not isinstance(time_limit_s, (int, float)) or not np.isfinite(time_limit_s) or time_limit_s <= 0:
+            raise ValueError(f"time_limit_s must be a finite number > 0 s, got {time_limit_s!r}")
+        self.margin_m = float(margin_m)
+        self.margin_rate_mps = float(margin_rate_mps)
+        self.margin_db = float(margin_db)
+        self.time_limit_s = float(time_limit_s)
+        self.last_silenced = 0
+        self.last_optimal = True
+
+    def margin_radius_m(self, obs: Mapping[str, np.ndarray]) -> float:
+        """Horizontal uncertainty radius r (m) for this observation's forecast age."""
+        age_steps = float(obs["forecast_age"][0]) * self.config.sensing.sensing_interval
+        return self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s
+
+    def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        need = self.required_power_w(obs)
+        N = len(need)
+        feasible = need <= self.max_power_w
+        # allowed worst-case R_l / P_det, less a sliver for float32 actions rounding powers up
+        limit = 10.0 ** (-self.margin_db / 10.0) * (1.0 - ROUNDING_SLACK)
+        # per unit s_n: node n's worst-case contribution to R_l / P_det, (L, N)
+        load = self.worst_case_gain(obs, self.margin_radius_m(obs)) * need[None, :] / self.detection_threshold_w
+        per_node = self.config.detection.detector == "per_node"
+        if per_node:
+            feasible &= (load <= limit).all(axis=0)
+        load = np.where(feasible[None, :], load, 0.0)
+        candidates = np.flatnonzero(feasible)
+        if per_node or load[:, candidates].sum(axis=1).max() <= limit:
+            on = candidates  # every candidate fits: no MILP needed
+            self.last_optimal = True
+        else:
+            on = self._solve(load, candidates, limit)
+        power = np.zeros(N)
+        power[on] = need[on]
+        self.last_silenced = int(np.count_nonzero(need <= self.max_power_w)) - len(on)
+        if (need > self.max_power_w).any():
+            self.last_status = OVER_PMAX
+        elif self.last_silenced:
+            self.last_status = REDUCED
+        else:
+            self.last_status = OK
+        return power
+
+    def _solve(self, load: np.ndarray, candidates: np.ndarray, limit: float) -> np.ndarray:
+        """Indices of the nodes to satisfy: max count, then the smallest worst ratio."""
+        K, L = len(candidates), len(load)
+        t = K
+        rows = [({**{k: load[l, n] for k, n in enumerate(candidates)}, t: -1.0}, -np.inf, 0.0) for l in range(L)]
+        cost = np.zeros(K + 1)
+        cost[:K] = -1.0
+        cost[t] = 0.5 / limit  # t <= limit, so the tie-break is worth less than one node
+        upper = np.ones(K + 1)
+        upper[t] = limit
+        integer = np.ones(K + 1, dtype=bool)
+        integer[t] = False
+        sol = solve(cost, rows, np.zeros(K + 1), upper, integer, self.time_limit_s)
+        self.last_optimal = sol.optimal
+        if sol.x is None:  # no solution in time: greedy, cheapest worst-case load first
+            on, total = [], np.zeros(L)
+            for k in np.argsort(load[:, candidates].max(axis=0)):
+                if (total + load[:, candidates[k]]).max() <= limit:
+                    total += load[:, candidates[k]]
+                    on.append(candidates[k])
+            return np.array(on, dtype=int)
+        return candidates[sol.x[:K] > 0.5]
+
+    def __repr__(self) -> str:
+        return (
+            f"CovertFirst(margin_m={self.margin_m}, margin_rate_mps={self.margin_rate_mps}, "
+            f"margin_db={self.margin_db})"
+        )

@@ -1,0 +1,35 @@
+"""P2 of the paper with out-links: each node's own smallest power, in closed form."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from .base import DETECTED_AT_FORECAST, OK, OVER_PMAX, Controller
+
+
+class PerNodePower(Controller):
+    """Per-node power ``P_n = tau_n(C)`` (DESIGN.md section 6).
+
+    With out-links a node's links depend on its own power only, and the
+    paper's objective (max over UAVs of the received power) never decreases
+    in any P_n, so the componentwise smallest powers that satisfy every node
+    are optimal whatever the UAV positions. A node that needs more than Pmax
+    is capped at Pmax (``last_status = "over_pmax"``); otherwise
+    ``"detected_at_forecast"`` says the forecast UAVs would detect even this
+    optimum (P2 is infeasible), and ``"ok"`` that it is feasible.
+    """
+
+    name = "per_node"
+
+    def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        need = self.required_power_w(obs)
+        power = np.minimum(need, self.max_power_w)
+        if (need > self.max_power_w).any():
+            self.last_status = OVER_PMAX
+        elif self.forecast_ratio(obs, power) > 1.0:
+            self.last_status = DETECTED_AT_FORECAST
+        else:
+            self.last_status = OK
+        return power
