@@ -25,17 +25,18 @@ def _pyplot(human: bool):
 
 def draw_scene(ax, sim, history: np.ndarray | None = None) -> None:
     """Draw one step of ``sim`` on a matplotlib axis: nodes coloured by whether
-    they have C out-links, two-way links, UAVs (red when the network is
+    they have C out-links, two-way links (blue) and one-way links (grey), UAVs (red when the network is
     detected) with their recent true path, and the CU's forecast (dashed)."""
     cfg = sim.config
     c = sim.centre_xy
     nodes = sim.node_positions[:, :2] - c
-    i, j = np.nonzero(np.triu(sim.two_way, 1))
-    if len(i):
-        from matplotlib.collections import LineCollection
+    from matplotlib.collections import LineCollection
 
-        segs = np.stack([nodes[i], nodes[j]], axis=1)
-        ax.add_collection(LineCollection(segs, colors="tab:blue", linewidths=0.6, alpha=0.5))
+    one_way = (sim.out_link_matrix | sim.out_link_matrix.T) & ~sim.two_way
+    for matrix, style in ((one_way, dict(colors="0.75", linewidths=0.4)), (sim.two_way, dict(colors="tab:blue", linewidths=0.7))):
+        i, j = np.nonzero(np.triu(matrix, 1))
+        if len(i):
+            ax.add_collection(LineCollection(np.stack([nodes[i], nodes[j]], axis=1), **style))
     sat = sim.satisfied
     ax.scatter(nodes[sat, 0], nodes[sat, 1], s=18, c="tab:blue", zorder=3, label="node, >= C links")
     ax.scatter(nodes[~sat, 0], nodes[~sat, 1], s=18, c="tab:orange", zorder=3, label="node, < C links")

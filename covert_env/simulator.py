@@ -94,6 +94,7 @@ class CovertSimulator:
         self.tx_power = np.zeros(N)
         self.out_links = np.zeros(N, dtype=int)
         self.two_way = np.zeros((N, N), dtype=bool)
+        self.out_link_matrix = self.two_way
         self.num_components = N
         self.num_satisfied = 0
         self.received_power = np.zeros(cfg.uav.num_uavs)
@@ -110,6 +111,7 @@ class CovertSimulator:
         self.uav_positions = w.uav_positions[j]
         self.tx_power = power
         reach = power[:, None] >= w.threshold[j]
+        self.out_link_matrix = reach
         self.out_links = reach.sum(axis=1)
         self.num_satisfied = int(np.count_nonzero(self.out_links >= self._required_links))
         self.two_way = reach & reach.T
