@@ -294,3 +294,30 @@ def test_bad_configuration_through_the_envs():
         covert_env.parallel_env(max_cycles=0)
     with pytest.raises(ValueError, match="predictor"):
         CovertCommEnv(predictor="crystal_ball")
+
+
+def test_make_without_importing_the_package_first():
+    import subprocess
+    import sys
+
+    code = (
+        "import gymnasium as gym, sys\n"
+        "assert 'covert_env' not in sys.modules\n"
+        "env = gym.make('covert_env:CovertComm-v0', uav_altitude_m=200.0)\n"
+        "obs, info = env.reset(seed=0)\n"
+        "print(env.spec.id, env.unwrapped.config.uav.uav_altitude_m)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["CovertComm-v0", "200.0"]
+
+
+def test_simulate_command_writes_metrics_and_plot(tmp_path):
+    import json
+
+    from covert_uav.cli import main
+
+    assert main(["simulate", "--steps", "30", "--out", str(tmp_path), "--predictor", "last_seen"]) == 0
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert 0.0 <= metrics["detection_rate"] <= 1.0 and metrics["link_satisfaction"] == 1.0
+    assert (tmp_path / "episode.png").stat().st_size > 10_000
+    assert main(["simulate", "--steps", "0", "--out", str(tmp_path)]) == 2
