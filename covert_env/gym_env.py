@@ -107,7 +107,11 @@ class CovertCommEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        # ``options`` is accepted for API compatibility and ignored: configuration goes to the constructor.
+        if options:
+            raise ValueError(
+                f"reset options are not supported, got {sorted(options)}; pass configuration to the constructor "
+                f"(e.g. gym.make('covert_env:CovertComm-v0', uav_altitude_m=150.0))"
+            )
         self.sim.reset(self.np_random)
         if self.render_mode == "human":
             self.render()

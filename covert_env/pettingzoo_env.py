@@ -97,7 +97,7 @@ class CovertParallelEnv(ParallelEnv):
         return self._act_space
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
-        # ``options`` is accepted for API compatibility and ignored: configuration goes to the constructor.
+        # ``options`` is ignored (PettingZoo's API test passes arbitrary ones); configuration goes to the constructor.
         if seed is not None or self._np_random is None:
             self._np_random = np.random.default_rng(seed)
         self.sim.reset(self._np_random)

@@ -314,41 +314,43 @@ class KoopmanNet(nn.Module):
             w["dec"] = [(m.weight.t().contiguous(), m.bias.clone()) for m in self.decoder if isinstance(m, nn.Linear)]
             if self.config.koopman == "fixed":
                 b = self.config.koopman_dim
-                # g(k)_i = sum_j (K^k)_ij g0_j  ->  g0 @ P with P[j, k*b + i] = (K^k)_ij
+                # g(k)_i = sum_j (K^k)_ij g0_j  ->  g0 @ P with P[j, k*b + i] = (K^k)_ij, k = 1..horizon
                 w["powers"] = self.koopman_powers(horizon)[1:].permute(2, 0, 1).reshape(b, -1).contiguous()
         w["horizon"] = horizon
         return w
 
     def fast_forward(self, features: torch.Tensor, adj: torch.Tensor, w: dict[str, Any]) -> torch.Tensor:
-        """:meth:`forward` for steps 1..horizon only (tested equal), with plain tensor ops; call under ``torch.no_grad()``."""
+        """:meth:`forward` for steps 1..horizon only (tested equal), with few plain tensor ops.
+
+        ``adj`` must already be row-normalised (each row divided by max(degree, 1)), as
+        DenseSAGEConv does inside. Call under ``torch.no_grad()``.
+        """
+        addmm, elu, tanh = torch.addmm, nn.functional.elu, torch.tanh
         B, L, _, F = features.shape
         horizon = w["horizon"]
+        idx = torch.arange(L)
         if self.config.model == "gkae":
-            an = adj / adj.sum(-1, keepdim=True).clamp(min=1)
-            an = an[:, None].expand(B, L, L, L).reshape(B * L, L, L)
-            x = features.reshape(B * L, L, F)
+            an = adj[:, None]  # the same graph for every ego frame: (B, 1, L, L)
+            x = features.reshape(B * L * L, F)
             for W, bias in w["sage"]:
-                h = torch.cat([torch.bmm(an, x), x], -1)
-                x = nn.functional.elu(torch.addmm(bias, h.reshape(-1, h.shape[-1]), W)).reshape(B * L, L, -1)
-            idx = torch.arange(L)
-            z = x.reshape(B, L, L, -1)[:, idx, idx].reshape(B * L, -1)
+                agg = torch.matmul(an, x.view(B, L, L, -1)).view(B * L * L, -1)
+                x = elu(addmm(bias, torch.cat([agg, x], 1), W))
+            z = x.view(B, L, L, -1)[:, idx, idx].reshape(B * L, -1)  # node l in ego graph l
         else:
-            idx = torch.arange(L)
             z = features[:, idx, idx].reshape(B * L, F)
             for W, bias in w["node"]:
-                z = nn.functional.elu(torch.addmm(bias, z, W))
+                z = elu(addmm(bias, z, W))
         g0 = z
+        last = len(w["enc"]) - 1
         for i, (W, bias) in enumerate(w["enc"]):
-            g0 = torch.addmm(bias, g0, W)
-            if i < len(w["enc"]) - 1:
-                g0 = torch.tanh(g0)
+            g0 = addmm(bias, g0, W) if i == last else tanh(addmm(bias, g0, W))
         if self.config.koopman == "fixed":
-            g = (g0 @ w["powers"]).reshape(-1, self.config.koopman_dim)
+            g = (g0 @ w["powers"]).view(B * L * horizon, -1)
         else:
-            g = self.rollout(g0, horizon)[:, 1:].reshape(-1, self.config.koopman_dim)
+            g = self.rollout(g0, horizon)[:, 1:].reshape(B * L * horizon, -1)
         (W1, b1), (W2, b2) = w["dec"]
-        out = torch.addmm(b2, torch.tanh(torch.addmm(b1, g, W1)), W2)
-        return out.reshape(B, L, horizon, 2).transpose(1, 2)
+        out = addmm(b2, tanh(addmm(b1, g, W1)), W2)
+        return out.view(B, L, horizon, 2).transpose(1, 2)
 
     def train(self, mode: bool = True) -> "KoopmanNet":
         self._powers.clear()
@@ -402,6 +404,7 @@ class KoopmanPredictor(Predictor):
         base, theta = constant_turn(tracks, horizon)
         feats = ego_features(tracks, theta, self.config)
         adj = adjacency(tracks[:, -1], self.neighbour_distance_m)
+        adj /= np.maximum(adj.sum(-1, keepdims=True), 1.0)
         with torch.no_grad():
             if self._fast is None or self._fast["horizon"] != horizon:
                 self._fast = self.net.fast_weights(horizon)

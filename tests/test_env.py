@@ -321,3 +321,10 @@ def test_simulate_command_writes_metrics_and_plot(tmp_path):
     assert 0.0 <= metrics["detection_rate"] <= 1.0 and metrics["link_satisfaction"] == 1.0
     assert (tmp_path / "episode.png").stat().st_size > 10_000
     assert main(["simulate", "--steps", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_gym_reset_rejects_options():
+    env = CovertCommEnv()
+    env.reset(seed=0, options={})
+    with pytest.raises(ValueError, match="uav_altitude_m"):
+        env.reset(seed=0, options={"uav_altitude_m": 100.0})

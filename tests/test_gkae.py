@@ -85,7 +85,8 @@ def test_fast_inference_equals_module_forward(tracks, model):
     a = torch.from_numpy(adjacency(tracks[:, -1], 400.0))
     assert a.sum() > 0  # some edges, so the graph path is exercised
     with torch.no_grad():
-        torch.testing.assert_close(net.fast_forward(f, a, net.fast_weights(20)), net(f, a, 20)[:, 1:], rtol=1e-5, atol=1e-6)
+        an = a / a.sum(-1, keepdim=True).clamp(min=1)
+        torch.testing.assert_close(net.fast_forward(f, an, net.fast_weights(20)), net(f, a, 20)[:, 1:], rtol=1e-5, atol=1e-6)
 
 
 def test_permuting_uavs_permutes_forecast(tracks):
