@@ -23,8 +23,8 @@ class CovertFirst(Controller):
     tau_n(C), so each node either sends tau_n(C) or is silent (s_n binary);
     the MILP is: max sum_n s_n subject to, for every UAV l,
     ``sum_n g_ln tau_n s_n <= P_det * 10^(-margin_db/10)`` (aggregate
-    detector; per node under ``detector="per_node"``), with the smallest
-    worst-case ratio as a tie-break.
+    detector; per node under ``detector="per_node"``); among sets of the same
+    size, the least worst-case power summed over the UAVs.
 
     The margin covers forecast error. Each UAV may be anywhere within a
     horizontal radius r of its forecast, and g_ln is the gain at the closest
@@ -104,27 +104,23 @@ class CovertFirst(Controller):
         return power
 
     def _solve(self, load: np.ndarray, candidates: np.ndarray, limit: float) -> np.ndarray:
-        """Indices of the nodes to satisfy: max count, then the smallest worst ratio."""
+        """Indices of the nodes to satisfy: max count, then the least worst-case power
+        summed over the UAVs (a linear tie-break: HiGHS solves it far faster than a min-max one)."""
         K, L = len(candidates), len(load)
-        t = K
-        rows = [({**{k: load[l, n] for k, n in enumerate(candidates)}, t: -1.0}, -np.inf, 0.0) for l in range(L)]
-        cost = np.zeros(K + 1)
-        cost[:K] = -1.0
-        cost[t] = 0.5 / limit  # t <= limit, so the tie-break is worth less than one node
-        upper = np.ones(K + 1)
-        upper[t] = limit
-        integer = np.ones(K + 1, dtype=bool)
-        integer[t] = False
-        sol = solve(cost, rows, np.zeros(K + 1), upper, integer, self.time_limit_s)
+        sub = load[:, candidates]  # (L, K)
+        rows = [(dict(enumerate(sub[l])), -np.inf, limit) for l in range(L)]
+        # each selected set loads every UAV by <= limit, so the tie-break totals < 0.5 node
+        cost = -1.0 + 0.5 * sub.sum(axis=0) / (L * limit)
+        sol = solve(cost, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), self.time_limit_s, mip_rel_gap=0.1 / K)
         self.last_optimal = sol.optimal
         if sol.x is None:  # no solution in time: greedy, cheapest worst-case load first
             on, total = [], np.zeros(L)
-            for k in np.argsort(load[:, candidates].max(axis=0)):
-                if (total + load[:, candidates[k]]).max() <= limit:
-                    total += load[:, candidates[k]]
+            for k in np.argsort(sub.max(axis=0)):
+                if (total + sub[:, k]).max() <= limit:
+                    total += sub[:, k]
                     on.append(candidates[k])
             return np.array(on, dtype=int)
-        return candidates[sol.x[:K] > 0.5]
+        return candidates[sol.x > 0.5]
 
     def __repr__(self) -> str:
         return (
