@@ -77,7 +77,8 @@ def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
     Returns (count, label per node), each label the smallest node index in
     the node's component. A breadth-first sweep from node 0 by vector-matrix
     products settles the common connected case in about diameter steps; a
-    disconnected graph is then labelled by min-label propagation. Neither uses
+    disconnected graph is then labelled by min-label propagation with pointer
+    jumping. Neither uses
     matrix-matrix products, whose multithreaded BLAS path is slow for the
     small matrices of one step."""
     n = adjacency.shape[0]
@@ -94,15 +95,17 @@ def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
         reached, count = np.minimum(grown, 1.0, out=grown), new_count
     if count == n:
         return 1, np.zeros(n, dtype=int)
+    # Min-label propagation with pointer jumping: each node takes the smallest label
+    # among itself and its neighbours, then the label of the node that label names.
     cost = np.where(adjacency, 0.0, np.inf)
     cost.flat[:: n + 1] = 0.0
-    labels = np.arange(n, dtype=float)
+    labels = np.arange(n)
     while True:
-        new = (cost + labels).min(axis=1)
-        if (new == labels).all():
+        smallest = (cost + labels).min(axis=1).astype(np.intp)
+        new = smallest[smallest]
+        if np.array_equal(new, labels):
             break
         labels = new
-    labels = labels.astype(int)
     return int(np.count_nonzero(labels == np.arange(n))), labels
 
 
