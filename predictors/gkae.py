@@ -67,6 +67,8 @@ FORMAT_VERSION = 1
 MODEL_KINDS = ("gkae", "kae")
 KOOPMAN_KINDS = ("fixed", "auxiliary")
 MODELS_DIR = Path(__file__).parent / "models"
+#: batches of at most this many swarms run the numpy copy of the forward pass (torch's per-op cost dominates there)
+SMALL_BATCH = 8
 
 
 @dataclass(frozen=True)
@@ -76,7 +78,7 @@ class GKAEConfig:
     model: str = "gkae"  # "gkae": SAGE graph encoder; "kae": per-UAV MLP encoder (ablation)
     koopman: str = "fixed"  # "fixed" K, or "auxiliary": eigenvalues from g(0) (Lusch et al. 2018)
     koopman_dim: int = 10  # b, dimension of the Koopman space (even for "auxiliary")
-    history: int = 5  # displacements per UAV in the node features (track length >= history + 1)
+    history: int = 8  # displacements per UAV in the node features (track length >= history + 1)
     graph_hidden: int = 32  # width of the 3 SAGE layers (latent z per UAV)
     encoder_hidden: int = 64  # width of the KAE encoder's hidden layers
     decoder_hidden: int = 16  # width of the KAE decoder's hidden layer (it runs at every step: keep it small)
@@ -293,6 +295,7 @@ class KoopmanNet(nn.Module):
         return K
 
     def forward(self, features: torch.Tensor, adj: torch.Tensor, horizon: int) -> torch.Tensor:
+        """Raw decoded corrections psi^-1(K^k g(0)) for k = 0..horizon; see :func:`anchored`."""
         B, L = features.shape[:2]
         z = self.encode(features, adj).reshape(B * L, -1)
         g = self.rollout(self.encoder(z), horizon)  # (B*L, horizon + 1, b)
@@ -316,6 +319,8 @@ class KoopmanNet(nn.Module):
                 b = self.config.koopman_dim
                 # g(k)_i = sum_j (K^k)_ij g0_j  ->  g0 @ P with P[j, k*b + i] = (K^k)_ij, k = 1..horizon
                 w["powers"] = self.koopman_powers(horizon)[1:].permute(2, 0, 1).reshape(b, -1).contiguous()
+            else:
+                w["aux"] = [(m.weight.t().contiguous(), m.bias.clone()) for m in self.aux if isinstance(m, nn.Linear)]
         w["horizon"] = horizon
         return w
 
@@ -349,12 +354,70 @@ class KoopmanNet(nn.Module):
         else:
             g = self.rollout(g0, horizon)[:, 1:].reshape(B * L * horizon, -1)
         (W1, b1), (W2, b2) = w["dec"]
-        out = addmm(b2, tanh(addmm(b1, g, W1)), W2)
+        out = addmm(b2, tanh(addmm(b1, g, W1)), W2).view(B * L, horizon, 2)
+        out = out - addmm(b2, tanh(addmm(b1, g0, W1)), W2)[:, None]  # anchored: zero at k = 0
         return out.view(B, L, horizon, 2).transpose(1, 2)
+
+    def numpy_forward(self, features: np.ndarray, adj: np.ndarray, w: dict[str, Any]) -> np.ndarray:
+        """:meth:`fast_forward` in numpy, for one or a few swarms (tested equal).
+
+        ``w`` is :meth:`fast_weights` with every tensor turned into a numpy array.
+        """
+        B, L, _, F = features.shape
+        horizon = w["horizon"]
+        idx = np.arange(L)
+        if self.config.model == "gkae":
+            an = adj[:, None]
+            x = features.reshape(B * L * L, F)
+            for W, bias in w["sage"]:
+                agg = (an @ x.reshape(B, L, L, -1)).reshape(B * L * L, -1)
+                x = _np_elu(np.concatenate([agg, x], 1) @ W + bias)
+            z = x.reshape(B, L, L, -1)[:, idx, idx].reshape(B * L, -1)
+        else:
+            z = features[:, idx, idx].reshape(B * L, F)
+            for W, bias in w["node"]:
+                z = _np_elu(z @ W + bias)
+        last = len(w["enc"]) - 1
+        for i, (W, bias) in enumerate(w["enc"]):
+            z = z @ W + bias if i == last else np.tanh(z @ W + bias)
+        if self.config.koopman == "fixed":
+            g = (z @ w["powers"]).reshape(B * L * horizon, -1)
+        else:
+            (A1, a1), (A2, a2) = w["aux"]
+            raw = np.tanh(z @ A1 + a1) @ A2 + a2
+            half = self.config.koopman_dim // 2
+            mu, om = 0.05 * np.tanh(raw[:, :half]), raw[:, half:]
+            k = np.arange(1, horizon + 1, dtype=np.float32)[None, :, None]
+            scale, c, s = np.exp(k * mu[:, None]), np.cos(k * om[:, None]), np.sin(k * om[:, None])
+            gx, gy = z[:, None, 0::2], z[:, None, 1::2]
+            g = np.stack([scale * (c * gx - s * gy), scale * (s * gx + c * gy)], -1).reshape(B * L * horizon, -1)
+        (W1, b1), (W2, b2) = w["dec"]
+        out = (np.tanh(g @ W1 + b1) @ W2 + b2).reshape(B * L, horizon, 2)
+        out -= (np.tanh(z @ W1 + b1) @ W2 + b2)[:, None]  # anchored: zero at k = 0
+        return out.reshape(B, L, horizon, 2).transpose(0, 2, 1, 3)
 
     def train(self, mode: bool = True) -> "KoopmanNet":
         self._powers.clear()
         return super().train(mode)
+
+
+def anchored(raw: torch.Tensor) -> torch.Tensor:
+    """Corrections at steps 1..horizon minus the one decoded at k = 0, so the forecast starts exactly at the base."""
+    return raw[:, 1:] - raw[:, :1]
+
+
+def _np_elu(x: np.ndarray) -> np.ndarray:
+    return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
+
+
+def _to_numpy(w: Any) -> Any:
+    if isinstance(w, torch.Tensor):
+        return w.numpy()
+    if isinstance(w, (list, tuple)):
+        return type(w)(_to_numpy(v) for v in w)
+    if isinstance(w, dict):
+        return {k: _to_numpy(v) for k, v in w.items()}
+    return w
 
 
 def _rotation_blocks(b: int) -> torch.Tensor:
@@ -391,6 +454,7 @@ class KoopmanPredictor(Predictor):
         self.min_track_length = max(3, net.config.history + 1)
         self.info = dict(info or {})
         self._fast: dict[str, Any] | None = None  # weights for the current horizon, built on first use
+        self._fast_np: dict[str, Any] | None = None  # the same as numpy arrays
 
     @classmethod
     def untrained(cls, config: GKAEConfig | None = None, seed: int = 0, **options: Any) -> "KoopmanPredictor":
@@ -405,10 +469,14 @@ class KoopmanPredictor(Predictor):
         feats = ego_features(tracks, theta, self.config)
         adj = adjacency(tracks[:, -1], self.neighbour_distance_m)
         adj /= np.maximum(adj.sum(-1, keepdims=True), 1.0)
-        with torch.no_grad():
-            if self._fast is None or self._fast["horizon"] != horizon:
-                self._fast = self.net.fast_weights(horizon)
-            corr = self.net.fast_forward(torch.from_numpy(feats), torch.from_numpy(adj), self._fast).numpy()
+        if self._fast is None or self._fast["horizon"] != horizon:
+            self._fast = self.net.fast_weights(horizon)
+            self._fast_np = _to_numpy(self._fast)
+        if len(tracks) <= SMALL_BATCH:
+            corr = self.net.numpy_forward(feats, adj, self._fast_np)
+        else:
+            with torch.no_grad():
+                corr = self.net.fast_forward(torch.from_numpy(feats), torch.from_numpy(adj), self._fast).numpy()
         out = base.copy()
         out[..., :2] += from_heading_frame(corr.astype(float), theta) * self.config.residual_scale_m
         return out

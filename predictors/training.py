@@ -42,6 +42,7 @@ from .gkae import (
     KoopmanNet,
     KoopmanPredictor,
     adjacency,
+    anchored,
     constant_turn,
     ego_features,
     save_payload,
@@ -176,7 +177,8 @@ def prepare(split: Split, config: GKAEConfig) -> Prepared:
     horizon = split.futures.shape[1]
     base, theta = constant_turn(split.tracks, horizon)
     feats = ego_features(split.tracks, theta, config)
-    adj = adjacency(split.tracks[:, -1], split.distance_m)
+    # the model's one D for every window: callers use one predictor for every scenario (see predictors.gkae)
+    adj = adjacency(split.tracks[:, -1], config.neighbour_distance_m)
     resid = to_heading_frame(split.futures - base, theta) / config.residual_scale_m
     resid = np.concatenate([np.zeros_like(resid[:, :1]), resid], 1)
     return Prepared(torch.from_numpy(feats), torch.from_numpy(adj), torch.from_numpy(resid.astype(np.float32)))
@@ -221,10 +223,10 @@ class TrainConfig:
 
 
 def loss_terms(net: KoopmanNet, features: torch.Tensor, adj: torch.Tensor, target: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """(L_rec, L_pred): the squared correction at k = 0 and the mean squared error over steps 1..steps."""
+    """(L_rec, L_pred): the squared raw correction at k = 0 and the mean squared error over steps 1..steps."""
     out = net(features, adj, steps)
     rec = (out[:, 0] ** 2).sum(-1).mean()
-    pred = ((out[:, 1:] - target[:, 1 : steps + 1]) ** 2).sum(-1).mean()
+    pred = ((anchored(out) - target[:, 1 : steps + 1]) ** 2).sum(-1).mean()
     return rec, pred
 
 
@@ -243,9 +245,10 @@ def _validate(net: KoopmanNet, data: Prepared, config: TrainConfig, scale_m: flo
     with torch.no_grad():
         for i in range(0, len(data.features), 1024):
             f, a, t = data.features[i : i + 1024], data.adj[i : i + 1024], data.target[i : i + 1024]
-            out = net(f, a, horizon)
-            rec = (out[:, 0] ** 2).sum(-1).mean()
-            pred = ((out[:, 1:] - t[:, 1:]) ** 2).sum(-1).mean()
+            raw = net(f, a, horizon)
+            out = anchored(raw)
+            rec = (raw[:, 0] ** 2).sum(-1).mean()
+            pred = ((out - t[:, 1:]) ** 2).sum(-1).mean()
             total += float(config.rec_weight * rec + config.pred_weight * pred) * len(f)
             sq_last += float(((out[:, -1] - t[:, -1]) ** 2).sum(-1).mean()) * len(f)
             n += len(f)

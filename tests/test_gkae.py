@@ -16,6 +16,7 @@ from predictors.gkae import (
     KAEPredictor,
     KoopmanNet,
     adjacency,
+    anchored,
     constant_turn,
     ego_features,
 )
@@ -75,9 +76,12 @@ def test_rollout_equals_stepwise_koopman(koopman):
 
 
 @pytest.mark.parametrize("model", ["gkae", "kae"])
-def test_fast_inference_equals_module_forward(tracks, model):
-    """The predictor's plain-tensor path equals the module forward that uses PyG's DenseSAGEConv."""
-    net = KoopmanNet(dataclasses.replace(TINY, model=model))
+@pytest.mark.parametrize("koopman", ["fixed", "auxiliary"])
+def test_fast_inference_equals_module_forward(tracks, model, koopman):
+    """The predictor's plain-tensor and numpy paths equal the module forward that uses PyG's DenseSAGEConv."""
+    from predictors.gkae import _to_numpy
+
+    net = KoopmanNet(dataclasses.replace(TINY, model=model, koopman=koopman))
     net.reset_parameters(torch.Generator().manual_seed(4))
     net.eval()
     base, theta = constant_turn(tracks, 20)
@@ -86,7 +90,20 @@ def test_fast_inference_equals_module_forward(tracks, model):
     assert a.sum() > 0  # some edges, so the graph path is exercised
     with torch.no_grad():
         an = a / a.sum(-1, keepdim=True).clamp(min=1)
-        torch.testing.assert_close(net.fast_forward(f, an, net.fast_weights(20)), net(f, a, 20)[:, 1:], rtol=1e-5, atol=1e-6)
+        ref = anchored(net(f, a, 20))
+        torch.testing.assert_close(net.fast_forward(f, an, net.fast_weights(20)), ref, rtol=1e-5, atol=1e-6)
+    np_out = net.numpy_forward(f.numpy(), an.numpy(), _to_numpy(net.fast_weights(20)))
+    np.testing.assert_allclose(np_out, ref.numpy(), rtol=1e-4, atol=1e-5)
+
+
+def test_small_and_large_batches_agree(tracks):
+    """Batches up to SMALL_BATCH take the numpy path, larger ones torch: the same forecasts."""
+    from predictors.gkae import SMALL_BATCH
+
+    p = GKAEPredictor.untrained(TINY, seed=2)
+    many = np.concatenate([tracks] * (SMALL_BATCH // len(tracks) + 2))
+    assert len(many) > SMALL_BATCH
+    np.testing.assert_allclose(p.predict_batch(many, 80)[: len(tracks)], p.predict_batch(tracks, 80), atol=1e-4)
 
 
 def test_permuting_uavs_permutes_forecast(tracks):
