@@ -41,7 +41,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dims", default="2,4,6,10,16", help="comma-separated b values (default 2,4,6,10,16)")
     p.add_argument("--epochs", type=int, default=8, help="epochs per b (default 8)")
     p.add_argument("--horizon", type=int, default=40, help="eps_pred horizon p (paper Fig. 3b: 40)")
-    p.add_argument("--max-train-windows", type=int, default=0, help="use only the first N training windows (0: all)")
+    p.add_argument("--max-train-windows", type=int, default=0, help="use N evenly spaced training windows (0: all)")
     p.set_defaults(func=sweep_cmd)
 
 

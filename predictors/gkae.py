@@ -1,51 +1,68 @@
 """Graph Koopman autoencoder (GKAE, paper section IV.A) and its ``kae`` ablation.
 
-What the model computes, for a batch of swarms with tracks (B, H, L, 3):
+What the model computes, for a batch of swarms with tracks (B, H, L, 3) m:
 
 1. **Constant-turn base.** From each UAV's last two displacements: speed,
    heading theta (of the last displacement) and turn rate omega per step; the
    base forecast flies that circle (altitude extrapolated linearly). On the
-   paper's mobility this is the true model (DESIGN.md section 2).
+   paper's mobility this is the true model (DESIGN.md section 2), so the
+   network only learns a correction, in each UAV's heading frame.
 2. **Ego graphs.** Each UAV l sees the swarm graph in its own frame: node j's
    features are its position relative to l rotated into l's heading frame
-   (/ ``position_scale_m``), its heading relative to l's (cos, sin), its last
-   ``history`` displacements in j's own heading frame (/ ``step_scale_m``), its
-   turn rate (rad/step x 10), speed, climb rate and an "is ego" flag. Edges
-   follow the neighbour rule at the sensing instant: distance <= D, no self loops.
-   The features are therefore invariant to translation and rotation of the
-   swarm, and permuting the UAVs permutes the forecast.
+   (/ ``position_scale_m`` = 500 m), its heading relative to l's (cos, sin),
+   its last ``history`` displacements in j's own heading frame (/ ``step_scale_m``
+   = 2 m, one step at 20 m/s), its turn rate (rad/step x 10), speed and climb
+   (/ 2 m) and an "is ego" flag. Edges follow the neighbour rule at the sensing
+   instant: distance <= D, no self loops. D is the model's
+   ``neighbour_distance_m`` (400 m, the flocking preset's), the same for
+   every window in training and at inference, because callers use one
+   predictor for every scenario (``predictors.get("gkae")``); pass
+   ``neighbour_distance_m`` to override. Features are invariant to translation
+   and rotation of the swarm, and permuting the UAVs permutes the forecast.
 3. **Graph encoder** phi: 3 ``torch_geometric.nn.DenseSAGEConv`` layers (mean
-   aggregation, eq. SAGEConv of the paper) with ELU, run on the B*L ego graphs
+   aggregation, the paper's SAGE equation) with ELU, run on the B*L ego graphs
    as one dense batch; node l's output on its own ego graph is its latent z_l.
-   PyG's layer is used as is: it is the paper's operator on small dense graphs
-   and needs no sparse indexing. The ``kae`` ablation replaces it by a per-UAV
-   MLP of the same widths on the ego node's own features (no neighbours).
+   PyG's layer is used as is in training: it is the paper's operator on small
+   dense graphs. The ``kae`` ablation replaces it by a per-UAV MLP of the same
+   widths on the ego node's own features (no neighbours).
 4. **Koopman autoencoder**, shared by all UAVs: encoder psi (4 fully connected
    layers, tanh after the first three) z_l -> g(0) in R^b; linear Koopman step
    g(k+1) = K g(k); decoder psi^-1 (2 fully connected layers, tanh after the
-   first; it runs at every forecast step, so it is the small half of the six)
-   g(k) -> the correction to the constant-turn forecast at step k,
-   in UAV l's heading frame (forward, left), / ``residual_scale_m``.
-   ``koopman="fixed"``: one learned b x b matrix K; the rollout uses
-   precomputed powers K^k (no Python loop over steps at inference).
+   first; it runs at every forecast step, so it is the small end of the six)
+   g(k) -> the correction at step k, in UAV l's heading frame (forward, left),
+   in units of ``residual_scale_m`` = 20 m. The correction is anchored,
+   psi^-1(g(k)) - psi^-1(g(0)), so the forecast starts exactly on the base.
+   ``koopman="fixed"``: one learned b x b matrix K (initialised as slow
+   rotations); the rollout multiplies g(0) by precomputed powers K^1..K^p in
+   one matrix product (no Python loop over steps).
    ``koopman="auxiliary"``: K is block diagonal with b/2 blocks
    exp(mu_i) R(omega_i) whose mu, omega come from an auxiliary network on g(0)
-   (Lusch, Kutz & Brunton 2018, with the eigenvalues fixed over one rollout),
+   (Lusch, Kutz & Brunton 2018, with the eigenvalues held for one rollout),
    so K^k has the closed form exp(k mu_i) R(k omega_i).
-5. forecast[k] = base[k] + R(theta_l) * correction[k] * residual_scale_m.
+5. forecast[k] = base[k] + R(theta_l) * correction[k] * 20 m.
 
-Loss (``predictors.training``): beta1 * L_rec + beta2 * L_pred, with L_rec the
-squared decoded correction at k = 0 (the forecast must start at the last
-sensed position) and L_pred the mean squared correction error over steps
-1..``pred_steps`` (default: the whole 80-step horizon; the paper's S_p = 20 is
-an option). The paper's latent-space reconstruction of z is not used: the
-decoder maps straight to positions.
+Loss (:mod:`predictors.training`): beta1 * L_rec + beta2 * L_pred with
+beta1 = beta2 = 1, Adam. L_rec is the squared raw decoded correction at k = 0
+(the state at the sensing instant has no correction) and L_pred the mean
+squared anchored-correction error over steps 1..``pred_steps``. We train on the
+whole 80-step horizon (``pred_steps=80``), since the controller acts on all 80
+steps; the paper's S_p = 20 is ``--pred-steps 20``. The paper's latent-space
+reconstruction of z is not used: the decoder maps straight to positions.
+
+Inference: torch under ``torch.no_grad()`` with the weights laid out once per
+horizon (:meth:`KoopmanNet.fast_weights`); batches of at most
+:data:`SMALL_BATCH` swarms run the same arithmetic in numpy
+(:meth:`KoopmanNet.numpy_forward`), because torch's per-operation overhead
+(about 10 us each here) would take most of a 1 ms budget. Tests check both
+against the module forward that uses DenseSAGEConv.
 
 Shipped models (``predictors/models/``) were produced by::
 
     covert-uav make-dataset --out data/mix.npz --flights 200
-    covert-uav train-gkae --dataset data/mix.npz --out predictors/models/gkae.pt --model gkae --epochs 60 --seed 0 --threads 2
-    covert-uav train-gkae --dataset data/mix.npz --out predictors/models/kae.pt --model kae --epochs 60 --seed 0 --threads 2
+    covert-uav train-gkae --dataset data/mix.npz --out predictors/models/gkae.pt --model gkae --epochs 40 --seed 0 --threads 1
+    covert-uav train-gkae --dataset data/mix.npz --out predictors/models/kae.pt --model kae --epochs 40 --seed 0 --threads 1
+
+(the exact command is also stored in each file: ``predictor.info["command"]``).
 """
 
 from __future__ import annotations

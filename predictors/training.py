@@ -203,7 +203,7 @@ class TrainConfig:
     grad_clip: float = 1.0  # max gradient norm
     seed: int = 0  # seeds the one torch.Generator of the run
     threads: int = 2  # torch.set_num_threads
-    max_train_windows: int = 0  # 0: all training windows; else the first ones (tests, sweeps)
+    max_train_windows: int = 0  # 0: all training windows; else this many, evenly spaced (sweeps)
 
     def validate(self) -> None:
         for name in ("epochs", "batch_size", "pred_steps", "threads"):
@@ -289,7 +289,8 @@ def train(
         raise ValueError(f"pred_steps={config.pred_steps} exceeds the data set's horizon {horizon}")
     train_split = splits["train"]
     if config.max_train_windows:
-        train_split = train_split.subset(np.arange(min(config.max_train_windows, len(train_split))))
+        m = min(config.max_train_windows, len(train_split))  # evenly spaced, so every preset stays in
+        train_split = train_split.subset(np.unique(np.linspace(0, len(train_split) - 1, m).round().astype(int)))
     train_data = prepare(train_split, model_config)
     val_data = prepare(splits["val"], model_config)
 
