@@ -160,11 +160,15 @@ class Resources:
 
 
 def rl_predictor(controller: Any, resources: Resources) -> str:
-    """The predictor the RL policy is paired with: its own if it names one, else gkae
-    (oracle when gkae cannot be loaded)."""
-    for attr in ("predictor_name", "predictor"):
-        value = getattr(controller, attr, None)
-        if isinstance(value, str):
+    """The predictor the RL policy is paired with: the one it was trained with if it
+    names one (attribute ``predictor_name`` or ``predictor``, or ``meta["predictor"]``),
+    else gkae (oracle when gkae cannot be loaded)."""
+    meta = getattr(controller, "meta", None)
+    candidates = [getattr(controller, "predictor_name", None), getattr(controller, "predictor", None)]
+    if isinstance(meta, dict):
+        candidates.append(meta.get("predictor"))
+    for value in candidates:
+        if isinstance(value, str) and value:
             return value
     return "gkae" if resources.predictor("gkae") is not None else "oracle"
 
