@@ -27,23 +27,45 @@ from typing import Any, Callable
 
 import numpy as np
 
-#: (controller, predictor) pairs run by default; predictor None: the RL policy's own choice
-DEFAULT_PAIRINGS: tuple[tuple[str, str | None], ...] = (
-    ("uniform", "oracle"),
-    ("per_node", "oracle"),
-    ("two_way", "oracle"),
-    ("covert_first", "oracle"),
-    ("uniform", "gkae"),
-    ("per_node", "gkae"),
-    ("covert_first", "gkae"),
-    ("per_node", "constant_velocity"),
-    ("covert_first", "constant_velocity"),
-    ("per_node", "last_seen"),
-    ("covert_first", "last_seen"),
-    ("full_power", "oracle"),
-    ("silence", "oracle"),
-    ("rl", None),
+#: (controller, predictor, variant) run by default; predictor None: the RL policy's own
+#: choice; variant "": the controller's default options, else a key of :data:`VARIANTS`
+DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str], ...] = (
+    ("uniform", "oracle", ""),
+    ("per_node", "oracle", ""),
+    ("two_way", "oracle", ""),
+    ("covert_first", "oracle", ""),
+    ("covert_first", "oracle", "nomargin"),
+    ("uniform", "gkae", ""),
+    ("per_node", "gkae", ""),
+    ("covert_first", "gkae", ""),
+    ("per_node", "constant_velocity", ""),
+    ("covert_first", "constant_velocity", ""),
+    ("per_node", "last_seen", ""),
+    ("covert_first", "last_seen", ""),
+    ("covert_first", "last_seen", "speedmargin"),
+    ("full_power", "oracle", ""),
+    ("silence", "oracle", ""),
+    ("rl", None, ""),
 )
+
+
+def _variant_options(variant: str, config: Any) -> dict[str, Any]:
+    """Constructor options of a named covert_first variant (row label ``...:variant``).
+
+    * ``nomargin``: trust the forecast exactly (right for the oracle).
+    * ``speedmargin``: the radius a UAV can cover since it was last seen,
+      (v + v_wind) * dt * (age_steps + 1): a guaranteed bound for ``last_seen``
+      forecasts (the observation describes the step after the age).
+    """
+    if variant == "nomargin":
+        return {"margin_m": 0.0, "margin_rate_mps": 0.0}
+    if variant == "speedmargin":
+        speed = config.uav.uav_speed_mps + config.uav.wind_speed_mps
+        return {"margin_m": speed * config.dt_s, "margin_rate_mps": speed}
+    raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
+
+
+VARIANTS = ("nomargin", "speedmargin")
 #: controllers whose result does not depend on the forecast: their rows drop "+predictor"
 FORECAST_FREE = ("full_power", "silence")
 DEFAULT_PRESETS = ("paper", "hard")
@@ -62,12 +84,13 @@ RESULT_KEYS = (
 class Pairing:
     controller: str
     predictor: str | None
+    variant: str = ""
 
     @property
     def label(self) -> str:
         if self.controller in FORECAST_FREE:
             return self.controller
-        return f"{self.controller}+{self.predictor}"
+        return f"{self.controller}+{self.predictor}" + (f":{self.variant}" if self.variant else "")
 
 
 @dataclass
@@ -85,8 +108,8 @@ class Trace:
 
 def parse_pairings(text: str | None) -> list[Pairing]:
     """``--controllers``: None for the defaults, else a comma list of controller names
-    (every default pairing of that controller) or ``controller+predictor`` tokens."""
-    defaults = [Pairing(c, p) for c, p in DEFAULT_PAIRINGS]
+    (every default pairing of that controller) or ``controller+predictor[:variant]`` tokens."""
+    defaults = [Pairing(c, p, v) for c, p, v in DEFAULT_PAIRINGS]
     if text is None:
         return defaults
     import baselines
@@ -95,11 +118,14 @@ def parse_pairings(text: str | None) -> list[Pairing]:
     for token in (t.strip() for t in text.split(",")):
         if not token:
             continue
-        name, _, predictor = token.partition("+")
+        name, _, rest = token.partition("+")
+        predictor, _, variant = rest.partition(":")
         if name not in baselines.available():
             raise ValueError(f"--controllers: unknown controller {name!r} in {token!r}; expected one of {baselines.available()}")
+        if variant and (variant not in VARIANTS or name != "covert_first"):
+            raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; covert_first has {list(VARIANTS)}")
         if predictor:
-            out.append(Pairing(name, predictor))
+            out.append(Pairing(name, predictor, variant))
         else:
             out.extend(p for p in defaults if p.controller == name)
     if not out:
@@ -145,14 +171,17 @@ class Resources:
                 return None
         return self._predictors[name]
 
-    def controller(self, name: str, config: Any, preset: str) -> Any | None:
+    def controller(self, name: str, config: Any, preset: str, variant: str = "") -> Any | None:
         import baselines
 
         key = f"controller:{name}:{preset}"
         if key in self._failed:
             return None
+        options = dict(BENCHMARK_OPTIONS.get(name, {}))
+        if variant:
+            options.update(_variant_options(variant, config))
         try:
-            return baselines.get(name, config, **BENCHMARK_OPTIONS.get(name, {}))
+            return baselines.get(name, config, **options)
         except (ValueError, FileNotFoundError, ImportError, RuntimeError) as err:
             self._failed[key] = str(err)
             self.note(f"note: controller {name!r} is not available on preset {preset!r} ({err}); skipping its row")
@@ -247,14 +276,14 @@ def run_benchmark(
         for preset in presets:
             config = make_config(preset)
             for pairing in pairings:
-                controller = resources.controller(pairing.controller, config, preset)
+                controller = resources.controller(pairing.controller, config, preset, pairing.variant)
                 if controller is None:
                     bar.update(episodes * steps)
                     continue
                 predictor_name = pairing.predictor
                 if predictor_name is None:
                     predictor_name = rl_predictor(controller, resources)
-                pairing = Pairing(pairing.controller, predictor_name)
+                pairing = Pairing(pairing.controller, predictor_name, pairing.variant)
                 predictor = resources.predictor(predictor_name)
                 if predictor is None:
                     bar.update(episodes * steps)

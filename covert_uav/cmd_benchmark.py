@@ -38,7 +38,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="preset name, repeatable or a comma list (default: paper and hard)")
     bench.add_argument("--controllers", default=None,
                        help="comma list of controller names (all their default pairings) or controller+predictor "
-                            "tokens, e.g. 'per_node,covert_first+constant_turn' (default: every default pairing)")
+                            "tokens, e.g. 'per_node,covert_first+constant_turn'; covert_first takes a variant "
+                            "':nomargin' (trust the forecast) or ':speedmargin' (radius (v + v_wind) * time since "
+                            "sensing, a guaranteed bound for last_seen) (default: every default pairing)")
     bench.add_argument("--out", default="outputs/benchmark", help="directory for results and plots (default %(default)s)")
     bench.add_argument("--json", default=None, help="JSON path (default OUT/results.json)")
     bench.add_argument("--csv", default=None, help="CSV path (default OUT/results.csv)")

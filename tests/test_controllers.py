@@ -214,6 +214,17 @@ def test_oracle_covert_first_is_never_detected():
     assert np.mean([sat for _, _, sat in records]) > 0.8
 
 
+def test_covert_first_with_a_speed_margin_is_never_detected_on_stale_positions():
+    """last_seen forecasts with a radius of (v + v_wind) * dt * (age + 1) bound every UAV: no detection."""
+    env = CovertCommEnv(preset="hard", predictor="last_seen")
+    speed = env.config.uav.uav_speed_mps + env.config.uav.wind_speed_mps
+    ctrl = baselines.get("covert_first", env.config, margin_m=speed * env.config.dt_s, margin_rate_mps=speed)
+    records = run(ctrl, env, 0, 160)
+    assert not any(detected for _, detected, _ in records)
+    loose = baselines.get("covert_first", env.config, margin_m=0.0, margin_rate_mps=0.0)
+    assert any(detected for _, detected, _ in run(loose, env, 0, 160))  # without the margin it is caught
+
+
 # --- every controller with every predictor ------------------------------------------------
 
 
@@ -301,7 +312,8 @@ REQUIRED_KEYS = {
 def test_benchmark_command_writes_json_and_csv(tmp_path, capsys):
     path = tmp_path / "bench.json"
     rc = cli.main([
-        "benchmark", "--controllers", "per_node+oracle,per_node+last_seen,covert_first+constant_velocity,silence,rl",
+        "benchmark", "--controllers",
+        "per_node+oracle,per_node+last_seen,covert_first+constant_velocity,covert_first+last_seen:speedmargin,silence,rl",
         "--preset", "paper", "--preset", "hard", "--episodes", "2", "--steps", "6", "--seed", "5",
         "--json", str(path), "--csv", str(tmp_path / "bench.csv"), "--out", str(tmp_path),
     ])
@@ -309,7 +321,8 @@ def test_benchmark_command_writes_json_and_csv(tmp_path, capsys):
     rows = json.loads(path.read_text())
     names = [(r["controller"], r["preset"]) for r in rows]
     for preset in ("paper", "hard"):
-        for label in ("per_node+oracle", "per_node+last_seen", "covert_first+constant_velocity", "silence"):
+        for label in ("per_node+oracle", "per_node+last_seen", "covert_first+constant_velocity",
+                      "covert_first+last_seen:speedmargin", "silence"):
             assert (label, preset) in names
     for row in rows:
         assert REQUIRED_KEYS <= set(row)
@@ -331,6 +344,8 @@ def test_benchmark_rejects_unknown_names(capsys):
     assert "unknown controller 'bogus'" in capsys.readouterr().err
     assert cli.main(["benchmark", "--preset", "moon", "--quick"]) == 2
     assert "unknown preset 'moon'" in capsys.readouterr().err
+    assert cli.main(["benchmark", "--controllers", "per_node+oracle:wide", "--quick"]) == 2
+    assert "unknown variant 'wide'" in capsys.readouterr().err
 
 
 def test_reproduce_command_draws_every_figure(tmp_path, capsys):
