@@ -22,10 +22,12 @@ last_rx_ratio_log10   1        last step's max_l R_l / P_det, log10 / 6
 uav_forecast_km       3L       forecast UAV positions relative to the centre, km
 ====================  =======  ===============================================
 
-Shipped policy ``baselines/models/ppo_covert.zip``: trained with (1 thread)::
+Shipped policy ``baselines/models/ppo_covert.zip``: trained on the paper preset
+with the constant-velocity forecaster (not the oracle), one torch thread, by::
 
-    covert-uav train-rl --preset paper --predictor constant_velocity \\
-        --timesteps 600000 --n-envs 8 --seed 0 --out baselines/models/ppo_covert.zip
+    python -m covert_uav.cli train-rl --preset paper --predictor constant_velocity \
+        --timesteps 600000 --n-envs 8 --seed 0 --learning-rate 1e-3 --log-std-init -1.5 \
+        --out baselines/models/ppo_covert.zip --log-dir outputs/train-rl/tb --checkpoint-every 50000
 
 Usage::
 

@@ -32,7 +32,7 @@ DEFAULT_OUT = "outputs/train-rl/ppo_covert.zip"
 
 #: PPO hyperparameters; n_steps, batch_size and learning_rate can be changed on the command line
 PPO_DEFAULTS: dict[str, Any] = {
-    "learning_rate": 3e-4,
+    "learning_rate": 1e-3,
     "n_steps": 256,  # per env, per rollout
     "batch_size": 256,
     "n_epochs": 5,
@@ -42,7 +42,7 @@ PPO_DEFAULTS: dict[str, Any] = {
     "ent_coef": 0.0,
 }
 NET_ARCH = [64, 64]
-LOG_STD_INIT = -1.0
+LOG_STD_INIT = -1.5
 
 _CKPT_RE = re.compile(r"^step_(\d+)\.zip$")
 
@@ -67,8 +67,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--n-envs", type=int, default=8, help="parallel environments in one process (default 8)")
     p.add_argument("--n-steps", type=int, default=PPO_DEFAULTS["n_steps"], help="steps per env per rollout (default 256)")
     p.add_argument("--batch-size", type=int, default=PPO_DEFAULTS["batch_size"], help="minibatch size (default 256)")
-    p.add_argument("--learning-rate", type=float, default=PPO_DEFAULTS["learning_rate"], help="Adam step size (default 3e-4)")
-    p.add_argument("--log-std-init", type=float, default=LOG_STD_INIT, help="initial log std of the Gaussian policy (default -1)")
+    p.add_argument("--learning-rate", type=float, default=PPO_DEFAULTS["learning_rate"], help="Adam step size (default 1e-3)")
+    p.add_argument("--log-std-init", type=float, default=LOG_STD_INIT, help="initial log std of the Gaussian policy (default -1.5)")
     p.add_argument("--residual-scale", type=float, default=0.5,
                    help="action units of correction to the closed form at |u| = 1; 0 for absolute actions (default 0.5)")
     p.add_argument("--out", default=DEFAULT_OUT, help=f"final model .zip (default {DEFAULT_OUT})")
@@ -159,12 +159,14 @@ def _make_env(args: argparse.Namespace, overrides: dict[str, Any], seed: int):
     """The vectorised training env: make_vec_env (single agent) or SuperSuit (multi-agent)."""
     if args.multi_agent:
         import supersuit as ss
+        from stable_baselines3.common.vec_env import VecMonitor
 
         from covert_env import parallel_env
 
         penv = parallel_env(preset=args.preset, predictor=args.predictor, **overrides)
         venv = ss.pettingzoo_env_to_vec_env_v1(penv)
         venv = ss.concat_vec_envs_v1(venv, args.n_envs, num_cpus=0, base_class="stable_baselines3")
+        venv = VecMonitor(venv)
         venv.seed(seed)
         return venv
     from stable_baselines3.common.env_util import make_vec_env
@@ -300,35 +302,74 @@ def evaluate(act: Any, preset: str, predictor: str, seeds: list[int], steps: int
     }
 
 
+def evaluate_multi_agent(model: Any, preset: str, predictor: str, seeds: list[int], steps: int) -> dict[str, float]:
+    """A parameter-shared per-node policy on the PettingZoo env, same seeds and metrics as :func:`evaluate`."""
+    from covert_env import parallel_env
+
+    env = parallel_env(preset=preset, predictor=predictor, max_cycles=steps)
+    det, sat, rew, ratio, power, conn = [], [], [], [], [], []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        for _ in range(steps):
+            rows = np.stack([obs[a] for a in env.possible_agents])
+            u, _ = model.predict(rows, deterministic=True)
+            obs, rewards, _, _, infos = env.step({a: u[i] for i, a in enumerate(env.possible_agents)})
+            info = infos[env.possible_agents[0]]
+            det.append(info["detected"])
+            sat.append(info["link_satisfaction"])
+            rew.append(rewards[env.possible_agents[0]])
+            ratio.append(info["rx_ratio"])
+            power.append(float(np.mean(info["tx_power"])))
+            conn.append(info["connected"])
+    return {
+        "detection_rate": float(np.mean(det)),
+        "link_satisfaction": float(np.mean(sat)),
+        "mean_reward": float(np.mean(rew)),
+        "max_rx_ratio": float(np.max(ratio)),
+        "median_rx_ratio": float(np.median(ratio)),
+        "connected_fraction": float(np.mean(conn)),
+        "mean_power_mw": 1e3 * float(np.mean(power)),
+    }
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
     import torch
 
-    from baselines.rl_policy import DEFAULT_MODEL_PATH, RLPolicy
+    from baselines.rl_policy import DEFAULT_MODEL_PATH, RLPolicy, load_model
     from covert_env.config import make_config
 
     _check_positive_int("--seeds", args.seeds)
     _check_positive_int("--steps", args.steps)
     torch.set_num_threads(1)
     config = make_config(args.preset)
-    policy = RLPolicy(config, path=args.policy or DEFAULT_MODEL_PATH)
+    path = Path(args.policy or DEFAULT_MODEL_PATH)
+    model = load_model(path)
+    seeds = list(range(1000, 1000 + args.seeds))
+    results: dict[str, dict[str, float]] = {}
+    if getattr(model, "covert_rl", {}).get("multi_agent"):
+        results["rl_shared"] = evaluate_multi_agent(model, args.preset, args.predictor, seeds, args.steps)
+        controllers: dict[str, Any] = {}
+    else:
+        policy = RLPolicy(config, path=path)
+        controllers = {"rl": lambda obs: policy.predict(obs, deterministic=True)[0]}
     N = config.ground.num_nodes
     controllers = {
-        "rl": lambda obs: policy.predict(obs, deterministic=True)[0],
+        **controllers,
         "closed_form": lambda obs: closed_form_action(obs, config),
         "silence": lambda obs: -np.ones(N, dtype=np.float32),
         "full_power": lambda obs: np.ones(N, dtype=np.float32),
     }
-    seeds = list(range(1000, 1000 + args.seeds))
-    results = {name: evaluate(act, args.preset, args.predictor, seeds, args.steps) for name, act in controllers.items()}
+    for name, act in controllers.items():
+        results[name] = evaluate(act, args.preset, args.predictor, seeds, args.steps)
     cols = list(next(iter(results.values())))
     print(f"preset={args.preset} predictor={args.predictor} seeds={seeds[0]}..{seeds[-1]} steps={args.steps} "
-          f"policy={policy.path}")
+          f"policy={path}")
     print(f"{'controller':<12} " + " ".join(f"{c:>18}" for c in cols))
     for name, row in results.items():
         print(f"{name:<12} " + " ".join(f"{row[c]:>18.4f}" for c in cols))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         payload = {"preset": args.preset, "predictor": args.predictor, "seeds": seeds, "steps": args.steps,
-                   "policy": str(policy.path), "results": results}
+                   "policy": str(path), "results": results}
         Path(args.json).write_text(json.dumps(payload, indent=2))
     return 0

@@ -95,6 +95,9 @@ def test_shipped_policy_loads_and_acts():
     actions = _rollout(policy, config, steps=10)
     assert actions.shape == (10, 25)
     assert np.all(actions >= -1.0) and np.all(actions <= 1.0)
+    import baselines
+
+    assert isinstance(baselines.get("rl", "paper"), RLPolicy)
     # it also runs on another preset with the same N and L
     hard = make_config("hard")
     assert _rollout(RLPolicy.load_default(hard), hard, steps=3).shape == (3, 25)
