@@ -18,6 +18,7 @@ After every :meth:`Controller.predict` the optimisers leave
 * ``last_status``: ``"ok"`` when the planned powers meet the problem's
   constraints at the forecast UAV positions, otherwise the reason
   (``"detected_at_forecast"``, ``"over_pmax"``, or a controller's own word);
+  None for a controller that solves no stated problem (a learned policy);
 * ``last_forecast_ratio``: ``max_l R_l / P_det`` at the forecast positions
   for the powers returned (no margin).
 
@@ -55,7 +56,7 @@ class Controller(ABC):
             raise ValueError(f"config must be a ScenarioConfig (covert_env.make_config), got {config!r}")
         self.config = config
         self._space = central_space(config)
-        self.last_status: str = OK
+        self.last_status: str | None = None  # None: this controller does not report one
         self.last_forecast_ratio: float = 0.0
 
     def predict(

@@ -205,13 +205,13 @@ def rl_predictor(controller: Any, resources: Resources) -> str:
 def run_episode(controller: Any, env: Any, seed: int, steps: int, trace: Trace, tick: Callable[[int], None] | None = None) -> None:
     """One episode of ``steps`` steps from ``env.reset(seed=seed)``, appended to ``trace``."""
     obs, _ = env.reset(seed=seed)
-    has_status = hasattr(controller, "last_status")
     pending = 0
     for _ in range(steps):
         start = time.perf_counter()
         action, _ = controller.predict(obs, deterministic=True)
         trace.decision_s.append(time.perf_counter() - start)
-        trace.status_ok.append(controller.last_status == "ok" if has_status else None)
+        status = getattr(controller, "last_status", None)
+        trace.status_ok.append(None if status is None else status == "ok")
         obs, _, _, _, info = env.step(action)
         trace.detected.append(bool(info["detected"]))
         trace.rx_ratio.append(float(info["rx_ratio"]))
