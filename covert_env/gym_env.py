@@ -11,10 +11,11 @@ from gymnasium import spaces
 from .actions import action_to_power, check_action
 from .config import ScenarioConfig, make_config
 from .observation import CentralObserver, central_space
+from .render import RenderingMixin
 from .simulator import CovertSimulator, shared_reward
 
 
-class CovertCommEnv(gym.Env):
+class CovertCommEnv(RenderingMixin, gym.Env):
     """Covert communication under UAV surveillance, seen by the central unit (CU).
 
     N ground nodes must each keep C out-links at the target SNR while L UAVs
@@ -124,18 +125,3 @@ class CovertCommEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._observer.observe(self.sim), reward, False, False, self.sim.info()
-
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
-            return None
-        if self._renderer is None:
-            from .render import Renderer
-
-            self._renderer = Renderer(self.config, self.render_mode)
-        return self._renderer.draw(self.sim)
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None

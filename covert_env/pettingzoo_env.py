@@ -50,11 +50,12 @@ from pettingzoo.utils import wrappers
 
 from .actions import action_to_power, check_action
 from .config import ScenarioConfig, make_config
+from .render import RenderingMixin
 from .observation import NodeObserver, node_observation_size, node_space
 from .simulator import CovertSimulator, shared_reward
 
 
-class CovertParallelEnv(ParallelEnv):
+class CovertParallelEnv(RenderingMixin, ParallelEnv):
     """Covert communication under UAV surveillance, one agent per ground node."""
 
     metadata = {"render_modes": ["human", "rgb_array"], "name": "covert_comm_v0", "is_parallelizable": True, "render_fps": 10}
@@ -157,22 +158,6 @@ class CovertParallelEnv(ParallelEnv):
         uav[:, :2] -= self.sim.centre_xy
         return np.concatenate([self._last_rows.reshape(-1), (uav / 1000.0).reshape(-1)]).astype(np.float32)
 
-    def render(self):
-        if self.render_mode is None:
-            import gymnasium
-
-            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
-            return None
-        if self._renderer is None:
-            from .render import Renderer
-
-            self._renderer = Renderer(self.config, self.render_mode)
-        return self._renderer.draw(self.sim)
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
 
 
 def parallel_env(**kwargs: Any) -> CovertParallelEnv:

@@ -1,4 +1,5 @@
-"""Matplotlib rendering of the ground network, its links and the UAVs.
+"""Matplotlib rendering of the ground network, its links and the UAVs, and the
+render()/close() methods both environments share.
 
 Imported only when an environment renders. ``rgb_array`` draws off-screen
 (Agg); ``human`` opens a window when the backend is interactive.
@@ -7,6 +8,7 @@ Imported only when an environment renders. ``rgb_array`` draws off-screen
 from __future__ import annotations
 
 import numpy as np
+from gymnasium import logger
 
 from .config import ScenarioConfig
 
@@ -95,3 +97,20 @@ class Renderer:
 
     def close(self):
         self.plt.close(self.fig)
+
+
+class RenderingMixin:
+    """Needs ``self.render_mode``, ``self.config``, ``self.sim`` and ``self._renderer = None``."""
+
+    def render(self):
+        if self.render_mode is None:
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self._renderer is None:
+            self._renderer = Renderer(self.config, self.render_mode)
+        return self._renderer.draw(self.sim)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
