@@ -1,7 +1,7 @@
 """Matplotlib rendering of the ground network, its links and the UAVs, and the
 render()/close() methods both environments share.
 
-Imported only when an environment renders. ``rgb_array`` draws off-screen
+matplotlib is imported only when an environment first renders. ``rgb_array`` draws off-screen
 (Agg); ``human`` opens a window when the backend is interactive.
 """
 
