@@ -33,8 +33,8 @@ What the model computes, for a batch of swarms with tracks (B, H, L, 3) m:
    in units of ``residual_scale_m`` = 20 m. The correction is anchored,
    psi^-1(g(k)) - psi^-1(g(0)), so the forecast starts exactly on the base.
    ``koopman="fixed"``: one learned b x b matrix K (initialised as slow
-   rotations); the rollout multiplies g(0) by precomputed powers K^1..K^p in
-   one matrix product (no Python loop over steps).
+   rotations); at inference the rollout and the decoder's first layer are one
+   matrix product of g(0) with precomputed W1 K^1 .. W1 K^p (no Python loop).
    ``koopman="auxiliary"``: K is block diagonal with b/2 blocks
    exp(mu_i) R(omega_i) whose mu, omega come from an auxiliary network on g(0)
    (Lusch, Kutz & Brunton 2018, with the eigenvalues held for one rollout),
@@ -98,7 +98,7 @@ class GKAEConfig:
     history: int = 8  # displacements per UAV in the node features (track length >= history + 1)
     graph_hidden: int = 32  # width of the 3 SAGE layers (latent z per UAV)
     encoder_hidden: int = 64  # width of the KAE encoder's hidden layers
-    decoder_hidden: int = 16  # width of the KAE decoder's hidden layer (it runs at every step: keep it small)
+    decoder_hidden: int = 8  # width of the KAE decoder's hidden layer (it runs at every step: keep it small)
     neighbour_distance_m: float = 400.0  # D used at inference unless the predictor is given another
     position_scale_m: float = 500.0  # relative positions are divided by this
     step_scale_m: float = 2.0  # displacements per step are divided by this (20 m/s * 0.1 s)
@@ -136,16 +136,21 @@ def _wrap(angle: np.ndarray) -> np.ndarray:
 def constant_turn(tracks: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     """Constant speed and turn rate from the last two displacements: ((B, horizon, L, 3) m, heading (B, L) rad).
 
-    A private helper (predictors/constant_turn.py is the benchmark's own predictor).
+    A private helper (predictors/constant_turn.py is the benchmark's own predictor). The
+    steps are summed in float32 (about 1e-4 m off at 80 steps), which makes it 3x faster.
     """
     d1 = tracks[:, -1] - tracks[:, -2]
     d0 = tracks[:, -2] - tracks[:, -3] if tracks.shape[1] >= 3 else d1
     theta = np.arctan2(d1[..., 1], d1[..., 0])
     omega = _wrap(theta - np.arctan2(d0[..., 1], d0[..., 0]))
-    speed = np.hypot(d1[..., 0], d1[..., 1])
-    k = np.arange(1, horizon + 1, dtype=float)[None, :, None]
-    ang = theta[:, None] + k * omega[:, None]  # heading of displacement k, (B, horizon, L)
-    step = np.stack([speed[:, None] * np.cos(ang), speed[:, None] * np.sin(ang), np.broadcast_to(d1[:, None, :, 2], ang.shape)], -1)
+    speed = np.hypot(d1[..., 0], d1[..., 1]).astype(np.float32)
+    k = np.arange(1, horizon + 1, dtype=np.float32)[None, :, None]
+    ang = theta.astype(np.float32)[:, None] + k * omega.astype(np.float32)[:, None]  # heading of step k
+    step = np.empty(ang.shape + (3,), dtype=np.float32)
+    np.cos(ang, out=step[..., 0])
+    np.sin(ang, out=step[..., 1])
+    step[..., :2] *= speed[:, None, :, None]
+    step[..., 2] = d1[:, None, :, 2]
     return tracks[:, -1][:, None] + np.cumsum(step, axis=1), theta
 
 
@@ -333,9 +338,11 @@ class KoopmanNet(nn.Module):
             w["enc"] = [(m.weight.t().contiguous(), m.bias.clone()) for m in self.encoder if isinstance(m, nn.Linear)]
             w["dec"] = [(m.weight.t().contiguous(), m.bias.clone()) for m in self.decoder if isinstance(m, nn.Linear)]
             if self.config.koopman == "fixed":
-                b = self.config.koopman_dim
-                # g(k)_i = sum_j (K^k)_ij g0_j  ->  g0 @ P with P[j, k*b + i] = (K^k)_ij, k = 1..horizon
-                w["powers"] = self.koopman_powers(horizon)[1:].permute(2, 0, 1).reshape(b, -1).contiguous()
+                # the decoder's first layer folded into the rollout: W1 g(k) = (W1 K^k) g(0), so
+                # g0 @ P gives every step's first-layer input at once, P[j, k*h + i] = (W1 K^k)_ij
+                W1 = self.decoder[0].weight  # (h, b)
+                folded = W1[None] @ self.koopman_powers(horizon)[1:]  # (horizon, h, b)
+                w["powers"] = folded.permute(2, 0, 1).reshape(self.config.koopman_dim, -1).contiguous()
             else:
                 w["aux"] = [(m.weight.t().contiguous(), m.bias.clone()) for m in self.aux if isinstance(m, nn.Linear)]
         w["horizon"] = horizon
@@ -366,12 +373,12 @@ class KoopmanNet(nn.Module):
         last = len(w["enc"]) - 1
         for i, (W, bias) in enumerate(w["enc"]):
             g0 = addmm(bias, g0, W) if i == last else tanh(addmm(bias, g0, W))
-        if self.config.koopman == "fixed":
-            g = (g0 @ w["powers"]).view(B * L * horizon, -1)
-        else:
-            g = self.rollout(g0, horizon)[:, 1:].reshape(B * L * horizon, -1)
         (W1, b1), (W2, b2) = w["dec"]
-        out = addmm(b2, tanh(addmm(b1, g, W1)), W2).view(B * L, horizon, 2)
+        if self.config.koopman == "fixed":
+            pre = (g0 @ w["powers"]).view(B * L * horizon, -1) + b1
+        else:
+            pre = addmm(b1, self.rollout(g0, horizon)[:, 1:].reshape(B * L * horizon, -1), W1)
+        out = addmm(b2, tanh(pre), W2).view(B * L, horizon, 2)
         out = out - addmm(b2, tanh(addmm(b1, g0, W1)), W2)[:, None]  # anchored: zero at k = 0
         return out.view(B, L, horizon, 2).transpose(1, 2)
 
@@ -397,8 +404,9 @@ class KoopmanNet(nn.Module):
         last = len(w["enc"]) - 1
         for i, (W, bias) in enumerate(w["enc"]):
             z = z @ W + bias if i == last else np.tanh(z @ W + bias)
+        (W1, b1), (W2, b2) = w["dec"]
         if self.config.koopman == "fixed":
-            g = (z @ w["powers"]).reshape(B * L * horizon, -1)
+            pre = (z @ w["powers"]).reshape(B * L * horizon, -1) + b1
         else:
             (A1, a1), (A2, a2) = w["aux"]
             raw = np.tanh(z @ A1 + a1) @ A2 + a2
@@ -408,8 +416,8 @@ class KoopmanNet(nn.Module):
             scale, c, s = np.exp(k * mu[:, None]), np.cos(k * om[:, None]), np.sin(k * om[:, None])
             gx, gy = z[:, None, 0::2], z[:, None, 1::2]
             g = np.stack([scale * (c * gx - s * gy), scale * (s * gx + c * gy)], -1).reshape(B * L * horizon, -1)
-        (W1, b1), (W2, b2) = w["dec"]
-        out = (np.tanh(g @ W1 + b1) @ W2 + b2).reshape(B * L, horizon, 2)
+            pre = g @ W1 + b1
+        out = (np.tanh(pre) @ W2 + b2).reshape(B * L, horizon, 2)
         out -= (np.tanh(z @ W1 + b1) @ W2 + b2)[:, None]  # anchored: zero at k = 0
         return out.reshape(B, L, horizon, 2).transpose(0, 2, 1, 3)
 

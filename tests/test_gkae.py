@@ -131,7 +131,7 @@ def test_exact_circle_base_is_constant_turn():
     xy = np.cumsum(np.stack([v * np.cos(heading), v * np.sin(heading), 0 * k], -1), 0)
     track, future = xy[None, 10:20, None], xy[None, 20:100, None]
     base, _ = constant_turn(track, 80)
-    np.testing.assert_allclose(base, future, atol=1e-8)
+    np.testing.assert_allclose(base, future, atol=1e-3)  # steps are summed in float32
 
 
 @pytest.mark.parametrize("cls,model", [(GKAEPredictor, "gkae"), (KAEPredictor, "kae")])
