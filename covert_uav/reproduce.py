@@ -64,16 +64,18 @@ def fig5a(out: Path, seed: int, episodes: int, steps: int, plt) -> dict[str, Any
     for ax, (name, predictor) in zip(axes[0], sources.items()):
         env = CovertCommEnv(config=config, predictor=predictor)
         controller = baselines.get("uniform", config)
-        ratios, first = [], []
+        ratios, first, feasible = [], [], []
         for e in range(episodes):
             obs, _ = env.reset(seed=seed + e)
             for _ in range(steps):
                 action, _ = controller.predict(obs)
+                feasible.append(controller.last_status == "ok")
                 obs, _, _, _, info = env.step(action)
                 ratios.append(info["rx_ratio"])
                 if e == 0:
                     first.append(info["received_power"])
         ratios = np.asarray(ratios)
+        feasible = np.asarray(feasible)
         first = np.asarray(first)
         time_s = np.arange(1, len(first) + 1) * config.dt_s
         for l in range(first.shape[1]):
@@ -91,6 +93,9 @@ def fig5a(out: Path, seed: int, episodes: int, steps: int, plt) -> dict[str, Any
             "rx_ratio_median": float(np.median(ratios)),
             "fraction_at_most_0.82": float(np.mean(ratios <= PAPER_MARGIN)),
             "detection_rate": float(np.mean(ratios > 1.0)),
+            "feasible_fraction": float(feasible.mean()),
+            "feasible_rx_ratio_max": float(ratios[feasible].max()) if feasible.any() else None,
+            "feasible_fraction_at_most_0.82": float(np.mean(ratios[feasible] <= PAPER_MARGIN)) if feasible.any() else None,
         }
     fig.tight_layout()
     fig.savefig(out / "fig5a_received_power.png", dpi=110)
@@ -101,7 +106,13 @@ def fig5a(out: Path, seed: int, episodes: int, steps: int, plt) -> dict[str, Any
             f"Fig. 5a ({name}): paper claims received power >= 18% below P_det at all times; {holds} here: "
             f"max R/P_det = {r['rx_ratio_max']:.2f}, median {r['rx_ratio_median']:.2f}, "
             f"{100 * r['fraction_at_most_0.82']:.0f}% of {r['steps']} steps at or below 0.82, "
-            f"detected on {100 * r['detection_rate']:.0f}%"
+            f"detected on {100 * r['detection_rate']:.0f}%; P2' feasible at the forecast on "
+            f"{100 * r['feasible_fraction']:.0f}% of steps"
+            + (
+                f", where max R/P_det = {r['feasible_rx_ratio_max']:.2f} and "
+                f"{100 * r['feasible_fraction_at_most_0.82']:.0f}% are at or below 0.82"
+                if r["feasible_rx_ratio_max"] is not None else ""
+            )
         )
     return results
 
