@@ -29,6 +29,14 @@ with the constant-velocity forecaster (not the oracle), one torch thread, by::
         --timesteps 600000 --n-envs 8 --seed 0 --learning-rate 1e-3 --log-std-init -1.5 \
         --out baselines/models/ppo_covert.zip --log-dir outputs/train-rl/tb --checkpoint-every 50000
 
+(8 min 46 s wall clock). Evaluated by ``python -m covert_uav.cli eval-rl
+--preset paper --seeds 10`` (seeds 1000..1009, 800 steps, constant-velocity
+forecaster): detection rate 0, link satisfaction 1.000, mean reward 0.9994,
+mean power 0.60 mW, max rx_ratio 0.99; the per-node closed form gives 0,
+1.000, 0.9997, 0.26 mW, 0.47. It is not better than the closed form, which
+is optimal here (DESIGN.md section 6), and it does not transfer to the
+"hard" preset (detection rate 0.68 against the closed form's 0.14).
+
 Usage::
 
     policy = RLPolicy.load_default(config)

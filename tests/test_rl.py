@@ -65,20 +65,22 @@ def test_train_rl_command_writes_a_loadable_policy(tmp_path):
     assert np.all(actions >= -1) and np.all(actions <= 1)
 
 
-def test_resume_continues_from_the_latest_checkpoint(tmp_path):
+def test_resume_continues_from_the_latest_checkpoint(tmp_path, capsys):
     out = _train(tmp_path, "res", "--timesteps", "256", "--checkpoint-every", "128")
     ckpt = latest_checkpoint(checkpoint_dir(out))
     assert ckpt is not None and ckpt.name == "step_000000256.zip"
-    first = load_model(out)
+    saved = load_model(ckpt).policy.state_dict()["action_net.weight"]
+    # nothing left to train: the result is the checkpoint itself (a fresh run with seed 5 would differ)
+    _train(tmp_path, "res", "--timesteps", "256", "--seed", "5", "--resume")
+    assert "resuming from" in capsys.readouterr().err
+    assert torch.equal(load_model(out).policy.state_dict()["action_net.weight"], saved)
+    # more steps: training continues from the checkpoint's step count
     _train(tmp_path, "res", "--timesteps", "512", "--checkpoint-every", "128", "--resume")
+    assert "at 256 steps" in capsys.readouterr().err
     resumed = load_model(out)
     assert resumed.num_timesteps == 512
     assert latest_checkpoint(checkpoint_dir(out)).name == "step_000000512.zip"
-    # the resumed model started from the checkpoint's weights, then learned more
-    w0 = first.policy.state_dict()["action_net.weight"]
-    w1 = resumed.policy.state_dict()["action_net.weight"]
-    assert not torch.equal(w0, w1)
-    assert (w1 - w0).abs().max() < 0.5
+    assert not torch.equal(resumed.policy.state_dict()["action_net.weight"], saved)
 
 
 def test_resume_refuses_a_checkpoint_for_another_n(tmp_path):
@@ -129,3 +131,14 @@ def test_same_seed_gives_identical_actions(tmp_path):
     c = _rollout(RLPolicy(config, path=_train(tmp_path, "s3", "--timesteps", "256", "--seed", "8")), config)
     np.testing.assert_array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_multi_agent_trains_and_is_refused_by_rl_policy(tmp_path):
+    out = tmp_path / "ma.zip"
+    rc = cli.main(["train-rl", "--multi-agent", "--timesteps", "256", "--n-envs", "1", "--n-steps", "16",
+                   "--batch-size", "100", "--no-progress", "--log-dir", "none", "--out", str(out)])
+    assert rc == 0
+    model = load_model(out)
+    assert model.num_timesteps >= 256 and model.action_space.shape == (1,)
+    with pytest.raises(ValueError, match="multi-agent"):
+        RLPolicy(make_config("paper"), path=out)
