@@ -467,7 +467,11 @@ class KoopmanPredictor(Predictor):
     name = ""
     model_kind = ""
 
-    def __init__(self, net: KoopmanNet, neighbour_distance_m: float | None = None, info: dict[str, Any] | None = None):
+    def __init__(self, net: KoopmanNet | None = None, neighbour_distance_m: float | None = None, info: dict[str, Any] | None = None):
+        """``net=None``: an untrained default network (weights from seed 0), e.g. ``predictors.get(name, untrained=True)``."""
+        if net is None:
+            net = KoopmanNet(GKAEConfig(model=self.model_kind))
+            net.reset_parameters(torch.Generator().manual_seed(0))
         if net.config.model != self.model_kind:
             raise ValueError(f"{type(self).__name__} needs a model='{self.model_kind}' network, got model={net.config.model!r}")
         d = net.config.neighbour_distance_m if neighbour_distance_m is None else neighbour_distance_m
