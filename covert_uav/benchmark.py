@@ -406,7 +406,7 @@ def plot(rows: list[dict[str, Any]], ratios: dict[tuple[str, str], np.ndarray], 
         ax.set_yscale("log")
         ax.set_ylabel("max_l R_l / P_det")
         ax.set_title(f"preset {preset}: rx_ratio per step (box 25-75%, whiskers 5-95%)")
-        ax.legend(loc="lower right", fontsize=8)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     fig.tight_layout()
     path = out / "rx_ratio.png"
     fig.savefig(path, dpi=110)
