@@ -50,8 +50,15 @@ def relative(sim: CovertSimulator, positions: np.ndarray) -> np.ndarray:
     return np.clip(rel, -span, span)
 
 
+#: relative headroom on the required power in ``required_action``: float32 rounding of
+#: the action moves the power by at most ~4e-7, so the action always gives C links
+REQUIRED_HEADROOM = 1e-5
+
+
 def required_action(window: Window, config: ScenarioConfig) -> np.ndarray:
-    return power_to_action(np.minimum(window.required_power, config.ground.max_power_w), config)
+    """The action that gives each node C out-links (capped at Pmax)."""
+    power = np.minimum(window.required_power * (1.0 + REQUIRED_HEADROOM), config.ground.max_power_w)
+    return power_to_action(power, config)
 
 
 # ----------------------------------------------------------------- central unit

@@ -44,7 +44,7 @@ def gym_rate(env, steps: int, policy: str) -> float:
     actions = rng.uniform(-1, 1, size=(steps, N)).astype(np.float32)
     start = time.perf_counter()
     for k in range(steps):
-        a = actions[k] if policy == "random" else obs["required_action"] + np.float32(1e-5)
+        a = actions[k] if policy == "random" else obs["required_action"]
         obs, _, terminated, truncated, _ = env.step(a)
         if terminated or truncated:
             obs, _ = env.reset()
@@ -64,7 +64,7 @@ def parallel_rate(env, steps: int, policy: str) -> float:
     start = time.perf_counter()
     for k in range(steps):
         if policy == "per-node":
-            actions = {a: obs[a][:1] + np.float32(1e-5) for a in agents}
+            actions = {a: obs[a][:1] for a in agents}
         else:
             actions = table[k]
         obs, _, _, _, _ = env.step(actions)

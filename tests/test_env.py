@@ -98,11 +98,13 @@ def test_full_power_is_detected_and_silence_is_not():
 
 
 def test_required_action_gives_every_node_c_links():
+    """The float32 observation, passed back as the action, is enough for C links."""
     env = CovertCommEnv(predictor="oracle")
     obs, _ = env.reset(seed=5)
-    for _ in range(50):
-        obs, _, _, _, info = env.step(np.minimum(obs["required_action"] + 1e-5, 1.0))
+    for _ in range(200):
+        obs, _, _, _, info = env.step(obs["required_action"])
         assert (info["out_links"] >= 5).all()
+        assert info["link_satisfaction"] == 1.0
 
 
 def test_bad_actions_raise_clear_errors():
