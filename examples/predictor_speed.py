@@ -1,4 +1,4 @@
-"""Forecast speed of every registered predictor on one CPU thread.
+"""Forecast speed of every registered predictor on one CPU thread (torch, BLAS and OpenMP all set to 1).
 
 Prints, per predictor, the median latency of one 80-step forecast of a 4-UAV
 swarm (10-step track) and the throughput of batched forecasts::
@@ -8,6 +8,12 @@ swarm (10-step track) and the throughput of batched forecasts::
 """
 
 from __future__ import annotations
+
+import os
+
+# one core: BLAS and OpenMP pools read these when numpy / torch load
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 import argparse
 import time

@@ -337,12 +337,14 @@ class KoopmanNet(nn.Module):
                 w["node"] = [(m.weight.t().contiguous(), m.bias.clone()) for m in self.node_mlp if isinstance(m, nn.Linear)]
             w["enc"] = [(m.weight.t().contiguous(), m.bias.clone()) for m in self.encoder if isinstance(m, nn.Linear)]
             w["dec"] = [(m.weight.t().contiguous(), m.bias.clone()) for m in self.decoder if isinstance(m, nn.Linear)]
+            w["dec_out_np"] = w["dec"][1][0].numpy()
             if self.config.koopman == "fixed":
                 # the decoder's first layer folded into the rollout: W1 g(k) = (W1 K^k) g(0), so
                 # g0 @ P gives every step's first-layer input at once, P[j, k*h + i] = (W1 K^k)_ij
                 W1 = self.decoder[0].weight  # (h, b)
                 folded = W1[None] @ self.koopman_powers(horizon)[1:]  # (horizon, h, b)
                 w["powers"] = folded.permute(2, 0, 1).reshape(self.config.koopman_dim, -1).contiguous()
+                w["powers_bias"] = self.decoder[0].bias.repeat(horizon)  # b1 for every step
             else:
                 w["aux"] = [(m.weight.t().contiguous(), m.bias.clone()) for m in self.aux if isinstance(m, nn.Linear)]
         w["horizon"] = horizon
@@ -375,11 +377,12 @@ class KoopmanNet(nn.Module):
             g0 = addmm(bias, g0, W) if i == last else tanh(addmm(bias, g0, W))
         (W1, b1), (W2, b2) = w["dec"]
         if self.config.koopman == "fixed":
-            pre = (g0 @ w["powers"]).view(B * L * horizon, -1) + b1
+            pre = addmm(w["powers_bias"], g0, w["powers"]).view(B * L * horizon, -1)
         else:
             pre = addmm(b1, self.rollout(g0, horizon)[:, 1:].reshape(B * L * horizon, -1), W1)
-        out = addmm(b2, tanh(pre), W2).view(B * L, horizon, 2)
-        out = out - addmm(b2, tanh(addmm(b1, g0, W1)), W2)[:, None]  # anchored: zero at k = 0
+        # torch's matmul is slow for this skinny (N x h) @ (h x 2) product; numpy's is 5x faster (zero-copy views)
+        out = torch.from_numpy(tanh(pre).numpy() @ w["dec_out_np"]).view(B * L, horizon, 2)
+        out -= (tanh(addmm(b1, g0, W1)) @ W2)[:, None]  # anchored: zero at k = 0 (b2 cancels)
         return out.view(B, L, horizon, 2).transpose(1, 2)
 
     def numpy_forward(self, features: np.ndarray, adj: np.ndarray, w: dict[str, Any]) -> np.ndarray:
@@ -406,7 +409,7 @@ class KoopmanNet(nn.Module):
             z = z @ W + bias if i == last else np.tanh(z @ W + bias)
         (W1, b1), (W2, b2) = w["dec"]
         if self.config.koopman == "fixed":
-            pre = (z @ w["powers"]).reshape(B * L * horizon, -1) + b1
+            pre = (z @ w["powers"] + w["powers_bias"]).reshape(B * L * horizon, -1)
         else:
             (A1, a1), (A2, a2) = w["aux"]
             raw = np.tanh(z @ A1 + a1) @ A2 + a2
@@ -506,9 +509,13 @@ class KoopmanPredictor(Predictor):
         else:
             with torch.no_grad():
                 corr = self.net.fast_forward(torch.from_numpy(feats), torch.from_numpy(adj), self._fast).numpy()
-        out = base.copy()
-        out[..., :2] += from_heading_frame(corr.astype(float), theta) * self.config.residual_scale_m
-        return out
+        # rotate the correction out of each UAV's heading frame and add it to the base, in place
+        scale = np.float32(self.config.residual_scale_m)
+        c, s = (np.cos(theta).astype(np.float32) * scale)[:, None], (np.sin(theta).astype(np.float32) * scale)[:, None]
+        cx, cy = corr[..., 0], corr[..., 1]
+        base[..., 0] += cx * c - cy * s
+        base[..., 1] += cx * s + cy * c
+        return base
 
     # -- files ---------------------------------------------------------------
 
