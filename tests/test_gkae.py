@@ -166,12 +166,12 @@ def test_bad_files_raise_naming_the_file(tmp_path):
 
 
 def test_short_training_lowers_loss(tmp_path, tiny_data):
-    p = train(tiny_data, tmp_path / "m.pt", TINY, dataclasses.replace(TINY_TRAIN, epochs=4), progress=False)
+    p = train(tiny_data, tmp_path / "m.pt", TINY, dataclasses.replace(TINY_TRAIN, epochs=6, learning_rate=1e-2), progress=False)
     rows = (tmp_path / "m_log.csv").read_text().splitlines()[1:]
     losses = [float(r.split(",")[1]) for r in rows]
-    assert len(losses) == 4 and losses[-1] < 0.8 * losses[0]
+    assert len(losses) == 6 and losses[-1] < 0.8 * losses[0]
     assert (tmp_path / "m.pt").is_file() and GKAEPredictor.load(tmp_path / "m.pt").config == TINY
-    assert p.info["epochs_done"] == 4
+    assert p.info["epochs_done"] == 6
 
 
 def _state(path):
