@@ -58,9 +58,9 @@ against the module forward that uses DenseSAGEConv.
 
 Shipped models (``predictors/models/``) were produced by::
 
-    covert-uav make-dataset --out data/mix.npz --flights 200
-    covert-uav train-gkae --dataset data/mix.npz --out predictors/models/gkae.pt --model gkae --epochs 40 --seed 0 --threads 1
-    covert-uav train-gkae --dataset data/mix.npz --out predictors/models/kae.pt --model kae --epochs 40 --seed 0 --threads 1
+    covert-uav make-dataset --out data/mix.npz --flights 200     # 22,400 train windows, half paper, half flocking
+    covert-uav train-gkae --dataset data/mix.npz --out predictors/models/gkae.pt --model gkae --epochs 40 --seed 0 --threads 1 --quiet --log-dir outputs/gkae_fixed
+    covert-uav train-gkae --dataset data/mix.npz --out predictors/models/kae.pt --model kae --epochs 40 --seed 0 --threads 1 --quiet --log-dir outputs/kae_fixed
 
 (the exact command is also stored in each file: ``predictor.info["command"]``).
 """
