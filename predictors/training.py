@@ -299,7 +299,11 @@ def train(
     net.reset_parameters(generator)
     optimizer = torch.optim.Adam(net.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     start_epoch, rows, best_val, best_state, elapsed = 0, [], math.inf, None, 0.0
-    settings = {"model": dataclasses.asdict(model_config), "train": dataclasses.asdict(config)}
+    settings = {
+        "model": dataclasses.asdict(model_config),
+        "train": dataclasses.asdict(config),
+        "data": {"train_windows": len(train_split), "train_tracks_sum_m": float(train_split.tracks.sum())},
+    }
     if resume and ckpt_path.is_file():
         try:
             ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
@@ -308,7 +312,13 @@ def train(
         if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT or ckpt.get("format_version") != CHECKPOINT_VERSION:
             raise ValueError(f"{ckpt_path}: not a version-{CHECKPOINT_VERSION} {CHECKPOINT_FORMAT} file")
         if ckpt["settings"] != settings:
-            raise ValueError(f"{ckpt_path}: was written with other settings {ckpt['settings']}, not {settings}")
+            diff = {
+                f"{group}.{key}": (old.get(key), settings[group].get(key))
+                for group, old in ckpt["settings"].items()
+                for key in set(old) | set(settings.get(group, {}))
+                if old.get(key) != settings.get(group, {}).get(key)
+            }
+            raise ValueError(f"{ckpt_path}: was written with other settings (checkpoint, now): {diff}")
         net.load_state_dict(ckpt["net"])
         optimizer.load_state_dict(ckpt["optimizer"])
         generator.set_state(ckpt["generator"])
