@@ -40,13 +40,16 @@ def mean_link_threshold(config: ScenarioConfig, distance: np.ndarray) -> np.ndar
 
 def draw_fading(config: ScenarioConfig, num_nodes: int, num_steps: int, rng: np.random.Generator) -> np.ndarray:
     """Reciprocal small-scale fading power gains nu (num_steps, N, N), one draw per
-    step: Exp(1) above the diagonal, mirrored (nu_ij = nu_ji); ones for
-    ``fading="none"``. The diagonal is 1 (unused)."""
-    shape = (num_steps, num_nodes, num_nodes)
+    step: Exp(1) for each pair i < j (row-major order), mirrored (nu_ij = nu_ji);
+    ones for ``fading="none"``. The diagonal is 1 (unused)."""
+    nu = np.ones((num_steps, num_nodes, num_nodes))
     if config.ground.fading == "none":
-        return np.ones(shape)
-    upper = np.triu(rng.standard_exponential(shape), 1)
-    return upper + upper.transpose(0, 2, 1) + np.eye(num_nodes)
+        return nu
+    i, j = np.triu_indices(num_nodes, 1)
+    draws = rng.standard_exponential((num_steps, len(i)))
+    nu[:, i, j] = draws
+    nu[:, j, i] = draws
+    return nu
 
 
 def required_power(threshold: np.ndarray, links: int) -> np.ndarray:
@@ -71,16 +74,11 @@ def two_way_links(power: np.ndarray, threshold: np.ndarray) -> np.ndarray:
     return reach & reach.T
 
 
-def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
-    """Connected components of an undirected boolean graph (N, N).
-
-    Returns (count, label per node), each label the smallest node index in
-    the node's component. A breadth-first sweep from node 0 by vector-matrix
-    products settles the common connected case in about diameter steps; a
-    disconnected graph is then labelled by min-label propagation with pointer
-    jumping. Neither uses
-    matrix-matrix products, whose multithreaded BLAS path is slow for the
-    small matrices of one step."""
+def is_connected(adjacency: np.ndarray) -> bool:
+    """Whether an undirected boolean graph (N, N) is connected: a breadth-first
+    sweep from node 0 by vector-matrix products, about diameter steps. (No
+    matrix-matrix products: their multithreaded BLAS path is slow for the
+    small matrices of one step.)"""
     n = adjacency.shape[0]
     a = adjacency.astype(np.float32)
     reached = a[0].copy()
@@ -91,12 +89,18 @@ def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
         grown += reached
         new_count = np.count_nonzero(grown)
         if new_count == count:
-            break
+            return False
         reached, count = np.minimum(grown, 1.0, out=grown), new_count
-    if count == n:
-        return 1, np.zeros(n, dtype=int)
-    # Min-label propagation with pointer jumping: each node takes the smallest label
-    # among itself and its neighbours, then the label of the node that label names.
+    return True
+
+
+def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of an undirected boolean graph (N, N) by min-label
+    propagation with pointer jumping: each node takes the smallest label among
+    itself and its neighbours, then the label of the node that label names.
+    Returns (count, label per node), each label the smallest node index in the
+    node's component."""
+    n = adjacency.shape[0]
     cost = np.where(adjacency, 0.0, np.inf)
     cost.flat[:: n + 1] = 0.0
     labels = np.arange(n)

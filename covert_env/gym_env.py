@@ -63,7 +63,7 @@ class CovertCommEnv(RenderingMixin, gym.Env):
 
     At reset and every step: ``uav_positions`` (L, 3) m, ``node_positions``
     (N, 3) m, ``tx_power`` (N,) W, ``received_power`` (L,) W, ``rx_ratio``,
-    ``detected``, ``out_links`` (N,), ``connected``, plus ``num_components``,
+    ``detected``, ``out_links`` (N,), ``connected``, plus
     ``link_satisfaction``, ``forecast_next`` (L, 3) m, ``steps_since_sensing``.
 
     ## Arguments

@@ -27,8 +27,12 @@ RATIO_LOG_LOW, RATIO_LOG_HIGH = -6.0, 6.0  # log10 of rx_ratio, clipped
 
 
 def to_dbm(power_w: np.ndarray) -> np.ndarray:
+    """W -> dBm as float32 (the observations' precision), clipped to [DBM_LOW, DBM_HIGH]."""
     with np.errstate(divide="ignore"):
-        return np.clip(10.0 * np.log10(power_w) + 30.0, DBM_LOW, DBM_HIGH)
+        dbm = np.log10(np.asarray(power_w, dtype=np.float32))
+    dbm *= np.float32(10.0)
+    dbm += np.float32(30.0)
+    return np.clip(dbm, DBM_LOW, DBM_HIGH, out=dbm)
 
 
 def to_db(gain: np.ndarray) -> np.ndarray:

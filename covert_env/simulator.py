@@ -95,7 +95,7 @@ class CovertSimulator:
         self.out_links = np.zeros(N, dtype=int)
         self.two_way = np.zeros((N, N), dtype=bool)
         self.out_link_matrix = self.two_way
-        self.num_components = N
+        self.connected = False
         self.num_satisfied = 0
         self.received_power = np.zeros(cfg.uav.num_uavs)
         self.rx_ratio = 0.0
@@ -115,7 +115,7 @@ class CovertSimulator:
         self.out_links = reach.sum(axis=1)
         self.num_satisfied = int(np.count_nonzero(self.out_links >= self._required_links))
         self.two_way = reach & reach.T
-        self.num_components = channel.components(self.two_way)[0]
+        self.connected = channel.is_connected(self.two_way)
         gain = w.gain[j]
         self.received_power = gain @ power
         p_det = self.config.detection.detection_threshold_w
@@ -200,8 +200,9 @@ class CovertSimulator:
         return self.out_links >= self.config.ground.required_links
 
     @property
-    def connected(self) -> bool:
-        return self.num_components == 1
+    def num_components(self) -> int:
+        """Components of the last step's two-way link graph (computed on demand)."""
+        return channel.components(self.two_way)[0]
 
     def info(self) -> dict[str, Any]:
         """The info contract of both environments (fresh arrays)."""
@@ -213,8 +214,7 @@ class CovertSimulator:
             "rx_ratio": self.rx_ratio,
             "detected": self.detected,
             "out_links": self.out_links,
-            "connected": self.num_components == 1,
-            "num_components": self.num_components,
+            "connected": self.connected,
             "link_satisfaction": self.num_satisfied / len(self.out_links),
             "forecast_next": self.forecast_next.copy(),
             "steps_since_sensing": self.t - self.sensed_at,

@@ -92,7 +92,7 @@ def test_full_power_is_detected_and_silence_is_not():
     assert info["detected"] and info["connected"] and (info["out_links"] >= 5).all()
     _, r_silent, _, _, info = env.step(-np.ones(25))
     assert not info["detected"] and info["received_power"].max() == 0.0
-    assert (info["out_links"] == 0).all() and not info["connected"] and info["num_components"] == 25
+    assert (info["out_links"] == 0).all() and not info["connected"] and env.sim.num_components == 25
     assert r_silent == 0.0  # no satisfied node, no detection, no power
     assert r_full == pytest.approx(1.0 - 1.0 - 0.1)
 

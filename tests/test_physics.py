@@ -160,6 +160,7 @@ def test_components_match_scipy():
         count, labels = channel.components(tw)
         ref_count, ref_labels = connected_components(tw, directed=False)
         assert count == ref_count
+        assert channel.is_connected(tw) == (ref_count == 1)
         same = labels[:, None] == labels[None, :]
         np.testing.assert_array_equal(same, ref_labels[:, None] == ref_labels[None, :])
 
