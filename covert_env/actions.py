@@ -9,6 +9,8 @@ Finite out-of-range actions are clipped to [-1, 1]; NaN or inf raise.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .config import ScenarioConfig
@@ -25,7 +27,7 @@ def check_action(action: np.ndarray, num_nodes: int) -> np.ndarray:
         if a.size != num_nodes:
             raise ValueError(f"action must have shape ({num_nodes},), got shape {a.shape}")
         a = a.reshape(num_nodes)
-    if not np.isfinite(a.sum()):  # one reduction; NaN or inf anywhere makes the sum non-finite
+    if not math.isfinite(a.sum()):  # one reduction; NaN or inf anywhere makes the sum non-finite
         bad = np.flatnonzero(~np.isfinite(a))
         raise ValueError(f"action must be finite; got {a[bad].tolist()} at node index(es) {bad.tolist()}")
     return np.minimum(np.maximum(a, -1.0), 1.0)
@@ -33,8 +35,8 @@ def check_action(action: np.ndarray, num_nodes: int) -> np.ndarray:
 
 def action_to_power(action: np.ndarray, config: ScenarioConfig) -> np.ndarray:
     """Actions in [-1, 1] (already checked) -> powers in W; -1 is silence."""
-    half_span = config.power_decades * np.log(10.0) / 2.0
-    power = np.exp(half_span * action + (np.log(config.ground.max_power_w) - half_span))
+    half_span = config.power_decades * math.log(10.0) / 2.0
+    power = np.exp(half_span * action + (math.log(config.ground.max_power_w) - half_span))
     power[action <= -1.0] = 0.0
     return power
 
