@@ -231,6 +231,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Waypoint patrol over the surveillance zone with a bounded turn rate.
     "patrol": {"mobility": "patrol", "neighbour_distance_m": 400.0},
 }
+# Detection binds and the swarm manoeuvres: where forecast quality decides the outcome.
+PRESETS["hard_flocking"] = {**PRESETS["hard"], **PRESETS["flocking"]}
 
 
 def make_config(preset: str | ScenarioConfig | None = "paper", **overrides: Any) -> ScenarioConfig:

@@ -38,6 +38,8 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str], ...] = (
     ("uniform", "gkae", ""),
     ("per_node", "gkae", ""),
     ("covert_first", "gkae", ""),
+    ("covert_first", "kae", ""),
+    ("covert_first", "constant_turn", ""),
     ("per_node", "constant_velocity", ""),
     ("covert_first", "constant_velocity", ""),
     ("per_node", "last_seen", ""),
@@ -68,7 +70,7 @@ def _variant_options(variant: str, config: Any) -> dict[str, Any]:
 VARIANTS = ("nomargin", "speedmargin")
 #: controllers whose result does not depend on the forecast: their rows drop "+predictor"
 FORECAST_FREE = ("full_power", "silence")
-DEFAULT_PRESETS = ("paper", "hard")
+DEFAULT_PRESETS = ("paper", "hard", "hard_flocking")
 #: constructor options the benchmark passes, to keep a default run within a few minutes
 BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {"two_way": {"time_limit_s": 0.2}}
 

@@ -2,7 +2,7 @@
 
 ``benchmark`` runs every controller/predictor pairing of
 :data:`covert_uav.benchmark.DEFAULT_PAIRINGS` on the same seeds for the
-``paper`` and ``hard`` presets, prints one table, and writes JSON, CSV and
+``paper``, ``hard`` and ``hard_flocking`` presets, prints one table, and writes JSON, CSV and
 plots (see :mod:`covert_uav.benchmark` for the metrics).
 
 ``reproduce`` draws the paper's Figs. 5a, 5b, 5c and 6 and prints, per
@@ -35,7 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     bench.add_argument("--steps", type=int, default=400, help="steps per episode, 0.1 s each (default %(default)s)")
     bench.add_argument("--seed", type=int, default=0, help="env seed of episode 0; episode e uses seed + e (default %(default)s)")
     bench.add_argument("--preset", action="append", default=None,
-                       help="preset name, repeatable or a comma list (default: paper and hard)")
+                       help="preset name, repeatable or a comma list (default: paper, hard, hard_flocking)")
     bench.add_argument("--controllers", default=None,
                        help="comma list of controller names (all their default pairings) or controller+predictor "
                             "tokens, e.g. 'per_node,covert_first+constant_turn'; covert_first takes a variant "

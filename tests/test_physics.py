@@ -32,6 +32,9 @@ def test_paper_preset_values():
     assert c.sensing.prediction_horizon == 80 and c.sensing.sensing_interval == 80
     hard = make_config("hard")
     assert (hard.uav.uav_altitude_m, hard.ground.target_snr_db) == (150.0, 15.0)
+    both = make_config("hard_flocking")
+    assert (both.uav.uav_altitude_m, both.ground.target_snr_db, both.uav.mobility) == (150.0, 15.0, "flocking")
+    assert both.uav.neighbour_distance_m == make_config("flocking").uav.neighbour_distance_m
 
 
 def test_config_roundtrip_and_replace():
@@ -39,7 +42,7 @@ def test_config_roundtrip_and_replace():
     assert make_config(None, **c.to_dict()) == c
     d = c.replace(uav_altitude_m=200.0)
     assert d.uav.uav_altitude_m == 200.0 and d.ground.num_nodes == 30
-    assert set(PRESETS) >= {"paper", "hard", "flocking", "patrol"}
+    assert set(PRESETS) >= {"paper", "hard", "flocking", "patrol", "hard_flocking"}
 
 
 @pytest.mark.parametrize(
