@@ -162,7 +162,10 @@ def make_checkpoint_callback(folder: Path, every: int, keep: int = 2):
 def _make_env(args: argparse.Namespace, overrides: dict[str, Any], seed: int):
     """The vectorised training env: make_vec_env (single agent) or SuperSuit (multi-agent)."""
     if args.multi_agent:
-        import supersuit as ss
+        try:
+            import supersuit as ss
+        except ImportError as err:
+            raise ImportError("--multi-agent needs SuperSuit: pip install 'covert-uav[multiagent]' (or pip install supersuit)") from err
         from stable_baselines3.common.vec_env import VecMonitor
 
         from covert_env import parallel_env
