@@ -27,27 +27,32 @@ from typing import Any, Callable
 
 import numpy as np
 
-#: (controller, predictor, variant) run by default; predictor None: the RL policy's own
-#: choice; variant "": the controller's default options, else a key of :data:`VARIANTS`
-DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str], ...] = (
-    ("uniform", "oracle", ""),
-    ("per_node", "oracle", ""),
-    ("two_way", "oracle", ""),
-    ("covert_first", "oracle", ""),
-    ("covert_first", "oracle", "nomargin"),
-    ("uniform", "gkae", ""),
-    ("per_node", "gkae", ""),
-    ("covert_first", "gkae", ""),
-    ("covert_first", "kae", ""),
-    ("covert_first", "constant_turn", ""),
-    ("per_node", "constant_velocity", ""),
-    ("covert_first", "constant_velocity", ""),
-    ("per_node", "last_seen", ""),
-    ("covert_first", "last_seen", ""),
-    ("covert_first", "last_seen", "speedmargin"),
-    ("full_power", "oracle", ""),
-    ("silence", "oracle", ""),
-    ("rl", None, ""),
+#: (controller, predictor, variant, presets) run by default; predictor None: the RL
+#: policy's own choice; variant "": the controller's default options, else a key of
+#: :data:`VARIANTS`; presets None: every preset, else only those (two_way's MILP
+#: takes ~60 ms a step, so the default run solves it on the paper preset only).
+DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...] = (
+    ("uniform", "oracle", "", None),
+    ("per_node", "oracle", "", None),
+    ("two_way", "oracle", "", ("paper",)),
+    ("covert_first", "oracle", "", None),
+    ("covert_first", "oracle", "nomargin", None),
+    ("uniform", "gkae", "", None),
+    ("per_node", "gkae", "", None),
+    ("covert_first", "gkae", "", None),
+    ("covert_first", "gkae", "nomargin", None),
+    ("covert_first", "kae", "", None),
+    ("covert_first", "kae", "nomargin", None),
+    ("covert_first", "constant_turn", "", None),
+    ("covert_first", "constant_turn", "nomargin", None),
+    ("per_node", "constant_velocity", "", None),
+    ("covert_first", "constant_velocity", "", None),
+    ("per_node", "last_seen", "", None),
+    ("covert_first", "last_seen", "", None),
+    ("covert_first", "last_seen", "speedmargin", None),
+    ("full_power", "oracle", "", None),
+    ("silence", "oracle", "", None),
+    ("rl", None, "", None),
 )
 
 
@@ -87,6 +92,10 @@ class Pairing:
     controller: str
     predictor: str | None
     variant: str = ""
+    presets: tuple[str, ...] | None = None  # None: run on every preset
+
+    def runs_on(self, preset: str) -> bool:
+        return self.presets is None or preset in self.presets
 
     @property
     def label(self) -> str:
@@ -111,7 +120,7 @@ class Trace:
 def parse_pairings(text: str | None) -> list[Pairing]:
     """``--controllers``: None for the defaults, else a comma list of controller names
     (every default pairing of that controller) or ``controller+predictor[:variant]`` tokens."""
-    defaults = [Pairing(c, p, v) for c, p, v in DEFAULT_PAIRINGS]
+    defaults = [Pairing(*entry) for entry in DEFAULT_PAIRINGS]
     if text is None:
         return defaults
     import baselines
@@ -128,8 +137,8 @@ def parse_pairings(text: str | None) -> list[Pairing]:
             raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; covert_first has {list(VARIANTS)}")
         if predictor:
             out.append(Pairing(name, predictor, variant))
-        else:
-            out.extend(p for p in defaults if p.controller == name)
+        else:  # every default pairing of that controller, on every preset asked for
+            out.extend(Pairing(p.controller, p.predictor, p.variant) for p in defaults if p.controller == name)
     if not out:
         raise ValueError(f"--controllers selected nothing from {text!r}")
     return out
@@ -273,11 +282,14 @@ def run_benchmark(
     resources = Resources(note)
     rows: list[dict[str, Any]] = []
     ratios: dict[tuple[str, str], np.ndarray] = {}
-    bar = tqdm(total=len(pairings) * len(presets) * episodes * steps, unit="step", disable=not progress)
+    runs = sum(p.runs_on(preset) for p in pairings for preset in presets)
+    bar = tqdm(total=runs * episodes * steps, unit="step", disable=not progress)
     try:
         for preset in presets:
             config = make_config(preset)
             for pairing in pairings:
+                if not pairing.runs_on(preset):
+                    continue
                 controller = resources.controller(pairing.controller, config, preset, pairing.variant)
                 if controller is None:
                     bar.update(episodes * steps)

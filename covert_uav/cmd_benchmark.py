@@ -31,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "a note."
         ),
     )
-    bench.add_argument("--episodes", type=int, default=2, help="episodes per row and preset (default %(default)s)")
+    bench.add_argument("--episodes", type=int, default=3, help="episodes per row and preset (default %(default)s)")
     bench.add_argument("--steps", type=int, default=400, help="steps per episode, 0.1 s each (default %(default)s)")
     bench.add_argument("--seed", type=int, default=0, help="env seed of episode 0; episode e uses seed + e (default %(default)s)")
     bench.add_argument("--preset", action="append", default=None,
