@@ -158,5 +158,15 @@ class Controller(ABC):
         """max over UAVs of :meth:`rx_ratios` at the forecast positions."""
         return float(self.rx_ratios(self.air_gain(obs), power).max())
 
+    def report(self, obs: Mapping[str, np.ndarray], power: np.ndarray, over_pmax: bool) -> None:
+        """Set :attr:`last_status` for a connectivity-first solution: ``over_pmax`` when
+        some node needed more than Pmax, else whether the forecast says it is detected."""
+        if over_pmax:
+            self.last_status = OVER_PMAX
+        elif self.forecast_ratio(obs, power) > 1.0:
+            self.last_status = DETECTED_AT_FORECAST
+        else:
+            self.last_status = OK
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"

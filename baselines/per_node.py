@@ -6,7 +6,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .base import DETECTED_AT_FORECAST, OK, OVER_PMAX, Controller
+from .base import Controller
 
 
 class PerNodePower(Controller):
@@ -26,10 +26,5 @@ class PerNodePower(Controller):
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         need = self.required_power_w(obs)
         power = np.minimum(need, self.max_power_w)
-        if (need > self.max_power_w).any():
-            self.last_status = OVER_PMAX
-        elif self.forecast_ratio(obs, power) > 1.0:
-            self.last_status = DETECTED_AT_FORECAST
-        else:
-            self.last_status = OK
+        self.report(obs, power, over_pmax=(need > self.max_power_w).any())
         return power

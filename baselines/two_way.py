@@ -6,7 +6,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .base import DETECTED_AT_FORECAST, OK, OVER_PMAX, Controller
+from .base import Controller
 from .milp import solve
 
 OBJECTIVES = ("max_received", "total_power")
@@ -80,12 +80,7 @@ class TwoWayPower(Controller):
         power = np.zeros(N)
         np.maximum.at(power, i_idx[chosen], thr[i_idx[chosen], j_idx[chosen]])
         np.maximum.at(power, j_idx[chosen], thr[j_idx[chosen], i_idx[chosen]])
-        if (need < self.required_links).any():
-            self.last_status = OVER_PMAX
-        elif self.forecast_ratio(obs, power) > 1.0:
-            self.last_status = DETECTED_AT_FORECAST
-        else:
-            self.last_status = OK
+        self.report(obs, power, over_pmax=(need < self.required_links).any())
         return power
 
     def _solve(self, obs, thr, i_idx, j_idx, need) -> np.ndarray:

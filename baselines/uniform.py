@@ -6,7 +6,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .base import DETECTED_AT_FORECAST, OK, OVER_PMAX, Controller
+from .base import Controller
 
 
 class UniformPower(Controller):
@@ -25,10 +25,5 @@ class UniformPower(Controller):
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         need = float(self.required_power_w(obs).max())
         power = np.full(self.config.ground.num_nodes, min(need, self.max_power_w))
-        if need > self.max_power_w:
-            self.last_status = OVER_PMAX
-        elif self.forecast_ratio(obs, power) > 1.0:
-            self.last_status = DETECTED_AT_FORECAST
-        else:
-            self.last_status = OK
+        self.report(obs, power, over_pmax=need > self.max_power_w)
         return power
