@@ -4,6 +4,8 @@
 * :class:`CovertCommEnv`: Gymnasium, the central unit; registered as
   ``CovertComm-v0`` when this package is imported, so
   ``gymnasium.make("covert_env:CovertComm-v0")`` works without an import.
+* :class:`CovertCommVectorEnv`: B central units stepped as one numpy batch,
+  ``gymnasium.make_vec("covert_env:CovertComm-v0", num_envs=B)``.
 * :class:`CovertSimulator`, :func:`make_config`: the plain-numpy model underneath.
 """
 
@@ -16,6 +18,7 @@ from .config import PRESETS, ScenarioConfig, make_config
 from .gym_env import CovertCommEnv
 from .pettingzoo_env import CovertParallelEnv, env, parallel_env, raw_env
 from .simulator import CovertSimulator
+from .vector_env import CovertCommVectorEnv
 
 __version__ = "0.1.0"
 
@@ -25,6 +28,7 @@ if "CovertComm-v0" not in registry:
     register(
         id="CovertComm-v0",
         entry_point="covert_env.gym_env:CovertCommEnv",
+        vector_entry_point="covert_env.vector_env:CovertCommVectorEnv",
         max_episode_steps=DEFAULT_MAX_EPISODE_STEPS,
     )
 
@@ -33,6 +37,7 @@ __all__ = [
     "CovertCommEnv",
     "CovertParallelEnv",
     "CovertSimulator",
+    "CovertCommVectorEnv",
     "ScenarioConfig",
     "action_to_power",
     "env",

@@ -107,7 +107,6 @@ class CovertSimulator:
         if not self._ready:
             raise RuntimeError("call reset() before step()")
         w, j = self.window, self.t - self.sensed_at
-        self.t += 1
         self.uav_positions = w.uav_positions[j]
         self.tx_power = power
         reach = power[:, None] >= w.threshold[j]
@@ -124,8 +123,16 @@ class CovertSimulator:
             self.detected = self.rx_ratio > 1.0
         else:
             self.detected = bool((gain * power).max() > p_det)
+        self.advance()
+
+    def advance(self) -> bool:
+        """Move the clock one step (the physics is :meth:`step`'s); at a sensing
+        instant, sense and compute the next window. Returns whether it sensed."""
+        self.t += 1
         if self.t - self.sensed_at >= self.config.sensing.sensing_interval:
             self._sense()
+            return True
+        return False
 
     # ---------------------------------------------------------------- helpers
     def _ensure_trajectory(self, t_end: int) -> None:

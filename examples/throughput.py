@@ -9,7 +9,8 @@ Each row is the median of ``--repeats`` timed runs of ``--steps`` steps
 timing is the environment's, not the sampler's. Two action sets: ``random``
 (uniform in [-1, 1]: mostly sparse, disconnected networks, the slower path of
 the connectivity check) and ``per-node`` (each node at the power it needs for C
-links: the connected networks a controller produces).
+links: the connected networks a controller produces). For the vector env
+(``gymnasium.make_vec``), steps/s counts environment steps: num_envs per call.
 """
 
 from __future__ import annotations
@@ -49,6 +50,19 @@ def gym_rate(env, steps: int, policy: str) -> float:
         if terminated or truncated:
             obs, _ = env.reset()
     return steps / (time.perf_counter() - start)
+
+
+def vector_rate(venv, steps: int, policy: str) -> float:
+    """Environment steps per second (num_envs per call) of a vector env."""
+    rng = np.random.default_rng(0)
+    obs, _ = venv.reset(seed=0)
+    B, N = venv.action_space.shape
+    calls = max(1, steps // B)
+    actions = rng.uniform(-1, 1, size=(calls, B, N)).astype(np.float32)
+    start = time.perf_counter()
+    for k in range(calls):
+        obs, *_ = venv.step(actions[k] if policy == "random" else obs["required_action"])
+    return calls * B / (time.perf_counter() - start)
 
 
 def parallel_rate(env, steps: int, policy: str) -> float:
@@ -100,6 +114,9 @@ def main(args: Args) -> None:
             rows.append((f"CovertCommEnv unwrapped", f"N={N}, L={L}", policy, _time(lambda: gym_rate(made.unwrapped, steps, policy), repeats)))
             par = covert_env.parallel_env(**kw)
             rows.append((f"covert parallel_env", f"N={N}, L={L}", policy, _time(lambda: parallel_rate(par, steps // 2, policy), repeats)))
+            for B in (8, 32):
+                venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=B, **kw)
+                rows.append((f"CovertComm-v0 make_vec, num_envs={B}", f"N={N}, L={L}", policy, _time(lambda: vector_rate(venv, 8 * steps, policy), repeats)))
 
     print(f"\nsteps/s, median of {repeats} runs of {steps} steps (parallel env: {steps // 2})")
     print(f"{'environment':40s} {'size':14s} {'actions':9s} {'steps/s':>10s} {'x simple_spread':>16s}")

@@ -330,3 +330,49 @@ def test_gym_reset_rejects_options():
     env.reset(seed=0, options={})
     with pytest.raises(ValueError, match="uav_altitude_m"):
         env.reset(seed=0, options={"uav_altitude_m": 100.0})
+
+
+# ------------------------------------------------------------- vector env
+
+def test_vector_env_equals_single_envs_over_whole_episodes():
+    """Sub-env i of make_vec(seed=s) is CovertCommEnv reset with seed s + i, across
+    sensing windows, truncation and the NEXT_STEP autoreset."""
+    B, T = 3, 170
+    venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=B, max_episode_steps=T, preset="hard")
+    assert isinstance(venv, covert_env.CovertCommVectorEnv)
+    obs, infos = venv.reset(seed=20)
+    singles = [CovertCommEnv(preset="hard") for _ in range(B)]
+    first = [e.reset(seed=20 + i) for i, e in enumerate(singles)]
+    for i, (o, _) in enumerate(first):
+        for key in o:
+            np.testing.assert_array_equal(o[key], obs[key][i])
+    rng = np.random.default_rng(1)
+    for t in range(T):
+        a = rng.uniform(-1, 1, (B, 25)).astype(np.float32)
+        a[0] = obs["required_action"][0]  # one connected network among the random ones
+        obs, rewards, terms, truncs, infos = venv.step(a)
+        for i, env in enumerate(singles):
+            o, r, _, _, info = env.step(a[i])
+            assert r == pytest.approx(rewards[i], abs=1e-12)
+            for key in o:
+                np.testing.assert_array_equal(o[key], obs[key][i])
+            for key in ("uav_positions", "tx_power", "rx_ratio", "detected", "out_links", "connected", "link_satisfaction"):
+                np.testing.assert_allclose(np.asarray(info[key], float), np.asarray(infos[key][i], float), rtol=1e-12)
+            np.testing.assert_allclose(info["received_power"], infos["received_power"][i], rtol=1e-12)
+        assert not terms.any() and truncs.all() == (t == T - 1)
+    obs, rewards, terms, truncs, infos = venv.step(np.zeros((B, 25)))  # autoreset step
+    assert (rewards == 0).all() and not truncs.any() and (infos["tx_power"] == 0).all()
+    assert venv.observation_space.contains(obs)
+
+
+def test_vector_env_bad_input():
+    venv = covert_env.CovertCommVectorEnv(num_envs=2)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match=r"\(2, 25\)"):
+        venv.step(np.zeros(25))
+    a = np.zeros((2, 25))
+    a[1, 3] = np.nan
+    with pytest.raises(ValueError, match=r"\(env, node\) \[1, 3\]"):
+        venv.step(a)
+    with pytest.raises(ValueError, match="num_envs"):
+        covert_env.CovertCommVectorEnv(num_envs=0)
