@@ -116,7 +116,8 @@ def main(args: Args) -> None:
             rows.append((f"covert parallel_env", f"N={N}, L={L}", policy, _time(lambda: parallel_rate(par, steps // 2, policy), repeats)))
             for B in (8, 32):
                 venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=B, **kw)
-                rows.append((f"CovertComm-v0 make_vec, num_envs={B}", f"N={N}, L={L}", policy, _time(lambda: vector_rate(venv, 8 * steps, policy), repeats)))
+                budget = 4 * steps if N <= 25 else steps  # env steps per timed run
+                rows.append((f"CovertComm-v0 make_vec, num_envs={B}", f"N={N}, L={L}", policy, _time(lambda: vector_rate(venv, budget, policy), repeats)))
 
     print(f"\nsteps/s, median of {repeats} runs of {steps} steps (parallel env: {steps // 2})")
     print(f"{'environment':40s} {'size':14s} {'actions':9s} {'steps/s':>10s} {'x simple_spread':>16s}")
