@@ -116,8 +116,10 @@ def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
 def air_gain(config: ScenarioConfig, uav_positions: np.ndarray, node_positions: np.ndarray) -> np.ndarray:
     """Air-ground power gain d_ln^-eta' (..., L, N) for UAV positions (..., L, 3):
     line of sight, no fading."""
-    diff = uav_positions[..., :, None, :] - node_positions
-    d2 = (diff * diff).sum(axis=-1)
+    d2 = np.zeros(uav_positions.shape[:-1] + (node_positions.shape[0],))
+    for k in range(3):  # per coordinate: faster than a reduction over a length-3 axis
+        diff = uav_positions[..., :, k, None] - node_positions[:, k]
+        d2 += diff * diff
     eta = config.detection.air_path_loss_exponent
     return 1.0 / d2 if eta == 2.0 else d2 ** (-eta / 2.0)
 
