@@ -29,7 +29,11 @@ def available() -> list[str]:
 
 
 def get(name: str, **options: Any) -> Predictor:
-    """A ready predictor by registry name; ``options`` go to its constructor."""
+    """A ready predictor by registry name.
+
+    Fitted or learned predictors come ready: their ``load_default(**options)``
+    loads the shipped model (``untrained=True`` gives the bare class instead,
+    e.g. an unfitted DMD). Other options go to the constructor."""
     if isinstance(name, Predictor):
         if options:
             raise ValueError(f"options {sorted(options)} given with a predictor instance {name!r}")

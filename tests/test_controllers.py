@@ -4,7 +4,6 @@ the benchmark and reproduce commands end to end."""
 
 from __future__ import annotations
 
-import importlib
 import itertools
 import json
 
@@ -229,13 +228,7 @@ def test_covert_first_with_a_speed_margin_is_never_detected_on_stale_positions()
 
 
 def predictor_instance(name: str):
-    if name == "oracle":
-        return "oracle"
-    try:
-        return predictors.get(name)
-    except FileNotFoundError:  # a learned model not shipped yet: its untrained network still forecasts
-        module, cls = predictors.REGISTRY[name].split(":")
-        return getattr(importlib.import_module(module), cls).untrained()
+    return "oracle" if name == "oracle" else predictors.get(name)  # learned ones: the shipped models
 
 
 @pytest.mark.parametrize("predictor", ["oracle", *predictors.available()])
