@@ -64,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import predictors
     from predictors.data import make_windows
-    from predictors.metrics import minmax_bounds, rmse_by_horizon
+    from predictors.metrics import eps_pred, minmax_bounds, rmse_by_horizon
     from rich.console import Console
     from rich.table import Table
     from tqdm import tqdm
@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
             rows.append({**row, "status": "ok",
                          "rmse_m": {str(h): float(rmse[h - 1]) for h in HORIZONS},
                          "rmse_all_m": [float(v) for v in rmse],
-                         "eps_pred": eps_pred_varying(forecast, w.futures, lo, hi)})
+                         "eps_pred": eps_pred(forecast, w.futures, lo, hi)})
             progress.update(1)
     progress.close()
 
@@ -116,22 +116,6 @@ def run(args: argparse.Namespace) -> int:
         written.append("fig4_trajectories.png")
     print(f"wrote {', '.join(written)} to {out_dir}")
     return 0
-
-
-def eps_pred_varying(forecast: np.ndarray, truth: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-    """:func:`predictors.metrics.eps_pred` averaged over the coordinates that vary (hi > lo) only.
-
-    A constant coordinate has no [0, 1] scaling; it is left out by giving it zero
-    error and rescaling the mean over 3 coordinates to a mean over the others.
-    """
-    from predictors.metrics import eps_pred
-
-    varying = np.asarray(hi) - np.asarray(lo) > 0
-    if not varying.any():
-        raise ValueError(f"every coordinate is constant over the evaluation data (lo={lo}, hi={hi})")
-    forecast = np.array(forecast, dtype=float)
-    forecast[..., ~varying] = truth[..., ~varying]
-    return eps_pred(forecast, truth, lo, hi) * 3.0 / int(varying.sum())
 
 
 def _parse_names(text: str | None, available: list[str]) -> list[str]:

@@ -6,8 +6,8 @@
     the paper's prediction error: squared error summed over steps 2..p, with
     every coordinate min-max scaled to [0, 1] by ``lo``/``hi`` (computed over the
     evaluation data, see :func:`minmax_bounds`), averaged over windows, UAVs and
-    coordinates. A coordinate with ``hi == lo`` (the constant altitude) is scaled
-    by 1 m, so it counts as zero error when forecast exactly.
+    the coordinates that vary. A coordinate with ``hi == lo`` (the constant
+    altitude) has no [0, 1] scaling and is left out.
 
 Both accept one forecast (p, L, 3) or a batch (B, p, L, 3); ``forecast[k]`` is
 the position at t + k + 1, so "step s" is index s - 1.
@@ -46,10 +46,11 @@ def minmax_bounds(*arrays: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def eps_pred(forecast: np.ndarray, truth: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-    """The paper's eps_pred: sum over steps 2..p of the squared min-max-scaled error, mean over windows, UAVs, coords.
+    """The paper's eps_pred: sum over steps 2..p of the squared min-max-scaled error,
+    mean over windows, UAVs and the coordinates that vary over the evaluation data.
 
-    ``lo``, ``hi``: per-coordinate (3,) or scalar bounds in metres (from :func:`minmax_bounds`
-    over the evaluation data). Coordinates with ``hi - lo <= 0`` are scaled by 1 m.
+    ``lo``, ``hi``: per-coordinate (3,) or scalar bounds in metres (from
+    :func:`minmax_bounds`). Coordinates with ``hi == lo`` are left out.
     """
     forecast, truth = _check_pair(forecast, truth)
     lo = np.broadcast_to(np.asarray(lo, dtype=float), (3,))
@@ -58,8 +59,10 @@ def eps_pred(forecast: np.ndarray, truth: np.ndarray, lo: np.ndarray, hi: np.nda
         raise ValueError(f"lo and hi must be finite, got lo={lo}, hi={hi}")
     if (hi < lo).any():
         raise ValueError(f"hi must be >= lo per coordinate, got lo={lo}, hi={hi}")
+    varying = hi - lo > 0
+    if not varying.any():
+        raise ValueError(f"every coordinate is constant over the evaluation data (lo={lo}, hi={hi})")
     if forecast.shape[1] < 2:
         raise ValueError(f"eps_pred needs a horizon p >= 2 (it sums steps 2..p), got p={forecast.shape[1]}")
-    span = np.where(hi - lo > 0, hi - lo, 1.0)
-    err = (forecast[:, 1:] - truth[:, 1:]) / span  # the shift by lo cancels in a difference
+    err = (forecast[:, 1:, :, varying] - truth[:, 1:, :, varying]) / (hi - lo)[varying]  # lo cancels
     return float((err**2).sum(axis=1).mean())

@@ -223,8 +223,8 @@ def test_metrics_known_answers():
     fc = truth.copy()
     fc[..., 0] += 2.0
     np.testing.assert_allclose(rmse_by_horizon(fc, truth), np.full(5, 2.0))
-    # x scaled by 10 m: 0.2 per step, squared 0.04, summed over steps 2..5 -> 0.16; mean over 3 coords -> 0.16 / 3
-    assert eps_pred(fc, truth, np.zeros(3), np.array([10.0, 10.0, 0.0])) == pytest.approx(0.16 / 3)
+    # x scaled by 10 m: 0.2 per step, squared 0.04, summed over steps 2..5 -> 0.16; mean over x, y (z constant) -> 0.08
+    assert eps_pred(fc, truth, np.zeros(3), np.array([10.0, 10.0, 0.0])) == pytest.approx(0.16 / 2)
     lo, hi = minmax_bounds(np.array([[[0.0, 1.0, 2.0]]]), np.array([[[4.0, -1.0, 2.0]]]))
     np.testing.assert_array_equal(lo, [0.0, -1.0, 2.0])
     np.testing.assert_array_equal(hi, [4.0, 1.0, 2.0])

@@ -9,7 +9,6 @@ import pytest
 
 import predictors
 from covert_uav import cli
-from covert_uav.cmd_eval import eps_pred_varying
 from predictors.constant_turn import ConstantTurn
 from predictors.constant_velocity import ConstantVelocity
 from predictors.data import make_windows
@@ -217,7 +216,7 @@ def test_dmd_default_model_is_deterministic(ready):
 # --- eval-predictors -------------------------------------------------------------------
 
 
-def test_eps_pred_varying_leaves_out_the_constant_coordinate():
+def test_eps_pred_leaves_out_the_constant_coordinate():
     rng = np.random.default_rng(0)
     truth = rng.uniform(0, 10, size=(2, 5, 3, 3))
     truth[..., 2] = 300.0
@@ -225,10 +224,9 @@ def test_eps_pred_varying_leaves_out_the_constant_coordinate():
     lo, hi = np.array([0.0, 0.0, 300.0]), np.array([10.0, 20.0, 300.0])
     scaled = (forecast - truth)[:, 1:, :, :2] / np.array([10.0, 20.0])
     expected = (scaled**2).sum(axis=1).mean()
-    assert eps_pred_varying(forecast, truth, lo, hi) == pytest.approx(expected, rel=1e-12)
-    flat = forecast.copy()
-    flat[..., 2] = 300.0
-    assert eps_pred(flat, truth, lo, hi) == pytest.approx(expected * 2 / 3, rel=1e-12)
+    assert eps_pred(forecast, truth, lo, hi) == pytest.approx(expected, rel=1e-12)  # z error ignored
+    with pytest.raises(ValueError, match="every coordinate is constant"):
+        eps_pred(forecast, truth, np.full(3, 5.0), np.full(3, 5.0))
 
 
 def test_eval_predictors_runs_end_to_end(tmp_path, monkeypatch):
