@@ -125,13 +125,21 @@ def air_gain(config: ScenarioConfig, uav_positions: np.ndarray, node_positions: 
 
 
 def received_power(gain: np.ndarray, power: np.ndarray) -> np.ndarray:
-    """Aggregate power R_l at each UAV, (L,) W."""
-    return gain @ power
+    """Aggregate power R_l at each UAV, (..., L) W, for gains (..., L, N) and powers (..., N)."""
+    return (gain @ power[..., None])[..., 0]
+
+
+def detection(config: ScenarioConfig, gain: np.ndarray, power: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(received power (..., L) W, rx_ratio = max_l R_l / P_det (...), detected (...)) under the
+    configured detector, for gains (..., L, N) and powers (..., N): one step or a batch."""
+    p_det = config.detection.detection_threshold_w
+    received = received_power(gain, power)
+    rx_ratio = received.max(axis=-1) / p_det
+    if config.detection.detector == "aggregate":
+        return received, rx_ratio, rx_ratio > 1.0
+    return received, rx_ratio, (gain * power[..., None, :]).max(axis=(-2, -1)) > p_det
 
 
 def detected(config: ScenarioConfig, gain: np.ndarray, power: np.ndarray) -> bool:
-    """Whether any UAV detects the network under the configured detector."""
-    p_det = config.detection.detection_threshold_w
-    if config.detection.detector == "aggregate":
-        return bool((gain @ power).max() > p_det)
-    return bool((gain * power[None, :]).max() > p_det)
+    """Whether any UAV detects the network under the configured detector (one step)."""
+    return bool(detection(config, gain, power)[2])

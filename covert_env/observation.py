@@ -86,6 +86,23 @@ def central_space(config: ScenarioConfig) -> spaces.Dict:
     )
 
 
+def central_blocks(sim: CovertSimulator) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The central observation's power-independent keys for every step of the
+    current window, (S, ...) float32 each, and the node positions (N, 2)."""
+    w = sim.window
+    S = len(w.required_power)
+    f32 = np.float32
+    blocks = {
+        "required_power_dbm": to_dbm(w.required_power).astype(f32),
+        "required_action": required_action(w, sim.config).astype(f32),
+        "link_threshold_dbm": to_dbm(w.known_threshold).astype(f32),
+        "uav_forecast": relative(sim, w.forecast).astype(f32),
+        "uav_gain_db": to_db(w.forecast_gain).astype(f32),
+        "forecast_age": (np.arange(S, dtype=f32) / S)[:, None],
+    }
+    return blocks, (sim.node_positions[:, :2] - sim.centre_xy).astype(f32)
+
+
 class CentralObserver:
     """Builds the central unit's observation; converts each window once."""
 
@@ -94,19 +111,8 @@ class CentralObserver:
         self._window: Window | None = None
 
     def _convert(self, sim: CovertSimulator) -> None:
-        w = sim.window
-        S = len(w.required_power)
-        f32 = np.float32
-        self._window = w
-        self._blocks = {
-            "required_power_dbm": to_dbm(w.required_power).astype(f32),
-            "required_action": required_action(w, self.config).astype(f32),
-            "link_threshold_dbm": to_dbm(w.known_threshold).astype(f32),
-            "uav_forecast": relative(sim, w.forecast).astype(f32),
-            "uav_gain_db": to_db(w.forecast_gain).astype(f32),
-            "forecast_age": (np.arange(S, dtype=f32) / S)[:, None],
-        }
-        self._node_xy = (sim.node_positions[:, :2] - sim.centre_xy).astype(f32)
+        self._window = sim.window
+        self._blocks, self._node_xy = central_blocks(sim)
 
     def observe(self, sim: CovertSimulator) -> dict[str, np.ndarray]:
         if sim.window is not self._window:

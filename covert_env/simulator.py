@@ -115,14 +115,8 @@ class CovertSimulator:
         self.num_satisfied = int(np.count_nonzero(self.out_links >= self._required_links))
         self.two_way = reach & reach.T
         self.connected = channel.is_connected(self.two_way)
-        gain = w.gain[j]
-        self.received_power = gain @ power
-        p_det = self.config.detection.detection_threshold_w
-        self.rx_ratio = float(self.received_power.max()) / p_det
-        if self.config.detection.detector == "aggregate":
-            self.detected = self.rx_ratio > 1.0
-        else:
-            self.detected = bool((gain * power).max() > p_det)
+        self.received_power, rx_ratio, detected = channel.detection(self.config, w.gain[j], power)
+        self.rx_ratio, self.detected = float(rx_ratio), bool(detected)
         self.advance()
 
     def advance(self) -> bool:
@@ -230,12 +224,15 @@ class CovertSimulator:
 
 def shared_reward(sim: CovertSimulator) -> float:
     """RewardConfig's shared reward for the last step."""
-    r = sim.config.reward
-    g = sim.config.ground
-    power_fraction = float(sim.tx_power.sum()) / (g.num_nodes * g.max_power_w)
-    satisfied = sim.num_satisfied / g.num_nodes
+    return float(reward(sim.config, sim.num_satisfied, sim.detected, sim.tx_power.sum()))
+
+
+def reward(config: ScenarioConfig, num_satisfied: Any, detected: Any, total_power_w: Any) -> Any:
+    """satisfaction_reward * (fraction of nodes with >= C links) - detection_penalty * detected
+    - power_penalty * mean(P) / Pmax; scalars or arrays (one value per environment)."""
+    r, g = config.reward, config.ground
     return (
-        r.satisfaction_reward * satisfied
-        - r.detection_penalty * float(sim.detected)
-        - r.power_penalty * power_fraction
+        r.satisfaction_reward * (num_satisfied / g.num_nodes)
+        - r.detection_penalty * detected
+        - r.power_penalty * total_power_w / (g.num_nodes * g.max_power_w)
     )

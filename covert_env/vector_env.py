@@ -24,10 +24,11 @@ from gymnasium import spaces
 from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from . import channel
 from .actions import action_to_power
 from .config import ScenarioConfig, make_config
-from .observation import CentralObserver, central_space, log_ratio
-from .simulator import CovertSimulator, resolve_predictor
+from .observation import central_blocks, central_space, log_ratio
+from .simulator import CovertSimulator, resolve_predictor, reward
 
 try:  # gymnasium >= 1.1
     from gymnasium.vector import AutoresetMode
@@ -73,7 +74,6 @@ class CovertCommVectorEnv(VectorEnv):
         self.render_mode = None
         shared = resolve_predictor(predictor)  # one model for all sub-environments
         self.sims = [CovertSimulator(self.config, shared) for _ in range(self.num_envs)]
-        self._observers = [CentralObserver(self.config) for _ in range(self.num_envs)]
         N = self.config.ground.num_nodes
         self.single_action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)
         self.single_observation_space = central_space(self.config)
@@ -130,12 +130,7 @@ class CovertCommVectorEnv(VectorEnv):
         out_links = reach.sum(axis=2)
         satisfied = np.count_nonzero(out_links >= cfg.ground.required_links, axis=1)
         two_way = reach & reach.transpose(0, 2, 1)
-        received = np.einsum("bln,bn->bl", self._gain[:, j], power)
-        rx_ratio = received.max(axis=1) / cfg.detection.detection_threshold_w
-        if cfg.detection.detector == "aggregate":
-            detected = rx_ratio > 1.0
-        else:
-            detected = (self._gain[:, j] * power[:, None, :]).max(axis=(1, 2)) > cfg.detection.detection_threshold_w
+        received, rx_ratio, detected = channel.detection(cfg, self._gain[:, j], power)
         connected = batched_is_connected(two_way)
         self._last = {
             "uav_positions": self._uav[:, j], "tx_power": power, "out_links": out_links, "received_power": received,
@@ -144,9 +139,7 @@ class CovertCommVectorEnv(VectorEnv):
         sensed = [sim.advance() for sim in self.sims]  # the clocks are shared: all sense together
         if sensed[0]:
             self._stack_windows()
-        r = cfg.reward
-        rewards = (r.satisfaction_reward * satisfied / N - r.detection_penalty * detected
-                   - r.power_penalty * power.sum(axis=1) / (N * cfg.ground.max_power_w))
+        rewards = reward(cfg, satisfied, detected, power.sum(axis=1))
         self.steps += 1
         truncated = self.max_episode_steps is not None and self.steps >= self.max_episode_steps
         self._needs_reset = truncated
@@ -161,11 +154,9 @@ class CovertCommVectorEnv(VectorEnv):
         self._threshold = np.stack([w.threshold for w in windows])
         self._gain = np.stack([w.gain for w in windows])
         self._uav = np.stack([w.uav_positions for w in windows])
-        for sim, observer in zip(self.sims, self._observers):
-            observer.observe(sim)  # converts the window
-        keys = self._observers[0]._blocks.keys()
-        self._blocks = {k: np.stack([o._blocks[k] for o in self._observers]) for k in keys}
-        self._node_xy = np.stack([o._node_xy for o in self._observers])
+        blocks, node_xy = zip(*(central_blocks(sim) for sim in self.sims))
+        self._blocks = {k: np.stack([b[k] for b in blocks]) for k in blocks[0]}
+        self._node_xy = np.stack(node_xy)
         self._nodes = np.stack([sim.node_positions for sim in self.sims])
 
     def _observe(self) -> dict[str, np.ndarray]:

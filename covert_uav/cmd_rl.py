@@ -270,13 +270,30 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------- eval
 
-def closed_form_action(obs: dict[str, np.ndarray], config: Any) -> np.ndarray:
-    """Per-node P_n = tau_n(C) with the controllers' headroom, capped at Pmax."""
-    from baselines.base import LINK_HEADROOM
-    from covert_env.actions import power_to_action
+class _Metrics:
+    """Per-step records of an evaluation, summarised as DESIGN.md section 7's metrics."""
 
-    p = 10.0 ** ((np.asarray(obs["required_power_dbm"], dtype=float) - 30.0) / 10.0) * (1.0 + LINK_HEADROOM)
-    return power_to_action(np.minimum(p, config.ground.max_power_w), config).astype(np.float32)
+    def __init__(self):
+        self.det, self.sat, self.rew, self.ratio, self.power, self.conn = [], [], [], [], [], []
+
+    def add(self, info: dict[str, Any], reward: float) -> None:
+        self.det.append(info["detected"])
+        self.sat.append(info["link_satisfaction"])
+        self.rew.append(reward)
+        self.ratio.append(info["rx_ratio"])
+        self.power.append(float(np.mean(info["tx_power"])))
+        self.conn.append(info["connected"])
+
+    def summary(self) -> dict[str, float]:
+        return {
+            "detection_rate": float(np.mean(self.det)),
+            "link_satisfaction": float(np.mean(self.sat)),
+            "mean_reward": float(np.mean(self.rew)),
+            "max_rx_ratio": float(np.max(self.ratio)),
+            "median_rx_ratio": float(np.median(self.ratio)),
+            "connected_fraction": float(np.mean(self.conn)),
+            "mean_power_mw": 1e3 * float(np.mean(self.power)),
+        }
 
 
 def evaluate(act: Any, preset: str, predictor: str, seeds: list[int], steps: int) -> dict[str, float]:
@@ -286,27 +303,14 @@ def evaluate(act: Any, preset: str, predictor: str, seeds: list[int], steps: int
     import covert_env  # noqa: F401
 
     env = gym.make("CovertComm-v0", preset=preset, predictor=predictor, max_episode_steps=steps)
-    det, sat, rew, ratio, power, conn = [], [], [], [], [], []
+    metrics = _Metrics()
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
         for _ in range(steps):
             obs, r, _, _, info = env.step(act(obs))
-            det.append(info["detected"])
-            sat.append(info["link_satisfaction"])
-            rew.append(r)
-            ratio.append(info["rx_ratio"])
-            power.append(float(np.mean(info["tx_power"])))
-            conn.append(info["connected"])
+            metrics.add(info, r)
     env.close()
-    return {
-        "detection_rate": float(np.mean(det)),
-        "link_satisfaction": float(np.mean(sat)),
-        "mean_reward": float(np.mean(rew)),
-        "max_rx_ratio": float(np.max(ratio)),
-        "median_rx_ratio": float(np.median(ratio)),
-        "connected_fraction": float(np.mean(conn)),
-        "mean_power_mw": 1e3 * float(np.mean(power)),
-    }
+    return metrics.summary()
 
 
 def evaluate_multi_agent(model: Any, preset: str, predictor: str, seeds: list[int], steps: int) -> dict[str, float]:
@@ -314,29 +318,16 @@ def evaluate_multi_agent(model: Any, preset: str, predictor: str, seeds: list[in
     from covert_env import parallel_env
 
     env = parallel_env(preset=preset, predictor=predictor, max_cycles=steps)
-    det, sat, rew, ratio, power, conn = [], [], [], [], [], []
+    metrics = _Metrics()
+    first = env.possible_agents[0]
     for seed in seeds:
         obs, _ = env.reset(seed=seed)
         for _ in range(steps):
             rows = np.stack([obs[a] for a in env.possible_agents])
             u, _ = model.predict(rows, deterministic=True)
             obs, rewards, _, _, infos = env.step({a: u[i] for i, a in enumerate(env.possible_agents)})
-            info = infos[env.possible_agents[0]]
-            det.append(info["detected"])
-            sat.append(info["link_satisfaction"])
-            rew.append(rewards[env.possible_agents[0]])
-            ratio.append(info["rx_ratio"])
-            power.append(float(np.mean(info["tx_power"])))
-            conn.append(info["connected"])
-    return {
-        "detection_rate": float(np.mean(det)),
-        "link_satisfaction": float(np.mean(sat)),
-        "mean_reward": float(np.mean(rew)),
-        "max_rx_ratio": float(np.max(ratio)),
-        "median_rx_ratio": float(np.median(ratio)),
-        "connected_fraction": float(np.mean(conn)),
-        "mean_power_mw": 1e3 * float(np.mean(power)),
-    }
+            metrics.add(infos[first], rewards[first])
+    return metrics.summary()
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -359,13 +350,11 @@ def cmd_eval(args: argparse.Namespace) -> int:
     else:
         policy = RLPolicy(config, path=path)
         controllers = {"rl": lambda obs: policy.predict(obs, deterministic=True)[0]}
-    N = config.ground.num_nodes
-    controllers = {
-        **controllers,
-        "closed_form": lambda obs: closed_form_action(obs, config),
-        "silence": lambda obs: -np.ones(N, dtype=np.float32),
-        "full_power": lambda obs: np.ones(N, dtype=np.float32),
-    }
+    import baselines
+
+    for name, controller in (("closed_form", "per_node"), ("silence", "silence"), ("full_power", "full_power")):
+        bound = baselines.get(controller, config)
+        controllers[name] = lambda obs, c=bound: c.predict(obs, deterministic=True)[0]
     for name, act in controllers.items():
         results[name] = evaluate(act, args.preset, args.predictor, seeds, args.steps)
     cols = list(next(iter(results.values())))
