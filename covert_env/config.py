@@ -120,9 +120,13 @@ class DetectionConfig:
     detection_threshold_w: float = 0.5e-6  # P_det
     air_path_loss_exponent: float = 2.0  # eta', line of sight, no fading
     detector: str = "aggregate"  # "aggregate": sum over nodes at a UAV; "per_node": any single node
+    covertness_epsilon: float = 0.1  # the network is covert at a step when its detection probability <= epsilon
 
     def validate(self) -> None:
         _check_positive(self, "detection_threshold_w")
+        value = self.covertness_epsilon
+        if not (_is_real(value) and 0.0 < value <= 0.5):
+            raise ValueError(f"covertness_epsilon must lie in (0, 0.5], got {value!r}")
         _check_positive(self, "air_path_loss_exponent")
         _check_choice(self, "detector", DETECTORS)
 

@@ -100,6 +100,7 @@ class CovertSimulator:
         self.received_power = np.zeros(cfg.uav.num_uavs)
         self.rx_ratio = 0.0
         self.detected = False
+        self.uav_detection_probability = np.zeros(cfg.uav.num_uavs)
 
     # ------------------------------------------------------------------- step
     def step(self, power: np.ndarray) -> None:
@@ -117,6 +118,10 @@ class CovertSimulator:
         self.connected = channel.is_connected(self.two_way)
         self.received_power, rx_ratio, detected = channel.detection(self.config, w.gain[j], power)
         self.rx_ratio, self.detected = float(rx_ratio), bool(detected)
+        if self.config.detection.detector == "aggregate":
+            self.uav_detection_probability = (self.received_power > self.config.detection.detection_threshold_w).astype(float)
+        else:
+            self.uav_detection_probability = ((w.gain[j] * power[None, :]).max(axis=1) > self.config.detection.detection_threshold_w).astype(float)
         self.advance()
 
     def advance(self) -> bool:
@@ -214,6 +219,8 @@ class CovertSimulator:
             "received_power": self.received_power,
             "rx_ratio": self.rx_ratio,
             "detected": self.detected,
+            "detection_probability": float(self.uav_detection_probability.max()),
+            "uav_detection_probability": self.uav_detection_probability.copy(),
             "out_links": self.out_links,
             "connected": self.connected,
             "link_satisfaction": self.num_satisfied / len(self.out_links),
