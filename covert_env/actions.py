@@ -10,6 +10,7 @@ Finite out-of-range actions are clipped to [-1, 1]; NaN or inf raise.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -20,17 +21,36 @@ from .config import ScenarioConfig
 LOWEST_ACTION = -1.0 + 1e-6  # representable in float32
 
 
-def check_action(action: np.ndarray, num_nodes: int) -> np.ndarray:
-    """Validate a (N,) action; return it clipped to [-1, 1] as float64."""
-    a = np.asarray(action, dtype=float)
-    if a.shape != (num_nodes,):
-        if a.size != num_nodes:
-            raise ValueError(f"action must have shape ({num_nodes},), got shape {a.shape}")
-        a = a.reshape(num_nodes)
+def check_actions(actions: Any, shape: tuple[int, ...], name: str = "action") -> np.ndarray:
+    """Validate actions of exactly ``shape`` ((N,) for one env, (B, N) for a batch; a list of
+    numbers is fine); return them clipped to [-1, 1] as float64. Bool, complex, string,
+    object, masked and datetime input is a TypeError; a wrong shape or NaN/inf a ValueError
+    naming where it is."""
+    if isinstance(actions, np.ma.MaskedArray):
+        raise TypeError(f"{name} must be a plain numeric array of shape {shape}, got a masked array")
+    try:
+        arr = np.asarray(actions)
+    except (TypeError, ValueError) as err:  # ragged lists and the like
+        raise TypeError(f"{name} must be a numeric array of shape {shape}, got {type(actions).__name__}: {err}") from None
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(
+            f"{name} must hold real numbers (int or float), got dtype {arr.dtype} "
+            f"({type(actions).__name__}); expected shape {shape} in [-1, 1]"
+        )
+    if arr.shape != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got shape {arr.shape}")
+    a = arr.astype(np.float64)
     if not math.isfinite(a.sum()):  # one reduction; NaN or inf anywhere makes the sum non-finite
-        bad = np.flatnonzero(~np.isfinite(a))
-        raise ValueError(f"action must be finite; got {a[bad].tolist()} at node index(es) {bad.tolist()}")
+        bad = np.argwhere(~np.isfinite(a))
+        where = "node index(es)" if a.ndim == 1 else "(env, node)"
+        listed = bad[:, 0].tolist() if a.ndim == 1 else bad[0].tolist()
+        raise ValueError(f"{name} must be finite; got {a[tuple(bad[0])]!r} at {where} {listed}")
     return np.minimum(np.maximum(a, -1.0), 1.0)
+
+
+def check_action(action: Any, num_nodes: int) -> np.ndarray:
+    """Validate one env's action (N,); see :func:`check_actions`."""
+    return check_actions(action, (num_nodes,))
 
 
 def action_to_power(action: np.ndarray, config: ScenarioConfig) -> np.ndarray:

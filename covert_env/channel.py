@@ -38,18 +38,43 @@ def mean_link_threshold(config: ScenarioConfig, distance: np.ndarray) -> np.ndar
     return base
 
 
+def pair_indices(num_nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """The node pairs i < j in row-major order, (P,) each: the order fading is drawn in."""
+    return np.triu_indices(num_nodes, 1)
+
+
+def dense_pair_index(num_nodes: int) -> np.ndarray:
+    """(N, N) index into a pair vector extended by one last entry for the diagonal:
+    ``pairs[..., dense_pair_index(N)]`` is the symmetric (N, N) matrix of a pair quantity."""
+    i, j = pair_indices(num_nodes)
+    out = np.full((num_nodes, num_nodes), len(i), dtype=np.intp)
+    out[i, j] = np.arange(len(i))
+    out[j, i] = np.arange(len(i))
+    return out
+
+
 def draw_fading(config: ScenarioConfig, num_nodes: int, num_steps: int, rng: np.random.Generator) -> np.ndarray:
-    """Reciprocal small-scale fading power gains nu (num_steps, N, N), one draw per
-    step: Exp(1) for each pair i < j (row-major order), mirrored (nu_ij = nu_ji);
-    ones for ``fading="none"``. The diagonal is 1 (unused)."""
-    nu = np.ones((num_steps, num_nodes, num_nodes))
+    """Reciprocal small-scale fading power gains nu (num_steps, N, N) of one network, one draw
+    per step: Exp(1) for each pair i < j (row-major order), mirrored (nu_ij = nu_ji); ones for
+    ``fading="none"``. The diagonal is 1 (unused). The same numbers as :func:`draw_fading_pairs`."""
+    pairs = draw_fading_pairs(config, num_nodes, num_steps, [rng])[0]
+    index = dense_pair_index(num_nodes)
+    return np.concatenate([pairs, np.ones((num_steps, 1))], axis=1)[:, index]
+
+
+def draw_fading_pairs(
+    config: ScenarioConfig, num_nodes: int, num_steps: int, rngs: list[np.random.Generator]
+) -> np.ndarray:
+    """Fading power gains of B networks per pair i < j, (B, num_steps, P): network b's draws
+    come from ``rngs[b]`` only, into one preallocated array."""
+    P = num_nodes * (num_nodes - 1) // 2
+    out = np.empty((len(rngs), num_steps, P))
     if config.ground.fading == "none":
-        return nu
-    i, j = np.triu_indices(num_nodes, 1)
-    draws = rng.standard_exponential((num_steps, len(i)))
-    nu[:, i, j] = draws
-    nu[:, j, i] = draws
-    return nu
+        out.fill(1.0)
+        return out
+    for b, rng in enumerate(rngs):
+        rng.standard_exponential(out=out[b])
+    return out
 
 
 def required_power(threshold: np.ndarray, links: int) -> np.ndarray:
@@ -75,23 +100,27 @@ def two_way_links(power: np.ndarray, threshold: np.ndarray) -> np.ndarray:
 
 
 def is_connected(adjacency: np.ndarray) -> bool:
-    """Whether an undirected boolean graph (N, N) is connected: a breadth-first
-    sweep from node 0 by vector-matrix products, about diameter steps. (No
-    matrix-matrix products: their multithreaded BLAS path is slow for the
-    small matrices of one step.)"""
-    n = adjacency.shape[0]
-    a = adjacency.astype(np.float32)
-    reached = a[0].copy()
-    reached[0] = 1.0
-    count = np.count_nonzero(reached)
-    while count < n:
-        grown = reached @ a
-        grown += reached
-        new_count = np.count_nonzero(grown)
-        if new_count == count:
-            return False
-        reached, count = np.minimum(grown, 1.0, out=grown), new_count
-    return True
+    """Whether an undirected boolean graph (N, N) is connected (:func:`batch_is_connected`)."""
+    return bool(batch_is_connected(adjacency[None])[0])
+
+
+def batch_is_connected(adjacency: np.ndarray) -> np.ndarray:
+    """Whether each undirected boolean graph of a stack (B, N, N) is connected, (B,) bool:
+    a breadth-first sweep from node 0 on all graphs at once, about diameter rounds."""
+    B, n, _ = adjacency.shape
+    reached = adjacency[:, 0, :].copy()
+    reached[:, 0] = True
+    count = np.count_nonzero(reached, axis=1)
+    todo = np.flatnonzero(count < n)
+    while todo.size:
+        sub = reached[todo]
+        grown = (adjacency[todo] & sub[:, :, None]).any(axis=1) | sub
+        new_count = np.count_nonzero(grown, axis=1)
+        reached[todo] = grown
+        growing = (new_count > count[todo]) & (new_count < n)
+        count[todo] = new_count
+        todo = todo[growing]
+    return count == n
 
 
 def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
@@ -114,32 +143,49 @@ def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
 
 
 def air_gain(config: ScenarioConfig, uav_positions: np.ndarray, node_positions: np.ndarray) -> np.ndarray:
-    """Air-ground power gain d_ln^-eta' (..., L, N) for UAV positions (..., L, 3):
-    line of sight, no fading."""
-    d2 = np.zeros(uav_positions.shape[:-1] + (node_positions.shape[0],))
+    """Air-ground power gain d_ln^-eta' (..., L, N) for UAV positions (..., L, 3) and node
+    positions (..., N, 3) (leading axes broadcast): line of sight, no fading."""
+    d2 = 0.0
     for k in range(3):  # per coordinate: faster than a reduction over a length-3 axis
-        diff = uav_positions[..., :, k, None] - node_positions[:, k]
-        d2 += diff * diff
+        diff = uav_positions[..., :, k, None] - node_positions[..., None, :, k]
+        d2 = d2 + diff * diff
     eta = config.detection.air_path_loss_exponent
     return 1.0 / d2 if eta == 2.0 else d2 ** (-eta / 2.0)
 
 
 def received_power(gain: np.ndarray, power: np.ndarray) -> np.ndarray:
-    """Aggregate power R_l at each UAV, (..., L) W, for gains (..., L, N) and powers (..., N)."""
-    return (gain @ power[..., None])[..., 0]
+    """Aggregate power R_l at each UAV, (..., L) W, for gains (..., L, N) and powers (..., N):
+    an elementwise product and a trailing-axis sum, so one network's result does not depend
+    on the batch around it."""
+    return (gain * power[..., None, :]).sum(axis=-1)
+
+
+def uav_detection_probability(config: ScenarioConfig, gain: np.ndarray, power: np.ndarray,
+                              received: np.ndarray) -> np.ndarray:
+    """Each UAV's probability of detecting the network, (..., L): 0 or 1 under the threshold
+    detectors (``aggregate``: R_l > P_det; ``per_node``: some P_n g_ln > P_det)."""
+    det = config.detection
+    if det.detector == "aggregate":
+        return (received > det.detection_threshold_w).astype(float)
+    if det.detector == "per_node":
+        return ((gain * power[..., None, :]).max(axis=-1) > det.detection_threshold_w).astype(float)
+    raise ValueError(f"detector {det.detector!r} has no detection-probability model")
+
+
+def network_detection_probability(uav_probability: np.ndarray) -> np.ndarray:
+    """The network is detected when any UAV detects it: ``1 - prod_l (1 - p_l)``, (...)."""
+    return 1.0 - np.prod(1.0 - uav_probability, axis=-1)
 
 
 def detection(config: ScenarioConfig, gain: np.ndarray, power: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(received power (..., L) W, rx_ratio = max_l R_l / P_det (...), detected (...)) under the
-    configured detector, for gains (..., L, N) and powers (..., N): one step or a batch."""
-    p_det = config.detection.detection_threshold_w
+    """(received power (..., L) W, rx_ratio = max_l R_l / P_det (...), detected (...)) under a
+    threshold detector, for gains (..., L, N) and powers (..., N): one step or a batch."""
     received = received_power(gain, power)
-    rx_ratio = received.max(axis=-1) / p_det
-    if config.detection.detector == "aggregate":
-        return received, rx_ratio, rx_ratio > 1.0
-    return received, rx_ratio, (gain * power[..., None, :]).max(axis=(-2, -1)) > p_det
+    rx_ratio = received.max(axis=-1) / config.detection.detection_threshold_w
+    p = network_detection_probability(uav_detection_probability(config, gain, power, received))
+    return received, rx_ratio, p > 0.5
 
 
 def detected(config: ScenarioConfig, gain: np.ndarray, power: np.ndarray) -> bool:
-    """Whether any UAV detects the network under the configured detector (one step)."""
+    """Whether any UAV detects the network under a threshold detector (one step)."""
     return bool(detection(config, gain, power)[2])

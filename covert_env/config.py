@@ -22,6 +22,8 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
+from .validation import check_integer, check_nonnegative, check_real
+
 MOBILITY_MODELS = ("paper", "flocking", "patrol")
 TURN_CONSENSUS = ("turn_rate", "heading")
 FADING_MODELS = ("rayleigh", "none")
@@ -138,11 +140,22 @@ class SensingConfig:
     sensing_interval: int = 80  # steps between sensing instants
     track_length: int = 10  # positions per UAV received at a sensing instant (>= 2)
     prediction_horizon: int = 80  # p, steps forecast at each sensing instant
+    sensing_noise_m: float = 0.0  # Gaussian noise, standard deviation per coordinate, on every sensed position
+    sensing_dropout: float = 0.0  # probability that a UAV is not sensed at an instant (never at the first)
+    sensing_delay_steps: int = 0  # the track reaches the CU this many steps after its last position
 
     def validate(self) -> None:
         _check_int(self, "sensing_interval", minimum=1)
         _check_int(self, "track_length", minimum=2)
         _check_int(self, "prediction_horizon", minimum=1)
+        check_nonnegative("sensing_noise_m", self.sensing_noise_m, maximum=1e4, unit="m")
+        check_real("sensing_dropout", self.sensing_dropout, minimum=0.0, maximum=1.0, max_inclusive=False)
+        check_integer("sensing_delay_steps", self.sensing_delay_steps, minimum=0)
+        if self.sensing_delay_steps >= self.sensing_interval:
+            raise ValueError(
+                f"sensing_delay_steps={self.sensing_delay_steps} must be less than "
+                f"sensing_interval={self.sensing_interval}: a track must arrive before the next sensing instant"
+            )
         if self.prediction_horizon < self.sensing_interval:
             raise ValueError(
                 f"prediction_horizon={self.prediction_horizon} must be at least "
@@ -237,6 +250,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 # Detection binds and the swarm manoeuvres: where forecast quality decides the outcome.
 PRESETS["hard_flocking"] = {**PRESETS["hard"], **PRESETS["flocking"]}
+# The same with imperfect sensing: 1 m of Gaussian noise on every sensed coordinate (DESIGN.md section 5).
+PRESETS["hard_flocking_noisy"] = {**PRESETS["hard_flocking"], "sensing_noise_m": 1.0}
 
 
 def make_config(preset: str | ScenarioConfig | None = "paper", **overrides: Any) -> ScenarioConfig:

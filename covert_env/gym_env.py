@@ -1,4 +1,7 @@
-"""Gymnasium environment for the central unit: one action vector with all N powers."""
+"""Gymnasium environment for the central unit: one action vector with all N powers.
+
+A thin layer over :class:`covert_env.simulator.CovertSimulator` with a batch of one.
+"""
 
 from __future__ import annotations
 
@@ -9,10 +12,13 @@ import numpy as np
 from gymnasium import spaces
 
 from .actions import action_to_power, check_action
-from .config import ScenarioConfig, make_config
-from .observation import CentralObserver, central_space
+from .config import ScenarioConfig
+from .env_args import build_config, resolve_predictor
+from .observation import central_flat_space, central_observation, central_space, flatten_central
 from .render import RenderingMixin
-from .simulator import CovertSimulator, shared_reward
+from .simulator import CovertSimulator, info_of
+
+ENV_KEYWORDS = ("preset", "config", "predictor", "render_mode", "flatten_observation")
 
 
 class CovertCommEnv(RenderingMixin, gym.Env):
@@ -49,10 +55,17 @@ class CovertCommEnv(RenderingMixin, gym.Env):
     dBm values are clipped to [-120, 60]. With ``fading_known=False`` the
     thresholds are those of an outage target on Rayleigh links.
 
+    With ``flatten_observation=True`` the observation is one finite
+    ``Box`` (float32): the Dict's values, row-major, concatenated in the order
+    of the table above (:func:`covert_env.observation.central_flat_layout`
+    gives each key's slice). This is what RLlib, Tianshou and SB3's
+    ``MlpPolicy`` take without a wrapper.
+
     ## Reward
 
     ``satisfaction_reward * (fraction of nodes with >= C out-links)
-    - detection_penalty * detected - power_penalty * mean(P) / Pmax``.
+    - detection_penalty * detection_probability - power_penalty * mean(P) / Pmax``;
+    the detection probability is 0 or 1 under the threshold detectors.
 
     ## Episode end
 
@@ -71,7 +84,8 @@ class CovertCommEnv(RenderingMixin, gym.Env):
     ``preset`` (``"paper"``, ``"hard"``, ``"flocking"``, ``"patrol"``), a
     ``config`` (:class:`ScenarioConfig`), any flat configuration field (e.g.
     ``uav_altitude_m=150.0``), ``predictor`` (``"oracle"``, a name in
-    ``predictors.available()`` or a Predictor), ``render_mode``.
+    ``predictors.available()`` or a Predictor), ``render_mode``,
+    ``flatten_observation``. An unknown keyword is a ``TypeError``.
 
     ## Example
 
@@ -82,7 +96,9 @@ class CovertCommEnv(RenderingMixin, gym.Env):
 
     ## Version history
 
-    * v0: initial release.
+    * v0: initial release; the batch-first core, the radiometer-ready info
+      contract, the sensing model and ``flatten_observation`` came later
+      without changing the default observation or dynamics.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -93,18 +109,22 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         config: ScenarioConfig | None = None,
         predictor: Any = "constant_velocity",
         render_mode: str | None = None,
+        flatten_observation: bool = False,
         **overrides: Any,
     ):
-        self.config = make_config(config if config is not None else preset, **overrides)
+        self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        if not isinstance(flatten_observation, (bool, np.bool_)):
+            raise ValueError(f"flatten_observation must be True or False, got {flatten_observation!r}")
         self.render_mode = render_mode
-        self.sim = CovertSimulator(self.config, predictor)
+        self.flatten_observation = bool(flatten_observation)
+        self.sim = CovertSimulator(self.config, resolve_predictor(predictor), num_envs=1)
         N = self.config.ground.num_nodes
         self.action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)
-        self.observation_space = central_space(self.config)
-        self._observer = CentralObserver(self.config)
+        self.observation_space = central_flat_space(self.config) if self.flatten_observation else central_space(self.config)
         self._renderer = None
+        self._ready = False
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -113,15 +133,23 @@ class CovertCommEnv(RenderingMixin, gym.Env):
                 f"reset options are not supported, got {sorted(options)}; pass configuration to the constructor "
                 f"(e.g. gym.make('covert_env:CovertComm-v0', uav_altitude_m=150.0))"
             )
-        self.sim.reset(self.np_random)
+        self.sim.reset([self.np_random])
+        self._ready = True
         if self.render_mode == "human":
             self.render()
-        return self._observer.observe(self.sim), self.sim.info()
+        return self._observe(), info_of(self.sim.info(), 0)
 
     def step(self, action: np.ndarray):
+        if not self._ready:
+            raise RuntimeError("call reset() before step()")
         a = check_action(action, self.config.ground.num_nodes)
-        self.sim.step(action_to_power(a, self.config))
-        reward = shared_reward(self.sim)
+        self.sim.step(action_to_power(a, self.config)[None])
         if self.render_mode == "human":
             self.render()
-        return self._observer.observe(self.sim), reward, False, False, self.sim.info()
+        return self._observe(), float(self.sim.reward[0]), False, False, info_of(self.sim.info(), 0)
+
+    def _observe(self):
+        obs = central_observation(self.sim)
+        if self.flatten_observation:
+            return flatten_central(obs)[0]
+        return {key: value[0] for key, value in obs.items()}

@@ -1,13 +1,16 @@
-"""Observations of the central unit (Gymnasium) and of each node (PettingZoo).
+"""Observations of the central unit (Gymnasium) and of each node (PettingZoo), batch-first.
 
 Both describe the *next* step t+1 from what the CU knows at step t: the power
 each node needs for C out-links (from the link thresholds the CU can use),
 the forecast UAV positions and the air-ground gains to them, the age of the
 forecast, and last step's outcome. Positions are relative to the cluster
-centre, so a policy does not depend on where the network is.
+centre, so a policy does not depend on where the network is. Every value is
+float32 and every space has finite bounds.
 
-Everything that does not depend on the powers is converted once per sensing
-window (:class:`covert_env.simulator.Window`), so a step only slices.
+Each function reads the simulator's current window row for all B sub-envs and
+returns arrays with a leading B axis; the environments take row 0 for a
+single env. The flat central observation is the Dict's values concatenated in
+the order of :func:`central_flat_layout`.
 """
 
 from __future__ import annotations
@@ -19,19 +22,25 @@ from gymnasium import spaces
 
 from .actions import power_to_action
 from .config import ScenarioConfig
-from .simulator import CovertSimulator, Window
+from .simulator import CovertSimulator
 
 DBM_LOW, DBM_HIGH = -120.0, 60.0  # clip range for powers in dBm
 GAIN_DB_LOW = -200.0
 RATIO_LOG_LOW, RATIO_LOG_HIGH = -6.0, 6.0  # log10 of rx_ratio, clipped
 
+#: relative headroom on the required power in ``required_action``: float32 rounding of
+#: the action moves the power by at most ~4e-7, so the action always gives C links
+REQUIRED_HEADROOM = 1e-5
+
+_F32 = np.float32
+
 
 def to_dbm(power_w: np.ndarray) -> np.ndarray:
     """W -> dBm as float32 (the observations' precision), clipped to [DBM_LOW, DBM_HIGH]."""
     with np.errstate(divide="ignore"):
-        dbm = np.log10(np.asarray(power_w, dtype=np.float32))
-    dbm *= np.float32(10.0)
-    dbm += np.float32(30.0)
+        dbm = np.log10(np.asarray(power_w, dtype=_F32))
+    dbm *= _F32(10.0)
+    dbm += _F32(30.0)
     return np.clip(dbm, DBM_LOW, DBM_HIGH, out=dbm)
 
 
@@ -40,10 +49,11 @@ def to_db(gain: np.ndarray) -> np.ndarray:
         return np.clip(10.0 * np.log10(gain), GAIN_DB_LOW, 0.0)
 
 
-def log_ratio(rx_ratio: float) -> float:
-    if rx_ratio <= 0.0:
-        return RATIO_LOG_LOW
-    return min(max(math.log10(rx_ratio), RATIO_LOG_LOW), RATIO_LOG_HIGH)
+def log_ratio(rx_ratio: np.ndarray) -> np.ndarray:
+    """log10 of rx_ratio, clipped to [RATIO_LOG_LOW, RATIO_LOG_HIGH] (0 -> the low end), float32."""
+    with np.errstate(divide="ignore"):
+        out = np.log10(np.asarray(rx_ratio, dtype=_F32))
+    return np.clip(out, RATIO_LOG_LOW, RATIO_LOG_HIGH, out=out)
 
 
 def relative(sim: CovertSimulator, positions: np.ndarray) -> np.ndarray:
@@ -54,15 +64,14 @@ def relative(sim: CovertSimulator, positions: np.ndarray) -> np.ndarray:
     return np.clip(rel, -span, span)
 
 
-#: relative headroom on the required power in ``required_action``: float32 rounding of
-#: the action moves the power by at most ~4e-7, so the action always gives C links
-REQUIRED_HEADROOM = 1e-5
+def required_action(required_power_w: np.ndarray, config: ScenarioConfig) -> np.ndarray:
+    """The action that gives each node C out-links (capped at Pmax), float32."""
+    power = np.minimum(required_power_w * (1.0 + REQUIRED_HEADROOM), config.ground.max_power_w)
+    return power_to_action(power, config).astype(_F32)
 
 
-def required_action(window: Window, config: ScenarioConfig) -> np.ndarray:
-    """The action that gives each node C out-links (capped at Pmax)."""
-    power = np.minimum(window.required_power * (1.0 + REQUIRED_HEADROOM), config.ground.max_power_w)
-    return power_to_action(power, config)
+def forecast_age(sim: CovertSimulator) -> float:
+    return (sim.t - sim.sensed_at) / sim.config.sensing.sensing_interval
 
 
 # ----------------------------------------------------------------- central unit
@@ -71,57 +80,59 @@ def central_space(config: ScenarioConfig) -> spaces.Dict:
     """Observation space of the central unit. See :class:`covert_env.gym_env.CovertCommEnv`."""
     N, L = config.ground.num_nodes, config.uav.num_uavs
     span = 2.0 * config.area_m
-    f32 = np.float32
     return spaces.Dict(
         {
-            "required_power_dbm": spaces.Box(DBM_LOW, DBM_HIGH, (N,), f32),
-            "required_action": spaces.Box(-1.0, 1.0, (N,), f32),
-            "link_threshold_dbm": spaces.Box(DBM_LOW, DBM_HIGH, (N, N), f32),
-            "node_xy": spaces.Box(-span, span, (N, 2), f32),
-            "uav_forecast": spaces.Box(-span, span, (L, 3), f32),
-            "uav_gain_db": spaces.Box(GAIN_DB_LOW, 0.0, (L, N), f32),
-            "forecast_age": spaces.Box(0.0, 1.0, (1,), f32),
-            "last_rx_ratio_log10": spaces.Box(RATIO_LOG_LOW, RATIO_LOG_HIGH, (1,), f32),
+            "required_power_dbm": spaces.Box(DBM_LOW, DBM_HIGH, (N,), _F32),
+            "required_action": spaces.Box(-1.0, 1.0, (N,), _F32),
+            "link_threshold_dbm": spaces.Box(DBM_LOW, DBM_HIGH, (N, N), _F32),
+            "node_xy": spaces.Box(-span, span, (N, 2), _F32),
+            "uav_forecast": spaces.Box(-span, span, (L, 3), _F32),
+            "uav_gain_db": spaces.Box(GAIN_DB_LOW, 0.0, (L, N), _F32),
+            "forecast_age": spaces.Box(0.0, 1.0, (1,), _F32),
+            "last_rx_ratio_log10": spaces.Box(RATIO_LOG_LOW, RATIO_LOG_HIGH, (1,), _F32),
         }
     )
 
 
-def central_blocks(sim: CovertSimulator) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """The central observation's power-independent keys for every step of the
-    current window, (S, ...) float32 each, and the node positions (N, 2)."""
-    w = sim.window
-    S = len(w.required_power)
-    f32 = np.float32
-    blocks = {
-        "required_power_dbm": to_dbm(w.required_power).astype(f32),
-        "required_action": required_action(w, sim.config).astype(f32),
-        "link_threshold_dbm": to_dbm(w.known_threshold).astype(f32),
-        "uav_forecast": relative(sim, w.forecast).astype(f32),
-        "uav_gain_db": to_db(w.forecast_gain).astype(f32),
-        "forecast_age": (np.arange(S, dtype=f32) / S)[:, None],
+def central_flat_layout(config: ScenarioConfig) -> dict[str, slice]:
+    """Where each Dict key lies in the flat observation (row-major values, Dict key order)."""
+    out, k = {}, 0
+    for key, box in central_space(config).spaces.items():
+        width = int(np.prod(box.shape))
+        out[key] = slice(k, k + width)
+        k += width
+    return out
+
+
+def central_flat_space(config: ScenarioConfig) -> spaces.Box:
+    """The flat observation: one finite Box, the Dict's bounds concatenated."""
+    boxes = central_space(config).spaces.values()
+    low = np.concatenate([np.broadcast_to(b.low, b.shape).ravel() for b in boxes])
+    high = np.concatenate([np.broadcast_to(b.high, b.shape).ravel() for b in boxes])
+    return spaces.Box(low, high, dtype=_F32)
+
+
+def central_observation(sim: CovertSimulator) -> dict[str, np.ndarray]:
+    """The central unit's Dict observation for every sub-env, (B, ...) float32 per key."""
+    cfg = sim.config
+    B = sim.num_envs
+    required = sim.required_power_next
+    return {
+        "required_power_dbm": to_dbm(required),
+        "required_action": required_action(required, cfg),
+        "link_threshold_dbm": to_dbm(sim.known_threshold_next)[:, sim.dense_pair_index],
+        "node_xy": (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32),
+        "uav_forecast": relative(sim, sim.forecast_next).astype(_F32),
+        "uav_gain_db": np.clip(sim.forecast_gain_db_next, GAIN_DB_LOW, 0.0),
+        "forecast_age": np.full((B, 1), forecast_age(sim), dtype=_F32),
+        "last_rx_ratio_log10": log_ratio(sim.rx_ratio)[:, None],
     }
-    return blocks, (sim.node_positions[:, :2] - sim.centre_xy).astype(f32)
 
 
-class CentralObserver:
-    """Builds the central unit's observation; converts each window once."""
-
-    def __init__(self, config: ScenarioConfig):
-        self.config = config
-        self._window: Window | None = None
-
-    def _convert(self, sim: CovertSimulator) -> None:
-        self._window = sim.window
-        self._blocks, self._node_xy = central_blocks(sim)
-
-    def observe(self, sim: CovertSimulator) -> dict[str, np.ndarray]:
-        if sim.window is not self._window:
-            self._convert(sim)
-        j = sim.t - sim.sensed_at
-        obs = {key: block[j] for key, block in self._blocks.items()}
-        obs["node_xy"] = self._node_xy.copy()
-        obs["last_rx_ratio_log10"] = np.array([log_ratio(sim.rx_ratio)], dtype=np.float32)
-        return obs
+def flatten_central(obs: dict[str, np.ndarray]) -> np.ndarray:
+    """(B, D) float32: the Dict observation's values in :func:`central_flat_layout` order."""
+    B = next(iter(obs.values())).shape[0]
+    return np.concatenate([v.reshape(B, -1) for v in obs.values()], axis=1)
 
 
 # ------------------------------------------------------------------- one node
@@ -145,45 +156,74 @@ def node_observation_size(config: ScenarioConfig) -> int:
     return 8 + 3 * config.uav.num_uavs + config.ground.num_nodes
 
 
+def _node_bounds(config: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
+    layout = node_layout(config)
+    size = node_observation_size(config)
+    low, high = np.zeros(size, _F32), np.zeros(size, _F32)
+    offset_km = 3.0 * config.area_m / 1000.0
+    bounds = {
+        "required_action": (-1.0, 1.0),
+        "required_power_dbm_over_10": (DBM_LOW / 10, DBM_HIGH / 10),
+        "own_xy_over_cluster_side": (-0.5, 0.5),
+        "forecast_age": (0.0, 1.0),
+        "last_rx_ratio_log10": (RATIO_LOG_LOW, RATIO_LOG_HIGH),
+        "last_out_links_over_C": (0.0, (config.ground.num_nodes - 1) / config.ground.required_links),
+        "last_detected": (0.0, 1.0),
+        "uav_offset_km": (-offset_km, offset_km),
+        "uav_margin_db_over_10": (GAIN_DB_LOW / 10, -GAIN_DB_LOW / 10),
+        "link_threshold_dbm_over_10": (DBM_LOW / 10, DBM_HIGH / 10),
+    }
+    for name, cols in layout.items():
+        low[cols], high[cols] = bounds[name]
+    return low, high
+
+
 def node_space(config: ScenarioConfig) -> spaces.Box:
     """Observation space of one node. See :mod:`covert_env.pettingzoo_env` for the layout."""
-    return spaces.Box(-np.inf, np.inf, (node_observation_size(config),), np.float32)
+    low, high = _node_bounds(config)
+    return spaces.Box(low, high, dtype=_F32)
 
 
-class NodeObserver:
-    """Builds every node's observation row; converts each window once."""
+def node_observation(sim: CovertSimulator) -> np.ndarray:
+    """Every node's observation row for every sub-env, (B, N, 8 + 3L + N) float32."""
+    cfg = sim.config
+    B, N, L = sim.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs
+    lay = node_layout(cfg)
+    rows = np.empty((B, N, node_observation_size(cfg)), dtype=_F32)
+    required = sim.required_power_next
+    rows[:, :, 0] = required_action(required, cfg)
+    rows[:, :, 1] = to_dbm(required) / _F32(10.0)
+    rows[:, :, 2:4] = (sim.node_positions[:, :, :2] - sim.centre_xy) / cfg.ground.cluster_side_m
+    rows[:, :, 4] = forecast_age(sim)
+    rows[:, :, 5] = log_ratio(sim.rx_ratio)[:, None]
+    rows[:, :, 6] = sim.out_links / cfg.ground.required_links
+    rows[:, :, 7] = sim.detected[:, None]
+    rel = sim.forecast_next[:, None, :, :2] - sim.node_positions[:, :, None, :2]  # (B, N, L, 2) m
+    limit = 3.0 * cfg.area_m / 1000.0
+    rows[:, :, lay["uav_offset_km"]] = np.clip(rel / 1000.0, -limit, limit).reshape(B, N, 2 * L)
+    # power at each forecast UAV if this node alone sent Pmax, dB over P_det
+    margin_db = sim.forecast_gain_db_next.transpose(0, 2, 1) + _F32(
+        10.0 * math.log10(cfg.ground.max_power_w / cfg.detection.detection_threshold_w)
+    )
+    rows[:, :, lay["uav_margin_db_over_10"]] = np.clip(margin_db, GAIN_DB_LOW, -GAIN_DB_LOW) / _F32(10.0)
+    rows[:, :, lay["link_threshold_dbm_over_10"]] = to_dbm(sim.known_threshold_next)[:, sim.dense_pair_index] / _F32(10.0)
+    return rows
 
-    def __init__(self, config: ScenarioConfig):
-        self.config = config
-        self._window: Window | None = None
 
-    def _convert(self, sim: CovertSimulator) -> None:
-        cfg = self.config
-        w = sim.window
-        S, N = w.required_power.shape
-        L = cfg.uav.num_uavs
-        pmax = cfg.ground.max_power_w
-        block = np.zeros((S, N, node_observation_size(cfg)), dtype=np.float32)
-        block[:, :, 0] = required_action(w, cfg)
-        block[:, :, 1] = to_dbm(w.required_power) / 10.0
-        block[:, :, 2:4] = (sim.node_positions[:, :2] - sim.centre_xy) / cfg.ground.cluster_side_m
-        block[:, :, 4] = (np.arange(S) / S)[:, None]
-        rel = w.forecast[:, None, :, :2] - sim.node_positions[None, :, None, :2]  # (S, N, L, 2) m
-        block[:, :, 8 : 8 + 2 * L] = (rel / 1000.0).reshape(S, N, 2 * L)
-        # power at each forecast UAV if this node alone sent Pmax, dB over P_det
-        margin = w.forecast_gain.transpose(0, 2, 1) * (pmax / cfg.detection.detection_threshold_w)
-        with np.errstate(divide="ignore"):
-            block[:, :, 8 + 2 * L : 8 + 3 * L] = np.clip(10.0 * np.log10(margin), GAIN_DB_LOW, -GAIN_DB_LOW) / 10.0
-        block[:, :, 8 + 3 * L :] = to_dbm(w.known_threshold) / 10.0
-        self._window = w
-        self._block = block
+def state_space(config: ScenarioConfig) -> spaces.Box:
+    """The PettingZoo ``state()``: every node's row, then the true UAV positions relative to
+    the cluster centre in km (clipped to +- 3 area_m)."""
+    low, high = _node_bounds(config)
+    N, L = config.ground.num_nodes, config.uav.num_uavs
+    limit = 3.0 * config.area_m / 1000.0
+    return spaces.Box(np.concatenate([np.tile(low, N), np.full(3 * L, -limit, _F32)]),
+                      np.concatenate([np.tile(high, N), np.full(3 * L, limit, _F32)]), dtype=_F32)
 
-    def observe(self, sim: CovertSimulator) -> np.ndarray:
-        """(N, obs_size) float32, a fresh array."""
-        if sim.window is not self._window:
-            self._convert(sim)
-        rows = self._block[sim.t - sim.sensed_at].copy()
-        rows[:, 5] = log_ratio(sim.rx_ratio)
-        rows[:, 6] = sim.out_links / self.config.ground.required_links
-        rows[:, 7] = float(sim.detected)
-        return rows
+
+def global_state(sim: CovertSimulator, rows: np.ndarray) -> np.ndarray:
+    """(B, state size) float32 from the node rows (B, N, D) and the true UAV positions."""
+    uav = sim.uav_positions.copy()
+    uav[..., :2] -= sim.centre_xy
+    limit = 3.0 * sim.config.area_m / 1000.0
+    B = sim.num_envs
+    return np.concatenate([rows.reshape(B, -1), np.clip(uav / 1000.0, -limit, limit).reshape(B, -1)], axis=1).astype(_F32)

@@ -12,7 +12,7 @@ Action (per agent): ``Box(-1, 1, (1,), float32)``, the node's power on the log
 scale of :mod:`covert_env.actions` (-1 is silence). Finite out-of-range values
 are clipped; NaN or inf raise ``ValueError``.
 
-Observation (per agent, ``Box(float32)`` of size 8 + 3L + N), about the next step:
+Observation (per agent, ``Box(float32)`` of size 8 + 3L + N, finite bounds), about the next step:
 
 =====================  ======  ================================================
 columns                width   meaning
@@ -32,9 +32,15 @@ link_threshold_dbm/10  N       power this node needs to reach each node, dBm / 1
 (:func:`covert_env.observation.node_layout` gives these as slices.)
 
 Reward: the shared reward, the same for every agent. Info: the info contract
-of the Gymnasium env, the same dict under every agent. ``state()``: every
-node's observation concatenated, then the true UAV positions relative to the
-cluster centre (km) for centralised critics.
+of the Gymnasium env, one dict per agent (equal values, separate objects).
+``state()``: every node's observation concatenated, then the true UAV
+positions relative to the cluster centre (km) for centralised critics.
+
+After the last step (every agent truncated) ``agents`` is empty and a further
+``step`` returns empty dicts, as PettingZoo's own parallel envs do. In the AEC
+form a truncated agent must be stepped with ``None`` (PettingZoo's dead-agent
+convention); a real action for it is a ``ValueError`` and changes nothing.
+An unknown constructor keyword is a ``TypeError``.
 """
 
 from __future__ import annotations
@@ -44,15 +50,19 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
-from pettingzoo.utils.conversions import parallel_to_aec
 from pettingzoo.utils import wrappers
+from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-from .actions import action_to_power, check_action
-from .config import ScenarioConfig, make_config
+from .actions import action_to_power, check_actions
+from .config import ScenarioConfig
+from .env_args import build_config, check_positive_int, resolve_predictor
+from .observation import global_state, node_observation, node_space, state_space
 from .render import RenderingMixin
-from .observation import NodeObserver, node_observation_size, node_space
-from .simulator import CovertSimulator, shared_reward
+from .simulator import CovertSimulator, info_of
+
+ENV_KEYWORDS = ("preset", "config", "predictor", "max_cycles", "render_mode")
 
 
 class CovertParallelEnv(RenderingMixin, ParallelEnv):
@@ -69,25 +79,33 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         render_mode: str | None = None,
         **overrides: Any,
     ):
-        self.config = make_config(config if config is not None else preset, **overrides)
-        if isinstance(max_cycles, bool) or not isinstance(max_cycles, (int, np.integer)) or max_cycles < 1:
-            raise ValueError(f"max_cycles must be a positive integer, got {max_cycles!r}")
+        self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
+        self.max_cycles = check_positive_int("max_cycles", max_cycles)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.max_cycles = int(max_cycles)
         self.render_mode = render_mode
-        self.sim = CovertSimulator(self.config, predictor)
+        self.sim = CovertSimulator(self.config, resolve_predictor(predictor), num_envs=1)
         N = self.config.ground.num_nodes
         self.possible_agents = [f"node_{i}" for i in range(N)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._obs_space = node_space(self.config)
         self._act_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
-        L = self.config.uav.num_uavs
-        self.state_space = spaces.Box(-np.inf, np.inf, (N * node_observation_size(self.config) + 3 * L,), np.float32)
-        self._observer = NodeObserver(self.config)
+        self.state_space = state_space(self.config)
         self._renderer = None
-        self._np_random = None
+        self._np_random: np.random.Generator | None = None
+        self._rows: np.ndarray | None = None
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The episode generator (seeded by ``reset(seed=...)``; fresh entropy if never seeded)."""
+        if self._np_random is None:
+            self._np_random, _ = seeding.np_random()
+        return self._np_random
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._np_random = value
 
     @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Box:
@@ -99,65 +117,80 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         # ``options`` is ignored (PettingZoo's API test passes arbitrary ones); configuration goes to the constructor.
-        if seed is not None or self._np_random is None:
-            self._np_random = np.random.default_rng(seed)
-        self.sim.reset(self._np_random)
+        if seed is not None:
+            self._np_random, _ = seeding.np_random(seed)
+        self.sim.reset([self.np_random])
         self.agents = list(self.possible_agents)
         self.num_cycles = 0
         obs = self._observe()
-        info = self.sim.info()
+        infos = self._infos()
         if self.render_mode == "human":
             self.render()
-        return obs, {a: info for a in self.agents}
+        return obs, infos
 
     def step(self, actions: dict[str, Any]):
-        if not self.agents:
-            raise RuntimeError("step() called on a finished episode; call reset()")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"actions missing for agent(s) {missing}")
-        unknown = [a for a in actions if a not in self._index]
-        if unknown:
-            raise ValueError(f"actions given for unknown agent(s) {unknown}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}")
-        N = self.config.ground.num_nodes
-        raw = np.empty(N)
-        for agent in self.agents:
-            value = np.asarray(actions[agent], dtype=float).reshape(-1)
-            if value.size != 1:
-                raise ValueError(f"action of {agent} must hold one number, got shape {np.shape(actions[agent])}")
-            raw[self._index[agent]] = value[0]
-        try:
-            a = check_action(raw, N)
-        except ValueError as err:
-            bad = [self.possible_agents[i] for i in np.flatnonzero(~np.isfinite(raw))]
-            raise ValueError(f"actions must be finite; got {raw[~np.isfinite(raw)].tolist()} from {bad}") from err
-        self.sim.step(action_to_power(a, self.config))
+        if not self.agents:  # the episode has ended: nothing acts, as in PettingZoo's own envs
+            return {}, {}, {}, {}, {}
+        self.sim.step(action_to_power(self._check(actions), self.config)[None])
         self.num_cycles += 1
         obs = self._observe()
-        reward = shared_reward(self.sim)
-        info = self.sim.info()
+        reward = float(self.sim.reward[0])
         truncated = self.num_cycles >= self.max_cycles
         agents = self.agents
         rewards = {a: reward for a in agents}
         terminations = {a: False for a in agents}
         truncations = {a: truncated for a in agents}
-        infos = {a: info for a in agents}
+        infos = self._infos()
         if truncated:
             self.agents = []
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
 
+    def _check(self, actions: dict[str, Any]) -> np.ndarray:
+        """The (N,) action vector from a dict of per-agent actions, checked."""
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions must be a dict of agent -> action, got {type(actions).__name__}")
+        missing = [a for a in self.agents if a not in actions]
+        if missing:
+            raise ValueError(f"actions missing for agent(s) {missing}")
+        unknown = [a for a in actions if a not in self._index]
+        if unknown:
+            raise ValueError(f"actions given for unknown agent(s) {unknown}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}")
+        raw = np.empty(len(self.possible_agents))
+        for agent in self.agents:
+            value = actions[agent]
+            shape = np.shape(value) if not isinstance(value, (list, tuple)) else (len(value),)
+            if shape not in ((), (1,)):
+                raise ValueError(f"action of {agent} must be one number (shape (1,)), got shape {shape}")
+            raw[self._index[agent]] = check_actions(np.reshape(value, (1,)) if shape == () else value, (1,), name=f"action of {agent}")[0]
+        return raw
+
     def _observe(self) -> dict[str, np.ndarray]:
-        rows = self._observer.observe(self.sim)
-        self._last_rows = rows
-        return {a: rows[i] for i, a in enumerate(self.possible_agents)}
+        self._rows = node_observation(self.sim)[0]
+        return {a: self._rows[i] for i, a in enumerate(self.possible_agents)}
+
+    def _infos(self) -> dict[str, dict[str, Any]]:
+        batch = self.sim.info()
+        return {a: info_of(batch, 0) for a in self.agents}
 
     def state(self) -> np.ndarray:
-        uav = self.sim.uav_positions.copy()
-        uav[:, :2] -= self.sim.centre_xy
-        return np.concatenate([self._last_rows.reshape(-1), (uav / 1000.0).reshape(-1)]).astype(np.float32)
+        if self._rows is None:
+            raise RuntimeError("state() called before reset(); call reset() first")
+        return global_state(self.sim, self._rows[None])[0]
 
+
+class _AECWrapper(parallel_to_aec_wrapper):
+    """PettingZoo's parallel-to-AEC conversion with its dead-agent rule as a clear error: a
+    truncated agent must be stepped with ``None``; anything else raises and changes nothing."""
+
+    def step(self, action):
+        agent = self.agent_selection
+        if (self.terminations.get(agent) or self.truncations.get(agent)) and action is not None:
+            raise ValueError(
+                f"{agent} is done (terminated or truncated): the only valid action is None, got {action!r}"
+            )
+        super().step(action)
 
 
 def parallel_env(**kwargs: Any) -> CovertParallelEnv:
@@ -167,9 +200,9 @@ def parallel_env(**kwargs: Any) -> CovertParallelEnv:
 
 def raw_env(**kwargs: Any):
     """The AEC form without PettingZoo's checking wrappers."""
-    return parallel_to_aec(CovertParallelEnv(**kwargs))
+    return _AECWrapper(CovertParallelEnv(**kwargs))
 
 
 def env(**kwargs: Any):
     """The AEC form, with PettingZoo's order-enforcing wrapper."""
-    return wrappers.OrderEnforcingWrapper(parallel_to_aec(CovertParallelEnv(**kwargs)))
+    return wrappers.OrderEnforcingWrapper(_AECWrapper(CovertParallelEnv(**kwargs)))

@@ -1,5 +1,9 @@
-"""The covert-communication simulator: UAV swarm, ground channel, detection
-and the central unit's sensing, in plain numpy with no RL API.
+"""The covert-communication simulator: B independent scenarios stepped as one numpy batch.
+
+Batch-first, as VMAS: every state array has the sub-environment index b first,
+and a single environment is a batch of one. The Gymnasium env, the PettingZoo
+envs and the vector env are thin layers over this one core; nothing here
+imports an RL library or a predictor (names are resolved in the env layer).
 
 Timeline. At step t the central unit (CU) knows the ground positions, the
 fading that step t+1 will apply (drawn in advance; hidden with
@@ -8,176 +12,270 @@ the transmit powers; :meth:`CovertSimulator.step` applies them at t+1 with the
 true UAV positions and fading, and records the metrics of the info contract.
 
 Sensing (DESIGN.md section 5): at t = 0 and every ``sensing_interval`` steps
-the CU receives each UAV's last ``track_length`` true positions and asks its
-predictor for ``prediction_horizon`` steps; until the next sensing instant it
-acts on that forecast. The ``"oracle"`` predictor gives the true future. The
-swarm is rolled out ahead of time with its own generator, so UAV motion is the
-same for a given seed whatever the predictor or the powers.
+the CU receives each UAV's last ``track_length`` positions, ending
+``sensing_delay_steps`` steps ago, with Gaussian noise of ``sensing_noise_m``
+per coordinate; a UAV is missed with probability ``sensing_dropout`` (never at
+the first instant). Its predictor forecasts until the next sensing instant;
+the ``"oracle"`` predictor gives the true future. Everything about the next
+S = ``sensing_interval`` steps that does not depend on the powers is computed
+then, for all B at once (:class:`Window`).
+
+Randomness. Sub-env b draws from its own generator ``rngs[b]`` (node layout,
+fading) and from three children spawned from it at reset: the swarm, the
+sensing noise and dropouts, and the radiometer's detection draws. So UAV motion
+and fading for a seed are the same whatever the predictor, the powers, the
+sensing settings and the detector, and sub-env b equals a batch of one reset
+with the same generator.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
 from . import channel
 from .config import ScenarioConfig
-from .mobility import UAVSwarm
+from .mobility import SwarmBatch
 
 ORACLE = "oracle"
 
-
-def resolve_predictor(predictor: Any) -> Any:
-    """``"oracle"`` stays a string; any other name goes through :func:`predictors.get`."""
-    if predictor == ORACLE:
-        return ORACLE
-    import predictors
-
-    if isinstance(predictor, str):
-        return predictors.get(predictor)
-    if not callable(getattr(predictor, "predict", None)):
-        raise ValueError(
-            f"predictor must be 'oracle', a name in {predictors.available()} or an object with "
-            f"predict(track, horizon), got {predictor!r}"
-        )
-    return predictor
+#: largest transient array (bytes) when sorting link thresholds for tau_i(C)
+_CHUNK_BYTES = 32 * 2**20
 
 
 @dataclass(frozen=True)
 class Window:
-    """Everything about steps ``start+1 .. start+S`` that does not depend on the
-    powers, computed at the sensing instant ``start`` in one vectorised pass
-    (S = sensing_interval). Row j is step start + j + 1."""
+    """Everything about steps ``start+1 .. start+S`` that does not depend on the powers,
+    computed at the sensing instant ``start`` for every sub-env. Row j is step start + j + 1.
+    Link thresholds are kept per node pair i < j (P = N(N-1)/2) plus a last column of inf
+    for the diagonal (see :func:`covert_env.channel.dense_pair_index`)."""
 
     start: int
-    uav_positions: np.ndarray  # (S, L, 3) m, true
-    forecast: np.ndarray  # (S, L, 3) m, the CU's forecast
-    threshold: np.ndarray  # (S, N, N) W, true link thresholds (with that step's fading)
-    known_threshold: np.ndarray  # (S, N, N) W, what the CU can use (true, or an outage target)
-    required_power: np.ndarray  # (S, N) W, tau_i(C) from known_threshold
-    gain: np.ndarray  # (S, L, N) true air-ground gains
-    forecast_gain: np.ndarray  # (S, L, N) gains to the forecast positions
+    uav_positions: np.ndarray  # (B, S, L, 3) m, true
+    forecast: np.ndarray  # (B, S, L, 3) m, the CU's forecast
+    threshold: np.ndarray  # (B, S, P+1) W float32, true link thresholds with that step's fading
+    known_threshold: np.ndarray  # (B, S or 1, P+1) W float32, what the CU can use (true, or an outage target)
+    required_power: np.ndarray  # (B, S, N) W float32, tau_i(C) from known_threshold
+    gain: np.ndarray  # (B, S, L, N) float32, true air-ground gains
+    forecast_gain_db: np.ndarray  # (B, S, L, N) float32, gains to the forecast positions in dB
+    detection_draw: np.ndarray | None  # (B, S) uniforms for the radiometer's detection flag
+
+    @property
+    def nbytes(self) -> int:
+        arrays = [self.uav_positions, self.forecast, self.threshold, self.required_power, self.gain,
+                  self.forecast_gain_db]
+        if self.known_threshold is not self.threshold:
+            arrays.append(self.known_threshold)
+        if self.detection_draw is not None:
+            arrays.append(self.detection_draw)
+        return sum(a.nbytes for a in arrays if a.base is None or a.flags.owndata)
 
 
 class CovertSimulator:
-    """One scenario: call :meth:`reset` with a generator, then :meth:`step` with powers (W)."""
+    """``num_envs`` scenarios of one configuration: :meth:`reset` with one generator per
+    sub-env, then :meth:`step` with powers (B, N) W. All sub-envs share the clock.
 
-    def __init__(self, config: ScenarioConfig, predictor: Any = "constant_velocity"):
+    ``predictor`` is ``"oracle"`` or an object with ``reset(batch_size)`` and
+    ``sense(tracks, horizon, *, visible, elapsed_steps)`` (see :mod:`predictors.base`);
+    the environments resolve names."""
+
+    def __init__(self, config: ScenarioConfig, predictor: Any, num_envs: int = 1):
+        if predictor != ORACLE and not callable(getattr(predictor, "sense", None)):
+            raise ValueError(f"predictor must be 'oracle' or have sense(tracks, horizon, ...), got {predictor!r}")
         self.config = config
-        self.predictor = resolve_predictor(predictor)
+        self.predictor = predictor
+        self.num_envs = int(num_envs)
         self.t = 0
         self._ready = False
-        self._required_links = config.ground.required_links
+        N = config.ground.num_nodes
+        self._pair_i, self._pair_j = channel.pair_indices(N)
+        self.dense_pair_index = channel.dense_pair_index(N)
+        self._radiometer = config.detection.detector == "radiometer"
 
     # ------------------------------------------------------------------ reset
-    def reset(self, rng: np.random.Generator) -> None:
+    def reset(self, rngs: Sequence[np.random.Generator]) -> None:
+        """Start every sub-env afresh; ``rngs[b]`` is sub-env b's generator."""
         cfg = self.config
-        self.rng = rng
-        self.node_positions = channel.place_nodes(cfg, rng)
+        if len(rngs) != self.num_envs:
+            raise ValueError(f"reset needs one generator per sub-env ({self.num_envs}), got {len(rngs)}")
+        B, N, L = self.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs
+        s = cfg.sensing
+        self._rngs = list(rngs)
+        self.node_positions = np.stack([channel.place_nodes(cfg, rng) for rng in self._rngs])  # (B, N, 3)
         self.centre_xy = np.full(2, cfg.area_m / 2.0)
-        distance = channel.pairwise_distance(self.node_positions)
-        self._mean_threshold = channel.mean_link_threshold(cfg, distance)
-        # Threshold a controller sees when fading is hidden: an outage target on Rayleigh links.
-        self._outage_threshold = self._mean_threshold / -np.log1p(-cfg.ground.outage_probability)
-        self._swarm = UAVSwarm(cfg, self.centre_xy, rng.spawn(1)[0])
-        H = cfg.sensing.track_length
-        # Trajectory buffer; row k holds time self._traj_t0 + k. The track at t = 0 needs H-1 steps of history.
-        self._traj = np.concatenate([self._swarm.positions[None], self._swarm.rollout(H - 1)])
-        self._traj_t0 = -(H - 1)
+        swarm_rngs = [rng.spawn(1)[0] for rng in self._rngs]
+        self._sensing_rngs = [rng.spawn(1)[0] for rng in self._rngs]
+        self._detection_rngs = [rng.spawn(1)[0] for rng in self._rngs]
+        diff = self.node_positions[:, self._pair_i] - self.node_positions[:, self._pair_j]
+        distance = np.sqrt((diff * diff).sum(axis=-1))  # (B, P)
+        g = cfg.ground
+        self._mean_threshold = g.target_snr_linear * g.noise_power_w * distance**g.ground_path_loss_exponent
+        # What a controller sees when fading is hidden: an outage target on Rayleigh links.
+        self._outage_threshold = self._with_diagonal(self._mean_threshold / -np.log1p(-g.outage_probability))[:, None]
+        self._swarm = SwarmBatch(cfg, self.centre_xy, swarm_rngs)
+        # The swarm starts early enough for the longest track any sensing setting asks for,
+        # so its flight does not depend on the delay.
+        history = s.track_length - 1 + s.sensing_interval - 1
+        self._traj = np.concatenate([self._swarm.positions[:, None], self._swarm.rollout(history)], axis=1)
+        self._traj_t0 = -history
         self.t = 0
         self._ready = True
+        if self.predictor != ORACLE:
+            self.predictor.reset(B)
         self._sense()
-        N = cfg.ground.num_nodes
-        self.uav_positions = self._traj[-self._traj_t0]
-        self.tx_power = np.zeros(N)
-        self.out_links = np.zeros(N, dtype=int)
-        self.two_way = np.zeros((N, N), dtype=bool)
-        self.out_link_matrix = self.two_way
-        self.connected = False
-        self.num_satisfied = 0
-        self.received_power = np.zeros(cfg.uav.num_uavs)
-        self.rx_ratio = 0.0
-        self.detected = False
-        self.uav_detection_probability = np.zeros(cfg.uav.num_uavs)
+        self.uav_positions = self._traj[:, -self._traj_t0].copy()
+        self.tx_power = np.zeros((B, N))
+        self.out_links = np.zeros((B, N), dtype=int)
+        self.out_link_matrix = np.zeros((B, N, N), dtype=bool)
+        self.two_way = self.out_link_matrix
+        self.connected = np.zeros(B, dtype=bool)
+        self.num_satisfied = np.zeros(B, dtype=int)
+        self.received_power = np.zeros((B, L))
+        self.rx_ratio = np.zeros(B)
+        self.uav_detection_probability = np.zeros((B, L))
+        self.detection_probability = np.zeros(B)
+        self.detected = np.zeros(B, dtype=bool)
+        self.reward = np.zeros(B)
 
     # ------------------------------------------------------------------- step
     def step(self, power: np.ndarray) -> None:
-        """Apply transmit powers (N,) W at the next time step."""
+        """Apply transmit powers (B, N) W (checked by the env layer) at the next time step."""
         if not self._ready:
             raise RuntimeError("call reset() before step()")
+        cfg = self.config
         w, j = self.window, self.t - self.sensed_at
-        self.uav_positions = w.uav_positions[j]
+        self.uav_positions = w.uav_positions[:, j]
         self.tx_power = power
-        reach = power[:, None] >= w.threshold[j]
+        reach = power[:, :, None] >= w.threshold[:, j][:, self.dense_pair_index]
         self.out_link_matrix = reach
-        self.out_links = reach.sum(axis=1)
-        self.num_satisfied = int(np.count_nonzero(self.out_links >= self._required_links))
-        self.two_way = reach & reach.T
-        self.connected = channel.is_connected(self.two_way)
-        self.received_power, rx_ratio, detected = channel.detection(self.config, w.gain[j], power)
-        self.rx_ratio, self.detected = float(rx_ratio), bool(detected)
-        if self.config.detection.detector == "aggregate":
-            self.uav_detection_probability = (self.received_power > self.config.detection.detection_threshold_w).astype(float)
+        self.out_links = np.count_nonzero(reach, axis=2)
+        self.num_satisfied = np.count_nonzero(self.out_links >= cfg.ground.required_links, axis=1)
+        self.two_way = reach & reach.transpose(0, 2, 1)
+        self.connected = channel.batch_is_connected(self.two_way)
+        gain = w.gain[:, j]
+        self.received_power = channel.received_power(gain, power)
+        self.rx_ratio = self.received_power.max(axis=1) / cfg.detection.detection_threshold_w
+        self.uav_detection_probability = self._uav_probability(gain, power, self.received_power)
+        self.detection_probability = channel.network_detection_probability(self.uav_detection_probability)
+        if self._radiometer:
+            self.detected = w.detection_draw[:, j] < self.detection_probability
         else:
-            self.uav_detection_probability = ((w.gain[j] * power[None, :]).max(axis=1) > self.config.detection.detection_threshold_w).astype(float)
-        self.advance()
-
-    def advance(self) -> bool:
-        """Move the clock one step (the physics is :meth:`step`'s); at a sensing
-        instant, sense and compute the next window. Returns whether it sensed."""
+            self.detected = self.detection_probability > 0.5
+        self.reward = reward(cfg, self.num_satisfied, self.detection_probability, power.sum(axis=1))
         self.t += 1
-        if self.t - self.sensed_at >= self.config.sensing.sensing_interval:
+        if self.t - self.sensed_at >= cfg.sensing.sensing_interval:
             self._sense()
-            return True
-        return False
 
-    # ---------------------------------------------------------------- helpers
+    def _uav_probability(self, gain: np.ndarray, power: np.ndarray, received: np.ndarray) -> np.ndarray:
+        return channel.uav_detection_probability(self.config, gain, power, received)
+
+    # ---------------------------------------------------------------- sensing
+    def _with_diagonal(self, pairs: np.ndarray) -> np.ndarray:
+        """Pair values (..., P) float32 with the diagonal's inf appended, (..., P+1)."""
+        out = np.empty(pairs.shape[:-1] + (pairs.shape[-1] + 1,), dtype=np.float32)
+        out[..., :-1] = pairs
+        out[..., -1] = np.inf
+        return out
+
     def _ensure_trajectory(self, t_end: int) -> None:
-        """Roll the swarm ahead so that time ``t_end`` exists; forget what no track needs."""
-        missing = t_end - (self._traj_t0 + len(self._traj) - 1)
-        if missing <= 0:
+        """Roll the swarms ahead so that time ``t_end`` exists; forget what no track needs."""
+        last = self._traj_t0 + self._traj.shape[1] - 1
+        if t_end <= last:
             return
         s = self.config.sensing
-        keep_from = max(0, self.t - s.track_length - self._traj_t0)
-        block = max(missing, s.prediction_horizon + s.sensing_interval)
-        self._traj = np.concatenate([self._traj[keep_from:], self._swarm.rollout(block)])
+        oldest_needed = self.t - s.sensing_delay_steps - s.track_length + 1
+        keep_from = max(0, oldest_needed - self._traj_t0)
+        self._traj = np.concatenate([self._traj[:, keep_from:], self._swarm.rollout(t_end - last)], axis=1)
         self._traj_t0 += keep_from
 
-    def _sense(self) -> None:
-        """A sensing instant: the CU receives tracks and forecasts the next p steps;
-        the window of the next S steps is computed."""
-        cfg = self.config
-        s = cfg.sensing
-        S = s.sensing_interval
-        self.sensed_at = self.t
-        self._ensure_trajectory(self.t + s.prediction_horizon)
-        k = self.t - self._traj_t0
-        self.track = self._traj[k - s.track_length + 1 : k + 1].copy()
+    def _sensed_tracks(self, true_tracks: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """What the CU receives: the true tracks (B, H, L, 3) with noise, and the visible mask
+        (B, L) (None: all seen); a missed UAV's rows are NaN."""
+        s = self.config.sensing
+        tracks = true_tracks.copy()
+        if s.sensing_noise_m > 0.0:
+            noise = np.empty_like(tracks)
+            for b, rng in enumerate(self._sensing_rngs):
+                rng.standard_normal(out=noise[b])
+            tracks += s.sensing_noise_m * noise
+        if s.sensing_dropout <= 0.0 or self.t == 0:
+            return tracks, None
+        draws = np.empty(true_tracks.shape[0:1] + true_tracks.shape[2:3])
+        for b, rng in enumerate(self._sensing_rngs):
+            rng.random(out=draws[b])
+        visible = draws >= s.sensing_dropout
+        tracks[~visible[:, None, :, None].repeat(tracks.shape[1], 1).repeat(3, 3)] = np.nan
+        return tracks, visible
+
+    def _forecast(self, k: int) -> np.ndarray:
+        """The CU's forecast for steps t+1 .. t+S, (B, S, L, 3) m."""
+        s = self.config.sensing
+        S, H, d = s.sensing_interval, s.track_length, s.sensing_delay_steps
         if self.predictor == ORACLE:
-            self.forecast = self._traj[k + 1 : k + 1 + s.prediction_horizon].copy()
-        else:
-            self.forecast = np.asarray(self.predictor.predict(self.track, s.prediction_horizon), dtype=float)
-        N = cfg.ground.num_nodes
-        threshold = self._mean_threshold / channel.draw_fading(cfg, N, S, self.rng)
+            return self._traj[:, k + 1 : k + 1 + S].copy()
+        true_tracks = self._traj[:, k - d - H + 1 : k - d + 1]
+        tracks, visible = self._sensed_tracks(true_tracks)
+        elapsed = 0 if self.t == 0 else S
+        out = np.asarray(self.predictor.sense(tracks, s.prediction_horizon + d, visible=visible, elapsed_steps=elapsed))
+        B, L = self.num_envs, self.config.uav.num_uavs
+        expected = (B, s.prediction_horizon + d, L, 3)
+        if out.shape != expected:
+            raise RuntimeError(f"predictor {self.predictor!r} returned shape {out.shape}, expected {expected}")
+        forecast = out[:, d : d + S].astype(float)
+        if not np.isfinite(forecast).all():
+            raise RuntimeError(f"predictor {self.predictor!r} returned non-finite positions")
+        return forecast
+
+    def _sense(self) -> None:
+        """A sensing instant for every sub-env: tracks, forecasts and the next window."""
+        cfg = self.config
+        S = cfg.sensing.sensing_interval
+        N, C = cfg.ground.num_nodes, cfg.ground.required_links
+        self.sensed_at = self.t
+        self._ensure_trajectory(self.t + S)
+        k = self.t - self._traj_t0
+        forecast = self._forecast(k)
+        true_positions = self._traj[:, k + 1 : k + 1 + S]
+        nu = channel.draw_fading_pairs(cfg, N, S, self._rngs)  # (B, S, P)
+        threshold = self._with_diagonal(self._mean_threshold[:, None, :] / nu)
         if cfg.ground.fading_known or cfg.ground.fading == "none":
             known = threshold
         else:
-            known = np.broadcast_to(self._outage_threshold, threshold.shape)
-        C = cfg.ground.required_links
-        true_positions = self._traj[k + 1 : k + 1 + S]
-        forecast = self.forecast[:S]
+            known = self._outage_threshold
+        gain_forecast = channel.air_gain(cfg, forecast, self.node_positions[:, None])
+        with np.errstate(divide="ignore"):
+            forecast_gain_db = (10.0 * np.log10(gain_forecast)).astype(np.float32)
+        draws = None
+        if self._radiometer:
+            draws = np.empty((self.num_envs, S))
+            for b, rng in enumerate(self._detection_rngs):
+                rng.random(out=draws[b])
         self.window = Window(
             start=self.t,
             uav_positions=true_positions,
             forecast=forecast,
             threshold=threshold,
             known_threshold=known,
-            required_power=np.partition(known, C - 1, axis=2)[:, :, C - 1],
-            gain=channel.air_gain(cfg, true_positions, self.node_positions),
-            forecast_gain=channel.air_gain(cfg, forecast, self.node_positions),
+            required_power=self._required_power(known, C),
+            gain=channel.air_gain(cfg, true_positions, self.node_positions[:, None]).astype(np.float32),
+            forecast_gain_db=forecast_gain_db,
+            detection_draw=draws,
         )
+
+    def _required_power(self, known: np.ndarray, links: int) -> np.ndarray:
+        """tau_i(C): the C-th smallest known threshold in each row, (B, S, N) float32, in chunks
+        of sub-envs so the dense (N, N) matrices never take much memory."""
+        B, rows = known.shape[:2]
+        N = self.config.ground.num_nodes
+        out = np.empty((B, rows, N), dtype=np.float32)
+        chunk = max(1, _CHUNK_BYTES // (rows * N * N * 4))
+        for b0 in range(0, B, chunk):
+            dense = known[b0 : b0 + chunk][..., self.dense_pair_index]
+            out[b0 : b0 + chunk] = np.partition(dense, links - 1, axis=-1)[..., links - 1]
+        S = self.config.sensing.sensing_interval
+        return out if rows == S else np.broadcast_to(out, (B, S, N))
 
     # ------------------------------------------------- what the CU knows now
     @property
@@ -186,60 +284,77 @@ class CovertSimulator:
 
     @property
     def forecast_next(self) -> np.ndarray:
-        """The CU's forecast of the UAV positions at t+1, (L, 3) m."""
-        return self.forecast[self.t - self.sensed_at]
+        """The CU's forecast of the UAV positions at t+1, (B, L, 3) m."""
+        return self.window.forecast[:, self.t - self.sensed_at]
 
     @property
     def known_threshold_next(self) -> np.ndarray:
-        """Link thresholds (N, N) W the CU can use for step t+1: the true ones when
-        fading is known, the outage-target ones otherwise."""
-        return self.window.known_threshold[self.t - self.sensed_at]
+        """Link thresholds (B, P+1) W float32 the CU can use for step t+1 (pairs, then inf)."""
+        w = self.window
+        return w.known_threshold[:, min(self.t - self.sensed_at, w.known_threshold.shape[1] - 1)]
 
     @property
     def required_power_next(self) -> np.ndarray:
-        """tau_i(C) (N,) W for step t+1 from the known thresholds."""
-        return self.window.required_power[self.t - self.sensed_at]
+        """tau_i(C) (B, N) W float32 for step t+1 from the known thresholds."""
+        return self.window.required_power[:, self.t - self.sensed_at]
+
+    @property
+    def forecast_gain_db_next(self) -> np.ndarray:
+        """Air-ground gains (B, L, N) dB from each node to each forecast UAV position at t+1."""
+        return self.window.forecast_gain_db[:, self.t - self.sensed_at]
 
     @property
     def satisfied(self) -> np.ndarray:
-        """Nodes with at least C out-links at the last step, (N,) bool."""
+        """Nodes with at least C out-links at the last step, (B, N) bool."""
         return self.out_links >= self.config.ground.required_links
 
-    @property
-    def num_components(self) -> int:
-        """Components of the last step's two-way link graph (computed on demand)."""
-        return channel.components(self.two_way)[0]
+    def num_components(self, b: int = 0) -> int:
+        """Components of sub-env b's last two-way link graph (computed on demand)."""
+        return channel.components(self.two_way[b])[0]
 
-    def info(self) -> dict[str, Any]:
-        """The info contract of both environments (fresh arrays)."""
+    @property
+    def nbytes_per_env(self) -> float:
+        """Memory held per sub-env by the window and the trajectory buffer, bytes."""
+        return (self.window.nbytes + self._traj.nbytes + self._mean_threshold.nbytes) / self.num_envs
+
+    # ----------------------------------------------------------------- info
+    def info(self) -> dict[str, np.ndarray]:
+        """The info contract with a leading B axis on every value (fresh arrays)."""
+        N = self.config.ground.num_nodes
         return {
             "uav_positions": self.uav_positions.copy(),
             "node_positions": self.node_positions.copy(),
             "tx_power": np.array(self.tx_power, dtype=float),
-            "received_power": self.received_power,
-            "rx_ratio": self.rx_ratio,
-            "detected": self.detected,
-            "detection_probability": float(self.uav_detection_probability.max()),
+            "received_power": self.received_power.copy(),
+            "rx_ratio": self.rx_ratio.copy(),
+            "detected": self.detected.copy(),
+            "detection_probability": self.detection_probability.copy(),
             "uav_detection_probability": self.uav_detection_probability.copy(),
-            "out_links": self.out_links,
-            "connected": self.connected,
-            "link_satisfaction": self.num_satisfied / len(self.out_links),
+            "out_links": self.out_links.copy(),
+            "connected": self.connected.copy(),
+            "link_satisfaction": self.num_satisfied / N,
             "forecast_next": self.forecast_next.copy(),
-            "steps_since_sensing": self.t - self.sensed_at,
+            "steps_since_sensing": np.full(self.num_envs, self.t - self.sensed_at),
         }
 
 
-def shared_reward(sim: CovertSimulator) -> float:
-    """RewardConfig's shared reward for the last step."""
-    return float(reward(sim.config, sim.num_satisfied, sim.detected, sim.tx_power.sum()))
+def info_of(batch_info: dict[str, np.ndarray], b: int) -> dict[str, Any]:
+    """Sub-env b's info dict from :meth:`CovertSimulator.info`: arrays for array entries,
+    Python scalars for per-step scalars."""
+    out: dict[str, Any] = {}
+    for key, value in batch_info.items():
+        item = value[b]
+        out[key] = item.item() if np.ndim(item) == 0 else item.copy()
+    return out
 
 
-def reward(config: ScenarioConfig, num_satisfied: Any, detected: Any, total_power_w: Any) -> Any:
-    """satisfaction_reward * (fraction of nodes with >= C links) - detection_penalty * detected
-    - power_penalty * mean(P) / Pmax; scalars or arrays (one value per environment)."""
+def reward(config: ScenarioConfig, num_satisfied: Any, detection_probability: Any, total_power_w: Any) -> Any:
+    """satisfaction_reward * (fraction of nodes with >= C links) - detection_penalty *
+    detection probability (0 or 1 under the threshold detectors) - power_penalty * mean(P) / Pmax;
+    scalars or arrays (one value per environment)."""
     r, g = config.reward, config.ground
     return (
         r.satisfaction_reward * (num_satisfied / g.num_nodes)
-        - r.detection_penalty * detected
+        - r.detection_penalty * detection_probability
         - r.power_penalty * total_power_w / (g.num_nodes * g.max_power_w)
     )

@@ -92,7 +92,7 @@ def test_full_power_is_detected_and_silence_is_not():
     assert info["detected"] and info["connected"] and (info["out_links"] >= 5).all()
     _, r_silent, _, _, info = env.step(-np.ones(25))
     assert not info["detected"] and info["received_power"].max() == 0.0
-    assert (info["out_links"] == 0).all() and not info["connected"] and env.sim.num_components == 25
+    assert (info["out_links"] == 0).all() and not info["connected"] and env.sim.num_components() == 25
     assert r_silent == 0.0  # no satisfied node, no detection, no power
     assert r_full == pytest.approx(1.0 - 1.0 - 0.1)
 
@@ -257,7 +257,8 @@ def test_parallel_matches_gymnasium_physics():
         assert rewards["node_0"] == reward
         for key in ("uav_positions", "tx_power", "received_power", "out_links"):
             np.testing.assert_array_equal(infos["node_4"][key], info[key])
-        assert infos["node_0"] is infos["node_24"]  # the same dict under every agent
+        assert infos["node_0"] is not infos["node_24"]  # each agent its own dict, equal values
+        np.testing.assert_array_equal(infos["node_0"]["out_links"], infos["node_24"]["out_links"])
 
 
 def test_parallel_observation_layout():
@@ -290,7 +291,7 @@ def test_parallel_bad_actions():
 def test_bad_configuration_through_the_envs():
     with pytest.raises(ValueError, match="max_power_w"):
         CovertCommEnv(max_power_w=-1.0)
-    with pytest.raises(ValueError, match="unknown configuration key"):
+    with pytest.raises(TypeError, match="unexpected keyword argument 'num_node'; did you mean 'num_nodes'"):
         covert_env.parallel_env(num_node=3)
     with pytest.raises(ValueError, match="max_cycles"):
         covert_env.parallel_env(max_cycles=0)

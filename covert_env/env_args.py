@@ -1,0 +1,86 @@
+"""What every environment layer shares: its keyword arguments and the predictor it uses.
+
+Unknown keywords are a ``TypeError``, as Python raises for an unexpected keyword
+argument (clients such as TorchRL rely on that to retry without an option), with
+a did-you-mean over the environment's own keywords and every configuration field.
+"""
+
+from __future__ import annotations
+
+import difflib
+from typing import Any, Mapping
+
+from .config import FIELD_NAMES, ScenarioConfig, make_config
+from .simulator import ORACLE
+
+
+def build_config(env_name: str, preset: Any, config: ScenarioConfig | None, overrides: Mapping[str, Any],
+                 env_keywords: tuple[str, ...]) -> ScenarioConfig:
+    """The scenario of an environment from ``preset``/``config`` and flat overrides."""
+    unknown = [k for k in overrides if k not in FIELD_NAMES]
+    if unknown:
+        valid = list(env_keywords) + sorted(FIELD_NAMES)
+        key = unknown[0]
+        close = difflib.get_close_matches(key, valid, n=3)
+        hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+        raise TypeError(
+            f"{env_name}() got an unexpected keyword argument {key!r}{hint} "
+            f"Its keywords are {', '.join(env_keywords)}, and any configuration field "
+            f"(covert_env.config.FIELD_NAMES), e.g. uav_altitude_m, target_snr_db."
+        )
+    return make_config(config if config is not None else preset, **overrides)
+
+
+def resolve_predictor(predictor: Any) -> Any:
+    """``"oracle"`` stays a string; a name goes through :func:`predictors.get`; an object with
+    ``sense`` is used as it is; any other object with ``predict(track, horizon)`` is wrapped
+    by :func:`predictors.base.as_predictor`."""
+    if isinstance(predictor, str) and predictor == ORACLE:
+        return ORACLE
+    import predictors
+
+    if isinstance(predictor, str):
+        if predictor not in predictors.available():
+            raise ValueError(f"predictor must be 'oracle' or one of {predictors.available()}, got {predictor!r}")
+        predictor = predictors.get(predictor)
+    if callable(getattr(predictor, "sense", None)):
+        return predictor
+    if callable(getattr(predictor, "predict", None)):
+        return _SenseAdapter(predictor)
+    raise ValueError(
+        f"predictor must be 'oracle', a name in {predictors.available()} or an object with "
+        f"predict(track, horizon), got {predictor!r}"
+    )
+
+
+def check_positive_int(name: str, value: Any, allow_none: bool = False) -> int | None:
+    from .validation import check_integer
+
+    if value is None and allow_none:
+        return None
+    return check_integer(name, value, minimum=1)
+
+
+class _SenseAdapter:
+    """Stateless predictors through the sensing interface: one ``predict_batch`` (or a loop
+    of ``predict``) per sensing instant; a missed UAV keeps its last sensed track."""
+
+    def __init__(self, predictor: Any):
+        self.predictor = predictor
+        self._last = None
+
+    def reset(self, batch_size: int) -> None:
+        self._last = None
+
+    def sense(self, tracks, horizon, *, visible=None, elapsed_steps=0):
+        import numpy as np
+
+        if visible is not None and self._last is not None:
+            tracks = np.where(visible[:, None, :, None], tracks, self._last)
+        self._last = tracks
+        if callable(getattr(self.predictor, "predict_batch", None)):
+            return self.predictor.predict_batch(tracks, horizon)
+        return np.stack([self.predictor.predict(track, horizon) for track in tracks])
+
+    def __repr__(self) -> str:
+        return repr(self.predictor)
