@@ -61,14 +61,19 @@ def action_to_power(action: np.ndarray, config: ScenarioConfig) -> np.ndarray:
     return power
 
 
-def power_to_action(power: np.ndarray, config: ScenarioConfig) -> np.ndarray:
+def power_to_action(power: np.ndarray, config: ScenarioConfig, checked: bool = False) -> np.ndarray:
     """Inverse mapping, for controllers that compute powers in W. Zero maps to
     -1 (silence); a positive power below the lowest level Pmax*10^-decades is
-    rounded up to that level (a link is never lost to rounding); above Pmax, 1."""
+    rounded up to that level (a link is never lost to rounding); above Pmax, 1.
+    ``checked=True`` skips the input check (for powers already known finite and >= 0)."""
     p = np.asarray(power, dtype=float)
-    if not np.isfinite(p).all() or (p < 0).any():
+    if not checked and (not np.isfinite(p).all() or (p < 0).any()):
         raise ValueError(f"power must be finite and >= 0 W, got {p.tolist()}")
     pmax = config.ground.max_power_w
-    with np.errstate(divide="ignore"):
-        a = 1.0 + 2.0 * np.log10(np.maximum(p, 1e-300) / pmax) / config.power_decades
-    return np.where(p <= 0.0, -1.0, np.clip(a, LOWEST_ACTION, 1.0))
+    a = np.log10(np.maximum(p, 1e-300) / pmax)
+    a *= 2.0 / config.power_decades
+    a += 1.0
+    np.maximum(a, LOWEST_ACTION, out=a)
+    np.minimum(a, 1.0, out=a)
+    a[p <= 0.0] = -1.0
+    return a

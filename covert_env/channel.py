@@ -63,12 +63,14 @@ def draw_fading(config: ScenarioConfig, num_nodes: int, num_steps: int, rng: np.
 
 
 def draw_fading_pairs(
-    config: ScenarioConfig, num_nodes: int, num_steps: int, rngs: list[np.random.Generator]
+    config: ScenarioConfig, num_nodes: int, num_steps: int, rngs: list[np.random.Generator],
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fading power gains of B networks per pair i < j, (B, num_steps, P): network b's draws
-    come from ``rngs[b]`` only, into one preallocated array."""
+    come from ``rngs[b]`` only, into one preallocated array (``out`` if given)."""
     P = num_nodes * (num_nodes - 1) // 2
-    out = np.empty((len(rngs), num_steps, P))
+    if out is None:
+        out = np.empty((len(rngs), num_steps, P))
     if config.ground.fading == "none":
         out.fill(1.0)
         return out
@@ -106,8 +108,14 @@ def is_connected(adjacency: np.ndarray) -> bool:
 
 def batch_is_connected(adjacency: np.ndarray) -> np.ndarray:
     """Whether each undirected boolean graph of a stack (B, N, N) is connected, (B,) bool:
-    a breadth-first sweep from node 0 on all graphs at once, about diameter rounds."""
+    a breadth-first sweep from node 0 on all graphs at once, about diameter rounds. Up to
+    64 nodes each graph's rows are bit sets (one uint64 per node), so a round is a few
+    operations per node; larger graphs use boolean rows."""
     B, n, _ = adjacency.shape
+    if B == 1:
+        return np.array([_connected_one(adjacency[0])])
+    if n <= 64:
+        return _connected_bits(adjacency)
     reached = adjacency[:, 0, :].copy()
     reached[:, 0] = True
     count = np.count_nonzero(reached, axis=1)
@@ -121,6 +129,40 @@ def batch_is_connected(adjacency: np.ndarray) -> np.ndarray:
         count[todo] = new_count
         todo = todo[growing]
     return count == n
+
+
+def _connected_bits(adjacency: np.ndarray) -> np.ndarray:
+    B, n, _ = adjacency.shape
+    packed = np.zeros((B, n, 8), dtype=np.uint8)
+    packed[:, :, : (n + 7) // 8] = np.packbits(adjacency, axis=-1, bitorder="little")
+    rows = np.ascontiguousarray(packed.view(np.uint64)[:, :, 0].T)  # (n, B): node i's neighbour set
+    node_bit = np.left_shift(np.uint64(1), np.arange(n, dtype=np.uint64))[:, None]  # (n, 1)
+    everyone = np.uint64((1 << n) - 1) if n < 64 else np.uint64(2**64 - 1)
+    reached = rows[0] | np.uint64(1)
+    while True:
+        # the union of the neighbour sets of every reached node
+        members = (reached[None, :] & node_bit) != 0  # (n, B)
+        grown = np.bitwise_or.reduce(np.where(members, rows, np.uint64(0)), axis=0) | reached
+        if (grown == reached).all():
+            return reached == everyone
+        reached = grown
+
+
+def _connected_one(adjacency: np.ndarray) -> bool:
+    """One graph: the sweep by vector-matrix products, the fewest numpy calls per round."""
+    n = adjacency.shape[0]
+    a = adjacency.astype(np.float32)
+    reached = a[0].copy()
+    reached[0] = 1.0
+    count = np.count_nonzero(reached)
+    while count < n:
+        grown = reached @ a
+        grown += reached
+        new_count = np.count_nonzero(grown)
+        if new_count == count:
+            return False
+        reached, count = np.minimum(grown, 1.0, out=grown), new_count
+    return True
 
 
 def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
@@ -174,7 +216,7 @@ def uav_detection_probability(config: ScenarioConfig, gain: np.ndarray, power: n
 
 def network_detection_probability(uav_probability: np.ndarray) -> np.ndarray:
     """The network is detected when any UAV detects it: ``1 - prod_l (1 - p_l)``, (...)."""
-    return 1.0 - np.prod(1.0 - uav_probability, axis=-1)
+    return 1.0 - np.multiply.reduce(1.0 - uav_probability, axis=-1)
 
 
 def detection(config: ScenarioConfig, gain: np.ndarray, power: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

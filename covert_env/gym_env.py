@@ -14,7 +14,7 @@ from gymnasium import spaces
 from .actions import action_to_power, check_action
 from .config import ScenarioConfig
 from .env_args import build_config, resolve_predictor
-from .observation import central_flat_space, central_observation, central_space, flatten_central
+from .observation import CentralObserver, central_flat_space, central_space, flatten_central
 from .render import RenderingMixin
 from .simulator import CovertSimulator, info_of
 
@@ -124,6 +124,7 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)
         self.observation_space = central_flat_space(self.config) if self.flatten_observation else central_space(self.config)
         self._renderer = None
+        self._observer = CentralObserver(self.config)
         self._ready = False
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -149,7 +150,7 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         return self._observe(), float(self.sim.reward[0]), False, False, info_of(self.sim.info(), 0)
 
     def _observe(self):
-        obs = central_observation(self.sim)
+        obs = self._observer.observe(self.sim)
         if self.flatten_observation:
             return flatten_central(obs)[0]
         return {key: value[0] for key, value in obs.items()}

@@ -7,9 +7,9 @@ forecast, and last step's outcome. Positions are relative to the cluster
 centre, so a policy does not depend on where the network is. Every value is
 float32 and every space has finite bounds.
 
-Each function reads the simulator's current window row for all B sub-envs and
-returns arrays with a leading B axis; the environments take row 0 for a
-single env. The flat central observation is the Dict's values concatenated in
+The observers read the simulator's current window row for all B sub-envs and
+return arrays with a leading B axis; the environments take row 0 for a single
+env. What does not depend on the powers is converted once per sensing window. The flat central observation is the Dict's values concatenated in
 the order of :func:`central_flat_layout`.
 """
 
@@ -20,6 +20,7 @@ import math
 import numpy as np
 from gymnasium import spaces
 
+from . import channel
 from .actions import power_to_action
 from .config import ScenarioConfig
 from .simulator import CovertSimulator
@@ -35,13 +36,21 @@ REQUIRED_HEADROOM = 1e-5
 _F32 = np.float32
 
 
+_TINY = _F32(1e-30)  # below every clip range, so log10 never sees 0
+
+
+def _clip(x: np.ndarray, low: float, high: float) -> np.ndarray:
+    """In-place clip of a float32 array (two ufuncs: cheaper than np.clip on small arrays)."""
+    np.maximum(x, _F32(low), out=x)
+    return np.minimum(x, _F32(high), out=x)
+
+
 def to_dbm(power_w: np.ndarray) -> np.ndarray:
     """W -> dBm as float32 (the observations' precision), clipped to [DBM_LOW, DBM_HIGH]."""
-    with np.errstate(divide="ignore"):
-        dbm = np.log10(np.asarray(power_w, dtype=_F32))
+    dbm = np.log10(np.maximum(np.asarray(power_w, dtype=_F32), _TINY))
     dbm *= _F32(10.0)
     dbm += _F32(30.0)
-    return np.clip(dbm, DBM_LOW, DBM_HIGH, out=dbm)
+    return _clip(dbm, DBM_LOW, DBM_HIGH)
 
 
 def to_db(gain: np.ndarray) -> np.ndarray:
@@ -51,23 +60,22 @@ def to_db(gain: np.ndarray) -> np.ndarray:
 
 def log_ratio(rx_ratio: np.ndarray) -> np.ndarray:
     """log10 of rx_ratio, clipped to [RATIO_LOG_LOW, RATIO_LOG_HIGH] (0 -> the low end), float32."""
-    with np.errstate(divide="ignore"):
-        out = np.log10(np.asarray(rx_ratio, dtype=_F32))
-    return np.clip(out, RATIO_LOG_LOW, RATIO_LOG_HIGH, out=out)
+    out = np.log10(np.maximum(np.asarray(rx_ratio, dtype=_F32), _TINY))
+    return _clip(out, RATIO_LOG_LOW, RATIO_LOG_HIGH)
 
 
 def relative(sim: CovertSimulator, positions: np.ndarray) -> np.ndarray:
-    """Positions relative to the cluster centre (x, y only), clipped to +- 2 area_m."""
-    rel = positions.copy()
-    rel[..., :2] -= sim.centre_xy
+    """Positions relative to the cluster centre (x, y only), clipped to +- 2 area_m, float32."""
+    rel = positions.astype(_F32)
+    rel[..., :2] -= sim.centre_xy.astype(_F32)
     span = 2.0 * sim.config.area_m
-    return np.clip(rel, -span, span)
+    return _clip(rel, -span, span)
 
 
 def required_action(required_power_w: np.ndarray, config: ScenarioConfig) -> np.ndarray:
     """The action that gives each node C out-links (capped at Pmax), float32."""
     power = np.minimum(required_power_w * (1.0 + REQUIRED_HEADROOM), config.ground.max_power_w)
-    return power_to_action(power, config).astype(_F32)
+    return power_to_action(power, config, checked=True).astype(_F32)
 
 
 def forecast_age(sim: CovertSimulator) -> float:
@@ -112,21 +120,53 @@ def central_flat_space(config: ScenarioConfig) -> spaces.Box:
     return spaces.Box(low, high, dtype=_F32)
 
 
-def central_observation(sim: CovertSimulator) -> dict[str, np.ndarray]:
-    """The central unit's Dict observation for every sub-env, (B, ...) float32 per key."""
-    cfg = sim.config
-    B = sim.num_envs
-    required = sim.required_power_next
-    return {
-        "required_power_dbm": to_dbm(required),
-        "required_action": required_action(required, cfg),
-        "link_threshold_dbm": to_dbm(sim.known_threshold_next)[:, sim.dense_pair_index],
-        "node_xy": (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32),
-        "uav_forecast": relative(sim, sim.forecast_next).astype(_F32),
-        "uav_gain_db": np.clip(sim.forecast_gain_db_next, GAIN_DB_LOW, 0.0),
-        "forecast_age": np.full((B, 1), forecast_age(sim), dtype=_F32),
-        "last_rx_ratio_log10": log_ratio(sim.rx_ratio)[:, None],
-    }
+def dbm_to_w(dbm: np.ndarray) -> np.ndarray:
+    """dBm (float32) -> W (float64)."""
+    return 10.0 ** ((np.asarray(dbm, dtype=float) - 30.0) / 10.0)
+
+
+class CentralObserver:
+    """Builds the central unit's Dict observation for every sub-env, (B, ...) float32 per key.
+
+    What does not depend on the powers is converted once per sensing window, so a step
+    slices, gathers the link-threshold matrix and adds last step's outcome."""
+
+    def __init__(self, config: ScenarioConfig):
+        self.config = config
+        self._window = None
+
+    def _convert(self, sim: CovertSimulator) -> None:
+        w = sim.window
+        self._window = w
+        self._required_action = required_action(dbm_to_w(w.required_power_dbm), self.config)
+        self._forecast = relative(sim, w.forecast)
+        with np.errstate(divide="ignore"):
+            d2 = (1.0 / channel.air_gain(self.config, w.forecast, sim.node_positions[:, None])).astype(_F32)
+        gain_db = np.log10(d2)
+        gain_db *= _F32(-10.0)
+        self._gain_db = _clip(gain_db, GAIN_DB_LOW, 0.0)
+        self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
+
+    @property
+    def nbytes_per_env(self) -> float:
+        blocks = (self._required_action, self._forecast, self._gain_db, self._node_xy)
+        return sum(b.nbytes for b in blocks) / len(self._node_xy) if self._window is not None else 0.0
+
+    def observe(self, sim: CovertSimulator) -> dict[str, np.ndarray]:
+        if sim.window is not self._window:
+            self._convert(sim)
+        j = sim.t - sim.sensed_at
+        B = sim.num_envs
+        return {
+            "required_power_dbm": _clip(sim.required_power_dbm_next.copy(), DBM_LOW, DBM_HIGH),
+            "required_action": self._required_action[:, j].copy(),
+            "link_threshold_dbm": _clip(sim.known_threshold_dbm_next[:, sim.dense_pair_index], DBM_LOW, DBM_HIGH),
+            "node_xy": self._node_xy.copy(),
+            "uav_forecast": self._forecast[:, j].copy(),
+            "uav_gain_db": self._gain_db[:, j].copy(),
+            "forecast_age": np.full((B, 1), forecast_age(sim), dtype=_F32),
+            "last_rx_ratio_log10": log_ratio(sim.rx_ratio)[:, None],
+        }
 
 
 def flatten_central(obs: dict[str, np.ndarray]) -> np.ndarray:
@@ -184,30 +224,49 @@ def node_space(config: ScenarioConfig) -> spaces.Box:
     return spaces.Box(low, high, dtype=_F32)
 
 
-def node_observation(sim: CovertSimulator) -> np.ndarray:
-    """Every node's observation row for every sub-env, (B, N, 8 + 3L + N) float32."""
-    cfg = sim.config
-    B, N, L = sim.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs
-    lay = node_layout(cfg)
-    rows = np.empty((B, N, node_observation_size(cfg)), dtype=_F32)
-    required = sim.required_power_next
-    rows[:, :, 0] = required_action(required, cfg)
-    rows[:, :, 1] = to_dbm(required) / _F32(10.0)
-    rows[:, :, 2:4] = (sim.node_positions[:, :, :2] - sim.centre_xy) / cfg.ground.cluster_side_m
-    rows[:, :, 4] = forecast_age(sim)
-    rows[:, :, 5] = log_ratio(sim.rx_ratio)[:, None]
-    rows[:, :, 6] = sim.out_links / cfg.ground.required_links
-    rows[:, :, 7] = sim.detected[:, None]
-    rel = sim.forecast_next[:, None, :, :2] - sim.node_positions[:, :, None, :2]  # (B, N, L, 2) m
-    limit = 3.0 * cfg.area_m / 1000.0
-    rows[:, :, lay["uav_offset_km"]] = np.clip(rel / 1000.0, -limit, limit).reshape(B, N, 2 * L)
-    # power at each forecast UAV if this node alone sent Pmax, dB over P_det
-    margin_db = sim.forecast_gain_db_next.transpose(0, 2, 1) + _F32(
-        10.0 * math.log10(cfg.ground.max_power_w / cfg.detection.detection_threshold_w)
-    )
-    rows[:, :, lay["uav_margin_db_over_10"]] = np.clip(margin_db, GAIN_DB_LOW, -GAIN_DB_LOW) / _F32(10.0)
-    rows[:, :, lay["link_threshold_dbm_over_10"]] = to_dbm(sim.known_threshold_next)[:, sim.dense_pair_index] / _F32(10.0)
-    return rows
+class NodeObserver:
+    """Builds every node's observation row for every sub-env, (B, N, 8 + 3L + N) float32;
+    the power-independent columns are converted once per sensing window."""
+
+    def __init__(self, config: ScenarioConfig):
+        self.config = config
+        self._window = None
+        self._central = CentralObserver(config)
+        self._layout = node_layout(config)
+
+    def _convert(self, sim: CovertSimulator) -> None:
+        cfg, lay = self.config, self._layout
+        w = sim.window
+        self._window = w
+        c = self._central
+        c._convert(sim)
+        B, S, N = w.required_power_dbm.shape
+        L = cfg.uav.num_uavs
+        block = np.empty((B, S, N, node_observation_size(cfg)), dtype=_F32)
+        block[..., 0] = c._required_action
+        block[..., 1] = _clip(w.required_power_dbm.astype(_F32), DBM_LOW, DBM_HIGH) / _F32(10.0)
+        block[..., 2:4] = ((sim.node_positions[:, :, :2] - sim.centre_xy) / cfg.ground.cluster_side_m)[:, None]
+        block[..., 4] = (np.arange(S, dtype=_F32) / S)[None, :, None]
+        rel = w.forecast[:, :, None, :, :2] - sim.node_positions[:, None, :, None, :2]  # (B, S, N, L, 2) m
+        limit = 3.0 * cfg.area_m / 1000.0
+        block[..., lay["uav_offset_km"]] = np.clip(rel / 1000.0, -limit, limit).reshape(B, S, N, 2 * L)
+        # power at each forecast UAV if this node alone sent Pmax, dB over P_det
+        margin_db = c._gain_db.transpose(0, 1, 3, 2) + _F32(
+            10.0 * math.log10(cfg.ground.max_power_w / cfg.detection.detection_threshold_w))
+        block[..., lay["uav_margin_db_over_10"]] = _clip(margin_db, GAIN_DB_LOW, -GAIN_DB_LOW) / _F32(10.0)
+        self._block = block
+
+    def observe(self, sim: CovertSimulator) -> np.ndarray:
+        if sim.window is not self._window:
+            self._convert(sim)
+        cfg = self.config
+        rows = self._block[:, sim.t - sim.sensed_at].copy()
+        rows[..., 5] = log_ratio(sim.rx_ratio)[:, None]
+        rows[..., 6] = sim.out_links / cfg.ground.required_links
+        rows[..., 7] = sim.detected[:, None]
+        links = _clip(sim.known_threshold_dbm_next[:, sim.dense_pair_index], DBM_LOW, DBM_HIGH)
+        rows[..., self._layout["link_threshold_dbm_over_10"]] = links / _F32(10.0)
+        return rows
 
 
 def state_space(config: ScenarioConfig) -> spaces.Box:

@@ -58,7 +58,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from .actions import action_to_power, check_actions
 from .config import ScenarioConfig
 from .env_args import build_config, check_positive_int, resolve_predictor
-from .observation import global_state, node_observation, node_space, state_space
+from .observation import NodeObserver, global_state, node_space, state_space
 from .render import RenderingMixin
 from .simulator import CovertSimulator, info_of
 
@@ -93,6 +93,7 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         self._act_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self.state_space = state_space(self.config)
         self._renderer = None
+        self._observer = NodeObserver(self.config)
         self._np_random: np.random.Generator | None = None
         self._rows: np.ndarray | None = None
 
@@ -167,11 +168,13 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         return raw
 
     def _observe(self) -> dict[str, np.ndarray]:
-        self._rows = node_observation(self.sim)[0]
+        self._rows = self._observer.observe(self.sim)[0]
         return {a: self._rows[i] for i, a in enumerate(self.possible_agents)}
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         batch = self.sim.info()
+        for value in batch.values():  # the agents' dicts share these arrays: none may change them
+            value.setflags(write=False)
         return {a: info_of(batch, 0) for a in self.agents}
 
     def state(self) -> np.ndarray:

@@ -41,36 +41,36 @@ from .mobility import SwarmBatch
 
 ORACLE = "oracle"
 
-#: largest transient array (bytes) when sorting link thresholds for tau_i(C)
-_CHUNK_BYTES = 32 * 2**20
+#: the dense (N, N) link thresholds of a window are built for this many bytes of sub-envs at
+#: a time, so temporaries stay in cache
+_CHUNK_BYTES = 2**20
 
 
 @dataclass(frozen=True)
 class Window:
     """Everything about steps ``start+1 .. start+S`` that does not depend on the powers,
     computed at the sensing instant ``start`` for every sub-env. Row j is step start + j + 1.
-    Link thresholds are kept per node pair i < j (P = N(N-1)/2) plus a last column of inf
-    for the diagonal (see :func:`covert_env.channel.dense_pair_index`)."""
+    Link thresholds (the power node i needs to reach j at the target SNR) are kept in dBm,
+    float32, per node pair i < j (P = N(N-1)/2) plus a last column of +inf for the diagonal
+    (see :func:`covert_env.channel.dense_pair_index`): the physics compares powers with
+    exactly these values, and the CU observes exactly these values."""
 
     start: int
     uav_positions: np.ndarray  # (B, S, L, 3) m, true
     forecast: np.ndarray  # (B, S, L, 3) m, the CU's forecast
-    threshold: np.ndarray  # (B, S, P+1) W float32, true link thresholds with that step's fading
-    known_threshold: np.ndarray  # (B, S or 1, P+1) W float32, what the CU can use (true, or an outage target)
-    required_power: np.ndarray  # (B, S, N) W float32, tau_i(C) from known_threshold
+    threshold_dbm: np.ndarray  # (B, S, P+1) float32, true link thresholds with that step's fading
+    known_threshold_dbm: np.ndarray  # (B, S or 1, P+1) float32, what the CU can use (true, or an outage target)
+    required_power_dbm: np.ndarray  # (B, S, N) float32, tau_i(C) from the known thresholds
     gain: np.ndarray  # (B, S, L, N) float32, true air-ground gains
-    forecast_gain_db: np.ndarray  # (B, S, L, N) float32, gains to the forecast positions in dB
     detection_draw: np.ndarray | None  # (B, S) uniforms for the radiometer's detection flag
 
     @property
     def nbytes(self) -> int:
-        arrays = [self.uav_positions, self.forecast, self.threshold, self.required_power, self.gain,
-                  self.forecast_gain_db]
-        if self.known_threshold is not self.threshold:
-            arrays.append(self.known_threshold)
-        if self.detection_draw is not None:
-            arrays.append(self.detection_draw)
-        return sum(a.nbytes for a in arrays if a.base is None or a.flags.owndata)
+        """Bytes held (broadcast views count once)."""
+        arrays = {id(a): a for a in (self.uav_positions, self.forecast, self.threshold_dbm, self.known_threshold_dbm,
+                                     self.required_power_dbm, self.gain, self.detection_draw) if a is not None}
+        return sum(a.nbytes if a.flags.owndata else (a.base.nbytes if a.base is not None else a.nbytes)
+                   for a in arrays.values())
 
 
 class CovertSimulator:
@@ -113,7 +113,8 @@ class CovertSimulator:
         g = cfg.ground
         self._mean_threshold = g.target_snr_linear * g.noise_power_w * distance**g.ground_path_loss_exponent
         # What a controller sees when fading is hidden: an outage target on Rayleigh links.
-        self._outage_threshold = self._with_diagonal(self._mean_threshold / -np.log1p(-g.outage_probability))[:, None]
+        self._outage_threshold_dbm = self._with_diagonal(
+            _dbm_f32(self._mean_threshold / -np.log1p(-g.outage_probability)))[:, None]
         self._swarm = SwarmBatch(cfg, self.centre_xy, swarm_rngs)
         # The swarm starts early enough for the longest track any sensing setting asks for,
         # so its flight does not depend on the delay.
@@ -148,17 +149,21 @@ class CovertSimulator:
         w, j = self.window, self.t - self.sensed_at
         self.uav_positions = w.uav_positions[:, j]
         self.tx_power = power
-        reach = power[:, :, None] >= w.threshold[:, j][:, self.dense_pair_index]
+        # float64 power against float32 thresholds: the threshold is exact in float64
+        reach = power_to_dbm(power)[:, :, None] >= w.threshold_dbm[:, j][:, self.dense_pair_index]
         self.out_link_matrix = reach
-        self.out_links = np.count_nonzero(reach, axis=2)
-        self.num_satisfied = np.count_nonzero(self.out_links >= cfg.ground.required_links, axis=1)
+        self.out_links = reach.sum(axis=2, dtype=np.intp)
+        self.num_satisfied = (self.out_links >= cfg.ground.required_links).sum(axis=1)
         self.two_way = reach & reach.transpose(0, 2, 1)
         self.connected = channel.batch_is_connected(self.two_way)
         gain = w.gain[:, j]
         self.received_power = channel.received_power(gain, power)
         self.rx_ratio = self.received_power.max(axis=1) / cfg.detection.detection_threshold_w
         self.uav_detection_probability = self._uav_probability(gain, power, self.received_power)
-        self.detection_probability = channel.network_detection_probability(self.uav_detection_probability)
+        if self._radiometer:
+            self.detection_probability = channel.network_detection_probability(self.uav_detection_probability)
+        else:  # 0 or 1 per UAV: the network's probability is the largest
+            self.detection_probability = self.uav_detection_probability.max(axis=1)
         if self._radiometer:
             self.detected = w.detection_draw[:, j] < self.detection_probability
         else:
@@ -173,7 +178,7 @@ class CovertSimulator:
 
     # ---------------------------------------------------------------- sensing
     def _with_diagonal(self, pairs: np.ndarray) -> np.ndarray:
-        """Pair values (..., P) float32 with the diagonal's inf appended, (..., P+1)."""
+        """Pair values (..., P) as float32 with the diagonal's +inf appended, (..., P+1)."""
         out = np.empty(pairs.shape[:-1] + (pairs.shape[-1] + 1,), dtype=np.float32)
         out[..., :-1] = pairs
         out[..., -1] = np.inf
@@ -229,53 +234,54 @@ class CovertSimulator:
         return forecast
 
     def _sense(self) -> None:
-        """A sensing instant for every sub-env: tracks, forecasts and the next window."""
+        """A sensing instant for every sub-env: tracks, forecasts and the next window, built in
+        chunks of sub-envs so every temporary stays small (in cache)."""
         cfg = self.config
         S = cfg.sensing.sensing_interval
-        N, C = cfg.ground.num_nodes, cfg.ground.required_links
+        B, N, L, C = self.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs, cfg.ground.required_links
+        P = len(self._pair_i)
         self.sensed_at = self.t
         self._ensure_trajectory(self.t + S)
         k = self.t - self._traj_t0
         forecast = self._forecast(k)
         true_positions = self._traj[:, k + 1 : k + 1 + S]
-        nu = channel.draw_fading_pairs(cfg, N, S, self._rngs)  # (B, S, P)
-        threshold = self._with_diagonal(self._mean_threshold[:, None, :] / nu)
-        if cfg.ground.fading_known or cfg.ground.fading == "none":
+        fading_known = cfg.ground.fading_known or cfg.ground.fading == "none"
+        threshold = np.empty((B, S, P + 1), dtype=np.float32)
+        threshold[..., P] = np.inf
+        required = np.empty((B, S, N), dtype=np.float32)
+        gain = np.empty((B, S, L, N), dtype=np.float32)
+        chunk = max(1, _CHUNK_BYTES // (S * N * N * 4))
+        nu = np.empty((min(chunk, B), S, P))
+        for b0 in range(0, B, chunk):
+            part = slice(b0, min(b0 + chunk, B))
+            n = part.stop - b0
+            channel.draw_fading_pairs(cfg, N, S, self._rngs[part], out=nu[:n])
+            threshold[part, :, :P] = _dbm_f32(self._mean_threshold[part, None, :] / nu[:n])
+            if fading_known:
+                dense = threshold[part][..., self.dense_pair_index]
+                required[part] = np.partition(dense, C - 1, axis=-1)[..., C - 1]
+            gain[part] = channel.air_gain(cfg, true_positions[part], self.node_positions[part, None])
+        if fading_known:
             known = threshold
-        else:
-            known = self._outage_threshold
-        gain_forecast = channel.air_gain(cfg, forecast, self.node_positions[:, None])
-        with np.errstate(divide="ignore"):
-            forecast_gain_db = (10.0 * np.log10(gain_forecast)).astype(np.float32)
+        else:  # the outage thresholds do not change within an episode
+            known = self._outage_threshold_dbm
+            dense = known[..., self.dense_pair_index]
+            required = np.broadcast_to(np.partition(dense, C - 1, axis=-1)[..., C - 1], (B, S, N))
         draws = None
         if self._radiometer:
-            draws = np.empty((self.num_envs, S))
+            draws = np.empty((B, S))
             for b, rng in enumerate(self._detection_rngs):
                 rng.random(out=draws[b])
         self.window = Window(
             start=self.t,
             uav_positions=true_positions,
             forecast=forecast,
-            threshold=threshold,
-            known_threshold=known,
-            required_power=self._required_power(known, C),
-            gain=channel.air_gain(cfg, true_positions, self.node_positions[:, None]).astype(np.float32),
-            forecast_gain_db=forecast_gain_db,
+            threshold_dbm=threshold,
+            known_threshold_dbm=known,
+            required_power_dbm=required,
+            gain=gain,
             detection_draw=draws,
         )
-
-    def _required_power(self, known: np.ndarray, links: int) -> np.ndarray:
-        """tau_i(C): the C-th smallest known threshold in each row, (B, S, N) float32, in chunks
-        of sub-envs so the dense (N, N) matrices never take much memory."""
-        B, rows = known.shape[:2]
-        N = self.config.ground.num_nodes
-        out = np.empty((B, rows, N), dtype=np.float32)
-        chunk = max(1, _CHUNK_BYTES // (rows * N * N * 4))
-        for b0 in range(0, B, chunk):
-            dense = known[b0 : b0 + chunk][..., self.dense_pair_index]
-            out[b0 : b0 + chunk] = np.partition(dense, links - 1, axis=-1)[..., links - 1]
-        S = self.config.sensing.sensing_interval
-        return out if rows == S else np.broadcast_to(out, (B, S, N))
 
     # ------------------------------------------------- what the CU knows now
     @property
@@ -288,20 +294,15 @@ class CovertSimulator:
         return self.window.forecast[:, self.t - self.sensed_at]
 
     @property
-    def known_threshold_next(self) -> np.ndarray:
-        """Link thresholds (B, P+1) W float32 the CU can use for step t+1 (pairs, then inf)."""
+    def known_threshold_dbm_next(self) -> np.ndarray:
+        """Link thresholds (B, P+1) dBm float32 the CU can use for step t+1 (pairs, then +inf)."""
         w = self.window
-        return w.known_threshold[:, min(self.t - self.sensed_at, w.known_threshold.shape[1] - 1)]
+        return w.known_threshold_dbm[:, min(self.t - self.sensed_at, w.known_threshold_dbm.shape[1] - 1)]
 
     @property
-    def required_power_next(self) -> np.ndarray:
-        """tau_i(C) (B, N) W float32 for step t+1 from the known thresholds."""
-        return self.window.required_power[:, self.t - self.sensed_at]
-
-    @property
-    def forecast_gain_db_next(self) -> np.ndarray:
-        """Air-ground gains (B, L, N) dB from each node to each forecast UAV position at t+1."""
-        return self.window.forecast_gain_db[:, self.t - self.sensed_at]
+    def required_power_dbm_next(self) -> np.ndarray:
+        """tau_i(C) (B, N) dBm float32 for step t+1 from the known thresholds."""
+        return self.window.required_power_dbm[:, self.t - self.sensed_at]
 
     @property
     def satisfied(self) -> np.ndarray:
@@ -315,7 +316,8 @@ class CovertSimulator:
     @property
     def nbytes_per_env(self) -> float:
         """Memory held per sub-env by the window and the trajectory buffer, bytes."""
-        return (self.window.nbytes + self._traj.nbytes + self._mean_threshold.nbytes) / self.num_envs
+        return (self.window.nbytes + self._traj.nbytes + self._mean_threshold.nbytes
+                + self.node_positions.nbytes) / self.num_envs
 
     # ----------------------------------------------------------------- info
     def info(self) -> dict[str, np.ndarray]:
@@ -338,13 +340,29 @@ class CovertSimulator:
         }
 
 
+def power_to_dbm(power_w: np.ndarray) -> np.ndarray:
+    """W -> dBm (float64); 0 W gives about -2970 dBm, below any threshold."""
+    dbm = np.log10(np.maximum(power_w, 1e-300))
+    dbm *= 10.0
+    dbm += 30.0
+    return dbm
+
+
+def _dbm_f32(power_w: np.ndarray) -> np.ndarray:
+    """W (> 0) -> dBm in float32 (the windows' precision; float32 logarithms are fast)."""
+    dbm = np.log10(power_w.astype(np.float32))
+    dbm *= np.float32(10.0)
+    dbm += np.float32(30.0)
+    return dbm
+
+
 def info_of(batch_info: dict[str, np.ndarray], b: int) -> dict[str, Any]:
-    """Sub-env b's info dict from :meth:`CovertSimulator.info`: arrays for array entries,
-    Python scalars for per-step scalars."""
+    """Sub-env b's info dict from :meth:`CovertSimulator.info` (whose arrays are fresh):
+    views for array entries, Python scalars for per-step scalars."""
     out: dict[str, Any] = {}
     for key, value in batch_info.items():
         item = value[b]
-        out[key] = item.item() if np.ndim(item) == 0 else item.copy()
+        out[key] = item.item() if item.ndim == 0 else item
     return out
 
 

@@ -40,7 +40,7 @@ from gymnasium.vector.utils import batch_space
 from .actions import action_to_power, check_actions
 from .config import ScenarioConfig
 from .env_args import build_config, check_positive_int, resolve_predictor
-from .observation import central_flat_space, central_observation, central_space, flatten_central
+from .observation import CentralObserver, central_flat_space, central_space, flatten_central
 from .render import RenderingMixin
 from .simulator import CovertSimulator
 
@@ -107,6 +107,7 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._renderer = None
+        self._observer = CentralObserver(self.config)
         self._rngs: list[np.random.Generator] | None = None
         self._state = "new"  # "new", "running", "ended" (truncated, not yet reset)
 
@@ -172,8 +173,13 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
 
     # ---------------------------------------------------------------- helpers
     def _observe(self):
-        obs = central_observation(self.sim)
+        obs = self._observer.observe(self.sim)
         return flatten_central(obs) if self.flatten_observation else obs
+
+    @property
+    def nbytes_per_env(self) -> float:
+        """Memory per sub-env held by the core and the observation blocks, bytes."""
+        return self.sim.nbytes_per_env + self._observer.nbytes_per_env
 
     def _infos(self) -> dict[str, Any]:
         infos: dict[str, Any] = self.sim.info()

@@ -1,134 +1,162 @@
-"""Steps per second of the environments, with PettingZoo MPE's simple_spread
-measured in the same run for reference.
+"""Env-steps per second of the batch-first core through each environment, with PettingZoo
+MPE's simple_spread measured in the same run for reference. One thread.
 
-    python examples/throughput.py            # full table
-    python examples/throughput.py --quick    # a few seconds
+    python examples/throughput.py                 # the full table (a few minutes)
+    python examples/throughput.py --quick         # seconds: a smoke run
+    python examples/throughput.py --json out.json # also write the rows as JSON
 
-Each row is the median of ``--repeats`` timed runs of ``--steps`` steps
-(resets included when an episode ends). Actions are drawn in advance, so the
-timing is the environment's, not the sampler's. Two action sets: ``random``
-(uniform in [-1, 1]: mostly sparse, disconnected networks, the slower path of
-the connectivity check) and ``per-node`` (each node at the power it needs for C
-links: the connected networks a controller produces). For the vector env
-(``gymnasium.make_vec``), steps/s counts environment steps: num_envs per call.
+Rows: the native vector env (``gymnasium.make_vec``) at B = 1, 32, 256, 1024, 4096
+sub-envs with N = 25 nodes, L = 4 UAVs, and B = 1, 256 at N = 100, L = 8; the
+single Gymnasium env (``gym.make``, with its wrappers); the PettingZoo parallel env.
+Each rate is the median of ``--repeats`` timed runs, each of at least two sensing
+windows (so window building is included), random actions drawn in advance. Also
+given: memory held per sub-env (window and trajectory buffers, MB) and the time
+of one ``reset`` of the whole batch. Wall-clock rates are what a user sees; the
+CPU-time rate (``time.process_time``) is less sensitive to other load on a shared
+machine; the load average is printed with the table.
 """
 
 from __future__ import annotations
 
-import argparse
-import statistics
-import time
-import warnings
-from dataclasses import dataclass
+import os
 
-import numpy as np
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one thread, before numpy loads BLAS
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from dataclasses import asdict, dataclass  # noqa: E402
+
+import numpy as np  # noqa: E402
 
 
 @dataclass(frozen=True)
 class Args:
-    steps: int = 3000
-    repeats: int = 5
+    repeats: int = 3
     quick: bool = False
+    json: str = ""
 
 
-def _time(fn, repeats: int) -> float:
-    rates = []
+@dataclass
+class Row:
+    env: str
+    size: str
+    env_steps_per_s: float
+    cpu_env_steps_per_s: float
+    mb_per_env: float = float("nan")
+    reset_s: float = float("nan")
+
+
+def _median_rate(run, repeats: int) -> tuple[float, float]:
+    wall, cpu = [], []
     for _ in range(repeats):
-        rates.append(fn())
-    return statistics.median(rates)
+        w0, c0 = time.perf_counter(), time.process_time()
+        steps = run()
+        wall.append(steps / (time.perf_counter() - w0))
+        cpu.append(steps / max(time.process_time() - c0, 1e-9))
+    return statistics.median(wall), statistics.median(cpu)
 
 
-def gym_rate(env, steps: int, policy: str) -> float:
-    rng = np.random.default_rng(0)
-    obs, _ = env.reset(seed=0)
-    N = env.action_space.shape[0]
-    actions = rng.uniform(-1, 1, size=(steps, N)).astype(np.float32)
-    start = time.perf_counter()
-    for k in range(steps):
-        a = actions[k] if policy == "random" else obs["required_action"]
-        obs, _, terminated, truncated, _ = env.step(a)
-        if terminated or truncated:
-            obs, _ = env.reset()
-    return steps / (time.perf_counter() - start)
-
-
-def vector_rate(venv, steps: int, policy: str) -> float:
-    """Environment steps per second (num_envs per call) of a vector env."""
-    rng = np.random.default_rng(0)
-    obs, _ = venv.reset(seed=0)
-    B, N = venv.action_space.shape
-    calls = max(1, steps // B)
-    actions = rng.uniform(-1, 1, size=(calls, B, N)).astype(np.float32)
-    start = time.perf_counter()
-    for k in range(calls):
-        obs, *_ = venv.step(actions[k] if policy == "random" else obs["required_action"])
-    return calls * B / (time.perf_counter() - start)
-
-
-def parallel_rate(env, steps: int, policy: str) -> float:
-    rng = np.random.default_rng(0)
-    obs, _ = env.reset(seed=0)
-    agents = list(env.possible_agents)
-    if policy == "discrete":  # simple_spread: Discrete(5) actions
-        draws = rng.integers(0, 5, size=(steps, len(agents)))
-        table = [dict(zip(agents, map(int, row))) for row in draws]
-    else:
-        draws = rng.uniform(-1, 1, size=(steps, len(agents), 1)).astype(np.float32)
-        table = [dict(zip(agents, row)) for row in draws]
-    start = time.perf_counter()
-    for k in range(steps):
-        if policy == "per-node":
-            actions = {a: obs[a][:1] for a in agents}
-        else:
-            actions = table[k]
-        obs, _, _, _, _ = env.step(actions)
-        if not env.agents:
-            obs, _ = env.reset()
-    return steps / (time.perf_counter() - start)
-
-
-def main(args: Args) -> None:
+def vector_row(B: int, N: int, L: int, windows: int, repeats: int) -> Row:
     import gymnasium as gym
 
+    venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=B, num_nodes=N, num_uavs=L, max_episode_steps=None)
+    t0 = time.perf_counter()
+    venv.reset(seed=0)
+    reset_s = time.perf_counter() - t0
+    S = venv.unwrapped.config.sensing.sensing_interval
+    calls = windows * S
+    actions = np.random.default_rng(0).uniform(-1, 1, (8, B, N)).astype(np.float32)
+
+    def run() -> int:
+        for k in range(calls):
+            venv.step(actions[k % 8])
+        return calls * B
+
+    wall, cpu = _median_rate(run, repeats)
+    mb = venv.unwrapped.nbytes_per_env / 1e6
+    return Row(f"make_vec, B={B}", f"N={N}, L={L}", wall, cpu, mb, reset_s)
+
+
+def gym_row(steps: int, repeats: int) -> Row:
+    import gymnasium as gym
+
+    env = gym.make("covert_env:CovertComm-v0", max_episode_steps=10**9)
+    env.reset(seed=0)
+    actions = np.random.default_rng(0).uniform(-1, 1, (steps, 25)).astype(np.float32)
+
+    def run() -> int:
+        for k in range(steps):
+            env.step(actions[k])
+        return steps
+
+    wall, cpu = _median_rate(run, repeats)
+    return Row("gym.make (single env)", "N=25, L=4", wall, cpu)
+
+
+def parallel_row(make, name: str, size: str, steps: int, repeats: int, discrete: bool = False) -> Row:
+    env = make()
+    env.reset(seed=0)
+    agents = list(env.possible_agents)
+    rng = np.random.default_rng(0)
+    if discrete:  # simple_spread: Discrete(5) actions
+        table = [dict(zip(agents, map(int, row))) for row in rng.integers(0, 5, size=(steps, len(agents)))]
+    else:
+        table = [dict(zip(agents, row)) for row in rng.uniform(-1, 1, (steps, len(agents), 1)).astype(np.float32)]
+
+    def run() -> int:
+        for k in range(steps):
+            env.step(table[k])
+            if not env.agents:
+                env.reset()
+        return steps
+
+    wall, cpu = _median_rate(run, repeats)
+    return Row(name, size, wall, cpu)
+
+
+def main(args: Args) -> list[Row]:
     import covert_env
 
     warnings.filterwarnings("ignore")
-    steps, repeats = (600, 3) if args.quick else (args.steps, args.repeats)
-    rows: list[tuple[str, str, str, float]] = []
-
+    windows = 1 if args.quick else 2
+    steps = 200 if args.quick else 2000
+    sizes = [(1, 25, 4), (32, 25, 4), (256, 25, 4), (1024, 25, 4), (4096, 25, 4), (1, 100, 8), (256, 100, 8)]
+    if args.quick:
+        sizes = [(1, 25, 4), (32, 25, 4), (1, 100, 8)]
+    rows: list[Row] = []
     try:
         from mpe2 import simple_spread_v3
 
-        spread = simple_spread_v3.parallel_env(max_cycles=10**9)
-        ref = _time(lambda: parallel_rate(spread, steps, "discrete"), repeats)
-        rows.append(("mpe2 simple_spread_v3 (parallel, N=3)", "-", "random", ref))
+        rows.append(parallel_row(lambda: simple_spread_v3.parallel_env(max_cycles=10**9), "mpe2 simple_spread_v3",
+                                 "N=3 agents", steps, args.repeats, discrete=True))
     except ImportError:
-        ref = float("nan")
         print("mpe2 is not installed (pip install mpe2): no reference row")
-
-    for N, L in ((25, 4), (100, 8)):
-        kw = dict(num_nodes=N, num_uavs=L)
-        made = gym.make("covert_env:CovertComm-v0", **kw)
-        for policy in ("random", "per-node"):
-            rows.append((f"CovertComm-v0 gym.make", f"N={N}, L={L}", policy, _time(lambda: gym_rate(made, steps, policy), repeats)))
-            rows.append((f"CovertCommEnv unwrapped", f"N={N}, L={L}", policy, _time(lambda: gym_rate(made.unwrapped, steps, policy), repeats)))
-            par = covert_env.parallel_env(**kw)
-            rows.append((f"covert parallel_env", f"N={N}, L={L}", policy, _time(lambda: parallel_rate(par, steps // 2, policy), repeats)))
-            for B in (8, 32):
-                venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=B, **kw)
-                budget = 4 * steps if N <= 25 else steps  # env steps per timed run
-                rows.append((f"CovertComm-v0 make_vec, num_envs={B}", f"N={N}, L={L}", policy, _time(lambda: vector_rate(venv, budget, policy), repeats)))
-
-    print(f"\nsteps/s, median of {repeats} runs of {steps} steps (parallel env: {steps // 2})")
-    print(f"{'environment':40s} {'size':14s} {'actions':9s} {'steps/s':>10s} {'x simple_spread':>16s}")
-    for name, size, policy, rate in rows:
-        print(f"{name:40s} {size:14s} {policy:9s} {rate:10.0f} {rate / ref:16.1f}")
+    for B, N, L in sizes:
+        rows.append(vector_row(B, N, L, windows, args.repeats))
+    rows.append(gym_row(steps, args.repeats))
+    rows.append(parallel_row(lambda: covert_env.parallel_env(max_cycles=10**9), "parallel_env", "N=25, L=4",
+                             steps, args.repeats))
+    ref = rows[0].env_steps_per_s if rows and rows[0].env.startswith("mpe2") else float("nan")
+    print(f"\nenv-steps/s, one thread, median of {args.repeats} runs; load average {os.getloadavg()[0]:.1f}")
+    print(f"{'environment':24s} {'size':11s} {'wall':>9s} {'cpu':>9s} {'x spread':>9s} {'MB/env':>7s} {'reset s':>8s}")
+    for r in rows:
+        print(f"{r.env:24s} {r.size:11s} {r.env_steps_per_s:9.0f} {r.cpu_env_steps_per_s:9.0f} "
+              f"{r.env_steps_per_s / ref:9.1f} {r.mb_per_env:7.3f} {r.reset_s:8.3f}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"load_average": os.getloadavg()[0], "rows": [asdict(r) for r in rows]}, fh, indent=1)
+    return rows
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=Args.steps)
-    parser.add_argument("--repeats", type=int, default=Args.repeats)
-    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--repeats", type=int, default=Args.repeats, help="timed runs per row (median)")
+    parser.add_argument("--quick", action="store_true", help="a few small rows, for a smoke test")
+    parser.add_argument("--json", default="", help="also write the rows to this JSON file")
     ns = parser.parse_args()
-    main(Args(steps=ns.steps, repeats=ns.repeats, quick=ns.quick))
+    main(Args(repeats=ns.repeats, quick=ns.quick, json=ns.json))
