@@ -108,43 +108,29 @@ def is_connected(adjacency: np.ndarray) -> bool:
 
 def batch_is_connected(adjacency: np.ndarray) -> np.ndarray:
     """Whether each undirected boolean graph of a stack (B, N, N) is connected, (B,) bool:
-    a breadth-first sweep from node 0 on all graphs at once, about diameter rounds. Up to
-    64 nodes each graph's rows are bit sets (one uint64 per node), so a round is a few
-    operations per node; larger graphs use boolean rows."""
+    a breadth-first sweep from node 0 on all graphs at once, about diameter rounds. Each
+    graph's rows are bit sets (ceil(N/64) uint64 words per node), so a round is a few
+    operations per node and word; a single graph uses vector-matrix products instead."""
     B, n, _ = adjacency.shape
     if B == 1:
         return np.array([_connected_one(adjacency[0])])
-    if n <= 64:
-        return _connected_bits(adjacency)
-    reached = adjacency[:, 0, :].copy()
-    reached[:, 0] = True
-    count = np.count_nonzero(reached, axis=1)
-    todo = np.flatnonzero(count < n)
-    while todo.size:
-        sub = reached[todo]
-        grown = (adjacency[todo] & sub[:, :, None]).any(axis=1) | sub
-        new_count = np.count_nonzero(grown, axis=1)
-        reached[todo] = grown
-        growing = (new_count > count[todo]) & (new_count < n)
-        count[todo] = new_count
-        todo = todo[growing]
-    return count == n
-
-
-def _connected_bits(adjacency: np.ndarray) -> np.ndarray:
-    B, n, _ = adjacency.shape
-    packed = np.zeros((B, n, 8), dtype=np.uint8)
+    words = (n + 63) // 64
+    packed = np.zeros((B, n, 8 * words), dtype=np.uint8)
     packed[:, :, : (n + 7) // 8] = np.packbits(adjacency, axis=-1, bitorder="little")
-    rows = np.ascontiguousarray(packed.view(np.uint64)[:, :, 0].T)  # (n, B): node i's neighbour set
-    node_bit = np.left_shift(np.uint64(1), np.arange(n, dtype=np.uint64))[:, None]  # (n, 1)
-    everyone = np.uint64((1 << n) - 1) if n < 64 else np.uint64(2**64 - 1)
-    reached = rows[0] | np.uint64(1)
+    rows = np.ascontiguousarray(packed.view(np.uint64).transpose(1, 2, 0))  # (n, words, B) neighbour sets
+    node = np.arange(n)
+    node_word = node // 64
+    node_bit = np.left_shift(np.uint64(1), (node % 64).astype(np.uint64))[:, None]  # (n, 1)
+    everyone = np.zeros((words, 1), dtype=np.uint64)
+    np.bitwise_or.at(everyone[:, 0], node_word, node_bit[:, 0])
+    reached = rows[0].copy()
+    reached[0] |= np.uint64(1)
     while True:
         # the union of the neighbour sets of every reached node
-        members = (reached[None, :] & node_bit) != 0  # (n, B)
-        grown = np.bitwise_or.reduce(np.where(members, rows, np.uint64(0)), axis=0) | reached
+        members = (reached[node_word] & node_bit) != 0  # (n, B)
+        grown = np.bitwise_or.reduce(np.where(members[:, None, :], rows, np.uint64(0)), axis=0) | reached
         if (grown == reached).all():
-            return reached == everyone
+            return (reached == everyone).all(axis=0)
         reached = grown
 
 

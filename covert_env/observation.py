@@ -125,6 +125,12 @@ def dbm_to_w(dbm: np.ndarray) -> np.ndarray:
     return 10.0 ** ((np.asarray(dbm, dtype=float) - 30.0) / 10.0)
 
 
+def dense_thresholds(sim: CovertSimulator) -> np.ndarray:
+    """The known link thresholds for step t+1 as (B, N, N) dBm float32 (diagonal +inf)."""
+    N = sim.config.ground.num_nodes
+    return np.take(sim.known_threshold_dbm_next, sim.dense_pair_index.ravel(), axis=1).reshape(-1, N, N)
+
+
 class CentralObserver:
     """Builds the central unit's Dict observation for every sub-env, (B, ...) float32 per key.
 
@@ -160,7 +166,7 @@ class CentralObserver:
         return {
             "required_power_dbm": _clip(sim.required_power_dbm_next.copy(), DBM_LOW, DBM_HIGH),
             "required_action": self._required_action[:, j].copy(),
-            "link_threshold_dbm": _clip(sim.known_threshold_dbm_next[:, sim.dense_pair_index], DBM_LOW, DBM_HIGH),
+            "link_threshold_dbm": _clip(dense_thresholds(sim), DBM_LOW, DBM_HIGH),
             "node_xy": self._node_xy.copy(),
             "uav_forecast": self._forecast[:, j].copy(),
             "uav_gain_db": self._gain_db[:, j].copy(),
@@ -264,7 +270,7 @@ class NodeObserver:
         rows[..., 5] = log_ratio(sim.rx_ratio)[:, None]
         rows[..., 6] = sim.out_links / cfg.ground.required_links
         rows[..., 7] = sim.detected[:, None]
-        links = _clip(sim.known_threshold_dbm_next[:, sim.dense_pair_index], DBM_LOW, DBM_HIGH)
+        links = _clip(dense_thresholds(sim), DBM_LOW, DBM_HIGH)
         rows[..., self._layout["link_threshold_dbm_over_10"]] = links / _F32(10.0)
         return rows
 

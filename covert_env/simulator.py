@@ -92,6 +92,7 @@ class CovertSimulator:
         N = config.ground.num_nodes
         self._pair_i, self._pair_j = channel.pair_indices(N)
         self.dense_pair_index = channel.dense_pair_index(N)
+        self._dense_flat = self.dense_pair_index.ravel()
         self._radiometer = config.detection.detector == "radiometer"
 
     # ------------------------------------------------------------------ reset
@@ -146,11 +147,12 @@ class CovertSimulator:
         if not self._ready:
             raise RuntimeError("call reset() before step()")
         cfg = self.config
+        N = cfg.ground.num_nodes
         w, j = self.window, self.t - self.sensed_at
         self.uav_positions = w.uav_positions[:, j]
         self.tx_power = power
-        # float64 power against float32 thresholds: the threshold is exact in float64
-        reach = power_to_dbm(power)[:, :, None] >= w.threshold_dbm[:, j][:, self.dense_pair_index]
+        threshold = np.take(w.threshold_dbm[:, j], self._dense_flat, axis=1).reshape(-1, N, N)
+        reach = _floor_f32(power_to_dbm(power))[:, :, None] >= threshold
         self.out_link_matrix = reach
         self.out_links = reach.sum(axis=2, dtype=np.intp)
         self.num_satisfied = (self.out_links >= cfg.ground.required_links).sum(axis=1)
@@ -258,7 +260,7 @@ class CovertSimulator:
             channel.draw_fading_pairs(cfg, N, S, self._rngs[part], out=nu[:n])
             threshold[part, :, :P] = _dbm_f32(self._mean_threshold[part, None, :] / nu[:n])
             if fading_known:
-                dense = threshold[part][..., self.dense_pair_index]
+                dense = np.take(threshold[part], self._dense_flat, axis=-1).reshape(n, S, N, N)
                 required[part] = np.partition(dense, C - 1, axis=-1)[..., C - 1]
             gain[part] = channel.air_gain(cfg, true_positions[part], self.node_positions[part, None])
         if fading_known:
@@ -346,6 +348,16 @@ def power_to_dbm(power_w: np.ndarray) -> np.ndarray:
     dbm *= 10.0
     dbm += 30.0
     return dbm
+
+
+def _floor_f32(x: np.ndarray) -> np.ndarray:
+    """The largest float32 <= x: for a float32 threshold t, ``x >= t`` exactly when
+    ``_floor_f32(x) >= t``, so powers compare with float32 thresholds without rounding error."""
+    y = x.astype(np.float32)
+    above = y > x
+    if above.any():
+        y[above] = np.nextafter(y[above], np.float32(-np.inf))
+    return y
 
 
 def _dbm_f32(power_w: np.ndarray) -> np.ndarray:
