@@ -102,11 +102,17 @@ def central_space(config: ScenarioConfig) -> spaces.Dict:
     )
 
 
+#: the order of the central observation's keys in the flat observation (the table's order)
+CENTRAL_KEYS = ("required_power_dbm", "required_action", "link_threshold_dbm", "node_xy", "uav_forecast",
+                "uav_gain_db", "forecast_age", "last_rx_ratio_log10")
+
+
 def central_flat_layout(config: ScenarioConfig) -> dict[str, slice]:
-    """Where each Dict key lies in the flat observation (row-major values, Dict key order)."""
+    """Where each Dict key lies in the flat observation (row-major values, :data:`CENTRAL_KEYS` order)."""
     out, k = {}, 0
-    for key, box in central_space(config).spaces.items():
-        width = int(np.prod(box.shape))
+    boxes = central_space(config).spaces
+    for key in CENTRAL_KEYS:
+        width = int(np.prod(boxes[key].shape))
         out[key] = slice(k, k + width)
         k += width
     return out
@@ -114,7 +120,7 @@ def central_flat_layout(config: ScenarioConfig) -> dict[str, slice]:
 
 def central_flat_space(config: ScenarioConfig) -> spaces.Box:
     """The flat observation: one finite Box, the Dict's bounds concatenated."""
-    boxes = central_space(config).spaces.values()
+    boxes = [central_space(config).spaces[key] for key in CENTRAL_KEYS]
     low = np.concatenate([np.broadcast_to(b.low, b.shape).ravel() for b in boxes])
     high = np.concatenate([np.broadcast_to(b.high, b.shape).ravel() for b in boxes])
     return spaces.Box(low, high, dtype=_F32)
@@ -176,9 +182,9 @@ class CentralObserver:
 
 
 def flatten_central(obs: dict[str, np.ndarray]) -> np.ndarray:
-    """(B, D) float32: the Dict observation's values in :func:`central_flat_layout` order."""
-    B = next(iter(obs.values())).shape[0]
-    return np.concatenate([v.reshape(B, -1) for v in obs.values()], axis=1)
+    """(B, D) float32: the Dict observation's values in :data:`CENTRAL_KEYS` order."""
+    B = obs[CENTRAL_KEYS[0]].shape[0]
+    return np.concatenate([obs[key].reshape(B, -1) for key in CENTRAL_KEYS], axis=1)
 
 
 # ------------------------------------------------------------------- one node
