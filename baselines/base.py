@@ -22,6 +22,22 @@ After every :meth:`Controller.predict` the optimisers leave
 * ``last_forecast_ratio``: ``max_l R_l / P_det`` at the forecast positions
   for the powers returned (no margin).
 
+Covertness at the forecast (DESIGN.md section 4): a controller that plans
+keeps every UAV's aggregate received power R_l at or below
+:attr:`Controller.uav_limit_w`, from :func:`detection_limits_w`. Under the
+threshold detectors that is P_det. Under ``detector="radiometer"`` it is the
+largest R with p_l(R) <= epsilon (``covertness_epsilon``), so "p_l <= epsilon"
+is exactly "R_l <= uav_limit_w" (p is increasing in R); with the default
+nominal noise this limit is P_det itself, so the plan is the same as under
+``aggregate``. With an explicit ``warden_noise_dbm`` the limit moves and the
+plan follows. ``covertness="network"`` holds the network's probability
+``1 - prod_l (1 - p_l)`` at epsilon instead (several wardens compound: four
+UAVs each at epsilon = 0.1 give 0.34): it adds one linear constraint
+``sum_l R_l <= network_limit_w`` (see
+:func:`covert_env.radiometer.network_received_power_bound`). The threshold
+wardens do not compound (the network is detected exactly when one UAV
+detects), so there the two options plan the same.
+
 A new controller is one file with a subclass implementing :meth:`powers`.
 """
 
@@ -32,6 +48,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from covert_env import radiometer
 from covert_env.actions import power_to_action
 from covert_env.config import ScenarioConfig
 from covert_env.observation import DBM_HIGH, central_space
@@ -45,16 +62,39 @@ OK = "ok"
 DETECTED_AT_FORECAST = "detected_at_forecast"
 OVER_PMAX = "over_pmax"
 
+#: what a controller holds at epsilon: each UAV's detection probability, or the network's
+COVERTNESS = ("per_uav", "network")
+
+
+def detection_limits_w(config: ScenarioConfig, covertness: str = "per_uav") -> tuple[float, float]:
+    """(per-UAV limit on R_l, network limit on sum_l R_l), W, that keep the forecast covert.
+
+    Threshold detectors: (P_det, inf). Radiometer: (``received_power_bound(epsilon)``, inf) with
+    ``"per_uav"``, and the network bound of :func:`covert_env.radiometer.network_received_power_bound`
+    added with ``"network"``."""
+    if covertness not in COVERTNESS:
+        raise ValueError(f"covertness must be one of {list(COVERTNESS)}, got {covertness!r}")
+    det = config.detection
+    if det.detector != "radiometer":
+        return det.detection_threshold_w, np.inf
+    eps = det.covertness_epsilon
+    uav = radiometer.received_power_bound(eps, det)
+    if covertness == "per_uav":
+        return uav, np.inf
+    return uav, radiometer.network_received_power_bound(eps, det)
+
 
 class Controller(ABC):
     """Sets all N transmit powers from the central unit's observation."""
 
     name: str = ""
 
-    def __init__(self, config: ScenarioConfig):
+    def __init__(self, config: ScenarioConfig, covertness: str = "per_uav"):
         if not isinstance(config, ScenarioConfig):
             raise ValueError(f"config must be a ScenarioConfig (covert_env.make_config), got {config!r}")
         self.config = config
+        self.covertness = covertness
+        self.uav_limit_w, self.network_limit_w = detection_limits_w(config, covertness)
         self._space = central_space(config)
         self.last_status: str | None = None  # None: this controller does not report one
         self.last_forecast_ratio: float = 0.0
@@ -148,22 +188,32 @@ class Controller(ABC):
     def rx_ratios(self, gain: np.ndarray, power: np.ndarray) -> np.ndarray:
         """What each UAV would measure against P_det, (L,): the aggregate ``R_l / P_det``
         or, with ``detector="per_node"``, the strongest single node's."""
-        if self.config.detection.detector == "aggregate":
-            received = gain @ power
-        else:
+        if self.config.detection.detector == "per_node":
             received = (gain * power[None, :]).max(axis=1)
+        else:
+            received = gain @ power
         return received / self.detection_threshold_w
 
     def forecast_ratio(self, obs: Mapping[str, np.ndarray], power: np.ndarray) -> float:
         """max over UAVs of :meth:`rx_ratios` at the forecast positions."""
         return float(self.rx_ratios(self.air_gain(obs), power).max())
 
+    def forecast_detected(self, obs: Mapping[str, np.ndarray], power: np.ndarray) -> bool:
+        """Whether these powers break covertness at the forecast positions: some R_l over
+        :attr:`uav_limit_w` (some p_l > epsilon under the radiometer) or, with
+        ``covertness="network"`` under the radiometer, ``1 - prod_l (1 - p_l) > epsilon``."""
+        received = self.rx_ratios(self.air_gain(obs), power) * self.detection_threshold_w
+        if self.config.detection.detector == "radiometer" and self.covertness == "network":
+            p = radiometer.uav_detection_probability(received, self.config.detection)
+            return bool(radiometer.network_detection_probability(p) > self.config.detection.covertness_epsilon)
+        return bool(received.max() > self.uav_limit_w)
+
     def report(self, obs: Mapping[str, np.ndarray], power: np.ndarray, over_pmax: bool) -> None:
         """Set :attr:`last_status` for a connectivity-first solution: ``over_pmax`` when
         some node needed more than Pmax, else whether the forecast says it is detected."""
         if over_pmax:
             self.last_status = OVER_PMAX
-        elif self.forecast_ratio(obs, power) > 1.0:
+        elif self.forecast_detected(obs, power):
             self.last_status = DETECTED_AT_FORECAST
         else:
             self.last_status = OK

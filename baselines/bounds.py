@@ -17,7 +17,7 @@ class FullPower(Controller):
 
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         power = np.full(self.config.ground.num_nodes, self.max_power_w)
-        self.last_status = DETECTED_AT_FORECAST if self.forecast_ratio(obs, power) > 1.0 else OK
+        self.last_status = DETECTED_AT_FORECAST if self.forecast_detected(obs, power) else OK
         return power
 
 

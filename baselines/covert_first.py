@@ -22,9 +22,13 @@ class CovertFirst(Controller):
     With out-links a node is satisfied exactly when it sends at least
     tau_n(C), so each node either sends tau_n(C) or is silent (s_n binary);
     the MILP is: max sum_n s_n subject to, for every UAV l,
-    ``sum_n g_ln tau_n s_n <= P_det * 10^(-margin_db/10)`` (aggregate
-    detector; per node under ``detector="per_node"``); among sets of the same
-    size, the least worst-case power summed over the UAVs.
+    ``sum_n g_ln tau_n s_n <= R_max * 10^(-margin_db/10)`` (aggregate and
+    radiometer detectors; per node under ``detector="per_node"``); among sets
+    of the same size, the least worst-case power summed over the UAVs. R_max
+    is :attr:`uav_limit_w`: P_det, or under the radiometer the largest R with
+    p_l <= epsilon (P_det too under the default nominal noise). With
+    ``covertness="network"`` (radiometer) one more row holds the network:
+    ``sum_l sum_n g_ln tau_n s_n <= network_limit_w * 10^(-margin_db/10)``.
 
     The margin covers forecast error. Each UAV may be anywhere within a
     horizontal radius r of its forecast, and g_ln is the gain at the closest
@@ -55,8 +59,9 @@ class CovertFirst(Controller):
         margin_rate_mps: float = 2.5,
         margin_db: float = 0.0,
         time_limit_s: float = 1.0,
+        covertness: str = "per_uav",
     ):
-        super().__init__(config)
+        super().__init__(config, covertness)
         for key, value in (("margin_m", margin_m), ("margin_rate_mps", margin_rate_mps), ("margin_db", margin_db)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"{key} must be a finite number >= 0, got {value!r}")
@@ -78,16 +83,19 @@ class CovertFirst(Controller):
         need = self.required_power_w(obs)
         N = len(need)
         feasible = need <= self.max_power_w
-        # allowed worst-case R_l / P_det, less a sliver for float32 actions rounding powers up
+        # allowed worst-case R_l / uav_limit_w, less a sliver for float32 actions rounding powers up
         limit = 10.0 ** (-self.margin_db / 10.0) * (1.0 - ROUNDING_SLACK)
-        # per unit s_n: node n's worst-case contribution to R_l / P_det, (L, N)
-        load = self.worst_case_gain(obs, self.margin_radius_m(obs)) * need[None, :] / self.detection_threshold_w
+        # and of sum_l R_l / uav_limit_w (inf unless covertness="network" under the radiometer)
+        self._network_limit = limit * self.network_limit_w / self.uav_limit_w
+        # per unit s_n: node n's worst-case contribution to R_l / uav_limit_w, (L, N)
+        load = self.worst_case_gain(obs, self.margin_radius_m(obs)) * need[None, :] / self.uav_limit_w
         per_node = self.config.detection.detector == "per_node"
         if per_node:
             feasible &= (load <= limit).all(axis=0)
         load = np.where(feasible[None, :], load, 0.0)
         candidates = np.flatnonzero(feasible)
-        if per_node or load[:, candidates].sum(axis=1).max() <= limit:
+        total = load[:, candidates].sum(axis=1)
+        if per_node or (total.max() <= limit and total.sum() <= self._network_limit):
             on = candidates  # every candidate fits: no MILP needed
             self.last_optimal = True
         else:
@@ -109,6 +117,8 @@ class CovertFirst(Controller):
         K, L = len(candidates), len(load)
         sub = load[:, candidates]  # (L, K)
         rows = [(dict(enumerate(sub[l])), -np.inf, limit) for l in range(L)]
+        if np.isfinite(self._network_limit):
+            rows.append((dict(enumerate(sub.sum(axis=0))), -np.inf, self._network_limit))
         # each selected set loads every UAV by <= limit, so the tie-break totals < 0.5 node
         cost = -1.0 + 0.5 * sub.sum(axis=0) / (L * limit)
         sol = solve(cost, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), self.time_limit_s, mip_rel_gap=0.1 / K)
@@ -116,7 +126,7 @@ class CovertFirst(Controller):
         if sol.x is None:  # no solution in time: greedy, cheapest worst-case load first
             on, total = [], np.zeros(L)
             for k in np.argsort(sub.max(axis=0)):
-                if (total + sub[:, k]).max() <= limit:
+                if (total + sub[:, k]).max() <= limit and (total + sub[:, k]).sum() <= self._network_limit:
                     total += sub[:, k]
                     on.append(candidates[k])
             return np.array(on, dtype=int)
@@ -125,5 +135,5 @@ class CovertFirst(Controller):
     def __repr__(self) -> str:
         return (
             f"CovertFirst(margin_m={self.margin_m}, margin_rate_mps={self.margin_rate_mps}, "
-            f"margin_db={self.margin_db})"
+            f"margin_db={self.margin_db}, covertness={self.covertness!r})"
         )

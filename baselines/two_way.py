@@ -48,8 +48,9 @@ class TwoWayPower(Controller):
         objective: str = "max_received",
         time_limit_s: float = 1.0,
         max_partners: int | None = None,
+        covertness: str = "per_uav",
     ):
-        super().__init__(config)
+        super().__init__(config, covertness)
         if objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {list(OBJECTIVES)}, got {objective!r}")
         if not (isinstance(time_limit_s, (int, float)) and np.isfinite(time_limit_s) and time_limit_s > 0):
@@ -129,7 +130,7 @@ class TwoWayPower(Controller):
         if self.objective == "max_received":
             gain = self.air_gain(obs) * (pmax / self.detection_threshold_w)  # (L, N) per unit x
             coeff = gain[:, z_node] * increments[None, :]  # (L, Z) per z level
-            if self.config.detection.detector == "aggregate":
+            if self.config.detection.detector != "per_node":  # aggregate, radiometer
                 for l in range(len(gain)):
                     rows.append(({**dict(enumerate(coeff[l])), t: -1.0}, -np.inf, 0.0))
             else:

@@ -22,10 +22,14 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
+from . import validation
+
 MOBILITY_MODELS = ("paper", "flocking", "patrol")
 TURN_CONSENSUS = ("turn_rate", "heading")
 FADING_MODELS = ("rayleigh", "none")
-DETECTORS = ("aggregate", "per_node")
+DETECTORS = ("aggregate", "per_node", "radiometer")
+#: upper bound on radiometer_samples (beyond it the closed form, n = None, is the same to 1e-3)
+MAX_RADIOMETER_SAMPLES = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -119,8 +123,12 @@ class DetectionConfig:
 
     detection_threshold_w: float = 0.5e-6  # P_det
     air_path_loss_exponent: float = 2.0  # eta', line of sight, no fading
-    detector: str = "aggregate"  # "aggregate": sum over nodes at a UAV; "per_node": any single node
+    detector: str = "aggregate"  # "aggregate": sum over nodes at a UAV; "per_node": any single node; "radiometer": see below
     covertness_epsilon: float = 0.1  # the network is covert at a step when its detection probability <= epsilon
+    # radiometer warden (covert_env.radiometer): noise log-uniform on [s0/rho, rho*s0]
+    noise_uncertainty_db: float = 2.0  # 10 log10 rho, > 0
+    warden_noise_dbm: float | None = None  # s0; None: the s0 for which p(P_det) = covertness_epsilon
+    radiometer_samples: int | None = None  # n samples per decision; None: infinitely many (closed form)
 
     def validate(self) -> None:
         _check_positive(self, "detection_threshold_w")
@@ -129,6 +137,11 @@ class DetectionConfig:
             raise ValueError(f"covertness_epsilon must lie in (0, 0.5], got {value!r}")
         _check_positive(self, "air_path_loss_exponent")
         _check_choice(self, "detector", DETECTORS)
+        validation.check_positive("noise_uncertainty_db", self.noise_uncertainty_db, maximum=60.0, unit="dB")
+        if self.warden_noise_dbm is not None:
+            validation.check_real("warden_noise_dbm", self.warden_noise_dbm, minimum=-300.0, maximum=300.0, unit="dBm")
+        if self.radiometer_samples is not None:
+            validation.check_integer("radiometer_samples", self.radiometer_samples, minimum=1, maximum=MAX_RADIOMETER_SAMPLES)
 
 
 @dataclass(frozen=True)
