@@ -28,7 +28,7 @@ MOBILITY_MODELS = ("paper", "flocking", "patrol")
 TURN_CONSENSUS = ("turn_rate", "heading")
 FADING_MODELS = ("rayleigh", "none")
 DETECTORS = ("aggregate", "per_node", "radiometer")
-#: upper bound on radiometer_samples (beyond it the closed form, n = None, is the same to 1e-3)
+#: upper bound on radiometer_samples (for more samples use the closed form, radiometer_samples=None)
 MAX_RADIOMETER_SAMPLES = 1_000_000
 
 

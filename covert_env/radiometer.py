@@ -239,8 +239,9 @@ def network_received_power_bound(epsilon: float, config: DetectionConfig | Scena
     Take k = sup over 0 < R <= r_eps of h(R) / R (r_eps = :func:`received_power_bound`); then
     sum_l h(R_l) <= k sum_l R_l, so R_net = c / k suffices. When h is convex on [0, r_eps]
     (closed form with 2 ln rho <= 1, i.e. rho <= 2.17 dB) k = c / r_eps and R_net = r_eps: the
-    whole budget can go to one UAV, and equal loads lose under 1% against the per-UAV budget
-    :func:`per_uav_budget`. One linear constraint, so the controllers' MILPs stay MILPs."""
+    whole budget can go to one UAV, while L equal loads get R_net / L each, about what the equal
+    split :func:`per_uav_budget` allows. In closed form h / R peaks at an end of the interval
+    (h is concave, then convex), so k is exact. One linear constraint: the MILPs stay MILPs."""
     eps = _check_epsilon(epsilon)
     r_eps = received_power_bound(eps, config)
     a = noise_lower_w(config)
