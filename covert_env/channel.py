@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import radiometer
 from .config import ScenarioConfig
 
 
@@ -191,12 +192,15 @@ def received_power(gain: np.ndarray, power: np.ndarray) -> np.ndarray:
 def uav_detection_probability(config: ScenarioConfig, gain: np.ndarray, power: np.ndarray,
                               received: np.ndarray) -> np.ndarray:
     """Each UAV's probability of detecting the network, (..., L): 0 or 1 under the threshold
-    detectors (``aggregate``: R_l > P_det; ``per_node``: some P_n g_ln > P_det)."""
+    detectors (``aggregate``: R_l > P_det; ``per_node``: some P_n g_ln > P_det); the closed
+    form (or the n-sample table) of :mod:`covert_env.radiometer` under ``radiometer``."""
     det = config.detection
     if det.detector == "aggregate":
         return (received > det.detection_threshold_w).astype(float)
     if det.detector == "per_node":
         return ((gain * power[..., None, :]).max(axis=-1) > det.detection_threshold_w).astype(float)
+    if det.detector == "radiometer":
+        return radiometer.uav_detection_probability(received, det)
     raise ValueError(f"detector {det.detector!r} has no detection-probability model")
 
 
