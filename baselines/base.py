@@ -27,6 +27,7 @@ A new controller is one file with a subclass implementing :meth:`powers`.
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from typing import Any, Mapping
 
@@ -58,6 +59,7 @@ class Controller(ABC):
         self._space = central_space(config)
         self.last_status: str | None = None  # None: this controller does not report one
         self.last_forecast_ratio: float = 0.0
+        self._call_started: float | None = None
 
     def predict(
         self,
@@ -67,10 +69,22 @@ class Controller(ABC):
         deterministic: bool = True,
     ) -> tuple[np.ndarray, None]:
         """SB3-style: (action (N,) float32 in [-1, 1], None)."""
-        obs = self.check_observation(observation)
-        power = np.asarray(self.powers(obs), dtype=float)
-        self.last_forecast_ratio = self.forecast_ratio(obs, power)
-        return power_to_action(power, self.config).astype(np.float32), None
+        self._call_started = time.perf_counter()
+        try:
+            obs = self.check_observation(observation)
+            power = np.asarray(self.powers(obs), dtype=float)
+            self.last_forecast_ratio = self.forecast_ratio(obs, power)
+            return power_to_action(power, self.config).astype(np.float32), None
+        finally:
+            self._call_started = None
+
+    def deadline(self, time_limit_s: float | None) -> float | None:
+        """The :func:`time.perf_counter` instant by which a wall-clock budget for this
+        :meth:`predict` call runs out (from the call's start), or None without one."""
+        if time_limit_s is None:
+            return None
+        start = self._call_started if self._call_started is not None else time.perf_counter()
+        return start + time_limit_s
 
     @abstractmethod
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:

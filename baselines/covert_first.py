@@ -7,7 +7,7 @@ from typing import Mapping
 import numpy as np
 
 from .base import OK, OVER_PMAX, Controller
-from .milp import solve
+from .milp import DEFAULT_NODE_LIMIT, check_limits, solve
 
 #: status when some nodes are silenced to stay below P_det at the forecast
 REDUCED = "reduced"
@@ -54,18 +54,17 @@ class CovertFirst(Controller):
         margin_m: float = 10.0,
         margin_rate_mps: float = 2.5,
         margin_db: float = 0.0,
-        time_limit_s: float = 1.0,
+        time_limit_s: float | None = None,
+        node_limit: int | None = DEFAULT_NODE_LIMIT,
     ):
         super().__init__(config)
         for key, value in (("margin_m", margin_m), ("margin_rate_mps", margin_rate_mps), ("margin_db", margin_db)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
                 raise ValueError(f"{key} must be a finite number >= 0, got {value!r}")
-        if isinstance(time_limit_s, bool) or not isinstance(time_limit_s, (int, float)) or not np.isfinite(time_limit_s) or time_limit_s <= 0:
-            raise ValueError(f"time_limit_s must be a finite number > 0 s, got {time_limit_s!r}")
         self.margin_m = float(margin_m)
         self.margin_rate_mps = float(margin_rate_mps)
         self.margin_db = float(margin_db)
-        self.time_limit_s = float(time_limit_s)
+        self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
         self.last_silenced = 0
         self.last_optimal = True
 
@@ -111,7 +110,8 @@ class CovertFirst(Controller):
         rows = [(dict(enumerate(sub[l])), -np.inf, limit) for l in range(L)]
         # each selected set loads every UAV by <= limit, so the tie-break totals < 0.5 node
         cost = -1.0 + 0.5 * sub.sum(axis=0) / (L * limit)
-        sol = solve(cost, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), self.time_limit_s, mip_rel_gap=0.1 / K)
+        sol = solve(cost, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), mip_rel_gap=0.1 / K,
+                    node_limit=self.node_limit, deadline=self.deadline(self.time_limit_s))
         self.last_optimal = sol.optimal
         if sol.x is None:  # no solution in time: greedy, cheapest worst-case load first
             on, total = [], np.zeros(L)

@@ -1,22 +1,53 @@
-"""A thin wrapper over SciPy's ``milp`` (HiGHS) shared by the MILP controllers."""
+"""A thin wrapper over SciPy's ``milp`` (HiGHS) shared by the MILP controllers.
+
+Two ways to bound a solve:
+
+* ``node_limit`` (the default way): HiGHS stops after that many branch-and-bound
+  nodes. Work, not time, is counted, so the same problem gives the same
+  answer on an idle and on a loaded machine.
+* ``time_limit_s``: a wall-clock budget for the whole call. HiGHS checks its
+  clock only now and then (its set-up before the first node can take seconds
+  on large problems), so the solve runs in a forked child process that is
+  stopped at the deadline; HiGHS's own limit is set a little earlier so that
+  it can hand back its best point when it has one. The answer then depends on
+  machine load: use it for real-time budgets, not for benchmarks.
+"""
 
 from __future__ import annotations
 
+import multiprocessing
+import time
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import Bounds, LinearConstraint, milp
 from scipy.sparse import csr_array
 
+from covert_env.validation import check_integer, check_positive
+
+#: default branch-and-bound node budget of the controllers: machine-independent
+DEFAULT_NODE_LIMIT = 2000
+#: share of a wall-clock budget given to HiGHS's own limit (the rest is start-up and hand-back)
+_HIGHS_SHARE = 0.8
+#: what a wall-clock solve keeps in reserve after the child is stopped, s
+_RESERVE_S = 0.01
+
 
 @dataclass(frozen=True)
 class Solution:
-    """``x`` is None when HiGHS found no feasible point; ``optimal`` is False when it
-    stopped at the time limit with one."""
+    """``x`` is None when no feasible point was found within the limits;
+    ``optimal`` is False when a limit stopped the solve."""
 
     x: np.ndarray | None
     optimal: bool
     message: str
+
+
+def check_limits(time_limit_s: object, node_limit: object) -> tuple[float | None, int | None]:
+    """Validate a controller's solver limits (None: no such limit)."""
+    t = None if time_limit_s is None else check_positive("time_limit_s", time_limit_s, maximum=1e6, unit="s")
+    n = None if node_limit is None else check_integer("node_limit", node_limit, minimum=1, maximum=10**9)
+    return t, n
 
 
 def solve(
@@ -25,14 +56,17 @@ def solve(
     lower: np.ndarray,
     upper: np.ndarray,
     integer: np.ndarray,
-    time_limit_s: float,
+    *,
+    node_limit: int | None = DEFAULT_NODE_LIMIT,
+    deadline: float | None = None,
     mip_rel_gap: float = 1e-6,
 ) -> Solution:
     """Minimise ``cost @ x`` subject to ``lo <= row @ x <= hi`` for every
     ``(row, lo, hi)`` in ``rows`` (row: {variable index: coefficient}),
-    ``lower <= x <= upper`` and integrality where ``integer`` is True."""
-    if not (np.isfinite(time_limit_s) and time_limit_s > 0):
-        raise ValueError(f"time_limit_s must be a finite number > 0 s, got {time_limit_s!r}")
+    ``lower <= x <= upper`` and integrality where ``integer`` is True.
+
+    ``deadline`` is a :func:`time.perf_counter` instant by which the call
+    returns (None: no wall-clock limit, the result is repeatable)."""
     n = len(cost)
     constraints = []
     if rows:
@@ -45,12 +79,51 @@ def solve(
         lo = np.array([r[1] for r in rows], dtype=float)
         hi = np.array([r[2] for r in rows], dtype=float)
         constraints.append(LinearConstraint(matrix, lo, hi))
-    result = milp(
-        np.asarray(cost, dtype=float),
-        integrality=np.asarray(integer, dtype=int),
-        bounds=Bounds(lower, upper),
-        constraints=constraints,
-        options={"time_limit": float(time_limit_s), "mip_rel_gap": mip_rel_gap, "presolve": True},
-    )
+    options: dict[str, object] = {"mip_rel_gap": mip_rel_gap, "presolve": True}
+    if node_limit is not None:
+        options["node_limit"] = int(node_limit)
+    problem = (np.asarray(cost, dtype=float), np.asarray(integer, dtype=int), Bounds(lower, upper), constraints)
+    if deadline is None:
+        return _run(problem, options)
+    return _run_until(problem, options, deadline)
+
+
+def _run(problem: tuple, options: dict[str, object]) -> Solution:
+    cost, integrality, bounds, constraints = problem
+    result = milp(cost, integrality=integrality, bounds=bounds, constraints=constraints, options=options)
     x = None if result.x is None else np.asarray(result.x, dtype=float)
     return Solution(x=x, optimal=result.status == 0, message=str(result.message))
+
+
+def _child(conn, problem: tuple, options: dict[str, object]) -> None:
+    conn.send(_run(problem, options))
+    conn.close()
+
+
+def _run_until(problem: tuple, options: dict[str, object], deadline: float) -> Solution:
+    """Solve in a forked child and stop it at ``deadline``; in-process (HiGHS's
+    own limit only) where ``fork`` is not available."""
+    remaining = deadline - time.perf_counter()
+    if remaining <= _RESERVE_S:
+        return Solution(x=None, optimal=False, message="wall-clock limit reached before the solve")
+    options = {**options, "time_limit": _HIGHS_SHARE * remaining}
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return _run(problem, options)
+    ctx = multiprocessing.get_context("fork")
+    receive, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_child, args=(send, problem, options), daemon=True)
+    child.start()
+    send.close()
+    try:
+        wait = deadline - _RESERVE_S - time.perf_counter()
+        if wait > 0 and receive.poll(wait):
+            try:
+                return receive.recv()
+            except EOFError:  # the child died without an answer
+                return Solution(x=None, optimal=False, message="the solver process ended without a result")
+        return Solution(x=None, optimal=False, message="wall-clock limit reached; solve stopped")
+    finally:
+        if child.is_alive():
+            child.kill()
+        child.join()
+        receive.close()

@@ -7,7 +7,7 @@ from typing import Mapping
 import numpy as np
 
 from .base import Controller
-from .milp import solve
+from .milp import DEFAULT_NODE_LIMIT, check_limits, solve
 
 OBJECTIVES = ("max_received", "total_power")
 
@@ -34,6 +34,11 @@ class TwoWayPower(Controller):
     solution within ``time_limit_s``, each node takes its C cheapest
     partners (a feasible, not optimal, link set; ``last_optimal = False``).
 
+    Solver limits (:mod:`baselines.milp`): ``node_limit`` branch-and-bound
+    nodes (default: the same answer on any machine, at any load), and
+    optionally ``time_limit_s``, a wall-clock budget for the whole
+    :meth:`predict` call (the answer then depends on machine load).
+
     ``max_partners`` (default None: exact) keeps only pairs that are among
     the ``max_partners`` cheapest of at least one end: a heuristic that is
     about three times faster at N = 25 and matched the exact optimum on 60
@@ -46,14 +51,13 @@ class TwoWayPower(Controller):
         self,
         config,
         objective: str = "max_received",
-        time_limit_s: float = 1.0,
+        time_limit_s: float | None = None,
         max_partners: int | None = None,
+        node_limit: int | None = DEFAULT_NODE_LIMIT,
     ):
         super().__init__(config)
         if objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {list(OBJECTIVES)}, got {objective!r}")
-        if not (isinstance(time_limit_s, (int, float)) and np.isfinite(time_limit_s) and time_limit_s > 0):
-            raise ValueError(f"time_limit_s must be a finite number > 0 s, got {time_limit_s!r}")
         if max_partners is not None and (
             isinstance(max_partners, bool) or not isinstance(max_partners, int) or max_partners < config.ground.required_links
         ):
@@ -62,7 +66,7 @@ class TwoWayPower(Controller):
             )
         self.objective = objective
         self.max_partners = max_partners
-        self.time_limit_s = float(time_limit_s)
+        self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
         self.last_optimal = True
 
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -143,7 +147,7 @@ class TwoWayPower(Controller):
             cost[:Z] = increments
         integer = np.zeros(nz, dtype=bool)
         integer[:Z] = True
-        sol = solve(cost, rows, lower, upper, integer, self.time_limit_s)
+        sol = solve(cost, rows, lower, upper, integer, node_limit=self.node_limit, deadline=self.deadline(self.time_limit_s))
         self.last_optimal = sol.optimal
         if sol.x is None:
             return self._fallback(thr, i_idx, j_idx, need)
@@ -163,5 +167,5 @@ class TwoWayPower(Controller):
     def __repr__(self) -> str:
         return (
             f"TwoWayPower(objective={self.objective!r}, time_limit_s={self.time_limit_s}, "
-            f"max_partners={self.max_partners})"
+            f"max_partners={self.max_partners}, node_limit={self.node_limit})"
         )

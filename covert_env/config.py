@@ -7,8 +7,19 @@ set of keyword arguments::
 
     cfg = make_config("paper", uav_altitude_m=150.0, target_snr_db=15.0)
 
+Every field declares its type, default, physical range and unit on its own
+line (``real(default, ge=..., le=..., unit=...)``, ``integer(...)``,
+``choice(...)``, ``flag(...)``); constructing a component checks every field
+against it and stores plain Python values (numpy scalars are accepted, -0.0
+becomes 0.0). The ranges are wide enough for any physical scenario and narrow
+enough that nothing downstream overflows: every gain is at most 1 (UAVs fly
+at least 1 m above the nodes), every power, threshold and ratio is finite in
+float64, and a sensing window's arrays are checked against
+:data:`MAX_WINDOW_BYTES` before anything is allocated. A new field is one
+line; a check between fields goes into the component's ``_check_relations``.
+
 Unknown keys, wrong types and out-of-range values raise ``ValueError`` naming
-the field and the value received.
+the field and the value received. :func:`field_ranges` lists every range.
 
 Where the paper is silent (bandwidth, UAV altitude, node placement, fading)
 the defaults are DESIGN.md's choices; ``turn_consensus`` states the reading
@@ -18,90 +29,130 @@ of the paper's heading update (see :mod:`covert_env.mobility`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
+
+from .validation import MAX_HORIZON_STEPS, check_bool, check_choice, check_integer, check_real
 
 MOBILITY_MODELS = ("paper", "flocking", "patrol")
 TURN_CONSENSUS = ("turn_rate", "heading")
 FADING_MODELS = ("rayleigh", "none")
 DETECTORS = ("aggregate", "per_node")
 
+#: upper bounds on the sizes (a scenario beyond them is refused at once, before allocating)
+MAX_UAVS = 256
+MAX_NODES = 1000
+MAX_TRACK_LENGTH = 1000
+#: the most memory one sensing window's arrays may take (see :func:`window_memory_bytes`), bytes
+MAX_WINDOW_BYTES = 2**30
+
+
+# --- field declarations: type, default, range and unit on one line ----------------------
+
+def _bounds_text(ge: Any, gt: Any, le: Any, lt: Any, unit: str) -> str:
+    low = f"[{ge}" if ge is not None else (f"({gt}" if gt is not None else "(-inf")
+    high = f"{le}]" if le is not None else (f"{lt})" if lt is not None else "inf)")
+    return f"{low}, {high}" + (f" {unit}" if unit else "")
+
+
+def real(default: float, *, ge: float | None = None, gt: float | None = None,
+         le: float | None = None, lt: float | None = None, unit: str = "") -> Any:
+    """A finite real field within the given bounds (ge/gt: >= / >, le/lt: <= / <)."""
+    check = functools.partial(
+        check_real, minimum=ge if gt is None else gt, min_inclusive=gt is None,
+        maximum=le if lt is None else lt, max_inclusive=lt is None, unit=unit,
+    )
+    return field(default=default, metadata={"check": check, "range": _bounds_text(ge, gt, le, lt, unit)})
+
+
+def integer(default: int, minimum: int, maximum: int) -> Any:
+    """An integer field in minimum .. maximum."""
+    check = functools.partial(check_integer, minimum=minimum, maximum=maximum)
+    return field(default=default, metadata={"check": check, "range": f"{minimum} .. {maximum}"})
+
+
+def choice(default: str, choices: tuple[str, ...]) -> Any:
+    """One of a fixed set of names."""
+    check = functools.partial(_check_name, choices=choices)
+    return field(default=default, metadata={"check": check, "range": " | ".join(choices)})
+
+
+def flag(default: bool) -> Any:
+    """True or False."""
+    return field(default=default, metadata={"check": check_bool, "range": "True | False"})
+
+
+def _check_name(name: str, value: Any, choices: tuple[str, ...]) -> str:
+    return str(check_choice(name, value, choices))
+
+
+class _Checked:
+    """Checks and normalises every declared field at construction."""
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> Any:
+        for f in fields(self):  # type: ignore[arg-type]
+            check = f.metadata.get("check")
+            if check is not None:
+                object.__setattr__(self, f.name, check(f.name, getattr(self, f.name)))
+        self._check_relations()
+        return self
+
+    def _check_relations(self) -> None:
+        """Checks between fields (after every field is checked on its own)."""
+
+
+TAU = 2.0 * math.pi
+
 
 @dataclass(frozen=True)
-class UAVConfig:
+class UAVConfig(_Checked):
     """The surveillance swarm (DESIGN.md section 2)."""
 
-    num_uavs: int = 4  # L
-    mobility: str = "paper"  # "paper" consensus, "flocking" (manoeuvring), "patrol" (waypoints)
-    uav_speed_mps: float = 20.0  # v_l, forward speed of every UAV
-    initial_turn_rate_radps: float = 0.25  # Table I's "turning radius", read as a rate
-    turn_rate_spread_radps: float = 0.0  # initial rates uniform in initial +- spread
-    turn_consensus: str = "turn_rate"  # what neighbours average: DESIGN.md's reading or the paper's literal "heading"
-    wind_direction_rad: float = 1e-8  # theta_w
-    wind_speed_mps: float = 1e-3  # v_w
-    neighbour_distance_m: float = 1e4  # D, neighbours are UAVs within D (excluding self)
-    uav_altitude_m: float = 300.0  # h, constant flight altitude
-    surveillance_zone_m: float = 1000.0  # side of the square, centred on the cluster, where UAVs start
-    alignment_gain_radps: float = 0.1  # k_a, flocking only
-    cohesion_gain_radps: float = 0.1  # k_c, flocking only
-    max_turn_rate_radps: float = 0.3  # bound on |omega|, patrol only
-    waypoint_radius_m: float = 60.0  # patrol: a waypoint is reached within this distance
-
-    def validate(self) -> None:
-        _check_int(self, "num_uavs", minimum=1)
-        _check_choice(self, "mobility", MOBILITY_MODELS)
-        _check_choice(self, "turn_consensus", TURN_CONSENSUS)
-        _check_positive(self, "uav_speed_mps")
-        _check_finite(self, "initial_turn_rate_radps")
-        _check_nonnegative(self, "turn_rate_spread_radps")
-        _check_finite(self, "wind_direction_rad")
-        _check_nonnegative(self, "wind_speed_mps")
-        _check_nonnegative(self, "neighbour_distance_m")
-        _check_positive(self, "uav_altitude_m")
-        _check_positive(self, "surveillance_zone_m")
-        _check_nonnegative(self, "alignment_gain_radps")
-        _check_nonnegative(self, "cohesion_gain_radps")
-        _check_positive(self, "max_turn_rate_radps")
-        _check_positive(self, "waypoint_radius_m")
+    num_uavs: int = integer(4, 1, MAX_UAVS)  # L
+    mobility: str = choice("paper", MOBILITY_MODELS)  # "paper" consensus, "flocking" (manoeuvring), "patrol" (waypoints)
+    uav_speed_mps: float = real(20.0, gt=0.0, le=1000.0, unit="m/s")  # v_l, forward speed of every UAV
+    initial_turn_rate_radps: float = real(0.25, ge=-10.0, le=10.0, unit="rad/s")  # Table I's "turning radius", read as a rate
+    turn_rate_spread_radps: float = real(0.0, ge=0.0, le=10.0, unit="rad/s")  # initial rates uniform in initial +- spread
+    turn_consensus: str = choice("turn_rate", TURN_CONSENSUS)  # what neighbours average: DESIGN.md's reading or the paper's literal "heading"
+    wind_direction_rad: float = real(1e-8, ge=-TAU, le=TAU, unit="rad")  # theta_w
+    wind_speed_mps: float = real(1e-3, ge=0.0, le=100.0, unit="m/s")  # v_w
+    neighbour_distance_m: float = real(1e4, ge=0.0, le=1e7, unit="m")  # D, neighbours are UAVs within D (excluding self)
+    uav_altitude_m: float = real(300.0, ge=1.0, le=1e5, unit="m")  # h, constant; >= 1 m keeps every air gain <= 1
+    surveillance_zone_m: float = real(1000.0, gt=0.0, le=1e6, unit="m")  # side of the square, centred on the cluster, where UAVs start
+    alignment_gain_radps: float = real(0.1, ge=0.0, le=10.0, unit="rad/s")  # k_a, flocking only
+    cohesion_gain_radps: float = real(0.1, ge=0.0, le=10.0, unit="rad/s")  # k_c, flocking only
+    max_turn_rate_radps: float = real(0.3, gt=0.0, le=10.0, unit="rad/s")  # bound on |omega|, patrol only
+    waypoint_radius_m: float = real(60.0, gt=0.0, le=1e6, unit="m")  # patrol: a waypoint is reached within this distance
 
 
 @dataclass(frozen=True)
-class GroundConfig:
+class GroundConfig(_Checked):
     """The ground ad-hoc network and its channel (DESIGN.md section 3)."""
 
-    num_nodes: int = 25  # N
-    max_power_w: float = 0.1  # Pmax
-    required_links: int = 5  # C, out-links each node needs
-    target_snr_db: float = 10.0  # gamma~
-    ground_path_loss_exponent: float = 5.0  # eta
-    noise_density_dbm_hz: float = -174.0  # N0
-    bandwidth_hz: float = 1e6  # B, noise power N0*B
-    cluster_side_m: float = 250.0  # nodes uniform in a square of this side centred in the area
-    fading: str = "rayleigh"  # "rayleigh": nu ~ Exp(1), reciprocal, redrawn every step; "none": nu = 1
-    fading_known: bool = True  # the CU sees the next step's fading before it acts
-    outage_probability: float = 0.1  # per-link outage target used when fading is not known
+    num_nodes: int = integer(25, 2, MAX_NODES)  # N
+    max_power_w: float = real(0.1, gt=0.0, le=1e3, unit="W")  # Pmax
+    required_links: int = integer(5, 1, MAX_NODES - 1)  # C, out-links each node needs (< N)
+    target_snr_db: float = real(10.0, ge=-100.0, le=100.0, unit="dB")  # gamma~
+    ground_path_loss_exponent: float = real(5.0, gt=0.0, le=10.0)  # eta
+    noise_density_dbm_hz: float = real(-174.0, ge=-250.0, le=0.0, unit="dBm/Hz")  # N0
+    bandwidth_hz: float = real(1e6, ge=1.0, le=1e12, unit="Hz")  # B, noise power N0*B
+    cluster_side_m: float = real(250.0, ge=1.0, le=1e6, unit="m")  # nodes uniform in a square of this side centred in the area
+    fading: str = choice("rayleigh", FADING_MODELS)  # "rayleigh": nu ~ Exp(1), reciprocal, redrawn every step; "none": nu = 1
+    fading_known: bool = flag(True)  # the CU sees the next step's fading before it acts
+    outage_probability: float = real(0.1, gt=0.0, lt=1.0)  # per-link outage target used when fading is not known
 
-    def validate(self) -> None:
-        _check_int(self, "num_nodes", minimum=2)
-        _check_positive(self, "max_power_w")
-        _check_int(self, "required_links", minimum=1)
+    def _check_relations(self) -> None:
         if self.num_nodes < self.required_links + 1:
             raise ValueError(
                 f"num_nodes={self.num_nodes} is too small for required_links={self.required_links}: "
                 f"each node needs C other nodes, so num_nodes must be at least required_links + 1 "
                 f"= {self.required_links + 1}"
             )
-        _check_finite(self, "target_snr_db")
-        _check_positive(self, "ground_path_loss_exponent")
-        _check_finite(self, "noise_density_dbm_hz")
-        _check_positive(self, "bandwidth_hz")
-        _check_positive(self, "cluster_side_m")
-        _check_choice(self, "fading", FADING_MODELS)
-        _check_bool(self, "fading_known")
-        value = self.outage_probability
-        if not (isinstance(value, (int, float)) and 0.0 < value < 1.0):
-            raise ValueError(f"outage_probability must lie in (0, 1), got {value!r}")
 
     @property
     def noise_power_w(self) -> float:
@@ -114,35 +165,24 @@ class GroundConfig:
 
 
 @dataclass(frozen=True)
-class DetectionConfig:
+class DetectionConfig(_Checked):
     """What makes a UAV detect the network (DESIGN.md section 4)."""
 
-    detection_threshold_w: float = 0.5e-6  # P_det
-    air_path_loss_exponent: float = 2.0  # eta', line of sight, no fading
-    detector: str = "aggregate"  # "aggregate": sum over nodes at a UAV; "per_node": any single node
-    covertness_epsilon: float = 0.1  # the network is covert at a step when its detection probability <= epsilon
-
-    def validate(self) -> None:
-        _check_positive(self, "detection_threshold_w")
-        value = self.covertness_epsilon
-        if not (_is_real(value) and 0.0 < value <= 0.5):
-            raise ValueError(f"covertness_epsilon must lie in (0, 0.5], got {value!r}")
-        _check_positive(self, "air_path_loss_exponent")
-        _check_choice(self, "detector", DETECTORS)
+    detection_threshold_w: float = real(0.5e-6, ge=1e-30, le=1e6, unit="W")  # P_det; >= 1e-30 W keeps R / P_det finite
+    air_path_loss_exponent: float = real(2.0, gt=0.0, le=10.0)  # eta', line of sight, no fading
+    detector: str = choice("aggregate", DETECTORS)  # "aggregate": sum over nodes at a UAV; "per_node": any single node
+    covertness_epsilon: float = real(0.1, gt=0.0, le=0.5)  # the network is covert at a step when its detection probability <= epsilon
 
 
 @dataclass(frozen=True)
-class SensingConfig:
+class SensingConfig(_Checked):
     """When the central unit sees the UAVs (DESIGN.md section 5)."""
 
-    sensing_interval: int = 80  # steps between sensing instants
-    track_length: int = 10  # positions per UAV received at a sensing instant (>= 2)
-    prediction_horizon: int = 80  # p, steps forecast at each sensing instant
+    sensing_interval: int = integer(80, 1, MAX_HORIZON_STEPS)  # steps between sensing instants
+    track_length: int = integer(10, 2, MAX_TRACK_LENGTH)  # positions per UAV received at a sensing instant
+    prediction_horizon: int = integer(80, 1, MAX_HORIZON_STEPS)  # p, steps forecast at each sensing instant (>= sensing_interval)
 
-    def validate(self) -> None:
-        _check_int(self, "sensing_interval", minimum=1)
-        _check_int(self, "track_length", minimum=2)
-        _check_int(self, "prediction_horizon", minimum=1)
+    def _check_relations(self) -> None:
         if self.prediction_horizon < self.sensing_interval:
             raise ValueError(
                 f"prediction_horizon={self.prediction_horizon} must be at least "
@@ -151,27 +191,22 @@ class SensingConfig:
 
 
 @dataclass(frozen=True)
-class RewardConfig:
+class RewardConfig(_Checked):
     """Shared reward: satisfaction_reward * (fraction of nodes with >= C links)
     - detection_penalty * detected - power_penalty * mean(P / Pmax)."""
 
-    detection_penalty: float = 1.0
-    satisfaction_reward: float = 1.0
-    power_penalty: float = 0.1
-
-    def validate(self) -> None:
-        _check_nonnegative(self, "detection_penalty")
-        _check_nonnegative(self, "satisfaction_reward")
-        _check_nonnegative(self, "power_penalty")
+    detection_penalty: float = real(1.0, ge=0.0, le=1e6)
+    satisfaction_reward: float = real(1.0, ge=0.0, le=1e6)
+    power_penalty: float = real(0.1, ge=0.0, le=1e6)
 
 
 @dataclass(frozen=True)
-class ScenarioConfig:
+class ScenarioConfig(_Checked):
     """A whole scenario. Build one with :func:`make_config`."""
 
-    area_m: float = 5000.0  # side of the square area of operation, origin at a corner
-    dt_s: float = 0.1  # time step
-    power_decades: float = 5.0  # action -1..1 spans Pmax*10^-decades .. Pmax (log scale); -1 is silence
+    area_m: float = real(5000.0, gt=0.0, le=1e6, unit="m")  # side of the square area of operation, origin at a corner
+    dt_s: float = real(0.1, gt=0.0, le=10.0, unit="s")  # time step
+    power_decades: float = real(5.0, gt=0.0, le=20.0)  # action -1..1 spans Pmax*10^-decades .. Pmax (log scale); -1 is silence
     uav: UAVConfig = field(default_factory=UAVConfig)
     ground: GroundConfig = field(default_factory=GroundConfig)
     detection: DetectionConfig = field(default_factory=DetectionConfig)
@@ -179,16 +214,23 @@ class ScenarioConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
 
     def validate(self) -> "ScenarioConfig":
-        _check_positive(self, "area_m")
-        _check_positive(self, "dt_s")
-        _check_positive(self, "power_decades")
-        for part in (self.uav, self.ground, self.detection, self.sensing, self.reward):
-            part.validate()
+        for name, cls in _COMPONENTS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
+        return super().validate()
+
+    def _check_relations(self) -> None:
         if self.ground.cluster_side_m > self.area_m:
             raise ValueError(
                 f"cluster_side_m={self.ground.cluster_side_m} exceeds area_m={self.area_m}"
             )
-        return self
+        need = window_memory_bytes(self)
+        if need > MAX_WINDOW_BYTES:
+            raise ValueError(
+                f"num_nodes={self.ground.num_nodes}, num_uavs={self.uav.num_uavs} and "
+                f"sensing_interval={self.sensing.sensing_interval} need about {need / 2**30:.1f} GiB per "
+                f"sensing window (at most {MAX_WINDOW_BYTES / 2**30:.0f} GiB): reduce num_nodes or sensing_interval"
+            )
 
     def to_dict(self) -> dict[str, Any]:
         """Flat dict of every field: the keyword arguments that rebuild this config."""
@@ -204,6 +246,15 @@ class ScenarioConfig:
     def replace(self, **overrides: Any) -> "ScenarioConfig":
         """A copy with some flat fields changed, validated."""
         return _build({**self.to_dict(), **overrides})
+
+
+def window_memory_bytes(config: ScenarioConfig) -> int:
+    """About how many bytes one sensing window takes (S = sensing_interval steps):
+    five float64 (S, N, N) arrays (fading, thresholds, the CU's copies and their
+    observations) and four (S, L, N) (gains), plus the UAV trajectory buffer."""
+    S, N, L = config.sensing.sensing_interval, config.ground.num_nodes, config.uav.num_uavs
+    rows = config.sensing.prediction_horizon + S + config.sensing.track_length
+    return 8 * S * N * (5 * N + 4 * L) + 8 * 3 * L * rows
 
 
 _COMPONENTS: dict[str, type] = {
@@ -258,6 +309,14 @@ def make_config(preset: str | ScenarioConfig | None = "paper", **overrides: Any)
     return _build({**base, **overrides})
 
 
+def field_ranges() -> dict[str, str]:
+    """Every flat field's accepted range with its unit, e.g. ``{"uav_speed_mps": "(0.0, 1000.0] m/s", ...}``."""
+    out = {f.name: f.metadata["range"] for f in fields(ScenarioConfig) if "range" in f.metadata}
+    for cls in _COMPONENTS.values():
+        out.update({f.name: f.metadata["range"] for f in fields(cls)})
+    return out
+
+
 def _build(flat: Mapping[str, Any]) -> ScenarioConfig:
     unknown = sorted(k for k in flat if k not in FIELD_OWNER)
     if unknown:
@@ -271,48 +330,4 @@ def _build(flat: Mapping[str, Any]) -> ScenarioConfig:
         (parts[owner] if owner else top)[key] = value
     for comp, cls in _COMPONENTS.items():
         top[comp] = cls(**parts[comp])
-    return ScenarioConfig(**top).validate()
-
-
-# --- validation helpers: every message names the field and the value -------------------
-
-def _check_int(obj: Any, name: str, minimum: int) -> None:
-    value = getattr(obj, name)
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    if value < minimum:
-        raise ValueError(f"{name} must be at least {minimum}, got {value!r}")
-
-
-def _is_real(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _check_finite(obj: Any, name: str) -> None:
-    value = getattr(obj, name)
-    if not _is_real(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-
-
-def _check_positive(obj: Any, name: str) -> None:
-    value = getattr(obj, name)
-    if not _is_real(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-
-
-def _check_nonnegative(obj: Any, name: str) -> None:
-    value = getattr(obj, name)
-    if not _is_real(value) or value < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-
-
-def _check_choice(obj: Any, name: str, choices: tuple[str, ...]) -> None:
-    value = getattr(obj, name)
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
-
-
-def _check_bool(obj: Any, name: str) -> None:
-    value = getattr(obj, name)
-    if not isinstance(value, bool):
-        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return ScenarioConfig(**top)
