@@ -36,6 +36,7 @@ import numpy as np
 from covert_env.actions import power_to_action
 from covert_env.config import ScenarioConfig
 from covert_env.observation import DBM_HIGH, central_space
+from covert_env.validation import check_real_array
 
 #: relative headroom added to every planned link power, so that float32
 #: observations and actions never round a needed power just below its threshold
@@ -101,16 +102,12 @@ class Controller(ABC):
             raise ValueError(f"observation is missing key(s) {missing}; expected keys {list(self._space.spaces)}")
         out = {}
         for key, space in self._space.spaces.items():
-            try:
-                value = np.asarray(observation[key], dtype=float)
-            except (TypeError, ValueError):
+            value = check_real_array(f"observation[{key!r}]", observation[key], space.shape)
+            if (value < space.low).any() or (value > space.high).any():
                 raise ValueError(
-                    f"observation[{key!r}] must be a numeric array, got {type(observation[key]).__name__}"
-                ) from None
-            if value.shape != space.shape:
-                raise ValueError(f"observation[{key!r}] must have shape {space.shape}, got {value.shape}")
-            if not np.isfinite(value).all():
-                raise ValueError(f"observation[{key!r}] must be finite, got non-finite values")
+                    f"observation[{key!r}] must lie in [{space.low.min()}, {space.high.max()}] "
+                    f"(the observation space), got values in [{value.min()}, {value.max()}]"
+                )
             out[key] = value
         return out
 

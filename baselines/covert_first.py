@@ -6,6 +6,8 @@ from typing import Mapping
 
 import numpy as np
 
+from covert_env.validation import check_nonnegative
+
 from .base import OK, OVER_PMAX, Controller
 from .milp import DEFAULT_NODE_LIMIT, check_limits, solve
 
@@ -58,12 +60,9 @@ class CovertFirst(Controller):
         node_limit: int | None = DEFAULT_NODE_LIMIT,
     ):
         super().__init__(config)
-        for key, value in (("margin_m", margin_m), ("margin_rate_mps", margin_rate_mps), ("margin_db", margin_db)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-                raise ValueError(f"{key} must be a finite number >= 0, got {value!r}")
-        self.margin_m = float(margin_m)
-        self.margin_rate_mps = float(margin_rate_mps)
-        self.margin_db = float(margin_db)
+        self.margin_m = check_nonnegative("margin_m", margin_m, maximum=1e6, unit="m")
+        self.margin_rate_mps = check_nonnegative("margin_rate_mps", margin_rate_mps, maximum=1e4, unit="m/s")
+        self.margin_db = check_nonnegative("margin_db", margin_db, maximum=100.0, unit="dB")
         self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
         self.last_silenced = 0
         self.last_optimal = True

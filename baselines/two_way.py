@@ -6,6 +6,8 @@ from typing import Mapping
 
 import numpy as np
 
+from covert_env.validation import check_choice, check_integer
+
 from .base import Controller
 from .milp import DEFAULT_NODE_LIMIT, check_limits, solve
 
@@ -56,16 +58,11 @@ class TwoWayPower(Controller):
         node_limit: int | None = DEFAULT_NODE_LIMIT,
     ):
         super().__init__(config)
-        if objective not in OBJECTIVES:
-            raise ValueError(f"objective must be one of {list(OBJECTIVES)}, got {objective!r}")
-        if max_partners is not None and (
-            isinstance(max_partners, bool) or not isinstance(max_partners, int) or max_partners < config.ground.required_links
-        ):
-            raise ValueError(
-                f"max_partners must be None or an integer >= required_links={config.ground.required_links}, got {max_partners!r}"
-            )
-        self.objective = objective
-        self.max_partners = max_partners
+        self.objective = check_choice("objective", objective, OBJECTIVES)
+        C = config.ground.required_links
+        self.max_partners = None if max_partners is None else check_integer(
+            "max_partners (>= required_links)", max_partners, minimum=C, maximum=config.ground.num_nodes
+        )
         self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
         self.last_optimal = True
 

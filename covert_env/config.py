@@ -135,7 +135,7 @@ class GroundConfig(_Checked):
     """The ground ad-hoc network and its channel (DESIGN.md section 3)."""
 
     num_nodes: int = integer(25, 2, MAX_NODES)  # N
-    max_power_w: float = real(0.1, gt=0.0, le=1e3, unit="W")  # Pmax
+    max_power_w: float = real(0.1, ge=1e-12, le=1e3, unit="W")  # Pmax
     required_links: int = integer(5, 1, MAX_NODES - 1)  # C, out-links each node needs (< N)
     target_snr_db: float = real(10.0, ge=-100.0, le=100.0, unit="dB")  # gamma~
     ground_path_loss_exponent: float = real(5.0, gt=0.0, le=10.0)  # eta
@@ -144,7 +144,7 @@ class GroundConfig(_Checked):
     cluster_side_m: float = real(250.0, ge=1.0, le=1e6, unit="m")  # nodes uniform in a square of this side centred in the area
     fading: str = choice("rayleigh", FADING_MODELS)  # "rayleigh": nu ~ Exp(1), reciprocal, redrawn every step; "none": nu = 1
     fading_known: bool = flag(True)  # the CU sees the next step's fading before it acts
-    outage_probability: float = real(0.1, gt=0.0, lt=1.0)  # per-link outage target used when fading is not known
+    outage_probability: float = real(0.1, ge=1e-6, lt=1.0)  # per-link outage target used when fading is not known
 
     def _check_relations(self) -> None:
         if self.num_nodes < self.required_links + 1:
@@ -204,9 +204,9 @@ class RewardConfig(_Checked):
 class ScenarioConfig(_Checked):
     """A whole scenario. Build one with :func:`make_config`."""
 
-    area_m: float = real(5000.0, gt=0.0, le=1e6, unit="m")  # side of the square area of operation, origin at a corner
+    area_m: float = real(5000.0, ge=1.0, le=1e6, unit="m")  # side of the square area of operation, origin at a corner
     dt_s: float = real(0.1, gt=0.0, le=10.0, unit="s")  # time step
-    power_decades: float = real(5.0, gt=0.0, le=20.0)  # action -1..1 spans Pmax*10^-decades .. Pmax (log scale); -1 is silence
+    power_decades: float = real(5.0, ge=0.1, le=20.0)  # action -1..1 spans Pmax*10^-decades .. Pmax (log scale); -1 is silence
     uav: UAVConfig = field(default_factory=UAVConfig)
     ground: GroundConfig = field(default_factory=GroundConfig)
     detection: DetectionConfig = field(default_factory=DetectionConfig)

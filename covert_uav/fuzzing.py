@@ -1,0 +1,502 @@
+"""Seeded fuzzing of the package's inputs: configurations, actions, controller
+inputs and predictor inputs, each case judged by one rule.
+
+Every case knows, from how it was built, whether its input is valid. A valid
+input must be accepted and give finite outputs; an invalid one must raise
+``ValueError`` or ``TypeError`` whose message names the parameter. Outcomes:
+
+``accepted``  valid, accepted, every output finite (and inside its space)
+``refused``   invalid, refused with a clear error
+``silent``    invalid but accepted: a silent wrong answer
+``unclear``   another exception type, or a message that does not name the parameter
+``nonfinite`` accepted, but an output is NaN/inf or outside its space
+``rejected``  valid, but refused
+
+Used by ``tests/test_fuzz.py`` (a few hundred cases) and ``examples/fuzz.py``
+(thousands, with a table). The ranges fuzzed are the ones the configuration
+declares (:func:`covert_env.config.field_ranges`); whether an accepted
+scenario then runs with finite outputs is checked by running it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, fields
+from fractions import Fraction
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+OUTCOMES = ("accepted", "refused", "silent", "unclear", "nonfinite", "rejected")
+#: outcomes that count as failures
+FAILURES = ("silent", "unclear", "nonfinite", "rejected")
+
+VALID, INVALID, EITHER = "valid", "invalid", "either"
+
+
+@dataclass(frozen=True)
+class Case:
+    """One input: ``run()`` does the call and returns its outputs; an error must
+    name one of ``names``. ``expect`` is VALID, INVALID or EITHER (a valid input
+    that a check between parameters may still refuse)."""
+
+    kind: str
+    label: str
+    expect: str
+    names: tuple[str, ...]
+    run: Callable[[], Any]
+
+
+def _expect(ok: bool | None) -> str:
+    return EITHER if ok is None else (VALID if ok else INVALID)
+
+
+def judge(case: Case) -> tuple[str, str]:
+    """(outcome, detail) of running one case."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)  # an overflow downstream is a failure too
+            outputs = case.run()
+    except (ValueError, TypeError) as err:
+        message = str(err)
+        if not any(name in message for name in case.names):
+            return "unclear", f"{type(err).__name__}: {message[:160]}"
+        return ("rejected", message[:160]) if case.expect == VALID else ("refused", "")
+    except Exception as err:  # noqa: BLE001 - classifying every failure is the point
+        return "unclear", f"{type(err).__name__}: {str(err)[:160]}"
+    if case.expect == INVALID:
+        return "silent", "accepted"
+    bad = _first_nonfinite(outputs)
+    if bad:
+        return "nonfinite", bad
+    return "accepted", ""
+
+
+def _first_nonfinite(outputs: Any, where: str = "output") -> str:
+    if isinstance(outputs, dict):
+        for key, value in outputs.items():
+            bad = _first_nonfinite(value, f"{where}[{key!r}]")
+            if bad:
+                return bad
+        return ""
+    if isinstance(outputs, (list, tuple)):
+        for k, value in enumerate(outputs):
+            bad = _first_nonfinite(value, f"{where}[{k}]")
+            if bad:
+                return bad
+        return ""
+    if isinstance(outputs, str) and outputs.startswith("outside:"):
+        return f"{where} {outputs}"
+    arr = np.asarray(outputs)
+    if arr.dtype.kind in "fc" and not np.isfinite(arr).all():
+        return f"{where} is not finite"
+    return ""
+
+
+def run_cases(cases: Iterator[Case]) -> list[tuple[Case, str, str]]:
+    return [(case, *judge(case)) for case in cases]
+
+
+def table(results: list[tuple[Case, str, str]]) -> list[dict[str, Any]]:
+    """One row per kind: the count of each outcome."""
+    rows: dict[str, dict[str, Any]] = {}
+    for case, outcome, _ in results:
+        row = rows.setdefault(case.kind, {"kind": case.kind, "cases": 0, **{o: 0 for o in OUTCOMES}})
+        row["cases"] += 1
+        row[outcome] += 1
+    return list(rows.values())
+
+
+# ----------------------------------------------------------------- values
+
+def _real_bounds(f) -> tuple[float, float, bool, bool]:
+    kw = f.metadata["check"].keywords
+    return kw["minimum"], kw["maximum"], kw["min_inclusive"], kw["max_inclusive"]
+
+
+def _in_range(x: float, lo: float, hi: float, lo_in: bool, hi_in: bool) -> bool:
+    return (x > lo or (lo_in and x == lo)) and (x < hi or (hi_in and x == hi))
+
+
+def real_value(rng: np.random.Generator, lo: float, hi: float, lo_in: bool, hi_in: bool) -> tuple[Any, bool]:
+    """A value for a real field with its validity, judged independently of the config code."""
+    pick = rng.integers(14)
+    if pick < 5:  # inside the range: log-uniform over wide positive ranges
+        if lo >= 0 and hi > 1e3 * max(lo, 1e-300):
+            x = float(np.exp(rng.uniform(np.log(max(lo, hi * 1e-12)), np.log(hi))))
+        else:
+            x = float(rng.uniform(lo, hi))
+        wrap = [float, np.float32, np.float64, lambda v: v, lambda v: Fraction(v).limit_denominator(10**6)][rng.integers(5)]
+        value = wrap(x)
+        return value, _in_range(float(value), lo, hi, lo_in, hi_in)
+    if pick == 5:
+        return lo, lo_in
+    if pick == 6:
+        return hi, hi_in
+    if pick == 7:
+        return -0.0, _in_range(0.0, lo, hi, lo_in, hi_in)
+    if pick == 8:  # just outside
+        return (float(np.nextafter(lo, -np.inf)) if lo_in else lo), False
+    if pick == 9:
+        return (float(np.nextafter(hi, np.inf)) if hi_in else hi), False
+    extremes = [np.nan, np.inf, -np.inf, 1e308, -1e308, 5e-324, 4000.0, 1e39, 2**63, -1.0]
+    if pick == 10:
+        x = extremes[rng.integers(len(extremes))]
+        return x, bool(np.isfinite(x)) and _in_range(float(x), lo, hi, lo_in, hi_in)
+    wrong = ["1.0", None, 1 + 0j, True, [1.0], np.array([1.0]), np.array(1.0), np.float64("nan"), "nan", b"1"]
+    return wrong[rng.integers(len(wrong))], False
+
+
+def integer_value(rng: np.random.Generator, lo: int, hi: int) -> tuple[Any, bool]:
+    pick = rng.integers(10)
+    if pick < 5:
+        k = int(np.exp(rng.uniform(np.log(max(lo, 1)), np.log(max(hi, 1) + 1))))
+        k = min(max(k, lo), hi)
+        wrap = [int, np.int64, np.int32, np.uint16 if k < 65536 else int, int][rng.integers(5)]
+        return wrap(k), True
+    if pick == 5:
+        return [lo, hi][rng.integers(2)], True
+    if pick == 6:
+        return [lo - 1, hi + 1][rng.integers(2)], False
+    wrong = [2**63, -(2**63), 2**100, 2.0, 2.5, np.nan, "4", True, None, np.float64(3.0), [3]]
+    return wrong[rng.integers(len(wrong))], False
+
+
+def choice_value(rng: np.random.Generator, choices: tuple[str, ...]) -> tuple[Any, bool]:
+    pick = rng.integers(6)
+    name = choices[rng.integers(len(choices))]
+    if pick < 3:
+        return (np.str_(name) if pick == 2 else name), True
+    return [name.upper(), "", None, 1, [name], name + " "][rng.integers(6)], False
+
+
+def bool_value(rng: np.random.Generator) -> tuple[Any, bool]:
+    options = [(True, True), (False, True), (np.True_, True), (1, False), (0, False), ("True", False), (None, False), (1.0, False)]
+    return options[rng.integers(len(options))]
+
+
+def field_value(rng: np.random.Generator, f) -> tuple[Any, bool]:
+    check = f.metadata["check"]
+    kw = getattr(check, "keywords", {})
+    if "choices" in kw:
+        return choice_value(rng, kw["choices"])
+    if "min_inclusive" in kw:
+        return real_value(rng, *_real_bounds(f))
+    if "minimum" in kw:
+        return integer_value(rng, kw["minimum"], kw["maximum"])
+    return bool_value(rng)
+
+
+def config_fields() -> list:
+    """Every declared flat field of the scenario configuration."""
+    from covert_env.config import _COMPONENTS, ScenarioConfig
+
+    out = [f for f in fields(ScenarioConfig) if "check" in f.metadata]
+    for cls in _COMPONENTS.values():
+        out.extend(f for f in fields(cls) if "check" in f.metadata)
+    return out
+
+
+# ----------------------------------------------------------------- config cases
+
+#: an accepted scenario is run only when this small (seconds for thousands of cases)
+RUN_LIMIT = {"num_nodes": 60, "num_uavs": 16, "window_bytes": 8 * 2**20, "horizon": 400}
+
+
+def config_cases(rng: np.random.Generator, count: int, run_env: bool = True) -> Iterator[Case]:
+    """Random overrides of 1-3 fields on a preset; accepted ones are stepped."""
+    from covert_env.config import PRESETS
+
+    all_fields = config_fields()
+    presets = sorted(PRESETS)
+    for _ in range(count):
+        chosen = rng.choice(len(all_fields), size=rng.integers(1, 4), replace=False)
+        overrides, invalid, names = {}, [], []
+        for k in chosen:
+            f = all_fields[k]
+            value, ok = field_value(rng, f)
+            overrides[f.name] = value
+            names.append(f.name)
+            if not ok:
+                invalid.append(f.name)
+        preset = presets[rng.integers(len(presets))]
+        seed = int(rng.integers(2**31))
+        expect = INVALID if invalid else EITHER
+        label = ", ".join(f"{k}={v!r}" for k, v in overrides.items())
+        yield Case("config", f"{preset}: {label}", expect, tuple(names),
+                   _config_run(preset, overrides, seed, run_env))
+
+
+def _config_run(preset: str, overrides: dict[str, Any], seed: int, run_env: bool) -> Callable[[], Any]:
+    def run() -> Any:
+        from covert_env.config import make_config, window_memory_bytes
+
+        config = make_config(preset, **overrides)
+        flat = config.to_dict()
+        for key, value in overrides.items():  # stored as the plain number given
+            stored = flat[key]
+            if type(stored) not in (int, float, bool, str):
+                return f"outside: {key} stored as {type(stored).__name__}"
+            if isinstance(stored, float) and stored != float(value):
+                return f"outside: {key} stored as {stored!r}, given {value!r}"
+        small = (
+            config.ground.num_nodes <= RUN_LIMIT["num_nodes"] and config.uav.num_uavs <= RUN_LIMIT["num_uavs"]
+            and window_memory_bytes(config) <= RUN_LIMIT["window_bytes"]
+            and config.sensing.prediction_horizon <= RUN_LIMIT["horizon"]
+        )
+        return run_scenario(config, seed, steps=3) if (run_env and small) else {}
+    return run
+
+
+def run_scenario(config, seed: int, steps: int) -> dict[str, Any]:
+    """Reset and step a scenario with random and extreme actions, and let two
+    controllers plan on its observations; every output, checked."""
+    import gymnasium as gym
+
+    import baselines
+
+    env = gym.make("covert_env:CovertComm-v0", config=config, predictor="constant_velocity",
+                   disable_env_checker=True)
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    out: dict[str, Any] = {"reset_obs": dict(obs), "reset_info": _numeric(info)}
+    controllers = [baselines.get("per_node", config)]
+    if config.ground.num_nodes <= 30:
+        controllers.append(baselines.get("covert_first", config))
+    N = config.ground.num_nodes
+    for t in range(steps):
+        if not env.observation_space.contains(obs):
+            return {"obs": "outside: observation_space"}
+        kind = t % 3
+        if kind == 0:
+            action = rng.uniform(-1, 1, N).astype(np.float32)
+        elif kind == 1:
+            action = rng.choice(np.array([-1.0, -1.0 + 1e-6, 0.0, 1.0], dtype=np.float32), N)
+        else:
+            action = controllers[t % len(controllers)].predict(obs)[0]
+            if not (action.shape == (N,) and np.all(np.abs(action) <= 1.0)):
+                return {"controller": "outside: action space"}
+        obs, reward, _, _, info = env.step(action)
+        out[f"step{t}"] = {"obs": dict(obs), "reward": reward, "info": _numeric(info)}
+    return out
+
+
+def _numeric(info: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in info.items() if np.asarray(v).dtype.kind in "fcib"}
+
+
+def corner_cases(rng: np.random.Generator, count: int) -> Iterator[Case]:
+    """Scenarios with every real field at a random end of its range (the open end
+    nudged inside), sizes kept small: where overflow would show if the ranges allowed it."""
+    from covert_env.config import _COMPONENTS, ScenarioConfig
+
+    for _ in range(count):
+        overrides: dict[str, Any] = {}
+        for f in config_fields():
+            kw = getattr(f.metadata["check"], "keywords", {})
+            if "min_inclusive" not in kw:
+                continue
+            lo, hi, lo_in, hi_in = _real_bounds(f)
+            end = [lo if lo_in else float(np.nextafter(lo, hi)) * (1 + 1e-9) + 1e-300,
+                   hi if hi_in else float(np.nextafter(hi, lo))][rng.integers(2)]
+            overrides[f.name] = end
+        overrides.update(num_nodes=int(rng.integers(6, 30)), required_links=int(rng.integers(1, 6)),
+                         num_uavs=int(rng.integers(1, 5)), sensing_interval=int(rng.integers(1, 40)))
+        overrides["prediction_horizon"] = overrides["sensing_interval"] + int(rng.integers(0, 40))
+        overrides["cluster_side_m"] = min(overrides["cluster_side_m"], overrides["area_m"])
+        seed = int(rng.integers(2**31))
+        yield Case("corner", f"{overrides}", EITHER, tuple(overrides),
+                   _config_run("paper", overrides, seed, True))
+
+
+# ----------------------------------------------------------------- arrays
+
+def malformed_array(rng: np.random.Generator, shape: tuple[int, ...], low: float = -1.0, high: float = 1.0) -> tuple[Any, bool | None, str]:
+    """An array-like for a parameter of ``shape`` real numbers: (value, valid, label).
+    Valid: real ints or floats of exactly that shape (lists too), finite; None: either."""
+    good = rng.uniform(low, high, shape)
+    n = int(np.prod(shape))
+    pick = int(rng.integers(30))
+    if pick < 8:
+        forms = [
+            ("float32", lambda: good.astype(np.float32)), ("float64", lambda: good),
+            ("list", lambda: good.tolist()), ("float16", lambda: good.astype(np.float16)),
+            ("int64", lambda: np.clip(np.round(good), -1, 1).astype(np.int64)),
+            ("int8", lambda: np.clip(np.round(good), -1, 1).astype(np.int8)),
+            ("out of range", lambda: 10.0 * good), ("huge finite", lambda: np.where(good > 0, 3e38, -3e38)),
+        ]
+        label, make = forms[pick]
+        return make(), True, label
+    wrong_shapes = [(n + 1,), (max(n - 1, 0),), (1, n), (n, 1), (n, 2), (), (0,), (1, 1, n)]
+    if n == 25:
+        wrong_shapes.append((5, 5))
+    if len(shape) == 2:
+        wrong_shapes += [(shape[1],), (n,), (shape[0], shape[1] + 1)]
+    if pick < 14:
+        s = wrong_shapes[int(rng.integers(len(wrong_shapes)))]
+        return rng.uniform(low, high, s), False, f"shape {s}"
+    flat = good.reshape(shape)
+    if pick < 22:
+        forms = [
+            ("bool", lambda: flat > 0), ("complex", lambda: flat + 1j),
+            ("numeric strings", lambda: flat.astype(str)), ("bytes", lambda: flat.astype("S8")),
+            ("object", lambda: flat.astype(object)), ("masked", lambda: np.ma.masked_array(flat, mask=flat > 0)),
+            ("datetime64", lambda: np.zeros(shape, dtype="datetime64[s]")),
+            ("timedelta64", lambda: np.zeros(shape, dtype="timedelta64[s]")),
+        ]
+        label, make = forms[pick - 14]
+        return make(), False, label
+    if pick < 25:
+        bad = flat.copy()
+        bad.flat[int(rng.integers(n))] = [np.nan, np.inf, -np.inf][pick - 22]
+        return bad, False, ["nan", "inf", "-inf"][pick - 22]
+    forms = [
+        ("None", lambda: None), ("string", lambda: "0.5"), ("dict", lambda: {"a": 1}),
+        ("list with None", lambda: [None] * n),
+        ("huge ints", lambda: np.full(shape, 10**30, dtype=object).tolist()),  # numbers: clip or refuse
+    ]
+    label, make = forms[pick - 25]
+    return make(), (None if label == "huge ints" else False), label
+
+
+# ----------------------------------------------------------------- action cases
+
+def action_cases(rng: np.random.Generator, count: int, vector: bool = False) -> Iterator[Case]:
+    """Malformed actions against one env (or a vector env of 2), stepped in turn."""
+    import gymnasium as gym
+
+    N = 25
+    if vector:
+        env = gym.make_vec("covert_env:CovertComm-v0", num_envs=2, predictor="constant_velocity")
+        shape: tuple[int, ...] = (2, N)
+    else:
+        env = gym.make("covert_env:CovertComm-v0", predictor="constant_velocity")
+        shape = (N,)
+    env.reset(seed=int(rng.integers(2**31)))
+    kind = "vector action" if vector else "action"
+    for _ in range(count):
+        value, ok, label = malformed_array(rng, shape)
+
+        def run(value=value) -> Any:
+            obs, reward, _, _, info = env.step(value)
+            if not env.observation_space.contains(obs):
+                return "outside: observation_space"
+            return {"obs": dict(obs), "reward": reward}
+        yield Case(kind, label, _expect(ok), ("action",), run)
+
+
+# ----------------------------------------------------------------- controller cases
+
+#: option -> (valid value makers, invalid values) for the controllers' constructors
+_OPTIONS: dict[str, dict[str, tuple[list[Any], list[Any]]]] = {
+    "covert_first": {
+        "margin_m": ([0.0, 10.0, np.float32(5.0), 3], [-1.0, np.nan, np.inf, "10", None, True, 1j]),
+        "margin_rate_mps": ([0.0, 2.5, np.float64(1.0)], [-0.1, np.nan, "2.5", None]),
+        "margin_db": ([0.0, 3.0], [-3.0, np.inf, "3"]),
+        "time_limit_s": ([None, 5.0], [0.0, -1.0, np.nan, np.inf, "1", True]),
+        "node_limit": ([None, 1, 500, np.int64(50)], [0, -5, 2.5, "100", True, 10**12]),
+    },
+    "two_way": {
+        "objective": (["max_received", "total_power"], ["max", None, 1]),
+        "max_partners": ([None, 5, 8, np.int64(7)], [4, 0, 2.5, "6", True]),
+        "time_limit_s": ([None, 5.0], [0.0, -1.0, np.nan, "1"]),
+        "node_limit": ([None, 100], [0, 1.5, "x"]),
+    },
+}
+
+
+def controller_cases(rng: np.random.Generator, count: int) -> Iterator[Case]:
+    """Controller options and malformed observations, on a scenario's real observations."""
+    import gymnasium as gym
+
+    import baselines
+
+    env = gym.make("covert_env:CovertComm-v0", preset="hard", predictor="constant_velocity")
+    config = env.unwrapped.config
+    obs, _ = env.reset(seed=int(rng.integers(2**31)))
+    observations = [obs]
+    for _ in range(5):
+        obs = env.step(env.action_space.sample())[0]
+        observations.append(obs)
+    names = sorted(_OPTIONS)
+    for k in range(count):
+        name = names[int(rng.integers(len(names)))]
+        obs = observations[int(rng.integers(len(observations)))]
+        if k % 2 == 0:  # a constructor option
+            option = sorted(_OPTIONS[name])[int(rng.integers(len(_OPTIONS[name])))]
+            good, bad = _OPTIONS[name][option]
+            ok = bool(rng.integers(2))
+            value = (good if ok else bad)[int(rng.integers(len(good if ok else bad)))]
+
+            def run(name=name, option=option, value=value, obs=obs) -> Any:
+                ctrl = baselines.get(name, config, **{option: value})
+                return _controller_output(ctrl, obs, config)
+            yield Case("controller option", f"{name}({option}={value!r})", _expect(ok), (option,), run)
+        else:  # one key of the observation malformed
+            key = sorted(obs)[int(rng.integers(len(obs)))]
+            space = env.observation_space[key]
+            value, ok, label = malformed_array(rng, space.shape, float(space.low.min()), float(space.high.max()))
+            if ok:
+                value = np.clip(np.asarray(value, dtype=float), space.low, space.high)  # a valid value stays in the space
+            bad_obs = {**obs, key: value}
+            if label == "None" and rng.integers(2):
+                bad_obs.pop(key)
+                label = "missing"
+
+            def run(name=name, bad_obs=bad_obs) -> Any:
+                return _controller_output(baselines.get(name, config), bad_obs, config)
+            yield Case("controller observation", f"{name}: observation[{key!r}] {label}", _expect(ok), (key,), run)
+
+
+def _controller_output(ctrl, obs, config) -> Any:
+    action, _ = ctrl.predict(obs)
+    if action.shape != (config.ground.num_nodes,) or not np.all(np.abs(action) <= 1.0):
+        return "outside: action space"
+    return action
+
+
+# ----------------------------------------------------------------- predictor cases
+
+def predictor_cases(rng: np.random.Generator, count: int, names: tuple[str, ...]) -> Iterator[Case]:
+    """Malformed tracks and horizons for the named predictors."""
+    import predictors
+
+    from covert_env.validation import MAX_HORIZON_STEPS
+
+    models = {name: predictors.get(name) for name in names}
+    for k in range(count):
+        name = names[int(rng.integers(len(names)))]
+        shortest = models[name].min_track_length
+        H, L = int(rng.integers(shortest, shortest + 12)), int(rng.integers(1, 6))
+        horizon: Any = int(rng.integers(1, 200))
+        if k % 3 == 0:  # a malformed horizon, a valid track
+            options = [(0, False), (-1, False), (2.5, False), (True, False), (1e9, False), (10**9, False),
+                       ("5", False), (None, False), (MAX_HORIZON_STEPS + 1, False), (np.int64(40), True),
+                       (MAX_HORIZON_STEPS, True), (1, True)]
+            horizon, ok = options[int(rng.integers(len(options)))]
+            value: Any = _track(rng, H, L)
+            label, names_ = f"horizon={horizon!r}", ("horizon",)
+        else:
+            value, ok, label = malformed_array(rng, (H, L, 3), -500.0, 500.0)
+            if ok:
+                value = _track(rng, H, L, dtype=np.asarray(value).dtype, as_list=isinstance(value, list))
+            names_ = ("track",)
+
+        def run(model=models[name], value=value, horizon=horizon) -> Any:
+            out = model.predict(value, horizon)
+            if out.shape != (horizon, np.asarray(value).shape[1], 3):
+                return "outside: forecast shape"
+            return out
+        yield Case("predictor", f"{name}: {label}", _expect(ok), names_, run)
+
+
+def _track(rng: np.random.Generator, H: int, L: int, dtype: Any = np.float64, as_list: bool = False) -> Any:
+    """A plausible track: UAVs at 20 m/s, 0.1 s steps, 300 m up."""
+    start = np.concatenate([rng.uniform(2000, 3000, (L, 2)), np.full((L, 1), 300.0)], axis=1)
+    heading = rng.uniform(0, 2 * np.pi, L)
+    step = np.stack([2.0 * np.cos(heading), 2.0 * np.sin(heading), np.zeros(L)], axis=1)
+    track = start[None] + np.arange(H)[:, None, None] * step[None]
+    if np.dtype(dtype).kind not in "f":
+        dtype = np.float64
+    track = track.astype(dtype)
+    return track.tolist() if as_list else track
