@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from covert_uav import fuzzing
+from covert_uav import fuzzing, fuzzing_arrays
 
 
 def failures(results):
@@ -88,7 +88,7 @@ def test_negative_zero_spread_is_zero_and_runs():
 
 
 def test_fuzzed_controller_options_and_observations():
-    results = fuzzing.run_cases(fuzzing.controller_cases(np.random.default_rng(0), 200))
+    results = fuzzing.run_cases(fuzzing_arrays.controller_cases(np.random.default_rng(0), 200))
     assert failures(results) == []
     by_kind = {row["kind"]: row for row in fuzzing.table(results)}
     assert by_kind["controller observation"]["refused"] >= 50 and by_kind["controller option"]["accepted"] >= 30
