@@ -31,6 +31,7 @@ DEFAULT_NODE_LIMIT = 2000
 _HIGHS_SHARE = 0.8
 #: what a wall-clock solve keeps in reserve after the child is stopped, s
 _RESERVE_S = 0.01
+_stopped: list = []  # killed solver processes not yet reaped
 
 
 @dataclass(frozen=True)
@@ -103,6 +104,7 @@ def _child(conn, problem: tuple, options: dict[str, object]) -> None:
 def _run_until(problem: tuple, options: dict[str, object], deadline: float) -> Solution:
     """Solve in a forked child and stop it at ``deadline``; in-process (HiGHS's
     own limit only) where ``fork`` is not available."""
+    _reap()
     remaining = deadline - time.perf_counter()
     if remaining <= _RESERVE_S:
         return Solution(x=None, optimal=False, message="wall-clock limit reached before the solve")
@@ -123,7 +125,17 @@ def _run_until(problem: tuple, options: dict[str, object], deadline: float) -> S
                 return Solution(x=None, optimal=False, message="the solver process ended without a result")
         return Solution(x=None, optimal=False, message="wall-clock limit reached; solve stopped")
     finally:
-        if child.is_alive():
-            child.kill()
-        child.join()
         receive.close()
+        if child.is_alive():
+            child.kill()  # reaped at a later call: waiting for it to exit would spend the caller's budget
+            _stopped.append(child)
+        else:
+            child.join()
+
+
+def _reap() -> None:
+    """Collect stopped solver processes that have exited since."""
+    for child in list(_stopped):
+        child.join(timeout=0)
+        if child.exitcode is not None:
+            _stopped.remove(child)
