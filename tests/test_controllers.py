@@ -268,14 +268,18 @@ def test_malformed_observations_raise_clear_errors():
         missing = {k: v for k, v in good.items() if k != "uav_forecast"}
         with pytest.raises(ValueError, match="missing key.*uav_forecast"):
             ctrl.predict(missing)
-        with pytest.raises(ValueError, match=r"observation\['node_xy'\] must have shape \(25, 2\), got \(24, 2\)"):
+        with pytest.raises(ValueError, match=r"observation\['node_xy'\] must have shape \(25, 2\), got shape \(24, 2\)"):
             ctrl.predict({**good, "node_xy": good["node_xy"][:-1]})
         bad = good["uav_gain_db"].copy()
         bad[0, 0] = np.nan
         with pytest.raises(ValueError, match=r"observation\['uav_gain_db'\] must be finite"):
             ctrl.predict({**good, "uav_gain_db": bad})
-        with pytest.raises(ValueError, match=r"observation\['forecast_age'\] must be a numeric array"):
+        with pytest.raises(TypeError, match=r"observation\['forecast_age'\] must hold real numbers"):
             ctrl.predict({**good, "forecast_age": "soon"})
+        with pytest.raises(TypeError, match=r"observation\['forecast_age'\] must hold real numbers .* got bool"):
+            ctrl.predict({**good, "forecast_age": np.array([True])})
+        with pytest.raises(ValueError, match=r"observation\['forecast_age'\] must lie in \[0.0, 1.0\]"):
+            ctrl.predict({**good, "forecast_age": np.array([3.0])})
 
 
 def test_registry_and_options_errors():
@@ -283,7 +287,7 @@ def test_registry_and_options_errors():
     assert "rl" in baselines.available()
     with pytest.raises(ValueError, match="unknown controller 'greedy'"):
         baselines.get("greedy", "paper")
-    with pytest.raises(ValueError, match="margin_m must be a finite number >= 0, got -5"):
+    with pytest.raises(ValueError, match="margin_m must be >= 0.0 m, got -5"):
         baselines.get("covert_first", "paper", margin_m=-5)
     with pytest.raises(ValueError, match="objective must be one of"):
         baselines.get("two_way", "paper", objective="fast")
