@@ -76,8 +76,9 @@ VARIANTS = ("nomargin", "speedmargin")
 #: controllers whose result does not depend on the forecast: their rows drop "+predictor"
 FORECAST_FREE = ("full_power", "silence")
 DEFAULT_PRESETS = ("paper", "hard", "hard_flocking")
-#: constructor options the benchmark passes, to keep a default run within a few minutes
-BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {"two_way": {"time_limit_s": 0.2}}
+#: constructor options the benchmark passes: a node budget, never a wall-clock limit, so
+#: that the same seed gives the same numbers on an idle and on a loaded machine
+BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {"two_way": {"node_limit": 2000}}
 
 RESULT_KEYS = (
     "controller", "preset", "predictor", "episodes", "steps", "seed",
