@@ -57,20 +57,32 @@ def _bounds_text(ge: Any, gt: Any, le: Any, lt: Any, unit: str) -> str:
     return f"{low}, {high}" + (f" {unit}" if unit else "")
 
 
-def real(default: float, *, ge: float | None = None, gt: float | None = None,
-         le: float | None = None, lt: float | None = None, unit: str = "") -> Any:
-    """A finite real field within the given bounds (ge/gt: >= / >, le/lt: <= / <)."""
+def real(default: float | None, *, ge: float | None = None, gt: float | None = None,
+         le: float | None = None, lt: float | None = None, unit: str = "", optional: bool = False) -> Any:
+    """A finite real field within the given bounds (ge/gt: >= / >, le/lt: <= / <);
+    ``optional``: None is accepted too (it means "derive it", documented at the field)."""
     check = functools.partial(
         check_real, minimum=ge if gt is None else gt, min_inclusive=gt is None,
         maximum=le if lt is None else lt, max_inclusive=lt is None, unit=unit,
     )
-    return field(default=default, metadata={"check": check, "range": _bounds_text(ge, gt, le, lt, unit)})
+    return _field(default, check, _bounds_text(ge, gt, le, lt, unit), optional)
 
 
-def integer(default: int, minimum: int, maximum: int) -> Any:
-    """An integer field in minimum .. maximum."""
+def integer(default: int | None, minimum: int, maximum: int, optional: bool = False) -> Any:
+    """An integer field in minimum .. maximum (``optional``: or None)."""
     check = functools.partial(check_integer, minimum=minimum, maximum=maximum)
-    return field(default=default, metadata={"check": check, "range": f"{minimum} .. {maximum}"})
+    return _field(default, check, f"{minimum} .. {maximum}", optional)
+
+
+def _field(default: Any, check: Any, text: str, optional: bool) -> Any:
+    if optional:
+        check = functools.partial(_none_or, check=check)
+        text += " or None"
+    return field(default=default, metadata={"check": check, "range": text, "optional": optional})
+
+
+def _none_or(name: str, value: Any, check: Any) -> Any:
+    return None if value is None else check(name, value)
 
 
 def choice(default: str, choices: tuple[str, ...]) -> Any:

@@ -111,7 +111,8 @@ def table(results: list[tuple[Case, str, str]]) -> list[dict[str, Any]]:
 # ----------------------------------------------------------------- values
 
 def _real_bounds(f) -> tuple[float, float, bool, bool]:
-    kw = f.metadata["check"].keywords
+    check = f.metadata["check"]
+    kw = check.keywords["check"].keywords if f.metadata.get("optional") else check.keywords
     return kw["minimum"], kw["maximum"], kw["min_inclusive"], kw["max_inclusive"]
 
 
@@ -178,6 +179,10 @@ def bool_value(rng: np.random.Generator) -> tuple[Any, bool]:
 
 def field_value(rng: np.random.Generator, f) -> tuple[Any, bool]:
     check = f.metadata["check"]
+    if f.metadata.get("optional"):
+        if rng.integers(4) == 0:
+            return None, True
+        check = check.keywords["check"]
     kw = getattr(check, "keywords", {})
     if "choices" in kw:
         return choice_value(rng, kw["choices"])
@@ -295,7 +300,7 @@ def corner_cases(rng: np.random.Generator, count: int) -> Iterator[Case]:
         overrides: dict[str, Any] = {}
         for f in config_fields():
             kw = getattr(f.metadata["check"], "keywords", {})
-            if "min_inclusive" not in kw:
+            if "min_inclusive" not in kw:  # integers, names, flags and optional fields keep their defaults
                 continue
             lo, hi, lo_in, hi_in = _real_bounds(f)
             end = [lo if lo_in else float(np.nextafter(lo, hi)) * (1 + 1e-9) + 1e-300,
