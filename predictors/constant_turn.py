@@ -13,6 +13,13 @@ speed (their mean length), then rolls the circle forward in closed form::
 with ``a`` the heading of the last displacement. ``delta -> 0`` is the straight
 line (the sum is n). Altitude follows the mean vertical displacement. The tiny
 wind of the paper preset (1e-4 m per step) is ignored: it costs millimetres.
+The fitted speed and turn are clipped to the predictor's
+:class:`~predictors.limits.PhysicalLimits`, so no forecast breaks them.
+
+Through ``sense`` (the env's path) the same constant turn is rolled forward from
+the tracker's filtered position, velocity and turn rate, fused over every
+sensing instant (:mod:`predictors.tracker`): the fit of one noisy 10-position
+track cannot tell the turn rate.
 """
 
 from __future__ import annotations
@@ -20,6 +27,8 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Predictor
+from .constant_velocity import _tracker_option
+from .tracker import Tracker, TrackerConfig
 
 
 class ConstantTurn(Predictor):
@@ -30,8 +39,9 @@ class ConstantTurn(Predictor):
             (at least 2; None: all of them). Fewer follow a changing turn rate
             sooner, more average out noise. The default 2 (the last heading
             increment) is the best on the noise-free validation windows of every
-            preset (flocking, 80 steps: 21.4 m RMSE against 22.2 m with 4 and
-            23.7 m with all 9); raise it for noisy tracks.
+            preset; raise it for noisy tracks.
+        tracker: the tracker settings used through :meth:`sense` (True: the defaults;
+            False or None: forecast from the sensed tracks as they are).
 
     Shapes:
         tracks (B, H, L, 3) m, H >= 3 -> (B, horizon, L, 3) m.
@@ -40,7 +50,8 @@ class ConstantTurn(Predictor):
     name = "constant_turn"
     min_track_length = 3  # two displacements give one heading increment
 
-    def __init__(self, fit_steps: int | None = 2):
+    def __init__(self, fit_steps: int | None = 2, tracker: TrackerConfig | bool | None = True):
+        self.tracker_config = _tracker_option(tracker)
         if fit_steps is not None and (isinstance(fit_steps, bool) or not isinstance(fit_steps, (int, np.integer)) or fit_steps < 2):
             raise ValueError(f"fit_steps must be an integer >= 2 or None, got {fit_steps!r}")
         self.fit_steps = None if fit_steps is None else int(fit_steps)
@@ -57,6 +68,8 @@ class ConstantTurn(Predictor):
         k_centred = (k - k.mean())[None, :, None]
         delta = (k_centred * headings).sum(axis=1) / (k_centred**2).sum()
         speed = np.abs(planar).mean(axis=1)
+        limits = self.bounds
+        delta = np.clip(delta, -limits.max_turn_rad, limits.max_turn_rad)
         return speed, delta, np.angle(planar[:, -1])
 
     def _predict_batch(self, tracks: np.ndarray, horizon: int) -> np.ndarray:
@@ -67,16 +80,23 @@ class ConstantTurn(Predictor):
         straight = np.abs(half) < 1e-12
         ratio = np.where(straight, n, np.sin(n * d / 2.0) / np.where(straight, 1.0, half))
         arc = np.exp(1j * (heading[:, None, :] + (n + 1.0) * d / 2.0)) * ratio  # sum_k e^{i(a + k delta)}
-        offset = speed[:, None, :] * arc  # (B, horizon, L) complex metres
         climb = np.diff(tracks[..., 2], axis=1)
         if self.fit_steps is not None:
             climb = climb[:, -self.fit_steps:]
+        climb = climb.mean(axis=1)
+        # 3-D speed within the bound: shrink the horizontal speed and the climb alike
+        scale = np.minimum(1.0, self.bounds.max_step_m / np.maximum(np.hypot(speed, climb), 1e-300))
+        speed, climb = speed * scale, climb * scale
+        offset = speed[:, None, :] * arc  # (B, horizon, L) complex metres
         last = tracks[:, -1]  # (B, L, 3)
         out = np.empty((tracks.shape[0], horizon, tracks.shape[2], 3))
         out[..., 0] = last[:, None, :, 0] + offset.real
         out[..., 1] = last[:, None, :, 1] + offset.imag
-        out[..., 2] = last[:, None, :, 2] + n * climb.mean(axis=1)[:, None, :]
+        out[..., 2] = last[:, None, :, 2] + n * climb[:, None, :]
         return out
 
+    def _forecast_tracked(self, tracker: Tracker, track_length: int, horizon: int) -> np.ndarray:
+        return self._limit(tracker.state.position[:, None], tracker.forecast(horizon))
+
     def __repr__(self) -> str:
-        return f"ConstantTurn(fit_steps={self.fit_steps})"
+        return f"ConstantTurn(fit_steps={self.fit_steps}, tracker={self.tracker_config is not None})"

@@ -17,6 +17,16 @@ The estimator contract follows PyKoopman: ``__init__`` only stores arguments,
 an unfitted model raises :class:`NotFittedError`. ``predictors.get("dmd")``
 returns :meth:`DelayDMD.load_default`, fitted in about a second on a small
 deterministic training set (no shipped file).
+
+A linear operator fitted to clean flights amplifies noise: rolled forward from a
+noisy track it can run off at kilometres per step. Every forecast is therefore
+checked against :class:`~predictors.limits.PhysicalLimits`; a UAV forecast that
+implies a speed above 1.5x the UAV speed or a sharper turn than the scenario
+allows falls back to the constant turn fitted to all of the track's
+displacements (within the same bounds). ``limited_forecasts`` counts the UAV
+forecasts that fell back since construction and ``last_limited`` flags those
+of the last call; nothing is printed. Through ``sense`` (the env's path) DMD
+forecasts from the tracker's smoothed track (:mod:`predictors.tracker`).
 """
 
 from __future__ import annotations
@@ -26,6 +36,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from .base import Predictor, check_horizon
+from .constant_turn import ConstantTurn
+from .constant_velocity import _tracker_option
+from .limits import PhysicalLimits
+from .tracker import TrackerConfig
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -38,10 +52,11 @@ class DelayDMD(Predictor):
     Args:
         delays: displacements per state (>= 1); the track needs ``delays + 1`` positions.
             The default 9 uses all of the default 10-position track; on the
-            validation windows longer delays forecast better on "paper" and
-            "flocking" (80 steps, flocking: 116 m with 1, 54 m with 2, 36 m with 9).
+            validation windows longer delays forecast better on "paper" and "flocking".
         ridge: Tikhonov weight on ``A`` in the least-squares fit (>= 0; 0 is plain
             minimum-norm least squares).
+        tracker: the tracker settings used through :meth:`sense` (True: the defaults;
+            False or None: forecast from the sensed tracks as they are).
 
     Fitted attributes:
         operator_ (3 delays, 3 delays): ``A``. eigenvalues_: its eigenvalues.
@@ -53,9 +68,10 @@ class DelayDMD(Predictor):
 
     name = "dmd"
 
-    def __init__(self, delays: int = 9, ridge: float = 0.0):
+    def __init__(self, delays: int = 9, ridge: float = 0.0, tracker: TrackerConfig | bool | None = True):
         self.delays = delays
         self.ridge = ridge
+        self.tracker_config = _tracker_option(tracker)
 
     @property
     def min_track_length(self) -> int:
@@ -122,6 +138,12 @@ class DelayDMD(Predictor):
         states = self.simulate(x0.reshape(B * L, -1), horizon)  # (B L, horizon, 3 delays)
         steps = states[..., :3].reshape(B, L, horizon, 3).transpose(0, 2, 1, 3)
         return tracks[:, -1][:, None] + np.cumsum(steps, axis=1)
+
+    def _within_limits(self, tracks: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) -> np.ndarray:
+        """The fallback for forecasts beyond the bounds: the bounded constant turn of the whole track."""
+        fallback = ConstantTurn(fit_steps=None, tracker=False)
+        fallback.limits = limits
+        return fallback._predict_batch(tracks, forecast.shape[1])
 
     # --- helpers --------------------------------------------------------------------
 

@@ -14,6 +14,7 @@ from predictors.constant_velocity import ConstantVelocity
 from predictors.data import make_windows
 from predictors.dmd import DelayDMD, NotFittedError
 from predictors.last_seen import LastSeen
+from predictors.limits import PhysicalLimits
 from predictors.metrics import eps_pred, rmse_by_horizon
 
 
@@ -56,6 +57,9 @@ def test_registry_lists_the_classical_predictors():
     assert isinstance(predictors.get("constant_turn"), ConstantTurn)
     assert isinstance(predictors.get("dmd"), DelayDMD)
 
+
+#: bounds no forecast reaches: for known answers on synthetic, unphysical motion
+NO_LIMITS = PhysicalLimits(1e9, 1e9)
 
 NUMPY_PREDICTORS = ("last_seen", "constant_velocity", "constant_turn", "dmd")
 
@@ -105,13 +109,13 @@ def test_last_seen_holds_the_last_position():
 
 
 def test_constant_velocity_extends_the_last_step():
-    track = np.array([[[0.0, 0.0, 300.0]], [[1.0, 2.0, 300.0]], [[3.0, 5.0, 300.0]]])  # last step (2, 3, 0)
-    expected = np.array([[[5.0, 8.0, 300.0]], [[7.0, 11.0, 300.0]], [[9.0, 14.0, 300.0]]])
+    track = np.array([[[0.0, 0.0, 300.0]], [[1.0, 2.0, 300.0]], [[2.2, 3.6, 300.0]]])  # last step (1.2, 1.6, 0): 2 m
+    expected = np.array([[[3.4, 5.2, 300.0]], [[4.6, 6.8, 300.0]], [[5.8, 8.4, 300.0]]])
     np.testing.assert_allclose(ConstantVelocity().predict(track, 3), expected, atol=1e-12)
 
 
 def test_constant_turn_is_exact_on_circles_of_different_rates():
-    turns = np.array([0.025, -0.03, 0.2, 1e-7])  # rad per step, both directions, nearly straight
+    turns = np.array([0.025, -0.03, 0.055, 1e-7])  # rad per step, both directions, nearly straight (bound 0.06)
     flight = circles(turns, 2.0, 10 + 80)
     for fit_steps in (2, 4, None):
         forecast = ConstantTurn(fit_steps).predict(flight[:10], 80)
@@ -123,7 +127,7 @@ def test_constant_turn_is_exact_on_circles_of_different_rates():
 
 def test_constant_turn_is_exact_on_a_straight_line_without_dividing_by_zero():
     t = np.arange(15, dtype=float)[:, None]
-    flight = np.stack([100.0 + 3.0 * t, 50.0 - 4.0 * t, 300.0 + 0.5 * t], axis=-1)  # (15, 1, 3), 5 m/step, climbing
+    flight = np.stack([100.0 + 1.2 * t, 50.0 - 1.6 * t, 300.0 + 0.5 * t], axis=-1)  # (15, 1, 3), 2.06 m/step, climbing
     with np.errstate(all="raise"):
         forecast = ConstantTurn().predict(flight[:5], 10)
     np.testing.assert_allclose(forecast, flight[5:], rtol=0, atol=1e-9)
@@ -163,6 +167,7 @@ def linear_flights(num: int, length: int, seed: int) -> tuple[np.ndarray, np.nda
 def test_dmd_recovers_a_linear_system_exactly():
     train, operator = linear_flights(20, 12, seed=1)
     model = DelayDMD(delays=2).fit(train)
+    model.limits = NO_LIMITS  # the synthetic system moves faster and turns sharper than any UAV
     np.testing.assert_allclose(model.operator_, operator, rtol=0, atol=1e-8)
     assert model.n_pairs_ == 20 * 2 * (12 - 3)
     test, _ = linear_flights(3, 30, seed=2)

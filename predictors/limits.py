@@ -1,0 +1,146 @@
+"""What a forecast may imply physically: a speed and a turn-rate bound per scenario.
+
+A fixed-wing UAV of the simulator (DESIGN.md section 2) flies at
+``uav_speed_mps`` and turns at a bounded rate, so a forecast that implies more
+is wrong whatever the track said (noise, spikes, an unstable learned model).
+:class:`PhysicalLimits` states the bounds; :func:`violations` finds forecasts
+that break them and :func:`project` moves them onto the closest flight that
+does not, step by step. Every predictor applies them in
+:meth:`predictors.base.Predictor.predict_batch` and counts what it corrected.
+
+Speed bound: ``SPEED_FACTOR`` (1.5) times the configured UAV speed, 3-D.
+Turn-rate bound, by mobility model (what the simulator can reach):
+
+* ``paper`` (turn-rate consensus): ``|initial| + spread`` (averaging never leaves that range);
+* ``flocking``: the same plus ``alignment_gain + cohesion_gain`` (the steering term's bound);
+* ``patrol``: ``max_turn_rate_radps``;
+* the literal ``heading`` consensus has no bound (pi per step).
+
+The implied turn rate is the horizontal heading change between consecutive
+forecast steps divided by dt, counted only where both steps are longer than
+``MIN_TURN_STEP_FRACTION`` of the speed bound (a near-stationary forecast has no heading).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covert_env.config import PRESETS, ScenarioConfig, make_config
+from covert_env.validation import check_positive
+
+#: allowed speed as a multiple of the configured UAV speed
+SPEED_FACTOR = 1.5
+#: steps shorter than this share of the speed bound carry no heading for the turn check
+MIN_TURN_STEP_FRACTION = 0.01
+#: relative tolerance on both bounds (float rounding)
+TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class PhysicalLimits:
+    """Bounds a forecast must respect.
+
+    Attributes:
+        max_speed_mps: largest 3-D speed a forecast may imply (m/s).
+        max_turn_rate_radps: largest horizontal turn rate (rad/s).
+        dt_s: the step (s).
+    """
+
+    max_speed_mps: float
+    max_turn_rate_radps: float
+    dt_s: float = 0.1
+
+    def __post_init__(self) -> None:
+        check_positive("max_speed_mps", self.max_speed_mps, unit="m/s")
+        check_positive("max_turn_rate_radps", self.max_turn_rate_radps, unit="rad/s")
+        check_positive("dt_s", self.dt_s, unit="s")
+
+    @property
+    def max_step_m(self) -> float:
+        """Largest displacement per step (m)."""
+        return self.max_speed_mps * self.dt_s
+
+    @property
+    def max_turn_rad(self) -> float:
+        """Largest heading change per step (rad), at most pi."""
+        return min(self.max_turn_rate_radps * self.dt_s, np.pi)
+
+    @classmethod
+    def from_config(cls, config: ScenarioConfig | str) -> "PhysicalLimits":
+        """The bounds of one scenario (a config or a preset name)."""
+        cfg = make_config(config) if isinstance(config, str) else config
+        u = cfg.uav
+        if u.turn_consensus == "heading":
+            turn = np.pi / cfg.dt_s
+        elif u.mobility == "patrol":
+            turn = u.max_turn_rate_radps
+        else:
+            turn = abs(u.initial_turn_rate_radps) + u.turn_rate_spread_radps
+            if u.mobility == "flocking":
+                turn += u.alignment_gain_radps + u.cohesion_gain_radps
+        # a swarm that never turns still gets a small bound, so a bound always exists
+        turn = max(turn, 0.01)
+        return cls(SPEED_FACTOR * u.uav_speed_mps, float(turn), cfg.dt_s)
+
+    @classmethod
+    def default(cls) -> "PhysicalLimits":
+        """The loosest bounds over every preset (what a predictor uses when no scenario is given)."""
+        every = [cls.from_config(name) for name in PRESETS]
+        return cls(
+            max(x.max_speed_mps for x in every),
+            max(x.max_turn_rate_radps for x in every),
+            every[0].dt_s,
+        )
+
+
+def _turns(steps: np.ndarray) -> np.ndarray:
+    """Horizontal heading change between consecutive steps (..., T-1) rad, for steps (..., T, 3)."""
+    planar = steps[..., 0] + 1j * steps[..., 1]
+    return np.angle(planar[..., 1:] * np.conj(planar[..., :-1]))
+
+
+def violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) -> np.ndarray:
+    """Which UAV forecasts break the bounds: bool (B, L).
+
+    ``start`` (B, L, 3) m is the position the forecast starts from (the track's
+    last one); ``forecast`` (B, T, L, 3) m."""
+    path = np.concatenate([start[:, None], forecast], axis=1)
+    steps = np.diff(path, axis=1)  # (B, T, L, 3)
+    length = np.sqrt((steps**2).sum(axis=-1))
+    too_fast = (length > limits.max_step_m * (1.0 + TOLERANCE)).any(axis=1)
+    if steps.shape[1] < 2:
+        return too_fast
+    long_enough = length > MIN_TURN_STEP_FRACTION * limits.max_step_m
+    both = long_enough[:, 1:] & long_enough[:, :-1]
+    turn = np.abs(_turns(np.moveaxis(steps, 1, -2)))  # (B, L, T-1)
+    too_sharp = (np.moveaxis(both, 1, -1) & (turn > limits.max_turn_rad * (1.0 + TOLERANCE))).any(axis=-1)
+    return too_fast | too_sharp
+
+
+def project(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) -> np.ndarray:
+    """The forecast with every step shortened to the speed bound and every heading change
+    clipped to the turn bound, in order from the first step (B, T, L, 3) m."""
+    path = np.concatenate([start[:, None], forecast], axis=1)
+    steps = np.diff(path, axis=1)
+    out = np.empty_like(steps)
+    prev = None
+    for k in range(steps.shape[1]):
+        d = steps[:, k].copy()  # (B, L, 3)
+        length = np.sqrt((d**2).sum(axis=-1))
+        scale = np.minimum(1.0, limits.max_step_m / np.maximum(length, 1e-300))
+        d *= scale[..., None]
+        if prev is not None:
+            h_prev = prev[..., 0] + 1j * prev[..., 1]
+            h = d[..., 0] + 1j * d[..., 1]
+            ok = (np.abs(h_prev) > MIN_TURN_STEP_FRACTION * limits.max_step_m) & (
+                np.abs(h) > MIN_TURN_STEP_FRACTION * limits.max_step_m
+            )
+            turn = np.angle(h * np.conj(h_prev))
+            clipped = np.clip(turn, -limits.max_turn_rad, limits.max_turn_rad)
+            h = np.where(ok, np.abs(h) * np.exp(1j * (np.angle(h_prev) + clipped)), h)
+            d[..., 0], d[..., 1] = h.real, h.imag
+        out[:, k] = d
+        prev = d
+    return start[:, None] + np.cumsum(out, axis=1)
