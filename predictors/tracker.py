@@ -135,7 +135,7 @@ class TrackState:
     def track(self, length: int) -> np.ndarray:
         """The smoothed track the state implies: positions at lags length-1 .. 0 (B, length, L, 3)."""
         lags = np.arange(length - 1, -1, -1)
-        E = lag_sums(self.turn[..., None], lags)  # (B, L, length)
+        E = lag_sums(self.turn, lags)  # (B, L, length)
         h = self.velocity[..., 0] + 1j * self.velocity[..., 1]
         xy = (self.position[..., 0] + 1j * self.position[..., 1])[..., None] - E * h[..., None]
         z = self.position[..., 2, None] - lags * self.velocity[..., 2, None]

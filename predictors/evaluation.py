@@ -1,0 +1,106 @@
+"""Predictors driven as the env drives them: whole flights sensed every interval, with noise.
+
+The library behind ``covert-uav eval-predictors``, the calibration of the error
+radii (:mod:`predictors.calibration`) and ``examples/tracker_benchmark.py``.
+A *sensed flight* is a swarm flight (:func:`covert_env.mobility.simulate_trajectory`,
+one seed per flight, split as in :mod:`predictors.data`) that the central unit
+senses at steps 0, S, 2S, ... (S = ``sensing_interval``) as ``track_length``
+positions each, with Gaussian noise of ``noise_m`` per coordinate (from a
+generator of its own) and each UAV missed with probability ``dropout``. The
+predictor sees every instant through ``reset``/``sense`` (B flights at once) and
+forecasts ``prediction_horizon`` steps.
+
+Errors are 3-D distances (m). :func:`next_step_errors` is the episode metric of
+the issue: the forecast made for step t + 1 (from the last instant at or before
+t) against the true position at t + 1, for every step of the episode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from covert_env.config import ScenarioConfig, make_config
+from covert_env.mobility import simulate_trajectory
+from covert_env.validation import check_integer, check_nonnegative, check_real
+
+from .base import Predictor, as_predictor
+from .data import flight_seeds
+
+#: seed offset of the sensing-noise generator (its own stream: the flights never change with the noise)
+NOISE_SEED = 7_000_001
+
+
+@dataclass(frozen=True)
+class SensedRun:
+    """Forecasts of every sensing instant of F flights.
+
+    ``forecasts`` and ``futures`` (F, I, horizon, L, 3) m: instant i's forecast and the true
+    positions it forecasts; ``interval`` S; ``visible`` (F, I, L) bool."""
+
+    forecasts: np.ndarray
+    futures: np.ndarray
+    visible: np.ndarray
+    interval: int
+
+    @property
+    def errors(self) -> np.ndarray:
+        """Distance (m) of every forecast step: (F, I, horizon, L)."""
+        return np.sqrt(((self.forecasts - self.futures) ** 2).sum(axis=-1))
+
+
+def scenario(preset: str | ScenarioConfig, num_uavs: int | None = None) -> ScenarioConfig:
+    """The config of a preset, optionally with another swarm size."""
+    config = make_config(preset) if isinstance(preset, str) else preset
+    if num_uavs is not None:
+        config = make_config(config, num_uavs=check_integer("num_uavs", num_uavs, minimum=1, maximum=1000))
+    return config
+
+
+def sensed_flights(config: ScenarioConfig, split: str, num_flights: int, steps: int) -> np.ndarray:
+    """True positions (F, H - 1 + steps + horizon, L, 3) m: row H - 1 + t is step t of the episode."""
+    s = config.sensing
+    length = s.track_length - 1 + steps + s.prediction_horizon
+    return np.stack([simulate_trajectory(config, length, np.random.default_rng(seed)) for seed in flight_seeds(split, num_flights)])
+
+
+def run_sensed(
+    predictor,
+    config: ScenarioConfig,
+    truth: np.ndarray,
+    steps: int,
+    noise_m: float = 0.0,
+    dropout: float = 0.0,
+    seed: int = 0,
+) -> SensedRun:
+    """Drive ``predictor`` through every sensing instant of the flights ``truth`` (from
+    :func:`sensed_flights`); return every instant's forecast and the truth it forecasts."""
+    predictor: Predictor = as_predictor(predictor)
+    noise_m = check_nonnegative("noise_m", noise_m, unit="m")
+    dropout = check_real("dropout", dropout, minimum=0.0, maximum=1.0, max_inclusive=False)
+    s = config.sensing
+    H, S, p = s.track_length, s.sensing_interval, s.prediction_horizon
+    F, _, L, _ = truth.shape
+    rng = np.random.default_rng([NOISE_SEED, seed])
+    predictor.reset(F)
+    forecasts, futures, visible = [], [], []
+    for i, t in enumerate(range(0, steps, S)):
+        k = H - 1 + t  # row of step t
+        track = truth[:, k - H + 1 : k + 1] + rng.normal(0.0, noise_m, (F, H, L, 3)) if noise_m > 0 else truth[:, k - H + 1 : k + 1].copy()
+        vis = np.ones((F, L), dtype=bool) if i == 0 else rng.random((F, L)) >= dropout
+        track[~vis[:, None, :].repeat(H, axis=1)] = np.nan
+        forecasts.append(predictor.sense(track, p, visible=vis, elapsed_steps=0 if i == 0 else S))
+        futures.append(truth[:, k + 1 : k + 1 + p])
+        visible.append(vis)
+    return SensedRun(np.stack(forecasts, 1), np.stack(futures, 1), np.stack(visible, 1), S)
+
+
+def next_step_errors(run: SensedRun, steps: int) -> np.ndarray:
+    """The forecast for t + 1 against the truth at t + 1, every step t < steps: (F, steps, L) m."""
+    e = run.errors[:, :, : run.interval]  # (F, I, S, L): instant i covers steps i S .. i S + S - 1
+    return e.reshape(e.shape[0], -1, e.shape[-1])[:, :steps]
+
+
+def rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
