@@ -40,6 +40,14 @@ class CovertFirst(Controller):
     (``covert-uav eval-predictors``). Set both to 0 to trust the forecast
     exactly (right for the oracle).
 
+    ``calibrated="NAME"`` sizes the radius from the predictor's calibrated error
+    radius instead (:mod:`predictors.calibration`): r is the radius, at
+    ``coverage``, of the forecast step in use (age_steps + sensing delay + 1),
+    looked up once at construction for this config's swarm motion and sensing
+    noise; ``margin_m`` and ``margin_rate_mps`` are then unused. Beyond the
+    table's last step the radius is extended linearly. The controller sees only
+    the observation, so it must be told which predictor produced the forecast.
+
     ``last_status``: ``"ok"`` when every node is satisfied, ``"reduced"``
     when some are silenced to stay covert, ``"over_pmax"`` when some node
     needs more than Pmax (it stays silent). ``last_silenced`` counts the
@@ -55,6 +63,8 @@ class CovertFirst(Controller):
         margin_rate_mps: float = 2.5,
         margin_db: float = 0.0,
         time_limit_s: float = 1.0,
+        calibrated: str | None = None,
+        coverage: float = 0.95,
     ):
         super().__init__(config)
         for key, value in (("margin_m", margin_m), ("margin_rate_mps", margin_rate_mps), ("margin_db", margin_db)):
@@ -68,11 +78,24 @@ class CovertFirst(Controller):
         self.time_limit_s = float(time_limit_s)
         self.last_silenced = 0
         self.last_optimal = True
+        self.calibrated = calibrated
+        self.coverage = coverage
+        self.radius_table_m: np.ndarray | None = None
+        if calibrated is not None:
+            from predictors.calibration import error_radius
+
+            self.radius_table_m = error_radius(calibrated, config, coverage=coverage)
 
     def margin_radius_m(self, obs: Mapping[str, np.ndarray]) -> float:
         """Horizontal uncertainty radius r (m) for this observation's forecast age."""
         age_steps = float(obs["forecast_age"][0]) * self.config.sensing.sensing_interval
-        return self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s
+        if self.radius_table_m is None:
+            return self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s
+        table = self.radius_table_m
+        k = int(round(age_steps)) + int(getattr(self.config.sensing, "sensing_delay_steps", 0))  # index of step k + 1
+        if k < len(table):
+            return float(table[k])
+        return float(table[-1] + (k - len(table) + 1) * max(table[-1] - table[-2], 0.0))
 
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         need = self.required_power_w(obs)
@@ -123,6 +146,8 @@ class CovertFirst(Controller):
         return candidates[sol.x > 0.5]
 
     def __repr__(self) -> str:
+        if self.calibrated is not None:
+            return f"CovertFirst(calibrated={self.calibrated!r}, coverage={self.coverage}, margin_db={self.margin_db})"
         return (
             f"CovertFirst(margin_m={self.margin_m}, margin_rate_mps={self.margin_rate_mps}, "
             f"margin_db={self.margin_db})"

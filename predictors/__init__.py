@@ -10,7 +10,10 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from .base import Predictor, check_horizon, check_tracks
+from .base import Predictor, as_predictor, check_horizon, check_tracks, tracked
+
+#: suffix of a registry name that forecasts from the tracker's smoothed track (e.g. "gkae+tracker")
+TRACKED_SUFFIX = "+tracker"
 
 # name -> "module:Class"; imported on demand so that torch loads only for learned models.
 REGISTRY: dict[str, str] = {
@@ -24,7 +27,7 @@ REGISTRY: dict[str, str] = {
 
 
 def available() -> list[str]:
-    """Names accepted by :func:`get`."""
+    """Names accepted by :func:`get` (each also with the suffix ``+tracker``)."""
     return sorted(REGISTRY)
 
 
@@ -33,7 +36,12 @@ def get(name: str, **options: Any) -> Predictor:
 
     Fitted or learned predictors come ready: their ``load_default(**options)``
     loads the shipped model (``untrained=True`` gives the bare class instead,
-    e.g. an unfitted DMD). Other options go to the constructor."""
+    e.g. an unfitted DMD). Other options go to the constructor.
+
+    ``NAME+tracker`` is :func:`predictors.base.tracked` around ``get(NAME)``: through
+    ``sense`` it forecasts from the smoothed track of a tracker fusing every instant."""
+    if isinstance(name, str) and name.endswith(TRACKED_SUFFIX) and name[: -len(TRACKED_SUFFIX)] in REGISTRY:
+        return tracked(get(name[: -len(TRACKED_SUFFIX)], **options))
     if isinstance(name, Predictor):
         if options:
             raise ValueError(f"options {sorted(options)} given with a predictor instance {name!r}")
@@ -49,4 +57,4 @@ def get(name: str, **options: Any) -> Predictor:
     return cls(**options)
 
 
-__all__ = ["Predictor", "REGISTRY", "available", "check_horizon", "check_tracks", "get"]
+__all__ = ["Predictor", "REGISTRY", "TRACKED_SUFFIX", "as_predictor", "available", "check_horizon", "check_tracks", "get", "tracked"]

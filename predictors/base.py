@@ -208,6 +208,14 @@ class Predictor:
         length = max(track_length, self.min_track_length)
         return self.predict_batch(tracker.state.track(length), horizon)
 
+    def error_radius(self, config, noise_m: float | None = None, coverage: float = 0.95) -> np.ndarray:
+        """Calibrated error radii (p,) m per horizon step at ``coverage``, for this predictor's
+        registry name with its default settings, used through :meth:`sense`
+        (:func:`predictors.calibration.error_radius`)."""
+        from .calibration import error_radius
+
+        return error_radius(self.name, config, noise_m, coverage)
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
 

@@ -104,3 +104,63 @@ def next_step_errors(run: SensedRun, steps: int) -> np.ndarray:
 
 def rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x))))
+
+
+def evaluate_sensed(
+    names,
+    presets,
+    noise_levels=(0.0, 0.2, 1.0, 5.0),
+    num_uavs=(None,),
+    flights: int = 8,
+    steps: int = 800,
+    split: str = "test",
+    coverage: float = 0.95,
+    dropout: float = 0.0,
+    horizons=(1, 20, 40, 80),
+    progress=None,
+) -> list[dict]:
+    """One row per (preset, swarm size, noise, predictor): next-step episode error (RMS and
+    mean, m, and as a ratio of ``last_seen``'s in the same flights), RMSE at ``horizons``,
+    the share of errors within the calibrated radius at ``coverage`` (None where the table has
+    no entry) and the UAV forecasts held to the physical bounds. Predictors are made fresh
+    for each row by :func:`predictors.get` (``NAME+tracker`` included)."""
+    import predictors
+
+    from .calibration import coverage_of, error_radius
+
+    rows = []
+    for preset in presets:
+        for size in num_uavs:
+            config = scenario(preset, size)
+            truth = sensed_flights(config, split, flights, steps)
+            for noise in noise_levels:
+                reference = next_step_errors(run_sensed(predictors.get("last_seen"), config, truth, steps, noise, dropout, seed=2), steps)
+                for name in names:
+                    p = predictors.get(name)
+                    run = run_sensed(p, config, truth, steps, noise, dropout, seed=2)
+                    e = next_step_errors(run, steps)
+                    rmse = np.sqrt((run.errors**2).mean(axis=(0, 1, 3)))
+                    try:
+                        cov = coverage_of(run.errors, error_radius(name, config, noise, coverage)[: run.errors.shape[2]])
+                    except (ValueError, FileNotFoundError):
+                        cov = None
+                    rows.append({
+                        "preset": preset,
+                        "num_uavs": config.uav.num_uavs,
+                        "noise_m": float(noise),
+                        "dropout": float(dropout),
+                        "predictor": name,
+                        "next_step_rms_m": rms(e),
+                        "next_step_mean_m": float(e.mean()),
+                        "next_step_rms_ratio": rms(e) / rms(reference),
+                        "next_step_mean_ratio": float(e.mean() / reference.mean()),
+                        "rmse_m": {str(h): float(rmse[h - 1]) for h in horizons if h <= len(rmse)},
+                        "coverage": cov,
+                        "coverage_target": coverage,
+                        "limited_forecasts": int(p.limited_forecasts),
+                        "flights": flights,
+                        "split": split,
+                    })
+                    if progress:
+                        progress(rows[-1])
+    return rows

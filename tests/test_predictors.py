@@ -256,3 +256,195 @@ def test_eval_predictors_rejects_unknown_names(tmp_path, capsys):
     rc = cli.main(["eval-predictors", "--flights", "1", "--predictors", "last_seen,nope", "--out", str(tmp_path)])
     assert rc == 2
     assert "unknown name(s) ['nope']" in capsys.readouterr().err
+
+
+# --- strict inputs (validated before converting) --------------------------------------
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [
+        np.ones((10, 2, 3), dtype=bool),
+        np.ones((10, 2, 3), dtype=complex),
+        np.ones((10, 2, 3)).astype(object),
+        np.full((10, 2, 3), "1.0"),
+    ],
+    ids=["bool", "complex", "object", "string"],
+)
+def test_non_real_tracks_are_refused_by_predict_and_predict_batch_alike(ready, bad):
+    for name, predictor in ready.items():
+        with pytest.raises(TypeError, match="real numbers"):
+            predictor.predict(bad, 5)
+        with pytest.raises(TypeError, match="real numbers"):
+            predictor.predict_batch(bad[None], 5)
+        predictor.reset(1)
+        with pytest.raises(TypeError, match="real numbers"):
+            predictor.sense(bad[None], 5)
+
+
+def test_horizons_are_bounded_and_checked():
+    from covert_env.validation import MAX_HORIZON_STEPS
+
+    track = circles(np.full(2, 0.02), 2.0, 10)
+    for predictor in (LastSeen(), ConstantTurn(), ConstantVelocity()):
+        with pytest.raises(ValueError, match=f"horizon must be at most {MAX_HORIZON_STEPS}, got 1000000000"):
+            predictor.predict(track, 10**9)
+        with pytest.raises(ValueError, match="horizon must be an integer"):
+            predictor.predict_batch(track[None], 5.0)
+        predictor.reset(1)
+        with pytest.raises(ValueError, match="horizon must be at most"):
+            predictor.sense(track[None], MAX_HORIZON_STEPS + 1)
+    assert LastSeen().predict(track, MAX_HORIZON_STEPS).shape == (MAX_HORIZON_STEPS, 2, 3)
+
+
+# --- your own predictor ----------------------------------------------------------------
+
+
+class HoldOnly(predictors.Predictor):
+    """A user's predictor with only predict(): hold the last position, shifted by 1 m in x."""
+
+    name = "hold_only"
+
+    def predict(self, track, horizon):
+        return np.repeat(np.asarray(track)[-1:] + [1.0, 0.0, 0.0], horizon, axis=0)
+
+
+def test_a_predict_only_subclass_works_batched_and_through_sense():
+    tracks = np.stack([circles(np.full(3, 0.02), 2.0, 10, seed=s) for s in range(4)])
+    p = HoldOnly()
+    batched = p.predict_batch(tracks, 6)
+    np.testing.assert_array_equal(batched, np.stack([p.predict(t, 6) for t in tracks]))
+    np.testing.assert_array_equal(batched[:, 3], tracks[:, -1] + [1.0, 0.0, 0.0])
+    p.reset(4)
+    np.testing.assert_array_equal(p.sense(tracks, 6), batched)
+
+
+def test_a_subclass_without_either_method_is_a_type_error():
+    class Nothing(predictors.Predictor):
+        pass
+
+    with pytest.raises(TypeError, match="must define predict"):
+        Nothing()
+
+
+def test_as_predictor_wraps_any_object_with_predict():
+    class Plain:
+        def predict(self, track, horizon):
+            return np.repeat(np.asarray(track)[-1:], horizon, axis=0)
+
+    wrapped = predictors.as_predictor(Plain())
+    track = circles(np.full(2, 0.02), 2.0, 10)
+    np.testing.assert_array_equal(wrapped.predict_batch(track[None], 4)[0], LastSeen().predict(track, 4))
+    assert predictors.as_predictor(wrapped) is wrapped
+    with pytest.raises(TypeError, match="predict\\(track, horizon\\)"):
+        predictors.as_predictor(object())
+
+
+# --- the stateful path: sense, dropouts, NaN -------------------------------------------
+
+
+def test_dropout_path_forecasts_the_old_track_further_ahead():
+    flight = circles(np.array([0.02, -0.01]), 2.0, 200)  # (200, 2, 3)
+    p = ConstantVelocity(tracker=False)
+    p.reset(1)
+    first = p.sense(flight[None, 0:10], 30)
+    np.testing.assert_allclose(first[0], p.predict(flight[:10], 30))
+    tracks = flight[None, 40:50].copy()
+    tracks[0, :, 1] = np.nan  # UAV 1 missed at the second instant
+    out = p.sense(tracks, 30, visible=np.array([[True, False]]), elapsed_steps=40)
+    np.testing.assert_allclose(out[0, :, 0], p.predict(flight[40:50], 30)[:, 0])
+    np.testing.assert_allclose(out[0, :, 1], p.predict(flight[:10], 70)[40:, 1])  # 40 steps older
+
+
+def test_tracked_predictors_forecast_missed_uavs_from_the_predicted_state():
+    t = np.arange(200, dtype=float)[:, None]
+    line = np.stack([100 + 1.2 * t, 50 + 1.6 * t, 300 + 0 * t], -1)  # (200, 1, 3), 2 m/step
+    flight = np.concatenate([line, line + 500.0], axis=1)
+    for p in (ConstantVelocity(), ConstantTurn(), predictors.get("dmd"), predictors.tracked(LastSeen())):
+        p.reset(1)
+        p.sense(flight[None, 0:10], 30)
+        tracks = flight[None, 70:80].copy()
+        tracks[0, :, 0] = np.nan
+        out = p.sense(tracks, 30, visible=np.array([[False, True]]), elapsed_steps=70)
+        expected = flight[80:110] if p.name != "last_seen+tracker" else np.repeat(flight[79:80], 30, axis=0)
+        atol = 1.0 if p.name == "dmd" else 1e-2  # the fitted operator is not exactly a straight line
+        np.testing.assert_allclose(out[0], expected, atol=atol, err_msg=repr(p))
+
+
+def test_nan_outside_the_dropout_path_is_a_clear_error():
+    track = circles(np.full(2, 0.02), 2.0, 10)[None]
+    for p in (LastSeen(), ConstantTurn()):
+        p.reset(1)
+        with pytest.raises(ValueError, match="visible=False at the first sensing instant|is False at the first"):
+            p.sense(np.where(np.arange(2)[None, None, :, None] == 1, np.nan, track), 5, visible=np.array([[True, False]]))
+        p.reset(1)
+        bad = track.copy()
+        bad[0, 3, 1, 0] = np.nan
+        with pytest.raises(ValueError, match=r"tracks\[0, :, 1\] holds NaN or inf but visible\[0, 1\] is True"):
+            p.sense(bad, 5)
+        with pytest.raises(ValueError, match="finite"):
+            p.predict(bad[0], 5)
+        with pytest.raises(ValueError, match="visible must have shape"):
+            p.sense(track, 5, visible=np.ones((1, 3), dtype=bool))
+        with pytest.raises(ValueError, match="elapsed_steps must be at least 0"):
+            p.sense(track, 5, elapsed_steps=-1)
+
+
+def test_tracked_constant_turn_fuses_instants_under_noise(paper_windows):
+    """1 m of noise: after a few instants the tracked forecast beats the one-track fit by far."""
+    from covert_env.config import make_config
+    from predictors.evaluation import rms, run_sensed, sensed_flights
+
+    config = make_config("paper")
+    truth = sensed_flights(config, "test", 2, 400)
+    tracked = run_sensed(ConstantTurn(), config, truth, 400, noise_m=1.0)
+    raw = run_sensed(ConstantTurn(tracker=False), config, truth, 400, noise_m=1.0)
+    assert rms(tracked.errors[:, 2:, -1]) < 0.1 * rms(raw.errors[:, 2:, -1])
+
+
+# --- physics bounds on adversarial tracks ----------------------------------------------
+
+
+def adversarial_tracks() -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(11)
+    base = circles(np.array([0.02, -0.02, 0.0, 0.05]), 2.0, 10, seed=4)
+    zigzag = base.copy()
+    zigzag[1::2, :, :2] += 15.0  # 15 m jumps every other position
+    noisy = base + rng.normal(0, 50.0, base.shape)
+    spike = base.copy()
+    spike[-1, 2] += [1000.0, -800.0, 50.0]
+    return {"zigzag": zigzag, "huge_noise": noisy, "spike": spike}
+
+
+def test_no_forecast_breaks_the_physical_bounds_on_adversarial_tracks(ready):
+    from predictors.base import default_limits
+    from predictors.limits import violations
+
+    limits = default_limits()
+    for kind, track in adversarial_tracks().items():
+        for name, p in ready.items():
+            forecast = p.predict_batch(track[None], 80)
+            assert not violations(track[None, -1], forecast, limits).any(), (kind, name)
+            p.reset(1)
+            sensed = p.sense(track[None], 80)
+            start = sensed[:, :1]  # the bounds hold along the forecast of sense too
+            assert not violations(start[:, 0], sensed[:, 1:], limits).any(), (kind, name, "sense")
+    dmd = ready["dmd"]
+    before = dmd.limited_forecasts
+    dmd.predict(adversarial_tracks()["huge_noise"], 80)
+    assert dmd.limited_forecasts > before and dmd.last_limited.any()  # it says so
+
+
+def test_the_projection_keeps_lawful_forecasts_and_bounds_the_others():
+    from predictors.limits import PhysicalLimits, project, violations
+
+    limits = PhysicalLimits(30.0, 0.6)
+    lawful = circles(np.array([0.05]), 2.5, 41)
+    assert not violations(lawful[None, 0], lawful[None, 1:], limits).any()
+    np.testing.assert_allclose(project(lawful[None, 0], lawful[None, 1:], limits)[0], lawful[1:], atol=1e-9)
+    wild = lawful.copy()
+    wild[20:] += np.arange(21)[:, None, None] * [10.0, 0.0, 0.0]  # 12 m/step from step 20
+    fixed = project(wild[None, 0], wild[None, 1:], limits)
+    assert violations(wild[None, 0], wild[None, 1:], limits).all()
+    assert not violations(wild[None, 0], fixed, limits).any()
+    np.testing.assert_allclose(fixed[0, :19], wild[1:20], atol=1e-9)  # untouched before the jump

@@ -1,0 +1,212 @@
+"""Forecast error radii: how far off a forecast is, per horizon step, at a stated coverage.
+
+For each predictor, swarm motion and sensing-noise level, the radius r_k of
+horizon step k is the split-conformal quantile of the 3-D forecast errors at
+step k on held-out validation flights (:mod:`predictors.evaluation`: whole
+800-step episodes, sensed every interval through ``sense``, every instant and
+UAV a score): with n scores, the ceil((n + 1) c)-th smallest, so that on fresh
+flights the error is within r_k with probability at least c (DESIGN.md
+section 5). Calibration uses no dropout and no delay; a delay d only shifts the
+step (the forecast for d + k steps after the sensed time uses r_{d+k}).
+
+The table ships as ``predictors/models/calibration.json``, keyed by predictor
+name, then by *motion*: presets whose swarms fly the same (``hard`` flies as
+``paper``, ``hard_flocking`` as ``flocking``) share one entry, found from the
+config itself, so any config with a calibrated motion gets its radii. Noise
+levels between the calibrated ones use the next larger level (conservative).
+Rebuild it with ``python -m predictors.calibration`` (a few minutes, one core).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import asdict
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from covert_env.config import PRESETS, ScenarioConfig, make_config
+from covert_env.validation import check_integer, check_nonnegative, check_real
+
+DEFAULT_PATH = Path(__file__).resolve().parent / "models" / "calibration.json"
+COVERAGES = (0.8, 0.9, 0.95, 0.99)
+NOISE_LEVELS_M = (0.0, 0.2, 1.0, 5.0)
+DEFAULT_COVERAGE = 0.95
+#: slack on every conformal quantile: relative and absolute (m)
+RADIUS_SLACK_RELATIVE = 0.01
+RADIUS_SLACK_M = 0.1
+#: what the shipped table calibrates: through sense, as the env uses them
+DEFAULT_PREDICTORS = ("last_seen", "constant_velocity", "constant_turn", "dmd", "gkae", "kae", "gkae+tracker", "kae+tracker")
+FORMAT_VERSION = 1
+
+
+def check_coverage(coverage: Any) -> float:
+    """A coverage strictly between 0 and 1."""
+    return check_real("coverage", coverage, minimum=0.0, maximum=1.0, min_inclusive=False, max_inclusive=False)
+
+
+def motion_signature(config: ScenarioConfig | str) -> dict[str, Any]:
+    """The settings that decide how the swarm flies and how it is sensed over time (not the
+    altitude, the ground network, the detection or the sensing noise)."""
+    cfg = make_config(config) if isinstance(config, str) else config
+    uav = {k: v for k, v in asdict(cfg.uav).items() if k != "uav_altitude_m"}
+    s = cfg.sensing
+    return {**uav, "dt_s": cfg.dt_s, "sensing_interval": s.sensing_interval, "track_length": s.track_length}
+
+
+def conformal_radius(scores: np.ndarray, coverage: float) -> np.ndarray:
+    """Split-conformal quantile per column: scores (n, horizon) -> (horizon,), the
+    ceil((n + 1) coverage)-th smallest score of each column."""
+    coverage = check_coverage(coverage)
+    n = scores.shape[0]
+    rank = math.ceil((n + 1) * coverage)
+    if rank > n:
+        raise ValueError(f"{n} calibration scores are too few for coverage {coverage}: need at least {math.ceil(coverage / (1 - coverage))}")
+    return np.sort(scores, axis=0)[rank - 1]
+
+
+def make_predictor(name: str):
+    """A registry name, or ``NAME+tracker`` for the generic tracked path."""
+    import predictors
+
+    return predictors.get(name)
+
+
+def calibrate(
+    names: Sequence[str] = DEFAULT_PREDICTORS,
+    presets: Sequence[str] | None = None,
+    noise_levels: Sequence[float] = NOISE_LEVELS_M,
+    flights: int = 96,
+    steps: int = 800,
+    coverages: Sequence[float] = COVERAGES,
+    progress=None,
+) -> dict[str, Any]:
+    """The radius table (a JSON-ready dict) from ``flights`` validation flights per motion."""
+    from .evaluation import run_sensed, scenario, sensed_flights
+
+    flights = check_integer("flights", flights, minimum=2, maximum=10_000)
+    steps = check_integer("steps", steps, minimum=1, maximum=100_000)
+    coverages = [check_coverage(c) for c in coverages]
+    levels = [check_nonnegative("noise level", x, unit="m") for x in noise_levels]
+    motions: dict[str, dict[str, Any]] = {}
+    for preset in presets or list(PRESETS):
+        sig = motion_signature(preset)
+        if not any(m["signature"] == sig for m in motions.values()):
+            motions[preset] = {"signature": sig, "presets": []}
+        next(m for m in motions.values() if m["signature"] == sig)["presets"].append(preset)
+    entries: dict[str, Any] = {}
+    for motion, info in motions.items():
+        config = scenario(motion)
+        truth = sensed_flights(config, "val", flights, steps)
+        for name in names:
+            per_noise = {}
+            for level in levels:
+                run = run_sensed(make_predictor(name), config, truth, steps, level, seed=1)
+                scores = np.moveaxis(run.errors, 2, -1).reshape(-1, run.errors.shape[2])  # (F I L, horizon)
+                per_noise[_level_key(level)] = {
+                    _level_key(c): np.round(conformal_radius(scores, c) * (1 + RADIUS_SLACK_RELATIVE) + RADIUS_SLACK_M, 3).tolist()
+                    for c in coverages
+                }
+                if progress:
+                    progress(f"{name} {motion} noise {level} m")
+            entries.setdefault(name, {})[motion] = per_noise
+    return {
+        "format_version": FORMAT_VERSION,
+        "what": "conformal error radii (m, 3-D) per horizon step 1..p, through sense, no dropout",
+        "split": "val",
+        "flights": flights,
+        "steps": steps,
+        "coverages": coverages,
+        "noise_levels_m": levels,
+        "motions": {m: info for m, info in motions.items()},
+        "radii": entries,
+    }
+
+
+def save_table(table: dict[str, Any], path: str | Path = DEFAULT_PATH) -> Path:
+    """Write atomically (a temporary file renamed over the target)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(table, f, separators=(",", ":"))
+    os.replace(tmp, path)
+    load_table.cache_clear()
+    return path
+
+
+@lru_cache(maxsize=4)
+def load_table(path: str | Path = DEFAULT_PATH) -> dict[str, Any]:
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no calibration table at {path}: build it with `python -m predictors.calibration`")
+    table = json.loads(path.read_text())
+    if table.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{path}: calibration format_version {table.get('format_version')!r}, expected {FORMAT_VERSION}")
+    return table
+
+
+def error_radius(
+    predictor: str,
+    config: ScenarioConfig | str,
+    noise_m: float | None = None,
+    coverage: float = DEFAULT_COVERAGE,
+    path: str | Path = DEFAULT_PATH,
+) -> np.ndarray:
+    """Radii (p,) m for horizon steps 1..p: the forecast of step k is within ``r[k-1]`` of the
+    truth with probability ``coverage``. ``config``: a config or preset name; ``noise_m``: the
+    sensing noise (None: the config's ``sensing_noise_m``, 0 if it has none)."""
+    coverage = check_coverage(coverage)
+    cfg = make_config(config) if isinstance(config, str) else config
+    if noise_m is None:
+        noise_m = getattr(cfg.sensing, "sensing_noise_m", 0.0)
+    noise_m = check_nonnegative("noise_m", noise_m, unit="m")
+    table = load_table(path)
+    name = getattr(predictor, "name", predictor)
+    if name not in table["radii"]:
+        raise ValueError(f"predictor {name!r} is not calibrated; calibrated: {sorted(table['radii'])} (see python -m predictors.calibration)")
+    sig = motion_signature(cfg)
+    motion = next((m for m, info in table["motions"].items() if info["signature"] == sig), None)
+    if motion is None:
+        raise ValueError(f"no calibrated motion matches this config's swarm (calibrated: {sorted(table['motions'])}); calibrate it first")
+    levels = sorted(table["noise_levels_m"])
+    above = [x for x in levels if x >= noise_m - 1e-12]
+    if not above:
+        raise ValueError(f"noise_m={noise_m} m is above the largest calibrated level {levels[-1]} m")
+    key = _level_key(coverage)
+    per_coverage = table["radii"][name][motion][_level_key(above[0])]
+    if key not in per_coverage:
+        raise ValueError(f"coverage={coverage} is not calibrated; calibrated coverages: {table['coverages']}")
+    return np.asarray(per_coverage[key], dtype=float)
+
+
+def coverage_of(errors: np.ndarray, radius: np.ndarray) -> float:
+    """Share of forecast errors (..., horizon, L) within the radius (horizon,) of their step."""
+    return float((errors <= radius[:, None]).mean())
+
+
+def _level_key(x: float) -> str:
+    return repr(float(x))
+
+
+def main() -> None:
+    import argparse
+    import time
+
+    parser = argparse.ArgumentParser(description="Rebuild the shipped error-radius table (predictors/models/calibration.json).")
+    parser.add_argument("--flights", type=int, default=96, help="validation flights per motion (default 96)")
+    parser.add_argument("--predictors", default=",".join(DEFAULT_PREDICTORS), help="comma-separated names")
+    parser.add_argument("--out", default=str(DEFAULT_PATH), help="output JSON (default: the shipped table)")
+    args = parser.parse_args()
+    t0 = time.perf_counter()
+    table = calibrate(args.predictors.split(","), flights=args.flights, progress=lambda m: print(f"[{time.perf_counter() - t0:6.1f}s] {m}", flush=True))
+    print(f"wrote {save_table(table, args.out)}")
+
+
+if __name__ == "__main__":
+    main()
