@@ -115,10 +115,16 @@ class Predictor:
         The default loops over the subclass's :meth:`predict`, one swarm at a time."""
         return np.stack([np.asarray(type(self).predict(self, track, horizon), dtype=float) for track in tracks])
 
-    def _limit(self, tracks: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Hold ``out`` to the bounds: correct the UAV forecasts that break them and count them."""
+    def _limit(self, tracks: np.ndarray, out: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Hold ``out`` to the bounds: correct the UAV forecasts that break them and count them.
+        ``rows`` (B,) bool: check only those swarms (the others are within the bounds by construction)."""
         limits = self.bounds
-        bad = violations(tracks[:, -1], out, limits)
+        if rows is not None:
+            bad = np.zeros(out.shape[::2][:1] + out.shape[2:3], dtype=bool)
+            if rows.any():
+                bad[rows] = violations(tracks[rows, -1], out[rows], limits)
+        else:
+            bad = violations(tracks[:, -1], out, limits)
         self.last_limited = bad
         if bad.any():
             rows = bad.any(axis=1)

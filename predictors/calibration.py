@@ -37,9 +37,8 @@ DEFAULT_PATH = Path(__file__).resolve().parent / "models" / "calibration.json"
 COVERAGES = (0.8, 0.9, 0.95, 0.99)
 NOISE_LEVELS_M = (0.0, 0.2, 1.0, 5.0)
 DEFAULT_COVERAGE = 0.95
-#: slack on every conformal quantile: relative and absolute (m)
-RADIUS_SLACK_RELATIVE = 0.01
-RADIUS_SLACK_M = 0.1
+#: slack added to every conformal quantile (m)
+RADIUS_SLACK_M = 0.05
 #: what the shipped table calibrates: through sense, as the env uses them
 DEFAULT_PREDICTORS = ("last_seen", "constant_velocity", "constant_turn", "dmd", "gkae", "kae", "gkae+tracker", "kae+tracker")
 FORMAT_VERSION = 1
@@ -109,7 +108,7 @@ def calibrate(
                 run = run_sensed(make_predictor(name), config, truth, steps, level, seed=1)
                 scores = np.moveaxis(run.errors, 2, -1).reshape(-1, run.errors.shape[2])  # (F I L, horizon)
                 per_noise[_level_key(level)] = {
-                    _level_key(c): np.round(conformal_radius(scores, c) * (1 + RADIUS_SLACK_RELATIVE) + RADIUS_SLACK_M, 3).tolist()
+                    _level_key(c): np.round(conformal_radius(scores, c) + RADIUS_SLACK_M, 3).tolist()
                     for c in coverages
                 }
                 if progress:
@@ -135,6 +134,7 @@ def save_table(table: dict[str, Any], path: str | Path = DEFAULT_PATH) -> Path:
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
     with os.fdopen(fd, "w") as f:
         json.dump(table, f, separators=(",", ":"))
+    os.chmod(tmp, 0o644)
     os.replace(tmp, path)
     load_table.cache_clear()
     return path

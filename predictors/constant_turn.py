@@ -96,7 +96,9 @@ class ConstantTurn(Predictor):
         return out
 
     def _forecast_tracked(self, tracker: Tracker, track_length: int, horizon: int) -> np.ndarray:
-        return self._limit(tracker.state.position[:, None], tracker.forecast(horizon))
+        # one bounded circle per UAV is within the bounds; a mixture of circles is checked
+        out = tracker.forecast(horizon)
+        return self._limit(tracker.state.position[:, None], out, rows=tracker.broad.any(axis=1))
 
     def __repr__(self) -> str:
         return f"ConstantTurn(fit_steps={self.fit_steps}, tracker={self.tracker_config is not None})"

@@ -32,8 +32,9 @@ class ConstantVelocity(Predictor):
         return last[:, None] + steps * velocity[:, None]
 
     def _forecast_tracked(self, tracker: Tracker, track_length: int, horizon: int) -> np.ndarray:
-        state = tracker.state
-        return self._limit(state.position[:, None], state.forecast(horizon, turning=False))
+        state = tracker.state  # a straight line at the bounded speed: within the bounds
+        out = state.forecast(horizon, turning=False)
+        return self._limit(state.position[:, None], out, rows=np.zeros(len(out), dtype=bool))
 
     def __repr__(self) -> str:
         return f"ConstantVelocity(tracker={self.tracker_config is not None})"

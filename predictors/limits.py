@@ -121,26 +121,19 @@ def violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) 
 
 def project(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) -> np.ndarray:
     """The forecast with every step shortened to the speed bound and every heading change
-    clipped to the turn bound, in order from the first step (B, T, L, 3) m."""
+    between steps with a heading clipped to the turn bound (B, T, L, 3) m: the headings are
+    rebuilt from the first step's by the clipped changes, so a lawful forecast is unchanged."""
     path = np.concatenate([start[:, None], forecast], axis=1)
-    steps = np.diff(path, axis=1)
-    out = np.empty_like(steps)
-    prev = None
-    for k in range(steps.shape[1]):
-        d = steps[:, k].copy()  # (B, L, 3)
-        length = np.sqrt((d**2).sum(axis=-1))
-        scale = np.minimum(1.0, limits.max_step_m / np.maximum(length, 1e-300))
-        d *= scale[..., None]
-        if prev is not None:
-            h_prev = prev[..., 0] + 1j * prev[..., 1]
-            h = d[..., 0] + 1j * d[..., 1]
-            ok = (np.abs(h_prev) > MIN_TURN_STEP_FRACTION * limits.max_step_m) & (
-                np.abs(h) > MIN_TURN_STEP_FRACTION * limits.max_step_m
-            )
-            turn = np.angle(h * np.conj(h_prev))
-            clipped = np.clip(turn, -limits.max_turn_rad, limits.max_turn_rad)
-            h = np.where(ok, np.abs(h) * np.exp(1j * (np.angle(h_prev) + clipped)), h)
-            d[..., 0], d[..., 1] = h.real, h.imag
-        out[:, k] = d
-        prev = d
+    steps = np.diff(path, axis=1)  # (B, T, L, 3)
+    length = np.sqrt((steps**2).sum(axis=-1))
+    steps = steps * np.minimum(1.0, limits.max_step_m / np.maximum(length, 1e-300))[..., None]
+    planar = steps[..., 0] + 1j * steps[..., 1]
+    if steps.shape[1] > 1:
+        long_enough = length > MIN_TURN_STEP_FRACTION * limits.max_step_m
+        ok = long_enough[:, 1:] & long_enough[:, :-1]
+        turn = np.angle(planar[:, 1:] * np.conj(planar[:, :-1]))
+        turn = np.where(ok, np.clip(turn, -limits.max_turn_rad, limits.max_turn_rad), turn)
+        heading = np.angle(planar[:, :1]) + np.concatenate([np.zeros_like(turn[:, :1]), np.cumsum(turn, axis=1)], axis=1)
+        planar = np.abs(planar) * np.exp(1j * heading)
+    out = np.stack([planar.real, planar.imag, steps[..., 2]], axis=-1)
     return start[:, None] + np.cumsum(out, axis=1)

@@ -73,7 +73,7 @@ class TrackerConfig:
     default_measurement_std_m: float = 1.0
     accel_std_mps2: float = 1.0
     turn_accel_std_radps2: float = 0.003
-    turn_grid: int = 61
+    turn_grid: int = 25
     limits: PhysicalLimits | None = None
 
     def __post_init__(self) -> None:
@@ -123,7 +123,10 @@ class TrackState:
         k = np.arange(1, horizon + 1, dtype=float)
         h = self.velocity[..., 0] + 1j * self.velocity[..., 1]  # (B, L)
         if turning:
-            arc = np.cumsum(np.exp(1j * self.turn[..., None] * np.arange(horizon)), axis=-1) * h[..., None]
+            powers = np.empty(self.turn.shape + (horizon,), complex)  # e^{ijw}, j < horizon
+            powers[..., 0] = 1.0
+            powers[..., 1:] = np.exp(1j * self.turn)[..., None]
+            arc = np.cumsum(np.cumprod(powers, axis=-1), axis=-1) * h[..., None]
         else:
             arc = k * h[..., None]
         out = np.empty(self.position.shape[:2] + (horizon, 3))
@@ -174,26 +177,33 @@ def predict(mean_p, mean_v, a, b, c, C, R, Qpp, Qpv, Qvv):
     return p, v, a2, b2, c2
 
 
+def _redot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Re(conj(x) y) without forming the complex product."""
+    return x.real * y.real + x.imag * y.imag
+
+
 def update(mean_p, mean_v, a, b, c, y_sum, ey_sum, yy_sum, m, S1, S2, s2):
     """Kalman update on m positions y_j = p - E_j v + noise (complex variance s2), all relative
     to a reference point, given sums over the track: y_sum = sum y_j, ey_sum = sum conj(E_j) y_j,
-    yy_sum = sum |y_j|^2, S1 = sum E_j, S2 = sum |E_j|^2.
+    yy_sum = sum |y_j|^2, S1 = sum E_j, S2 = sum |E_j|^2. Information form: the prior's
+    information plus the track's, whose 2x2 matrix is [[m, -S1], [-conj(S1), S2]] / s2.
 
     Returns the posterior (p, v, a, b, c) and the log-likelihood of the track."""
-    det0 = a * b - np.abs(c) ** 2
+    det0 = a * b - (c.real**2 + c.imag**2)
     L00, L11, L01 = b / det0, a / det0, -c / det0  # prior information
-    eta0 = L00 * mean_p + L01 * mean_v
-    eta1 = np.conj(L01) * mean_p + L11 * mean_v
-    M00, M11, M01 = L00 + m / s2, L11 + S2 / s2, L01 - S1 / s2
-    eta0 = eta0 + y_sum / s2
-    eta1 = eta1 - ey_sum / s2
-    det = M00 * M11 - np.abs(M01) ** 2
+    e0 = L00 * mean_p + L01 * mean_v
+    e1 = np.conj(L01) * mean_p + L11 * mean_v
+    prior_quad = _redot(mean_p, e0) + _redot(mean_v, e1)
+    inv_s2 = 1.0 / s2
+    M00, M11, M01 = L00 + m * inv_s2, L11 + S2 * inv_s2, L01 - S1 * inv_s2
+    e0 = e0 + y_sum * inv_s2
+    e1 = e1 - ey_sum * inv_s2
+    det = M00 * M11 - (M01.real**2 + M01.imag**2)
     a2, b2, c2 = M11 / det, M00 / det, -M01 / det
-    p = a2 * eta0 + c2 * eta1
-    v = np.conj(c2) * eta0 + b2 * eta1
-    prior_quad = np.real(np.conj(mean_p) * (L00 * mean_p + L01 * mean_v) + np.conj(mean_v) * (np.conj(L01) * mean_p + L11 * mean_v))
-    post_quad = np.real(np.conj(eta0) * p + np.conj(eta1) * v)
-    loglik = -m * np.log(np.pi * s2) - np.log(det0) - np.log(det) - (yy_sum / s2 + prior_quad - post_quad)
+    p = a2 * e0 + c2 * e1
+    v = np.conj(c2) * e0 + b2 * e1
+    post_quad = _redot(e0, p) + _redot(e1, v)
+    loglik = -m * np.log(np.pi * s2) - np.log(det0 * det) - (yy_sum * inv_s2 + prior_quad - post_quad)
     return p, v, a2, b2, c2, loglik
 
 
@@ -223,6 +233,7 @@ class Tracker:
         self.num_uavs = None
         self._rss = np.zeros(self.batch_size)
         self._dof = np.zeros(self.batch_size)
+        self._state: TrackState | None = None
 
     def _allocate(self, L: int) -> None:
         B, K = self.batch_size, len(self.turns)
@@ -270,6 +281,7 @@ class Tracker:
             b, l = np.argwhere(never)[0]
             raise ValueError(f"UAV {l} of swarm {b} is not visible and was never sensed since reset: no state to forecast from")
         elapsed = check_integer("elapsed_steps", elapsed_steps, minimum=0)
+        self._state = None
         if not first and elapsed > 0:
             self._propagate(elapsed)
         m = H if first else min(H, elapsed)
@@ -320,24 +332,30 @@ class Tracker:
         xy = z[..., 0] + 1j * z[..., 1]  # (B, L, m)
         ref = xy[..., -1:]  # reference point: the newest position
         y = xy - ref
-        fresh = (vis & ~self.seen)[..., None]
-        p0 = np.where(fresh, 0.0, self.p - ref)
-        v0 = np.where(fresh, (xy[..., -1:] - xy[..., :1]) / max(m - 1, 1), self.v)
-        a0 = np.where(fresh, 2.0 * PRIOR_POSITION_VAR, self.a)
-        b0 = np.where(fresh, 2.0 * PRIOR_VELOCITY_VAR, self.b)
-        c0 = np.where(fresh, 0.0, self.c)
+        p0, v0, a0, b0, c0, logw0 = self.p - ref, self.v, self.a, self.b, self.c, self.logw
+        fresh = vis & ~self.seen
+        if fresh.any():  # first sight: a vague prior around the track, uniform weights
+            f = fresh[..., None]
+            p0 = np.where(f, 0.0, p0)
+            v0 = np.where(f, (xy[..., -1:] - xy[..., :1]) / max(m - 1, 1), v0)
+            a0 = np.where(f, 2.0 * PRIOR_POSITION_VAR, a0)
+            b0 = np.where(f, 2.0 * PRIOR_VELOCITY_VAR, b0)
+            c0 = np.where(f, 0.0, c0)
+            logw0 = np.where(f, -np.log(len(self.turns)), logw0)
         ey = y @ np.conj(E).T  # (B, L, K)
-        p, v, a, b, c, loglik = update(
-            p0, v0, a0, b0, c0, y.sum(-1, keepdims=True), ey, (np.abs(y) ** 2).sum(-1, keepdims=True), m, S1, S2, s2
-        )
-        logw = np.where(fresh, -np.log(len(self.turns)), self.logw) + loglik
+        yy = (y.real**2 + y.imag**2).sum(-1, keepdims=True)
+        p, v, a, b, c, loglik = update(p0, v0, a0, b0, c0, y.sum(-1, keepdims=True), ey, yy, m, S1, S2, s2)
+        logw = logw0 + loglik
         logw -= logw.max(axis=-1, keepdims=True)
         logw -= np.log(np.exp(logw).sum(axis=-1, keepdims=True))
-        keep = vis[..., None]
-        self.p = np.where(keep, p + ref, self.p)
-        self.v = np.where(keep, v, self.v)
-        self.a, self.b, self.c = np.where(keep, a, self.a), np.where(keep, b, self.b), np.where(keep, c, self.c)
-        self.logw = np.where(keep, logw, self.logw)
+        p += ref
+        if vis.all():
+            self.p, self.v, self.a, self.b, self.c, self.logw = p, v, a, b, c, logw
+        else:
+            keep = vis[..., None]
+            self.p, self.v = np.where(keep, p, self.p), np.where(keep, v, self.v)
+            self.a, self.b, self.c = np.where(keep, a, self.a), np.where(keep, b, self.b), np.where(keep, c, self.c)
+            self.logw = np.where(keep, logw, self.logw)
         self._correct_altitude(z[..., 2], vis)
 
     def _correct_altitude(self, zz: np.ndarray, vis: np.ndarray) -> None:
@@ -364,7 +382,7 @@ class Tracker:
         minimum mean-square forecast of the mixture, which a single turn rate cannot give)."""
         state = self.state
         out = state.forecast(horizon)
-        broad = ~self._sharp()
+        broad = self.broad
         if broad.any():
             w = np.exp(self.logw[broad])  # (n, K)
             C = np.cumsum(np.exp(1j * self.turns[:, None] * np.arange(horizon)), axis=1)  # (K, horizon)
@@ -374,17 +392,16 @@ class Tracker:
             out[b, :, l, 1] = xy.imag
         return out
 
-    def _sharp(self) -> np.ndarray:
-        w = np.exp(self.logw)
-        mean_w = (w * self.turns).sum(-1)
-        std_w = np.sqrt(np.maximum((w * (self.turns - mean_w[..., None]) ** 2).sum(-1), 0.0))
-        return std_w < SHARP_SPACINGS * (self.turns[1] - self.turns[0])
-
     @property
     def state(self) -> TrackState:
         """The refined mode where the turn weights are sharp, else the weighted mean."""
         if self.num_uavs is None:
             raise RuntimeError("the tracker has no state yet: call update(tracks, ...) after reset(batch_size)")
+        if self._state is None:
+            self._state = self._estimate()
+        return self._state
+
+    def _estimate(self) -> TrackState:
         w = np.exp(self.logw)
         turns = self.turns
         spacing = turns[1] - turns[0]
@@ -402,14 +419,15 @@ class Tracker:
             return x0 + delta * (xp - xm) / 2.0 + delta**2 * (xp - 2.0 * x0 + xm) / 2.0
 
         sharp = std_w < SHARP_SPACINGS * spacing
+        self.broad = ~sharp
         turn = np.where(sharp, turns[k[..., 0]] + delta * spacing, mean_w)
         p = np.where(sharp, at_mode(self.p), mean_p)
         v = np.where(sharp, at_mode(self.v), mean_v)
-        speed = np.abs(v)
-        max_h = self.limits.max_step_m
-        v = v * np.minimum(1.0, max_h / np.maximum(speed, 1e-300))
+        vz = self.z[..., 1]
+        scale = np.minimum(1.0, self.limits.max_step_m / np.maximum(np.sqrt(v.real**2 + v.imag**2 + vz**2), 1e-300))
+        v, vz = v * scale, vz * scale  # 3-D speed within the bound
         turn = np.clip(turn, -self.limits.max_turn_rad, self.limits.max_turn_rad)
         position = np.stack([p.real, p.imag, self.z[..., 0]], axis=-1)
-        velocity = np.stack([v.real, v.imag, self.z[..., 1]], axis=-1)
+        velocity = np.stack([v.real, v.imag, vz], axis=-1)
         pos_std = np.sqrt(np.maximum((w * self.a).sum(-1), 0.0) / 2.0)
         return TrackState(position, velocity, turn, pos_std, std_w, self.limits.dt_s)

@@ -42,12 +42,14 @@ def two_instant_flight(turn: float, noise: float, seed: int = 0):
     return noisy[:, None]  # (130, 1, 3)
 
 
-@pytest.mark.parametrize("grid_index", [30, 42])  # w = 0 (the constant-velocity filter) and a turning one
-def test_each_filter_of_the_bank_is_least_squares_over_every_instant(grid_index):
+@pytest.mark.parametrize("offset", [0, 5])  # w = 0 (the constant-velocity filter) and a turning one
+def test_each_filter_of_the_bank_is_least_squares_over_every_instant(offset):
     """Without process noise and with a vague prior, the fixed-turn filter's estimate is the
     least-squares fit of its (linear) motion model to every position sensed so far."""
     tracker = Tracker(TrackerConfig(measurement_std_m=1.0, accel_std_mps2=0.0, turn_accel_std_radps2=0.0))
+    grid_index = len(tracker.turns) // 2 + offset
     w = tracker.turns[grid_index]
+    assert (w == 0) == (offset == 0)
     flight = two_instant_flight(turn=0.02, noise=1.0)
     tracker.reset(1)
     tracker.update(flight[None, 0:10], None, 0)
