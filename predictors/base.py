@@ -47,7 +47,7 @@ import numpy as np
 
 from covert_env.validation import MAX_HORIZON_STEPS, check_horizon as _check_horizon, check_integer, check_real_array
 
-from .limits import PhysicalLimits, project, violations
+from .limits import PhysicalLimits, project, turn_range, violations
 from .tracker import Tracker, TrackerConfig
 
 
@@ -83,6 +83,21 @@ class Predictor:
     def bounds(self) -> PhysicalLimits:
         """The bounds in force: :attr:`limits`, else :func:`default_limits`."""
         return self.limits if self.limits is not None else default_limits()
+
+    def for_scenario(self, config) -> "Predictor":
+        """Tell the predictor which scenario it serves (a config or a preset name): the physical
+        bounds and the tracker's range of turn rates then come from it (:mod:`predictors.limits`),
+        as a radar tracker's model set comes from the target class. Returns self."""
+        from covert_env.config import make_config
+
+        cfg = make_config(config) if isinstance(config, str) else config
+        self.limits = PhysicalLimits.from_config(cfg)
+        if self.tracker_config is not None:
+            self.tracker_config = dataclasses.replace(self.tracker_config, limits=self.limits, turn_range_radps=turn_range(cfg))
+        inner = getattr(self, "inner", None)
+        if isinstance(inner, Predictor):
+            inner.for_scenario(cfg)
+        return self
 
     # --- stateless ---------------------------------------------------------------------
 

@@ -73,10 +73,15 @@ def run_sensed(
     noise_m: float = 0.0,
     dropout: float = 0.0,
     seed: int = 0,
+    scenario_aware: bool = True,
 ) -> SensedRun:
     """Drive ``predictor`` through every sensing instant of the flights ``truth`` (from
-    :func:`sensed_flights`); return every instant's forecast and the truth it forecasts."""
+    :func:`sensed_flights`); return every instant's forecast and the truth it forecasts.
+    ``scenario_aware``: first tell the predictor its scenario (:meth:`Predictor.for_scenario`),
+    as the env does."""
     predictor: Predictor = as_predictor(predictor)
+    if scenario_aware:
+        predictor.for_scenario(config)
     noise_m = check_nonnegative("noise_m", noise_m, unit="m")
     dropout = check_real("dropout", dropout, minimum=0.0, maximum=1.0, max_inclusive=False)
     s = config.sensing

@@ -14,7 +14,12 @@ Turn-rate bound, by mobility model (what the simulator can reach):
 * ``paper`` (turn-rate consensus): ``|initial| + spread`` (averaging never leaves that range);
 * ``flocking``: the same plus ``alignment_gain + cohesion_gain`` (the steering term's bound);
 * ``patrol``: ``max_turn_rate_radps``;
-* the literal ``heading`` consensus has no bound (pi per step).
+* the literal ``heading`` consensus has no bound (pi per step);
+
+plus ``TURN_MARGIN_RADPS`` for the two consensus models, whose bound is not a
+configured limit but what they reach: an estimate of a UAV turning at exactly
+that rate must not sit on the bound. :func:`turn_range` is the range of rates a
+scenario's UAVs fly, with the same margin (what a tracker's model set covers).
 
 The implied turn rate is the horizontal heading change between consecutive
 forecast steps divided by dt, counted only where both steps are longer than
@@ -36,6 +41,8 @@ SPEED_FACTOR = 1.5
 MIN_TURN_STEP_FRACTION = 0.01
 #: relative tolerance on both bounds (float rounding)
 TOLERANCE = 1e-9
+#: margin on the turn rates a consensus swarm reaches (rad/s)
+TURN_MARGIN_RADPS = 0.1
 
 
 @dataclass(frozen=True)
@@ -77,11 +84,8 @@ class PhysicalLimits:
         elif u.mobility == "patrol":
             turn = u.max_turn_rate_radps
         else:
-            turn = abs(u.initial_turn_rate_radps) + u.turn_rate_spread_radps
-            if u.mobility == "flocking":
-                turn += u.alignment_gain_radps + u.cohesion_gain_radps
-        # a swarm that never turns still gets a small bound, so a bound always exists
-        turn = max(turn, 0.01)
+            lo, hi = turn_range(cfg)
+            turn = max(abs(lo), abs(hi))
         return cls(SPEED_FACTOR * u.uav_speed_mps, float(turn), cfg.dt_s)
 
     @classmethod
@@ -93,6 +97,21 @@ class PhysicalLimits:
             max(x.max_turn_rate_radps for x in every),
             every[0].dt_s,
         )
+
+
+def turn_range(config: ScenarioConfig | str) -> tuple[float, float]:
+    """(low, high) turn rates (rad/s) the scenario's UAVs fly, with ``TURN_MARGIN_RADPS`` for the
+    consensus models; the literal ``heading`` consensus: (-pi/dt, pi/dt)."""
+    cfg = make_config(config) if isinstance(config, str) else config
+    u = cfg.uav
+    if u.turn_consensus == "heading":
+        return (-np.pi / cfg.dt_s, np.pi / cfg.dt_s)
+    if u.mobility == "patrol":
+        return (-u.max_turn_rate_radps, u.max_turn_rate_radps)
+    reach = u.turn_rate_spread_radps + TURN_MARGIN_RADPS
+    if u.mobility == "flocking":
+        reach += u.alignment_gain_radps + u.cohesion_gain_radps
+    return (u.initial_turn_rate_radps - reach, u.initial_turn_rate_radps + reach)
 
 
 def _turns(steps: np.ndarray) -> np.ndarray:

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from covert_env.validation import check_integer, check_nonnegative, check_positive
+from covert_env.validation import check_integer, check_nonnegative, check_positive, check_real
 
 from .limits import PhysicalLimits
 
@@ -64,7 +64,9 @@ class TrackerConfig:
         default_measurement_std_m: used while no estimate exists (tracks shorter than 5 positions).
         accel_std_mps2: std of the white acceleration driving each filter's velocity (m/s^2).
         turn_accel_std_radps2: std of the white turn acceleration moving weight along the grid (rad/s^2).
-        turn_grid: number of turn rates in the bank (odd, >= 3), uniform over the bound.
+        turn_grid: number of turn rates in the bank (odd, >= 3), uniform over ``turn_range_radps``.
+        turn_range_radps: (low, high) turn rates the bank covers, rad/s, within the bound
+            (None: the whole bound, -max .. max); :meth:`for_scenario` sets it from a config.
         limits: speed and turn-rate bounds (None: :meth:`PhysicalLimits.default`).
     """
 
@@ -74,6 +76,7 @@ class TrackerConfig:
     accel_std_mps2: float = 1.0
     turn_accel_std_radps2: float = 0.003
     turn_grid: int = 25
+    turn_range_radps: tuple[float, float] | None = None
     limits: PhysicalLimits | None = None
 
     def __post_init__(self) -> None:
@@ -85,7 +88,11 @@ class TrackerConfig:
         check_nonnegative("turn_accel_std_radps2", self.turn_accel_std_radps2, unit="rad/s^2")
         check_integer("turn_grid", self.turn_grid, minimum=3, maximum=4001)
         if self.turn_grid % 2 == 0:
-            raise ValueError(f"turn_grid must be odd (so that w = 0 is on the grid), got {self.turn_grid}")
+            raise ValueError(f"turn_grid must be odd (so that w = 0 is on the full grid), got {self.turn_grid}")
+        if self.turn_range_radps is not None:
+            lo, hi = (check_real(f"turn_range_radps[{i}]", x, unit="rad/s") for i, x in enumerate(self.turn_range_radps))
+            if not lo < hi:
+                raise ValueError(f"turn_range_radps must be (low, high) with low < high, got {self.turn_range_radps!r}")
         if self.limits is not None and not isinstance(self.limits, PhysicalLimits):
             raise ValueError(f"limits must be a PhysicalLimits or None, got {self.limits!r}")
 
@@ -222,7 +229,12 @@ class Tracker:
         dt = self.limits.dt_s
         self._qv = (self.config.accel_std_mps2 * dt * dt) ** 2  # (m/step)^2 per step, per coordinate
         self._qw = (self.config.turn_accel_std_radps2 * dt * dt) ** 2  # (rad/step)^2 per step
-        self.turns = np.linspace(-self.limits.max_turn_rad, self.limits.max_turn_rad, self.config.turn_grid)
+        bound = self.limits.max_turn_rad
+        lo, hi = (-bound, bound) if self.config.turn_range_radps is None else (
+            max(-bound, self.config.turn_range_radps[0] * dt), min(bound, self.config.turn_range_radps[1] * dt))
+        if not lo < hi:
+            raise ValueError(f"turn_range_radps {self.config.turn_range_radps} lies outside the bound +-{self.limits.max_turn_rate_radps} rad/s")
+        self.turns = np.linspace(lo, hi, self.config.turn_grid)
         self._cache: dict = {}
         self.batch_size = 0
         self.num_uavs: int | None = None

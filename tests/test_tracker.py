@@ -138,3 +138,18 @@ def test_bad_settings_name_the_parameter():
         tracker.update(np.zeros((1, 10, 2, 3)))
     with pytest.raises(ValueError, match="elapsed_steps must be at least 0"):
         tracker.update(np.zeros((2, 10, 2, 3)), None, -5)
+
+
+def test_scenario_bounds_and_turn_range_by_hand():
+    from predictors.constant_turn import ConstantTurn
+    from predictors.limits import turn_range
+
+    assert turn_range("paper") == pytest.approx((0.15, 0.35))  # 0.25 rad/s, no spread, 0.1 margin
+    assert turn_range("flocking") == pytest.approx((-0.7, 0.7))  # 0.4 spread + 0.2 steering + 0.1
+    assert PhysicalLimits.from_config("patrol").max_turn_rate_radps == 0.3  # the configured limit itself
+    assert PhysicalLimits.from_config("paper").max_speed_mps == pytest.approx(30.0)  # 1.5 x 20 m/s
+    p = ConstantTurn().for_scenario("paper")
+    p.reset(1)
+    np.testing.assert_allclose(p._tracker.turns[[0, -1]], [0.015, 0.035])
+    with pytest.raises(ValueError, match="turn_range_radps must be \\(low, high\\) with low < high"):
+        TrackerConfig(turn_range_radps=(0.3, 0.1))
