@@ -11,7 +11,8 @@ sensing instant, tracks with Gaussian noise), on held-out test flights
 2. the share of forecast errors within the calibrated 95% radius, for every
    preset and noise level (0, 0.2, 1, 5 m);
 3. tracker + predictor time per sensing instant for one 4-UAV swarm (median)
-   and batched throughput (swarm forecasts per second at B swarms), one thread.
+   and batched throughput (swarm forecasts per second at B swarms), one thread:
+   CPU time of this process (robust to other load on the machine), wall time in the JSON.
 
     python examples/tracker_benchmark.py                 # about 10 minutes on one core
     python examples/tracker_benchmark.py --quick         # a smoke run, not for the README
@@ -73,21 +74,25 @@ def timing(name: str, batch: int, repeats: int) -> dict:
         predictor.reset(1)
         for i in range(10):
             t = tracks(one, i)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             predictor.sense(t, p, elapsed_steps=0 if i == 0 else S)
-            per_instant.append(time.perf_counter() - t0)
+            per_instant.append((time.perf_counter() - t0, time.process_time() - c0))
     many = np.resize(truth, (batch,) + truth.shape[1:])
     predictor.reset(batch)
     calls = []
     for i in range(6):
         t = tracks(many, i)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         predictor.sense(t, p, elapsed_steps=0 if i == 0 else S)
-        calls.append(time.perf_counter() - t0)
+        calls.append((time.perf_counter() - t0, time.process_time() - c0))
+    wall, cpu = np.median(per_instant, axis=0)
+    batch_wall, batch_cpu = np.median(calls[1:], axis=0)
     return {
         "predictor": name,
-        "ms_per_sensing_instant_4_uavs": float(np.median(per_instant) * 1e3),
-        "batched_forecasts_per_s": float(batch / np.median(calls[1:])),
+        "ms_per_sensing_instant_4_uavs": float(cpu * 1e3),
+        "batched_forecasts_per_s": float(batch / batch_cpu),
+        "wall_ms_per_sensing_instant_4_uavs": float(wall * 1e3),
+        "wall_batched_forecasts_per_s": float(batch / batch_wall),
         "batch": batch,
     }
 
@@ -117,7 +122,7 @@ def main() -> None:
                 cells.append(f"{r['coverage']:>12.3f}" if r["coverage"] is not None else f"{'-':>12}")
             print(f"{preset:<20} {noise:>5} " + " ".join(cells))
 
-    print(f"\n3. tracker + predictor speed, one thread (batch {args.batch})")
+    print(f"\n3. tracker + predictor speed, one thread, CPU time (batch {args.batch}; targets <= 1 ms, >= 20,000/s)")
     print(f"{'predictor':<18} {'ms per sensing instant (4 UAVs)':>32} {'batched forecasts/s':>20}")
     times = [timing(n, args.batch, repeats) for n in TIMED]
     for t in times:
@@ -131,6 +136,8 @@ def main() -> None:
         "rows": rows,
         "timing": times,
         "seconds": time.perf_counter() - t0,
+        "targets": {"next_step_ratio_max": 0.2, "coverage_within": 0.03, "ms_per_sensing_instant_max": 1.0,
+                    "batched_forecasts_per_s_min": 20000},
     }
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

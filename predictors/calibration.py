@@ -10,7 +10,7 @@ section 5). Calibration uses no dropout and no delay; a delay d only shifts the
 step (the forecast for d + k steps after the sensed time uses r_{d+k}).
 
 The table ships as ``predictors/models/calibration.json``, keyed by predictor
-name, then by *motion*: presets whose swarms fly the same (``hard`` flies as
+name, then by *motion* (``PRESET/L`` for L UAVs, 4 and 8): presets whose swarms fly the same (``hard`` flies as
 ``paper``, ``hard_flocking`` as ``flocking``) share one entry, found from the
 config itself, so any config with a calibrated motion gets its radii. Noise
 levels between the calibrated ones use the next larger level (conservative).
@@ -34,7 +34,8 @@ from covert_env.config import PRESETS, ScenarioConfig, make_config
 from covert_env.validation import check_integer, check_nonnegative, check_real
 
 DEFAULT_PATH = Path(__file__).resolve().parent / "models" / "calibration.json"
-COVERAGES = (0.8, 0.9, 0.95, 0.99)
+COVERAGES = (0.9, 0.95, 0.99)
+SWARM_SIZES = (4, 8)
 NOISE_LEVELS_M = (0.0, 0.2, 1.0, 5.0)
 DEFAULT_COVERAGE = 0.95
 #: slack added to every conformal quantile (m)
@@ -83,9 +84,11 @@ def calibrate(
     flights: int = 96,
     steps: int = 800,
     coverages: Sequence[float] = COVERAGES,
+    swarm_sizes: Sequence[int] = SWARM_SIZES,
     progress=None,
 ) -> dict[str, Any]:
-    """The radius table (a JSON-ready dict) from ``flights`` validation flights per motion."""
+    """The radius table (a JSON-ready dict) from ``flights`` validation flights per motion
+    (each preset's swarm at each of ``swarm_sizes``)."""
     from .evaluation import run_sensed, scenario, sensed_flights
 
     flights = check_integer("flights", flights, minimum=2, maximum=10_000)
@@ -94,13 +97,14 @@ def calibrate(
     levels = [check_nonnegative("noise level", x, unit="m") for x in noise_levels]
     motions: dict[str, dict[str, Any]] = {}
     for preset in presets or list(PRESETS):
-        sig = motion_signature(preset)
-        if not any(m["signature"] == sig for m in motions.values()):
-            motions[preset] = {"signature": sig, "presets": []}
-        next(m for m in motions.values() if m["signature"] == sig)["presets"].append(preset)
+        for size in swarm_sizes:
+            sig = motion_signature(scenario(preset, size))
+            if not any(m["signature"] == sig for m in motions.values()):
+                motions[f"{preset}/{size}"] = {"signature": sig, "presets": [], "preset": preset, "num_uavs": size}
+            next(m for m in motions.values() if m["signature"] == sig)["presets"].append(preset)
     entries: dict[str, Any] = {}
     for motion, info in motions.items():
-        config = scenario(motion)
+        config = scenario(info["preset"], info["num_uavs"])
         truth = sensed_flights(config, "val", flights, steps)
         for name in names:
             per_noise = {}
@@ -108,7 +112,7 @@ def calibrate(
                 run = run_sensed(make_predictor(name), config, truth, steps, level, seed=1)
                 scores = np.moveaxis(run.errors, 2, -1).reshape(-1, run.errors.shape[2])  # (F I L, horizon)
                 per_noise[_level_key(level)] = {
-                    _level_key(c): np.round(conformal_radius(scores, c) + RADIUS_SLACK_M, 3).tolist()
+                    _level_key(c): np.round(conformal_radius(scores, c) + RADIUS_SLACK_M, 2).tolist()
                     for c in coverages
                 }
                 if progress:

@@ -128,7 +128,8 @@ def evaluate_sensed(
     mean, m, and as a ratio of ``last_seen``'s in the same flights), RMSE at ``horizons``,
     the share of errors within the calibrated radius at ``coverage`` (None where the table has
     no entry) and the UAV forecasts held to the physical bounds. Predictors are made fresh
-    for each row by :func:`predictors.get` (``NAME+tracker`` included)."""
+    for each row by :func:`predictors.get` (``NAME+tracker`` included). A preset with its own
+    ``sensing_noise_m`` (e.g. ``hard_flocking_noisy``) is run at that level only."""
     import predictors
 
     from .calibration import coverage_of, error_radius
@@ -138,7 +139,8 @@ def evaluate_sensed(
         for size in num_uavs:
             config = scenario(preset, size)
             truth = sensed_flights(config, split, flights, steps)
-            for noise in noise_levels:
+            own = float(getattr(config.sensing, "sensing_noise_m", 0.0))
+            for noise in (own,) if own > 0 else noise_levels:
                 reference = next_step_errors(run_sensed(predictors.get("last_seen"), config, truth, steps, noise, dropout, seed=2), steps)
                 for name in names:
                     p = predictors.get(name)

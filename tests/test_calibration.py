@@ -37,7 +37,7 @@ def test_the_radius_covers_its_share_on_fresh_flights(preset, name, noise):
     assert radius.shape == (config.sensing.prediction_horizon,)
     assert (np.diff(radius[10:]) > -1.0).all()  # grows with the horizon, up to sampling wiggles
     assert coverage_of(run.errors, radius) == pytest.approx(0.95, abs=0.03)
-    assert coverage_of(run.errors, error_radius(name, config, noise, 0.8)) == pytest.approx(0.8, abs=0.08)
+    assert coverage_of(run.errors, error_radius(name, config, noise, 0.9)) == pytest.approx(0.9, abs=0.05)
 
 
 def test_lookup_by_motion_and_noise_level():
@@ -46,7 +46,7 @@ def test_lookup_by_motion_and_noise_level():
     np.testing.assert_array_equal(error_radius("constant_turn", "hard", 1.0), error_radius("constant_turn", "paper", 1.0))
     # between calibrated levels the next larger one is used
     np.testing.assert_array_equal(error_radius("constant_turn", "paper", 0.5), error_radius("constant_turn", "paper", 1.0))
-    stored = table["radii"]["constant_turn"]["paper"]["1.0"]["0.95"]
+    stored = table["radii"]["constant_turn"]["paper/4"]["1.0"]["0.95"]
     np.testing.assert_array_equal(error_radius("constant_turn", "paper", 1.0), stored)
     assert min(stored) >= RADIUS_SLACK_M
     assert predictors.get("gkae+tracker").error_radius("paper", 1.0).shape == (80,)
@@ -57,6 +57,7 @@ def test_bad_values_name_the_parameter():
         error_radius("constant_turn", "paper", 1.0, coverage=1.5)
     with pytest.raises(ValueError, match="coverage must be > 0.0, got 0"):
         error_radius("constant_turn", "paper", 1.0, coverage=0)
+    assert error_radius("constant_turn", scenario("flocking", 8), 1.0).shape == (80,)  # 8-UAV swarms too
     with pytest.raises(ValueError, match="coverage=0.5 is not calibrated"):
         error_radius("constant_turn", "paper", 1.0, coverage=0.5)
     with pytest.raises(ValueError, match="noise_m must be >= 0.0 m, got -1"):
