@@ -448,3 +448,20 @@ def test_the_projection_keeps_lawful_forecasts_and_bounds_the_others():
     assert violations(wild[None, 0], wild[None, 1:], limits).all()
     assert not violations(wild[None, 0], fixed, limits).any()
     np.testing.assert_allclose(fixed[0, :19], wild[1:20], atol=1e-9)  # untouched before the jump
+
+
+def test_any_predictor_forecasts_from_the_tracker_through_the_generic_path():
+    """"gkae+tracker": the GKAE fed the smoothed track the tracker's state implies."""
+    from covert_env.config import make_config
+    from predictors.evaluation import rms, run_sensed, sensed_flights
+
+    config = make_config("paper")
+    truth = sensed_flights(config, "test", 2, 400)
+    plain = run_sensed(predictors.get("gkae"), config, truth, 400, noise_m=1.0)
+    generic = run_sensed(predictors.get("gkae+tracker"), config, truth, 400, noise_m=1.0)
+    assert repr(predictors.get("gkae+tracker")).startswith("tracked(")
+    assert rms(generic.errors[:, 2:, -1]) < 0.2 * rms(plain.errors[:, 2:, -1])
+    with pytest.raises(ValueError, match="noise_m must be >= 0.0 m, got -1"):
+        run_sensed(LastSeen(), config, truth, 400, noise_m=-1.0)
+    with pytest.raises(ValueError, match="dropout must be < 1.0"):
+        run_sensed(LastSeen(), config, truth, 400, dropout=1.0)
