@@ -37,12 +37,13 @@ class SensedRun:
     """Forecasts of every sensing instant of F flights.
 
     ``forecasts`` and ``futures`` (F, I, horizon, L, 3) m: instant i's forecast and the true
-    positions it forecasts; ``interval`` S; ``visible`` (F, I, L) bool."""
+    positions it forecasts; ``interval`` S; ``visible`` (F, I, L) bool; ``tracks`` the sensed tracks."""
 
     forecasts: np.ndarray
     futures: np.ndarray
     visible: np.ndarray
     interval: int
+    tracks: np.ndarray | None = None  # (F, I, H, L, 3) m as sensed
 
     @property
     def errors(self) -> np.ndarray:
@@ -89,7 +90,7 @@ def run_sensed(
     F, _, L, _ = truth.shape
     rng = np.random.default_rng([NOISE_SEED, seed])
     predictor.reset(F)
-    forecasts, futures, visible = [], [], []
+    forecasts, futures, visible, sensed = [], [], [], []
     for i, t in enumerate(range(0, steps, S)):
         k = H - 1 + t  # row of step t
         track = truth[:, k - H + 1 : k + 1] + rng.normal(0.0, noise_m, (F, H, L, 3)) if noise_m > 0 else truth[:, k - H + 1 : k + 1].copy()
@@ -98,7 +99,8 @@ def run_sensed(
         forecasts.append(predictor.sense(track, p, visible=vis, elapsed_steps=0 if i == 0 else S))
         futures.append(truth[:, k + 1 : k + 1 + p])
         visible.append(vis)
-    return SensedRun(np.stack(forecasts, 1), np.stack(futures, 1), np.stack(visible, 1), S)
+        sensed.append(track)
+    return SensedRun(np.stack(forecasts, 1), np.stack(futures, 1), np.stack(visible, 1), S, np.stack(sensed, 1))
 
 
 def next_step_errors(run: SensedRun, steps: int) -> np.ndarray:
@@ -171,3 +173,17 @@ def evaluate_sensed(
                     if progress:
                         progress(rows[-1])
     return rows
+
+
+def example_forecast(name: str, preset: str, noise_m: float, instant: int = 3, flight: int = 0) -> dict[str, np.ndarray]:
+    """One forecast to draw (Fig. 4 with noise): the sensed ``track`` (H, L, 3), the ``truth``
+    and the ``forecast`` (p, L, 3) m at sensing instant ``instant`` of test flight ``flight``,
+    after the instants before it (so a tracker has fused them)."""
+    import predictors
+
+    config = scenario(preset)
+    instant = check_integer("instant", instant, minimum=0, maximum=1000)
+    steps = (instant + 1) * config.sensing.sensing_interval
+    truth = sensed_flights(config, "test", flight + 1, steps)[flight : flight + 1]
+    run = run_sensed(predictors.get(name), config, truth, steps, noise_m, seed=2)
+    return {"track": run.tracks[0, instant], "truth": run.futures[0, instant], "forecast": run.forecasts[0, instant]}
