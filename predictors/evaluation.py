@@ -175,6 +175,25 @@ def evaluate_sensed(
     return rows
 
 
+#: the rows ``eval-predictors`` adds for noisy sensing (the README's predictor table)
+SENSED_PRESETS = ("paper", "flocking", "patrol", "hard_flocking_noisy")
+SENSED_PREDICTORS = ("last_seen", "constant_velocity", "constant_turn", "dmd", "gkae", "kae", "gkae+tracker", "kae+tracker")
+
+
+def sensed_table(rows: list[dict]) -> list[list[str]]:
+    """Rows of the noisy-sensing table (strings): preset, L, noise, predictor, next-step RMS
+    ratio to last_seen, RMSE@80, coverage of the 95% radius."""
+    out = []
+    for r in rows:
+        cov = "-" if r["coverage"] is None else f"{r['coverage']:.3f}"
+        out.append([r["preset"], str(r["num_uavs"]), f"{r['noise_m']:g}", r["predictor"],
+                    f"{r['next_step_rms_ratio']:.3f}", f"{r['rmse_m'].get('80', float('nan')):.2f}", cov])
+    return out
+
+
+SENSED_COLUMNS = ("preset", "L", "noise (m)", "predictor", "next-step / last_seen", "RMSE@80 (m)", "95% radius coverage")
+
+
 def example_forecast(name: str, preset: str, noise_m: float, instant: int = 3, flight: int = 0) -> dict[str, np.ndarray]:
     """One forecast to draw (Fig. 4 with noise): the sensed ``track`` (H, L, 3), the ``truth``
     and the ``forecast`` (p, L, 3) m at sensing instant ``instant`` of test flight ``flight``,
