@@ -31,6 +31,12 @@ def available() -> list[str]:
     return sorted(REGISTRY)
 
 
+def known(name: str) -> bool:
+    """Whether :func:`get` accepts ``name``: a registry name, or one with the suffix ``+tracker``."""
+    base = name[: -len(TRACKED_SUFFIX)] if isinstance(name, str) and name.endswith(TRACKED_SUFFIX) else name
+    return isinstance(base, str) and base in REGISTRY
+
+
 def get(name: str, **options: Any) -> Predictor:
     """A ready predictor by registry name.
 
@@ -57,4 +63,4 @@ def get(name: str, **options: Any) -> Predictor:
     return cls(**options)
 
 
-__all__ = ["Predictor", "REGISTRY", "TRACKED_SUFFIX", "as_predictor", "available", "check_horizon", "check_tracks", "get", "tracked"]
+__all__ = ["Predictor", "REGISTRY", "TRACKED_SUFFIX", "as_predictor", "available", "check_horizon", "check_tracks", "get", "known", "tracked"]

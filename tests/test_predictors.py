@@ -336,6 +336,7 @@ def test_as_predictor_wraps_any_object_with_predict():
     track = circles(np.full(2, 0.02), 2.0, 10)
     np.testing.assert_array_equal(wrapped.predict_batch(track[None], 4)[0], LastSeen().predict(track, 4))
     assert predictors.as_predictor(wrapped) is wrapped
+    assert predictors.known("gkae+tracker") and predictors.known("dmd") and not predictors.known("nope+tracker")
     with pytest.raises(TypeError, match="predict\\(track, horizon\\)"):
         predictors.as_predictor(object())
 
