@@ -31,22 +31,27 @@ def build_config(env_name: str, preset: Any, config: ScenarioConfig | None, over
     return make_config(config if config is not None else preset, **overrides)
 
 
-def resolve_predictor(predictor: Any) -> Any:
-    """``"oracle"`` stays a string; a name goes through :func:`predictors.get`; an object with
-    ``sense`` is used as it is; any other object with ``predict(track, horizon)`` is wrapped
-    by :func:`predictors.base.as_predictor`."""
+def resolve_predictor(predictor: Any, config: ScenarioConfig) -> Any:
+    """The predictor an environment drives through ``reset``/``sense``: ``"oracle"`` stays a
+    string; a registry name gives a fresh :func:`predictors.get` bound to the scenario
+    (``for_scenario``: its physical bounds and tracker settings come from ``config``); a
+    Predictor instance is used as it is; any other object with ``predict(track, horizon)`` is
+    wrapped by :func:`predictors.as_predictor`."""
     if isinstance(predictor, str) and predictor == ORACLE:
         return ORACLE
     import predictors
 
     if isinstance(predictor, str):
-        if predictor not in predictors.available():
-            raise ValueError(f"predictor must be 'oracle' or one of {predictors.available()}, got {predictor!r}")
-        predictor = predictors.get(predictor)
+        if not predictors.known(predictor):
+            raise ValueError(
+                f"predictor must be 'oracle' or one of {predictors.available()} (each also as NAME+tracker), "
+                f"got {predictor!r}"
+            )
+        return predictors.get(predictor).for_scenario(config)
     if callable(getattr(predictor, "sense", None)):
         return predictor
     if callable(getattr(predictor, "predict", None)):
-        return _SenseAdapter(predictor)
+        return predictors.as_predictor(predictor)
     raise ValueError(
         f"predictor must be 'oracle', a name in {predictors.available()} or an object with "
         f"predict(track, horizon), got {predictor!r}"
@@ -59,28 +64,3 @@ def check_positive_int(name: str, value: Any, allow_none: bool = False) -> int |
     if value is None and allow_none:
         return None
     return check_integer(name, value, minimum=1)
-
-
-class _SenseAdapter:
-    """Stateless predictors through the sensing interface: one ``predict_batch`` (or a loop
-    of ``predict``) per sensing instant; a missed UAV keeps its last sensed track."""
-
-    def __init__(self, predictor: Any):
-        self.predictor = predictor
-        self._last = None
-
-    def reset(self, batch_size: int) -> None:
-        self._last = None
-
-    def sense(self, tracks, horizon, *, visible=None, elapsed_steps=0):
-        import numpy as np
-
-        if visible is not None and self._last is not None:
-            tracks = np.where(visible[:, None, :, None], tracks, self._last)
-        self._last = tracks
-        if callable(getattr(self.predictor, "predict_batch", None)):
-            return self.predictor.predict_batch(tracks, horizon)
-        return np.stack([self.predictor.predict(track, horizon) for track in tracks])
-
-    def __repr__(self) -> str:
-        return repr(self.predictor)

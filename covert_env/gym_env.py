@@ -119,7 +119,7 @@ class CovertCommEnv(RenderingMixin, gym.Env):
             raise ValueError(f"flatten_observation must be True or False, got {flatten_observation!r}")
         self.render_mode = render_mode
         self.flatten_observation = bool(flatten_observation)
-        self.sim = CovertSimulator(self.config, resolve_predictor(predictor), num_envs=1)
+        self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1)
         N = self.config.ground.num_nodes
         self.action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)
         self.observation_space = central_flat_space(self.config) if self.flatten_observation else central_space(self.config)

@@ -84,7 +84,7 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
-        self.sim = CovertSimulator(self.config, resolve_predictor(predictor), num_envs=1)
+        self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1)
         N = self.config.ground.num_nodes
         self.possible_agents = [f"node_{i}" for i in range(N)]
         self.agents: list[str] = []

@@ -99,7 +99,7 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
         self.flatten_observation = bool(flatten_observation)
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
-        self.sim = CovertSimulator(self.config, resolve_predictor(predictor), num_envs=self.num_envs)
+        self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=self.num_envs)
         N = self.config.ground.num_nodes
         self.single_action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)
         self.single_observation_space = (central_flat_space(self.config) if self.flatten_observation
