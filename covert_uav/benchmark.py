@@ -1,36 +1,35 @@
 """The controller benchmark: every controller/predictor pairing on the same seeds.
 
-A *pairing* is a controller from :mod:`baselines` and the predictor the
-environment uses to forecast the UAVs for it (``"oracle"``: the true future).
-Episode e of every pairing runs with env seed ``seed + e``, so all pairings
-see the same node layouts, fading and UAV flights (the simulator draws them
-independently of the powers and of the predictor). Metrics (DESIGN.md
-section 7) pool every step of every episode:
+A *pairing* (a row) is a controller from :mod:`baselines` and the predictor
+the environment uses to forecast the UAVs for it (``"oracle"``: the true
+future). Episode e of every pairing runs with env seed ``seed + e``, so all
+pairings see the same node layouts, fading and UAV flights (the simulator
+draws them independently of the powers and of the predictor). Each row is
+one :func:`covert_uav.evaluation.run_episodes` call; its metrics are those of
+:mod:`covert_uav.evaluation`, pooled over every step of every episode.
+``detected_when_feasible`` is the detection rate on the steps where the
+controller said its problem was feasible at the forecast.
 
-* ``detection_rate``: fraction of steps on which some UAV detected the network;
-* ``rx_ratio_max``, ``rx_ratio_p95``: max and 95th percentile of ``max_l R_l / P_det``;
-* ``link_satisfaction``: fraction of node-steps with >= C out-links;
-* ``connected_fraction``: fraction of steps whose two-way link graph is connected;
-* ``mean_power_w``: mean transmit power per node-step, W;
-* ``decision_ms``: mean wall time of one ``controller.predict`` call, ms;
-* ``feasible_fraction``: fraction of steps on which the controller said its
-  problem was feasible at the forecast (``last_status == "ok"``), and
-  ``detected_when_feasible``: the detection rate on those steps (None when
-  the controller reports no status or never said "ok").
+Python API::
+
+    from covert_uav import benchmark
+    rows, ratios = benchmark.run_benchmark(benchmark.parse_pairings("per_node,silence"), ["paper"],
+                                           episodes=1, steps=100, seed=0)
 """
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass, field
-from typing import Any, Callable
+from dataclasses import dataclass
+from typing import Any, Callable, Mapping
 
 import numpy as np
+
+from .evaluation import METRIC_NAMES, run_episodes
 
 #: (controller, predictor, variant, presets) run by default; predictor None: the RL
 #: policy's own choice; variant "": the controller's default options, else a key of
 #: :data:`VARIANTS`; presets None: every preset, else only those (two_way's MILP
-#: takes ~60 ms a step, so the default run solves it on the paper preset only).
+#: takes tens of ms a step, so the default run solves it on the paper preset only).
 DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...] = (
     ("uniform", "oracle", "", None),
     ("per_node", "oracle", "", None),
@@ -55,6 +54,16 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...
     ("rl", None, "", None),
 )
 
+VARIANTS = ("nomargin", "speedmargin")
+#: controllers whose result does not depend on the forecast: their rows drop "+predictor"
+FORECAST_FREE = ("full_power", "silence")
+DEFAULT_PRESETS = ("paper", "hard", "hard_flocking")
+#: constructor options the benchmark passes, to keep a default run within a few minutes
+BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {"two_way": {"time_limit_s": 0.2}}
+
+#: the keys of a result row, in order (the CSV columns)
+RESULT_KEYS = ("controller", "preset", "predictor", "detector", "episodes", "steps_per_episode", "seed", *METRIC_NAMES)
+
 
 def _variant_options(variant: str, config: Any) -> dict[str, Any]:
     """Constructor options of a named covert_first variant (row label ``...:variant``).
@@ -72,22 +81,7 @@ def _variant_options(variant: str, config: Any) -> dict[str, Any]:
     raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
 
 
-VARIANTS = ("nomargin", "speedmargin")
-#: controllers whose result does not depend on the forecast: their rows drop "+predictor"
-FORECAST_FREE = ("full_power", "silence")
-DEFAULT_PRESETS = ("paper", "hard", "hard_flocking")
-#: constructor options the benchmark passes, to keep a default run within a few minutes
-BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {"two_way": {"time_limit_s": 0.2}}
-
-RESULT_KEYS = (
-    "controller", "preset", "predictor", "episodes", "steps", "seed",
-    "detection_rate", "rx_ratio_max", "rx_ratio_p95", "link_satisfaction",
-    "connected_fraction", "mean_power_w", "decision_ms",
-    "feasible_fraction", "detected_when_feasible",
-)
-
-
-@dataclass
+@dataclass(frozen=True)
 class Pairing:
     controller: str
     predictor: str | None
@@ -104,27 +98,22 @@ class Pairing:
         return f"{self.controller}+{self.predictor}" + (f":{self.variant}" if self.variant else "")
 
 
-@dataclass
-class Trace:
-    """Per-step records of one pairing on one preset, pooled over episodes."""
+def predictor_names() -> list[str]:
+    """Predictor names a row may name: ``oracle`` and the registry's."""
+    import predictors
 
-    detected: list[bool] = field(default_factory=list)
-    rx_ratio: list[float] = field(default_factory=list)
-    link_satisfaction: list[float] = field(default_factory=list)
-    connected: list[bool] = field(default_factory=list)
-    mean_power_w: list[float] = field(default_factory=list)
-    decision_s: list[float] = field(default_factory=list)
-    status_ok: list[bool | None] = field(default_factory=list)
+    return ["oracle", *predictors.available()]
 
 
 def parse_pairings(text: str | None) -> list[Pairing]:
     """``--controllers``: None for the defaults, else a comma list of controller names
-    (every default pairing of that controller) or ``controller+predictor[:variant]`` tokens."""
+    (every default pairing of that controller) or ``controller+predictor[:variant]`` tokens.
+    An unknown controller, predictor or variant is a ValueError naming it and the valid names."""
+    import baselines
+
     defaults = [Pairing(*entry) for entry in DEFAULT_PAIRINGS]
     if text is None:
         return defaults
-    import baselines
-
     out: list[Pairing] = []
     for token in (t.strip() for t in text.split(",")):
         if not token:
@@ -133,15 +122,18 @@ def parse_pairings(text: str | None) -> list[Pairing]:
         predictor, _, variant = rest.partition(":")
         if name not in baselines.available():
             raise ValueError(f"--controllers: unknown controller {name!r} in {token!r}; expected one of {baselines.available()}")
+        if predictor and predictor not in predictor_names():
+            raise ValueError(f"--controllers: unknown predictor {predictor!r} in {token!r}; expected one of {predictor_names()}")
         if variant and (variant not in VARIANTS or name != "covert_first"):
             raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; covert_first has {list(VARIANTS)}")
         if predictor:
             out.append(Pairing(name, predictor, variant))
-        else:  # every default pairing of that controller, on every preset asked for
-            out.extend(Pairing(p.controller, p.predictor, p.variant) for p in defaults if p.controller == name)
+        else:
+            matching = [Pairing(p.controller, p.predictor, p.variant) for p in defaults if p.controller == name]
+            out.extend(matching or [Pairing(name, "oracle")])  # a controller with no default row: with the oracle
     if not out:
         raise ValueError(f"--controllers selected nothing from {text!r}")
-    return out
+    return list(dict.fromkeys(out))
 
 
 def parse_presets(values: list[str] | None) -> list[str]:
@@ -158,10 +150,12 @@ def parse_presets(values: list[str] | None) -> list[str]:
 
 
 class Resources:
-    """Loads each predictor and controller once; remembers what could not be loaded."""
+    """Loads each predictor once (from ``model_paths[name]`` when given); remembers
+    what could not be loaded, so a missing optional model skips its rows with a note."""
 
-    def __init__(self, note: Callable[[str], None] = print):
+    def __init__(self, note: Callable[[str], None] = print, model_paths: Mapping[str, str] | None = None):
         self.note = note
+        self.model_paths = dict(model_paths or {})
         self._predictors: dict[str, Any] = {}
         self._failed: dict[str, str] = {}
 
@@ -174,9 +168,10 @@ class Resources:
         if name not in self._predictors:
             import predictors
 
+            options = {"path": self.model_paths[name]} if name in self.model_paths else {}
             try:
-                self._predictors[name] = predictors.get(name)
-            except (ValueError, FileNotFoundError, ImportError, RuntimeError) as err:
+                self._predictors[name] = predictors.get(name, **options)
+            except (FileNotFoundError, ImportError, RuntimeError) as err:
                 self._failed[name] = str(err)
                 self.note(f"note: predictor {name!r} is not available ({err}); skipping its rows")
                 return None
@@ -193,7 +188,7 @@ class Resources:
             options.update(_variant_options(variant, config))
         try:
             return baselines.get(name, config, **options)
-        except (ValueError, FileNotFoundError, ImportError, RuntimeError) as err:
+        except (FileNotFoundError, ImportError, RuntimeError) as err:
             self._failed[key] = str(err)
             self.note(f"note: controller {name!r} is not available on preset {preset!r} ({err}); skipping its row")
             return None
@@ -213,53 +208,6 @@ def rl_predictor(controller: Any, resources: Resources) -> str:
     return "gkae" if resources.predictor("gkae") is not None else "oracle"
 
 
-def run_episode(controller: Any, env: Any, seed: int, steps: int, trace: Trace, tick: Callable[[int], None] | None = None) -> None:
-    """One episode of ``steps`` steps from ``env.reset(seed=seed)``, appended to ``trace``."""
-    obs, _ = env.reset(seed=seed)
-    pending = 0
-    for _ in range(steps):
-        start = time.perf_counter()
-        action, _ = controller.predict(obs, deterministic=True)
-        trace.decision_s.append(time.perf_counter() - start)
-        status = getattr(controller, "last_status", None)
-        trace.status_ok.append(None if status is None else status == "ok")
-        obs, _, _, _, info = env.step(action)
-        trace.detected.append(bool(info["detected"]))
-        trace.rx_ratio.append(float(info["rx_ratio"]))
-        trace.link_satisfaction.append(float(info["link_satisfaction"]))
-        trace.connected.append(bool(info["connected"]))
-        trace.mean_power_w.append(float(np.mean(info["tx_power"])))
-        pending += 1
-        if tick is not None and pending == 50:
-            tick(pending)
-            pending = 0
-    if tick is not None and pending:
-        tick(pending)
-
-
-def summarise(trace: Trace) -> dict[str, Any]:
-    """The metric keys of :data:`RESULT_KEYS` from one trace."""
-    rx = np.asarray(trace.rx_ratio)
-    detected = np.asarray(trace.detected)
-    out = {
-        "detection_rate": float(detected.mean()),
-        "rx_ratio_max": float(rx.max()),
-        "rx_ratio_p95": float(np.percentile(rx, 95)),
-        "link_satisfaction": float(np.mean(trace.link_satisfaction)),
-        "connected_fraction": float(np.mean(trace.connected)),
-        "mean_power_w": float(np.mean(trace.mean_power_w)),
-        "decision_ms": float(np.mean(trace.decision_s) * 1e3),
-        "feasible_fraction": None,
-        "detected_when_feasible": None,
-    }
-    if trace.status_ok and trace.status_ok[0] is not None:
-        ok = np.asarray(trace.status_ok, dtype=bool)
-        out["feasible_fraction"] = float(ok.mean())
-        if ok.any():
-            out["detected_when_feasible"] = float(detected[ok].mean())
-    return out
-
-
 def run_benchmark(
     pairings: list[Pairing],
     presets: list[str],
@@ -268,162 +216,120 @@ def run_benchmark(
     seed: int,
     note: Callable[[str], None] = print,
     progress: bool = True,
+    overrides: Mapping[str, Any] | None = None,
+    model_paths: Mapping[str, str] | None = None,
 ) -> tuple[list[dict[str, Any]], dict[tuple[str, str], np.ndarray]]:
-    """Run every pairing on every preset; return the result rows and, per
-    (label, preset), the rx_ratio of every step (for the plots)."""
+    """Run every pairing on every preset (with configuration ``overrides``, e.g.
+    ``{"detector": "per_node"}``); return the result rows (keys :data:`RESULT_KEYS`)
+    and, per (label, preset), the rx_ratio of every step (for the plots).
+
+    ``progress``: one tqdm bar per row over its steps (its estimate is that row's own)."""
     from tqdm import tqdm
 
     from covert_env.config import make_config
-    from covert_env.gym_env import CovertCommEnv
+    from covert_env.validation import check_integer
 
-    for key, value in (("episodes", episodes), ("steps", steps)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"--{key} must be a positive integer, got {value!r}")
-    resources = Resources(note)
+    episodes = check_integer("episodes", episodes, minimum=1)
+    steps = check_integer("steps", steps, minimum=1)
+    overrides = dict(overrides or {})
+    configs = {preset: make_config(preset, **overrides) for preset in presets}  # bad overrides fail before any run
+    resources = Resources(note, model_paths)
     rows: list[dict[str, Any]] = []
     ratios: dict[tuple[str, str], np.ndarray] = {}
-    runs = sum(p.runs_on(preset) for p in pairings for preset in presets)
-    bar = tqdm(total=runs * episodes * steps, unit="step", disable=not progress)
-    try:
-        for preset in presets:
-            config = make_config(preset)
-            for pairing in pairings:
-                if not pairing.runs_on(preset):
-                    continue
-                controller = resources.controller(pairing.controller, config, preset, pairing.variant)
-                if controller is None:
-                    bar.update(episodes * steps)
-                    continue
-                predictor_name = pairing.predictor
-                if predictor_name is None:
-                    predictor_name = rl_predictor(controller, resources)
-                pairing = Pairing(pairing.controller, predictor_name, pairing.variant)
-                predictor = resources.predictor(predictor_name)
-                if predictor is None:
-                    bar.update(episodes * steps)
-                    continue
-                bar.set_description(f"{preset}: {pairing.label}")
-                env = CovertCommEnv(config=config, predictor=predictor)
-                trace = Trace()
-                for e in range(episodes):
-                    run_episode(controller, env, seed + e, steps, trace, bar.update)
-                env.close()
-                row = {
-                    "controller": pairing.label,
-                    "preset": preset,
-                    "predictor": predictor_name,
-                    "episodes": episodes,
-                    "steps": steps,
-                    "seed": seed,
-                    **summarise(trace),
-                }
-                rows.append(row)
-                ratios[(pairing.label, preset)] = np.asarray(trace.rx_ratio)
-    finally:
-        bar.close()
+    todo = [(preset, p) for preset in presets for p in pairings if p.runs_on(preset)]
+    for i, (preset, pairing) in enumerate(todo, 1):
+        config = configs[preset]
+        controller = resources.controller(pairing.controller, config, preset, pairing.variant)
+        if controller is None:
+            continue
+        predictor_name = pairing.predictor or rl_predictor(controller, resources)
+        pairing = Pairing(pairing.controller, predictor_name, pairing.variant)
+        predictor = resources.predictor(predictor_name)
+        if predictor is None:
+            continue
+        with tqdm(total=episodes * steps, unit="step", smoothing=0, leave=False, disable=not progress,
+                  desc=f"[{i}/{len(todo)}] {preset}: {pairing.label}") as bar:
+            result = run_episodes(controller, config, [seed + e for e in range(episodes)], steps,
+                                  predictor=predictor, progress=bar.update)
+        rows.append({
+            "controller": pairing.label,
+            "preset": preset,
+            "predictor": predictor_name,
+            "detector": config.detection.detector,
+            "episodes": episodes,
+            "steps_per_episode": steps,
+            "seed": seed,
+            **result.metrics.as_dict(),
+        })
+        ratios[(pairing.label, preset)] = result.records.rx_ratio
     return rows, ratios
 
 
-# ------------------------------------------------------------------ output
+# ------------------------------------------------------------------ the printed table
 
-def write_json(rows: list[dict[str, Any]], path: str) -> None:
-    import json
-    from pathlib import Path
+#: short names in the printed table (the JSON and CSV keep the full names)
+ABBREVIATIONS = {
+    "covert_first": "cf", "per_node": "pn", "uniform": "uni", "two_way": "2way", "full_power": "full",
+    "silence": "silent", "constant_turn": "ct", "constant_velocity": "cv", "last_seen": "ls",
+    "oracle": "orc", "nomargin": "nm", "speedmargin": "sm",
+}
+#: (header, row key, format, meaning) of the printed table's columns
+COLUMNS = (
+    ("det", "detection_rate", "pct", "steps detected"),
+    ("det|ok", "detected_when_feasible", "pct", "steps detected among those planned feasible"),
+    ("P", "detection_probability_mean", "g2", "mean detection probability"),
+    ("P>eps", "covertness_violation_rate", "pct", "steps with detection probability > epsilon"),
+    ("excess", "excess_detection_probability", "g2", "mean of max(0, P - epsilon)"),
+    ("rx max", "rx_ratio_max", "g3", "max of max_l R_l / P_det"),
+    ("rx p95", "rx_ratio_p95", "g3", "95th percentile of it"),
+    ("links", "link_satisfaction", "pct", "node-steps with >= C out-links"),
+    ("conn", "connected_fraction", "pct", "steps with a connected two-way graph"),
+    ("mW", "mean_power_mw", "g3", "mean transmit power per node"),
+    ("ms", "decision_ms_median", "f2", "median decision time per step"),
+)
 
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w") as f:
-        json.dump(rows, f, indent=2)
+
+def short_label(label: str) -> str:
+    """``covert_first+last_seen:speedmargin`` -> ``cf+ls:sm`` (see :data:`ABBREVIATIONS`)."""
+    import re
+
+    return "".join(ABBREVIATIONS.get(part, part) for part in re.split(r"([+:])", label))
 
 
-def write_csv(rows: list[dict[str, Any]], path: str) -> None:
-    import csv
-    from pathlib import Path
-
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(RESULT_KEYS))
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: ("" if row[k] is None else row[k]) for k in RESULT_KEYS})
+def _format(value: Any, kind: str) -> str:
+    if value is None:
+        return "-"
+    if kind == "pct":
+        return f"{100 * value:.1f}%"
+    if kind == "f2":
+        return f"{value:.2f}"
+    return f"{value:.{kind[1]}g}"
 
 
-def table(rows: list[dict[str, Any]]):
-    """A rich Table of the result rows."""
+def tables(rows: list[dict[str, Any]]) -> list[Any]:
+    """One rich Table per preset and detector (under 100 columns), then the legend."""
+    from rich import box
     from rich.table import Table
+    from rich.text import Text
 
-    def pct(x):
-        return "-" if x is None else f"{100 * x:.1f}%"
-
-    t = Table(title="Controller benchmark (same seeds for every row; rx = max_l R_l / P_det)")
-    for name, justify in (
-        ("controller", "left"), ("preset", "left"), ("detected", "right"), ("det | ok", "right"),
-        ("ok", "right"), ("rx max", "right"), ("rx p95", "right"), ("links >= C", "right"),
-        ("connected", "right"), ("power mW", "right"), ("ms/step", "right"),
-    ):
-        t.add_column(name, justify=justify)
-    for r in rows:
-        t.add_row(
-            r["controller"], r["preset"], pct(r["detection_rate"]), pct(r["detected_when_feasible"]),
-            pct(r["feasible_fraction"]), f"{r['rx_ratio_max']:.3g}", f"{r['rx_ratio_p95']:.3g}",
-            pct(r["link_satisfaction"]), pct(r["connected_fraction"]), f"{1e3 * r['mean_power_w']:.3g}",
-            f"{r['decision_ms']:.2f}",
-        )
-    return t
-
-
-def plot(rows: list[dict[str, Any]], ratios: dict[tuple[str, str], np.ndarray], out_dir: str) -> list[str]:
-    """Bar charts (detection, link satisfaction, connectivity per row and preset) and
-    rx_ratio box plots; returns the paths written."""
-    from pathlib import Path
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    presets = list(dict.fromkeys(r["preset"] for r in rows))
-    labels = list(dict.fromkeys(r["controller"] for r in rows))
-    lookup = {(r["controller"], r["preset"]): r for r in rows}
-    paths = []
-
-    metrics = (("detection_rate", "detection rate"), ("link_satisfaction", "link satisfaction"),
-               ("connected_fraction", "steps connected"))
-    fig, axes = plt.subplots(len(metrics), 1, figsize=(max(8, 0.7 * len(labels) * len(presets)), 9), sharex=True)
-    x = np.arange(len(labels))
-    width = 0.8 / max(1, len(presets))
-    for ax, (key, title) in zip(np.atleast_1d(axes), metrics):
-        for k, preset in enumerate(presets):
-            values = [lookup[(l, preset)][key] if (l, preset) in lookup else np.nan for l in labels]
-            ax.bar(x + (k - (len(presets) - 1) / 2) * width, values, width, label=preset)
-        ax.set_ylabel(title)
-        ax.set_ylim(0, 1.05)
-        ax.grid(axis="y", alpha=0.3)
-    np.atleast_1d(axes)[0].legend(title="preset")
-    np.atleast_1d(axes)[-1].set_xticks(x, labels, rotation=40, ha="right")
-    fig.tight_layout()
-    path = out / "benchmark_bars.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    paths.append(str(path))
-
-    fig, axes = plt.subplots(len(presets), 1, figsize=(max(8, 0.6 * len(labels)), 3.8 * len(presets)), squeeze=False)
-    for ax, preset in zip(axes[:, 0], presets):
-        names = [l for l in labels if (l, preset) in ratios and ratios[(l, preset)].max() > 0]
-        data = [np.maximum(ratios[(l, preset)], 1e-6) for l in names]
-        if data:
-            ax.boxplot(data, whis=(5, 95), showfliers=False)
-            ax.set_xticks(np.arange(1, len(names) + 1), names, rotation=40, ha="right")
-        ax.axhline(1.0, color="k", ls="--", lw=1, label="P_det")
-        ax.axhline(0.82, color="gray", ls=":", lw=1, label="0.82 (paper: 18% below)")
-        ax.set_yscale("log")
-        ax.set_ylabel("max_l R_l / P_det")
-        ax.set_title(f"preset {preset}: rx_ratio per step (box 25-75%, whiskers 5-95%)")
-        ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
-    fig.tight_layout()
-    path = out / "rx_ratio.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    paths.append(str(path))
-    return paths
+    out: list[Any] = []
+    groups = list(dict.fromkeys((r["preset"], r.get("detector", "")) for r in rows))
+    used: set[str] = set()
+    for preset, detector in groups:
+        part = [r for r in rows if (r["preset"], r.get("detector", "")) == (preset, detector)]
+        first = part[0]
+        title = (f"preset {preset}, detector {detector}: {first['episodes']} x {first['steps_per_episode']} steps, "
+                 f"seeds {first['seed']}..{first['seed'] + first['episodes'] - 1}")
+        t = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False, padding=(0, 0, 0, 1))
+        t.add_column("row", no_wrap=True)
+        for header, *_ in COLUMNS:
+            t.add_column(header, justify="right", no_wrap=True)
+        for r in part:
+            used.update(x for x in r["controller"].replace(":", "+").split("+"))
+            t.add_row(short_label(r["controller"]), *[_format(r[key], kind) for _, key, kind, _ in COLUMNS])
+        out.append(t)
+    names = ", ".join(f"{short} = {name}" for name, short in ABBREVIATIONS.items() if name in used)
+    columns = "; ".join(f"{header}: {meaning}" for header, _, _, meaning in COLUMNS)
+    out.append(Text(f"rows: controller+predictor[:variant]; {names}.\ncolumns: {columns}; "
+                    "R_l: power received at UAV l; epsilon: config.detection.covertness_epsilon."))
+    return out

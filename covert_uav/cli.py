@@ -1,9 +1,12 @@
 """``covert-uav``: one entry point, one subcommand per job.
 
-Each command module exposes ``register(subparsers)``, which adds its
-subcommand(s) and sets ``func`` on the parser; modules are listed in
-:data:`COMMAND_MODULES` and imported when the tool starts (heavy imports such
-as torch stay inside the command functions).
+Each command module ``cmd_<command>.py`` exposes ``register(subparsers)``,
+which adds its subcommand(s) and sets ``func`` on the parser; a command
+module parses arguments, calls the library (:mod:`covert_uav.evaluation`,
+:mod:`covert_uav.benchmark`, ...), prints and writes, nothing more. Modules
+are listed in :data:`COMMAND_MODULES` and imported when the tool starts
+(heavy imports such as torch stay inside the command functions). Every
+subcommand's help shows each option's default.
 """
 
 from __future__ import annotations
@@ -16,11 +19,21 @@ from . import __version__
 
 COMMAND_MODULES = [
     "covert_uav.cmd_simulate",
-    "covert_uav.cmd_predictors",
-    "covert_uav.cmd_eval",
     "covert_uav.cmd_benchmark",
-    "covert_uav.cmd_rl",
+    "covert_uav.cmd_reproduce",
+    "covert_uav.cmd_eval_predictors",
+    "covert_uav.cmd_train_gkae",
+    "covert_uav.cmd_train_rl",
+    "covert_uav.cmd_eval_rl",
 ]
+
+
+class CommandParser(argparse.ArgumentParser):
+    """A subcommand's parser: its help lists every option's default."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", argparse.ArgumentDefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Covert communication under UAV surveillance: simulator, predictors, power controllers.",
     )
     parser.add_argument("--version", action="version", version=f"covert-uav {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=CommandParser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
     return parser

@@ -1,13 +1,7 @@
-"""``covert-uav benchmark`` and ``covert-uav reproduce``.
+"""``covert-uav benchmark``: every controller/predictor pairing on the same seeds.
 
-``benchmark`` runs every controller/predictor pairing of
-:data:`covert_uav.benchmark.DEFAULT_PAIRINGS` on the same seeds for the
-``paper``, ``hard`` and ``hard_flocking`` presets, prints one table, and writes JSON, CSV and
-plots (see :mod:`covert_uav.benchmark` for the metrics).
-
-``reproduce`` draws the paper's Figs. 5a, 5b, 5c and 6 and prints, per
-figure, how the measurement compares with the paper's claim (see
-:mod:`covert_uav.reproduce`).
+The rows, the runs and the table are :mod:`covert_uav.benchmark`; the metrics
+are :mod:`covert_uav.evaluation`'s. This module parses, prints and writes.
 """
 
 from __future__ import annotations
@@ -15,93 +9,97 @@ from __future__ import annotations
 import argparse
 import sys
 
+DETECTORS = ("aggregate", "per_node", "radiometer")
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     bench = subparsers.add_parser(
         "benchmark",
-        help="every controller x predictor pairing on the same seeds; table, JSON, CSV, plots",
+        help="every controller x predictor pairing on the same seeds; tables, JSON, CSV, plots",
         description=(
             "Run each controller/predictor pairing (row names 'controller+predictor'; 'oracle' is the true "
             "future) for --episodes episodes of --steps steps on each preset, episode e with env seed "
-            "--seed + e for every row. Report detection rate, detection rate on the steps the controller "
-            "planned as feasible ('det | ok'), the fraction of such steps ('ok'), max and 95th percentile of "
-            "max_l R_l / P_det, link satisfaction (node-steps with >= C out-links), fraction of steps "
-            "connected (two-way links), mean transmit power and decision time per step. Rows whose predictor "
-            "or controller cannot be loaded (gkae without a model file, rl without a policy) are skipped with "
-            "a note."
+            "--seed + e for every row, and print one table per preset: detection rate, detection rate on the "
+            "steps the controller planned as feasible, mean detection probability and the covertness metrics, "
+            "max and 95th percentile of max_l R_l / P_det, link satisfaction, connectivity, mean power and "
+            "median decision time (definitions: covert_uav.evaluation). Writes results.json, results.csv and "
+            "plots to a new folder outputs/benchmark/<UTC time> (or --out). Rows whose model cannot be loaded "
+            "(a missing optional dependency) are skipped with a note; an unknown name is an error."
         ),
     )
-    bench.add_argument("--episodes", type=int, default=3, help="episodes per row and preset (default %(default)s)")
-    bench.add_argument("--steps", type=int, default=400, help="steps per episode, 0.1 s each (default %(default)s)")
-    bench.add_argument("--seed", type=int, default=0, help="env seed of episode 0; episode e uses seed + e (default %(default)s)")
+    bench.add_argument("--episodes", type=int, default=3, help="episodes per row and preset")
+    bench.add_argument("--steps", type=int, default=400, help="steps per episode, 0.1 s each")
+    bench.add_argument("--seed", type=int, default=0, help="env seed of episode 0; episode e uses seed + e")
     bench.add_argument("--preset", action="append", default=None,
-                       help="preset name, repeatable or a comma list (default: paper, hard, hard_flocking)")
+                       help="preset name, repeatable or a comma list; None: paper, hard, hard_flocking")
     bench.add_argument("--controllers", default=None,
-                       help="comma list of controller names (all their default pairings) or controller+predictor "
-                            "tokens, e.g. 'per_node,covert_first+constant_turn'; covert_first takes a variant "
-                            "':nomargin' (trust the forecast) or ':speedmargin' (radius (v + v_wind) * time since "
-                            "sensing, a guaranteed bound for last_seen) (default: every default pairing)")
-    bench.add_argument("--out", default="outputs/benchmark", help="directory for results and plots (default %(default)s)")
-    bench.add_argument("--json", default=None, help="JSON path (default OUT/results.json)")
-    bench.add_argument("--csv", default=None, help="CSV path (default OUT/results.csv)")
+                       help="comma list of controller names (all their default pairings) or "
+                            "controller+predictor[:variant] tokens, e.g. 'per_node,covert_first+constant_turn'; "
+                            "covert_first takes a variant ':nomargin' (trust the forecast) or ':speedmargin' "
+                            "(radius (v + v_wind) * time since sensing, a guaranteed bound for last_seen); "
+                            "None: every default pairing")
+    bench.add_argument("--detector", choices=DETECTORS, default=None,
+                       help="the wardens' detector (config field detector=); None: each preset's own")
+    bench.add_argument("--model", action="append", default=[], metavar="NAME=PATH",
+                       help="load predictor NAME from the model file PATH (e.g. gkae=my_gkae.pt), repeatable")
+    bench.add_argument("--out", default=None,
+                       help="folder for every file of the run; None: a new outputs/benchmark/<UTC time>")
+    bench.add_argument("--json", default=None,
+                       help="write the rows as JSON to this path; without --out, nothing else is written")
+    bench.add_argument("--csv", default=None,
+                       help="write the rows as CSV to this path; without --out, nothing else is written")
     bench.add_argument("--no-plots", action="store_true", help="skip the plots")
-    bench.add_argument("--quick", action="store_true", help="a tiny run: 1 episode of 40 steps (overrides --episodes, --steps)")
-    bench.set_defaults(func=run_benchmark)
-
-    rep = subparsers.add_parser(
-        "reproduce",
-        help="the paper's Figs. 5a, 5b, 5c and 6, with a line per figure against the paper's claim",
-        description=(
-            "Fig. 5a: received power at the UAVs over time against P_det under P2' uniform power with oracle "
-            "(and gkae, when its model loads) forecasts. Fig. 5b: mean optimal uniform power against N for "
-            "SNR targets 5, 10, 15 dB. Fig. 5c: the same against C. Fig. 6: topologies at N = 10 and 25 with "
-            "C = 5 after the optimal uniform power. Writes PNGs and results.json to --out."
-        ),
-    )
-    rep.add_argument("--out", default="outputs/reproduce", help="directory for the figures (default %(default)s)")
-    rep.add_argument("--seed", type=int, default=0, help="base seed (default %(default)s)")
-    rep.add_argument("--episodes", type=int, default=5, help="Fig. 5a: episodes of --steps steps (default %(default)s)")
-    rep.add_argument("--steps", type=int, default=400, help="Fig. 5a: steps per episode (default %(default)s)")
-    rep.add_argument("--layouts", type=int, default=40,
-                     help="Figs. 5b, 5c, 6: random node layouts per point, 80 fading draws each (default %(default)s)")
-    rep.add_argument("--quick", action="store_true", help="a tiny run (1 episode of 80 steps, 4 layouts)")
-    rep.set_defaults(func=run_reproduce)
+    bench.add_argument("--no-progress", action="store_true", help="no progress bars")
+    bench.add_argument("--quick", action="store_true",
+                       help="a tiny run: 1 episode of 40 steps (overrides --episodes and --steps)")
+    bench.set_defaults(func=run)
 
 
-def run_benchmark(args: argparse.Namespace) -> int:
-    from pathlib import Path
+def parse_models(values: list[str]) -> dict[str, str]:
+    """``--model NAME=PATH`` options -> {name: path}."""
+    import predictors
 
-    from rich.console import Console
+    out = {}
+    for value in values:
+        name, sep, path = value.partition("=")
+        if not sep or not path:
+            raise ValueError(f"--model must be NAME=PATH, got {value!r}")
+        if name not in predictors.available():
+            raise ValueError(f"--model: unknown predictor {name!r}; expected one of {predictors.available()}")
+        out[name] = path
+    return out
 
+
+def run(args: argparse.Namespace) -> int:
     from . import benchmark as bm
+    from .outputs import console, run_folder, write_csv, write_json
+    from .plots import benchmark_plots
 
     episodes, steps = (1, 40) if args.quick else (args.episodes, args.steps)
     pairings = bm.parse_pairings(args.controllers)
     presets = bm.parse_presets(args.preset)
-    out = Path(args.out)
-    rows, ratios = bm.run_benchmark(pairings, presets, episodes, steps, args.seed)
+    models = parse_models(args.model)
+    overrides = {} if args.detector is None else {"detector": args.detector}
+    rows, ratios = bm.run_benchmark(pairings, presets, episodes, steps, args.seed, progress=not args.no_progress,
+                                    overrides=overrides, model_paths=models)
     if not rows:
         print("covert-uav benchmark: no row could run (see the notes above)", file=sys.stderr)
         return 1
-    console = Console(width=None if sys.stdout.isatty() else 170)
-    console.print(bm.table(rows))
-    json_path = args.json or str(out / "results.json")
-    csv_path = args.csv or str(out / "results.csv")
-    bm.write_json(rows, json_path)
-    bm.write_csv(rows, csv_path)
-    written = [json_path, csv_path]
-    if not args.no_plots:
-        written += bm.plot(rows, ratios, str(out))
-    print("wrote " + ", ".join(written))
-    return 0
-
-
-def run_reproduce(args: argparse.Namespace) -> int:
-    from . import reproduce
-
-    if args.quick:
-        episodes, steps, layouts = 1, 80, 4
-    else:
-        episodes, steps, layouts = args.episodes, args.steps, args.layouts
-    reproduce.run(args.out, seed=args.seed, episodes=episodes, steps=steps, layouts=layouts)
+    screen = console()
+    for item in bm.tables(rows):
+        screen.print(item)
+    written = []
+    if args.json:
+        written.append(write_json(rows, args.json))
+    if args.csv:
+        written.append(write_csv(rows, args.csv, bm.RESULT_KEYS))
+    if args.out is not None or not (args.json or args.csv):
+        out = run_folder("benchmark", args.out, tag="quick" if args.quick else "")
+        if not args.json:
+            written.append(write_json(rows, out / "results.json"))
+        if not args.csv:
+            written.append(write_csv(rows, out / "results.csv", bm.RESULT_KEYS))
+        if not args.no_plots:
+            written += benchmark_plots(rows, ratios, str(out))
+    print("wrote " + ", ".join(str(p) for p in written))
     return 0

@@ -18,7 +18,6 @@ the paper's averaging over p steps). The mean is of the uncapped optimum
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -50,7 +49,8 @@ def fig5a(out: Path, seed: int, episodes: int, steps: int, plt) -> dict[str, Any
 
     import baselines
     from covert_env.config import make_config
-    from covert_env.gym_env import CovertCommEnv
+
+    from .evaluation import run_episodes
 
     config = make_config("paper")
     sources: dict[str, Any] = {"oracle": "oracle"}
@@ -62,21 +62,11 @@ def fig5a(out: Path, seed: int, episodes: int, steps: int, plt) -> dict[str, Any
     results: dict[str, Any] = {}
     fig, axes = plt.subplots(1, len(sources), figsize=(6 * len(sources), 4), squeeze=False)
     for ax, (name, predictor) in zip(axes[0], sources.items()):
-        env = CovertCommEnv(config=config, predictor=predictor)
-        controller = baselines.get("uniform", config)
-        ratios, first, feasible = [], [], []
-        for e in range(episodes):
-            obs, _ = env.reset(seed=seed + e)
-            for _ in range(steps):
-                action, _ = controller.predict(obs)
-                feasible.append(controller.last_status == "ok")
-                obs, _, _, _, info = env.step(action)
-                ratios.append(info["rx_ratio"])
-                if e == 0:
-                    first.append(info["received_power"])
-        ratios = np.asarray(ratios)
-        feasible = np.asarray(feasible)
-        first = np.asarray(first)
+        result = run_episodes(baselines.get("uniform", config), config, [seed + e for e in range(episodes)], steps,
+                              predictor=predictor, keep_info=("received_power",))
+        records = result.records
+        ratios, feasible = records.rx_ratio, records.status_ok
+        first = records.extra["received_power"][records.episode == 0]
         time_s = np.arange(1, len(first) + 1) * config.dt_s
         for l in range(first.shape[1]):
             ax.plot(time_s, first[:, l] * 1e6, lw=1, label=f"UAV {l + 1}")
@@ -87,33 +77,16 @@ def fig5a(out: Path, seed: int, episodes: int, steps: int, plt) -> dict[str, Any
         ax.set_ylabel("received power (uW)")
         ax.set_title(f"P2' uniform power, {name} forecasts (episode 1)")
         ax.legend(fontsize=8)
+        metrics = result.metrics
         results[name] = {
-            "steps": int(len(ratios)),
-            "rx_ratio_max": float(ratios.max()),
-            "rx_ratio_median": float(np.median(ratios)),
+            **metrics.as_dict(),
             "fraction_at_most_0.82": float(np.mean(ratios <= PAPER_MARGIN)),
-            "detection_rate": float(np.mean(ratios > 1.0)),
-            "feasible_fraction": float(feasible.mean()),
             "feasible_rx_ratio_max": float(ratios[feasible].max()) if feasible.any() else None,
             "feasible_fraction_at_most_0.82": float(np.mean(ratios[feasible] <= PAPER_MARGIN)) if feasible.any() else None,
         }
     fig.tight_layout()
     fig.savefig(out / "fig5a_received_power.png", dpi=110)
     plt.close(fig)
-    for name, r in results.items():
-        holds = "holds" if r["rx_ratio_max"] <= PAPER_MARGIN else "does not hold"
-        print(
-            f"Fig. 5a ({name}): paper claims received power >= 18% below P_det at all times; {holds} here: "
-            f"max R/P_det = {r['rx_ratio_max']:.2f}, median {r['rx_ratio_median']:.2f}, "
-            f"{100 * r['fraction_at_most_0.82']:.0f}% of {r['steps']} steps at or below 0.82, "
-            f"detected on {100 * r['detection_rate']:.0f}%; P2' feasible at the forecast on "
-            f"{100 * r['feasible_fraction']:.0f}% of steps"
-            + (
-                f", where max R/P_det = {r['feasible_rx_ratio_max']:.2f} and "
-                f"{100 * r['feasible_fraction_at_most_0.82']:.0f}% are at or below 0.82"
-                if r["feasible_rx_ratio_max"] is not None else ""
-            )
-        )
     return results
 
 
@@ -151,22 +124,6 @@ def fig5bc(out: Path, seed: int, layouts: int, plt) -> dict[str, Any]:
         fig.savefig(out / path, dpi=110)
         plt.close(fig)
 
-    falls = all(np.all(np.diff(ys) < 0) for ys in by_n.values())
-    print(
-        f"Fig. 5b: paper claims mean optimal power falls with N; {'holds' if falls else 'does not hold everywhere'}: "
-        + "; ".join(f"{k}: {1e3 * v[0]:.3g} mW at N={NODE_COUNTS[0]} -> {1e3 * v[-1]:.3g} mW at N={NODE_COUNTS[-1]}"
-                    for k, v in by_n.items())
-    )
-    rises_c = all(np.all(np.diff(ys) > 0) for ys in by_c.values())
-    cs = list(by_c.values())
-    rises_snr = all(np.all(np.asarray(b) > np.asarray(a)) for a, b in zip(cs, cs[1:]))
-    c5 = LINK_COUNTS.index(5)
-    print(
-        f"Fig. 5c: paper claims it rises with C and with the SNR target; with C: {'holds' if rises_c else 'does not hold everywhere'}, "
-        f"with SNR: {'holds' if rises_snr else 'does not hold everywhere'}: "
-        + "; ".join(f"{k}: {1e3 * v[0]:.3g} mW at C=1 -> {1e3 * v[c5]:.3g} at C=5 -> {1e3 * v[-1]:.3g} at C={LINK_COUNTS[-1]}"
-                    for k, v in by_c.items())
-    )
     return {"N": list(NODE_COUNTS), "power_vs_N_w": by_n, "fraction_over_pmax_vs_N": over,
             "C": list(LINK_COUNTS), "power_vs_C_w": by_c}
 
@@ -212,35 +169,70 @@ def fig6(out: Path, seed: int, layouts: int, plt) -> dict[str, Any]:
     fig.tight_layout()
     fig.savefig(out / "fig6_topology.png", dpi=110)
     plt.close(fig)
-    r10, r25 = results["N=10"], results["N=25"]
-    both = r10["fraction_connected"] == 1.0 and r25["fraction_connected"] == 1.0
-    print(
-        f"Fig. 6: paper claims the network is fully connected at N = 10 and N = 25 with C = 5; "
-        f"{'holds' if both else 'not always'}: drawn examples have {r10['example_components']} and "
-        f"{r25['example_components']} component(s); connected in {100 * r10['fraction_connected']:.0f}% (N=10) and "
-        f"{100 * r25['fraction_connected']:.0f}% (N=25) of {r10['draws']} random layouts"
-    )
     return results
 
 
-def run(out_dir: str, seed: int = 0, episodes: int = 5, steps: int = 400, layouts: int = 40) -> dict[str, Any]:
-    """Draw every figure into ``out_dir`` and write ``results.json`` there."""
-    import matplotlib
+def run(out_dir: str | Path, seed: int = 0, episodes: int = 5, steps: int = 400, layouts: int = 40) -> dict[str, Any]:
+    """Draw every figure into ``out_dir``; return the measurements (JSON-ready)."""
+    from covert_env.validation import check_integer
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from .plots import _pyplot
 
     for key, value in (("episodes", episodes), ("steps", steps), ("layouts", layouts)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"--{key} must be a positive integer, got {value!r}")
+        check_integer(key, value, minimum=1)
+    plt = _pyplot()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    results = {
+    return {
         "fig5a": fig5a(out, seed, episodes, steps, plt),
         "fig5bc": fig5bc(out, seed, layouts, plt),
         "fig6": fig6(out, seed, layouts, plt),
     }
-    with open(out / "results.json", "w") as f:
-        json.dump(results, f, indent=2)
-    print(f"wrote figures and results.json to {out}")
-    return results
+
+
+def _holds(ok: bool, otherwise: str = "does not hold everywhere") -> str:
+    return "holds" if ok else otherwise
+
+
+def claims(results: dict[str, Any]) -> list[str]:
+    """One line per figure: the paper's claim and whether it holds in ``results`` (from :func:`run`)."""
+    lines = []
+    for name, r in results["fig5a"].items():
+        line = (
+            f"Fig. 5a ({name}): paper claims received power >= 18% below P_det at all times; "
+            f"{_holds(r['rx_ratio_max'] <= PAPER_MARGIN, 'does not hold')} here: "
+            f"max R/P_det = {r['rx_ratio_max']:.2f}, median {r['rx_ratio_median']:.2f}, "
+            f"{100 * r['fraction_at_most_0.82']:.0f}% of {r['steps']} steps at or below 0.82, "
+            f"detected on {100 * r['detection_rate']:.0f}%; P2' feasible at the forecast on "
+            f"{100 * r['feasible_fraction']:.0f}% of steps"
+        )
+        if r["feasible_rx_ratio_max"] is not None:
+            line += (f", where max R/P_det = {r['feasible_rx_ratio_max']:.2f} and "
+                     f"{100 * r['feasible_fraction_at_most_0.82']:.0f}% are at or below 0.82")
+        lines.append(line)
+    bc = results["fig5bc"]
+    by_n, by_c, ns, cs_ = bc["power_vs_N_w"], bc["power_vs_C_w"], bc["N"], bc["C"]
+    falls = all(np.all(np.diff(ys) < 0) for ys in by_n.values())
+    lines.append(
+        f"Fig. 5b: paper claims mean optimal power falls with N; {_holds(falls)}: "
+        + "; ".join(f"{k}: {1e3 * v[0]:.3g} mW at N={ns[0]} -> {1e3 * v[-1]:.3g} mW at N={ns[-1]}" for k, v in by_n.items())
+    )
+    rises_c = all(np.all(np.diff(ys) > 0) for ys in by_c.values())
+    curves = list(by_c.values())
+    rises_snr = all(np.all(np.asarray(b) > np.asarray(a)) for a, b in zip(curves, curves[1:]))
+    c5 = cs_.index(5)
+    lines.append(
+        f"Fig. 5c: paper claims it rises with C and with the SNR target; with C: {_holds(rises_c)}, "
+        f"with SNR: {_holds(rises_snr)}: "
+        + "; ".join(f"{k}: {1e3 * v[0]:.3g} mW at C=1 -> {1e3 * v[c5]:.3g} at C=5 -> {1e3 * v[-1]:.3g} at C={cs_[-1]}"
+                    for k, v in by_c.items())
+    )
+    r10, r25 = results["fig6"]["N=10"], results["fig6"]["N=25"]
+    both = r10["fraction_connected"] == 1.0 and r25["fraction_connected"] == 1.0
+    lines.append(
+        f"Fig. 6: paper claims the network is fully connected at N = 10 and N = 25 with C = 5; "
+        f"{_holds(both, 'not always')}: drawn examples have {r10['example_components']} and "
+        f"{r25['example_components']} component(s); connected in {100 * r10['fraction_connected']:.0f}% (N=10) and "
+        f"{100 * r25['fraction_connected']:.0f}% (N=25) of {r10['draws']} random layouts"
+    )
+    return lines

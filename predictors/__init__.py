@@ -32,8 +32,9 @@ def get(name: str, **options: Any) -> Predictor:
     """A ready predictor by registry name.
 
     Fitted or learned predictors come ready: their ``load_default(**options)``
-    loads the shipped model (``untrained=True`` gives the bare class instead,
-    e.g. an unfitted DMD). Other options go to the constructor."""
+    loads the shipped model, ``path=PATH`` loads a model file of one's own
+    instead (``cls.load(path, **options)``), and ``untrained=True`` gives the
+    bare class (e.g. an unfitted DMD). Other options go to the constructor."""
     if isinstance(name, Predictor):
         if options:
             raise ValueError(f"options {sorted(options)} given with a predictor instance {name!r}")
@@ -43,6 +44,11 @@ def get(name: str, **options: Any) -> Predictor:
         raise ValueError(f"unknown predictor {name!r}; expected one of {available()}{hint}")
     module_name, cls_name = REGISTRY[name].split(":")
     cls = getattr(importlib.import_module(module_name), cls_name)
+    path = options.pop("path", None)
+    if path is not None:
+        if not hasattr(cls, "load"):
+            raise ValueError(f"predictor {name!r} has no model file to load (got path={path!r}); path= is for the learned ones, e.g. 'gkae'")
+        return cls.load(path, **options)
     if hasattr(cls, "load_default") and not options.get("untrained", False):
         return cls.load_default(**options)
     options.pop("untrained", None)

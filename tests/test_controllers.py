@@ -298,7 +298,8 @@ def test_registry_and_options_errors():
 
 REQUIRED_KEYS = {
     "controller", "preset", "predictor", "episodes", "detection_rate", "rx_ratio_max", "rx_ratio_p95",
-    "link_satisfaction", "connected_fraction", "mean_power_w", "decision_ms",
+    "link_satisfaction", "connected_fraction", "mean_power_mw", "decision_ms_median", "detection_probability_mean",
+    "covertness_violation_rate", "excess_detection_probability", "detector",
 }
 
 
@@ -325,11 +326,11 @@ def test_benchmark_command_writes_json_and_csv(tmp_path, capsys):
     # same seeds: per-node power does not depend on the forecast, so links and power agree
     for preset in ("paper", "hard"):
         a, b = by[("per_node+oracle", preset)], by[("per_node+last_seen", preset)]
-        assert a["link_satisfaction"] == b["link_satisfaction"] and a["mean_power_w"] == b["mean_power_w"]
+        assert a["link_satisfaction"] == b["link_satisfaction"] and a["mean_power_mw"] == b["mean_power_mw"]
         assert by[("silence", preset)]["detection_rate"] == 0.0
     assert (tmp_path / "bench.csv").read_text().splitlines()[0].startswith("controller,preset,predictor")
     assert (tmp_path / "benchmark_bars.png").stat().st_size > 0
-    assert "Controller benchmark" in capsys.readouterr().out
+    assert "preset hard, detector aggregate" in capsys.readouterr().out
 
 
 def test_benchmark_rejects_unknown_names(capsys):

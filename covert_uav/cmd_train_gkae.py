@@ -1,4 +1,4 @@
-"""Predictor subcommands: ``make-dataset``, ``train-gkae``, ``sweep-koopman-dim``.
+"""GKAE training commands: ``make-dataset``, ``train-gkae``, ``sweep-koopman-dim`` (paper Fig. 3).
 
 Torch and the training code load inside the command functions, so the tool
 starts fast. The seed of a training run is used here, at the entry point, to
@@ -15,31 +15,41 @@ from pathlib import Path
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("make-dataset", help="simulate train/val/test windows (paper + flocking) into one .npz")
+    p = subparsers.add_parser(
+        "make-dataset", help="simulate train/val/test windows (paper + flocking) into one .npz",
+        description="Simulate swarm flights of each preset, cut them into track/future windows and split them "
+                    "by flight seed into train, val and test; write one .npz atomically.")
     p.add_argument("--out", required=True, type=Path, help="output .npz path")
-    p.add_argument("--presets", default="paper,flocking", help="comma-separated scenario presets (default: paper,flocking)")
-    p.add_argument("--flights", type=int, default=200, help="training flights per preset (default 200)")
-    p.add_argument("--val-flights", type=int, default=20, help="validation flights per preset (default 20)")
-    p.add_argument("--test-flights", type=int, default=40, help="test flights per preset (default 40)")
-    p.add_argument("--flight-steps", type=int, default=1200, help="steps per flight (default 1200)")
-    p.add_argument("--stride", type=int, default=20, help="steps between window starts (default 20)")
-    p.add_argument("--seed-offset", type=int, default=0, help="added to every flight seed (default 0)")
+    p.add_argument("--presets", default="paper,flocking", help="comma-separated scenario presets")
+    p.add_argument("--flights", type=int, default=200, help="training flights per preset")
+    p.add_argument("--val-flights", type=int, default=20, help="validation flights per preset")
+    p.add_argument("--test-flights", type=int, default=40, help="test flights per preset")
+    p.add_argument("--flight-steps", type=int, default=1200, help="steps per flight")
+    p.add_argument("--stride", type=int, default=20, help="steps between window starts")
+    p.add_argument("--seed-offset", type=int, default=0, help="added to every flight seed")
     p.set_defaults(func=make_dataset_cmd)
 
-    p = subparsers.add_parser("train-gkae", help="train a GKAE (or the KAE ablation) predictor")
+    p = subparsers.add_parser(
+        "train-gkae", help="train a GKAE (or the KAE ablation) predictor",
+        description="Train a GKAE or KAE on a make-dataset file; checkpoint every epoch (resumable with --resume), "
+                    "log to CSV and TensorBoard, and print the test error. Load the result with "
+                    "predictors.get('gkae', path=OUT) or --predictor gkae:OUT.")
     _training_args(p)
     p.add_argument("--out", required=True, type=Path, help="model file to write (checkpoint: OUT.ckpt)")
-    p.add_argument("--epochs", type=int, default=60, help="training epochs (default 60)")
-    p.add_argument("--koopman-dim", type=int, default=10, help="Koopman dimension b (default 10)")
+    p.add_argument("--epochs", type=int, default=60, help="training epochs")
+    p.add_argument("--koopman-dim", type=int, default=10, help="Koopman dimension b")
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")
-    p.add_argument("--log-dir", type=Path, default=None, help="CSV log and TensorBoard events (default: next to OUT)")
+    p.add_argument("--log-dir", type=Path, default=None, help="folder for the CSV log and TensorBoard events; None: next to OUT")
     p.set_defaults(func=train_cmd)
 
-    p = subparsers.add_parser("sweep-koopman-dim", help="paper Fig. 3: training loss and eps_pred against Koopman dimension b")
+    p = subparsers.add_parser(
+        "sweep-koopman-dim", help="paper Fig. 3: training loss and eps_pred against Koopman dimension b",
+        description="Train one model per Koopman dimension b and draw Fig. 3a (training loss against epoch) "
+                    "and Fig. 3b (eps_pred against b); write sweep.csv.")
     _training_args(p)
     p.add_argument("--out-dir", required=True, type=Path, help="folder for fig3a_loss.png, fig3b_eps_pred.png, sweep.csv")
-    p.add_argument("--dims", default="2,4,6,10,16", help="comma-separated b values (default 2,4,6,10,16)")
-    p.add_argument("--epochs", type=int, default=8, help="epochs per b (default 8)")
+    p.add_argument("--dims", default="2,4,6,10,16", help="comma-separated b values")
+    p.add_argument("--epochs", type=int, default=8, help="epochs per b")
     p.add_argument("--horizon", type=int, default=40, help="eps_pred horizon p (paper Fig. 3b: 40)")
     p.add_argument("--max-train-windows", type=int, default=0, help="use N evenly spaced training windows (0: all)")
     p.set_defaults(func=sweep_cmd)
@@ -47,13 +57,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _training_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", required=True, type=Path, help="a make-dataset .npz")
-    p.add_argument("--model", choices=("gkae", "kae"), default="gkae", help="gkae (graph encoder) or kae (per-UAV MLP)")
+    p.add_argument("--model", choices=("gkae", "kae"), default="gkae", help="gkae (graph encoder) or kae (per-UAV MLP encoder)")
     p.add_argument("--koopman", choices=("fixed", "auxiliary"), default="fixed", help="fixed K or eigenvalues from g(0)")
-    p.add_argument("--pred-steps", type=int, default=80, help="steps of the prediction loss (paper S_p = 20; default 80)")
-    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--pred-steps", type=int, default=80, help="steps of the prediction loss (paper S_p = 20)")
+    p.add_argument("--batch-size", type=int, default=256, help="windows per Adam step")
     p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate (cosine-decayed)")
     p.add_argument("--seed", type=int, default=0, help="seed of the run's torch.Generator (weights, batch order)")
-    p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

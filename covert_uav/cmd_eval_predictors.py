@@ -1,0 +1,60 @@
+"""``covert-uav eval-predictors``: forecast error of every predictor on held-out flights, and Fig. 4.
+
+The windows, the scores and the tables are :mod:`covert_uav.predictor_evaluation`;
+this module parses, prints and writes.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "eval-predictors",
+        help="RMSE and eps_pred of every predictor on held-out flights; Fig. 4",
+        description=(
+            "Forecast 80 steps on test-split windows of the paper, flocking and patrol (robustness) presets; "
+            "report RMSE (m) at steps 1, 10, 20, 40, 80 and eps_pred at p = 80; write results.json, "
+            "results.csv and Fig. 4 (true against forecast trajectories) to a new folder "
+            "outputs/eval-predictors/<UTC time> (or --out)."
+        ),
+    )
+    parser.add_argument("--flights", type=int, default=10, help="test flights per preset, 1200 steps each, 56 windows per flight")
+    parser.add_argument("--out", default=None, help="folder for every file of the run; None: a new outputs/eval-predictors/<UTC time>")
+    parser.add_argument("--json", default=None, help="write the results as JSON to this path; without --out, nothing else is written")
+    parser.add_argument("--predictors", default=None, help="comma-separated registry names; None: every name in predictors.available()")
+    parser.add_argument("--figure-predictor", default="gkae", help="predictor drawn in Fig. 4 (constant_turn if it cannot be loaded)")
+    parser.add_argument("--no-plots", action="store_true", help="skip Fig. 4")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    import predictors
+
+    from . import predictor_evaluation as pe
+    from .outputs import console, run_folder, write_csv, write_json
+    from .plots import fig4_plot
+
+    names = pe.parse_names(args.predictors, predictors.available())
+    with tqdm(total=len(pe.PRESETS) * len(names), desc="eval-predictors", unit="run", smoothing=0) as bar:
+        rows, meta, windows, loaded = pe.evaluate_predictors(names, args.flights, progress=bar.update)
+    screen = console()
+    for item in pe.tables(rows, args.flights):
+        screen.print(item)
+    payload = {"meta": meta, "rows": rows}
+    written = []
+    if args.json:
+        written.append(write_json(payload, args.json))
+    if args.out is not None or not args.json:
+        out = run_folder("eval-predictors", args.out)
+        written.append(write_json(payload, out / "results.json"))
+        written.append(write_csv(pe.csv_rows(rows), out / "results.csv", pe.CSV_FIELDS))
+        if not args.no_plots:
+            name, predictor = pe.figure_predictor(args.figure_predictor, loaded)
+            fig4_plot(out / "fig4_trajectories.png", windows, name, predictor, pe.P)
+            written.append(out / "fig4_trajectories.png")
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
