@@ -1,0 +1,121 @@
+"""The command-line tool: help texts, errors for unknown names, output folders, tables
+that fit 100 columns, and the commands that wrap the evaluation library."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+
+import pytest
+
+from covert_uav import benchmark, cli
+from covert_uav.outputs import run_folder
+
+
+def subcommands() -> dict[str, argparse.ArgumentParser]:
+    parser = cli.build_parser()
+    action = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return dict(action.choices)
+
+
+def test_every_subcommand_and_option_has_help_and_shows_its_default():
+    for name, sub in subcommands().items():
+        assert sub.description, f"{name} has no description"
+        assert sub.formatter_class is argparse.ArgumentDefaultsHelpFormatter, name
+        for action in sub._actions:
+            if action.dest == "help":
+                continue
+            assert action.help, f"{name} {action.option_strings} has no help"
+            assert "(default" not in action.help, f"{name} {action.option_strings}: the formatter adds the default"
+        assert "(default: " in sub.format_help(), name
+
+
+def test_unknown_predictor_or_controller_is_an_error_naming_the_valid_ones(capsys):
+    assert cli.main(["benchmark", "--controllers", "covert_first+gkea", "--quick"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown predictor 'gkea'" in err and "'constant_turn'" in err and "'oracle'" in err
+    assert cli.main(["benchmark", "--controllers", "per_nod", "--quick"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown controller 'per_nod'" in err and "'per_node'" in err
+    assert cli.main(["benchmark", "--model", "gkea=x.pt", "--quick"]) == 2
+    assert "unknown predictor 'gkea'" in capsys.readouterr().err
+    assert cli.main(["simulate", "--predictor", "nope", "--steps", "2"]) == 2
+    assert "unknown predictor 'nope'" in capsys.readouterr().err
+
+
+def test_run_folders_are_never_reused(tmp_path):
+    first = run_folder("benchmark", root=tmp_path)
+    second = run_folder("benchmark", root=tmp_path)
+    quick = run_folder("benchmark", root=tmp_path, tag="quick")
+    assert len({first, second, quick}) == 3 and all(p.is_dir() for p in (first, second, quick))
+    assert first.parent == second.parent == tmp_path / "benchmark" and quick.name.startswith("quick-")
+    assert run_folder("benchmark", out=tmp_path / "mine", root=tmp_path) == tmp_path / "mine"
+
+
+def test_two_benchmark_runs_write_two_folders_and_json_alone_writes_only_json(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    args = ["benchmark", "--quick", "--preset", "paper", "--controllers", "silence", "--no-progress", "--no-plots"]
+    assert cli.main(args) == 0 and cli.main(args) == 0
+    runs = sorted((tmp_path / "outputs" / "benchmark").iterdir())
+    assert len(runs) == 2 and all((r / "results.json").is_file() and (r / "results.csv").is_file() for r in runs)
+    assert cli.main([*args, "--json", "only.json"]) == 0
+    assert len(list((tmp_path / "outputs" / "benchmark").iterdir())) == 2
+    rows = json.loads((tmp_path / "only.json").read_text())
+    assert [r["controller"] for r in rows] == ["silence"] and rows[0]["detection_rate"] == 0.0
+    assert set(rows[0]) == set(benchmark.RESULT_KEYS)
+
+
+def test_benchmark_detector_option_reaches_the_config(tmp_path, capsys):
+    path = tmp_path / "rows.json"
+    rc = cli.main(["benchmark", "--quick", "--preset", "hard", "--controllers", "per_node+oracle",
+                   "--detector", "per_node", "--no-progress", "--json", str(path)])
+    assert rc == 0
+    (row,) = json.loads(path.read_text())
+    assert row["detector"] == "per_node"
+    # every covertness metric is in the row (0 or 1 per step under a threshold detector)
+    for key in ("detection_probability_mean", "covertness_violation_rate", "excess_detection_probability"):
+        assert 0.0 <= row[key] <= 1.0
+    assert "detector per_node" in capsys.readouterr().out
+
+
+def test_benchmark_tables_fit_100_columns_without_cutting_names():
+    from rich.console import Console
+
+    rows = []
+    for label in ("covert_first+last_seen:speedmargin", "covert_first+constant_velocity", "two_way+oracle",
+                  "full_power", "rl+constant_velocity"):
+        row = {"controller": label, "preset": "hard_flocking", "detector": "aggregate", "episodes": 3,
+               "steps_per_episode": 400, "seed": 0, "predictor": "x"}
+        row.update({k: 1.0 for k in benchmark.METRIC_NAMES})
+        row.update(mean_power_mw=100.0, decision_ms_median=123.45, rx_ratio_max=137.0, rx_ratio_p95=132.0,
+                   detected_when_feasible=None)
+        rows.append(row)
+    screen = Console(width=100, file=io.StringIO(), record=True)
+    for item in benchmark.tables(rows):
+        screen.print(item)
+    text = screen.export_text()
+    assert max(len(line) for line in text.splitlines()) <= 100
+    assert "…" not in text
+    for label in ("cf+ls:sm", "cf+cv", "2way+orc", "full", "rl+cv", "cf = covert_first", "sm = speedmargin"):
+        assert label in text
+    assert benchmark.short_label("covert_first+last_seen:speedmargin") == "cf+ls:sm"
+
+
+def test_eval_rl_compares_the_policy_with_the_references(tmp_path, capsys):
+    path = tmp_path / "rl.json"
+    assert cli.main(["eval-rl", "--seeds", "1", "--steps", "20", "--json", str(path)]) == 0
+    results = json.loads(path.read_text())["results"]
+    assert list(results) == ["rl", "closed_form", "silence", "full_power"]
+    assert results["silence"]["mean_reward"] == 0.0 and results["silence"]["link_satisfaction"] == 0.0
+    assert results["full_power"]["detection_rate"] == 1.0
+    assert "closed_form" in capsys.readouterr().out
+
+
+def test_simulate_writes_its_own_folder(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["simulate", "--steps", "30", "--controller", "silence"]) == 0
+    (run,) = (tmp_path / "outputs" / "simulate").iterdir()
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["detection_rate"] == 0.0 and metrics["steps"] == 30
+    assert (run / "episode.png").stat().st_size > 0
