@@ -5,6 +5,7 @@ swarm (10-step track) and the throughput of batched forecasts::
 
     python examples/predictor_speed.py            # all predictors
     python examples/predictor_speed.py --batch 1000 --repeats 300 gkae kae
+    python examples/predictor_speed.py --json docs/results/predictor_speed.json   # also as JSON (README)
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ class Args:
     repeats: int = 300  # single forecasts timed (median reported)
     batch: int = 1000  # swarms per batched call
     batch_repeats: int = 5  # batched calls timed (median reported)
+    json: str | None = None  # also write the results to this JSON file
 
 
 def parse() -> Args:
@@ -43,8 +45,9 @@ def parse() -> Args:
     p.add_argument("--repeats", type=int, default=d.repeats)
     p.add_argument("--batch", type=int, default=d.batch)
     p.add_argument("--batch-repeats", type=int, default=d.batch_repeats)
+    p.add_argument("--json", default=None, help="also write the results to this JSON file")
     a = p.parse_args()
-    return Args(tuple(a.names), a.horizon, a.repeats, a.batch, a.batch_repeats)
+    return Args(tuple(a.names), a.horizon, a.repeats, a.batch, a.batch_repeats, a.json)
 
 
 def median_seconds(fn, repeats: int) -> float:
@@ -65,6 +68,7 @@ def main() -> None:
     one = tracks[0]
     names = args.names or tuple(predictors.available())
     print(f"{'predictor':<20} {'single forecast (ms)':>21} {'batched (forecasts/s)':>22}")
+    rows = []
     for name in names:
         try:
             p = predictors.get(name)
@@ -74,7 +78,16 @@ def main() -> None:
         single = median_seconds(lambda: p.predict(one, args.horizon), args.repeats)
         batched = median_seconds(lambda: p.predict_batch(tracks, args.horizon), args.batch_repeats)
         print(f"{name:<20} {single * 1e3:>21.3f} {args.batch / batched:>22,.0f}")
+        rows.append({"predictor": name, "single_ms": single * 1e3, "batched_per_s": args.batch / batched})
     print(f"(L = {one.shape[1]} UAVs, track {one.shape[0]} steps, horizon {args.horizon}, batch {args.batch}, torch threads 1)")
+    if args.json:
+        import json
+        from pathlib import Path
+
+        payload = {"uavs": int(one.shape[1]), "track_length": int(one.shape[0]), "horizon": args.horizon,
+                   "batch": args.batch, "repeats": args.repeats, "batch_repeats": args.batch_repeats, "rows": rows}
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(payload, indent=2) + "\n")
 
 
 if __name__ == "__main__":

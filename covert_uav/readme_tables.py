@@ -1,0 +1,225 @@
+"""Regenerate the README's result tables from the commands' JSON, so numbers cannot drift.
+
+Each table lives between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->``
+in README.md and is rebuilt from ``docs/results/<file>.json``, written by the
+command in :data:`SOURCES`::
+
+    python -m covert_uav.readme_tables --run    # run every command (about 5 min on 2 cores), then rewrite
+    python -m covert_uav.readme_tables          # rewrite README.md from the JSON files as they are
+    python -m covert_uav.readme_tables --check  # exit 1 if README.md is out of date
+
+A missing JSON file leaves its section as it is (with a note); a marker with
+no renderer is an error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+ROOT = Path(__file__).resolve().parent.parent
+RESULTS = ROOT / "docs" / "results"
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.1f}%"
+
+
+def _g(x: float | None, digits: int = 3) -> str:
+    return "-" if x is None else f"{x:.{digits}g}"
+
+
+def _markdown(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def benchmark_table(rows: list[dict[str, Any]]) -> str:
+    """Every row of ``covert-uav benchmark --json``, full names, one line each."""
+    graded = any(r.get("detector") == "radiometer" for r in rows)
+    header = ["controller + predictor", "preset", "detected", "detected when feasible"]
+    if graded:
+        header += ["mean P", "P > eps", "excess P"]
+    header += ["rx max", "rx p95", "links >= C", "connected", "power (mW)", "ms/step"]
+    body = []
+    for r in rows:
+        line = [r["controller"], r["preset"], _pct(r["detection_rate"]), _pct(r["detected_when_feasible"])]
+        if graded:
+            line += [_g(r["detection_probability_mean"]), _pct(r["covertness_violation_rate"]),
+                     _g(r["excess_detection_probability"])]
+        line += [_g(r["rx_ratio_max"]), _g(r["rx_ratio_p95"]), _pct(r["link_satisfaction"]),
+                 _pct(r["connected_fraction"]), _g(r["mean_power_mw"]), f"{r['decision_ms_median']:.2f}"]
+        body.append(line)
+    first = rows[0]
+    detectors = sorted({r.get("detector", "") for r in rows})
+    note = (f"{len(rows)} rows; {first['episodes']} episodes x {first['steps_per_episode']} steps per row and "
+            f"preset, seeds {first['seed']}..{first['seed'] + first['episodes'] - 1}, detector "
+            f"{', '.join(detectors)}; ms/step is the median decision time.")
+    return _markdown(header, body) + "\n\n" + note
+
+
+def predictors_table(payload: dict[str, Any]) -> str:
+    """``covert-uav eval-predictors --json``: RMSE at 10/40/80 steps and eps_pred per preset; best in bold."""
+    rows = [r for r in payload["rows"] if r["status"] == "ok"]
+    names = list(dict.fromkeys(r["predictor"] for r in rows))
+    by = {(r["preset"], r["predictor"]): r for r in rows}
+    columns: list[tuple[str, str, Callable[[dict], float]]] = []
+    for preset, horizons in (("paper", ("10", "40", "80")), ("flocking", ("10", "40", "80")), ("patrol", ("80",))):
+        for h in horizons:
+            columns.append((preset, f"{preset} RMSE@{h}" if h == horizons[0] else f"@{h}",
+                            lambda r, h=h: r["rmse_m"][h]))
+        if preset != "patrol":
+            columns.append((preset, f"{preset} eps_pred", lambda r: r["eps_pred"]))
+    best = {}
+    for k, (preset, _, get) in enumerate(columns):
+        values = [get(by[(preset, n)]) for n in names if (preset, n) in by]
+        best[k] = min(values) if values else None
+    body = []
+    for n in names:
+        line = [n]
+        for k, (preset, _, get) in enumerate(columns):
+            if (preset, n) not in by:
+                line.append("missing")
+                continue
+            value = get(by[(preset, n)])
+            text = _g(value)
+            line.append(f"**{text}**" if value == best[k] else text)
+        body.append(line)
+    meta = payload["meta"]
+    windows = {r["preset"]: r["windows"] for r in rows}
+    note = (f"{meta['flights_per_preset']} test flights per preset ({', '.join(f'{p}: {w} windows' for p, w in windows.items())}); "
+            f"{meta['track_length']}-position tracks, {meta['horizon']}-step forecasts; RMSE in metres, 3-D; "
+            f"bold: the best of each column. {meta['scaling']}")
+    return _markdown(["predictor", *[c[1] for c in columns]], body) + "\n\n" + note
+
+
+def reproduce_claims(results: dict[str, Any]) -> str:
+    """``covert-uav reproduce --json``: one line per figure, the paper's claim against the measurement."""
+    from .reproduce import claims
+
+    return "\n".join(f"* {line}" for line in claims(results))
+
+
+def eval_rl_table(payload: dict[str, Any]) -> str:
+    """``covert-uav eval-rl --json``: the policy and the references on the same seeds."""
+    body = [[name, f"{r['mean_reward']:.4f}", _pct(r["detection_rate"]), f"{r['link_satisfaction']:.4f}",
+             _pct(r["connected_fraction"]), _g(r["rx_ratio_max"]), _g(r["mean_power_mw"])]
+            for name, r in payload["results"].items()]
+    seeds = payload["seeds"]
+    note = (f"preset {payload['preset']}, {payload['predictor']} forecasts, seeds {seeds[0]}..{seeds[-1]}, "
+            f"{payload['steps']} steps each.")
+    header = ["controller", "mean reward", "detected", "link satisfaction", "connected", "rx max", "power (mW)"]
+    return _markdown(header, body) + "\n\n" + note
+
+
+def throughput_table(payload: dict[str, Any]) -> str:
+    """``python examples/throughput.py --json``: steps/s of every env form."""
+    body = [[r["environment"], r["size"], r["actions"], f"{r['steps_per_s']:.0f}", f"{r['x_simple_spread']:.1f}"]
+            for r in payload["rows"]]
+    note = (f"Median of {payload['repeats']} runs of {payload['steps']} steps ({payload['parallel_steps']} for the "
+            f"parallel env; the vector env counts environment steps).")
+    return _markdown(["environment", "size", "actions", "steps/s", "x simple_spread"], body) + "\n\n" + note
+
+
+def predictor_speed_table(payload: dict[str, Any]) -> str:
+    """``python examples/predictor_speed.py --json``: latency of one forecast and batched throughput."""
+    body = [[r["predictor"], f"{r['single_ms']:.3g}", f"{r['batched_per_s']:,.0f}"] for r in payload["rows"]]
+    note = (f"One thread; {payload['uavs']} UAVs, {payload['track_length']}-position tracks, {payload['horizon']}-step "
+            f"forecasts; median of {payload['repeats']} single forecasts and of {payload['batch_repeats']} batches "
+            f"of {payload['batch']}.")
+    return _markdown(["predictor", "one forecast (ms)", "batched (forecasts/s)"], body) + "\n\n" + note
+
+
+#: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
+#: ``covert-uav`` arguments, or a script under examples/
+SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
+    "benchmark": ("benchmark.json", benchmark_table, ("benchmark", "--no-plots")),
+    "predictors": ("eval_predictors.json", predictors_table, ("eval-predictors",)),
+    "reproduce": ("reproduce.json", reproduce_claims, ("reproduce",)),
+    "eval_rl": ("eval_rl.json", eval_rl_table, ("eval-rl",)),
+    "throughput": ("throughput.json", throughput_table, ("examples/throughput.py",)),
+    "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("examples/predictor_speed.py",)),
+}
+
+
+def command(name: str, results: Path = RESULTS) -> list[str]:
+    """The command line that writes table ``name``'s JSON file."""
+    file, _, args = SOURCES[name]
+    prefix = ["python"] if args[0].endswith(".py") else ["covert-uav"]
+    return [*prefix, *args, "--json", str(results / file)]
+
+
+def run_commands(names: list[str], results: Path = RESULTS) -> None:
+    """Run the commands of ``names``, one after another (torch seeded at 0 before each)."""
+    import subprocess
+
+    import torch
+
+    from . import cli
+
+    for name in names:
+        argv = command(name, results)
+        print(" ".join(argv), flush=True)
+        if argv[0] == "python":
+            subprocess.run([sys.executable, str(ROOT / argv[1]), *argv[2:]], check=True)
+            continue
+        torch.manual_seed(0)
+        if cli.main(argv[1:]) != 0:
+            raise RuntimeError(f"{' '.join(argv)} failed")
+
+_SECTION = re.compile(r"(<!-- table:(?P<name>[\w-]+) -->\n)(?P<body>.*?)(<!-- /table:(?P=name) -->)", re.S)
+
+
+def render(text: str, results: Path = RESULTS, note: Callable[[str], Any] = print) -> str:
+    """``text`` with every marked section rebuilt from its JSON file."""
+
+    def replace(match: re.Match) -> str:
+        name = match["name"]
+        if name not in SOURCES:
+            raise ValueError(f"README marker table:{name} has no renderer; known tables are {sorted(SOURCES)}")
+        file, renderer, _ = SOURCES[name]
+        path = results / file
+        if not path.is_file():
+            note(f"note: {path} is missing (run `{' '.join(command(name, results))}`); "
+                 f"table {name} left as it is")
+            return match.group(0)
+        body = renderer(json.loads(path.read_text()))
+        return f"{match.group(1)}{body}\n{match.group(4)}"
+
+    return _SECTION.sub(replace, text)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser.add_argument("--readme", type=Path, default=ROOT / "README.md", help="the file to rewrite")
+    parser.add_argument("--results", type=Path, default=RESULTS, help="folder of the commands' JSON files")
+    parser.add_argument("--check", action="store_true", help="change nothing; exit 1 if the file is out of date")
+    parser.add_argument("--run", nargs="*", metavar="TABLE", default=None,
+                        help=f"first run the commands of these tables (none named: all of {list(SOURCES)})")
+    args = parser.parse_args(argv)
+    if args.run is not None:
+        unknown = [n for n in args.run if n not in SOURCES]
+        if unknown:
+            parser.error(f"--run: unknown table(s) {unknown}; expected some of {list(SOURCES)}")
+        run_commands(args.run or list(SOURCES), args.results)
+    old = args.readme.read_text()
+    new = render(old, args.results)
+    if args.check:
+        if new != old:
+            print(f"{args.readme} is out of date: run python -m covert_uav.readme_tables", file=sys.stderr)
+            return 1
+        return 0
+    if new != old:
+        args.readme.write_text(new)
+        print(f"rewrote the tables of {args.readme}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

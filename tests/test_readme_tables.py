@@ -1,0 +1,41 @@
+"""README tables are generated from the commands' JSON: rendering, markers, and the README in sync."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from covert_uav import readme_tables
+from covert_uav.benchmark import RESULT_KEYS
+
+
+def bench_row(label: str, detection: float) -> dict:
+    row = {k: 0.5 for k in RESULT_KEYS}
+    row.update(controller=label, preset="paper", predictor="oracle", detector="aggregate", episodes=3,
+               steps_per_episode=400, seed=0, detection_rate=detection, detected_when_feasible=None,
+               mean_power_mw=0.299, decision_ms_median=0.1234)
+    return row
+
+
+def test_marked_sections_are_rebuilt_from_json_and_others_left_alone(tmp_path):
+    (tmp_path / "benchmark.json").write_text(json.dumps([bench_row("per_node+oracle", 0.0), bench_row("silence", 0.25)]))
+    text = ("intro 1.23\n<!-- table:benchmark -->\nold numbers\n<!-- /table:benchmark -->\n"
+            "<!-- table:eval_rl -->\nkept\n<!-- /table:eval_rl -->\nend\n")
+    notes = []
+    out = readme_tables.render(text, tmp_path, note=notes.append)
+    assert "old numbers" not in out and out.startswith("intro 1.23\n") and out.endswith("end\n")
+    assert "| per_node+oracle | paper | 0.0% | - |" in out and "| silence | paper | 25.0% |" in out
+    assert "| 0.299 | 0.12 |" in out
+    assert "2 rows; 3 episodes x 400 steps per row and preset, seeds 0..2, detector aggregate" in out
+    assert "kept" in out and "eval_rl.json is missing" in notes[0]
+    assert readme_tables.render(out, tmp_path, note=notes.append) == out  # idempotent
+
+
+def test_an_unknown_marker_is_an_error():
+    with pytest.raises(ValueError, match="table:nope has no renderer"):
+        readme_tables.render("<!-- table:nope -->\n<!-- /table:nope -->\n")
+
+
+def test_the_readme_is_in_sync_with_docs_results():
+    assert readme_tables.main(["--check"]) == 0
