@@ -119,3 +119,19 @@ def test_simulate_writes_its_own_folder(tmp_path, monkeypatch, capsys):
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["detection_rate"] == 0.0 and metrics["steps"] == 30
     assert (run / "episode.png").stat().st_size > 0
+
+
+def test_eval_predictors_tables_fit_100_columns():
+    from rich.console import Console
+
+    from covert_uav import predictor_evaluation as pe
+
+    rows = [{"preset": preset, "role": "robustness" if preset == "patrol" else "main", "predictor": name,
+             "windows": 560, "status": "ok", "rmse_m": {str(h): 123.456 for h in pe.HORIZONS}, "eps_pred": 1.2345e-10}
+            for preset in pe.PRESETS for name in ("constant_velocity", "gkae")]
+    screen = Console(width=100, file=io.StringIO(), record=True)
+    for item in pe.tables(rows, 10):
+        screen.print(item)
+    text = screen.export_text()
+    assert max(len(line) for line in text.splitlines()) <= 100 and "…" not in text
+    assert text.count("constant_velocity") == 3 and "patrol (robustness)" in text
