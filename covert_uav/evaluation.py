@@ -240,48 +240,36 @@ def run_episodes(
 
 
 class _Log:
-    """Accumulates one row per step."""
+    """Accumulates one row (a tuple, in :data:`_COLUMNS` order) per step."""
 
     def __init__(self, keep_info: Sequence[str]):
         self.keep = tuple(keep_info)
-        self.rows: dict[str, list] = {k: [] for k in ("episode", "seed", "step", *RECORDED, "mean_power_w", "reward", "decision_s", "status")}
+        self.rows: list[tuple] = []
         self.extra: dict[str, list] = {k: [] for k in self.keep}
 
     def add(self, k: int, seed: int, t: int, info: Mapping[str, Any], reward: float, seconds: float, status: Any) -> None:
-        rows = self.rows
-        rows["episode"].append(k)
-        rows["seed"].append(seed)
-        rows["step"].append(t)
-        for key in RECORDED:
-            rows[key].append(info[key])
-        rows["mean_power_w"].append(float(np.mean(info["tx_power"])))
-        rows["reward"].append(float(reward))
-        rows["decision_s"].append(seconds)
-        rows["status"].append(status)
+        self.rows.append((k, seed, t, info["detected"], info["detection_probability"], info["rx_ratio"],
+                          info["link_satisfaction"], info["connected"], float(np.asarray(info["tx_power"]).mean()),
+                          float(reward), seconds, status))
         for key in self.keep:
             if key not in info:
                 raise ValueError(f"keep_info: {key!r} is not an info key; the env's are {sorted(info)}")
             self.extra[key].append(np.array(info[key], copy=True))
 
     def records(self) -> StepRecords:
-        r = self.rows
-        statuses = r["status"]
+        columns = dict(zip(_COLUMNS, zip(*self.rows))) if self.rows else {c: () for c in _COLUMNS}
+        statuses = columns.pop("status")
         has_status = bool(statuses) and all(s is not None for s in statuses)
+        arrays = {c: np.asarray(columns[c], dtype=_DTYPES.get(c, float)) for c in columns}
         return StepRecords(
-            episode=np.asarray(r["episode"], dtype=int),
-            seed=np.asarray(r["seed"], dtype=int),
-            step=np.asarray(r["step"], dtype=int),
-            detected=np.asarray(r["detected"], dtype=bool),
-            detection_probability=np.asarray(r["detection_probability"], dtype=float),
-            rx_ratio=np.asarray(r["rx_ratio"], dtype=float),
-            link_satisfaction=np.asarray(r["link_satisfaction"], dtype=float),
-            connected=np.asarray(r["connected"], dtype=bool),
-            mean_power_w=np.asarray(r["mean_power_w"], dtype=float),
-            reward=np.asarray(r["reward"], dtype=float),
-            decision_s=np.asarray(r["decision_s"], dtype=float),
+            **arrays,
             status_ok=np.asarray([s == "ok" for s in statuses], dtype=bool) if has_status else None,
             extra={k: np.asarray(v) for k, v in self.extra.items()},
         )
+
+
+_COLUMNS = ("episode", "seed", "step", *RECORDED, "mean_power_w", "reward", "decision_s", "status")
+_DTYPES = {"episode": int, "seed": int, "step": int, "detected": bool, "connected": bool}
 
 
 def _decide(controller: Any, obs: Any) -> tuple[Any, float, Any]:
