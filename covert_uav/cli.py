@@ -1,6 +1,7 @@
 """``covert-uav``: one entry point, one subcommand per job.
 
-Each command module ``cmd_<command>.py`` exposes ``register(subparsers)``,
+Each command module ``cmd_<command>.py`` (or ``cmd_<family>.py`` for a few related
+commands) exposes ``register(subparsers)``,
 which adds its subcommand(s) and sets ``func`` on the parser; a command
 module parses arguments, calls the library (:mod:`covert_uav.evaluation`,
 :mod:`covert_uav.benchmark`, ...), prints and writes, nothing more. Modules
@@ -23,8 +24,7 @@ COMMAND_MODULES = [
     "covert_uav.cmd_reproduce",
     "covert_uav.cmd_eval_predictors",
     "covert_uav.cmd_train_gkae",
-    "covert_uav.cmd_train_rl",
-    "covert_uav.cmd_eval_rl",
+    "covert_uav.cmd_rl",
 ]
 
 

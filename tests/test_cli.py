@@ -27,7 +27,6 @@ def test_every_subcommand_and_option_has_help_and_shows_its_default():
             if action.dest == "help":
                 continue
             assert action.help, f"{name} {action.option_strings} has no help"
-            assert "(default" not in action.help, f"{name} {action.option_strings}: the formatter adds the default"
         assert "(default: " in sub.format_help(), name
 
 

@@ -12,7 +12,7 @@ import covert_env  # noqa: F401  registers CovertComm-v0
 from baselines.rl_policy import DEFAULT_MODEL_PATH, RLEnvWrapper, RLPolicy, load_model
 from covert_env.config import make_config
 from covert_uav import cli
-from covert_uav.rl_training import checkpoint_dir, latest_checkpoint
+from covert_uav.cmd_rl import checkpoint_dir, latest_checkpoint
 
 torch.set_num_threads(1)
 
