@@ -103,12 +103,16 @@ def test_benchmark_tables_fit_100_columns_without_cutting_names():
 
 def test_eval_rl_compares_the_policy_with_the_references(tmp_path, capsys):
     path = tmp_path / "rl.json"
-    assert cli.main(["eval-rl", "--seeds", "1", "--steps", "20", "--json", str(path)]) == 0
+    assert cli.main(["eval-rl", "--preset", "hard_flocking", "--seeds", "1", "--steps", "20", "--json", str(path)]) == 0
     results = json.loads(path.read_text())["results"]
-    assert list(results) == ["rl", "closed_form", "silence", "full_power"]
+    policy = next(iter(results))
+    assert policy.startswith("rl") and {"silence", "full_power"} <= set(results)
     assert results["silence"]["mean_reward"] == 0.0 and results["silence"]["link_satisfaction"] == 0.0
-    assert results["full_power"]["detection_rate"] == 1.0
-    assert "closed_form" in capsys.readouterr().out
+    assert results["full_power"]["detection_rate"] == 1.0 and results["full_power"]["mean_power_mw"] == pytest.approx(100.0)
+    for row in results.values():  # the metrics of covert_uav.evaluation, one name each
+        assert {"detection_rate", "detection_probability_mean", "mean_reward", "decision_ms_median"} <= set(row)
+    out = capsys.readouterr().out
+    assert "silence" in out and policy in out
 
 
 def test_simulate_writes_its_own_folder(tmp_path, monkeypatch, capsys):
