@@ -168,9 +168,11 @@ class Resources:
         if name not in self._predictors:
             import predictors
 
-            options = {"path": self.model_paths[name]} if name in self.model_paths else {}
+            if name in self.model_paths:  # a file the user named: any problem is an error
+                self._predictors[name] = predictors.get(name, path=self.model_paths[name])
+                return self._predictors[name]
             try:
-                self._predictors[name] = predictors.get(name, **options)
+                self._predictors[name] = predictors.get(name)
             except (FileNotFoundError, ImportError, RuntimeError) as err:
                 self._failed[name] = str(err)
                 self.note(f"note: predictor {name!r} is not available ({err}); skipping its rows")
