@@ -34,24 +34,23 @@ detection probability ``info["detection_probability"]``, eps:
 ``config.detection.covertness_epsilon``, R_t: ``info["rx_ratio"]`` =
 max_l received power at UAV l / P_det):
 
-=============================  =====================================================
-``detection_rate``             mean_t detected_t (some UAV detected the network)
-``detection_probability_mean`` mean_t P_t (0 or 1 under the threshold detectors)
-``covertness_violation_rate``  mean_t [P_t > eps]
+================================  ===============================================================
+``detection_rate``                mean_t detected_t (some UAV detected the network)
+``detection_probability_mean``    mean_t P_t (0 or 1 under the threshold detectors)
+``covertness_violation_rate``     mean_t [P_t > eps]
 ``excess_detection_probability``  mean_t max(0, P_t - eps)
-``rx_ratio_max``               max_t R_t
-``rx_ratio_median``            median_t R_t
-``rx_ratio_p95``               95th percentile of R_t (linear interpolation)
-``link_satisfaction``          mean_t (nodes with >= C out-links) / N, i.e. node-steps
-``connected_fraction``         mean_t [the two-way link graph is connected]
-``mean_power_mw``              mean_t mean_n P_n,t, in mW
-``decision_ms_median``         median over steps of the wall time of ``predict``, ms
-``feasible_fraction``          mean_t [last_status == "ok"]; None without a status
-``detected_when_feasible``     mean of detected_t over the steps with status "ok";
-                               None when there is none
-``mean_reward``                mean_t of the env's shared reward
-``steps``                      T
-=============================  =====================================================
+``rx_ratio_max``                  max_t R_t
+``rx_ratio_median``               median_t R_t
+``rx_ratio_p95``                  95th percentile of R_t (linear interpolation)
+``link_satisfaction``             mean_t (nodes with >= C out-links) / N: the node-steps
+``connected_fraction``            mean_t [the two-way link graph is connected]
+``mean_power_mw``                 mean_t mean_n P_n,t, in mW
+``decision_ms_median``            median over steps of the wall time of one predict, ms
+``feasible_fraction``             mean_t [last_status == "ok"]; None without a status
+``detected_when_feasible``        mean of detected_t over the steps with status "ok" (None: none)
+``mean_reward``                   mean_t of the env's shared reward
+``steps``                         T
+================================  ===============================================================
 """
 
 from __future__ import annotations
