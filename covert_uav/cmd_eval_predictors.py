@@ -24,6 +24,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", default=None, help="folder for every file of the run; None: a new outputs/eval-predictors/<UTC time>")
     parser.add_argument("--json", default=None, help="write the results as JSON to this path; without --out, nothing else is written")
     parser.add_argument("--predictors", default=None, help="comma-separated registry names; None: every name in predictors.available()")
+    parser.add_argument("--model", action="append", default=[], metavar="NAME=PATH",
+                        help="load predictor NAME from the model file PATH (e.g. gkae=my_models/gkae.pt), repeatable")
     parser.add_argument("--figure-predictor", default="gkae", help="predictor drawn in Fig. 4 (constant_turn if it cannot be loaded)")
     parser.add_argument("--no-plots", action="store_true", help="skip Fig. 4")
     parser.set_defaults(func=run)
@@ -35,12 +37,14 @@ def run(args: argparse.Namespace) -> int:
     import predictors
 
     from . import predictor_evaluation as pe
+    from .cmd_benchmark import parse_models
     from .outputs import console, run_folder, write_csv, write_json
     from .plots import fig4_plot
 
     names = pe.parse_names(args.predictors, predictors.available())
     with tqdm(total=len(pe.PRESETS) * len(names), desc="eval-predictors", unit="run", smoothing=0) as bar:
-        rows, meta, windows, loaded = pe.evaluate_predictors(names, args.flights, progress=bar.update)
+        rows, meta, windows, loaded = pe.evaluate_predictors(names, args.flights, progress=bar.update,
+                                                             model_paths=parse_models(args.model))
     screen = console()
     for item in pe.tables(rows, args.flights):
         screen.print(item)

@@ -45,12 +45,16 @@ def parse_names(text: str | None, available: list[str]) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def load(names: list[str]) -> tuple[dict[str, Any], dict[str, str]]:
-    """Ready predictors by name, and the reason for each one that cannot be loaded."""
+def load(names: list[str], model_paths: dict[str, str] | None = None) -> tuple[dict[str, Any], dict[str, str]]:
+    """Ready predictors by name (``model_paths[name]``: from that file; a problem with it is
+    an error), and the reason for each shipped one that cannot be loaded."""
     import predictors
 
     loaded, missing = {}, {}
     for name in names:
+        if name in (model_paths or {}):
+            loaded[name] = predictors.get(name, path=model_paths[name])
+            continue
         try:
             loaded[name] = predictors.get(name)
         except Exception as err:  # a missing shipped model, or its optional dependency
@@ -58,9 +62,11 @@ def load(names: list[str]) -> tuple[dict[str, Any], dict[str, str]]:
     return loaded, missing
 
 
-def evaluate_predictors(names: list[str], flights: int, progress: Callable[[int], Any] | None = None
+def evaluate_predictors(names: list[str], flights: int, progress: Callable[[int], Any] | None = None,
+                        model_paths: dict[str, str] | None = None
                         ) -> tuple[list[dict[str, Any]], dict[str, Any], dict[str, Any], dict[str, Any]]:
-    """Score every predictor on every preset's ``flights`` test flights.
+    """Score every predictor on every preset's ``flights`` test flights (``model_paths``:
+    {name: model file} for predictors to load from a file of one's own).
 
     Returns the rows (one per preset and predictor), the meta data (scaling and
     bounds), the windows per preset and the loaded predictors."""
@@ -72,7 +78,7 @@ def evaluate_predictors(names: list[str], flights: int, progress: Callable[[int]
     flights = check_integer("--flights", flights, minimum=1)
     windows = {preset: make_windows(preset, "test", flights, horizon=P) for preset in PRESETS}
     splits = {preset: Split(w.tracks, w.futures, np.zeros(len(w)), np.full(len(w), preset)) for preset, w in windows.items()}
-    loaded, missing = load(names)
+    loaded, missing = load(names, model_paths)
     rows = []
     for preset in PRESETS:
         w = windows[preset]

@@ -106,6 +106,11 @@ def test_an_own_gkae_file_loads_by_path_in_python_and_on_the_command_line(tmp_pa
                      "--model", f"gkae={path}", "--no-progress", "--json", str(rows_path)]) == 0
     (row,) = json.loads(rows_path.read_text())
     assert row["predictor"] == "gkae"
+    eval_path = tmp_path / "errors.json"
+    assert cli.main(["eval-predictors", "--flights", "1", "--predictors", "gkae", "--model", f"gkae={path}",
+                     "--json", str(eval_path)]) == 0
+    scores = json.loads(eval_path.read_text())["rows"]
+    assert [r["status"] for r in scores] == ["ok"] * 3
     assert cli.main(["benchmark", "--quick", "--controllers", "covert_first+gkae", "--model",
                      f"gkae={tmp_path / 'nope.pt'}", "--no-progress", "--json", str(rows_path)]) == 2
     assert "nope.pt does not exist" in capsys.readouterr().err
