@@ -70,8 +70,9 @@ def write_csv(rows: Iterable[dict[str, Any]], path: str | Path, fields: Sequence
 
 
 def console(width: int = 100):
-    """A rich Console: the terminal's width, or ``width`` columns when writing to a pipe or a file."""
+    """A rich Console at least ``width`` columns wide (the tables are laid out for 100, so a
+    narrower terminal wraps lines instead of rich cutting names), ``width`` for a pipe or a file."""
     from rich.console import Console
 
     c = Console()
-    return c if c.is_terminal else Console(width=width)
+    return Console(width=max(c.width, width)) if c.is_terminal else Console(width=width)
