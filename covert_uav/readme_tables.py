@@ -118,12 +118,15 @@ def eval_rl_table(payload: dict[str, Any]) -> str:
 
 
 def throughput_table(payload: dict[str, Any]) -> str:
-    """``python examples/throughput.py --json``: steps/s of every env form."""
-    body = [[r["environment"], r["size"], r["actions"], f"{r['steps_per_s']:.0f}", f"{r['x_simple_spread']:.1f}"]
-            for r in payload["rows"]]
-    note = (f"Median of {payload['repeats']} runs of {payload['steps']} steps ({payload['parallel_steps']} for the "
-            f"parallel env; the vector env counts environment steps).")
-    return _markdown(["environment", "size", "actions", "steps/s", "x simple_spread"], body) + "\n\n" + note
+    """``python examples/throughput.py --json``: env-steps/s of every env form, with the reference."""
+    rows = payload["rows"]
+    ref = next((r["env_steps_per_s"] for r in rows if r["env"].startswith("mpe2")), float("nan"))
+    body = [[r["env"], r["size"], f"{r['env_steps_per_s']:.0f}", f"{r['cpu_env_steps_per_s']:.0f}",
+             f"{r['env_steps_per_s'] / ref:.1f}", f"{r['mb_per_env']:.3f}", f"{r['reset_s']:.3f}"] for r in rows]
+    note = (f"One thread; wall-clock and CPU-time env-steps/s (median of timed runs), memory per sub-env and the "
+            f"time of one reset of the batch; load average {payload['load_average']:.1f} during the run.")
+    header = ["environment", "size", "env-steps/s", "cpu env-steps/s", "x simple_spread", "MB/env", "reset (s)"]
+    return _markdown(header, body) + "\n\n" + note
 
 
 def predictor_speed_table(payload: dict[str, Any]) -> str:

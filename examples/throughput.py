@@ -3,7 +3,6 @@ measured in the same run for reference.
 
     python examples/throughput.py            # full table
     python examples/throughput.py --quick    # a few seconds
-    python examples/throughput.py --json docs/results/throughput.json   # also the rows as JSON (README table)
 
 Each row is the median of ``--repeats`` timed runs of ``--steps`` steps
 (resets included when an episode ends). Actions are drawn in advance, so the
@@ -30,7 +29,6 @@ class Args:
     steps: int = 3000
     repeats: int = 5
     quick: bool = False
-    json: str | None = None  # also write the rows to this JSON file
 
 
 def _time(fn, repeats: int) -> float:
@@ -125,15 +123,6 @@ def main(args: Args) -> None:
     print(f"{'environment':40s} {'size':14s} {'actions':9s} {'steps/s':>10s} {'x simple_spread':>16s}")
     for name, size, policy, rate in rows:
         print(f"{name:40s} {size:14s} {policy:9s} {rate:10.0f} {rate / ref:16.1f}")
-    if args.json:
-        import json
-        from pathlib import Path
-
-        payload = {"steps": steps, "repeats": repeats, "parallel_steps": steps // 2,
-                   "rows": [{"environment": n, "size": s, "actions": p, "steps_per_s": r, "x_simple_spread": r / ref}
-                            for n, s, p, r in rows]}
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(payload, indent=2) + "\n")
 
 
 if __name__ == "__main__":
@@ -141,6 +130,5 @@ if __name__ == "__main__":
     parser.add_argument("--steps", type=int, default=Args.steps)
     parser.add_argument("--repeats", type=int, default=Args.repeats)
     parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--json", default=None, help="also write the rows to this JSON file")
     ns = parser.parse_args()
-    main(Args(steps=ns.steps, repeats=ns.repeats, quick=ns.quick, json=ns.json))
+    main(Args(steps=ns.steps, repeats=ns.repeats, quick=ns.quick))
