@@ -12,7 +12,8 @@ forecast; what the forecast changes is how often and by how much the true
 probability exceeds epsilon. Printed per controller, pooled over the seeds:
 ``detection_probability_mean``, ``covertness_violation_rate`` (share of steps
 with network probability > epsilon) and ``excess_detection_probability``
-(mean of max(0, P - epsilon)). The figure shows the first seed, one line per
+(mean of max(0, P - epsilon)), as :func:`covert_uav.evaluation.run_episodes`
+defines them. The figure shows the first seed, one line per
 controller (a 1 s moving average), with epsilon dashed.
 """
 
@@ -46,45 +47,30 @@ class Args:
     runs: tuple = field(default=RUNS)
 
 
-def episode(controller_name: str, predictor: str, options: dict, args: Args, seed: int) -> np.ndarray:
-    """The network's detection probability at every step of one episode, (steps,)."""
-    import gymnasium as gym
-
+def run(controller_name: str, predictor: str, options: dict, args: Args) -> tuple[dict[str, float], list[np.ndarray]]:
+    """The metrics (covert_uav.evaluation) pooled over the seeds, and the network's detection
+    probability at every step of each episode."""
     import baselines
+    from covert_env import make_config
+    from covert_uav.evaluation import run_episodes
 
-    env = gym.make("covert_env:CovertComm-v0", preset=args.preset, detector="radiometer",
-                   predictor=predictor, max_episode_steps=args.steps)
-    config = env.unwrapped.config
+    config = make_config(args.preset, detector="radiometer")
     extra = {"covertness": args.covertness} if controller_name in ("covert_first", "two_way") else {}
     controller = baselines.get(controller_name, config, **options, **extra)
-    obs, _ = env.reset(seed=seed)
-    probability = np.empty(args.steps)
-    for t in range(args.steps):
-        action, _ = controller.predict(obs, deterministic=True)
-        obs, _, terminated, truncated, info = env.step(action)
-        probability[t] = info["detection_probability"]
-        if terminated or truncated:
-            break
-    env.close()
-    return probability[: t + 1]
-
-
-def summarise(probability: np.ndarray, epsilon: float) -> dict[str, float]:
-    return {
-        "detection_probability_mean": float(probability.mean()),
-        "covertness_violation_rate": float((probability > epsilon).mean()),
-        "excess_detection_probability": float(np.maximum(probability - epsilon, 0.0).mean()),
-    }
+    result = run_episodes(controller, config, list(args.seeds), args.steps, predictor=predictor)
+    records = result.records
+    traces = [records.detection_probability[records.episode == k] for k in range(len(args.seeds))]
+    return result.metrics.as_dict(), traces
 
 
 def main(args: Args) -> dict[str, dict[str, float]]:
     from covert_env import make_config
 
     epsilon = make_config(args.preset).detection.covertness_epsilon
+    summary: dict[str, dict[str, float]] = {}
     traces: dict[str, list[np.ndarray]] = {}
     for label, controller, predictor, options in args.runs:
-        traces[label] = [episode(controller, predictor, options, args, seed) for seed in args.seeds]
-    summary = {label: summarise(np.concatenate(runs), epsilon) for label, runs in traces.items()}
+        summary[label], traces[label] = run(controller, predictor, options, args)
     print(f"{args.preset}, radiometer, epsilon = {epsilon}, covertness = {args.covertness}, "
           f"{args.steps} steps x seeds {list(args.seeds)}")
     print(f"{'controller + forecast':36s} {'mean P':>8s} {'P > eps':>8s} {'excess':>8s}")
