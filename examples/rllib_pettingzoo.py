@@ -78,6 +78,7 @@ def main(args: Args) -> dict[str, float]:
             print(f"iteration {i + 1}: {steps} env steps, mean episode return {returns:.2f}")
     finally:
         algo.stop()
+        ray.shutdown()
     return {"iterations": args.iterations, "env_steps": int(steps), "return_mean": float(returns)}
 
 
