@@ -91,7 +91,7 @@ def main(args: Args) -> dict[str, float]:
         args = tiny(args)
     torch.manual_seed(args.seed)
     torch.set_num_threads(args.threads)
-    envs = gym.make_vec(ENV_ID, num_envs=args.num_envs, vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
+    envs = gym.make_vec(ENV_ID, num_envs=args.num_envs, autoreset_mode=AutoresetMode.SAME_STEP,
                         preset=args.preset, predictor=args.predictor, flatten_observation=True,
                         max_episode_steps=args.episode_steps)
     obs_size = envs.single_observation_space.shape[0]

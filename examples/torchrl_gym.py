@@ -49,7 +49,7 @@ def make_vector_env(args: Args):
     from gymnasium.vector import AutoresetMode
     from torchrl.envs import GymWrapper
 
-    venv = gym.make_vec(ENV_ID, num_envs=args.num_envs, vector_kwargs={"autoreset_mode": AutoresetMode.DISABLED},
+    venv = gym.make_vec(ENV_ID, num_envs=args.num_envs, autoreset_mode=AutoresetMode.DISABLED,
                         preset=args.preset, predictor=args.predictor, flatten_observation=True,
                         max_episode_steps=args.episode_steps)
     return GymWrapper(venv)
