@@ -27,7 +27,7 @@ class Args:
     predictor: str = "constant_velocity"
     iterations: int = 20  # PPO training iterations
     batch_steps: int = 1000  # env steps per iteration (each gives one sample per node)
-    minibatch_size: int = 1000
+    minibatch_size: int = 250
     epochs: int = 5
     episode_steps: int = 800  # max_cycles
     seed: int = 0
@@ -35,7 +35,7 @@ class Args:
 
 
 def tiny(args: Args) -> Args:
-    return dataclasses.replace(args, iterations=1, batch_steps=10, minibatch_size=125, epochs=1, episode_steps=5)
+    return dataclasses.replace(args, iterations=1, batch_steps=10, minibatch_size=10, epochs=1, episode_steps=5)
 
 
 def make_env(env_config: dict[str, Any]):
