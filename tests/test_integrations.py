@@ -238,3 +238,16 @@ def test_tianshou_example():
     module = load_example("tianshou_ppo")
     result = module.main(module.Args(tiny=True))
     assert result["train_step"] >= 40 and result["update_step"] >= 1
+
+
+@pytest.mark.parametrize("name", ["sb3_central", "sb3_pettingzoo", "cleanrl_ppo", "rllib_pettingzoo",
+                                  "rllib_single_agent", "torchrl_gym", "torchrl_mappo", "benchmarl_mappo",
+                                  "tianshou_ppo"])
+def test_every_example_parses_its_args_from_the_command_line(name, monkeypatch):
+    """The examples import their library only in main(), so this runs without any of them."""
+    module = load_example(name)
+    monkeypatch.setattr(sys, "argv", [f"{name}.py", "--tiny", "--seed", "3"])
+    args = module.parse_args()
+    assert args == module.Args(tiny=True, seed=3)
+    assert module.tiny(args).tiny  # the tiny budget keeps every other field's type
+    assert all(isinstance(getattr(module.tiny(args), f), type(getattr(args, f))) for f in vars(args))
