@@ -209,6 +209,7 @@ def test_benchmarl_task_has_one_member_per_preset_and_passes_check_env_specs():
     assert sorted(task.name.lower() for task in CovertCommTask) == sorted(covert_env.PRESETS)
     task = CovertCommTask.HARD.get_task({"max_cycles": 12})
     env = task.get_env_fun(num_envs=1, continuous_actions=True, seed=0, device="cpu")()
+    assert env._env.config == covert_env.make_config("hard")  # the member is the preset
     check_env_specs(env)
     assert task.max_steps(env) == 12
     assert task.group_map(env) == {"node": covert_env.parallel_env().possible_agents}

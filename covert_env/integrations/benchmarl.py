@@ -30,6 +30,7 @@ except ImportError as err:  # pragma: no cover - exercised only without BenchMAR
         "covert_env.integrations.benchmarl needs BenchMARL: pip install 'covert-uav[benchmarl]' (or pip install benchmarl)"
     ) from err
 
+from ..config import PRESETS
 from ..pettingzoo_env import parallel_env
 
 #: what every task's config starts from; a task's own config overrides it
@@ -94,14 +95,8 @@ class CovertCommClass(TaskClass):
         return "covert_comm"
 
 
-class CovertCommTask(Task):
-    """One BenchMARL task per preset of :data:`covert_env.PRESETS`."""
-
-    PAPER = None
-    HARD = None
-    FLOCKING = None
-    PATROL = None
-    HARD_FLOCKING = None
+class _CovertCommTasks(Task):
+    """The behaviour of :data:`CovertCommTask`, whose members are made from the presets below."""
 
     @staticmethod
     def associated_class():
@@ -124,3 +119,9 @@ class CovertCommTask(Task):
         if path is None:
             return self.get_task()
         return super().get_from_yaml(path)
+
+
+#: One BenchMARL task per preset of :data:`covert_env.PRESETS` (``CovertCommTask.PAPER``, ``.HARD``, ...);
+#: made from the presets so that a new preset is a new task.
+CovertCommTask = _CovertCommTasks("CovertCommTask", [name.upper() for name in PRESETS], module=__name__,
+                                  qualname="CovertCommTask")
