@@ -22,10 +22,15 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
+from . import validation
+from .validation import check_integer, check_nonnegative, check_real
+
 MOBILITY_MODELS = ("paper", "flocking", "patrol")
 TURN_CONSENSUS = ("turn_rate", "heading")
 FADING_MODELS = ("rayleigh", "none")
-DETECTORS = ("aggregate", "per_node")
+DETECTORS = ("aggregate", "per_node", "radiometer")
+#: upper bound on radiometer_samples (for more samples use the closed form, radiometer_samples=None)
+MAX_RADIOMETER_SAMPLES = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -119,8 +124,12 @@ class DetectionConfig:
 
     detection_threshold_w: float = 0.5e-6  # P_det
     air_path_loss_exponent: float = 2.0  # eta', line of sight, no fading
-    detector: str = "aggregate"  # "aggregate": sum over nodes at a UAV; "per_node": any single node
+    detector: str = "aggregate"  # "aggregate": sum over nodes at a UAV; "per_node": any single node; "radiometer": see below
     covertness_epsilon: float = 0.1  # the network is covert at a step when its detection probability <= epsilon
+    # radiometer warden (covert_env.radiometer): noise log-uniform on [s0/rho, rho*s0]
+    noise_uncertainty_db: float = 2.0  # 10 log10 rho, > 0
+    warden_noise_dbm: float | None = None  # s0; None: the s0 for which p(P_det) = covertness_epsilon
+    radiometer_samples: int | None = None  # n samples per decision; None: infinitely many (closed form)
 
     def validate(self) -> None:
         _check_positive(self, "detection_threshold_w")
@@ -129,6 +138,11 @@ class DetectionConfig:
             raise ValueError(f"covertness_epsilon must lie in (0, 0.5], got {value!r}")
         _check_positive(self, "air_path_loss_exponent")
         _check_choice(self, "detector", DETECTORS)
+        validation.check_positive("noise_uncertainty_db", self.noise_uncertainty_db, maximum=60.0, unit="dB")
+        if self.warden_noise_dbm is not None:
+            validation.check_real("warden_noise_dbm", self.warden_noise_dbm, minimum=-300.0, maximum=300.0, unit="dBm")
+        if self.radiometer_samples is not None:
+            validation.check_integer("radiometer_samples", self.radiometer_samples, minimum=1, maximum=MAX_RADIOMETER_SAMPLES)
 
 
 @dataclass(frozen=True)
@@ -138,11 +152,22 @@ class SensingConfig:
     sensing_interval: int = 80  # steps between sensing instants
     track_length: int = 10  # positions per UAV received at a sensing instant (>= 2)
     prediction_horizon: int = 80  # p, steps forecast at each sensing instant
+    sensing_noise_m: float = 0.0  # Gaussian noise, standard deviation per coordinate, on every sensed position
+    sensing_dropout: float = 0.0  # probability that a UAV is not sensed at an instant (never at the first)
+    sensing_delay_steps: int = 0  # the track reaches the CU this many steps after its last position
 
     def validate(self) -> None:
         _check_int(self, "sensing_interval", minimum=1)
         _check_int(self, "track_length", minimum=2)
         _check_int(self, "prediction_horizon", minimum=1)
+        check_nonnegative("sensing_noise_m", self.sensing_noise_m, maximum=1e4, unit="m")
+        check_real("sensing_dropout", self.sensing_dropout, minimum=0.0, maximum=1.0, max_inclusive=False)
+        check_integer("sensing_delay_steps", self.sensing_delay_steps, minimum=0)
+        if self.sensing_delay_steps >= self.sensing_interval:
+            raise ValueError(
+                f"sensing_delay_steps={self.sensing_delay_steps} must be less than "
+                f"sensing_interval={self.sensing_interval}: a track must arrive before the next sensing instant"
+            )
         if self.prediction_horizon < self.sensing_interval:
             raise ValueError(
                 f"prediction_horizon={self.prediction_horizon} must be at least "
@@ -237,6 +262,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 # Detection binds and the swarm manoeuvres: where forecast quality decides the outcome.
 PRESETS["hard_flocking"] = {**PRESETS["hard"], **PRESETS["flocking"]}
+# The same with imperfect sensing: 1 m of Gaussian noise on every sensed coordinate (DESIGN.md section 5).
+PRESETS["hard_flocking_noisy"] = {**PRESETS["hard_flocking"], "sensing_noise_m": 1.0}
 
 
 def make_config(preset: str | ScenarioConfig | None = "paper", **overrides: Any) -> ScenarioConfig:
