@@ -92,6 +92,13 @@ def test_flat_observation_passes_gymnasium_and_sb3_checkers_without_warnings():
     assert [str(w.message) for w in caught] == []
 
 
+def test_pettingzoo_aec_seed_test():
+    """(The parallel seed test, api_test, render_test and max_cycles_test are in test_env.py.)"""
+    from pettingzoo.test import seed_test
+
+    seed_test(lambda: covert_env.env(max_cycles=30), num_cycles=40)
+
+
 def test_supersuit_normalize_obs_maps_every_observation_into_the_unit_interval():
     ss = need("supersuit")
     from pettingzoo.test import parallel_api_test
