@@ -105,6 +105,8 @@ class RenderingMixin:
     """Needs ``self.render_mode``, ``self.config``, ``self.sim`` and ``self._renderer = None``;
     draws sub-env 0 (the only one of a single env)."""
 
+    _renderer = None  # also when a constructor failed before setting it (close() runs at deletion)
+
     def render(self):
         if self.render_mode is None:
             logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
