@@ -49,15 +49,19 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...
     ("per_node", "last_seen", "", None),
     ("covert_first", "last_seen", "", None),
     ("covert_first", "last_seen", "speedmargin", None),
+    ("covert_first", "gkae+tracker", "", None),
+    ("covert_first", "gkae+tracker", "calibrated", None),
+    ("covert_first", "constant_turn", "calibrated", None),
+    ("covert_first", "last_seen", "calibrated", None),
     ("full_power", "oracle", "", None),
     ("silence", "oracle", "", None),
     ("rl", None, "", None),
 )
 
-VARIANTS = ("nomargin", "speedmargin")
+VARIANTS = ("nomargin", "speedmargin", "calibrated", "network")
 #: controllers whose result does not depend on the forecast: their rows drop "+predictor"
 FORECAST_FREE = ("full_power", "silence")
-DEFAULT_PRESETS = ("paper", "hard", "hard_flocking")
+DEFAULT_PRESETS = ("paper", "hard", "hard_flocking", "hard_flocking_noisy")
 #: constructor options the benchmark passes: a node budget, never a wall-clock limit, so
 #: that the same seed gives the same numbers on an idle and on a loaded machine
 BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {"two_way": {"node_limit": 2000}}
@@ -66,19 +70,29 @@ BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {"two_way": {"node_limit": 2000}}
 RESULT_KEYS = ("controller", "preset", "predictor", "detector", "episodes", "steps_per_episode", "seed", *METRIC_NAMES)
 
 
-def _variant_options(variant: str, config: Any) -> dict[str, Any]:
+def _variant_options(variant: str, config: Any, predictor: str | None = None) -> dict[str, Any]:
     """Constructor options of a named covert_first variant (row label ``...:variant``).
 
     * ``nomargin``: trust the forecast exactly (right for the oracle).
     * ``speedmargin``: the radius a UAV can cover since it was last seen,
       (v + v_wind) * dt * (age_steps + 1): a guaranteed bound for ``last_seen``
       forecasts (the observation describes the step after the age).
+    * ``calibrated``: the row's predictor's calibrated 95% error radius at the
+      forecast's age (:mod:`predictors.calibration`).
+    * ``network``: hold the network's detection probability at epsilon instead of
+      each UAV's (radiometer; the same as the default under threshold detectors).
     """
     if variant == "nomargin":
         return {"margin_m": 0.0, "margin_rate_mps": 0.0}
     if variant == "speedmargin":
         speed = config.uav.uav_speed_mps + config.uav.wind_speed_mps
         return {"margin_m": speed * config.dt_s, "margin_rate_mps": speed}
+    if variant == "calibrated":
+        if predictor in (None, "oracle"):
+            raise ValueError("the calibrated variant needs the row's predictor (not the oracle)")
+        return {"calibrated": predictor}
+    if variant == "network":
+        return {"covertness": "network"}
     raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
 
 
@@ -100,10 +114,10 @@ class Pairing:
 
 
 def predictor_names() -> list[str]:
-    """Predictor names a row may name: ``oracle`` and the registry's."""
+    """Predictor names a row may name: ``oracle`` and the registry's (each also as NAME+tracker)."""
     import predictors
 
-    return ["oracle", *predictors.available()]
+    return ["oracle", *predictors.available(), *(f"{n}{predictors.TRACKED_SUFFIX}" for n in predictors.available())]
 
 
 def parse_pairings(text: str | None) -> list[Pairing]:
@@ -180,15 +194,15 @@ class Resources:
                 return None
         return self._predictors[name]
 
-    def controller(self, name: str, config: Any, preset: str, variant: str = "") -> Any | None:
+    def controller(self, name: str, config: Any, preset: str, variant: str = "", predictor: str | None = None) -> Any | None:
         import baselines
 
-        key = f"controller:{name}:{preset}"
+        key = f"controller:{name}:{preset}:{variant}:{predictor}"
         if key in self._failed:
             return None
         options = dict(BENCHMARK_OPTIONS.get(name, {}))
         if variant:
-            options.update(_variant_options(variant, config))
+            options.update(_variant_options(variant, config, predictor))
         try:
             return baselines.get(name, config, **options)
         except (FileNotFoundError, ImportError, RuntimeError) as err:
@@ -242,7 +256,7 @@ def run_benchmark(
     todo = [(preset, p) for preset in presets for p in pairings if p.runs_on(preset)]
     for i, (preset, pairing) in enumerate(todo, 1):
         config = configs[preset]
-        controller = resources.controller(pairing.controller, config, preset, pairing.variant)
+        controller = resources.controller(pairing.controller, config, preset, pairing.variant, pairing.predictor)
         if controller is None:
             continue
         predictor_name = pairing.predictor or rl_predictor(controller, resources)
@@ -250,6 +264,8 @@ def run_benchmark(
         predictor = resources.predictor(predictor_name)
         if predictor is None:
             continue
+        if predictor != "oracle":
+            predictor.for_scenario(config)  # this preset's physical bounds and tracker settings
         with tqdm(total=episodes * steps, unit="step", smoothing=0, leave=False, disable=not progress,
                   desc=f"[{i}/{len(todo)}] {preset}: {pairing.label}") as bar:
             result = run_episodes(controller, config, [seed + e for e in range(episodes)], steps,
@@ -274,7 +290,8 @@ def run_benchmark(
 ABBREVIATIONS = {
     "covert_first": "cf", "per_node": "pn", "uniform": "uni", "two_way": "2way", "full_power": "full",
     "silence": "silent", "constant_turn": "ct", "constant_velocity": "cv", "last_seen": "ls",
-    "oracle": "orc", "nomargin": "nm", "speedmargin": "sm",
+    "oracle": "orc", "nomargin": "nm", "speedmargin": "sm", "calibrated": "cal", "network": "net",
+    "tracker": "trk", "transformer": "tfm",
 }
 #: (header, row key, format, meaning) of the printed table's columns
 COLUMNS = (

@@ -138,3 +138,16 @@ def test_eval_predictors_tables_fit_100_columns():
     text = screen.export_text()
     assert max(len(line) for line in text.splitlines()) <= 100 and "…" not in text
     assert text.count("constant_velocity") == 3 and "patrol (robustness)" in text
+
+
+def test_benchmark_variants_calibrated_and_network_and_tracked_predictors():
+    from covert_uav.benchmark import parse_pairings, run_benchmark
+
+    pairings = parse_pairings("covert_first+constant_turn:calibrated,covert_first+last_seen+tracker,covert_first+gkae:network")
+    assert [p.label for p in pairings] == ["covert_first+constant_turn:calibrated", "covert_first+last_seen+tracker",
+                                           "covert_first+gkae:network"]
+    rows, _ = run_benchmark(pairings, ["hard_flocking_noisy"], episodes=1, steps=30, seed=0, note=lambda s: None,
+                            progress=False, overrides={"detector": "radiometer"})
+    assert len(rows) == 3 and all(0.0 <= r["detection_probability_mean"] <= 1.0 for r in rows)
+    with pytest.raises(ValueError, match="unknown variant"):
+        parse_pairings("per_node+gkae:calibrated")
