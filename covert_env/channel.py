@@ -68,7 +68,8 @@ def draw_fading_pairs(
     out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fading power gains of B networks per pair i < j, (B, num_steps, P): network b's draws
-    come from ``rngs[b]`` only, into one preallocated array (``out`` if given)."""
+    come from ``rngs[b]`` only, into one preallocated array (``out`` if given, float64 or
+    float32; the simulator draws float32, the precision its thresholds are kept in)."""
     P = num_nodes * (num_nodes - 1) // 2
     if out is None:
         out = np.empty((len(rngs), num_steps, P))
@@ -76,7 +77,7 @@ def draw_fading_pairs(
         out.fill(1.0)
         return out
     for b, rng in enumerate(rngs):
-        rng.standard_exponential(out=out[b])
+        rng.standard_exponential(out=out[b], dtype=out.dtype)
     return out
 
 

@@ -94,6 +94,7 @@ class CovertSimulator:
         self.dense_pair_index = channel.dense_pair_index(N)
         self._dense_flat = self.dense_pair_index.ravel()
         self._radiometer = config.detection.detector == "radiometer"
+        self._buffers: tuple[np.ndarray, ...] | None = None
 
     # ------------------------------------------------------------------ reset
     def reset(self, rngs: Sequence[np.random.Generator]) -> None:
@@ -113,6 +114,7 @@ class CovertSimulator:
         distance = np.sqrt((diff * diff).sum(axis=-1))  # (B, P)
         g = cfg.ground
         self._mean_threshold = g.target_snr_linear * g.noise_power_w * distance**g.ground_path_loss_exponent
+        self._mean_threshold_dbm = _dbm_f32(self._mean_threshold)
         # What a controller sees when fading is hidden: an outage target on Rayleigh links.
         self._outage_threshold_dbm = self._with_diagonal(
             _dbm_f32(self._mean_threshold / -np.log1p(-g.outage_probability)))[:, None]
@@ -248,17 +250,17 @@ class CovertSimulator:
         forecast = self._forecast(k)
         true_positions = self._traj[:, k + 1 : k + 1 + S]
         fading_known = cfg.ground.fading_known or cfg.ground.fading == "none"
-        threshold = np.empty((B, S, P + 1), dtype=np.float32)
-        threshold[..., P] = np.inf
-        required = np.empty((B, S, N), dtype=np.float32)
-        gain = np.empty((B, S, L, N))
-        chunk = max(1, _CHUNK_BYTES // (S * N * N * 4))
-        nu = np.empty((min(chunk, B), S, P))
+        threshold, required, gain, nu = self._window_buffers()
+        chunk = len(nu)
         for b0 in range(0, B, chunk):
             part = slice(b0, min(b0 + chunk, B))
             n = part.stop - b0
             channel.draw_fading_pairs(cfg, N, S, self._rngs[part], out=nu[:n])
-            threshold[part, :, :P] = _dbm_f32(self._mean_threshold[part, None, :] / nu[:n])
+            # thr = mean / nu, in dBm: mean_dbm - 10 log10(nu)
+            dbm = np.log10(np.maximum(nu[:n], np.float32(1e-30)))  # a float32 draw can be exactly 0
+            dbm *= np.float32(-10.0)
+            dbm += self._mean_threshold_dbm[part, None, :]
+            threshold[part, :, :P] = dbm
             if fading_known:
                 dense = np.take(threshold[part], self._dense_flat, axis=-1).reshape(n, S, N, N)
                 required[part] = np.partition(dense, C - 1, axis=-1)[..., C - 1]
@@ -271,7 +273,7 @@ class CovertSimulator:
             required = np.broadcast_to(np.partition(dense, C - 1, axis=-1)[..., C - 1], (B, S, N))
         draws = None
         if self._radiometer:
-            draws = np.empty((B, S))
+            draws = self._draws
             for b, rng in enumerate(self._detection_rngs):
                 rng.random(out=draws[b])
         self.window = Window(
@@ -284,6 +286,23 @@ class CovertSimulator:
             gain=gain,
             detection_draw=draws,
         )
+
+    def _window_buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The window's arrays, allocated once and rewritten at every sensing instant (a fresh
+        100 MB array per window costs more in page faults than the work written into it), and
+        the fading buffer of one chunk of sub-envs. A :class:`Window` is valid until the next."""
+        if self._buffers is None:
+            cfg = self.config
+            S = cfg.sensing.sensing_interval
+            B, N, L = self.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs
+            P = len(self._pair_i)
+            threshold = np.empty((B, S, P + 1), dtype=np.float32)
+            threshold[..., P] = np.inf
+            chunk = min(B, max(1, _CHUNK_BYTES // (S * N * N * 4)))
+            self._buffers = (threshold, np.empty((B, S, N), dtype=np.float32), np.empty((B, S, L, N)),
+                             np.empty((chunk, S, P), dtype=np.float32))
+            self._draws = np.empty((B, S)) if self._radiometer else None
+        return self._buffers
 
     # ------------------------------------------------- what the CU knows now
     @property
