@@ -153,7 +153,7 @@ class CentralObserver:
         self._required_action = required_action(dbm_to_w(w.required_power_dbm), self.config)
         self._forecast = relative(sim, w.forecast)
         with np.errstate(divide="ignore"):
-            d2 = (1.0 / channel.air_gain(self.config, w.forecast, sim.node_positions[:, None])).astype(_F32)
+            d2 = np.minimum(1.0 / channel.air_gain(self.config, w.forecast, sim.node_positions[:, None]), 1e20).astype(_F32)
         gain_db = np.log10(d2)
         gain_db *= _F32(-10.0)
         self._gain_db = _clip(gain_db, GAIN_DB_LOW, 0.0)

@@ -381,7 +381,7 @@ def _floor_f32(x: np.ndarray) -> np.ndarray:
 
 def _dbm_f32(power_w: np.ndarray) -> np.ndarray:
     """W (> 0) -> dBm in float32 (the windows' precision; float32 logarithms are fast)."""
-    dbm = np.log10(power_w.astype(np.float32))
+    dbm = np.log10(np.clip(power_w, 1e-38, 3e38).astype(np.float32))  # finite: a silent node reaches no pair
     dbm *= np.float32(10.0)
     dbm += np.float32(30.0)
     return dbm
