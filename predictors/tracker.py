@@ -232,8 +232,8 @@ class Tracker:
         bound = self.limits.max_turn_rad
         lo, hi = (-bound, bound) if self.config.turn_range_radps is None else (
             max(-bound, self.config.turn_range_radps[0] * dt), min(bound, self.config.turn_range_radps[1] * dt))
-        if not lo < hi:
-            raise ValueError(f"turn_range_radps {self.config.turn_range_radps} lies outside the bound +-{self.limits.max_turn_rate_radps} rad/s")
+        if not lo < hi:  # the scenario's turn rates alias beyond a half turn per step: any turn is possible
+            lo, hi = -bound, bound
         self.turns = np.linspace(lo, hi, self.config.turn_grid)
         self._cache: dict = {}
         self.batch_size = 0
