@@ -149,10 +149,10 @@ class GroundConfig(_Checked):
     num_nodes: int = integer(25, 2, MAX_NODES)  # N
     max_power_w: float = real(0.1, ge=1e-12, le=1e3, unit="W")  # Pmax
     required_links: int = integer(5, 1, MAX_NODES - 1)  # C, out-links each node needs (< N)
-    target_snr_db: float = real(10.0, ge=-100.0, le=100.0, unit="dB")  # gamma~
-    ground_path_loss_exponent: float = real(5.0, gt=0.0, le=10.0)  # eta
-    noise_density_dbm_hz: float = real(-174.0, ge=-250.0, le=0.0, unit="dBm/Hz")  # N0
-    bandwidth_hz: float = real(1e6, ge=1.0, le=1e12, unit="Hz")  # B, noise power N0*B
+    target_snr_db: float = real(10.0, ge=-50.0, le=60.0, unit="dB")  # gamma~
+    ground_path_loss_exponent: float = real(5.0, ge=1.0, le=8.0)  # eta (free space 2, dense clutter about 6)
+    noise_density_dbm_hz: float = real(-174.0, ge=-200.0, le=-50.0, unit="dBm/Hz")  # N0 (thermal at 290 K: -174)
+    bandwidth_hz: float = real(1e6, ge=1.0, le=1e11, unit="Hz")  # B, noise power N0*B
     cluster_side_m: float = real(250.0, ge=1.0, le=1e6, unit="m")  # nodes uniform in a square of this side centred in the area
     fading: str = choice("rayleigh", FADING_MODELS)  # "rayleigh": nu ~ Exp(1), reciprocal, redrawn every step; "none": nu = 1
     fading_known: bool = flag(True)  # the CU sees the next step's fading before it acts
@@ -181,7 +181,7 @@ class DetectionConfig(_Checked):
     """What makes a UAV detect the network (DESIGN.md section 4)."""
 
     detection_threshold_w: float = real(0.5e-6, ge=1e-30, le=1e6, unit="W")  # P_det; >= 1e-30 W keeps R / P_det finite
-    air_path_loss_exponent: float = real(2.0, gt=0.0, le=10.0)  # eta', line of sight, no fading
+    air_path_loss_exponent: float = real(2.0, ge=1.0, le=6.0)  # eta', line of sight, no fading
     detector: str = choice("aggregate", DETECTORS)  # "aggregate": sum over nodes at a UAV; "per_node": any single node
     covertness_epsilon: float = real(0.1, gt=0.0, le=0.5)  # the network is covert at a step when its detection probability <= epsilon
 

@@ -110,8 +110,8 @@ def test_detection_flips_between_0995_and_1005_of_p_det(ratio, detected, detecto
     power[senders] = ratio * p_det / len(senders) / gain[senders]
     info = step_with_powers(seed, power, **config)
     np.testing.assert_allclose(info["uav_positions"], uav)
-    np.testing.assert_allclose(info["received_power"], [ratio * p_det], rtol=1e-9)
-    assert info["rx_ratio"] == pytest.approx(ratio, rel=1e-9)
+    np.testing.assert_allclose(info["received_power"], [ratio * p_det], rtol=1e-6)  # float32 inside the core: 1e-7 relative
+    assert info["rx_ratio"] == pytest.approx(ratio, rel=1e-6)
     assert info["detected"] is detected
     assert info["detection_probability"] == float(detected)
 
@@ -124,7 +124,7 @@ def test_per_node_detector_ignores_an_aggregate_above_p_det_when_every_node_is_b
     senders = np.argsort(-gain)[:3]
     power[senders] = 0.9 * 0.5e-6 / gain[senders]  # each 0.9 P_det, 2.7 P_det in total
     info = step_with_powers(4, power, **config)
-    assert info["rx_ratio"] == pytest.approx(2.7, rel=1e-9)
+    assert info["rx_ratio"] == pytest.approx(2.7, rel=1e-6)
     assert info["detected"] is False
 
 
