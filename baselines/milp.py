@@ -97,7 +97,11 @@ def _run(problem: tuple, options: dict[str, object]) -> Solution:
 
 
 def _child(conn, problem: tuple, options: dict[str, object]) -> None:
-    conn.send(_run(problem, options))
+    try:
+        result: object = _run(problem, options)
+    except Exception as err:  # noqa: BLE001 - handed to the parent, which raises it
+        result = err
+    conn.send(result)
     conn.close()
 
 
@@ -120,9 +124,12 @@ def _run_until(problem: tuple, options: dict[str, object], deadline: float) -> S
         wait = deadline - _RESERVE_S - time.perf_counter()
         if wait > 0 and receive.poll(wait):
             try:
-                return receive.recv()
+                result = receive.recv()
             except EOFError:  # the child died without an answer
                 return Solution(x=None, optimal=False, message="the solver process ended without a result")
+            if isinstance(result, Exception):
+                raise result
+            return result
         return Solution(x=None, optimal=False, message="wall-clock limit reached; solve stopped")
     finally:
         receive.close()

@@ -81,3 +81,12 @@ def test_without_time_to_solve_two_way_still_gives_every_node_c_links():
     assert ctrl.last_status in ("ok", "detected_at_forecast", "over_pmax")
     if ctrl.last_status != "over_pmax":
         assert info["link_satisfaction"] == 1.0
+
+
+def test_a_solver_error_in_the_forked_process_is_raised_in_the_caller():
+    cost, rows, lower, upper, integer = knapsack()
+    with pytest.raises(ValueError, match="integrality") as forked:  # checked by milp itself, in the child
+        solve(cost, rows, lower, upper, integer[:2], deadline=time.perf_counter() + 30.0)
+    with pytest.raises(ValueError, match="integrality") as in_process:
+        solve(cost, rows, lower, upper, integer[:2])
+    assert str(forked.value) == str(in_process.value)
