@@ -55,9 +55,10 @@ class TwoWayPower(Controller):
         objective: str = "max_received",
         time_limit_s: float | None = None,
         max_partners: int | None = None,
+        covertness: str = "per_uav",
         node_limit: int | None = DEFAULT_NODE_LIMIT,
     ):
-        super().__init__(config)
+        super().__init__(config, covertness)
         self.objective = check_choice("objective", objective, OBJECTIVES)
         C = config.ground.required_links
         self.max_partners = None if max_partners is None else check_integer(
@@ -130,7 +131,7 @@ class TwoWayPower(Controller):
         if self.objective == "max_received":
             gain = self.air_gain(obs) * (pmax / self.detection_threshold_w)  # (L, N) per unit x
             coeff = gain[:, z_node] * increments[None, :]  # (L, Z) per z level
-            if self.config.detection.detector == "aggregate":
+            if self.config.detection.detector != "per_node":  # aggregate, radiometer
                 for l in range(len(gain)):
                     rows.append(({**dict(enumerate(coeff[l])), t: -1.0}, -np.inf, 0.0))
             else:

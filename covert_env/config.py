@@ -39,7 +39,9 @@ from .validation import MAX_HORIZON_STEPS, check_bool, check_choice, check_integ
 MOBILITY_MODELS = ("paper", "flocking", "patrol")
 TURN_CONSENSUS = ("turn_rate", "heading")
 FADING_MODELS = ("rayleigh", "none")
-DETECTORS = ("aggregate", "per_node")
+DETECTORS = ("aggregate", "per_node", "radiometer")
+#: upper bound on radiometer_samples (for more samples use the closed form, radiometer_samples=None)
+MAX_RADIOMETER_SAMPLES = 1_000_000
 
 #: upper bounds on the sizes (a scenario beyond them is refused at once, before allocating)
 MAX_UAVS = 256
@@ -182,8 +184,12 @@ class DetectionConfig(_Checked):
 
     detection_threshold_w: float = real(0.5e-6, ge=1e-30, le=1e6, unit="W")  # P_det; >= 1e-30 W keeps R / P_det finite
     air_path_loss_exponent: float = real(2.0, ge=1.0, le=6.0)  # eta', line of sight, no fading
-    detector: str = choice("aggregate", DETECTORS)  # "aggregate": sum over nodes at a UAV; "per_node": any single node
+    detector: str = choice("aggregate", DETECTORS)  # "aggregate": sum over nodes at a UAV; "per_node": any single node; "radiometer": see below
     covertness_epsilon: float = real(0.1, gt=0.0, le=0.5)  # the network is covert at a step when its detection probability <= epsilon
+    # radiometer warden (covert_env.radiometer): noise log-uniform on [s0/rho, rho*s0]
+    noise_uncertainty_db: float = real(2.0, gt=0.0, le=60.0, unit="dB")  # 10 log10 rho
+    warden_noise_dbm: float | None = real(None, ge=-300.0, le=300.0, unit="dBm", optional=True)  # s0; None: the s0 for which p(P_det) = covertness_epsilon
+    radiometer_samples: int | None = integer(None, 1, MAX_RADIOMETER_SAMPLES, optional=True)  # n samples per decision; None: infinitely many (closed form)
 
 
 @dataclass(frozen=True)
@@ -193,8 +199,21 @@ class SensingConfig(_Checked):
     sensing_interval: int = integer(80, 1, MAX_HORIZON_STEPS)  # steps between sensing instants
     track_length: int = integer(10, 2, MAX_TRACK_LENGTH)  # positions per UAV received at a sensing instant
     prediction_horizon: int = integer(80, 1, MAX_HORIZON_STEPS)  # p, steps forecast at each sensing instant (>= sensing_interval)
+    sensing_noise_m: float = real(0.0, ge=0.0, le=1e4, unit="m")  # Gaussian noise, standard deviation per coordinate, on every sensed position
+    sensing_dropout: float = real(0.0, ge=0.0, lt=1.0)  # probability that a UAV is not sensed at an instant (never at the first)
+    sensing_delay_steps: int = integer(0, 0, MAX_HORIZON_STEPS - 1)  # the track reaches the CU this many steps after its last position (< sensing_interval)
 
     def _check_relations(self) -> None:
+        if self.sensing_delay_steps >= self.sensing_interval:
+            raise ValueError(
+                f"sensing_delay_steps={self.sensing_delay_steps} must be less than "
+                f"sensing_interval={self.sensing_interval}: a track must arrive before the next sensing instant"
+            )
+        if self.prediction_horizon + self.sensing_delay_steps > MAX_HORIZON_STEPS:
+            raise ValueError(
+                f"prediction_horizon={self.prediction_horizon} + sensing_delay_steps={self.sensing_delay_steps} "
+                f"must be at most {MAX_HORIZON_STEPS}: the predictor forecasts both"
+            )
         if self.prediction_horizon < self.sensing_interval:
             raise ValueError(
                 f"prediction_horizon={self.prediction_horizon} must be at least "
@@ -300,6 +319,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 # Detection binds and the swarm manoeuvres: where forecast quality decides the outcome.
 PRESETS["hard_flocking"] = {**PRESETS["hard"], **PRESETS["flocking"]}
+# The same with imperfect sensing: 1 m of Gaussian noise on every sensed coordinate (DESIGN.md section 5).
+PRESETS["hard_flocking_noisy"] = {**PRESETS["hard_flocking"], "sensing_noise_m": 1.0}
 
 
 def make_config(preset: str | ScenarioConfig | None = "paper", **overrides: Any) -> ScenarioConfig:

@@ -180,14 +180,17 @@ def bool_value(rng: np.random.Generator) -> tuple[Any, bool]:
 def field_value(rng: np.random.Generator, f) -> tuple[Any, bool]:
     check = f.metadata["check"]
     if f.metadata.get("optional"):
-        if rng.integers(4) == 0:
-            return None, True
-        check = check.keywords["check"]
+        value, ok = (None, True) if rng.integers(4) == 0 else _field_value(rng, check.keywords["check"])
+        return value, ok or value is None
+    return _field_value(rng, check)
+
+
+def _field_value(rng: np.random.Generator, check) -> tuple[Any, bool]:
     kw = getattr(check, "keywords", {})
     if "choices" in kw:
         return choice_value(rng, kw["choices"])
     if "min_inclusive" in kw:
-        return real_value(rng, *_real_bounds(f))
+        return real_value(rng, kw["minimum"], kw["maximum"], kw["min_inclusive"], kw["max_inclusive"])
     if "minimum" in kw:
         return integer_value(rng, kw["minimum"], kw["maximum"])
     return bool_value(rng)
@@ -241,9 +244,9 @@ def _config_run(preset: str, overrides: dict[str, Any], seed: int, run_env: bool
         flat = config.to_dict()
         for key, value in overrides.items():  # stored as the plain number given
             stored = flat[key]
-            if type(stored) not in (int, float, bool, str):
+            if stored is not None and type(stored) not in (int, float, bool, str):
                 return f"outside: {key} stored as {type(stored).__name__}"
-            if isinstance(stored, float) and stored != float(value):
+            if isinstance(stored, float) and stored != float(value):  # (None stays None)
                 return f"outside: {key} stored as {stored!r}, given {value!r}"
         small = (
             config.ground.num_nodes <= RUN_LIMIT["num_nodes"] and config.uav.num_uavs <= RUN_LIMIT["num_uavs"]
