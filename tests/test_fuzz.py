@@ -92,3 +92,13 @@ def test_fuzzed_controller_options_and_observations():
     assert failures(results) == []
     by_kind = {row["kind"]: row for row in fuzzing.table(results)}
     assert by_kind["controller observation"]["refused"] >= 50 and by_kind["controller option"]["accepted"] >= 30
+
+
+@pytest.mark.parametrize("vector", [False, True])
+def test_fuzzed_actions_are_accepted_exactly_when_valid(vector):
+    """Shape (N,) or (B, N), real numbers, finite: accepted (and clipped); anything
+    else (other shapes, bool, complex, strings, objects, masked, datetimes, NaN) refused."""
+    results = fuzzing.run_cases(fuzzing_arrays.action_cases(np.random.default_rng(1), 300, vector=vector))
+    assert failures(results) == []
+    row = fuzzing.table(results)[0]
+    assert row["accepted"] >= 50 and row["refused"] >= 150
