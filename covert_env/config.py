@@ -280,12 +280,14 @@ class ScenarioConfig(_Checked):
 
 
 def window_memory_bytes(config: ScenarioConfig) -> int:
-    """About how many bytes one sensing window takes (S = sensing_interval steps):
-    five float64 (S, N, N) arrays (fading, thresholds, the CU's copies and their
-    observations) and four (S, L, N) (gains), plus the UAV trajectory buffer."""
+    """About how many bytes one sensing window of one environment takes at its peak
+    (S = sensing_interval steps): per node pair and step the fading draw (float64),
+    the thresholds, their dense copy and the observations' (float32), per UAV, node
+    and step the gains; plus the UAV trajectory buffer. Measured peaks at N = 100-500
+    stay below it; a vector env of B needs about B times as much."""
     S, N, L = config.sensing.sensing_interval, config.ground.num_nodes, config.uav.num_uavs
-    rows = config.sensing.prediction_horizon + S + config.sensing.track_length
-    return 8 * S * N * (5 * N + 4 * L) + 8 * 3 * L * rows
+    rows = config.sensing.prediction_horizon + 2 * S + config.sensing.track_length
+    return 20 * S * N * N + 16 * S * L * N + 24 * L * rows
 
 
 _COMPONENTS: dict[str, type] = {
