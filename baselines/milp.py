@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import Bounds, LinearConstraint, milp
-from scipy.sparse import csr_array
+from scipy.sparse import coo_array, csr_array
 
 from covert_env.validation import check_integer, check_positive
 
@@ -29,9 +29,35 @@ from covert_env.validation import check_integer, check_positive
 DEFAULT_NODE_LIMIT = 2000
 #: share of a wall-clock budget given to HiGHS's own limit (the rest is start-up and hand-back)
 _HIGHS_SHARE = 0.8
-#: what a wall-clock solve keeps in reserve after the child is stopped, s
+#: what a wall-clock solve keeps for the caller's work after the child is stopped:
+#: this share of the remaining budget, and at least _RESERVE_S seconds
+_RESERVE_SHARE = 0.05
 _RESERVE_S = 0.01
 _stopped: list = []  # killed solver processes not yet reaped
+
+
+@dataclass(frozen=True)
+class Rows:
+    """Constraint rows ``lo <= A x <= hi`` as triplets: entry k is ``A[row[k], col[k]] = val[k]``.
+    Built with numpy, the form for large models (a list of dict rows is the simple form)."""
+
+    row: np.ndarray
+    col: np.ndarray
+    val: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @staticmethod
+    def concatenate(blocks: list["Rows"]) -> "Rows":
+        """Blocks stacked in order (each block's rows numbered from 0)."""
+        offsets = np.cumsum([0] + [len(b.lo) for b in blocks[:-1]])
+        return Rows(
+            row=np.concatenate([b.row + o for b, o in zip(blocks, offsets)]),
+            col=np.concatenate([b.col for b in blocks]),
+            val=np.concatenate([b.val for b in blocks]),
+            lo=np.concatenate([b.lo for b in blocks]),
+            hi=np.concatenate([b.hi for b in blocks]),
+        )
 
 
 @dataclass(frozen=True)
@@ -53,7 +79,7 @@ def check_limits(time_limit_s: object, node_limit: object) -> tuple[float | None
 
 def solve(
     cost: np.ndarray,
-    rows: list[tuple[dict[int, float], float, float]],
+    rows: "list[tuple[dict[int, float], float, float]] | Rows",
     lower: np.ndarray,
     upper: np.ndarray,
     integer: np.ndarray,
@@ -70,7 +96,11 @@ def solve(
     returns (None: no wall-clock limit, the result is repeatable)."""
     n = len(cost)
     constraints = []
-    if rows:
+    if isinstance(rows, Rows):
+        if len(rows.lo):
+            matrix = coo_array((rows.val, (rows.row, rows.col)), shape=(len(rows.lo), n)).tocsr()
+            constraints.append(LinearConstraint(matrix, rows.lo, rows.hi))
+    elif rows:
         data, indices, indptr = [], [], [0]
         for row, _, _ in rows:
             indices.extend(row.keys())
@@ -121,7 +151,7 @@ def _run_until(problem: tuple, options: dict[str, object], deadline: float) -> S
     child.start()
     send.close()
     try:
-        wait = deadline - _RESERVE_S - time.perf_counter()
+        wait = deadline - max(_RESERVE_S, _RESERVE_SHARE * remaining) - time.perf_counter()
         if wait > 0 and receive.poll(wait):
             try:
                 result = receive.recv()

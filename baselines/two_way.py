@@ -9,7 +9,7 @@ import numpy as np
 from covert_env.validation import check_choice, check_integer
 
 from .base import Controller
-from .milp import DEFAULT_NODE_LIMIT, check_limits, solve
+from .milp import DEFAULT_NODE_LIMIT, Rows, check_limits, solve
 
 OBJECTIVES = ("max_received", "total_power")
 
@@ -99,50 +99,64 @@ class TwoWayPower(Controller):
         ends = np.concatenate([i_idx, j_idx])  # (2K,) the node at each end of each pair
         others = np.concatenate([j_idx, i_idx])
         pairs = np.concatenate([np.arange(K), np.arange(K)])
-        level_of = np.empty(2 * K, dtype=int)  # z variable of each (end, pair)
-        increments = np.empty(2 * K)
-        rows = []
-        z0 = 0
-        for n in range(N):
-            mine = np.flatnonzero(ends == n)
-            mine = mine[np.argsort(thr[n, others[mine]], kind="stable")]
-            levels = thr[n, others[mine]] / pmax
-            level_of[mine] = z0 + np.arange(len(mine))
-            increments[z0 : z0 + len(mine)] = np.diff(levels, prepend=0.0)
-            for k in range(1, len(mine)):
-                rows.append(({z0 + k - 1: 1.0, z0 + k: -1.0}, 0.0, np.inf))
-            z0 += len(mine)
-        Z = z0
+        # z levels: each node's (end, pair) entries sorted by threshold, nodes in order
+        order = np.lexsort((thr[ends, others], ends))  # by node, then threshold (stable)
+        Z = 2 * K
+        level_of = np.empty(Z, dtype=int)  # z variable of each (end, pair)
+        level_of[order] = np.arange(Z)
+        z_node = ends[order]  # owner of each z level
+        levels = thr[z_node, others[order]] / pmax
+        first_of_node = np.ones(Z, dtype=bool)
+        first_of_node[1:] = z_node[1:] != z_node[:-1]
+        increments = np.where(first_of_node, levels, np.diff(levels, prepend=0.0))
         nz = Z + K + 1  # z levels, then y per pair, then t
         y, t = Z, Z + K
-        for e in range(2 * K):
-            rows.append(({y + pairs[e]: 1.0, level_of[e]: -1.0}, -np.inf, 0.0))
+        blocks = []
+        # z_{n,k-1} >= z_{n,k} within a node
+        chain = np.flatnonzero(~first_of_node)
+        blocks.append(_rows(np.repeat(np.arange(len(chain)), 2), np.stack([chain - 1, chain], 1).ravel(),
+                            np.tile([1.0, -1.0], len(chain)), 0.0, np.inf, len(chain)))
+        # y_p <= each end's level
+        e = np.arange(Z)
+        blocks.append(_rows(np.repeat(e, 2), np.stack([y + pairs, level_of], 1).ravel(),
+                            np.tile([1.0, -1.0], Z), -np.inf, 0.0, Z))
         lower = np.zeros(nz)
         upper = np.ones(nz)
         upper[t] = np.inf
-        z_node = ends[np.argsort(level_of)]  # owner of each z level
-        for n in range(N):
-            if need[n] > 0:
-                members = np.flatnonzero((i_idx == n) | (j_idx == n))
-                rows.append(({y + k: 1.0 for k in members}, float(need[n]), np.inf))
-                first = np.flatnonzero(z_node == n)[: need[n]]
-                lower[first] = 1.0
+        # sum of a node's links >= need_n, and its first need_n levels fixed to 1
+        needy = np.flatnonzero(need > 0)
+        member_rows, member_cols = [], []
+        for r, n in enumerate(needy):
+            members = np.flatnonzero((i_idx == n) | (j_idx == n))
+            member_rows.append(np.full(len(members), r))
+            member_cols.append(y + members)
+            lower[np.flatnonzero(z_node == n)[: need[n]]] = 1.0
+        cols = np.concatenate(member_cols) if member_cols else np.zeros(0, dtype=int)
+        blocks.append(Rows(np.concatenate(member_rows) if member_rows else cols, cols, np.ones(len(cols)),
+                           need[needy].astype(float), np.full(len(needy), np.inf)))
         cost = np.zeros(nz)
         if self.objective == "max_received":
             gain = self.air_gain(obs) * (pmax / self.detection_threshold_w)  # (L, N) per unit x
             coeff = gain[:, z_node] * increments[None, :]  # (L, Z) per z level
-            if self.config.detection.detector != "per_node":  # aggregate, radiometer
-                for l in range(len(gain)):
-                    rows.append(({**dict(enumerate(coeff[l])), t: -1.0}, -np.inf, 0.0))
-            else:
-                for l in range(len(gain)):
-                    for n in range(N):
-                        levels = np.flatnonzero(z_node == n)
-                        rows.append(({**{k: coeff[l, k] for k in levels}, t: -1.0}, -np.inf, 0.0))
+            L = len(gain)
+            if self.config.detection.detector != "per_node":  # aggregate, radiometer: one row per UAV
+                row = np.repeat(np.arange(L), Z + 1)
+                col = np.tile(np.r_[np.arange(Z), t], L)
+                val = np.concatenate([coeff, np.full((L, 1), -1.0)], axis=1).ravel()
+                blocks.append(_rows(row, col, val, -np.inf, 0.0, L))
+            else:  # one row per UAV and node: the node's levels
+                r_z = np.arange(L)[:, None] * N + z_node[None, :]  # (L, Z); row l*N + n, every node has one
+                r_t = np.arange(L)[:, None] * N + np.arange(N)[None, :]  # (L, N)
+                row = np.concatenate([r_z.ravel(), r_t.ravel()])
+                col = np.concatenate([np.tile(np.arange(Z), L), np.full(L * N, t)])
+                val = np.concatenate([coeff.ravel(), np.full(L * N, -1.0)])
+                key = np.lexsort((col, row))
+                blocks.append(_rows(row[key], col[key], val[key], -np.inf, 0.0, L * N))
             cost[t] = 1.0
             cost[:Z] = 1e-4 * increments
         else:
             cost[:Z] = increments
+        rows = Rows.concatenate(blocks)
         integer = np.zeros(nz, dtype=bool)
         integer[:Z] = True
         sol = solve(cost, rows, lower, upper, integer, node_limit=self.node_limit, deadline=self.deadline(self.time_limit_s))
@@ -167,3 +181,7 @@ class TwoWayPower(Controller):
             f"TwoWayPower(objective={self.objective!r}, time_limit_s={self.time_limit_s}, "
             f"max_partners={self.max_partners}, node_limit={self.node_limit})"
         )
+
+
+def _rows(row: np.ndarray, col: np.ndarray, val: np.ndarray, lo: float, hi: float, count: int) -> Rows:
+    return Rows(row, col, val, np.full(count, lo), np.full(count, hi))
