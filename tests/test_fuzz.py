@@ -102,3 +102,34 @@ def test_fuzzed_actions_are_accepted_exactly_when_valid(vector):
     assert failures(results) == []
     row = fuzzing.table(results)[0]
     assert row["accepted"] >= 50 and row["refused"] >= 150
+
+
+def _load_example(name: str):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"example_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up by name
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_fuzz_example_runs_with_a_tiny_budget(capsys, tmp_path):
+    module = _load_example("fuzz")
+    args = module.Args(configs=20, corners=5, actions=20, vector_actions=10, controllers=10, predictors=10,
+                       memory_gib=0.0, json=str(tmp_path / "fuzz.json"))
+    summary = module.main(args)
+    kinds = {row["kind"] for row in summary["rows"]}
+    assert {"config", "corner", "action", "vector action", "predictor"} <= kinds
+    assert sum(row["cases"] for row in summary["rows"]) == 20 + 5 + 20 + 10 + 10 + 10
+    assert "| kind | cases |" in capsys.readouterr().out and (tmp_path / "fuzz.json").exists()
+
+
+def test_solver_repeatability_example_runs_with_a_tiny_budget(capsys):
+    module = _load_example("solver_repeatability")
+    rows = module.main(module.Args(steps=3, burners=1))
+    assert [row["identical"] for row in rows[:2]] == [True, True]  # the node-budget rows
+    assert "| controller |" in capsys.readouterr().out
