@@ -55,8 +55,8 @@ class TwoWayPower(Controller):
         objective: str = "max_received",
         time_limit_s: float | None = None,
         max_partners: int | None = None,
-        covertness: str = "per_uav",
         node_limit: int | None = DEFAULT_NODE_LIMIT,
+        covertness: str = "per_uav",
     ):
         super().__init__(config, covertness)
         self.objective = check_choice("objective", objective, OBJECTIVES)

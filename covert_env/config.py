@@ -40,7 +40,7 @@ MOBILITY_MODELS = ("paper", "flocking", "patrol")
 TURN_CONSENSUS = ("turn_rate", "heading")
 FADING_MODELS = ("rayleigh", "none")
 DETECTORS = ("aggregate", "per_node", "radiometer")
-#: upper bound on radiometer_samples (for more samples use the closed form, radiometer_samples=None)
+#: the most samples per decision of the finite-sample radiometer
 MAX_RADIOMETER_SAMPLES = 1_000_000
 
 #: upper bounds on the sizes (a scenario beyond them is refused at once, before allocating)
@@ -201,9 +201,14 @@ class SensingConfig(_Checked):
     prediction_horizon: int = integer(80, 1, MAX_HORIZON_STEPS)  # p, steps forecast at each sensing instant (>= sensing_interval)
     sensing_noise_m: float = real(0.0, ge=0.0, le=1e4, unit="m")  # Gaussian noise, standard deviation per coordinate, on every sensed position
     sensing_dropout: float = real(0.0, ge=0.0, lt=1.0)  # probability that a UAV is not sensed at an instant (never at the first)
-    sensing_delay_steps: int = integer(0, 0, MAX_HORIZON_STEPS - 1)  # the track reaches the CU this many steps after its last position (< sensing_interval)
+    sensing_delay_steps: int = integer(0, 0, MAX_HORIZON_STEPS)  # the track reaches the CU this many steps after its last position (< sensing_interval)
 
     def _check_relations(self) -> None:
+        if self.prediction_horizon < self.sensing_interval:
+            raise ValueError(
+                f"prediction_horizon={self.prediction_horizon} must be at least "
+                f"sensing_interval={self.sensing_interval}: the forecast must last until the next sensing instant"
+            )
         if self.sensing_delay_steps >= self.sensing_interval:
             raise ValueError(
                 f"sensing_delay_steps={self.sensing_delay_steps} must be less than "
@@ -211,13 +216,8 @@ class SensingConfig(_Checked):
             )
         if self.prediction_horizon + self.sensing_delay_steps > MAX_HORIZON_STEPS:
             raise ValueError(
-                f"prediction_horizon={self.prediction_horizon} + sensing_delay_steps={self.sensing_delay_steps} "
-                f"must be at most {MAX_HORIZON_STEPS}: the predictor forecasts both"
-            )
-        if self.prediction_horizon < self.sensing_interval:
-            raise ValueError(
-                f"prediction_horizon={self.prediction_horizon} must be at least "
-                f"sensing_interval={self.sensing_interval}: the forecast must last until the next sensing instant"
+                f"prediction_horizon + sensing_delay_steps = {self.prediction_horizon + self.sensing_delay_steps} "
+                f"exceeds the longest forecast, {MAX_HORIZON_STEPS} steps"
             )
 
 
@@ -280,14 +280,15 @@ class ScenarioConfig(_Checked):
 
 
 def window_memory_bytes(config: ScenarioConfig) -> int:
-    """About how many bytes one sensing window of one environment takes at its peak
-    (S = sensing_interval steps): per node pair and step the fading draw (float64),
-    the thresholds, their dense copy and the observations' (float32), per UAV, node
-    and step the gains; plus the UAV trajectory buffer. Measured peaks at N = 100-500
-    stay below it; a vector env of B needs about B times as much."""
+    """About how many bytes one sensing window of one sub-env takes (S = sensing_interval
+    steps): the float32 link thresholds per node pair, the float32 gains and observation
+    blocks (S, L, N), the float64 true and forecast positions, and the UAV trajectory
+    buffer; plus the transient (S, N, N) float32 block of one sub-env while tau_i(C) is
+    sorted out."""
     S, N, L = config.sensing.sensing_interval, config.ground.num_nodes, config.uav.num_uavs
-    rows = config.sensing.prediction_horizon + 2 * S + config.sensing.track_length
-    return 20 * S * N * N + 16 * S * L * N + 24 * L * rows
+    rows = 2 * S + 2 * config.sensing.track_length + config.sensing.sensing_delay_steps
+    pairs = N * (N - 1) // 2 + 1
+    return 4 * S * (pairs + 3 * N + 2 * L * N + 3 * L) + 16 * S * L * 3 + 8 * 3 * L * rows + 8 * S * N * N
 
 
 _COMPONENTS: dict[str, type] = {

@@ -61,7 +61,7 @@ class Window:
     threshold_dbm: np.ndarray  # (B, S, P+1) float32, true link thresholds with that step's fading
     known_threshold_dbm: np.ndarray  # (B, S or 1, P+1) float32, what the CU can use (true, or an outage target)
     required_power_dbm: np.ndarray  # (B, S, N) float32, tau_i(C) from the known thresholds
-    gain: np.ndarray  # (B, S, L, N) float32, true air-ground gains
+    gain: np.ndarray  # (B, S, L, N) float64, true air-ground gains (received power is exact)
     detection_draw: np.ndarray | None  # (B, S) uniforms for the radiometer's detection flag
 
     @property
@@ -251,7 +251,7 @@ class CovertSimulator:
         threshold = np.empty((B, S, P + 1), dtype=np.float32)
         threshold[..., P] = np.inf
         required = np.empty((B, S, N), dtype=np.float32)
-        gain = np.empty((B, S, L, N), dtype=np.float32)
+        gain = np.empty((B, S, L, N))
         chunk = max(1, _CHUNK_BYTES // (S * N * N * 4))
         nu = np.empty((min(chunk, B), S, P))
         for b0 in range(0, B, chunk):

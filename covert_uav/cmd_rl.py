@@ -12,7 +12,7 @@ learns, but less well than the central policy: with ``--multi-agent --timesteps
 
 ``eval-rl`` runs a policy against simple references on the same seeds: the
 per-node closed form P_n = tau_n(C) (with the controllers' 1e-3 headroom),
-silence and full power.
+silence and full power, each through :func:`covert_uav.evaluation.run_episodes`.
 
 The PPO settings are fixed here (:data:`PPO_DEFAULTS`); the reward of one step
 depends only on that step's action, so the discount is 0 (a contextual bandit).
@@ -270,71 +270,22 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------- eval
 
-class _Metrics:
-    """Per-step records of an evaluation, summarised as DESIGN.md section 7's metrics."""
-
-    def __init__(self):
-        self.det, self.sat, self.rew, self.ratio, self.power, self.conn = [], [], [], [], [], []
-
-    def add(self, info: dict[str, Any], reward: float) -> None:
-        self.det.append(info["detected"])
-        self.sat.append(info["link_satisfaction"])
-        self.rew.append(reward)
-        self.ratio.append(info["rx_ratio"])
-        self.power.append(float(np.mean(info["tx_power"])))
-        self.conn.append(info["connected"])
-
-    def summary(self) -> dict[str, float]:
-        return {
-            "detection_rate": float(np.mean(self.det)),
-            "link_satisfaction": float(np.mean(self.sat)),
-            "mean_reward": float(np.mean(self.rew)),
-            "max_rx_ratio": float(np.max(self.ratio)),
-            "median_rx_ratio": float(np.median(self.ratio)),
-            "connected_fraction": float(np.mean(self.conn)),
-            "mean_power_mw": 1e3 * float(np.mean(self.power)),
-        }
-
-
-def evaluate(act: Any, preset: str, predictor: str, seeds: list[int], steps: int) -> dict[str, float]:
-    """Run ``act(obs) -> action`` on CovertComm-v0 for each seed; return the metrics of DESIGN.md section 7."""
-    import gymnasium as gym
-
-    import covert_env  # noqa: F401
-
-    env = gym.make("CovertComm-v0", preset=preset, predictor=predictor, max_episode_steps=steps)
-    metrics = _Metrics()
-    for seed in seeds:
-        obs, _ = env.reset(seed=seed)
-        for _ in range(steps):
-            obs, r, _, _, info = env.step(act(obs))
-            metrics.add(info, r)
-    env.close()
-    return metrics.summary()
-
-
-def evaluate_multi_agent(model: Any, preset: str, predictor: str, seeds: list[int], steps: int) -> dict[str, float]:
-    """A parameter-shared per-node policy on the PettingZoo env, same seeds and metrics as :func:`evaluate`."""
-    from covert_env import parallel_env
-
-    env = parallel_env(preset=preset, predictor=predictor, max_cycles=steps)
-    metrics = _Metrics()
-    first = env.possible_agents[0]
-    for seed in seeds:
-        obs, _ = env.reset(seed=seed)
-        for _ in range(steps):
-            rows = np.stack([obs[a] for a in env.possible_agents])
-            u, _ = model.predict(rows, deterministic=True)
-            obs, rewards, _, _, infos = env.step({a: u[i] for i, a in enumerate(env.possible_agents)})
-            metrics.add(infos[first], rewards[first])
-    return metrics.summary()
+#: printed columns: (header, metric name of covert_uav.evaluation)
+EVAL_COLUMNS = (("reward", "mean_reward"), ("det", "detection_rate"), ("P mean", "detection_probability_mean"),
+                ("links", "link_satisfaction"), ("conn", "connected_fraction"), ("rx max", "rx_ratio_max"),
+                ("rx med", "rx_ratio_median"), ("mW", "mean_power_mw"))
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
+    """The policy and the references on the same seeds, through :func:`covert_uav.evaluation.run_episodes`
+    (a multi-agent policy acts on the PettingZoo env through :class:`~covert_uav.evaluation.SharedPolicy`)."""
     import torch
 
+    import baselines
     from baselines.rl_policy import DEFAULT_MODEL_PATH, RLPolicy, load_model
     from covert_env.config import make_config
+
+    from .evaluation import SharedPolicy, run_episodes
 
     _check_positive_int("--seeds", args.seeds)
     _check_positive_int("--steps", args.steps)
@@ -343,26 +294,20 @@ def cmd_eval(args: argparse.Namespace) -> int:
     path = Path(args.policy or DEFAULT_MODEL_PATH)
     model = load_model(path)
     seeds = list(range(1000, 1000 + args.seeds))
-    results: dict[str, dict[str, float]] = {}
     if getattr(model, "covert_rl", {}).get("multi_agent"):
-        results["rl_shared"] = evaluate_multi_agent(model, args.preset, args.predictor, seeds, args.steps)
-        controllers: dict[str, Any] = {}
+        controllers: dict[str, Any] = {"rl_shared": SharedPolicy(model)}
     else:
-        policy = RLPolicy(config, path=path)
-        controllers = {"rl": lambda obs: policy.predict(obs, deterministic=True)[0]}
-    import baselines
-
+        controllers = {"rl": RLPolicy(config, path=path)}
     for name, controller in (("closed_form", "per_node"), ("silence", "silence"), ("full_power", "full_power")):
-        bound = baselines.get(controller, config)
-        controllers[name] = lambda obs, c=bound: c.predict(obs, deterministic=True)[0]
-    for name, act in controllers.items():
-        results[name] = evaluate(act, args.preset, args.predictor, seeds, args.steps)
-    cols = list(next(iter(results.values())))
+        controllers[name] = baselines.get(controller, config)
+    results = {name: run_episodes(c, config, seeds, args.steps, predictor=args.predictor).metrics.as_dict()
+               for name, c in controllers.items()}
     print(f"preset={args.preset} predictor={args.predictor} seeds={seeds[0]}..{seeds[-1]} steps={args.steps} "
           f"policy={path}")
-    print(f"{'controller':<12} " + " ".join(f"{c:>18}" for c in cols))
+    print(f"{'controller':<12} " + " ".join(f"{h:>9}" for h, _ in EVAL_COLUMNS))
     for name, row in results.items():
-        print(f"{name:<12} " + " ".join(f"{row[c]:>18.4f}" for c in cols))
+        print(f"{name:<12} " + " ".join(f"{row[k]:>9.4f}" for _, k in EVAL_COLUMNS))
+    print("columns: " + ", ".join(f"{h} = {k}" for h, k in EVAL_COLUMNS))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         payload = {"preset": args.preset, "predictor": args.predictor, "seeds": seeds, "steps": args.steps,

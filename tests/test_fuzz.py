@@ -65,7 +65,7 @@ def test_numpy_scalars_are_numbers(value):
         ({"num_nodes": 2**63}, "num_nodes"),
         ({"num_uavs": 5000}, "num_uavs"),
         ({"num_nodes": 5000}, "num_nodes"),
-        ({"num_nodes": 1000}, "num_nodes=1000"),  # within the bound, but the window would not fit in memory
+        ({"num_nodes": 1000, "sensing_interval": 400, "prediction_horizon": 400}, "num_nodes=1000"),  # within the bounds, but the window would not fit in memory
     ],
 )
 def test_the_issues_configurations_are_refused_at_once_by_name(overrides, field):
