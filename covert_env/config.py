@@ -251,6 +251,13 @@ class ScenarioConfig(_Checked):
         return super().validate()
 
     def _check_relations(self) -> None:
+        turn = max_turn_rate_radps(self.uav)
+        if turn * self.dt_s > math.pi:
+            raise ValueError(
+                f"the UAVs turn by up to {turn:g} rad/s ({_TURN_TERMS[self.uav.mobility]}), "
+                f"{turn * self.dt_s:g} rad per step of dt_s={self.dt_s}: more than pi, so headings alias; "
+                f"reduce dt_s or the turn rates"
+            )
         if self.ground.cluster_side_m > self.area_m:
             raise ValueError(
                 f"cluster_side_m={self.ground.cluster_side_m} exceeds area_m={self.area_m}"
@@ -277,6 +284,26 @@ class ScenarioConfig(_Checked):
     def replace(self, **overrides: Any) -> "ScenarioConfig":
         """A copy with some flat fields changed, validated."""
         return _build({**self.to_dict(), **overrides})
+
+
+_TURN_TERMS = {
+    "paper": "|initial_turn_rate_radps| + turn_rate_spread_radps",
+    "flocking": "|initial_turn_rate_radps| + turn_rate_spread_radps + alignment_gain_radps + cohesion_gain_radps",
+    "patrol": "max_turn_rate_radps",
+}
+
+
+def max_turn_rate_radps(uav: UAVConfig) -> float:
+    """The largest turn rate (rad/s) the swarm's model can reach (0 for the literal
+    ``turn_consensus="heading"``, which does not use turn rates)."""
+    if uav.turn_consensus == "heading":
+        return 0.0
+    if uav.mobility == "patrol":
+        return uav.max_turn_rate_radps
+    rate = abs(uav.initial_turn_rate_radps) + uav.turn_rate_spread_radps
+    if uav.mobility == "flocking":
+        rate += uav.alignment_gain_radps + uav.cohesion_gain_radps
+    return rate
 
 
 def window_memory_bytes(config: ScenarioConfig) -> int:

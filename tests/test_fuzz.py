@@ -133,3 +133,22 @@ def test_solver_repeatability_example_runs_with_a_tiny_budget(capsys):
     rows = module.main(module.Args(steps=3, burners=1))
     assert [row["identical"] for row in rows[:2]] == [True, True]  # the node-budget rows
     assert "| controller |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "preset, overrides",
+    [
+        ("paper", {"dt_s": 1.0, "initial_turn_rate_radps": 4.0}),
+        ("flocking", {"dt_s": 1.0, "turn_rate_spread_radps": 3.0}),
+        ("patrol", {"dt_s": 1.0, "max_turn_rate_radps": 3.5}),
+    ],
+)
+def test_a_heading_change_above_pi_per_step_is_refused(preset, overrides):
+    """Found by the corner fuzz: 10 rad/s at dt = 10 s reached the tracker as a turn bank
+    outside its own bound. More than pi per step aliases the heading: refused by name."""
+    from covert_env import make_config
+
+    with pytest.raises(ValueError, match="more than pi") as err:
+        make_config(preset, **overrides)
+    assert "dt_s=1.0" in str(err.value) and next(iter(overrides)) in str(err.value)
+    make_config("paper", turn_consensus="heading", dt_s=10.0)  # the literal reading uses no turn rates
