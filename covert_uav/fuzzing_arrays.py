@@ -161,7 +161,7 @@ def _controller_output(ctrl, obs, config) -> Any:
 
 # ----------------------------------------------------------------- predictor cases
 
-def predictor_cases(rng: np.random.Generator, count: int, names: tuple[str, ...]) -> Iterator[Case]:
+def predictor_cases(rng: np.random.Generator, count: int, names: tuple[str, ...], kind: str = "predictor") -> Iterator[Case]:
     """Malformed tracks and horizons for the named predictors."""
     import predictors
 
@@ -191,7 +191,7 @@ def predictor_cases(rng: np.random.Generator, count: int, names: tuple[str, ...]
             if out.shape != (horizon, np.asarray(value).shape[1], 3):
                 return "outside: forecast shape"
             return out
-        yield Case("predictor", f"{name}: {label}", _expect(ok), names_, run)
+        yield Case(kind, f"{name}: {label}", _expect(ok), names_, run)
 
 
 def _track(rng: np.random.Generator, H: int, L: int, dtype: Any = np.float64, as_list: bool = False) -> Any:

@@ -74,7 +74,7 @@ def cases(args: Args):
     yield "controller", lambda: fuzzing_arrays.controller_cases(rng[4], args.controllers)
     yield "predictor", lambda: fuzzing_arrays.predictor_cases(rng[5], args.predictors, CLASSICAL)
     if args.learned:
-        yield "learned predictor", lambda: fuzzing_arrays.predictor_cases(rng[6], args.predictors // 2, ("gkae", "kae"))
+        yield "learned predictor", lambda: fuzzing_arrays.predictor_cases(rng[6], args.predictors // 2, ("gkae", "kae"), kind="learned predictor")
 
 
 def main(args: Args) -> dict:

@@ -152,3 +152,11 @@ def test_a_heading_change_above_pi_per_step_is_refused(preset, overrides):
         make_config(preset, **overrides)
     assert "dt_s=1.0" in str(err.value) and next(iter(overrides)) in str(err.value)
     make_config("paper", turn_consensus="heading", dt_s=10.0)  # the literal reading uses no turn rates
+
+
+def test_fuzzed_tracks_and_horizons_for_the_classical_predictors():
+    names = ("constant_velocity", "constant_turn", "last_seen", "dmd")
+    results = fuzzing.run_cases(fuzzing_arrays.predictor_cases(np.random.default_rng(2), 200, names))
+    assert failures(results) == []
+    row = fuzzing.table(results)[0]
+    assert row["accepted"] >= 30 and row["refused"] >= 100
