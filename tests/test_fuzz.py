@@ -160,3 +160,11 @@ def test_fuzzed_tracks_and_horizons_for_the_classical_predictors():
     assert failures(results) == []
     row = fuzzing.table(results)[0]
     assert row["accepted"] >= 30 and row["refused"] >= 100
+
+
+def test_scenarios_at_the_ends_of_every_range_run_with_finite_outputs():
+    """Every real field at an end of its range at once (sizes small): where an overflow
+    or an underflow to -inf dBm showed before the core clipped its float32 casts."""
+    results = fuzzing.run_cases(fuzzing.corner_cases(np.random.default_rng(4), 60))
+    assert failures(results) == []
+    assert fuzzing.table(results)[0]["accepted"] >= 15
