@@ -28,6 +28,12 @@ default; any predictor through :func:`tracked`) instead fuses every instant in a
 classical ones from the filtered state directly, any other by forecasting from
 the smoothed track that the filtered state implies.
 
+``predictor.for_scenario(config)`` tells a predictor the scenario it serves: its
+physical bounds and its tracker's range of turn rates then come from the config
+(without it, the loosest bounds over every preset). The env should call it once
+at construction; the calibrated error radii (:mod:`predictors.calibration`)
+assume it. ``predictor.error_radius(config)`` gives those radii.
+
 A new predictor is one file with a subclass that implements
 :meth:`Predictor._predict_batch` (batched) or only :meth:`Predictor.predict`
 (one swarm; batches then loop over it). Input checking lives here, once, and

@@ -81,7 +81,7 @@ def calibrate(
     names: Sequence[str] = DEFAULT_PREDICTORS,
     presets: Sequence[str] | None = None,
     noise_levels: Sequence[float] = NOISE_LEVELS_M,
-    flights: int = 96,
+    flights: int = 200,
     steps: int = 800,
     coverages: Sequence[float] = COVERAGES,
     swarm_sizes: Sequence[int] = SWARM_SIZES,
@@ -203,7 +203,7 @@ def main() -> None:
     import time
 
     parser = argparse.ArgumentParser(description="Rebuild the shipped error-radius table (predictors/models/calibration.json).")
-    parser.add_argument("--flights", type=int, default=96, help="validation flights per motion (default 96)")
+    parser.add_argument("--flights", type=int, default=200, help="validation flights per motion (default 200)")
     parser.add_argument("--predictors", default=",".join(DEFAULT_PREDICTORS), help="comma-separated names")
     parser.add_argument("--out", default=str(DEFAULT_PATH), help="output JSON (default: the shipped table)")
     args = parser.parse_args()
