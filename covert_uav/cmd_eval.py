@@ -58,6 +58,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--figure-predictor", default="gkae",
                         help="predictor drawn in Fig. 4 (default gkae; constant_turn if it cannot be loaded)")
     parser.add_argument("--no-plots", action="store_true", help="skip Fig. 4")
+    from predictors.evaluation import add_sensed_arguments
+
+    add_sensed_arguments(parser)  # noisy sensed episodes: noise levels, coverage, 8-UAV swarms
     parser.set_defaults(func=run)
 
 
@@ -103,10 +106,13 @@ def run(args: argparse.Namespace) -> int:
     if not console.is_terminal:  # a pipe or a log file: do not squeeze the table into 80 columns
         console = Console(width=max(console.width, 140))
     _print_table(rows, args.flights, console, Table)
+    from predictors.evaluation import sensed_section
+
+    sensed_rows = sensed_section(args, console, names)
     meta = {"flights_per_preset": args.flights, "split": "test", "track_length": int(windows["paper"].tracks.shape[1]),
             "horizon": P, "horizons_reported": list(HORIZONS), "scaling": SCALING,
             "minmax_bounds_m": {p: {"lo": b[0].tolist(), "hi": b[1].tolist()} for p, b in bounds.items()}}
-    (out_dir / "results.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
+    (out_dir / "results.json").write_text(json.dumps({"meta": meta, "rows": rows, "sensed_rows": sensed_rows}, indent=2))
     _write_csv(out_dir / "results.csv", rows)
     written = ["results.json", "results.csv"]
 

@@ -206,3 +206,44 @@ def example_forecast(name: str, preset: str, noise_m: float, instant: int = 3, f
     truth = sensed_flights(config, "test", flight + 1, steps)[flight : flight + 1]
     run = run_sensed(predictors.get(name), config, truth, steps, noise_m, seed=2)
     return {"track": run.tracks[0, instant], "truth": run.futures[0, instant], "forecast": run.forecasts[0, instant]}
+
+
+def add_sensed_arguments(parser) -> None:
+    """The options of ``eval-predictors`` for noisy sensing (the CLI adds them with one line)."""
+    parser.add_argument("--noise-levels", default="0,0.2,1,5",
+                        help="sensing noise std (m) per coordinate for the sensed-episode rows (default %(default)s)")
+    parser.add_argument("--swarm-sizes", default="4,8", help="UAVs per swarm for the sensed-episode rows (default %(default)s)")
+    parser.add_argument("--sensed-flights", type=int, default=16,
+                        help="test flights (800 steps each) per preset, swarm size and noise level (default %(default)s)")
+    parser.add_argument("--no-sensed", action="store_true", help="skip the sensed-episode rows (noise, coverage, 8 UAVs)")
+
+
+def _number(text: str, kind, name: str):
+    try:
+        return kind(text)
+    except ValueError:
+        raise ValueError(f"{name} must be a comma list of {kind.__name__} values, got {text!r}") from None
+
+
+def sensed_section(args, console=None, names=None) -> list[dict]:
+    """Run the sensed-episode rows ``eval-predictors`` asked for and print their table; the rows
+    (for the results JSON), or [] with ``--no-sensed``."""
+    if getattr(args, "no_sensed", False):
+        return []
+    levels = [check_nonnegative("--noise-levels", _number(x, float, "--noise-levels"), unit="m") for x in str(args.noise_levels).split(",") if x.strip()]
+    sizes = [check_integer("--swarm-sizes", _number(x, int, "--swarm-sizes"), minimum=1, maximum=1000) for x in str(args.swarm_sizes).split(",") if x.strip()]
+    flights = check_integer("--sensed-flights", args.sensed_flights, minimum=2, maximum=10_000)
+    chosen = [n for n in SENSED_PREDICTORS if names is None or n in names or n.split("+")[0] in names]
+    rows = evaluate_sensed(chosen, SENSED_PRESETS, levels, num_uavs=sizes, flights=flights)
+    if console is not None:
+        from rich.table import Table
+
+        table = Table(title=f"Sensed episodes: every sensing instant through sense, noisy tracks ({flights} test flights x 800 steps)",
+                      caption="next-step: RMS over every step of the forecast for t+1, / last_seen's on the same flights. "
+                              "coverage: share of errors within the calibrated 95% radius (predictors/models/calibration.json).")
+        for c in SENSED_COLUMNS:
+            table.add_column(c, justify="left" if c in ("preset", "predictor") else "right", no_wrap=True)
+        for r in sensed_table(rows):
+            table.add_row(*r)
+        console.print(table)
+    return rows

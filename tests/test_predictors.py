@@ -237,7 +237,7 @@ def test_eps_pred_leaves_out_the_constant_coordinate():
 def test_eval_predictors_runs_end_to_end(tmp_path, monkeypatch):
     monkeypatch.setitem(predictors.REGISTRY, "not_shipped", "predictors.no_such_model:Missing")
     names = "last_seen,constant_velocity,constant_turn,not_shipped"
-    rc = cli.main(["eval-predictors", "--flights", "1", "--predictors", names, "--out", str(tmp_path)])
+    rc = cli.main(["eval-predictors", "--flights", "1", "--predictors", names, "--out", str(tmp_path), "--no-sensed"])
     assert rc == 0
     for file in ("results.json", "results.csv", "fig4_trajectories.png"):
         assert (tmp_path / file).stat().st_size > 0, file
@@ -250,6 +250,23 @@ def test_eval_predictors_runs_end_to_end(tmp_path, monkeypatch):
     assert by["paper", "last_seen"]["rmse_m"]["1"] == pytest.approx(2.0, rel=1e-3)  # 20 m/s for 0.1 s
     assert by["flocking", "constant_turn"]["eps_pred"] < by["flocking", "last_seen"]["eps_pred"]
     assert (tmp_path / "results.csv").read_text().count("\n") == 1 + 12
+
+
+def test_eval_predictors_sensed_rows(tmp_path, capsys):
+    rc = cli.main(["eval-predictors", "--flights", "1", "--predictors", "last_seen,constant_turn", "--out", str(tmp_path),
+                   "--no-plots", "--sensed-flights", "2", "--noise-levels", "1", "--swarm-sizes", "8"])
+    assert rc == 0
+    sensed = json.loads((tmp_path / "results.json").read_text())["sensed_rows"]
+    assert {r["preset"] for r in sensed} == {"paper", "flocking", "patrol", "hard_flocking_noisy"}
+    assert {r["num_uavs"] for r in sensed} == {8} and {r["noise_m"] for r in sensed} == {1.0}
+    by = {(r["preset"], r["predictor"]): r for r in sensed}
+    assert by["paper", "last_seen"]["next_step_rms_ratio"] == 1.0
+    assert by["paper", "constant_turn"]["next_step_rms_ratio"] < 0.2
+    assert 0.8 < by["paper", "constant_turn"]["coverage"] <= 1.0
+    rc = cli.main(["eval-predictors", "--flights", "1", "--predictors", "last_seen", "--out", str(tmp_path),
+                   "--no-plots", "--noise-levels", "x"])
+    assert rc == 2
+    assert "--noise-levels must be a comma list of float values, got 'x'" in capsys.readouterr().err
 
 
 def test_eval_predictors_rejects_unknown_names(tmp_path, capsys):
