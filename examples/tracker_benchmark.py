@@ -116,10 +116,10 @@ def main() -> None:
     print(f"{'preset':<20} {'noise':>5} " + " ".join(f"{n[:12]:>12}" for n in NAMES))
     for preset in presets:
         for noise in NOISE_LEVELS:
-            cells = []
-            for n in NAMES:
-                r = next(r for r in rows if r["preset"] == preset and r["noise_m"] == noise and r["predictor"] == n)
-                cells.append(f"{r['coverage']:>12.3f}" if r["coverage"] is not None else f"{'-':>12}")
+            found = {r["predictor"]: r for r in rows if r["preset"] == preset and r["noise_m"] == noise}
+            if not found:  # a preset with its own noise level runs at that level only
+                continue
+            cells = [f"{found[n]['coverage']:>12.3f}" if found[n]["coverage"] is not None else f"{'-':>12}" for n in NAMES]
             print(f"{preset:<20} {noise:>5} " + " ".join(cells))
 
     print(f"\n3. tracker + predictor speed, one thread, CPU time (batch {args.batch}; targets <= 1 ms, >= 20,000/s)")
