@@ -120,6 +120,13 @@ def run(args: argparse.Namespace) -> int:
         figure_name, figure_predictor = _figure_predictor(args.figure_predictor, loaded)
         _plot_fig4(out_dir / "fig4_trajectories.png", windows, figure_name, figure_predictor)
         written.append("fig4_trajectories.png")
+        if sensed_rows:  # Fig. 4 for a noisy case: 1 m of noise, forecasts from the tracker
+            from predictors.evaluation import plot_noisy_fig4
+
+            own_tracker = getattr(figure_predictor, "tracker_config", None) is not None
+            noisy_name = figure_name if own_tracker else f"{figure_name}+tracker"
+            plot_noisy_fig4(out_dir / "fig4_trajectories_noisy.png", noisy_name, 1.0)
+            written.append("fig4_trajectories_noisy.png")
     print(f"wrote {', '.join(written)} to {out_dir}")
     return 0
 

@@ -247,3 +247,27 @@ def sensed_section(args, console=None, names=None) -> list[dict]:
             table.add_row(*r)
         console.print(table)
     return rows
+
+
+def plot_noisy_fig4(path, name: str, noise_m: float = 1.0, presets=("paper", "flocking", "patrol"), instant: int = 3) -> None:
+    """Fig. 4 for noisy sensing: per preset, the noisy sensed track, the true and the forecast
+    trajectories of each UAV at sensing instant ``instant`` (after the instants before it)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.0 * len(presets), 4.8), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(presets)))
+    for ax, preset in zip(axes, presets):
+        d = example_forecast(name, preset, noise_m, instant)
+        error = np.linalg.norm(d["forecast"][-1] - d["truth"][-1], axis=-1).mean()
+        for l in range(d["track"].shape[1]):
+            c = f"C{l % 10}"
+            ax.plot(d["track"][:, l, 0], d["track"][:, l, 1], ".", color=c, ms=5, alpha=0.6, label="sensed" if l == 0 else None)
+            ax.plot(d["truth"][:, l, 0], d["truth"][:, l, 1], color=c, lw=1.5, label="true" if l == 0 else None)
+            ax.plot(d["forecast"][:, l, 0], d["forecast"][:, l, 1], color=c, lw=1.5, ls="--", label="forecast" if l == 0 else None)
+        ax.set_title(f"{preset}: {name}, {noise_m:g} m noise, mean error at step {len(d['truth'])} = {error:.1f} m", fontsize=10)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(loc="best", fontsize=8)
+    fig.suptitle(f"Sensing instant {instant}: noisy track (dots), true (solid) and forecast (dashed) trajectories")
+    fig.savefig(path, dpi=120)

@@ -254,8 +254,9 @@ def test_eval_predictors_runs_end_to_end(tmp_path, monkeypatch):
 
 def test_eval_predictors_sensed_rows(tmp_path, capsys):
     rc = cli.main(["eval-predictors", "--flights", "1", "--predictors", "last_seen,constant_turn", "--out", str(tmp_path),
-                   "--no-plots", "--sensed-flights", "2", "--noise-levels", "1", "--swarm-sizes", "8"])
+                   "--figure-predictor", "constant_turn", "--sensed-flights", "2", "--noise-levels", "1", "--swarm-sizes", "8"])
     assert rc == 0
+    assert (tmp_path / "fig4_trajectories_noisy.png").stat().st_size > 0
     sensed = json.loads((tmp_path / "results.json").read_text())["sensed_rows"]
     assert {r["preset"] for r in sensed} == {"paper", "flocking", "patrol", "hard_flocking_noisy"}
     assert {r["num_uavs"] for r in sensed} == {8} and {r["noise_m"] for r in sensed} == {1.0}
