@@ -30,11 +30,10 @@ from the residuals of a cubic fit to each track (pooled over UAVs and instants
 since reset), so a tracker needs no scenario.
 
 Everything is numpy over a leading (B, L) batch: B swarms with a shared clock.
-Stone Soup and filterpy filter one target at a time through Python objects, so a
+Stone Soup and filterpy filter one target at a time through Python objects: a
 (B, L) batch with a bank of models would be a Python loop over B L K filters per
-instant, far from the 1 ms per sensing instant the env needs; the filters here
-are closed-form 2x2 algebra, tested against a hand-computed step and the
-closed-form least-squares estimate.
+instant, far from 1 ms per sensing instant. The filters here are closed-form 2x2
+algebra, tested against a hand-computed step and least squares.
 """
 
 from __future__ import annotations
@@ -103,9 +102,7 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class TrackState:
-    """Estimates at the last sensed time, per swarm and UAV.
-
-    ``position`` (B, L, 3) m, ``velocity`` (B, L, 3) m per step (the next step's
+    """Estimates at the last sensed time, per swarm and UAV: ``position`` (B, L, 3) m, ``velocity`` (B, L, 3) m per step (the next step's
     displacement), ``turn`` (B, L) rad per step, ``position_std`` (B, L) m (per
     horizontal coordinate), ``turn_std`` (B, L) rad per step, ``dt_s`` the step."""
 
@@ -212,6 +209,13 @@ def update(mean_p, mean_v, a, b, c, y_sum, ey_sum, yy_sum, m, S1, S2, s2):
     post_quad = _redot(e0, p) + _redot(e1, v)
     loglik = -m * np.log(np.pi * s2) - np.log(det0 * det) - (yy_sum * inv_s2 + prior_quad - post_quad)
     return p, v, a2, b2, c2, loglik
+
+
+def _inv2(M: np.ndarray) -> np.ndarray:
+    """Inverses of (..., 2, 2) matrices in closed form."""
+    a, b, c, d = M[..., 0, 0], M[..., 0, 1], M[..., 1, 0], M[..., 1, 1]
+    det = a * d - b * c
+    return np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2) / det[..., None, None]
 
 
 class Tracker:
@@ -379,10 +383,10 @@ class Tracker:
         fresh = vis & ~self.seen
         cov = np.where(fresh[..., None, None], np.diag([PRIOR_POSITION_VAR, PRIOR_VELOCITY_VAR]), self.zcov)
         mean = np.where(fresh[..., None], np.stack([zz[..., -1], np.zeros_like(zz[..., -1])], -1), self.z)
-        info = np.linalg.inv(cov) + (Hm.T @ Hm) / s2
-        post = np.linalg.inv(info)
-        rhs = np.einsum("blij,blj->bli", np.linalg.inv(cov), mean) + np.einsum("mi,blm->bli", Hm, zz) / s2[..., 0]
-        new = np.einsum("blij,blj->bli", post, rhs)
+        prior_info = _inv2(cov)
+        post = _inv2(prior_info + (Hm.T @ Hm) / s2)
+        rhs = (prior_info @ mean[..., None])[..., 0] + (zz @ Hm) / s2[..., 0]
+        new = (post @ rhs[..., None])[..., 0]
         self.z = np.where(vis[..., None], new, self.z)
         self.zcov = np.where(vis[..., None, None], post, self.zcov)
 
