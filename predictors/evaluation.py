@@ -125,13 +125,16 @@ def evaluate_sensed(
     dropout: float = 0.0,
     horizons=(1, 20, 40, 80),
     progress=None,
+    model_paths: dict[str, str] | None = None,
 ) -> list[dict]:
     """One row per (preset, swarm size, noise, predictor): next-step episode error (RMS and
     mean, m, and as a ratio of ``last_seen``'s in the same flights), RMSE at ``horizons``,
     the share of errors within the calibrated radius at ``coverage`` (None where the table has
     no entry) and the UAV forecasts held to the physical bounds. Predictors are made fresh
-    for each row by :func:`predictors.get` (``NAME+tracker`` included). A preset with its own
-    ``sensing_noise_m`` (e.g. ``hard_flocking_noisy``) is run at that level only."""
+    for each row by :func:`predictors.get` (``NAME+tracker`` included); ``model_paths[NAME]``
+    loads NAME (and NAME+tracker) from that file instead, and then its coverage is None (the
+    shipped radii are not its own). A preset with its own ``sensing_noise_m`` (e.g.
+    ``hard_flocking_noisy``) is run at that level only."""
     import predictors
 
     from .calibration import coverage_of, error_radius
@@ -145,12 +148,14 @@ def evaluate_sensed(
             for noise in (own,) if own > 0 else noise_levels:
                 reference = next_step_errors(run_sensed(predictors.get("last_seen"), config, truth, steps, noise, dropout, seed=2), steps)
                 for name in names:
-                    p = predictors.get(name)
+                    path = (model_paths or {}).get(name.split("+")[0])
+                    p = predictors.get(name) if path is None else predictors.get(name, path=path)
                     run = run_sensed(p, config, truth, steps, noise, dropout, seed=2)
                     e = next_step_errors(run, steps)
                     rmse = np.sqrt((run.errors**2).mean(axis=(0, 1, 3)))
                     try:
-                        cov = coverage_of(run.errors, error_radius(name, config, noise, coverage)[: run.errors.shape[2]])
+                        radius = error_radius(name, config, noise, coverage) if path is None else None
+                        cov = None if radius is None else coverage_of(run.errors, radius[: run.errors.shape[2]])
                     except (ValueError, FileNotFoundError):
                         cov = None
                     rows.append({
@@ -225,7 +230,7 @@ def _number(text: str, kind, name: str):
         raise ValueError(f"{name} must be a comma list of {kind.__name__} values, got {text!r}") from None
 
 
-def sensed_section(args, console=None, names=None) -> list[dict]:
+def sensed_section(args, console=None, names=None, model_paths=None) -> list[dict]:
     """Run the sensed-episode rows ``eval-predictors`` asked for and print their table; the rows
     (for the results JSON), or [] with ``--no-sensed``."""
     if getattr(args, "no_sensed", False):
@@ -234,7 +239,7 @@ def sensed_section(args, console=None, names=None) -> list[dict]:
     sizes = [check_integer("--swarm-sizes", _number(x, int, "--swarm-sizes"), minimum=1, maximum=1000) for x in str(args.swarm_sizes).split(",") if x.strip()]
     flights = check_integer("--sensed-flights", args.sensed_flights, minimum=2, maximum=10_000)
     chosen = [n for n in SENSED_PREDICTORS if names is None or n in names or n.split("+")[0] in names]
-    rows = evaluate_sensed(chosen, SENSED_PRESETS, levels, num_uavs=sizes, flights=flights)
+    rows = evaluate_sensed(chosen, SENSED_PRESETS, levels, num_uavs=sizes, flights=flights, model_paths=model_paths)
     if console is not None:
         from rich.table import Table
 
