@@ -196,7 +196,7 @@ def sensed_table(rows: list[dict]) -> list[list[str]]:
     return out
 
 
-SENSED_COLUMNS = ("preset", "L", "noise (m)", "predictor", "next-step / last_seen", "RMSE@80 (m)", "95% radius coverage")
+SENSED_COLUMNS = ("preset", "L", "noise m", "predictor", "next/last", "RMSE@80 m", "cov 95%")
 
 
 def sensed_markdown(rows: list[dict]) -> str:
@@ -262,8 +262,9 @@ def sensed_section(args, console=None, names=None, model_paths=None) -> list[dic
         from rich.table import Table
 
         table = Table(title=f"Sensed episodes: every sensing instant through sense, noisy tracks ({flights} test flights x 800 steps)",
-                      caption="next-step: RMS over every step of the forecast for t+1, / last_seen's on the same flights. "
-                              "coverage: share of errors within the calibrated 95% radius (predictors/models/calibration.json).")
+                      caption="L: UAVs. next/last: RMS over every step of the error of the forecast for t+1, divided by "
+                              "last_seen's on the same flights. cov 95%: share of errors within the calibrated 95% radius "
+                              "(predictors/models/calibration.json).")
         for c in SENSED_COLUMNS:
             table.add_column(c, justify="left" if c in ("preset", "predictor") else "right", no_wrap=True)
         for r in sensed_table(rows):
