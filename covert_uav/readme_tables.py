@@ -138,11 +138,54 @@ def predictor_speed_table(payload: dict[str, Any]) -> str:
     return _markdown(["predictor", "one forecast (ms)", "batched (forecasts/s)"], body) + "\n\n" + note
 
 
+def predictors_sensed_table(payload: dict[str, Any]) -> str:
+    """``covert-uav eval-predictors --json``, its ``sensed_rows``: next-step error ratio and radius coverage."""
+    rows = payload.get("sensed_rows", [])
+    names = list(dict.fromkeys(r["predictor"] for r in rows))
+    cells = {(r["preset"], r["num_uavs"], r["noise_m"], r["predictor"]): r for r in rows}
+    body = []
+    for key in dict.fromkeys((r["preset"], r["num_uavs"], r["noise_m"]) for r in rows):
+        line = [key[0], str(key[1]), f"{key[2]:g}"]
+        for n in names:
+            r = cells.get((*key, n))
+            line.append("-" if r is None else f"{r['next_step_rms_ratio']:.3f} ({_pct(r['coverage'])})")
+        body.append(line)
+    flights = rows[0]["flights"] if rows else 0
+    note = (f"{flights} held-out test flights of 800 steps per row, sensed every 80 steps through `sense`; each cell: "
+            f"the RMS error of the forecast for t + 1 over every step t, divided by last_seen's on the same flights, "
+            f"and (in brackets) the share of forecast errors within the calibrated 95% radius. Noise-free rows whose "
+            f"errors are (nearly) deterministic cover 100%: no radius can cover 95% of a point mass.")
+    return _markdown(["preset", "L", "noise (m)", *names], body) + "\n\n" + note
+
+
+def tracker_table(payload: dict[str, Any]) -> str:
+    """``python examples/tracker_benchmark.py --json``: paper at 1 m noise, and the speed of tracker + predictor."""
+    timing = {t["predictor"]: t for t in payload["timing"]}
+    body = []
+    for r in payload["rows"]:
+        if r["preset"] == "paper" and r["noise_m"] == 1.0:
+            t = timing.get(r["predictor"])
+            body.append([r["predictor"], f"{r['next_step_rms_ratio']:.3f}", f"{r['next_step_mean_ratio']:.3f}",
+                         f"{r['rmse_m']['80']:.3g}", f"{_pct(r['coverage'])}",
+                         "-" if t is None else f"{t['ms_per_sensing_instant_4_uavs']:.2f}",
+                         "-" if t is None else f"{t['batched_forecasts_per_s']:,.0f}"])
+    s = payload["settings"]
+    note = (f"Paper preset, 1 m noise, {s['flights']} test flights of 800 steps. next-step: error of the forecast for "
+            f"t + 1 against the truth, every step, RMS and mean, divided by last_seen's. Speed: CPU time of one "
+            f"thread for one sensing instant of one 4-UAV swarm (median) and swarm forecasts per second in batches "
+            f"of {s['batch']}; load average {s['load_average_1min']:.1f} during the run.")
+    header = ["predictor", "next-step RMS / last_seen", "mean / last_seen", "RMSE@80 (m)", "95% radius coverage",
+              "ms per sensing instant", "batched forecasts/s"]
+    return _markdown(header, body) + "\n\n" + note
+
+
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
 #: ``covert-uav`` arguments, or a script under examples/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "benchmark": ("benchmark.json", benchmark_table, ("benchmark", "--no-plots")),
     "predictors": ("eval_predictors.json", predictors_table, ("eval-predictors",)),
+    "predictors_sensed": ("eval_predictors.json", predictors_sensed_table, ("eval-predictors",)),
+    "tracker": ("tracker_benchmark.json", tracker_table, ("examples/tracker_benchmark.py",)),
     "reproduce": ("reproduce.json", reproduce_claims, ("reproduce",)),
     "eval_rl": ("eval_rl.json", eval_rl_table, ("eval-rl",)),
     "throughput": ("throughput.json", throughput_table, ("examples/throughput.py",)),

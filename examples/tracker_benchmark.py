@@ -48,7 +48,8 @@ def parse() -> argparse.Namespace:
     p.add_argument("--batch", type=int, default=1000, help="swarms per batched sense call (default 1000)")
     p.add_argument("--repeats", type=int, default=20, help="episodes timed per predictor (default 20)")
     p.add_argument("--quick", action="store_true", help="4 flights, 2 presets, 3 repeats: a smoke run")
-    p.add_argument("--out", default="docs/results/tracker_benchmark.json", help="output JSON (default: %(default)s)")
+    p.add_argument("--out", "--json", dest="out", default="docs/results/tracker_benchmark.json",
+                   help="output JSON (default: %(default)s)")
     return p.parse_args()
 
 
