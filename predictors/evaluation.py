@@ -199,24 +199,6 @@ def sensed_table(rows: list[dict]) -> list[list[str]]:
 SENSED_COLUMNS = ("preset", "L", "noise m", "predictor", "next/last", "RMSE@80 m", "cov 95%")
 
 
-def sensed_markdown(rows: list[dict]) -> str:
-    """The sensed rows of ``eval-predictors --json`` (its ``sensed_rows``) as a compact Markdown
-    table for the README: one line per preset, swarm size and noise level, one column per
-    predictor holding "next-step error / last_seen's, coverage of the 95% radius"."""
-    names = list(dict.fromkeys(r["predictor"] for r in rows))
-    keys = list(dict.fromkeys((r["preset"], r["num_uavs"], r["noise_m"]) for r in rows))
-    cell = {(r["preset"], r["num_uavs"], r["noise_m"], r["predictor"]): r for r in rows}
-    lines = ["| preset | L | noise (m) | " + " | ".join(names) + " |", "|---|---|---|" + "---|" * len(names)]
-    for key in keys:
-        cells = []
-        for n in names:
-            r = cell.get((*key, n))
-            cov = "" if r is None or r["coverage"] is None else f", {100 * r['coverage']:.1f}%"
-            cells.append("-" if r is None else f"{r['next_step_rms_ratio']:.3f}{cov}")
-        lines.append(f"| {key[0]} | {key[1]} | {key[2]:g} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def example_forecast(name: str, preset: str, noise_m: float, instant: int = 3, flight: int = 0) -> dict[str, np.ndarray]:
     """One forecast to draw (Fig. 4 with noise): the sensed ``track`` (H, L, 3), the ``truth``
     and the ``forecast`` (p, L, 3) m at sensing instant ``instant`` of test flight ``flight``,
