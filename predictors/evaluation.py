@@ -125,13 +125,16 @@ def evaluate_sensed(
     dropout: float = 0.0,
     horizons=(1, 20, 40, 80),
     progress=None,
+    model_paths: dict[str, str] | None = None,
 ) -> list[dict]:
     """One row per (preset, swarm size, noise, predictor): next-step episode error (RMS and
     mean, m, and as a ratio of ``last_seen``'s in the same flights), RMSE at ``horizons``,
     the share of errors within the calibrated radius at ``coverage`` (None where the table has
     no entry) and the UAV forecasts held to the physical bounds. Predictors are made fresh
-    for each row by :func:`predictors.get` (``NAME+tracker`` included). A preset with its own
-    ``sensing_noise_m`` (e.g. ``hard_flocking_noisy``) is run at that level only."""
+    for each row by :func:`predictors.get` (``NAME+tracker`` included); ``model_paths[NAME]``
+    loads NAME (and NAME+tracker) from that file instead, and then its coverage is None (the
+    shipped radii are not its own). A preset with its own ``sensing_noise_m`` (e.g.
+    ``hard_flocking_noisy``) is run at that level only."""
     import predictors
 
     from .calibration import coverage_of, error_radius
@@ -145,12 +148,14 @@ def evaluate_sensed(
             for noise in (own,) if own > 0 else noise_levels:
                 reference = next_step_errors(run_sensed(predictors.get("last_seen"), config, truth, steps, noise, dropout, seed=2), steps)
                 for name in names:
-                    p = predictors.get(name)
+                    path = (model_paths or {}).get(name.split("+")[0])
+                    p = predictors.get(name) if path is None else predictors.get(name, path=path)
                     run = run_sensed(p, config, truth, steps, noise, dropout, seed=2)
                     e = next_step_errors(run, steps)
                     rmse = np.sqrt((run.errors**2).mean(axis=(0, 1, 3)))
                     try:
-                        cov = coverage_of(run.errors, error_radius(name, config, noise, coverage)[: run.errors.shape[2]])
+                        radius = error_radius(name, config, noise, coverage) if path is None else None
+                        cov = None if radius is None else coverage_of(run.errors, radius[: run.errors.shape[2]])
                     except (ValueError, FileNotFoundError):
                         cov = None
                     rows.append({
@@ -191,7 +196,7 @@ def sensed_table(rows: list[dict]) -> list[list[str]]:
     return out
 
 
-SENSED_COLUMNS = ("preset", "L", "noise (m)", "predictor", "next-step / last_seen", "RMSE@80 (m)", "95% radius coverage")
+SENSED_COLUMNS = ("preset", "L", "noise m", "predictor", "next/last", "RMSE@80 m", "cov 95%")
 
 
 def example_forecast(name: str, preset: str, noise_m: float, instant: int = 3, flight: int = 0) -> dict[str, np.ndarray]:
@@ -206,3 +211,69 @@ def example_forecast(name: str, preset: str, noise_m: float, instant: int = 3, f
     truth = sensed_flights(config, "test", flight + 1, steps)[flight : flight + 1]
     run = run_sensed(predictors.get(name), config, truth, steps, noise_m, seed=2)
     return {"track": run.tracks[0, instant], "truth": run.futures[0, instant], "forecast": run.forecasts[0, instant]}
+
+
+def add_sensed_arguments(parser) -> None:
+    """The options of ``eval-predictors`` for noisy sensing (the CLI adds them with one line)."""
+    parser.add_argument("--noise-levels", default="0,0.2,1,5",
+                        help="sensing noise std (m) per coordinate for the sensed-episode rows (default %(default)s)")
+    parser.add_argument("--swarm-sizes", default="4,8", help="UAVs per swarm for the sensed-episode rows (default %(default)s)")
+    parser.add_argument("--sensed-flights", type=int, default=16,
+                        help="test flights (800 steps each) per preset, swarm size and noise level (default %(default)s)")
+    parser.add_argument("--no-sensed", action="store_true", help="skip the sensed-episode rows (noise, coverage, 8 UAVs)")
+
+
+def _number(text: str, kind, name: str):
+    try:
+        return kind(text)
+    except ValueError:
+        raise ValueError(f"{name} must be a comma list of {kind.__name__} values, got {text!r}") from None
+
+
+def sensed_section(args, console=None, names=None, model_paths=None) -> list[dict]:
+    """Run the sensed-episode rows ``eval-predictors`` asked for and print their table; the rows
+    (for the results JSON), or [] with ``--no-sensed``."""
+    if getattr(args, "no_sensed", False):
+        return []
+    levels = [check_nonnegative("--noise-levels", _number(x, float, "--noise-levels"), unit="m") for x in str(args.noise_levels).split(",") if x.strip()]
+    sizes = [check_integer("--swarm-sizes", _number(x, int, "--swarm-sizes"), minimum=1, maximum=1000) for x in str(args.swarm_sizes).split(",") if x.strip()]
+    flights = check_integer("--sensed-flights", args.sensed_flights, minimum=2, maximum=10_000)
+    chosen = [n for n in SENSED_PREDICTORS if names is None or n in names or n.split("+")[0] in names]
+    rows = evaluate_sensed(chosen, SENSED_PRESETS, levels, num_uavs=sizes, flights=flights, model_paths=model_paths)
+    if console is not None:
+        from rich.table import Table
+
+        table = Table(title=f"Sensed episodes: every sensing instant through sense, noisy tracks ({flights} test flights x 800 steps)",
+                      caption="L: UAVs. next/last: RMS over every step of the error of the forecast for t+1, divided by "
+                              "last_seen's on the same flights. cov 95%: share of errors within the calibrated 95% radius "
+                              "(predictors/models/calibration.json).")
+        for c in SENSED_COLUMNS:
+            table.add_column(c, justify="left" if c in ("preset", "predictor") else "right", no_wrap=True)
+        for r in sensed_table(rows):
+            table.add_row(*r)
+        console.print(table)
+    return rows
+
+
+def plot_noisy_fig4(path, name: str, noise_m: float = 1.0, presets=("paper", "flocking", "patrol"), instant: int = 3) -> None:
+    """Fig. 4 for noisy sensing: per preset, the noisy sensed track, the true and the forecast
+    trajectories of each UAV at sensing instant ``instant`` (after the instants before it)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.0 * len(presets), 4.8), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, len(presets)))
+    for ax, preset in zip(axes, presets):
+        d = example_forecast(name, preset, noise_m, instant)
+        error = np.linalg.norm(d["forecast"][-1] - d["truth"][-1], axis=-1).mean()
+        for l in range(d["track"].shape[1]):
+            c = f"C{l % 10}"
+            ax.plot(d["track"][:, l, 0], d["track"][:, l, 1], ".", color=c, ms=5, alpha=0.6, label="sensed" if l == 0 else None)
+            ax.plot(d["truth"][:, l, 0], d["truth"][:, l, 1], color=c, lw=1.5, label="true" if l == 0 else None)
+            ax.plot(d["forecast"][:, l, 0], d["forecast"][:, l, 1], color=c, lw=1.5, ls="--", label="forecast" if l == 0 else None)
+        ax.set_title(f"{preset}: {name}, {noise_m:g} m noise, mean error at step {len(d['truth'])} = {error:.1f} m", fontsize=10)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.legend(loc="best", fontsize=8)
+    fig.suptitle(f"Sensing instant {instant}: noisy track (dots), true (solid) and forecast (dashed) trajectories")
+    fig.savefig(path, dpi=120)
