@@ -1,154 +1,231 @@
-"""Predictor subcommands: ``make-dataset``, ``train-gkae``, ``sweep-koopman-dim``.
+"""Predictor data and training subcommands: ``make-dataset``, ``train-gkae``, ``eval-family``, ``sweep-koopman-dim``.
 
-Torch and the training code load inside the command functions, so the tool
-starts fast. The seed of a training run is used here, at the entry point, to
-seed the run's one ``torch.Generator`` (see :mod:`predictors.training`).
+They parse arguments, call :mod:`predictors.datasets`, :mod:`predictors.trainer`
+and :mod:`predictors.evaluate`, and print or write the results. Torch loads
+inside the command functions, so the tool starts fast. The seed of a training
+run seeds the run's one ``torch.Generator`` (see :mod:`predictors.trainer`).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 import time
 from pathlib import Path
 
+LEARNED = ("gkae", "kae", "gru", "transformer")
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("make-dataset", help="simulate train/val/test windows (paper + flocking) into one .npz")
+    from predictors.families import MEMBERS
+
+    p = subparsers.add_parser(
+        "make-dataset", help="fly train/val/test flights of the swarm-behaviour family into one .npz",
+        description="Fly flights of the family members (predictors.families) with 2-12 UAVs at the scenario's "
+                    f"physical scale and save them with what they hold. Members: {', '.join(MEMBERS)}.")
     p.add_argument("--out", required=True, type=Path, help="output .npz path")
-    p.add_argument("--presets", default="paper,flocking", help="comma-separated scenario presets (default: paper,flocking)")
-    p.add_argument("--flights", type=int, default=200, help="training flights per preset (default 200)")
-    p.add_argument("--val-flights", type=int, default=20, help="validation flights per preset (default 20)")
-    p.add_argument("--test-flights", type=int, default=40, help="test flights per preset (default 40)")
-    p.add_argument("--flight-steps", type=int, default=1200, help="steps per flight (default 1200)")
-    p.add_argument("--stride", type=int, default=20, help="steps between window starts (default 20)")
-    p.add_argument("--seed-offset", type=int, default=0, help="added to every flight seed (default 0)")
+    p.add_argument("--members", default=",".join(MEMBERS),
+                   help="comma-separated members, each optionally NAME:WEIGHT for a mixture (default: all, weight 1)")
+    p.add_argument("--flights", type=int, default=24, help="training flights per member at weight 1 (default %(default)s)")
+    p.add_argument("--val-flights", type=int, default=4, help="validation flights per member (default %(default)s)")
+    p.add_argument("--test-flights", type=int, default=8, help="test flights per member (default %(default)s)")
+    p.add_argument("--min-uavs", type=int, default=2, help="smallest swarm (default %(default)s)")
+    p.add_argument("--max-uavs", type=int, default=12, help="largest swarm (default %(default)s)")
+    p.add_argument("--flight-steps", type=int, default=600, help="steps per flight after warm-up (default %(default)s)")
+    p.add_argument("--stride", type=int, default=20, help="steps between window starts (default %(default)s)")
+    p.add_argument("--sensing-noise-m", type=float, default=0.0,
+                   help="Gaussian std per coordinate of the sensed tracks, m (default %(default)s)")
+    p.add_argument("--scale-preset", default="paper", help="preset giving speed, altitude, dt, turn-rate bound (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed (default %(default)s)")
     p.set_defaults(func=make_dataset_cmd)
 
-    p = subparsers.add_parser("train-gkae", help="train a GKAE (or the KAE ablation) predictor")
+    p = subparsers.add_parser("train-gkae", help="train a learned forecaster: gkae, kae, gru or transformer",
+                              description="Train on a make-dataset file with one recipe for every model "
+                                          "(predictors.trainer); resumable, atomic checkpoints, CSV log.")
     _training_args(p)
     p.add_argument("--out", required=True, type=Path, help="model file to write (checkpoint: OUT.ckpt)")
-    p.add_argument("--epochs", type=int, default=60, help="training epochs (default 60)")
-    p.add_argument("--koopman-dim", type=int, default=10, help="Koopman dimension b (default 10)")
+    p.add_argument("--epochs", type=int, default=20, help="training epochs (default %(default)s)")
+    p.add_argument("--koopman-dim", type=int, default=16, help="Koopman dimension b, gkae/kae (default %(default)s)")
+    p.add_argument("--hidden", type=int, default=None,
+                   help="width: gkae/kae encoder, gru state, transformer d_model (default: the model's own)")
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")
-    p.add_argument("--log-dir", type=Path, default=None, help="CSV log and TensorBoard events (default: next to OUT)")
+    p.add_argument("--log-dir", type=Path, default=None, help="CSV log folder (default: next to OUT)")
     p.set_defaults(func=train_cmd)
 
-    p = subparsers.add_parser("sweep-koopman-dim", help="paper Fig. 3: training loss and eps_pred against Koopman dimension b")
+    p = subparsers.add_parser("eval-family", help="per-member RMSE with intervals over flights; JSON",
+                              description="RMSE (m) at 10, 20, 40, 80 steps of every predictor on each family "
+                                          "member's test flights and on the flocking preset, 95%% bootstrap "
+                                          "intervals over flights, ratios to constant turn.")
+    p.add_argument("--dataset", required=True, type=Path, help="a make-dataset .npz (its test split is used)")
+    p.add_argument("--predictors", default="constant_turn,gkae,gkae_nograph,kae,gru,transformer",
+                   help="comma-separated registry names, or NAME=PATH for a model file (default %(default)s)")
+    p.add_argument("--preset-flights", type=int, default=10, help="test flights of the flocking preset (default %(default)s)")
+    p.add_argument("--out", type=Path, default=Path("outputs/eval-family/predictors.json"), help="JSON file (default %(default)s)")
+    p.set_defaults(func=eval_family_cmd)
+
+    p = subparsers.add_parser("sweep-koopman-dim", help="paper Fig. 3: training loss and error against Koopman dimension b")
     _training_args(p)
-    p.add_argument("--out-dir", required=True, type=Path, help="folder for fig3a_loss.png, fig3b_eps_pred.png, sweep.csv")
-    p.add_argument("--dims", default="2,4,6,10,16", help="comma-separated b values (default 2,4,6,10,16)")
-    p.add_argument("--epochs", type=int, default=8, help="epochs per b (default 8)")
-    p.add_argument("--horizon", type=int, default=40, help="eps_pred horizon p (paper Fig. 3b: 40)")
-    p.add_argument("--max-train-windows", type=int, default=0, help="use N evenly spaced training windows (0: all)")
+    p.add_argument("--out-dir", required=True, type=Path, help="folder for fig3a_loss.png, fig3b_rmse.png, sweep.csv")
+    p.add_argument("--dims", default="2,4,8,16,32", help="comma-separated b values (default %(default)s)")
+    p.add_argument("--epochs", type=int, default=8, help="epochs per b (default %(default)s)")
+    p.add_argument("--max-train-windows", type=int, default=0, help="use about N evenly spaced training windows (0: all)")
     p.set_defaults(func=sweep_cmd)
 
 
 def _training_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", required=True, type=Path, help="a make-dataset .npz")
-    p.add_argument("--model", choices=("gkae", "kae"), default="gkae", help="gkae (graph encoder) or kae (per-UAV MLP)")
-    p.add_argument("--koopman", choices=("fixed", "auxiliary"), default="fixed", help="fixed K or eigenvalues from g(0)")
-    p.add_argument("--pred-steps", type=int, default=80, help="steps of the prediction loss (paper S_p = 20; default 80)")
-    p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate (cosine-decayed)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the run's torch.Generator (weights, batch order)")
-    p.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
+    p.add_argument("--model", choices=LEARNED, default="gkae", help="which forecaster (default %(default)s)")
+    p.add_argument("--koopman", choices=("fixed", "auxiliary"), default="fixed", help="gkae/kae: fixed K or eigenvalues from g(0) (default %(default)s)")
+    p.add_argument("--pred-steps", type=int, default=80, help="steps of the prediction loss (paper S_p = 20; default %(default)s)")
+    p.add_argument("--batch-uavs", type=int, default=512, help="UAV tracks per batch (default %(default)s)")
+    p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate, cosine-decayed (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the run's torch.Generator (default %(default)s)")
+    p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default %(default)s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def make_dataset_cmd(args: argparse.Namespace) -> int:
-    from predictors.training import DatasetConfig, make_dataset
+def _members(text: str) -> tuple[tuple[str, ...], tuple[float, ...]]:
+    names, weights = [], []
+    for item in (s.strip() for s in text.split(",") if s.strip()):
+        name, _, weight = item.partition(":")
+        names.append(name)
+        try:
+            weights.append(float(weight) if weight else 1.0)
+        except ValueError:
+            raise ValueError(f"--members: weight of {name!r} must be a number, got {weight!r}") from None
+    return tuple(names), tuple(weights)
 
-    config = DatasetConfig(
-        presets=tuple(s.strip() for s in args.presets.split(",") if s.strip()),
-        train_flights=args.flights,
-        val_flights=args.val_flights,
-        test_flights=args.test_flights,
-        flight_steps=args.flight_steps,
-        stride=args.stride,
-        seed_offset=args.seed_offset,
-    )
+
+def make_dataset_cmd(args: argparse.Namespace) -> int:
+    from predictors.datasets import DatasetConfig, make_dataset
+
+    members, weights = _members(args.members)
+    config = DatasetConfig(members=members, weights=weights, train_flights=args.flights, val_flights=args.val_flights,
+                           test_flights=args.test_flights, min_uavs=args.min_uavs, max_uavs=args.max_uavs,
+                           flight_steps=args.flight_steps, stride=args.stride, sensing_noise_m=args.sensing_noise_m,
+                           scale_preset=args.scale_preset, seed=args.seed)
     counts = make_dataset(args.out, config)
     print(f"wrote {args.out}: " + ", ".join(f"{k} {v} windows" for k, v in counts.items()))
     return 0
 
 
-def _configs(args: argparse.Namespace, koopman_dim: int, epochs: int, max_train_windows: int = 0):
+def model_config(args: argparse.Namespace, koopman_dim: int | None = None):
     from predictors.gkae import GKAEConfig
-    from predictors.training import TrainConfig
+    from predictors.seq_gru import GRUConfig
+    from predictors.seq_transformer import TransformerConfig
 
-    model = GKAEConfig(model=args.model, koopman=args.koopman, koopman_dim=koopman_dim)
-    train = TrainConfig(
-        epochs=epochs,
-        batch_size=args.batch_size,
-        learning_rate=args.lr,
-        pred_steps=args.pred_steps,
-        seed=args.seed,
-        threads=args.threads,
-        max_train_windows=max_train_windows,
-    )
-    return model, train
+    size = {} if args.hidden is None else {"hidden": args.hidden}
+    if args.model in ("gkae", "kae"):
+        return GKAEConfig(model=args.model, koopman=args.koopman, koopman_dim=koopman_dim or args.koopman_dim, **size)
+    if args.model == "gru":
+        return GRUConfig(**size)
+    return TransformerConfig(**({} if args.hidden is None else {"d_model": args.hidden}), horizon=args.pred_steps)
+
+
+def train_config(args: argparse.Namespace, epochs: int, max_train_windows: int = 0):
+    from predictors.trainer import TrainConfig
+
+    return TrainConfig(epochs=epochs, batch_uavs=args.batch_uavs, learning_rate=args.lr, pred_steps=args.pred_steps,
+                       seed=args.seed, threads=args.threads, max_train_windows=max_train_windows)
 
 
 def train_cmd(args: argparse.Namespace) -> int:
-    import torch
+    from predictors.datasets import load_dataset
+    from predictors.trainer import train
 
-    from predictors.training import evaluate, load_dataset, train
-
-    torch.set_num_threads(args.threads)
-    model, config = _configs(args, args.koopman_dim, args.epochs)
     command = "covert-uav " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     t0 = time.perf_counter()
     data = load_dataset(args.dataset)
-    predictor = train(
-        data, args.out, model, config, resume=args.resume, log_dir=args.log_dir, progress=not args.quiet, command=command
-    )
-    print(f"wrote {args.out} ({time.perf_counter() - t0:.0f} s)")
-    for preset, res in evaluate(predictor, data["test"]).items():
-        r = res["rmse_m"]
-        print(
-            f"test {preset}: RMSE@1/10/20/40/80 = "
-            + "/".join(f"{r[k - 1]:.2f}" for k in (1, 10, 20, 40, 80) if k <= len(r))
-            + f" m, eps_pred(p={len(r)}) = {res['eps_pred']:.6f} (min-max scaled per preset over the test windows)"
-        )
+    predictor = train(data, args.out, model_config(args), train_config(args, args.epochs), resume=args.resume,
+                      log_dir=args.log_dir, progress=not args.quiet, command=command)
+    if predictor.info["epochs_done"] >= args.epochs:
+        print(f"wrote {args.out} ({time.perf_counter() - t0:.0f} s; {predictor.info['train_seconds']} s of training)")
     return 0
+
+
+def load_named(spec: str):
+    """A registry name, or NAME=PATH: a learned model of kind NAME from PATH."""
+    import predictors
+
+    name, _, path = spec.partition("=")
+    return name, (predictors.get(name, path=Path(path)) if path else predictors.get(name))
+
+
+def eval_family_cmd(args: argparse.Namespace) -> int:
+    from predictors.datasets import dataset_meta, load_dataset
+    from predictors.evaluate import HORIZONS, evaluate_members, evaluate_windows, preset_windows
+
+    loaded = dict(load_named(s.strip()) for s in args.predictors.split(",") if s.strip())
+    split = load_dataset(args.dataset)["test"]
+    t0 = time.perf_counter()
+    rows = evaluate_members(loaded, split)
+    rows += evaluate_windows(loaded, "preset:flocking", preset_windows("flocking", args.preset_flights))
+    training = {name: {k: p.info.get(k) for k in ("train_seconds", "epochs_done", "train_windows", "parameters", "command")}
+                for name, p in loaded.items() if getattr(p, "info", None)}
+    out = {"meta": {"dataset": str(args.dataset), "dataset_config": dataset_meta(args.dataset)["config"], "split": "test",
+                    "horizons": list(HORIZONS), "interval": "95% bootstrap over flights (1000 resamples)",
+                    "rmse": "metres, 3-D, over windows and UAVs, flights weighted equally",
+                    "preset:flocking": f"covert_env flocking preset, 4 UAVs, {args.preset_flights} test flights as in eval-predictors",
+                    "seconds": round(time.perf_counter() - t0, 1)},
+           "training": training, "rows": rows}
+    from predictors.fileio import atomic_write
+
+    atomic_write(args.out, lambda fh: fh.write(json.dumps(out, indent=1).encode()))
+    print(table(rows, list(loaded)))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def table(rows: list[dict], names: list[str], horizons=("20", "80")) -> str:
+    """Markdown table: RMSE (m) at the given steps per member (rows) and predictor (columns)."""
+    members = list(dict.fromkeys(r["member"] for r in rows))
+    by = {(r["member"], r["predictor"]): r for r in rows}
+    head = "| member | " + " | ".join(f"{n} @{h}" for n in names for h in horizons) + " |"
+    lines = [head, "|" + "---|" * (1 + len(names) * len(horizons))]
+    for m in members:
+        cells = [f"{by[(m, n)]['rmse_m'][h]:.2f}" for n in names for h in horizons]
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def sweep_cmd(args: argparse.Namespace) -> int:
     import csv
 
     import numpy as np
-    import torch
 
-    from predictors.training import evaluate, load_dataset, train
+    import predictors
+    from predictors.datasets import load_dataset
+    from predictors.evaluate import evaluate_members
+    from predictors.trainer import train
 
-    torch.set_num_threads(args.threads)
     dims = [int(s) for s in args.dims.split(",") if s.strip()]
-    if not dims or min(dims) < 1:
-        raise ValueError(f"--dims must list positive integers, got {args.dims!r}")
+    if not dims or min(dims) < 2:
+        raise ValueError(f"--dims must list even integers >= 2, got {args.dims!r}")
     data = load_dataset(args.dataset)
     args.out_dir.mkdir(parents=True, exist_ok=True)
     curves, rows = {}, []
     for b in dims:
-        model, config = _configs(args, b, args.epochs, args.max_train_windows)
         run_dir = args.out_dir / f"b{b}"
-        predictor = train(data, run_dir / "model.pt", model, config, log_dir=run_dir, progress=not args.quiet)
+        p = train(data, run_dir / "model.pt", model_config(args, b), train_config(args, args.epochs, args.max_train_windows),
+                  log_dir=run_dir, progress=not args.quiet)
         with open(run_dir / "model_log.csv") as fh:
-            log = list(csv.DictReader(fh))
-        curves[b] = [float(r["train_loss"]) for r in log]
-        res = evaluate(predictor, data["test"], horizon=args.horizon)
-        row = {"koopman_dim": b, "final_train_loss": curves[b][-1]}
-        for preset, r in res.items():
-            row[f"eps_pred_{preset}"] = r["eps_pred"]
-            row[f"rmse_{args.horizon}_{preset}_m"] = float(r["rmse_m"][-1])
-        rows.append(row)
-        print(row)
+            curves[b] = [float(r["train_loss"]) for r in csv.DictReader(fh)]
+        res = evaluate_members({"constant_turn": predictors.get("constant_turn"), "model": p}, data["test"], resamples=10)
+        ratios = [r["ratio_to_constant_turn"]["80"] for r in res if r["predictor"] == "model" and r["ratio_to_constant_turn"]["80"]]
+        rows.append({"koopman_dim": b, "final_train_loss": curves[b][-1], "median_ratio_80": float(np.median(ratios))})
+        print(rows[-1])
     with open(args.out_dir / "sweep.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
+    _plot_sweep(args.out_dir, dims, curves, rows)
+    print(f"wrote {args.out_dir}/fig3a_loss.png, fig3b_rmse.png, sweep.csv")
+    return 0
 
+
+def _plot_sweep(out_dir: Path, dims, curves, rows) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -156,26 +233,15 @@ def sweep_cmd(args: argparse.Namespace) -> int:
 
     fig, ax = plt.subplots(figsize=(5, 3.5))
     for b, c in curves.items():
-        ax.plot(np.arange(1, len(c) + 1), c, label=f"b = {b}")
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("training loss (scaled)")
-    ax.set_yscale("log")
+        ax.plot(range(1, len(c) + 1), c, label=f"b = {b}")
+    ax.set(xlabel="epoch", ylabel="training loss (relative to constant turn)", yscale="log", title="Fig. 3a")
     ax.legend()
-    ax.set_title("Fig. 3a: training loss against epoch")
     fig.tight_layout()
-    fig.savefig(args.out_dir / "fig3a_loss.png", dpi=120)
+    fig.savefig(out_dir / "fig3a_loss.png", dpi=120)
     plt.close(fig)
-
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    for key in [k for k in rows[0] if k.startswith("eps_pred_")]:
-        ax.plot(dims, [r[key] for r in rows], "o-", label=key.removeprefix("eps_pred_"))
-    ax.set_xlabel("Koopman dimension b")
-    ax.set_ylabel(f"eps_pred (p = {args.horizon}, min-max scaled)")
-    ax.set_yscale("log")
-    ax.legend()
-    ax.set_title("Fig. 3b: prediction error against b")
+    ax.plot(dims, [r["median_ratio_80"] for r in rows], "o-")
+    ax.set(xlabel="Koopman dimension b", ylabel="median RMSE@80 / constant turn", title="Fig. 3b")
     fig.tight_layout()
-    fig.savefig(args.out_dir / "fig3b_eps_pred.png", dpi=120)
+    fig.savefig(out_dir / "fig3b_rmse.png", dpi=120)
     plt.close(fig)
-    print(f"wrote {args.out_dir}/fig3a_loss.png, fig3b_eps_pred.png, sweep.csv")
-    return 0

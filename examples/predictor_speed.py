@@ -1,10 +1,11 @@
 """Forecast speed of every registered predictor on one CPU thread (torch, BLAS and OpenMP all set to 1).
 
-Prints, per predictor, the median latency of one 80-step forecast of a 4-UAV
-swarm (10-step track) and the throughput of batched forecasts::
+Prints, per predictor and swarm size, the median latency of one 80-step
+forecast (10-step track) and the throughput of batched forecasts, with
+constant turn timed in the same run as the reference::
 
-    python examples/predictor_speed.py            # all predictors
-    python examples/predictor_speed.py --batch 1000 --repeats 300 gkae kae
+    python examples/predictor_speed.py                       # all predictors, 4 and 8 UAVs
+    python examples/predictor_speed.py --uavs 4,8 --json speed.json gkae kae
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ class Args:
     repeats: int = 300  # single forecasts timed (median reported)
     batch: int = 1000  # swarms per batched call
     batch_repeats: int = 5  # batched calls timed (median reported)
+    uavs: tuple[int, ...] = (4, 8)  # swarm sizes (flocking preset with num_uavs = L)
+    json: str = ""  # also write the rows to this JSON file
 
 
 def parse() -> Args:
@@ -43,8 +46,11 @@ def parse() -> Args:
     p.add_argument("--repeats", type=int, default=d.repeats)
     p.add_argument("--batch", type=int, default=d.batch)
     p.add_argument("--batch-repeats", type=int, default=d.batch_repeats)
+    p.add_argument("--uavs", default="4,8", help="comma-separated swarm sizes (default 4,8)")
+    p.add_argument("--json", default="", help="also write the rows to this JSON file")
     a = p.parse_args()
-    return Args(tuple(a.names), a.horizon, a.repeats, a.batch, a.batch_repeats)
+    uavs = tuple(int(x) for x in a.uavs.split(",") if x.strip())
+    return Args(tuple(a.names), a.horizon, a.repeats, a.batch, a.batch_repeats, uavs, a.json)
 
 
 def median_seconds(fn, repeats: int) -> float:
@@ -58,23 +64,36 @@ def median_seconds(fn, repeats: int) -> float:
 
 
 def main() -> None:
+    import json
+
+    from covert_env.config import make_config
+
     args = parse()
     torch.set_num_threads(1)
-    windows = make_windows("flocking", "test", 4, flight_steps=600)
-    tracks = np.resize(windows.tracks, (args.batch,) + windows.tracks.shape[1:])
-    one = tracks[0]
     names = args.names or tuple(predictors.available())
-    print(f"{'predictor':<20} {'single forecast (ms)':>21} {'batched (forecasts/s)':>22}")
+    loaded = {}
     for name in names:
         try:
-            p = predictors.get(name)
+            loaded[name] = predictors.get(name)
         except (ValueError, FileNotFoundError, ImportError) as err:
             print(f"{name:<20} unavailable: {err}")
-            continue
-        single = median_seconds(lambda: p.predict(one, args.horizon), args.repeats)
-        batched = median_seconds(lambda: p.predict_batch(tracks, args.horizon), args.batch_repeats)
-        print(f"{name:<20} {single * 1e3:>21.3f} {args.batch / batched:>22,.0f}")
-    print(f"(L = {one.shape[1]} UAVs, track {one.shape[0]} steps, horizon {args.horizon}, batch {args.batch}, torch threads 1)")
+    rows = []
+    print(f"{'predictor':<20} {'L':>3} {'single forecast (ms)':>21} {'batched (forecasts/s)':>22}")
+    for L in args.uavs:
+        windows = make_windows(make_config("flocking", num_uavs=L), "test", 4, flight_steps=600)
+        tracks = np.resize(windows.tracks, (args.batch,) + windows.tracks.shape[1:])
+        one = tracks[0]
+        for name, p in loaded.items():
+            single = median_seconds(lambda: p.predict(one, args.horizon), args.repeats)
+            batched = median_seconds(lambda: p.predict_batch(tracks, args.horizon), args.batch_repeats)
+            rows.append({"predictor": name, "uavs": L, "single_ms": single * 1e3, "forecasts_per_s": args.batch / batched})
+            print(f"{name:<20} {L:>3} {single * 1e3:>21.3f} {args.batch / batched:>22,.0f}")
+    print(f"(track {one.shape[0]} steps, horizon {args.horizon}, batch {args.batch}, torch threads 1)")
+    if args.json:
+        meta = {"horizon": args.horizon, "batch": args.batch, "repeats": args.repeats, "threads": 1,
+                "load_average_1min": os.getloadavg()[0]}
+        with open(args.json, "w") as fh:
+            json.dump({"meta": meta, "rows": rows}, fh, indent=1)
 
 
 if __name__ == "__main__":

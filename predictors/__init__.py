@@ -18,6 +18,9 @@ REGISTRY: dict[str, str] = {
     "constant_velocity": "predictors.constant_velocity:ConstantVelocity",
     "gkae": "predictors.gkae:GKAEPredictor",
     "kae": "predictors.gkae:KAEPredictor",
+    "gkae_nograph": "predictors.gkae:GKAENoGraph",
+    "gru": "predictors.seq_gru:GRUPredictor",
+    "transformer": "predictors.seq_transformer:TransformerPredictor",
     "constant_turn": "predictors.constant_turn:ConstantTurn",
     "dmd": "predictors.dmd:DelayDMD",
 }

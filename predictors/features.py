@@ -1,0 +1,133 @@
+"""Heading-frame features and the constant-turn base shared by the learned predictors.
+
+Every learned forecaster here (GKAE, KAE, GRU, Transformer) predicts a
+*correction* to a constant-turn forecast, in each UAV's heading frame
+(forward, left), from features that are themselves in heading frames. So the
+forecasts are translation-invariant, rotate with a track rotated about the
+vertical axis, and permuting the UAVs permutes them.
+
+``constant_turn_base``
+    the base forecast: the heading increment of the last two displacements,
+    their mean speed and climb (the same model as
+    ``ConstantTurn(fit_steps=2)``), flown forward.
+``uav_features``
+    per UAV, in its own heading frame: the last ``history`` displacements,
+    the heading increments between them, speed and climb.
+``pair_features``
+    per ordered pair (ego l, other j), in l's heading frame: j's relative
+    position and distance, relative heading, and both UAVs' own features.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: per-step displacements are divided by this (20 m/s * 0.1 s)
+STEP_SCALE_M = 2.0
+#: heading increments (rad/step) are multiplied by this (0.03 rad/step -> 0.3)
+TURN_SCALE = 10.0
+#: changes of the heading increment (rad/step^2) are multiplied by this and clipped to +-3
+TURN_CHANGE_SCALE = 300.0
+
+
+def wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi)."""
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def headings(tracks: np.ndarray) -> np.ndarray:
+    """Heading (rad) of each UAV's last displacement: (B, L)."""
+    d = tracks[:, -1] - tracks[:, -2]
+    return np.arctan2(d[..., 1], d[..., 0])
+
+
+def constant_turn_base(tracks: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    """Constant speed, turn rate and climb: ((B, horizon, L, 3) m float32, heading (B, L) rad).
+
+    The turn per step is the heading increment of the last two displacements,
+    speed and climb their means (``ConstantTurn(fit_steps=2)``). Steps are
+    summed in float32 (about 1e-4 m off at 80 steps), which is 3x faster.
+    """
+    d1 = tracks[:, -1] - tracks[:, -2]
+    d0 = tracks[:, -2] - tracks[:, -3]
+    theta = np.arctan2(d1[..., 1], d1[..., 0])
+    omega = wrap(theta - np.arctan2(d0[..., 1], d0[..., 0]))
+    speed = (0.5 * (np.hypot(d1[..., 0], d1[..., 1]) + np.hypot(d0[..., 0], d0[..., 1]))).astype(np.float32)
+    k = np.arange(1, horizon + 1, dtype=np.float32)[None, :, None]
+    ang = theta.astype(np.float32)[:, None] + k * omega.astype(np.float32)[:, None]
+    step = np.empty(ang.shape + (3,), dtype=np.float32)
+    np.cos(ang, out=step[..., 0])
+    np.sin(ang, out=step[..., 1])
+    step[..., :2] *= speed[:, None, :, None]
+    step[..., 2] = 0.5 * (d1[:, None, :, 2] + d0[:, None, :, 2])
+    return tracks[:, -1][:, None].astype(np.float32) + np.cumsum(step, axis=1), theta
+
+
+def to_heading_frame(vec: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Planar parts of (B, K, L, >=2) vectors in each UAV's (forward, left) frame: (B, K, L, 2)."""
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    return np.stack([vec[..., 0] * c + vec[..., 1] * s, -vec[..., 0] * s + vec[..., 1] * c], -1)
+
+
+def add_from_heading_frame(base: np.ndarray, corr: np.ndarray, theta: np.ndarray, scale_m: float) -> np.ndarray:
+    """``base[..., :2] += R(theta) corr * scale_m`` in place; base (B, K, L, 3), corr (B, K, L, 2)."""
+    c = (np.cos(theta) * scale_m).astype(base.dtype)[:, None]
+    s = (np.sin(theta) * scale_m).astype(base.dtype)[:, None]
+    cx, cy = corr[..., 0], corr[..., 1]
+    base[..., 0] += cx * c - cy * s
+    base[..., 1] += cx * s + cy * c
+    return base
+
+
+def num_uav_features(history: int) -> int:
+    return 4 * history - 2
+
+
+def uav_features(tracks: np.ndarray, theta: np.ndarray, history: int) -> np.ndarray:
+    """Each UAV's own motion in its heading frame: (B, L, 4 * history - 2) float32.
+
+    The last ``history`` displacements (forward, left) / 2 m, the ``history - 1``
+    heading increments between them x 10, climb per step / 2 m, and the
+    ``history - 2`` changes of the heading increment x 300 (clipped to +-3):
+    how the turn rate is changing, the first sign of steering.
+    """
+    disp = np.diff(tracks[:, -(history + 1):], axis=1)  # (B, h, L, 3)
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    fwd = (disp[..., 0] * c + disp[..., 1] * s) / STEP_SCALE_M
+    left = (-disp[..., 0] * s + disp[..., 1] * c) / STEP_SCALE_M
+    head = np.arctan2(disp[..., 1], disp[..., 0])
+    increments = wrap(np.diff(head, axis=1))  # (B, h-1, L)
+    changes = np.clip(np.diff(increments, axis=1) * TURN_CHANGE_SCALE, -3.0, 3.0)
+    climb = disp[:, -1:, :, 2] / STEP_SCALE_M
+    feats = np.concatenate([fwd, left, increments * TURN_SCALE, climb, changes], axis=1)  # (B, 4h - 2, L)
+    return feats.transpose(0, 2, 1).astype(np.float32)
+
+
+def num_pair_features(history: int) -> int:
+    return 5 + 2 * num_uav_features(history)
+
+
+def pair_features(tracks: np.ndarray, theta: np.ndarray, own: np.ndarray, position_scale_m: float) -> np.ndarray:
+    """(B, L_ego, L, 5 + 2 F): for ego l and UAV j, in l's heading frame,
+    relative position and distance / ``position_scale_m``, cos and sin of the
+    relative heading, j's own features, l's own features."""
+    last = tracks[:, -1]
+    rel = last[:, None, :, :2] - last[:, :, None, :2]  # (B, ego, j, 2)
+    c, s = np.cos(theta)[:, :, None], np.sin(theta)[:, :, None]
+    rx = (rel[..., 0] * c + rel[..., 1] * s) / position_scale_m
+    ry = (-rel[..., 0] * s + rel[..., 1] * c) / position_scale_m
+    dth = theta[:, None, :] - theta[:, :, None]
+    B, L, F = own.shape
+    geometry = np.stack([rx, ry, np.hypot(rx, ry), np.cos(dth), np.sin(dth)], -1).astype(np.float32)
+    other = np.broadcast_to(own[:, None], (B, L, L, F))
+    ego = np.broadcast_to(own[:, :, None], (B, L, L, F))
+    return np.concatenate([geometry, other, ego], -1)
+
+
+def adjacency(positions: np.ndarray, distance_m: float) -> np.ndarray:
+    """Neighbour rule: (B, L, L) float32, 1 where UAVs are within ``distance_m``, no self loops."""
+    diff = positions[:, :, None, :2] - positions[:, None, :, :2]
+    adj = ((diff**2).sum(-1) <= distance_m**2).astype(np.float32)
+    idx = np.arange(positions.shape[1])
+    adj[:, idx, idx] = 0.0
+    return adj
