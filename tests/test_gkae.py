@@ -186,7 +186,7 @@ def test_resume_rejects_other_settings(tmp_path, tiny_data):
         train(tiny_data, tmp_path / "m.pt", TINY, dataclasses.replace(TINY_TRAIN, seed=9), progress=False, resume=True)
 
 
-@pytest.mark.parametrize("name", ["gkae", "kae", "gkae_nograph"])
+@pytest.mark.parametrize("name", ["gkae", "kae", "gkae_nograph", "gru", "transformer"])
 def test_shipped_model_loads_via_registry_and_beats_constant_velocity(tracks, name):
     p = predictors.get(name)
     assert p.name == name and p.info.get("command", "").startswith("covert-uav train-gkae")
@@ -195,3 +195,17 @@ def test_shipped_model_loads_via_registry_and_beats_constant_velocity(tracks, na
     w = make_windows("flocking", "test", 2, flight_steps=400, stride=40)
     cv = predictors.get("constant_velocity").predict_batch(w.tracks, 80)
     assert rmse_by_horizon(p.predict_batch(w.tracks, 80), w.futures)[-1] < rmse_by_horizon(cv, w.futures)[-1]
+
+
+def test_env_with_eight_uavs_forecasts_with_the_shipped_gkae():
+    from covert_env.gym_env import CovertCommEnv
+
+    env = CovertCommEnv(preset="flocking", predictor="gkae", num_uavs=8)
+    used = getattr(env.sim.predictor, "predictor", env.sim.predictor)  # the env may wrap it in a sensing adapter
+    assert isinstance(used, GKAEPredictor)
+    obs, info = env.reset(seed=0)
+    for _ in range(90):  # past the second sensing instant
+        obs, *_ , info = env.step(env.action_space.sample())
+    for key, value in obs.items():
+        assert np.isfinite(np.asarray(value, dtype=float)).all(), key
+    assert np.asarray(info["uav_positions"]).shape == (8, 3)
