@@ -35,8 +35,9 @@ def get(name: str, **options: Any) -> Predictor:
     """A ready predictor by registry name.
 
     Fitted or learned predictors come ready: their ``load_default(**options)``
-    loads the shipped model (``untrained=True`` gives the bare class instead,
-    e.g. an unfitted DMD). Other options go to the constructor."""
+    loads the shipped model, or for learned ones the file ``path=...``
+    (``untrained=True`` gives the bare class instead, e.g. an unfitted DMD).
+    Other options go to the constructor."""
     if isinstance(name, Predictor):
         if options:
             raise ValueError(f"options {sorted(options)} given with a predictor instance {name!r}")
