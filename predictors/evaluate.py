@@ -59,7 +59,7 @@ def evaluate_windows(predictors: dict[str, Predictor], member: str, windows: lis
     errs = {name: _flight_mse(p, windows, max(horizons)) for name, p in predictors.items()}
     keys = sorted(errs[REFERENCE])
     ref = np.stack([errs[REFERENCE][k] for k in keys])
-    info = MEMBERS.get(member)
+    info = MEMBERS.get(member.removeprefix("preset:"))
     rows = []
     for i, name in enumerate(predictors):
         per = np.stack([errs[name][k] for k in keys])
