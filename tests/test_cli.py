@@ -138,3 +138,17 @@ def test_eval_predictors_tables_fit_100_columns():
     text = screen.export_text()
     assert max(len(line) for line in text.splitlines()) <= 100 and "…" not in text
     assert text.count("constant_velocity") == 3 and "patrol (robustness)" in text
+
+
+def test_benchmark_with_the_radiometer_reports_graded_detection(tmp_path, capsys):
+    path = tmp_path / "rows.json"
+    rc = cli.main(["benchmark", "--quick", "--preset", "hard", "--controllers", "per_node+oracle,silence",
+                   "--detector", "radiometer", "--no-progress", "--json", str(path)])
+    assert rc == 0
+    rows = {r["controller"]: r for r in json.loads(path.read_text())}
+    graded = rows["per_node+oracle"]
+    assert graded["detector"] == "radiometer"
+    assert 0.0 < graded["detection_probability_mean"] < 1.0  # neither 0 nor 1 on every step
+    assert graded["excess_detection_probability"] <= graded["detection_probability_mean"]
+    assert rows["silence"]["detection_probability_mean"] == 0.0
+    assert "detector radiometer" in capsys.readouterr().out
