@@ -58,8 +58,9 @@ VARIANTS = ("nomargin", "speedmargin")
 #: controllers whose result does not depend on the forecast: their rows drop "+predictor"
 FORECAST_FREE = ("full_power", "silence")
 DEFAULT_PRESETS = ("paper", "hard", "hard_flocking")
-#: constructor options the benchmark passes, to keep a default run within a few minutes
-BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {"two_way": {"time_limit_s": 0.2}}
+#: constructor options the benchmark passes: a node budget, never a wall-clock limit, so
+#: that the same seed gives the same numbers on an idle and on a loaded machine
+BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {"two_way": {"node_limit": 2000}}
 
 #: the keys of a result row, in order (the CSV columns)
 RESULT_KEYS = ("controller", "preset", "predictor", "detector", "episodes", "steps_per_episode", "seed", *METRIC_NAMES)
@@ -99,10 +100,16 @@ class Pairing:
 
 
 def predictor_names() -> list[str]:
-    """Predictor names a row may name: ``oracle`` and the registry's."""
+    """Predictor names a row may name: ``oracle``, the registry's, and any of them + ``+tracker``."""
     import predictors
 
-    return ["oracle", *predictors.available()]
+    return ["oracle", *predictors.available(), f"NAME{predictors.TRACKED_SUFFIX}"]
+
+
+def _known_predictor(name: str) -> bool:
+    import predictors
+
+    return name == "oracle" or predictors.known(name)
 
 
 def parse_pairings(text: str | None) -> list[Pairing]:
@@ -122,7 +129,7 @@ def parse_pairings(text: str | None) -> list[Pairing]:
         predictor, _, variant = rest.partition(":")
         if name not in baselines.available():
             raise ValueError(f"--controllers: unknown controller {name!r} in {token!r}; expected one of {baselines.available()}")
-        if predictor and predictor not in predictor_names():
+        if predictor and not _known_predictor(predictor):
             raise ValueError(f"--controllers: unknown predictor {predictor!r} in {token!r}; expected one of {predictor_names()}")
         if variant and (variant not in VARIANTS or name != "covert_first"):
             raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; covert_first has {list(VARIANTS)}")

@@ -26,6 +26,15 @@ class MyConstantVelocity(predictors.Predictor):
         return track[-1] + steps * velocity
 
 
+class BatchedConstantVelocity(predictors.Predictor):
+    """The same forecast written for a whole batch (``_predict_batch``): the faster form."""
+
+    def _predict_batch(self, tracks, horizon):
+        velocity = tracks[:, -1] - tracks[:, -2]
+        steps = np.arange(1, horizon + 1)[None, :, None, None]
+        return tracks[:, -1][:, None] + steps * velocity[:, None]
+
+
 def test_a_predictor_with_only_predict_works_batched_and_in_the_env():
     mine, reference = MyConstantVelocity(), predictors.get("constant_velocity")
     rng = np.random.default_rng(0)
@@ -35,7 +44,7 @@ def test_a_predictor_with_only_predict_works_batched_and_in_the_env():
     np.testing.assert_allclose(mine.predict_batch(tracks, 7), reference.predict_batch(tracks, 7), rtol=1e-12)
     controller = baselines.get("covert_first", "hard")
     a = run_episodes(controller, "hard", [0, 1], 100, predictor=mine)
-    b = run_episodes(controller, "hard", [0, 1], 100, predictor="constant_velocity")
+    b = run_episodes(controller, "hard", [0, 1], 100, predictor=BatchedConstantVelocity())
     for key in ("rx_ratio", "link_satisfaction", "mean_power_w"):
         np.testing.assert_allclose(getattr(a.records, key), getattr(b.records, key), rtol=1e-9, err_msg=key)
 
