@@ -3,7 +3,7 @@
     python examples/detection_probability.py                 # hard_flocking, 800 steps
     python examples/detection_probability.py --steps 200 --seeds 0 1
 
-Every run uses ``detector="radiometer"`` (DESIGN.md section 4): at each step
+Every run uses ``detector="radiometer"`` (docs/model.md section 4): at each step
 the network's detection probability is ``1 - prod_l (1 - p_l)`` with
 ``p_l = min(1, ln(1 + R_l / a) / (2 ln rho))``, the info key
 ``detection_probability``. The covertness-first controller plans on the
