@@ -152,3 +152,16 @@ def test_benchmark_with_the_radiometer_reports_graded_detection(tmp_path, capsys
     assert graded["excess_detection_probability"] <= graded["detection_probability_mean"]
     assert rows["silence"]["detection_probability_mean"] == 0.0
     assert "detector radiometer" in capsys.readouterr().out
+
+
+def test_benchmark_variants_calibrated_and_network_and_tracked_predictors():
+    from covert_uav.benchmark import parse_pairings, run_benchmark
+
+    pairings = parse_pairings("covert_first+constant_turn:calibrated,covert_first+last_seen+tracker,covert_first+gkae:network")
+    assert [p.label for p in pairings] == ["covert_first+constant_turn:calibrated", "covert_first+last_seen+tracker",
+                                           "covert_first+gkae:network"]
+    rows, _ = run_benchmark(pairings, ["hard_flocking_noisy"], episodes=1, steps=30, seed=0, note=lambda s: None,
+                            progress=False, overrides={"detector": "radiometer"})
+    assert len(rows) == 3 and all(0.0 <= r["detection_probability_mean"] <= 1.0 for r in rows)
+    with pytest.raises(ValueError, match="unknown variant"):
+        parse_pairings("per_node+gkae:calibrated")

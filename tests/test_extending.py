@@ -10,6 +10,7 @@ import pytest
 
 import baselines
 import predictors
+from predictors.constant_velocity import ConstantVelocity
 from covert_uav import cli
 from covert_uav.evaluation import run_episodes
 
@@ -26,15 +27,6 @@ class MyConstantVelocity(predictors.Predictor):
         return track[-1] + steps * velocity
 
 
-class BatchedConstantVelocity(predictors.Predictor):
-    """The same forecast written for a whole batch (``_predict_batch``): the faster form."""
-
-    def _predict_batch(self, tracks, horizon):
-        velocity = tracks[:, -1] - tracks[:, -2]
-        steps = np.arange(1, horizon + 1)[None, :, None, None]
-        return tracks[:, -1][:, None] + steps * velocity[:, None]
-
-
 def test_a_predictor_with_only_predict_works_batched_and_in_the_env():
     mine, reference = MyConstantVelocity(), predictors.get("constant_velocity")
     rng = np.random.default_rng(0)
@@ -44,7 +36,8 @@ def test_a_predictor_with_only_predict_works_batched_and_in_the_env():
     np.testing.assert_allclose(mine.predict_batch(tracks, 7), reference.predict_batch(tracks, 7), rtol=1e-12)
     controller = baselines.get("covert_first", "hard")
     a = run_episodes(controller, "hard", [0, 1], 100, predictor=mine)
-    b = run_episodes(controller, "hard", [0, 1], 100, predictor=BatchedConstantVelocity())
+    # the registry's constant_velocity fuses every instant in a tracker; without it, it is the same model
+    b = run_episodes(controller, "hard", [0, 1], 100, predictor=ConstantVelocity(tracker=False))
     for key in ("rx_ratio", "link_satisfaction", "mean_power_w"):
         np.testing.assert_allclose(getattr(a.records, key), getattr(b.records, key), rtol=1e-9, err_msg=key)
 
