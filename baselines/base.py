@@ -22,7 +22,7 @@ After every :meth:`Controller.predict` the optimisers leave
 * ``last_forecast_ratio``: ``max_l R_l / P_det`` at the forecast positions
   for the powers returned (no margin).
 
-Covertness at the forecast (DESIGN.md section 4): a controller that plans
+Covertness at the forecast (docs/model.md section 4): a controller that plans
 keeps every UAV's aggregate received power R_l at or below
 :attr:`Controller.uav_limit_w`, from :func:`detection_limits_w`. Under the
 threshold detectors that is P_det. Under ``detector="radiometer"`` it is the

@@ -19,7 +19,7 @@ ROUNDING_SLACK = 1e-5
 
 class CovertFirst(Controller):
     """Maximise the number of nodes with C out-links subject to no detection at
-    the forecast UAV positions, with a safety margin (DESIGN.md section 6).
+    the forecast UAV positions, with a safety margin (docs/model.md section 6).
 
     With out-links a node is satisfied exactly when it sends at least
     tau_n(C), so each node either sends tau_n(C) or is silent (s_n binary);

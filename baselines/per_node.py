@@ -10,7 +10,7 @@ from .base import Controller
 
 
 class PerNodePower(Controller):
-    """Per-node power ``P_n = tau_n(C)`` (DESIGN.md section 6).
+    """Per-node power ``P_n = tau_n(C)`` (docs/model.md section 6).
 
     With out-links a node's links depend on its own power only, and the
     paper's objective (max over UAVs of the received power) never decreases

@@ -16,7 +16,7 @@ OBJECTIVES = ("max_received", "total_power")
 
 class TwoWayPower(Controller):
     """Each node keeps at least C *two-way* links (i reaches j and j reaches i),
-    which couples the nodes: a true MILP, solved with HiGHS (DESIGN.md section 6).
+    which couples the nodes: a true MILP, solved with HiGHS (docs/model.md section 6).
 
     Variables (power levels, see :meth:`_solve`): for each node, binaries
     z_nk = "n reaches its k-th cheapest partner", so P_n is a linear function

@@ -11,7 +11,7 @@ from .base import Controller
 
 class UniformPower(Controller):
     """The paper's uniform power: ``P = max_n tau_n(C)``, the smallest common power
-    that gives every node C out-links (DESIGN.md section 6), capped at Pmax.
+    that gives every node C out-links (docs/model.md section 6), capped at Pmax.
 
     The UAV forecast does not change P (it cannot lower it); it decides only
     feasibility, reported in ``last_status``: ``"over_pmax"`` when some node

@@ -1,4 +1,4 @@
-"""Ground channel, links and connectivity (DESIGN.md section 3), and UAV
+"""Ground channel, links and connectivity (docs/model.md section 3), and UAV
 detection (section 4). Plain numpy, vectorised over node pairs.
 
 SNR from i at j: ``snr_ij = P_i d_ij^-eta nu_ij / (N0 B)``; link i->j when

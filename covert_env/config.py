@@ -1,4 +1,4 @@
-"""Scenario configuration: every quantity of DESIGN.md section 1, with units.
+"""Scenario configuration: every quantity of docs/model.md section 1, with units.
 
 A scenario is a :class:`ScenarioConfig` made of one frozen dataclass per
 component (UAV swarm, ground network, detection, sensing, reward). Every field
@@ -22,7 +22,7 @@ Unknown keys, wrong types and out-of-range values raise ``ValueError`` naming
 the field and the value received. :func:`field_ranges` lists every range.
 
 Where the paper is silent (bandwidth, UAV altitude, node placement, fading)
-the defaults are DESIGN.md's choices; ``turn_consensus`` states the reading
+the defaults are docs/model.md's choices; ``turn_consensus`` states the reading
 of the paper's heading update (see :mod:`covert_env.mobility`).
 """
 
@@ -125,14 +125,14 @@ TAU = 2.0 * math.pi
 
 @dataclass(frozen=True)
 class UAVConfig(_Checked):
-    """The surveillance swarm (DESIGN.md section 2)."""
+    """The surveillance swarm (docs/model.md section 2)."""
 
     num_uavs: int = integer(4, 1, MAX_UAVS)  # L
     mobility: str = choice("paper", MOBILITY_MODELS)  # "paper" consensus, "flocking" (manoeuvring), "patrol" (waypoints)
     uav_speed_mps: float = real(20.0, gt=0.0, le=1000.0, unit="m/s")  # v_l, forward speed of every UAV
     initial_turn_rate_radps: float = real(0.25, ge=-10.0, le=10.0, unit="rad/s")  # Table I's "turning radius", read as a rate
     turn_rate_spread_radps: float = real(0.0, ge=0.0, le=10.0, unit="rad/s")  # initial rates uniform in initial +- spread
-    turn_consensus: str = choice("turn_rate", TURN_CONSENSUS)  # what neighbours average: DESIGN.md's reading or the paper's literal "heading"
+    turn_consensus: str = choice("turn_rate", TURN_CONSENSUS)  # what neighbours average: docs/model.md's reading or the paper's literal "heading"
     wind_direction_rad: float = real(1e-8, ge=-TAU, le=TAU, unit="rad")  # theta_w
     wind_speed_mps: float = real(1e-3, ge=0.0, le=100.0, unit="m/s")  # v_w
     neighbour_distance_m: float = real(1e4, ge=0.0, le=1e7, unit="m")  # D, neighbours are UAVs within D (excluding self)
@@ -146,7 +146,7 @@ class UAVConfig(_Checked):
 
 @dataclass(frozen=True)
 class GroundConfig(_Checked):
-    """The ground ad-hoc network and its channel (DESIGN.md section 3)."""
+    """The ground ad-hoc network and its channel (docs/model.md section 3)."""
 
     num_nodes: int = integer(25, 2, MAX_NODES)  # N
     max_power_w: float = real(0.1, ge=1e-12, le=1e3, unit="W")  # Pmax
@@ -180,7 +180,7 @@ class GroundConfig(_Checked):
 
 @dataclass(frozen=True)
 class DetectionConfig(_Checked):
-    """What makes a UAV detect the network (DESIGN.md section 4)."""
+    """What makes a UAV detect the network (docs/model.md section 4)."""
 
     detection_threshold_w: float = real(0.5e-6, ge=1e-30, le=1e6, unit="W")  # P_det; >= 1e-30 W keeps R / P_det finite
     air_path_loss_exponent: float = real(2.0, ge=1.0, le=6.0)  # eta', line of sight, no fading
@@ -194,7 +194,7 @@ class DetectionConfig(_Checked):
 
 @dataclass(frozen=True)
 class SensingConfig(_Checked):
-    """When the central unit sees the UAVs (DESIGN.md section 5)."""
+    """When the central unit sees the UAVs (docs/model.md section 5)."""
 
     sensing_interval: int = integer(80, 1, MAX_HORIZON_STEPS)  # steps between sensing instants
     track_length: int = integer(10, 2, MAX_TRACK_LENGTH)  # positions per UAV received at a sensing instant
@@ -333,11 +333,11 @@ FIELD_OWNER.update({name: "" for name in _TOP_FIELDS})
 FIELD_NAMES = tuple(FIELD_OWNER)
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # Tables I and II of the paper with DESIGN.md's choices for what they omit.
+    # Tables I and II of the paper with docs/model.md's choices for what they omit.
     "paper": {},
-    # Detection binds: lower UAVs, higher SNR target (DESIGN.md section 6).
+    # Detection binds: lower UAVs, higher SNR target (docs/model.md section 6).
     "hard": {"uav_altitude_m": 150.0, "target_snr_db": 15.0},
-    # Manoeuvring swarm: neighbours steer each other (DESIGN.md section 2).
+    # Manoeuvring swarm: neighbours steer each other (docs/model.md section 2).
     "flocking": {
         "mobility": "flocking",
         "initial_turn_rate_radps": 0.0,
@@ -349,7 +349,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 # Detection binds and the swarm manoeuvres: where forecast quality decides the outcome.
 PRESETS["hard_flocking"] = {**PRESETS["hard"], **PRESETS["flocking"]}
-# The same with imperfect sensing: 1 m of Gaussian noise on every sensed coordinate (DESIGN.md section 5).
+# The same with imperfect sensing: 1 m of Gaussian noise on every sensed coordinate (docs/model.md section 5).
 PRESETS["hard_flocking_noisy"] = {**PRESETS["hard_flocking"], "sensing_noise_m": 1.0}
 
 

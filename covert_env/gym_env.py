@@ -27,7 +27,7 @@ class CovertCommEnv(RenderingMixin, gym.Env):
     N ground nodes must each keep C out-links at the target SNR while L UAVs
     fly overhead; a UAV detects the network when the power it receives exceeds
     P_det. The CU senses the UAVs every ``sensing_interval`` steps and acts on
-    its predictor's forecast in between (DESIGN.md, sections 1-5).
+    its predictor's forecast in between (docs/model.md, sections 1-5).
 
     ## Action space
 

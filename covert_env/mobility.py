@@ -1,4 +1,4 @@
-"""UAV swarm dynamics (DESIGN.md section 2), batch-first: B independent swarms of L UAVs.
+"""UAV swarm dynamics (docs/model.md section 2), batch-first: B independent swarms of L UAVs.
 
 Three models share one state per UAV: position (x, y) at altitude h,
 heading phi and turn rate omega. Each step, positions advance with the
@@ -8,7 +8,7 @@ then headings and rates update:
 ``paper``
     turn-rate consensus. ``omega_l <- mean of omega_k over l and its
     neighbours``; ``phi_l <- phi_l + dt * omega_l``. With equal rates each UAV
-    flies a circle of radius v / omega. This is DESIGN.md's reading of the
+    flies a circle of radius v / omega. This is docs/model.md's reading of the
     paper's ``phi_l(t) = phi_l(t-1) + 0.1 phi_agg,l(t-1)``: read literally
     (``turn_consensus="heading"``: phi_agg averages neighbours' *headings*, and
     0.1 multiplies it) headings grow as 1.1^t and the flight becomes

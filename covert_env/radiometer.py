@@ -1,4 +1,4 @@
-"""The radiometer warden (DESIGN.md section 4): detection probability under noise uncertainty.
+"""The radiometer warden (docs/model.md section 4): detection probability under noise uncertainty.
 
 Each UAV is a radiometer. It measures the power it receives, noise plus the
 network's signal, and compares it with a threshold t it picks optimally. It

@@ -11,7 +11,7 @@ fading that step t+1 will apply (drawn in advance; hidden with
 the transmit powers; :meth:`CovertSimulator.step` applies them at t+1 with the
 true UAV positions and fading, and records the metrics of the info contract.
 
-Sensing (DESIGN.md section 5): at t = 0 and every ``sensing_interval`` steps
+Sensing (docs/model.md section 5): at t = 0 and every ``sensing_interval`` steps
 the CU receives each UAV's last ``track_length`` positions, ending
 ``sensing_delay_steps`` steps ago, with Gaussian noise of ``sensing_noise_m``
 per coordinate; a UAV is missed with probability ``sensing_dropout`` (never at

@@ -5,7 +5,7 @@ horizon step k is the split-conformal quantile of the 3-D forecast errors at
 step k on held-out validation flights (:mod:`predictors.evaluation`: whole
 800-step episodes, sensed every interval through ``sense``, every instant and
 UAV a score): with n scores, the ceil((n + 1) c)-th smallest, so that on fresh
-flights the error is within r_k with probability at least c (DESIGN.md
+flights the error is within r_k with probability at least c (docs/model.md
 section 5). Calibration uses no dropout and no delay; a delay d only shifts the
 step (the forecast for d + k steps after the sensed time uses r_{d+k}).
 

@@ -1,6 +1,6 @@
 """Coordinated-turn extrapolation: each UAV keeps its speed and turn rate.
 
-The paper's swarm (DESIGN.md section 2) moves each step by
+The paper's swarm (docs/model.md section 2) moves each step by
 ``dt * v * (cos phi, sin phi)`` and turns by ``dt * omega``, so with a constant
 turn rate the displacements rotate by a fixed angle ``delta = dt * omega`` per
 step. Per UAV this predictor fits ``delta`` (a least-squares line through the

@@ -1,6 +1,6 @@
 """What a forecast may imply physically: a speed and a turn-rate bound per scenario.
 
-A fixed-wing UAV of the simulator (DESIGN.md section 2) flies at
+A fixed-wing UAV of the simulator (docs/model.md section 2) flies at
 ``uav_speed_mps`` and turns at a bounded rate, so a forecast that implies more
 is wrong whatever the track said (noise, spikes, an unstable learned model).
 :class:`PhysicalLimits` states the bounds; :func:`violations` finds forecasts

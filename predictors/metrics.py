@@ -1,4 +1,4 @@
-"""Forecast error metrics (DESIGN.md section 7).
+"""Forecast error metrics (docs/model.md section 7).
 
 ``rmse_by_horizon``
     RMSE in metres at each forecast step, over windows and UAVs (3-D distance).

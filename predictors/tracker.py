@@ -1,10 +1,10 @@
-"""A batched multiple-model tracker over every sensing instant (DESIGN.md section 5).
+"""A batched multiple-model tracker over every sensing instant (docs/model.md section 5).
 
 The central unit senses each UAV every ``sensing_interval`` steps as a short
 noisy track. One instant alone says little about the turn rate (ten positions
 2 m apart under metres of noise), but the heading change between two instants
 80 steps apart says a lot. :class:`Tracker` fuses them with the simulator's own
-motion model (DESIGN.md section 2): each step ``p <- p + v`` and the horizontal
+motion model (docs/model.md section 2): each step ``p <- p + v`` and the horizontal
 velocity ``v`` rotates by the turn ``w`` (rad per step); the altitude has a
 constant vertical velocity.
 

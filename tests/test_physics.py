@@ -222,7 +222,7 @@ def test_closed_form_consensus_flight_matches_step_by_step():
 
 
 def test_literal_heading_reading_diverges():
-    """The paper's equation read literally: headings grow as 1.1^t (DESIGN.md section 2)."""
+    """The paper's equation read literally: headings grow as 1.1^t (docs/model.md section 2)."""
     c = make_config("paper", turn_consensus="heading")
     swarm = UAVSwarm(c, np.array([2500.0, 2500.0]), np.random.default_rng(0))
     swarm.phi = np.full(4, 1.0)

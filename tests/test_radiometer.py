@@ -87,7 +87,7 @@ def test_default_noise_puts_epsilon_at_p_det(epsilon, uncertainty_db, samples):
 
 
 def test_design_example_numbers():
-    """DESIGN.md section 4: rho = 2 dB, epsilon = 0.1: 0.10 at P_det, 0.43 at 5 P_det, 1 from ~16 P_det."""
+    """docs/model.md section 4: rho = 2 dB, epsilon = 0.1: 0.10 at P_det, 0.43 at 5 P_det, 1 from ~16 P_det."""
     config = radiometer_config()
     p_det = config.detection.detection_threshold_w
     p = radiometer.uav_detection_probability(np.array([1.0, 5.0, 15.0, 17.0]) * p_det, config)
