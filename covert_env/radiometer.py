@@ -254,39 +254,3 @@ def network_received_power_bound(epsilon: float, config: DetectionConfig | Scena
     if _detection(config).radiometer_samples is None:
         k = max(k, 1.0 / (a * _log_span(uncertainty_factor(config))))  # h'(0) = p'(0) = 1/(a 2 ln rho)
     return c / k * (1.0 - 1e-9)
-
-
-def threshold_uav_probability(
-    gain: np.ndarray, power: np.ndarray, config: DetectionConfig | ScenarioConfig,
-    received_w: np.ndarray | None = None,
-) -> np.ndarray:
-    """p_l (..., L) in {0, 1} under a threshold detector: ``aggregate`` R_l > P_det, ``per_node``
-    max_n g_ln P_n > P_det. gain (..., L, N), power (..., N)."""
-    det = _detection(config)
-    if det.detector == "per_node":
-        strongest = (np.asarray(gain) * np.asarray(power)[..., None, :]).max(axis=-1)
-        return (strongest > det.detection_threshold_w).astype(float)
-    if received_w is None:
-        received_w = (np.asarray(gain) @ np.asarray(power)[..., None])[..., 0]
-    return (np.asarray(received_w) > det.detection_threshold_w).astype(float)
-
-
-def detection_probabilities(
-    config: DetectionConfig | ScenarioConfig, gain: np.ndarray, power: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Every detector in one call: (received R (..., L) W, p_l (..., L), network p (...)) for gains
-    (..., L, N) and powers (..., N). Threshold detectors give 0/1; ``radiometer`` the warden above."""
-    det = _detection(config)
-    received = (np.asarray(gain, dtype=float) @ np.asarray(power, dtype=float)[..., None])[..., 0]
-    if det.detector == "radiometer":
-        p = uav_detection_probability(received, det)
-    else:
-        p = threshold_uav_probability(gain, power, det, received_w=received)
-    return received, p, network_detection_probability(p)
-
-
-def draw_detected(probability: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """A detection flag per entry, True with the given probability: ``rng.random(shape) < p``
-    (the core's own generator, so the other draws do not depend on the detector)."""
-    p = np.asarray(probability, dtype=float)
-    return rng.random(p.shape) < p

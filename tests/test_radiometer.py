@@ -12,7 +12,7 @@ import pytest
 
 import baselines
 from baselines.base import detection_limits_w
-from covert_env import channel, radiometer
+from covert_env import radiometer
 from covert_env.config import MAX_RADIOMETER_SAMPLES, make_config
 from covert_env.gym_env import CovertCommEnv
 
@@ -184,29 +184,6 @@ def test_network_bound_holds_the_network_at_epsilon(overrides):
         assert r_net == pytest.approx(r_uav, rel=1e-6)
 
 
-def test_threshold_detectors_agree_with_the_channel():
-    rng = np.random.default_rng(4)
-    gain = 10.0 ** rng.uniform(-7.0, -3.0, (64, 4, 25))
-    power = rng.uniform(0, 2e-3, (64, 25)) * (rng.random((64, 25)) < 0.5)
-    for detector in ("aggregate", "per_node"):
-        config = make_config("hard", detector=detector)
-        received, p, network = radiometer.detection_probabilities(config, gain, power)
-        ref_received, _, ref_detected = channel.detection(config, gain, power)
-        assert np.allclose(received, ref_received, rtol=1e-12)
-        assert set(np.unique(p)) <= {0.0, 1.0}
-        assert ((network > 0.5) == ref_detected).all()
-        assert 0 < ref_detected.mean() < 1  # both outcomes exercised
-
-
-def test_draw_detected_follows_the_probability():
-    p = np.random.default_rng(5).uniform(0, 1, 20_000)
-    drawn = radiometer.draw_detected(p, np.random.default_rng(6))
-    assert abs(drawn.sum() - p.sum()) < 4 * math.sqrt((p * (1 - p)).sum())
-    assert (drawn == radiometer.draw_detected(p, np.random.default_rng(6))).all()
-    assert not radiometer.draw_detected(np.zeros(100), np.random.default_rng(0)).any()
-    assert radiometer.draw_detected(np.ones(100), np.random.default_rng(0)).all()
-
-
 # --- configuration -----------------------------------------------------------------------------
 
 @pytest.mark.parametrize(
@@ -351,3 +328,43 @@ def test_threshold_detectors_ignore_the_covertness_option(hard_observations):
         assert (a.powers(a.check_observation(obs)) == b.powers(b.check_observation(obs))).all()
     with pytest.raises(ValueError, match="covertness"):
         baselines.get("per_node", config, covertness="both")
+
+
+# --- through the environment (the core draws; here: one definition of p, and the example) -------
+
+@pytest.mark.parametrize("overrides", [{"warden_noise_dbm": -24.0}, {"radiometer_samples": 6}])
+def test_env_reports_the_radiometer_probability_of_the_received_power(overrides):
+    import gymnasium as gym
+
+    env = gym.make("covert_env:CovertComm-v0", preset="hard_flocking", detector="radiometer", **overrides)
+    config = env.unwrapped.config
+    controller = baselines.get("per_node", config)
+    obs, _ = env.reset(seed=5)
+    probabilities = []
+    for _ in range(120):
+        obs, _, _, _, info = env.step(controller.predict(obs)[0])
+        p_l = radiometer.uav_detection_probability(info["received_power"], config)
+        np.testing.assert_allclose(info["uav_detection_probability"], p_l, rtol=1e-12, atol=1e-15)
+        assert info["detection_probability"] == pytest.approx(float(radiometer.network_detection_probability(p_l)), abs=1e-12)
+        probabilities.append(info["detection_probability"])
+    assert 0.0 < np.mean(probabilities) < 1.0
+    env.close()
+
+
+def test_detection_probability_example_runs(tmp_path):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "detection_probability.py"
+    spec = importlib.util.spec_from_file_location("example_detection_probability", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up by name
+    spec.loader.exec_module(module)
+    runs = tuple(r for r in module.RUNS if r[2] in ("oracle", "last_seen"))
+    out = tmp_path / "p.png"
+    summary = module.main(module.Args(steps=30, out=str(out), runs=runs, covertness="network"))
+    assert out.exists() and set(summary) == {r[0] for r in runs}
+    for row in summary.values():
+        assert 0.0 <= row["covertness_violation_rate"] <= 1.0
+        assert 0.0 <= row["excess_detection_probability"] <= row["detection_probability_mean"] + 1e-12
