@@ -1,7 +1,7 @@
 """The radiometer warden's detection probability over an episode, for a few controllers.
 
-    python examples/detection_probability.py                 # hard_flocking, 800 steps
-    python examples/detection_probability.py --steps 200 --seeds 0 1
+    python examples/detection_probability.py                 # hard_flocking, 800 steps, seed 0
+    python examples/detection_probability.py --steps 200 --seeds 0 1 --covertness network
 
 Every run uses ``detector="radiometer"`` (DESIGN.md section 4): at each step
 the network's detection probability is ``1 - prod_l (1 - p_l)`` with
@@ -12,8 +12,11 @@ forecast; what the forecast changes is how often and by how much the true
 probability exceeds epsilon. Printed per controller, pooled over the seeds:
 ``detection_probability_mean``, ``covertness_violation_rate`` (share of steps
 with network probability > epsilon) and ``excess_detection_probability``
-(mean of max(0, P - epsilon)). The figure shows the first seed, one line per
-controller (a 1 s moving average), with epsilon dashed.
+(mean of max(0, P - epsilon)). Each controller runs twice: holding every
+UAV's probability at epsilon (``covertness="per_uav"``, the default) and
+holding the network's (``"network"``). The figure has one panel per option and
+shows the first seed, one line per controller (a 1 s moving average), with
+epsilon dashed.
 """
 
 from __future__ import annotations
@@ -40,13 +43,13 @@ class Args:
     preset: str = "hard_flocking"
     steps: int = 800
     seeds: tuple[int, ...] = (0,)
-    covertness: str = "per_uav"  # or "network": the controllers hold the network's probability at epsilon
+    covertness: tuple[str, ...] = ("per_uav", "network")  # what the controllers hold at epsilon
     out: str = "docs/figures/detection_probability.png"
     json_out: str | None = None
     runs: tuple = field(default=RUNS)
 
 
-def episode(controller_name: str, predictor: str, options: dict, args: Args, seed: int) -> np.ndarray:
+def episode(controller_name: str, predictor: str, options: dict, args: Args, seed: int, covertness: str) -> np.ndarray:
     """The network's detection probability at every step of one episode, (steps,)."""
     import gymnasium as gym
 
@@ -55,8 +58,7 @@ def episode(controller_name: str, predictor: str, options: dict, args: Args, see
     env = gym.make("covert_env:CovertComm-v0", preset=args.preset, detector="radiometer",
                    predictor=predictor, max_episode_steps=args.steps)
     config = env.unwrapped.config
-    extra = {"covertness": args.covertness} if controller_name in ("covert_first", "two_way") else {}
-    controller = baselines.get(controller_name, config, **options, **extra)
+    controller = baselines.get(controller_name, config, covertness=covertness, **options)
     obs, _ = env.reset(seed=seed)
     probability = np.empty(args.steps)
     for t in range(args.steps):
@@ -77,20 +79,23 @@ def summarise(probability: np.ndarray, epsilon: float) -> dict[str, float]:
     }
 
 
-def main(args: Args) -> dict[str, dict[str, float]]:
+def main(args: Args) -> dict[str, dict[str, dict[str, float]]]:
+    """{covertness: {label: metrics}}, pooled over the seeds; prints a table, writes the figure."""
     from covert_env import make_config
 
     epsilon = make_config(args.preset).detection.covertness_epsilon
-    traces: dict[str, list[np.ndarray]] = {}
-    for label, controller, predictor, options in args.runs:
-        traces[label] = [episode(controller, predictor, options, args, seed) for seed in args.seeds]
-    summary = {label: summarise(np.concatenate(runs), epsilon) for label, runs in traces.items()}
-    print(f"{args.preset}, radiometer, epsilon = {epsilon}, covertness = {args.covertness}, "
-          f"{args.steps} steps x seeds {list(args.seeds)}")
-    print(f"{'controller + forecast':36s} {'mean P':>8s} {'P > eps':>8s} {'excess':>8s}")
-    for label, row in summary.items():
-        print(f"{label:36s} {row['detection_probability_mean']:8.3f} {row['covertness_violation_rate']:8.1%} "
-              f"{row['excess_detection_probability']:8.4f}")
+    traces: dict[str, dict[str, list[np.ndarray]]] = {}
+    summary: dict[str, dict[str, dict[str, float]]] = {}
+    print(f"{args.preset}, radiometer, epsilon = {epsilon}, {args.steps} steps x seeds {list(args.seeds)}")
+    print(f"{'controller + forecast':36s} {'covertness':>10s} {'mean P':>8s} {'P > eps':>8s} {'excess':>8s}")
+    for mode in args.covertness:
+        traces[mode] = {}
+        for label, controller, predictor, options in args.runs:
+            traces[mode][label] = [episode(controller, predictor, options, args, seed, mode) for seed in args.seeds]
+        summary[mode] = {label: summarise(np.concatenate(runs), epsilon) for label, runs in traces[mode].items()}
+        for label, row in summary[mode].items():
+            print(f"{label:36s} {mode:>10s} {row['detection_probability_mean']:8.3f} "
+                  f"{row['covertness_violation_rate']:8.1%} {row['excess_detection_probability']:8.4f}")
     if args.json_out:
         Path(args.json_out).write_text(json.dumps({"args": {k: v for k, v in vars(args).items() if k != "runs"},
                                                    "rows": summary}, indent=2))
@@ -99,7 +104,7 @@ def main(args: Args) -> dict[str, dict[str, float]]:
     return summary
 
 
-def plot(traces: dict[str, list[np.ndarray]], epsilon: float, args: Args) -> None:
+def plot(traces: dict[str, dict[str, list[np.ndarray]]], epsilon: float, args: Args) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -109,17 +114,18 @@ def plot(traces: dict[str, list[np.ndarray]], epsilon: float, args: Args) -> Non
 
     dt = make_config(args.preset).dt_s
     window = max(1, int(round(1.0 / dt)))
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for label, runs in traces.items():
-        p = runs[0]
-        smooth = np.convolve(p, np.ones(window) / window, mode="valid")
-        ax.plot((np.arange(len(smooth)) + window) * dt, smooth, lw=1.2, label=label)
-    ax.axhline(epsilon, color="k", ls="--", lw=1, label=f"epsilon = {epsilon}")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("network detection probability (1 s mean)")
-    ax.set_title(f"Radiometer warden, {args.preset}, seed {args.seeds[0]}, covertness={args.covertness}")
-    ax.set_ylim(bottom=0.0)
-    ax.legend(fontsize=8)
+    fig, axes = plt.subplots(len(traces), 1, figsize=(8, 3.2 * len(traces)), sharex=True, sharey=True, squeeze=False)
+    for ax, (mode, by_label) in zip(axes[:, 0], traces.items()):
+        for label, runs in by_label.items():
+            smooth = np.convolve(runs[0], np.ones(window) / window, mode="valid")
+            ax.plot((np.arange(len(smooth)) + window) * dt, smooth, lw=1.2, label=label)
+        ax.axhline(epsilon, color="k", ls="--", lw=1, label=f"epsilon = {epsilon}")
+        ax.set_ylabel("P(network detected)\n(1 s mean)")
+        ax.set_title(f"covertness={mode!r}", fontsize=10)
+        ax.set_ylim(bottom=0.0)
+    axes[0, 0].legend(fontsize=7, ncol=2)
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(f"Radiometer warden, {args.preset}, seed {args.seeds[0]}", fontsize=11)
     fig.tight_layout()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=120)
@@ -132,11 +138,11 @@ def parse(argv=None) -> Args:
     parser.add_argument("--preset", default=Args.preset)
     parser.add_argument("--steps", type=int, default=Args.steps)
     parser.add_argument("--seeds", type=int, nargs="+", default=list(Args.seeds))
-    parser.add_argument("--covertness", choices=("per_uav", "network"), default=Args.covertness)
+    parser.add_argument("--covertness", choices=("per_uav", "network"), nargs="+", default=list(Args.covertness))
     parser.add_argument("--out", default=Args.out, help="figure path ('' for none)")
     parser.add_argument("--json", dest="json_out", default=None, help="write the summary as JSON here")
     ns = parser.parse_args(argv)
-    return Args(preset=ns.preset, steps=ns.steps, seeds=tuple(ns.seeds), covertness=ns.covertness,
+    return Args(preset=ns.preset, steps=ns.steps, seeds=tuple(ns.seeds), covertness=tuple(ns.covertness),
                 out=ns.out, json_out=ns.json_out)
 
 

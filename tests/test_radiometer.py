@@ -363,8 +363,9 @@ def test_detection_probability_example_runs(tmp_path):
     spec.loader.exec_module(module)
     runs = tuple(r for r in module.RUNS if r[2] in ("oracle", "last_seen"))
     out = tmp_path / "p.png"
-    summary = module.main(module.Args(steps=30, out=str(out), runs=runs, covertness="network"))
-    assert out.exists() and set(summary) == {r[0] for r in runs}
-    for row in summary.values():
+    summary = module.main(module.Args(steps=30, out=str(out), runs=runs))
+    assert out.exists() and set(summary) == {"per_uav", "network"}
+    assert set(summary["network"]) == {r[0] for r in runs}
+    for row in [*summary["per_uav"].values(), *summary["network"].values()]:
         assert 0.0 <= row["covertness_violation_rate"] <= 1.0
         assert 0.0 <= row["excess_detection_probability"] <= row["detection_probability_mean"] + 1e-12
