@@ -43,6 +43,7 @@ A new controller is one file with a subclass implementing :meth:`powers`.
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from typing import Any, Mapping
 
@@ -52,6 +53,7 @@ from covert_env import radiometer
 from covert_env.actions import power_to_action
 from covert_env.config import ScenarioConfig
 from covert_env.observation import DBM_HIGH, central_space
+from covert_env.validation import check_real_array
 
 #: relative headroom added to every planned link power, so that float32
 #: observations and actions never round a needed power just below its threshold
@@ -98,6 +100,7 @@ class Controller(ABC):
         self._space = central_space(config)
         self.last_status: str | None = None  # None: this controller does not report one
         self.last_forecast_ratio: float = 0.0
+        self._call_started: float | None = None
 
     def predict(
         self,
@@ -107,10 +110,22 @@ class Controller(ABC):
         deterministic: bool = True,
     ) -> tuple[np.ndarray, None]:
         """SB3-style: (action (N,) float32 in [-1, 1], None)."""
-        obs = self.check_observation(observation)
-        power = np.asarray(self.powers(obs), dtype=float)
-        self.last_forecast_ratio = self.forecast_ratio(obs, power)
-        return power_to_action(power, self.config).astype(np.float32), None
+        self._call_started = time.perf_counter()
+        try:
+            obs = self.check_observation(observation)
+            power = np.asarray(self.powers(obs), dtype=float)
+            self.last_forecast_ratio = self.forecast_ratio(obs, power)
+            return power_to_action(power, self.config).astype(np.float32), None
+        finally:
+            self._call_started = None
+
+    def deadline(self, time_limit_s: float | None) -> float | None:
+        """The :func:`time.perf_counter` instant by which a wall-clock budget for this
+        :meth:`predict` call runs out (from the call's start), or None without one."""
+        if time_limit_s is None:
+            return None
+        start = self._call_started if self._call_started is not None else time.perf_counter()
+        return start + time_limit_s
 
     @abstractmethod
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -127,16 +142,12 @@ class Controller(ABC):
             raise ValueError(f"observation is missing key(s) {missing}; expected keys {list(self._space.spaces)}")
         out = {}
         for key, space in self._space.spaces.items():
-            try:
-                value = np.asarray(observation[key], dtype=float)
-            except (TypeError, ValueError):
+            value = check_real_array(f"observation[{key!r}]", observation[key], space.shape)
+            if (value < space.low).any() or (value > space.high).any():
                 raise ValueError(
-                    f"observation[{key!r}] must be a numeric array, got {type(observation[key]).__name__}"
-                ) from None
-            if value.shape != space.shape:
-                raise ValueError(f"observation[{key!r}] must have shape {space.shape}, got {value.shape}")
-            if not np.isfinite(value).all():
-                raise ValueError(f"observation[{key!r}] must be finite, got non-finite values")
+                    f"observation[{key!r}] must lie in [{space.low.min()}, {space.high.max()}] "
+                    f"(the observation space), got values in [{value.min()}, {value.max()}]"
+                )
             out[key] = value
         return out
 

@@ -6,8 +6,10 @@ from typing import Mapping
 
 import numpy as np
 
+from covert_env.validation import check_nonnegative
+
 from .base import OK, OVER_PMAX, Controller
-from .milp import solve
+from .milp import DEFAULT_NODE_LIMIT, check_limits, solve
 
 #: status when some nodes are silenced to stay below P_det at the forecast
 REDUCED = "reduced"
@@ -44,6 +46,14 @@ class CovertFirst(Controller):
     (``covert-uav eval-predictors``). Set both to 0 to trust the forecast
     exactly (right for the oracle).
 
+    ``calibrated="NAME"`` sizes the radius from the predictor's calibrated error
+    radius instead (:mod:`predictors.calibration`): r is the radius, at
+    ``coverage``, of the forecast step in use (age_steps + sensing delay + 1),
+    looked up once at construction for this config's swarm motion and sensing
+    noise; ``margin_m`` and ``margin_rate_mps`` are then unused. Beyond the
+    table's last step the radius is extended linearly. The controller sees only
+    the observation, so it must be told which predictor produced the forecast.
+
     ``last_status``: ``"ok"`` when every node is satisfied, ``"reduced"``
     when some are silenced to stay covert, ``"over_pmax"`` when some node
     needs more than Pmax (it stays silent). ``last_silenced`` counts the
@@ -58,26 +68,37 @@ class CovertFirst(Controller):
         margin_m: float = 10.0,
         margin_rate_mps: float = 2.5,
         margin_db: float = 0.0,
-        time_limit_s: float = 1.0,
+        time_limit_s: float | None = None,
+        node_limit: int | None = DEFAULT_NODE_LIMIT,
         covertness: str = "per_uav",
+        calibrated: str | None = None,
+        coverage: float = 0.95,
     ):
         super().__init__(config, covertness)
-        for key, value in (("margin_m", margin_m), ("margin_rate_mps", margin_rate_mps), ("margin_db", margin_db)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-                raise ValueError(f"{key} must be a finite number >= 0, got {value!r}")
-        if isinstance(time_limit_s, bool) or not isinstance(time_limit_s, (int, float)) or not np.isfinite(time_limit_s) or time_limit_s <= 0:
-            raise ValueError(f"time_limit_s must be a finite number > 0 s, got {time_limit_s!r}")
-        self.margin_m = float(margin_m)
-        self.margin_rate_mps = float(margin_rate_mps)
-        self.margin_db = float(margin_db)
-        self.time_limit_s = float(time_limit_s)
+        self.margin_m = check_nonnegative("margin_m", margin_m, maximum=1e6, unit="m")
+        self.margin_rate_mps = check_nonnegative("margin_rate_mps", margin_rate_mps, maximum=1e4, unit="m/s")
+        self.margin_db = check_nonnegative("margin_db", margin_db, maximum=100.0, unit="dB")
+        self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
         self.last_silenced = 0
         self.last_optimal = True
+        self.calibrated = calibrated
+        self.coverage = coverage
+        self.radius_table_m: np.ndarray | None = None
+        if calibrated is not None:
+            from predictors.calibration import error_radius
+
+            self.radius_table_m = error_radius(calibrated, config, coverage=coverage)
 
     def margin_radius_m(self, obs: Mapping[str, np.ndarray]) -> float:
         """Horizontal uncertainty radius r (m) for this observation's forecast age."""
         age_steps = float(obs["forecast_age"][0]) * self.config.sensing.sensing_interval
-        return self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s
+        if self.radius_table_m is None:
+            return self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s
+        table = self.radius_table_m
+        k = int(round(age_steps)) + int(getattr(self.config.sensing, "sensing_delay_steps", 0))  # index of step k + 1
+        if k < len(table):
+            return float(table[k])
+        return float(table[-1] + (k - len(table) + 1) * max(table[-1] - table[-2], 0.0))
 
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         need = self.required_power_w(obs)
@@ -121,7 +142,8 @@ class CovertFirst(Controller):
             rows.append((dict(enumerate(sub.sum(axis=0))), -np.inf, self._network_limit))
         # each selected set loads every UAV by <= limit, so the tie-break totals < 0.5 node
         cost = -1.0 + 0.5 * sub.sum(axis=0) / (L * limit)
-        sol = solve(cost, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), self.time_limit_s, mip_rel_gap=0.1 / K)
+        sol = solve(cost, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), mip_rel_gap=0.1 / K,
+                    node_limit=self.node_limit, deadline=self.deadline(self.time_limit_s))
         self.last_optimal = sol.optimal
         if sol.x is None:  # no solution in time: greedy, cheapest worst-case load first
             on, total = [], np.zeros(L)
@@ -133,6 +155,11 @@ class CovertFirst(Controller):
         return candidates[sol.x > 0.5]
 
     def __repr__(self) -> str:
+        if self.calibrated is not None:
+            return (
+                f"CovertFirst(calibrated={self.calibrated!r}, coverage={self.coverage}, "
+                f"margin_db={self.margin_db}, covertness={self.covertness!r})"
+            )
         return (
             f"CovertFirst(margin_m={self.margin_m}, margin_rate_mps={self.margin_rate_mps}, "
             f"margin_db={self.margin_db}, covertness={self.covertness!r})"
