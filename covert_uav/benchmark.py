@@ -49,12 +49,17 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...
     ("per_node", "last_seen", "", None),
     ("covert_first", "last_seen", "", None),
     ("covert_first", "last_seen", "speedmargin", None),
+    # the network's detection probability held at epsilon (radiometer; the same plan under threshold detectors)
+    ("covert_first", "oracle", "network", ("hard", "hard_flocking")),
+    ("covert_first", "gkae", "network", ("hard", "hard_flocking")),
+    ("covert_first", "constant_velocity", "network", ("hard", "hard_flocking")),
+    ("covert_first", "last_seen", "network", ("hard", "hard_flocking")),
     ("full_power", "oracle", "", None),
     ("silence", "oracle", "", None),
     ("rl", None, "", None),
 )
 
-VARIANTS = ("nomargin", "speedmargin")
+VARIANTS = ("nomargin", "speedmargin", "network")
 #: controllers whose result does not depend on the forecast: their rows drop "+predictor"
 FORECAST_FREE = ("full_power", "silence")
 DEFAULT_PRESETS = ("paper", "hard", "hard_flocking")
@@ -73,12 +78,16 @@ def _variant_options(variant: str, config: Any) -> dict[str, Any]:
     * ``speedmargin``: the radius a UAV can cover since it was last seen,
       (v + v_wind) * dt * (age_steps + 1): a guaranteed bound for ``last_seen``
       forecasts (the observation describes the step after the age).
+    * ``network``: hold the network's detection probability 1 - prod_l (1 - p_l) at
+      epsilon instead of each UAV's (``covertness="network"``; radiometer only).
     """
     if variant == "nomargin":
         return {"margin_m": 0.0, "margin_rate_mps": 0.0}
     if variant == "speedmargin":
         speed = config.uav.uav_speed_mps + config.uav.wind_speed_mps
         return {"margin_m": speed * config.dt_s, "margin_rate_mps": speed}
+    if variant == "network":
+        return {"covertness": "network"}
     raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
 
 
@@ -274,7 +283,7 @@ def run_benchmark(
 ABBREVIATIONS = {
     "covert_first": "cf", "per_node": "pn", "uniform": "uni", "two_way": "2way", "full_power": "full",
     "silence": "silent", "constant_turn": "ct", "constant_velocity": "cv", "last_seen": "ls",
-    "oracle": "orc", "nomargin": "nm", "speedmargin": "sm",
+    "oracle": "orc", "nomargin": "nm", "speedmargin": "sm", "network": "net",
 }
 #: (header, row key, format, meaning) of the printed table's columns
 COLUMNS = (

@@ -36,7 +36,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="comma list of controller names (all their default pairings) or "
                             "controller+predictor[:variant] tokens, e.g. 'per_node,covert_first+constant_turn'; "
                             "covert_first takes a variant ':nomargin' (trust the forecast) or ':speedmargin' "
-                            "(radius (v + v_wind) * time since sensing, a guaranteed bound for last_seen); "
+                            "(radius (v + v_wind) * time since sensing, a guaranteed bound for last_seen) or "
+                            "':network' (hold the network's detection probability at epsilon, radiometer); "
                             "None: every default pairing")
     bench.add_argument("--detector", choices=DETECTORS, default=None,
                        help="the wardens' detector (config field detector=); None: each preset's own")

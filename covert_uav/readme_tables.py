@@ -63,6 +63,44 @@ def benchmark_table(rows: list[dict[str, Any]]) -> str:
     return _markdown(header, body) + "\n\n" + note
 
 
+#: the radiometer table's rows: the paper's P2, and covertness-first control with four forecasts,
+#: holding each UAV's detection probability at epsilon (plain) or the network's (``:network``)
+RADIOMETER_ROWS = ",".join(
+    ["per_node+oracle"]
+    + [f"covert_first+{p}{v}" for v in ("", ":network") for p in ("oracle", "gkae", "last_seen", "constant_velocity")]
+)
+
+
+def _lower(x: float, reference: float) -> str:
+    if reference == 0:
+        return "the same" if x == 0 else "higher (from 0)"
+    change = 1.0 - x / reference
+    return f"{100 * change:.0f}% lower" if change >= 0 else f"{-100 * change:.0f}% higher"
+
+
+def radiometer_table(rows: list[dict[str, Any]]) -> str:
+    """``covert-uav benchmark --detector radiometer`` on the hard presets, then the measured line:
+    how much GKAE-driven covertness-first control lowers the violations (steps with P > epsilon)
+    and the excess (mean of max(0, P - epsilon)) against last_seen and constant_velocity forecasts."""
+    by = {(r["preset"], r["controller"]): r for r in rows}
+    lines = []
+    for preset in dict.fromkeys(r["preset"] for r in rows):
+        for suffix, option in (("", "per-UAV"), (":network", "network")):
+            gkae = by.get((preset, f"covert_first+gkae{suffix}"))
+            if gkae is None:
+                continue
+            v, e = gkae["covertness_violation_rate"], gkae["excess_detection_probability"]
+            parts = []
+            for base in ("last_seen", "constant_velocity"):
+                ref = by.get((preset, f"covert_first+{base}{suffix}"))
+                if ref is not None:
+                    rv, re_ = ref["covertness_violation_rate"], ref["excess_detection_probability"]
+                    parts.append(f"{base} {_pct(rv)} and {_g(re_, 2)} (violations {_lower(v, rv)}, excess {_lower(e, re_)})")
+            lines.append(f"* {preset}, {option} covertness: with GKAE forecasts P > epsilon on {_pct(v)} of steps, "
+                         f"excess {_g(e, 2)}; " + "; ".join(parts) + ".")
+    return benchmark_table(rows) + "\n\n" + "\n".join(lines)
+
+
 def predictors_table(payload: dict[str, Any]) -> str:
     """``covert-uav eval-predictors --json``: RMSE at 10/40/80 steps and eps_pred per preset; best in bold."""
     rows = [r for r in payload["rows"] if r["status"] == "ok"]
@@ -142,6 +180,9 @@ def predictor_speed_table(payload: dict[str, Any]) -> str:
 #: ``covert-uav`` arguments, or a script under examples/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "benchmark": ("benchmark.json", benchmark_table, ("benchmark", "--no-plots")),
+    "radiometer": ("benchmark_radiometer.json", radiometer_table,
+                   ("benchmark", "--no-plots", "--detector", "radiometer", "--preset", "hard,hard_flocking",
+                    "--controllers", RADIOMETER_ROWS, "--episodes", "3", "--steps", "800")),
     "predictors": ("eval_predictors.json", predictors_table, ("eval-predictors",)),
     "reproduce": ("reproduce.json", reproduce_claims, ("reproduce",)),
     "eval_rl": ("eval_rl.json", eval_rl_table, ("eval-rl",)),

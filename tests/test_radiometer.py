@@ -369,3 +369,26 @@ def test_detection_probability_example_runs(tmp_path):
     for row in [*summary["per_uav"].values(), *summary["network"].values()]:
         assert 0.0 <= row["covertness_violation_rate"] <= 1.0
         assert 0.0 <= row["excess_detection_probability"] <= row["detection_probability_mean"] + 1e-12
+
+
+def test_radiometer_readme_line_compares_gkae_with_the_baselines():
+    from covert_uav import readme_tables
+    from covert_uav.benchmark import RESULT_KEYS
+
+    def row(label, violations, excess):
+        r = {k: 0.5 for k in RESULT_KEYS}
+        r.update(controller=label, preset="hard", predictor=label.split("+")[1].split(":")[0], detector="radiometer",
+                 episodes=3, steps_per_episode=800, seed=0, detected_when_feasible=None, decision_ms_median=0.1,
+                 covertness_violation_rate=violations, excess_detection_probability=excess)
+        return r
+
+    rows = [row("covert_first+gkae", 0.1, 0.01), row("covert_first+last_seen", 0.2, 0.04),
+            row("covert_first+constant_velocity", 0.05, 0.01),
+            row("covert_first+gkae:network", 0.0, 0.0), row("covert_first+last_seen:network", 0.04, 0.001)]
+    text = readme_tables.radiometer_table(rows)
+    assert "| covert_first+gkae:network | hard |" in text
+    assert ("* hard, per-UAV covertness: with GKAE forecasts P > epsilon on 10.0% of steps, excess 0.01; "
+            "last_seen 20.0% and 0.04 (violations 50% lower, excess 75% lower); "
+            "constant_velocity 5.0% and 0.01 (violations 100% higher, excess 0% lower).") in text
+    assert "* hard, network covertness: with GKAE forecasts P > epsilon on 0.0% of steps, excess 0; " \
+           "last_seen 4.0% and 0.001 (violations 100% lower, excess 100% lower)." in text
