@@ -28,6 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="load predictor NAME from the model file PATH (e.g. gkae=my_models/gkae.pt), repeatable")
     parser.add_argument("--figure-predictor", default="gkae", help="predictor drawn in Fig. 4 (constant_turn if it cannot be loaded)")
     parser.add_argument("--no-plots", action="store_true", help="skip Fig. 4")
+    from predictors.evaluation import add_sensed_arguments
+
+    add_sensed_arguments(parser)  # sensed episodes: noise levels, coverage of the error radii, 8-UAV swarms
     parser.set_defaults(func=run)
 
 
@@ -48,7 +51,10 @@ def run(args: argparse.Namespace) -> int:
     screen = console()
     for item in pe.tables(rows, args.flights):
         screen.print(item)
-    payload = {"meta": meta, "rows": rows}
+    from predictors.evaluation import plot_noisy_fig4, sensed_section
+
+    sensed_rows = sensed_section(args, screen, names, parse_models(args.model))
+    payload = {"meta": meta, "rows": rows, "sensed_rows": sensed_rows}
     written = []
     if args.json:
         written.append(write_json(payload, args.json))
@@ -60,5 +66,9 @@ def run(args: argparse.Namespace) -> int:
             name, predictor = pe.figure_predictor(args.figure_predictor, loaded)
             fig4_plot(out / "fig4_trajectories.png", windows, name, predictor, pe.P)
             written.append(out / "fig4_trajectories.png")
+            if sensed_rows:  # Fig. 4 for a noisy case: 1 m of noise, forecasts from the tracker
+                own_tracker = getattr(predictor, "tracker_config", None) is not None
+                plot_noisy_fig4(out / "fig4_trajectories_noisy.png", name if own_tracker else f"{name}+tracker", 1.0)
+                written.append(out / "fig4_trajectories_noisy.png")
     print("wrote " + ", ".join(str(p) for p in written))
     return 0

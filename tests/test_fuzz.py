@@ -92,3 +92,79 @@ def test_fuzzed_controller_options_and_observations():
     assert failures(results) == []
     by_kind = {row["kind"]: row for row in fuzzing.table(results)}
     assert by_kind["controller observation"]["refused"] >= 50 and by_kind["controller option"]["accepted"] >= 30
+
+
+@pytest.mark.parametrize("vector", [False, True])
+def test_fuzzed_actions_are_accepted_exactly_when_valid(vector):
+    """Shape (N,) or (B, N), real numbers, finite: accepted (and clipped); anything
+    else (other shapes, bool, complex, strings, objects, masked, datetimes, NaN) refused."""
+    results = fuzzing.run_cases(fuzzing_arrays.action_cases(np.random.default_rng(1), 300, vector=vector))
+    assert failures(results) == []
+    row = fuzzing.table(results)[0]
+    assert row["accepted"] >= 50 and row["refused"] >= 150
+
+
+def _load_example(name: str):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"example_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up by name
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_fuzz_example_runs_with_a_tiny_budget(capsys, tmp_path):
+    module = _load_example("fuzz")
+    args = module.Args(configs=20, corners=5, actions=20, vector_actions=10, controllers=10, predictors=10,
+                       memory_gib=0.0, json=str(tmp_path / "fuzz.json"))
+    summary = module.main(args)
+    kinds = {row["kind"] for row in summary["rows"]}
+    assert {"config", "corner", "action", "vector action", "predictor"} <= kinds
+    assert sum(row["cases"] for row in summary["rows"]) == 20 + 5 + 20 + 10 + 10 + 10
+    assert "| kind | cases |" in capsys.readouterr().out and (tmp_path / "fuzz.json").exists()
+
+
+def test_solver_repeatability_example_runs_with_a_tiny_budget(capsys):
+    module = _load_example("solver_repeatability")
+    rows = module.main(module.Args(steps=3, burners=1))
+    assert [row["identical"] for row in rows[:2]] == [True, True]  # the node-budget rows
+    assert "| controller |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "preset, overrides",
+    [
+        ("paper", {"dt_s": 1.0, "initial_turn_rate_radps": 4.0}),
+        ("flocking", {"dt_s": 1.0, "turn_rate_spread_radps": 3.0}),
+        ("patrol", {"dt_s": 1.0, "max_turn_rate_radps": 3.5}),
+    ],
+)
+def test_a_heading_change_above_pi_per_step_is_refused(preset, overrides):
+    """Found by the corner fuzz: 10 rad/s at dt = 10 s reached the tracker as a turn bank
+    outside its own bound. More than pi per step aliases the heading: refused by name."""
+    from covert_env import make_config
+
+    with pytest.raises(ValueError, match="more than pi") as err:
+        make_config(preset, **overrides)
+    assert "dt_s=1.0" in str(err.value) and next(iter(overrides)) in str(err.value)
+    make_config("paper", turn_consensus="heading", dt_s=10.0)  # the literal reading uses no turn rates
+
+
+def test_fuzzed_tracks_and_horizons_for_the_classical_predictors():
+    names = ("constant_velocity", "constant_turn", "last_seen", "dmd")
+    results = fuzzing.run_cases(fuzzing_arrays.predictor_cases(np.random.default_rng(2), 200, names))
+    assert failures(results) == []
+    row = fuzzing.table(results)[0]
+    assert row["accepted"] >= 30 and row["refused"] >= 100
+
+
+def test_scenarios_at_the_ends_of_every_range_run_with_finite_outputs():
+    """Every real field at an end of its range at once (sizes small): where an overflow
+    or an underflow to -inf dBm showed before the core clipped its float32 casts."""
+    results = fuzzing.run_cases(fuzzing.corner_cases(np.random.default_rng(4), 60))
+    assert failures(results) == []
+    assert fuzzing.table(results)[0]["accepted"] >= 15
