@@ -49,9 +49,9 @@ def predictor_from_cli(text: str):
     if text == "oracle":
         return "oracle"
     name, sep, path = text.partition(":")
-    if name not in predictors.available():
-        raise ValueError(f"--predictor: unknown predictor {name!r}; expected 'oracle', one of {predictors.available()}, "
-                         f"or NAME:PATH for a model file")
+    if not predictors.known(name):
+        raise ValueError(f"--predictor: unknown predictor {name!r}; expected 'oracle', one of {predictors.available()} "
+                         f"(each also as NAME{predictors.TRACKED_SUFFIX}), or NAME:PATH for a model file")
     return predictors.get(name, path=path) if sep else predictors.get(name)
 
 

@@ -169,11 +169,12 @@ def throughput_table(payload: dict[str, Any]) -> str:
 
 def predictor_speed_table(payload: dict[str, Any]) -> str:
     """``python examples/predictor_speed.py --json``: latency of one forecast and batched throughput."""
-    body = [[r["predictor"], f"{r['single_ms']:.3g}", f"{r['batched_per_s']:,.0f}"] for r in payload["rows"]]
-    note = (f"One thread; {payload['uavs']} UAVs, {payload['track_length']}-position tracks, {payload['horizon']}-step "
-            f"forecasts; median of {payload['repeats']} single forecasts and of {payload['batch_repeats']} batches "
-            f"of {payload['batch']}.")
-    return _markdown(["predictor", "one forecast (ms)", "batched (forecasts/s)"], body) + "\n\n" + note
+    body = [[r["predictor"], str(r["uavs"]), f"{r['single_ms']:.3g}", f"{r['forecasts_per_s']:,.0f}"]
+            for r in payload["rows"]]
+    meta = payload["meta"]
+    note = (f"One thread; flocking swarms of L UAVs, {meta['horizon']}-step forecasts; median of {meta['repeats']} "
+            f"single forecasts and of batches of {meta['batch']}; load average {meta['load_average_1min']:.1f}.")
+    return _markdown(["predictor", "L", "one forecast (ms)", "batched (forecasts/s)"], body) + "\n\n" + note
 
 
 def predictors_sensed_table(payload: dict[str, Any]) -> str:
