@@ -35,8 +35,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     bench.add_argument("--controllers", default=None,
                        help="comma list of controller names (all their default pairings) or "
                             "controller+predictor[:variant] tokens, e.g. 'per_node,covert_first+constant_turn'; "
-                            "covert_first takes a variant ':nomargin' (trust the forecast) or ':speedmargin' "
-                            "(radius (v + v_wind) * time since sensing, a guaranteed bound for last_seen); "
+                            "covert_first takes a variant ':nomargin' (trust the forecast), ':speedmargin' "
+                            "(radius (v + v_wind) * time since sensing, a guaranteed bound for last_seen), "
+                            "':calibrated' (the predictor's calibrated error radius) or "
+                            "':network' (hold the network's detection probability at epsilon, radiometer); "
                             "None: every default pairing")
     bench.add_argument("--detector", choices=DETECTORS, default=None,
                        help="the wardens' detector (config field detector=); None: each preset's own")
