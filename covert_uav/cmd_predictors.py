@@ -47,7 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _training_args(p)
     p.add_argument("--out", required=True, type=Path, help="model file to write (checkpoint: OUT.ckpt)")
     p.add_argument("--epochs", type=int, default=20, help="training epochs (default %(default)s)")
-    p.add_argument("--koopman-dim", type=int, default=16, help="Koopman dimension b, gkae/kae (default %(default)s)")
+    p.add_argument("--koopman-dim", type=int, default=32, help="Koopman dimension b, gkae/kae (default %(default)s)")
     p.add_argument("--hidden", type=int, default=None,
                    help="width: gkae/kae encoder, gru state, transformer d_model (default: the model's own)")
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")

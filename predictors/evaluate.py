@@ -47,7 +47,7 @@ def _summary(per_flight: np.ndarray, ref: np.ndarray, horizons, rng: np.random.G
         out["rmse_m"][str(h)] = float(np.sqrt(col.mean()))
         out["ci95_m"][str(h)] = [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]
         r = float(np.sqrt(ref[:, h - 1].mean()))
-        out["ratio_to_constant_turn"][str(h)] = float(np.sqrt(col.mean()) / r) if r > 0 else None
+        out["ratio_to_constant_turn"][str(h)] = float(np.sqrt(col.mean()) / r) if r > 1e-6 else None  # None: constant turn exact
     return out
 
 

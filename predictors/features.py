@@ -13,9 +13,9 @@ vertical axis, and permuting the UAVs permutes them.
 ``uav_features``
     per UAV, in its own heading frame: the last ``history`` displacements,
     the heading increments between them, speed and climb.
-``pair_features``
+``pair_geometry``
     per ordered pair (ego l, other j), in l's heading frame: j's relative
-    position and distance, relative heading, and both UAVs' own features.
+    position and distance, relative heading.
 """
 
 from __future__ import annotations
@@ -104,24 +104,21 @@ def uav_features(tracks: np.ndarray, theta: np.ndarray, history: int) -> np.ndar
 
 
 def num_pair_features(history: int) -> int:
+    """Width of a pair's input to the graph encoder: 5 geometry features and both UAVs' own features."""
     return 5 + 2 * num_uav_features(history)
 
 
-def pair_features(tracks: np.ndarray, theta: np.ndarray, own: np.ndarray, position_scale_m: float) -> np.ndarray:
-    """(B, L_ego, L, 5 + 2 F): for ego l and UAV j, in l's heading frame,
-    relative position and distance / ``position_scale_m``, cos and sin of the
-    relative heading, j's own features, l's own features."""
+def pair_geometry(tracks: np.ndarray, theta: np.ndarray, position_scale_m: float) -> np.ndarray:
+    """(B, L_ego, L, 5) float32: for ego l and UAV j, in l's heading frame, j's relative
+    position and distance / ``position_scale_m``, cos and sin of the relative heading.
+    (The encoder appends both UAVs' own features.)"""
     last = tracks[:, -1]
     rel = last[:, None, :, :2] - last[:, :, None, :2]  # (B, ego, j, 2)
     c, s = np.cos(theta)[:, :, None], np.sin(theta)[:, :, None]
     rx = (rel[..., 0] * c + rel[..., 1] * s) / position_scale_m
     ry = (-rel[..., 0] * s + rel[..., 1] * c) / position_scale_m
     dth = theta[:, None, :] - theta[:, :, None]
-    B, L, F = own.shape
-    geometry = np.stack([rx, ry, np.hypot(rx, ry), np.cos(dth), np.sin(dth)], -1).astype(np.float32)
-    other = np.broadcast_to(own[:, None], (B, L, L, F))
-    ego = np.broadcast_to(own[:, :, None], (B, L, L, F))
-    return np.concatenate([geometry, other, ego], -1)
+    return np.stack([rx, ry, np.hypot(rx, ry), np.cos(dth), np.sin(dth)], -1).astype(np.float32)
 
 
 def adjacency(positions: np.ndarray, distance_m: float) -> np.ndarray:

@@ -16,7 +16,7 @@ class GKAEConfig:
 
     model: str = "gkae"  # "gkae": gated graph encoder; "kae": per-UAV encoder, no neighbours (ablation)
     koopman: str = "fixed"  # "fixed": one learned stable K; "auxiliary": K's eigenvalues from g(0)
-    koopman_dim: int = 16  # b, dimension of the Koopman space (even: b/2 damped rotations)
+    koopman_dim: int = 32  # b, dimension of the Koopman space (even: b/2 damped rotations)
     history: int = 8  # displacements per UAV in the features (track length >= history + 1)
     graph_rounds: int = 2  # rounds of gated message passing (gkae only)
     hidden: int = 48  # width of the encoder's message and node layers (latent z per UAV)

@@ -47,11 +47,11 @@ class UAVEncoder(nn.Module):
         self.l1 = nn.Linear(num_uav_features(history), hidden)
         self.l2 = nn.Linear(hidden, hidden)
 
-    def forward(self, own: torch.Tensor, pairs: torch.Tensor | None, adj: torch.Tensor | None) -> torch.Tensor:
+    def forward(self, own: torch.Tensor, geometry: torch.Tensor | None, adj: torch.Tensor | None) -> torch.Tensor:
         elu = nn.functional.elu
         return elu(self.l2(elu(self.l1(own))))
 
-    def numpy_forward(self, w: dict[str, tuple[np.ndarray, np.ndarray]], own: np.ndarray, pairs, adj) -> np.ndarray:
+    def numpy_forward(self, w: dict[str, tuple[np.ndarray, np.ndarray]], own: np.ndarray, geometry, adj) -> np.ndarray:
         (W1, b1), (W2, b2) = w["l1"], w["l2"]
         return elu_np(elu_np(own @ W1 + b1) @ W2 + b2)
 
@@ -62,7 +62,7 @@ class UAVEncoder(nn.Module):
 class GatedGraphEncoder(nn.Module):
     """``rounds`` rounds of gated mean messages, each followed by a node MLP (see the module docstring).
 
-    Round 0 reads the pair features (geometry and both UAVs' own features);
+    Round 0 reads the pair's geometry and both UAVs' own features;
     later rounds read the geometry and both UAVs' latents of the round before,
     which are rotation-invariant, so every round keeps the equivariances.
     """
@@ -79,29 +79,31 @@ class GatedGraphEncoder(nn.Module):
             self.node.append(nn.Sequential(nn.Linear((F if r == 0 else hidden) + hidden, hidden), nn.ELU(),
                                            nn.Linear(hidden, hidden), nn.ELU()))
 
-    def forward(self, own: torch.Tensor, pairs: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
+    def forward(self, own: torch.Tensor, geometry: torch.Tensor, adj: torch.Tensor) -> torch.Tensor:
         B, L = own.shape[:2]
         norm = adj / adj.sum(-1, keepdim=True).clamp(min=1.0)
-        x, p = own, pairs
-        for r, (message, node) in enumerate(zip(self.message, self.node)):
-            if r:
-                H = x.shape[-1]
-                p = torch.cat([pairs[..., :5], x[:, None].expand(B, L, L, H), x[:, :, None].expand(B, L, L, H)], -1)
+        x = own
+        for message, node in zip(self.message, self.node):
+            H = x.shape[-1]
+            p = torch.cat([geometry, x[:, None].expand(B, L, L, H), x[:, :, None].expand(B, L, L, H)], -1)
             e = message(p)  # (B, L, L, hidden + 1)
             agg = torch.einsum("blj,bljh->blh", norm * torch.sigmoid(e[..., -1]), e[..., :-1])
             x = node(torch.cat([x, agg], -1))
         return x
 
-    def numpy_forward(self, w: list, own: np.ndarray, pairs: np.ndarray, adj: np.ndarray) -> np.ndarray:
+    def numpy_forward(self, w: list, own: np.ndarray, geometry: np.ndarray, adj: np.ndarray) -> np.ndarray:
+        """:meth:`forward` in numpy. The message layer's first product is split by input
+        block, [geometry, x_j, x_l] @ M1 = geometry @ Mg + (x @ Mj)_j + (x @ Ml)_l, so the
+        per-UAV parts are computed once per UAV instead of once per pair."""
         B, L = own.shape[:2]
         norm = adj / np.maximum(adj.sum(-1, keepdims=True), 1.0)
-        x, p = own, pairs
-        for r, ((M1, c1), (M2, c2), (N1, d1), (N2, d2)) in enumerate(w):
-            if r:
-                H = x.shape[-1]
-                p = np.concatenate([pairs[..., :5], np.broadcast_to(x[:, None], (B, L, L, H)),
-                                    np.broadcast_to(x[:, :, None], (B, L, L, H))], -1)
-            e = (elu_np(p.reshape(B * L * L, -1) @ M1 + c1) @ M2 + c2).reshape(B, L, L, -1)
+        x = own
+        for (M1, c1), (M2, c2), (N1, d1), (N2, d2) in w:
+            H = x.shape[-1]
+            Mg, Mj, Ml = M1[:5], M1[5 : 5 + H], M1[5 + H :]
+            pre = (geometry @ Mg + c1) + (x @ Mj)[:, None] + (x @ Ml)[:, :, None]  # (B, L, L, hidden)
+            e = elu_np(pre).reshape(B * L * L, -1) @ M2 + c2
+            e = e.reshape(B, L, L, -1)
             weight = norm / (1.0 + np.exp(-e[..., -1]))
             agg = np.matmul(weight[:, :, None, :], e[..., :-1])[:, :, 0]  # (B, L, hidden)
             x = elu_np(elu_np(np.concatenate([x, agg], -1) @ N1 + d1) @ N2 + d2)
@@ -110,6 +112,8 @@ class GatedGraphEncoder(nn.Module):
     def numpy_weights(self) -> list:
         return [[linear_np(m[0]), linear_np(m[2]), linear_np(n[0]), linear_np(n[2])] for m, n in zip(self.message, self.node)]
 
-    def gates(self, pairs: torch.Tensor) -> torch.Tensor:
+    def gates(self, own: torch.Tensor, geometry: torch.Tensor) -> torch.Tensor:
         """The first round's learned gate of every pair, (B, L, L) in (0, 1) (diagnostics)."""
-        return torch.sigmoid(self.message[0](pairs)[..., -1])
+        B, L, F = own.shape
+        p = torch.cat([geometry, own[:, None].expand(B, L, L, F), own[:, :, None].expand(B, L, L, F)], -1)
+        return torch.sigmoid(self.message[0](p)[..., -1])

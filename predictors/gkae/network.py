@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..features import adjacency, pair_features, uav_features
+from ..features import adjacency, pair_geometry, uav_features
 from ..learned import CorrectionNet
 from .config import GKAEConfig
 from .encoders import GatedGraphEncoder, UAVEncoder
@@ -56,13 +56,13 @@ class KoopmanNet(CorrectionNet):
             return {"own": own}
         return {
             "own": own,
-            "pairs": pair_features(tracks, theta, own, self.config.position_scale_m),
+            "geometry": pair_geometry(tracks, theta, self.config.position_scale_m),
             "adj": adjacency(tracks[:, -1], self.neighbour_distance_m),
         }
 
     def encode(self, feats: dict[str, torch.Tensor]) -> torch.Tensor:
         """g(0) per UAV: (B * L, b)."""
-        z = self.phi(feats["own"], feats.get("pairs"), feats.get("adj"))
+        z = self.phi(feats["own"], feats.get("geometry"), feats.get("adj"))
         return self.psi(z.reshape(-1, z.shape[-1]))
 
     def forward(self, feats: dict[str, torch.Tensor], horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -81,7 +81,7 @@ class KoopmanNet(CorrectionNet):
             self._cache["koopman"] = {}
         own = feats["own"]
         B, L = own.shape[:2]
-        z = self.phi.numpy_forward(self._cache["phi"], own, feats.get("pairs"), feats.get("adj")).reshape(B * L, -1)
+        z = self.phi.numpy_forward(self._cache["phi"], own, feats.get("geometry"), feats.get("adj")).reshape(B * L, -1)
         (W1, b1), (W2, b2), (W3, b3) = self._cache["psi"]
         g0 = np.tanh(np.tanh(z @ W1 + b1) @ W2 + b2) @ W3 + b3
         corr = self.koopman.numpy_corrections(g0, self._cache["koopman"], self.decoder.weight.detach(), horizon)
