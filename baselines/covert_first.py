@@ -6,8 +6,10 @@ from typing import Mapping
 
 import numpy as np
 
+from covert_env.validation import check_nonnegative
+
 from .base import OK, OVER_PMAX, Controller
-from .milp import solve
+from .milp import DEFAULT_NODE_LIMIT, check_limits, solve
 
 #: status when some nodes are silenced to stay below P_det at the forecast
 REDUCED = "reduced"
@@ -22,9 +24,13 @@ class CovertFirst(Controller):
     With out-links a node is satisfied exactly when it sends at least
     tau_n(C), so each node either sends tau_n(C) or is silent (s_n binary);
     the MILP is: max sum_n s_n subject to, for every UAV l,
-    ``sum_n g_ln tau_n s_n <= P_det * 10^(-margin_db/10)`` (aggregate
-    detector; per node under ``detector="per_node"``); among sets of the same
-    size, the least worst-case power summed over the UAVs.
+    ``sum_n g_ln tau_n s_n <= R_max * 10^(-margin_db/10)`` (aggregate and
+    radiometer detectors; per node under ``detector="per_node"``); among sets
+    of the same size, the least worst-case power summed over the UAVs. R_max
+    is :attr:`uav_limit_w`: P_det, or under the radiometer the largest R with
+    p_l <= epsilon (P_det too under the default nominal noise). With
+    ``covertness="network"`` (radiometer) one more row holds the network:
+    ``sum_l sum_n g_ln tau_n s_n <= network_limit_w * 10^(-margin_db/10)``.
 
     The margin covers forecast error. Each UAV may be anywhere within a
     horizontal radius r of its forecast, and g_ln is the gain at the closest
@@ -40,6 +46,14 @@ class CovertFirst(Controller):
     (``covert-uav eval-predictors``). Set both to 0 to trust the forecast
     exactly (right for the oracle).
 
+    ``calibrated="NAME"`` sizes the radius from the predictor's calibrated error
+    radius instead (:mod:`predictors.calibration`): r is the radius, at
+    ``coverage``, of the forecast step in use (age_steps + sensing delay + 1),
+    looked up once at construction for this config's swarm motion and sensing
+    noise; ``margin_m`` and ``margin_rate_mps`` are then unused. Beyond the
+    table's last step the radius is extended linearly. The controller sees only
+    the observation, so it must be told which predictor produced the forecast.
+
     ``last_status``: ``"ok"`` when every node is satisfied, ``"reduced"``
     when some are silenced to stay covert, ``"over_pmax"`` when some node
     needs more than Pmax (it stays silent). ``last_silenced`` counts the
@@ -54,40 +68,55 @@ class CovertFirst(Controller):
         margin_m: float = 10.0,
         margin_rate_mps: float = 2.5,
         margin_db: float = 0.0,
-        time_limit_s: float = 1.0,
+        time_limit_s: float | None = None,
+        node_limit: int | None = DEFAULT_NODE_LIMIT,
+        covertness: str = "per_uav",
+        calibrated: str | None = None,
+        coverage: float = 0.95,
     ):
-        super().__init__(config)
-        for key, value in (("margin_m", margin_m), ("margin_rate_mps", margin_rate_mps), ("margin_db", margin_db)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-                raise ValueError(f"{key} must be a finite number >= 0, got {value!r}")
-        if isinstance(time_limit_s, bool) or not isinstance(time_limit_s, (int, float)) or not np.isfinite(time_limit_s) or time_limit_s <= 0:
-            raise ValueError(f"time_limit_s must be a finite number > 0 s, got {time_limit_s!r}")
-        self.margin_m = float(margin_m)
-        self.margin_rate_mps = float(margin_rate_mps)
-        self.margin_db = float(margin_db)
-        self.time_limit_s = float(time_limit_s)
+        super().__init__(config, covertness)
+        self.margin_m = check_nonnegative("margin_m", margin_m, maximum=1e6, unit="m")
+        self.margin_rate_mps = check_nonnegative("margin_rate_mps", margin_rate_mps, maximum=1e4, unit="m/s")
+        self.margin_db = check_nonnegative("margin_db", margin_db, maximum=100.0, unit="dB")
+        self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
         self.last_silenced = 0
         self.last_optimal = True
+        self.calibrated = calibrated
+        self.coverage = coverage
+        self.radius_table_m: np.ndarray | None = None
+        if calibrated is not None:
+            from predictors.calibration import error_radius
+
+            self.radius_table_m = error_radius(calibrated, config, coverage=coverage)
 
     def margin_radius_m(self, obs: Mapping[str, np.ndarray]) -> float:
         """Horizontal uncertainty radius r (m) for this observation's forecast age."""
         age_steps = float(obs["forecast_age"][0]) * self.config.sensing.sensing_interval
-        return self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s
+        if self.radius_table_m is None:
+            return self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s
+        table = self.radius_table_m
+        k = int(round(age_steps)) + int(getattr(self.config.sensing, "sensing_delay_steps", 0))  # index of step k + 1
+        if k < len(table):
+            return float(table[k])
+        return float(table[-1] + (k - len(table) + 1) * max(table[-1] - table[-2], 0.0))
 
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         need = self.required_power_w(obs)
         N = len(need)
         feasible = need <= self.max_power_w
-        # allowed worst-case R_l / P_det, less a sliver for float32 actions rounding powers up
+        # allowed worst-case R_l / uav_limit_w, less a sliver for float32 actions rounding powers up
         limit = 10.0 ** (-self.margin_db / 10.0) * (1.0 - ROUNDING_SLACK)
-        # per unit s_n: node n's worst-case contribution to R_l / P_det, (L, N)
-        load = self.worst_case_gain(obs, self.margin_radius_m(obs)) * need[None, :] / self.detection_threshold_w
+        # and of sum_l R_l / uav_limit_w (inf unless covertness="network" under the radiometer)
+        self._network_limit = limit * self.network_limit_w / self.uav_limit_w
+        # per unit s_n: node n's worst-case contribution to R_l / uav_limit_w, (L, N)
+        load = self.worst_case_gain(obs, self.margin_radius_m(obs)) * need[None, :] / self.uav_limit_w
         per_node = self.config.detection.detector == "per_node"
         if per_node:
             feasible &= (load <= limit).all(axis=0)
         load = np.where(feasible[None, :], load, 0.0)
         candidates = np.flatnonzero(feasible)
-        if per_node or load[:, candidates].sum(axis=1).max() <= limit:
+        total = load[:, candidates].sum(axis=1)
+        if per_node or (total.max() <= limit and total.sum() <= self._network_limit):
             on = candidates  # every candidate fits: no MILP needed
             self.last_optimal = True
         else:
@@ -109,21 +138,29 @@ class CovertFirst(Controller):
         K, L = len(candidates), len(load)
         sub = load[:, candidates]  # (L, K)
         rows = [(dict(enumerate(sub[l])), -np.inf, limit) for l in range(L)]
+        if np.isfinite(self._network_limit):
+            rows.append((dict(enumerate(sub.sum(axis=0))), -np.inf, self._network_limit))
         # each selected set loads every UAV by <= limit, so the tie-break totals < 0.5 node
         cost = -1.0 + 0.5 * sub.sum(axis=0) / (L * limit)
-        sol = solve(cost, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), self.time_limit_s, mip_rel_gap=0.1 / K)
+        sol = solve(cost, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), mip_rel_gap=0.1 / K,
+                    node_limit=self.node_limit, deadline=self.deadline(self.time_limit_s))
         self.last_optimal = sol.optimal
         if sol.x is None:  # no solution in time: greedy, cheapest worst-case load first
             on, total = [], np.zeros(L)
             for k in np.argsort(sub.max(axis=0)):
-                if (total + sub[:, k]).max() <= limit:
+                if (total + sub[:, k]).max() <= limit and (total + sub[:, k]).sum() <= self._network_limit:
                     total += sub[:, k]
                     on.append(candidates[k])
             return np.array(on, dtype=int)
         return candidates[sol.x > 0.5]
 
     def __repr__(self) -> str:
+        if self.calibrated is not None:
+            return (
+                f"CovertFirst(calibrated={self.calibrated!r}, coverage={self.coverage}, "
+                f"margin_db={self.margin_db}, covertness={self.covertness!r})"
+            )
         return (
             f"CovertFirst(margin_m={self.margin_m}, margin_rate_mps={self.margin_rate_mps}, "
-            f"margin_db={self.margin_db})"
+            f"margin_db={self.margin_db}, covertness={self.covertness!r})"
         )

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import radiometer
 from .config import ScenarioConfig
 
 
@@ -67,7 +68,8 @@ def draw_fading_pairs(
     out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Fading power gains of B networks per pair i < j, (B, num_steps, P): network b's draws
-    come from ``rngs[b]`` only, into one preallocated array (``out`` if given)."""
+    come from ``rngs[b]`` only, into one preallocated array (``out`` if given, float64 or
+    float32; the simulator draws float32, the precision its thresholds are kept in)."""
     P = num_nodes * (num_nodes - 1) // 2
     if out is None:
         out = np.empty((len(rngs), num_steps, P))
@@ -75,7 +77,7 @@ def draw_fading_pairs(
         out.fill(1.0)
         return out
     for b, rng in enumerate(rngs):
-        rng.standard_exponential(out=out[b])
+        rng.standard_exponential(out=out[b], dtype=out.dtype)
     return out
 
 
@@ -191,12 +193,15 @@ def received_power(gain: np.ndarray, power: np.ndarray) -> np.ndarray:
 def uav_detection_probability(config: ScenarioConfig, gain: np.ndarray, power: np.ndarray,
                               received: np.ndarray) -> np.ndarray:
     """Each UAV's probability of detecting the network, (..., L): 0 or 1 under the threshold
-    detectors (``aggregate``: R_l > P_det; ``per_node``: some P_n g_ln > P_det)."""
+    detectors (``aggregate``: R_l > P_det; ``per_node``: some P_n g_ln > P_det); the closed
+    form (or the n-sample table) of :mod:`covert_env.radiometer` under ``radiometer``."""
     det = config.detection
     if det.detector == "aggregate":
         return (received > det.detection_threshold_w).astype(float)
     if det.detector == "per_node":
         return ((gain * power[..., None, :]).max(axis=-1) > det.detection_threshold_w).astype(float)
+    if det.detector == "radiometer":
+        return radiometer.uav_detection_probability(received, det)
     raise ValueError(f"detector {det.detector!r} has no detection-probability model")
 
 

@@ -42,11 +42,12 @@ def headings(tracks: np.ndarray) -> np.ndarray:
 
 
 def constant_turn_base(tracks: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """Constant speed, turn rate and climb: ((B, horizon, L, 3) m float32, heading (B, L) rad).
+    """Constant speed, turn rate and climb: ((B, horizon, L, 3) m, heading (B, L) rad).
 
     The turn per step is the heading increment of the last two displacements,
     speed and climb their means (``ConstantTurn(fit_steps=2)``). Steps are
-    summed in float32 (about 1e-4 m off at 80 steps), which is 3x faster.
+    summed in float32 (about 1e-4 m off at 80 steps), which is 3x faster, and
+    added to the last position in float64 (float32 would round km coordinates).
     """
     d1 = tracks[:, -1] - tracks[:, -2]
     d0 = tracks[:, -2] - tracks[:, -3]
@@ -60,7 +61,7 @@ def constant_turn_base(tracks: np.ndarray, horizon: int) -> tuple[np.ndarray, np
     np.sin(ang, out=step[..., 1])
     step[..., :2] *= speed[:, None, :, None]
     step[..., 2] = 0.5 * (d1[:, None, :, 2] + d0[:, None, :, 2])
-    return tracks[:, -1][:, None].astype(np.float32) + np.cumsum(step, axis=1), theta
+    return tracks[:, -1][:, None] + np.cumsum(step, axis=1), theta  # offsets float32, positions float64
 
 
 def to_heading_frame(vec: np.ndarray, theta: np.ndarray) -> np.ndarray:

@@ -135,8 +135,11 @@ def test_sequence_baselines_are_equivariant(tracks, kind):
 
 
 def test_transformer_holds_its_correction_beyond_its_horizon(tracks):
-    p = _model("transformer")
     from predictors.features import constant_turn_base
+    from predictors.limits import PhysicalLimits
+
+    p = _model("transformer")
+    p.limits = PhysicalLimits(1e9, 1e9)  # the untrained net's forecast is not held to flight limits here
 
     long = p.predict_batch(tracks, 50)
     base, _ = constant_turn_base(tracks, 50)

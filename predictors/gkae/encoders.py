@@ -104,7 +104,7 @@ class GatedGraphEncoder(nn.Module):
             pre = (geometry @ Mg + c1) + (x @ Mj)[:, None] + (x @ Ml)[:, :, None]  # (B, L, L, hidden)
             e = elu_np(pre).reshape(B * L * L, -1) @ M2 + c2
             e = e.reshape(B, L, L, -1)
-            weight = norm / (1.0 + np.exp(-e[..., -1]))
+            weight = norm * (0.5 + 0.5 * np.tanh(0.5 * e[..., -1]))  # sigmoid, without exp overflow
             agg = np.matmul(weight[:, :, None, :], e[..., :-1])[:, :, 0]  # (B, L, hidden)
             x = elu_np(elu_np(np.concatenate([x, agg], -1) @ N1 + d1) @ N2 + d2)
         return x

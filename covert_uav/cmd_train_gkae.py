@@ -1,7 +1,7 @@
 """Predictor data and training subcommands: ``make-dataset``, ``train-gkae``, ``eval-family``, ``sweep-koopman-dim``.
 
 They parse arguments, call :mod:`predictors.datasets`, :mod:`predictors.trainer`
-and :mod:`predictors.evaluate`, and print or write the results. Torch loads
+and :mod:`predictors.family_eval`, and print or write the results. Torch loads
 inside the command functions, so the tool starts fast. The seed of a training
 run seeds the run's one ``torch.Generator`` (see :mod:`predictors.trainer`).
 """
@@ -27,27 +27,28 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     f"physical scale and save them with what they hold. Members: {', '.join(MEMBERS)}.")
     p.add_argument("--out", required=True, type=Path, help="output .npz path")
     p.add_argument("--members", default=",".join(MEMBERS),
-                   help="comma-separated members, each optionally NAME:WEIGHT for a mixture (default: all, weight 1)")
-    p.add_argument("--flights", type=int, default=24, help="training flights per member at weight 1 (default %(default)s)")
-    p.add_argument("--val-flights", type=int, default=4, help="validation flights per member (default %(default)s)")
-    p.add_argument("--test-flights", type=int, default=8, help="test flights per member (default %(default)s)")
-    p.add_argument("--min-uavs", type=int, default=2, help="smallest swarm (default %(default)s)")
-    p.add_argument("--max-uavs", type=int, default=12, help="largest swarm (default %(default)s)")
-    p.add_argument("--flight-steps", type=int, default=600, help="steps per flight after warm-up (default %(default)s)")
-    p.add_argument("--stride", type=int, default=20, help="steps between window starts (default %(default)s)")
+                   help="comma-separated members, each optionally NAME:WEIGHT for a mixture (all members, weight 1)")
+    p.add_argument("--flights", type=int, default=24, help="training flights per member at weight 1")
+    p.add_argument("--val-flights", type=int, default=4, help="validation flights per member")
+    p.add_argument("--test-flights", type=int, default=8, help="test flights per member")
+    p.add_argument("--min-uavs", type=int, default=2, help="smallest swarm")
+    p.add_argument("--max-uavs", type=int, default=12, help="largest swarm")
+    p.add_argument("--flight-steps", type=int, default=600, help="steps per flight after warm-up")
+    p.add_argument("--stride", type=int, default=20, help="steps between window starts")
     p.add_argument("--sensing-noise-m", type=float, default=0.0,
-                   help="Gaussian std per coordinate of the sensed tracks, m (default %(default)s)")
-    p.add_argument("--scale-preset", default="paper", help="preset giving speed, altitude, dt, turn-rate bound (default %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="dataset seed (default %(default)s)")
+                   help="Gaussian std per coordinate of the sensed tracks, m")
+    p.add_argument("--scale-preset", default="paper", help="preset giving speed, altitude, dt, turn-rate bound")
+    p.add_argument("--seed", type=int, default=0, help="dataset seed")
     p.set_defaults(func=make_dataset_cmd)
 
     p = subparsers.add_parser("train-gkae", help="train a learned forecaster: gkae, kae, gru or transformer",
                               description="Train on a make-dataset file with one recipe for every model "
-                                          "(predictors.trainer); resumable, atomic checkpoints, CSV log.")
+                                          "(predictors.trainer); resumable, atomic checkpoints, CSV log. Load the "
+                                          "result with predictors.get(MODEL, path=OUT) or --predictor MODEL:OUT.")
     _training_args(p)
     p.add_argument("--out", required=True, type=Path, help="model file to write (checkpoint: OUT.ckpt)")
-    p.add_argument("--epochs", type=int, default=20, help="training epochs (default %(default)s)")
-    p.add_argument("--koopman-dim", type=int, default=32, help="Koopman dimension b, gkae/kae (default %(default)s)")
+    p.add_argument("--epochs", type=int, default=20, help="training epochs")
+    p.add_argument("--koopman-dim", type=int, default=32, help="Koopman dimension b, gkae/kae")
     p.add_argument("--hidden", type=int, default=None,
                    help="width: gkae/kae encoder, gru state, transformer d_model (default: the model's own)")
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")
@@ -60,29 +61,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                                           "intervals over flights, ratios to constant turn.")
     p.add_argument("--dataset", required=True, type=Path, help="a make-dataset .npz (its test split is used)")
     p.add_argument("--predictors", default="constant_turn,gkae,gkae_nograph,kae,gru,transformer",
-                   help="comma-separated registry names, or NAME=PATH for a model file (default %(default)s)")
-    p.add_argument("--preset-flights", type=int, default=10, help="test flights of the flocking preset (default %(default)s)")
-    p.add_argument("--out", type=Path, default=Path("outputs/eval-family/predictors.json"), help="JSON file (default %(default)s)")
+                   help="comma-separated registry names, or NAME=PATH for a model file")
+    p.add_argument("--preset-flights", type=int, default=10, help="test flights of the flocking preset")
+    p.add_argument("--out", type=Path, default=Path("outputs/eval-family/predictors.json"), help="JSON file")
     p.set_defaults(func=eval_family_cmd)
 
-    p = subparsers.add_parser("sweep-koopman-dim", help="paper Fig. 3: training loss and error against Koopman dimension b")
+    p = subparsers.add_parser("sweep-koopman-dim", help="paper Fig. 3: training loss and error against Koopman dimension b",
+                              description="Train one GKAE/KAE per Koopman dimension b on a make-dataset file and draw "
+                                          "Fig. 3a (training loss against epoch) and Fig. 3b (median RMSE@80 over the "
+                                          "members, relative to constant turn, against b); write sweep.csv.")
     _training_args(p)
     p.add_argument("--out-dir", required=True, type=Path, help="folder for fig3a_loss.png, fig3b_rmse.png, sweep.csv")
-    p.add_argument("--dims", default="2,4,8,16,32", help="comma-separated b values (default %(default)s)")
-    p.add_argument("--epochs", type=int, default=8, help="epochs per b (default %(default)s)")
+    p.add_argument("--dims", default="2,4,8,16,32", help="comma-separated b values")
+    p.add_argument("--epochs", type=int, default=8, help="epochs per b")
     p.add_argument("--max-train-windows", type=int, default=0, help="use about N evenly spaced training windows (0: all)")
     p.set_defaults(func=sweep_cmd)
 
 
 def _training_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dataset", required=True, type=Path, help="a make-dataset .npz")
-    p.add_argument("--model", choices=LEARNED, default="gkae", help="which forecaster (default %(default)s)")
-    p.add_argument("--koopman", choices=("fixed", "auxiliary"), default="fixed", help="gkae/kae: fixed K or eigenvalues from g(0) (default %(default)s)")
-    p.add_argument("--pred-steps", type=int, default=80, help="steps of the prediction loss (paper S_p = 20; default %(default)s)")
-    p.add_argument("--batch-uavs", type=int, default=512, help="UAV tracks per batch (default %(default)s)")
-    p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate, cosine-decayed (default %(default)s)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the run's torch.Generator (default %(default)s)")
-    p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default %(default)s)")
+    p.add_argument("--model", choices=LEARNED, default="gkae", help="which forecaster")
+    p.add_argument("--koopman", choices=("fixed", "auxiliary"), default="fixed", help="gkae/kae: fixed K or eigenvalues from g(0)")
+    p.add_argument("--pred-steps", type=int, default=80, help="steps of the prediction loss (paper S_p = 20)")
+    p.add_argument("--batch-uavs", type=int, default=512, help="UAV tracks per batch")
+    p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate, cosine-decayed")
+    p.add_argument("--seed", type=int, default=0, help="seed of the run's torch.Generator")
+    p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -155,7 +159,7 @@ def load_named(spec: str):
 
 def eval_family_cmd(args: argparse.Namespace) -> int:
     from predictors.datasets import dataset_meta, load_dataset
-    from predictors.evaluate import HORIZONS, evaluate_members, evaluate_windows, preset_windows
+    from predictors.family_eval import HORIZONS, evaluate_members, evaluate_windows, preset_windows
 
     loaded = dict(load_named(s.strip()) for s in args.predictors.split(",") if s.strip())
     split = load_dataset(args.dataset)["test"]
@@ -197,7 +201,7 @@ def sweep_cmd(args: argparse.Namespace) -> int:
 
     import predictors
     from predictors.datasets import load_dataset
-    from predictors.evaluate import evaluate_members
+    from predictors.family_eval import evaluate_members
     from predictors.trainer import train
 
     dims = [int(s) for s in args.dims.split(",") if s.strip()]
