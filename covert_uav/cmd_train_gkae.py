@@ -63,6 +63,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--predictors", default="constant_turn,gkae,gkae_nograph,kae,gru,transformer",
                    help="comma-separated registry names, or NAME=PATH for a model file")
     p.add_argument("--preset-flights", type=int, default=10, help="test flights of the flocking preset")
+    p.add_argument("--physical-limits", action="store_true",
+                   help="hold forecasts to the physical bounds as predictors.get does (default: score the raw forecasts)")
     p.add_argument("--out", type=Path, default=Path("outputs/eval-family/predictors.json"), help="JSON file")
     p.set_defaults(func=eval_family_cmd)
 
@@ -161,7 +163,12 @@ def eval_family_cmd(args: argparse.Namespace) -> int:
     from predictors.datasets import dataset_meta, load_dataset
     from predictors.family_eval import HORIZONS, evaluate_members, evaluate_windows, preset_windows
 
+    from predictors.limits import PhysicalLimits
+
     loaded = dict(load_named(s.strip()) for s in args.predictors.split(",") if s.strip())
+    if not args.physical_limits:
+        for p in loaded.values():
+            p.limits = PhysicalLimits(1e9, 1e9)  # the forecasters themselves, not the bounds' projection
     split = load_dataset(args.dataset)["test"]
     t0 = time.perf_counter()
     rows = evaluate_members(loaded, split)
@@ -172,7 +179,7 @@ def eval_family_cmd(args: argparse.Namespace) -> int:
                     "horizons": list(HORIZONS), "interval": "95% bootstrap over flights (1000 resamples)",
                     "rmse": "metres, 3-D, over windows and UAVs, flights weighted equally",
                     "preset:flocking": f"covert_env flocking preset, 4 UAVs, {args.preset_flights} test flights as in eval-predictors",
-                    "seconds": round(time.perf_counter() - t0, 1)},
+                    "physical_limits": bool(args.physical_limits), "seconds": round(time.perf_counter() - t0, 1)},
            "training": training, "rows": rows}
     from predictors.fileio import atomic_write
 
