@@ -4,7 +4,7 @@ For each preset ("paper" and "flocking", the mobility models predictors are
 trained on, and "patrol" as a robustness row) :func:`evaluate_predictors`
 cuts test-split windows (a 10-position track, then 80 true positions;
 :mod:`predictors.data`) and scores every predictor with
-:func:`predictors.family_eval.score`, the one definition of the errors:
+:mod:`predictors.metrics`, the one definition of the errors:
 
 * RMSE in metres of the 3-D position error at each step 1..80;
 * the paper's ``eps_pred`` at p = 80 (:func:`predictors.metrics.eps_pred`), with
@@ -72,11 +72,11 @@ def evaluate_predictors(names: list[str], flights: int, progress: Callable[[int]
     bounds), the windows per preset and the loaded predictors."""
     from covert_env.validation import check_integer
     from predictors.data import make_windows
-    from predictors.metrics import minmax_bounds
-    from predictors.family_eval import score
+    from predictors.metrics import eps_pred, minmax_bounds, rmse_by_horizon
 
     flights = check_integer("--flights", flights, minimum=1)
     windows = {preset: make_windows(preset, "test", flights, horizon=P) for preset in PRESETS}
+    bounds = {p: minmax_bounds(w.tracks, w.futures) for p, w in windows.items()}
     loaded, missing = load(names, model_paths)
     rows = []
     for preset in PRESETS:
@@ -89,13 +89,15 @@ def evaluate_predictors(names: list[str], flights: int, progress: Callable[[int]
             if name in missing:
                 rows.append({**row, "status": "missing", "reason": missing[name]})
                 continue
-            scores = score(loaded[name], w.tracks, w.futures, horizon=P)
-            rmse = scores["rmse_m"]
+            forecast = np.concatenate([loaded[name].predict_batch(w.tracks[i : i + 2048], P)
+                                       for i in range(0, len(w), 2048)])
+            truth = w.futures[:, :P]
+            rmse = rmse_by_horizon(forecast, truth)
+            scores = {"eps_pred": eps_pred(forecast, truth, *minmax_bounds(w.tracks, truth))}
             rows.append({**row, "status": "ok",
                          "rmse_m": {str(h): float(rmse[h - 1]) for h in HORIZONS},
                          "rmse_all_m": [float(v) for v in rmse],
                          "eps_pred": float(scores["eps_pred"])})
-    bounds = {p: minmax_bounds(w.tracks, w.futures) for p, w in windows.items()}
     meta = {"flights_per_preset": flights, "split": "test", "track_length": int(windows["paper"].tracks.shape[1]),
             "horizon": P, "horizons_reported": list(HORIZONS), "scaling": SCALING,
             "minmax_bounds_m": {p: {"lo": b[0].tolist(), "hi": b[1].tolist()} for p, b in bounds.items()}}

@@ -5,7 +5,7 @@ forecast (10-step track) and the throughput of batched forecasts, with
 constant turn timed in the same run as the reference::
 
     python examples/predictor_speed.py                       # all predictors, 4 and 8 UAVs
-    python examples/predictor_speed.py --json docs/results/predictor_speed.json   # also as JSON (README)
+    python examples/predictor_speed.py --uavs 4,8 --json speed.json gkae kae
 """
 
 from __future__ import annotations
@@ -86,17 +86,14 @@ def main() -> None:
         for name, p in loaded.items():
             single = median_seconds(lambda: p.predict(one, args.horizon), args.repeats)
             batched = median_seconds(lambda: p.predict_batch(tracks, args.horizon), args.batch_repeats)
-            rows.append({"predictor": name, "uavs": L, "single_ms": single * 1e3, "batched_per_s": args.batch / batched})
+            rows.append({"predictor": name, "uavs": L, "single_ms": single * 1e3, "forecasts_per_s": args.batch / batched})
             print(f"{name:<20} {L:>3} {single * 1e3:>21.3f} {args.batch / batched:>22,.0f}")
     print(f"(track {one.shape[0]} steps, horizon {args.horizon}, batch {args.batch}, torch threads 1)")
     if args.json:
-        from pathlib import Path
-
-        payload = {"uavs": list(args.uavs), "track_length": int(one.shape[0]), "horizon": args.horizon,
-                   "batch": args.batch, "repeats": args.repeats, "batch_repeats": args.batch_repeats, "threads": 1,
-                   "load_average_1min": os.getloadavg()[0], "rows": rows}
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(payload, indent=2) + "\n")
+        meta = {"horizon": args.horizon, "batch": args.batch, "repeats": args.repeats, "threads": 1,
+                "load_average_1min": os.getloadavg()[0]}
+        with open(args.json, "w") as fh:
+            json.dump({"meta": meta, "rows": rows}, fh, indent=1)
 
 
 if __name__ == "__main__":

@@ -40,8 +40,14 @@ def tiny_data() -> dict[str, Split]:
 
 
 def _model(kind, seed=7):
+    """An untrained network, without the physical bounds every forecast is held to (an
+    untrained one breaks them; these tests are about the network itself)."""
+    from predictors.limits import PhysicalLimits
+
     cls, cfg = MODELS[kind]
-    return cls.untrained(cfg, seed=seed)
+    p = cls.untrained(cfg, seed=seed)
+    p.limits = PhysicalLimits(1e9, 1e9)
+    return p
 
 
 @pytest.mark.parametrize("kind", sorted(MODELS))
@@ -49,6 +55,7 @@ def test_save_load_gives_identical_forecasts(tmp_path, tracks, kind):
     p = _model(kind)
     p.save(tmp_path / "m.pt")
     q = type(p).load(tmp_path / "m.pt")
+    q.limits = p.limits
     assert q.config == p.config
     np.testing.assert_array_equal(p.predict_batch(tracks, 30), q.predict_batch(tracks, 30))
     assert predictors.get(kind, path=tmp_path / "m.pt").config == p.config
@@ -131,7 +138,8 @@ def test_sequence_baselines_are_equivariant(tracks, kind):
     np.testing.assert_allclose(p.predict_batch(tracks[:, :, perm], 40), fc[:, :, perm], atol=1e-4)
     c, s = np.cos(1.1), np.sin(1.1)
     R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    np.testing.assert_allclose(p.predict_batch(tracks @ R.T + 50.0, 40), fc @ R.T + 50.0, atol=2e-3)
+    # float32 networks at kilometre coordinates: a centimetre (a missing rotation is metres off)
+    np.testing.assert_allclose(p.predict_batch(tracks @ R.T + 50.0, 40), fc @ R.T + 50.0, atol=1e-2)
 
 
 def test_transformer_holds_its_correction_beyond_its_horizon(tracks):
