@@ -47,7 +47,7 @@ def _summary(per_flight: np.ndarray, ref: np.ndarray, horizons, rng: np.random.G
         out["rmse_m"][str(h)] = float(np.sqrt(col.mean()))
         out["ci95_m"][str(h)] = [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]
         r = float(np.sqrt(ref[:, h - 1].mean()))
-        out["ratio_to_constant_turn"][str(h)] = float(np.sqrt(col.mean()) / r) if r > 0 else None
+        out["ratio_to_constant_turn"][str(h)] = float(np.sqrt(col.mean()) / r) if r > 1e-6 else None  # None: constant turn exact
     return out
 
 
@@ -94,3 +94,16 @@ def preset_windows(preset: str, flights: int, horizon: int = 80) -> list[tuple]:
         tracks, futures = cut_windows(traj, 10, horizon, 20)
         out.append((tracks.shape[2], tracks, futures, np.full(len(tracks), preset), np.full(len(tracks), f)))
     return out
+
+
+def score(predictor: Predictor, tracks: np.ndarray, futures: np.ndarray, horizon: int | None = None,
+          batch: int = 2048) -> dict[str, Any]:
+    """RMSE (m) by step and the paper's eps_pred at p = horizon (x, y min-max scaled over these
+    windows' tracks and futures) of one predictor on windows (M, H, L, 3) / (M, >= horizon, L, 3)."""
+    from .metrics import eps_pred, minmax_bounds, rmse_by_horizon
+
+    horizon = horizon or futures.shape[1]
+    fc = np.concatenate([predictor.predict_batch(tracks[i : i + batch], horizon) for i in range(0, len(tracks), batch)])
+    truth = futures[:, :horizon]
+    lo, hi = minmax_bounds(tracks, truth)
+    return {"rmse_m": rmse_by_horizon(fc, truth), "eps_pred": eps_pred(fc, truth, lo, hi), "windows": len(tracks)}
