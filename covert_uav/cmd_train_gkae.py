@@ -65,7 +65,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--preset-flights", type=int, default=10, help="test flights of the flocking preset")
     p.add_argument("--physical-limits", action="store_true",
                    help="hold forecasts to the physical bounds as predictors.get does (default: score the raw forecasts)")
-    p.add_argument("--out", type=Path, default=Path("outputs/eval-family/predictors.json"), help="JSON file")
+    p.add_argument("--out", "--json", dest="out", type=Path, default=Path("outputs/eval-family/predictors.json"), help="JSON file")
     p.set_defaults(func=eval_family_cmd)
 
     p = subparsers.add_parser("sweep-koopman-dim", help="paper Fig. 3: training loss and error against Koopman dimension b",

@@ -218,6 +218,34 @@ def tracker_table(payload: dict[str, Any]) -> str:
     return _markdown(header, body) + "\n\n" + note
 
 
+def family_table(payload: dict[str, Any]) -> str:
+    """``covert-uav eval-family``: RMSE at 80 steps per family member, with 95% intervals over flights."""
+    rows = payload["rows"]
+    names = list(dict.fromkeys(r["predictor"] for r in rows))
+    members = list(dict.fromkeys(r["member"] for r in rows))
+    cell = {(r["member"], r["predictor"]): r for r in rows}
+    body = []
+    for m in members:
+        first = cell.get((m, names[0]), {})
+        kind = "coupled" if first.get("coupled") else ("exact" if first.get("constant_turn_exact") else "uncoupled")
+        line = [m, kind]
+        for n in names:
+            r = cell.get((m, n))
+            if r is None:
+                line.append("-")
+                continue
+            lo, hi = r["ci95_m"]["80"]
+            line.append(f"{r['rmse_m']['80']:.1f} [{lo:.1f}, {hi:.1f}]")
+        body.append(line)
+    training = payload.get("training", {})
+    times = ", ".join(f"{k} {v['train_seconds']:.0f} s" for k, v in training.items()
+                      if isinstance(v, dict) and "train_seconds" in v and k != "gkae_nograph")
+    note = ("RMSE (m, 3-D) at 80 steps on each member's held-out test flights, [95% bootstrap interval over "
+            "flights]; kind: neighbours steer each other (coupled), or not, or constant turn is the true model "
+            "(exact). 10-position tracks, 2-12 UAVs." + (f" Training time: {times}." if times else ""))
+    return _markdown(["member", "kind", *names], body) + "\n\n" + note
+
+
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
 #: ``covert-uav`` arguments, or a script under examples/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
@@ -232,6 +260,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "eval_rl": ("eval_rl.json", eval_rl_table, ("eval-rl",)),
     "throughput": ("throughput.json", throughput_table, ("examples/throughput.py",)),
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("examples/predictor_speed.py",)),
+    "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
 }
 
 
