@@ -148,15 +148,27 @@ class CentralObserver:
         self._window = None
 
     def _convert(self, sim: CovertSimulator) -> None:
+        """The window's power-independent blocks, in chunks of sub-envs (small temporaries)
+        written into arrays allocated once."""
         w = sim.window
         self._window = w
-        self._required_action = required_action(dbm_to_w(w.required_power_dbm), self.config)
-        self._forecast = relative(sim, w.forecast)
-        with np.errstate(divide="ignore"):
-            d2 = np.minimum(1.0 / channel.air_gain(self.config, w.forecast, sim.node_positions[:, None]), 1e20).astype(_F32)
-        gain_db = np.log10(d2)
-        gain_db *= _F32(-10.0)
-        self._gain_db = _clip(gain_db, GAIN_DB_LOW, 0.0)
+        B, S, N = w.required_power_dbm.shape
+        L = w.forecast.shape[2]
+        if getattr(self, "_gain_db", None) is None or self._gain_db.shape != (B, S, L, N):
+            self._required_action = np.empty((B, S, N), _F32)
+            self._forecast = np.empty((B, S, L, 3), _F32)
+            self._gain_db = np.empty((B, S, L, N), _F32)
+        chunk = max(1, 2**18 // (S * L * N))
+        for b0 in range(0, B, chunk):
+            part = slice(b0, min(b0 + chunk, B))
+            self._required_action[part] = required_action(dbm_to_w(w.required_power_dbm[part]), self.config)
+            self._forecast[part] = relative(sim, w.forecast[part])
+            with np.errstate(divide="ignore"):
+                gain = channel.air_gain(self.config, w.forecast[part], sim.node_positions[part, None])
+            d2 = np.minimum(1.0 / gain, 1e20).astype(_F32)
+            gain_db = np.log10(d2)
+            gain_db *= _F32(-10.0)
+            self._gain_db[part] = _clip(gain_db, GAIN_DB_LOW, 0.0)
         self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
 
     @property
