@@ -14,7 +14,8 @@ two_way        P2 with >= C two-way links per node: MILP (HiGHS), min max receiv
 covert_first   most satisfied nodes, undetected at the forecast with a margin: MILP
 full_power     every node at Pmax (bound)
 silence        every node silent (bound)
-rl             the shipped PPO policy (baselines/rl_policy.py)
+rl             learned per-node gate on the central observation, one PPO file per preset (rl_policy.py)
+rl_shared      the same gate learned per node on its own PettingZoo observation (rl_shared.py)
 =============  =====================================================================
 """
 
@@ -36,6 +37,7 @@ REGISTRY: dict[str, str] = {
     "full_power": "baselines.bounds:FullPower",
     "silence": "baselines.bounds:Silence",
     "rl": "baselines.rl_policy:RLPolicy",
+    "rl_shared": "baselines.rl_shared:SharedRLPolicy",
 }
 
 

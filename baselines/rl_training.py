@@ -14,7 +14,7 @@ Reward (per node, shaped for credit; the env's shared reward is logged):
 ``r_n = 1[n has C out-links] - lambda * sum_l share_ln - mu * P_n / Pmax``,
 the sum over the UAVs l that detect at this step (true positions) and
 ``share_ln`` node n's part of what UAV l receives; ``lambda = detection_weight
-* N * detection_penalty`` (weight 1: summed over nodes it is N times the env's
+* N * detection_penalty`` (default weight 2; weight 1: summed over nodes it is N times the env's
 shared reward when one UAV detects), ``mu`` the env's power penalty. The
 action of a step decides only that step's reward, so the discount is 0.
 
@@ -70,7 +70,7 @@ class TrainSpec:
     log_std_init: float = -0.7
     initial_bias: float = 1.0  # network output at start: every node kept (u > 0) with high probability
     net_arch: tuple[int, ...] = (64, 64)
-    detection_weight: float = 1.0
+    detection_weight: float = 2.0
     checkpoint_every: int = 1  # episodes between checkpoints
 
     def validate(self) -> "TrainSpec":
@@ -195,6 +195,7 @@ class NodeVecEnv(VecEnv):
         self.config = self.source.config
         self.K, self.N = spec.n_envs, self.config.ground.num_nodes
         obs_space = spaces.Box(-10.0, 10.0, (self.source.row_size,), np.float32)
+        self.render_mode = None
         super().__init__(self.K * self.N, obs_space, spaces.Box(-1.0, 1.0, (1,), np.float32))
         self.episode = 0
         self.t = 0

@@ -1,371 +1,168 @@
-"""``covert-uav train-rl`` and ``covert-uav eval-rl``: PPO for the central unit.
+"""``covert-uav train-rl`` and ``covert-uav eval-rl``: the learned power controllers.
 
-``train-rl`` trains Stable-Baselines3 PPO on ``CovertComm-v0`` (built with
-``make_vec_env``, seen through :class:`baselines.rl_policy.RLEnvWrapper`), with
-a progress bar, TensorBoard logs, atomic periodic checkpoints and ``--resume``.
-``--multi-agent`` trains one parameter-shared policy for all nodes over the
-PettingZoo env through SuperSuit instead (not usable by ``RLPolicy``). It
-learns, but less well than the central policy: with ``--multi-agent --timesteps
-1200000 --n-envs 2 --n-steps 128 --batch-size 800`` (1.2M node-steps, 3 min),
-``eval-rl --seeds 10`` on the paper preset gives reward 0.9969, satisfaction
-0.9994, detection rate 0.001 and 1.46 mW mean power; it is not shipped.
+``train-rl`` trains a per-node PPO gate (:mod:`baselines.rl_training`):
+``--kind central`` (controller ``rl``, rows from the central unit's
+observation) or ``--kind shared`` (controller ``rl_shared``, each node on its
+own PettingZoo observation), with Stable-Baselines3 (default) or, with
+``--engine rllib``, Ray RLlib (:mod:`baselines.rllib_training`: the
+PettingZoo env with one shared policy, a local Ray instance or ``--address``,
+``--num-env-runners K``). Both write atomically and resume (``--resume``).
 
-``eval-rl`` runs a policy against simple references on the same seeds: the
-per-node closed form P_n = tau_n(C) (with the controllers' 1e-3 headroom),
-silence and full power.
-
-The PPO settings are fixed here (:data:`PPO_DEFAULTS`); the reward of one step
-depends only on that step's action, so the discount is 0 (a contextual bandit).
+``eval-rl`` runs a policy file (SB3 zip) or an RLlib checkpoint folder and
+simple references (per-node closed form, covertness-first MILP, silence, full
+power) on the same seeds.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import re
+import shlex
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from baselines.rl_training import TrainSpec
 
-DEFAULT_OUT = "outputs/train-rl/ppo_covert.zip"
-
-#: PPO hyperparameters; n_steps, batch_size and learning_rate can be changed on the command line
-PPO_DEFAULTS: dict[str, Any] = {
-    "learning_rate": 1e-3,
-    "n_steps": 256,  # per env, per rollout
-    "batch_size": 256,
-    "n_epochs": 5,
-    "gamma": 0.0,  # the action affects only the reward of its own step
-    "gae_lambda": 1.0,
-    "clip_range": 0.2,
-    "ent_coef": 0.0,
-}
-NET_ARCH = [64, 64]
-LOG_STD_INIT = -1.5
-
-_CKPT_RE = re.compile(r"^step_(\d+)\.zip$")
+_D = TrainSpec()
 
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "train-rl",
-        help="train a PPO power controller (Stable-Baselines3) on CovertComm-v0",
+        help="train a learned power controller (PPO, per-node gate on the closed form)",
         description=(
-            "Train PPO on CovertComm-v0. The policy outputs a correction u in [-1, 1] to the per-node "
-            "closed form: action = required_action + residual_scale * u (residual_scale 0: absolute "
-            "actions). Writes --out atomically, checkpoints every --checkpoint-every steps into "
-            "<out>_checkpoints/ (--resume continues from the latest) and TensorBoard logs into --log-dir."
+            "Train PPO: one network with shared weights decides for every node whether it sends its "
+            "closed-form power tau_n(C) or stays silent. Writes --out (zip + JSON metadata) atomically, "
+            "a CSV learning curve beside it, and checkpoints at episode boundaries into <out>_checkpoints/ "
+            "(--resume continues from the latest with the same generators, so the result equals an "
+            "uninterrupted run)."
         ),
     )
-    p.add_argument("--timesteps", type=int, default=200_000, help="total environment steps (default 200000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of numpy, torch and the environments (default 0)")
-    p.add_argument("--preset", default="paper", help="scenario preset (default paper)")
-    p.add_argument("--predictor", default="constant_velocity",
-                   help="the env's UAV forecaster: 'oracle' or a predictor name (default constant_velocity)")
-    p.add_argument("--num-nodes", type=int, default=None, help="override the preset's number of ground nodes N")
-    p.add_argument("--n-envs", type=int, default=8, help="parallel environments in one process (default 8)")
-    p.add_argument("--n-steps", type=int, default=PPO_DEFAULTS["n_steps"], help="steps per env per rollout (default 256)")
-    p.add_argument("--batch-size", type=int, default=PPO_DEFAULTS["batch_size"], help="minibatch size (default 256)")
-    p.add_argument("--learning-rate", type=float, default=PPO_DEFAULTS["learning_rate"], help="Adam step size (default 1e-3)")
-    p.add_argument("--log-std-init", type=float, default=LOG_STD_INIT, help="initial log std of the Gaussian policy (default -1.5)")
-    p.add_argument("--residual-scale", type=float, default=0.5,
-                   help="action units of correction to the closed form at |u| = 1; 0 for absolute actions (default 0.5)")
-    p.add_argument("--out", default=DEFAULT_OUT, help=f"final model .zip (default {DEFAULT_OUT})")
-    p.add_argument("--log-dir", default=None, help="TensorBoard log folder (default <out>_tb/); 'none' to disable")
-    p.add_argument("--checkpoint-every", type=int, default=50_000, help="steps between checkpoints (default 50000)")
-    p.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in <out>_checkpoints/")
-    p.add_argument("--multi-agent", action="store_true",
-                   help="parameter-shared PPO over the PettingZoo env (one policy for every node)")
+    p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3", help="training library (default sb3)")
+    p.add_argument("--kind", choices=("central", "shared"), default="central",
+                   help="central: rows from the central unit's observation (controller rl); shared: each node on "
+                        "its own PettingZoo observation (controller rl_shared). --engine rllib trains shared only")
+    p.add_argument("--preset", default=_D.preset, help=f"scenario preset (default {_D.preset})")
+    p.add_argument("--predictor", default=_D.predictor, help=f"the env's UAV forecaster (default {_D.predictor})")
+    p.add_argument("--timesteps", type=int, default=_D.env_steps, help=f"scenario steps (default {_D.env_steps})")
+    p.add_argument("--seed", type=int, default=_D.seed, help="seed of torch, numpy and the scenarios (default 0)")
+    p.add_argument("--n-envs", type=int, default=_D.n_envs, help=f"environments stepped together (default {_D.n_envs})")
+    p.add_argument("--n-steps", type=int, default=_D.n_steps, help=f"steps per env per rollout (default {_D.n_steps})")
+    p.add_argument("--episode-steps", type=int, default=_D.episode_steps, help=f"steps per episode (default {_D.episode_steps})")
+    p.add_argument("--batch-size", type=int, default=_D.batch_size, help=f"node rows per minibatch (default {_D.batch_size})")
+    p.add_argument("--learning-rate", type=float, default=_D.learning_rate, help=f"Adam step size (default {_D.learning_rate})")
+    p.add_argument("--detection-weight", type=float, default=_D.detection_weight,
+                   help="weight of the per-node detection blame, in units of N x detection_penalty (default 2)")
+    p.add_argument("--checkpoint-every", type=int, default=_D.checkpoint_every, help="episodes between checkpoints (default 1)")
+    p.add_argument("--out", default=None, help="model .zip (default outputs/train-rl/ppo_<preset>.zip); "
+                                               "with --engine rllib a checkpoint folder")
+    p.add_argument("--log", default=None, help="learning-curve CSV (default <out without .zip>.csv)")
+    p.add_argument("--resume", action="store_true", help="continue from the latest checkpoint")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--address", default=None, help="--engine rllib: Ray cluster to join (default: a local Ray instance)")
+    p.add_argument("--num-env-runners", type=int, default=1, help="--engine rllib: env runner processes (default 1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_train)
 
     e = subparsers.add_parser(
         "eval-rl",
-        help="evaluate a PPO policy against closed form, silence and full power",
-        description=(
-            "Run the RL policy and simple references (per-node closed form tau_n(C), silence, full power) "
-            "on the same seeds; report detection rate, link satisfaction, mean reward."
-        ),
+        help="evaluate a learned policy against closed form, covertness-first, silence and full power",
+        description="Run a policy (SB3 zip or RLlib checkpoint folder) and references on the same seeds.",
     )
-    e.add_argument("--policy", default=None, help="model .zip (default: the shipped baselines/models/ppo_covert.zip)")
-    e.add_argument("--preset", default="paper", help="scenario preset (default paper)")
-    e.add_argument("--predictor", default="constant_velocity", help="the env's UAV forecaster (default constant_velocity)")
-    e.add_argument("--seeds", type=int, default=10, help="episodes, seeds 1000 .. 1000+seeds-1 (default 10)")
-    e.add_argument("--steps", type=int, default=800, help="steps per episode (default 800)")
+    e.add_argument("--policy", default=None, help="policy file or RLlib checkpoint (default: the shipped one for --preset)")
+    e.add_argument("--preset", default="hard_flocking", help="scenario preset (default hard_flocking)")
+    e.add_argument("--predictor", default=None, help="the env's forecaster (default: the one the policy was trained with)")
+    e.add_argument("--seeds", type=int, default=4, help="episodes, seeds 1000 .. 1000+seeds-1 (default 4)")
+    e.add_argument("--steps", type=int, default=400, help="steps per episode (default 400)")
+    e.add_argument("--no-references", action="store_true", help="evaluate the policy only")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
     e.set_defaults(func=cmd_eval)
 
 
-# ------------------------------------------------------------------- helpers
-
-def _check_positive_int(name: str, value: int) -> None:
-    if value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-
-
-def atomic_save(model: Any, path: Path) -> None:
-    """Write an SB3 model to ``path`` through a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            model.save(f, include=["covert_rl"])
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def checkpoint_dir(out: Path) -> Path:
-    return out.with_name(out.stem + "_checkpoints")
-
-
-def latest_checkpoint(folder: Path) -> Path | None:
-    """The checkpoint with the most steps in ``folder``, or None."""
-    if not folder.is_dir():
-        return None
-    found = [(int(m.group(1)), p) for p in folder.iterdir() if (m := _CKPT_RE.match(p.name))]
-    return max(found)[1] if found else None
-
-
-def make_checkpoint_callback(folder: Path, every: int, keep: int = 2):
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    class AtomicCheckpoint(BaseCallback):
-        """Every ``every`` steps, save ``step_<n>.zip`` atomically; keep the last ``keep``."""
-
-        def _on_training_start(self) -> None:
-            self._next = (self.num_timesteps // every + 1) * every
-
-        def _on_step(self) -> bool:
-            if self.num_timesteps >= self._next:
-                self._next += every
-                atomic_save(self.model, folder / f"step_{self.num_timesteps:09d}.zip")
-                old = sorted(p for p in folder.iterdir() if _CKPT_RE.match(p.name))[:-keep]
-                for p in old:
-                    p.unlink()
-            return True
-
-    return AtomicCheckpoint()
-
-
-def _make_env(args: argparse.Namespace, overrides: dict[str, Any], seed: int):
-    """The vectorised training env: make_vec_env (single agent) or SuperSuit (multi-agent)."""
-    if args.multi_agent:
-        try:
-            import supersuit as ss
-        except ImportError as err:
-            raise ImportError("--multi-agent needs SuperSuit: pip install 'covert-uav[multiagent]' (or pip install supersuit)") from err
-        from stable_baselines3.common.vec_env import VecMonitor
-
-        from covert_env import parallel_env
-
-        penv = parallel_env(preset=args.preset, predictor=args.predictor, **overrides)
-        venv = ss.pettingzoo_env_to_vec_env_v1(penv)
-        venv = ss.concat_vec_envs_v1(venv, args.n_envs, num_cpus=0, base_class="stable_baselines3")
-        # SuperSuit's SB3 wrapper has no seed(): seed the inner envs once; later resets keep their generators
-        venv.venv.reset(seed=seed)
-        return VecMonitor(venv)
-    from stable_baselines3.common.env_util import make_vec_env
-
-    import covert_env  # noqa: F401  registers CovertComm-v0
-    from baselines.rl_policy import RLEnvWrapper
-
-    return make_vec_env(
-        "CovertComm-v0",
-        n_envs=args.n_envs,
-        seed=seed,
-        env_kwargs={"preset": args.preset, "predictor": args.predictor, **overrides},
-        wrapper_class=RLEnvWrapper,
-        wrapper_kwargs={"residual_scale": args.residual_scale},
-    )
-
-
-# -------------------------------------------------------------------- train
-
 def cmd_train(args: argparse.Namespace) -> int:
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.utils import set_random_seed
-
-    from baselines.rl_policy import model_metadata
-    from covert_env.config import make_config
-
-    for name in ("timesteps", "n_envs", "n_steps", "batch_size", "checkpoint_every", "threads"):
-        _check_positive_int(f"--{name.replace('_', '-')}", getattr(args, name))
-    if not 0.0 <= args.residual_scale <= 2.0:
-        raise ValueError(f"--residual-scale must lie in [0, 2], got {args.residual_scale!r}")
-    out = Path(args.out)
-    if out.suffix != ".zip":
-        raise ValueError(f"--out must name a .zip file, got {args.out!r}")
-    torch.set_num_threads(args.threads)
-    set_random_seed(args.seed)
-
-    overrides = {} if args.num_nodes is None else {"num_nodes": args.num_nodes}
-    config = make_config(args.preset, **overrides)
-    log_dir = None if (args.log_dir or "").lower() == "none" else (args.log_dir or str(out.with_name(out.stem + "_tb")))
-    ckpts = checkpoint_dir(out)
-    meta = model_metadata(
-        config,
-        0.0 if args.multi_agent else args.residual_scale,
-        preset=args.preset,
-        predictor=args.predictor,
-        multi_agent=bool(args.multi_agent),
-        seed=args.seed,
-    )
-
-    start = latest_checkpoint(ckpts) if args.resume else None
-    if args.resume and start is None:
-        print(f"train-rl: no checkpoint in {ckpts}; starting from scratch", file=sys.stderr)
-    if start is not None:
-        model = PPO.load(str(start), device="cpu", tensorboard_log=log_dir)
-        saved = getattr(model, "covert_rl", {})
-        for key in ("num_nodes", "num_uavs", "residual_scale", "multi_agent"):
-            if saved.get(key) != meta[key]:
-                raise ValueError(
-                    f"checkpoint {str(start)!r} has {key}={saved.get(key)!r}, but this run asks for {key}={meta[key]!r}"
-                )
-        env = _make_env(args, overrides, args.seed + model.num_timesteps)
-        model.set_env(env)
-        print(f"train-rl: resuming from {start} at {model.num_timesteps} steps", file=sys.stderr)
-    else:
-        env = _make_env(args, overrides, args.seed)
-        model = PPO(
-            "MlpPolicy",
-            env,
-            **{**PPO_DEFAULTS, "n_steps": args.n_steps, "batch_size": args.batch_size, "learning_rate": args.learning_rate},
-            policy_kwargs={"net_arch": NET_ARCH, "log_std_init": args.log_std_init},
-            tensorboard_log=log_dir,
-            seed=None if args.multi_agent else args.seed,  # multi-agent: seeded above (SuperSuit has no seed())
-            device="cpu",
-            verbose=0,
-        )
-    model.covert_rl = meta
-
-    remaining = args.timesteps - model.num_timesteps
+    out = Path(args.out or f"outputs/train-rl/{'rllib' if args.engine == 'rllib' else 'ppo'}_{args.preset}"
+               + ("" if args.engine == "rllib" else ".zip"))
+    spec = TrainSpec(
+        preset=args.preset, predictor=args.predictor, kind=args.kind, env_steps=args.timesteps, seed=args.seed,
+        n_envs=args.n_envs, n_steps=args.n_steps, episode_steps=args.episode_steps, batch_size=args.batch_size,
+        learning_rate=args.learning_rate, detection_weight=args.detection_weight,
+        checkpoint_every=args.checkpoint_every,
+    ).validate()
+    command = "covert-uav train-rl " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else ""
+    note = lambda msg: print(msg, file=sys.stderr)
     t0 = time.time()
-    if remaining > 0:
-        model.learn(
-            total_timesteps=remaining,
-            callback=make_checkpoint_callback(ckpts, args.checkpoint_every),
-            progress_bar=not args.no_progress,
-            reset_num_timesteps=start is None,
-            tb_log_name="ppo",
-        )
-    env.close()
-    atomic_save(model, out)
-    print(f"train-rl: {model.num_timesteps} steps in {time.time() - t0:.0f} s; wrote {out}")
+    last = [0.0]
+
+    def progress(steps: int) -> None:
+        if not args.no_progress and time.time() - last[0] > 5.0:
+            last[0] = time.time()
+            print(f"\rtrain-rl: {steps}/{args.timesteps} env steps, {time.time() - t0:.0f} s", end="", file=sys.stderr)
+
+    if args.engine == "rllib":
+        from baselines.rllib_training import train_rllib
+
+        result = train_rllib(spec, out, resume=args.resume, address=args.address,
+                             num_env_runners=args.num_env_runners, threads=args.threads, note=note)
+        print(f"\ntrain-rl: {result['env_steps']} env steps in {result['wall_s']:.0f} s "
+              f"({result['env_steps_per_s']:.0f} env-steps/s, {args.num_env_runners} runner(s)); wrote {out}")
+        return 0
+    from baselines.rl_training import train
+
+    log = Path(args.log) if args.log else out.with_suffix(".csv")
+    model = train(spec, out, resume=args.resume, log_path=log, command=command, threads=args.threads,
+                  progress=progress, note=note)
+    print(f"\ntrain-rl: {model.num_timesteps // model.env.num_envs * spec.n_envs} env steps in "
+          f"{time.time() - t0:.0f} s; wrote {out} and {log}")
     return 0
 
 
-# --------------------------------------------------------------------- eval
+def load_controller(policy: str | None, preset: str, predictor: str | None) -> Any:
+    """A policy controller from a zip (rl or rl_shared, by its metadata) or an RLlib checkpoint folder."""
+    from covert_env.config import make_config
 
-class _Metrics:
-    """Per-step records of an evaluation, summarised as DESIGN.md section 7's metrics."""
+    config = make_config(preset)
+    if policy is not None and Path(policy).is_dir():
+        from baselines.rllib_policy import RLlibPolicy
 
-    def __init__(self):
-        self.det, self.sat, self.rew, self.ratio, self.power, self.conn = [], [], [], [], [], []
+        return RLlibPolicy(config, path=policy)
+    from baselines.rl_policy import RLPolicy, _zip_data
 
-    def add(self, info: dict[str, Any], reward: float) -> None:
-        self.det.append(info["detected"])
-        self.sat.append(info["link_satisfaction"])
-        self.rew.append(reward)
-        self.ratio.append(info["rx_ratio"])
-        self.power.append(float(np.mean(info["tx_power"])))
-        self.conn.append(info["connected"])
+    if policy is not None and Path(policy).is_file() and _zip_data(Path(policy)).get("covert_rl", {}).get("kind") == "shared":
+        from baselines.rl_shared import SharedRLPolicy
 
-    def summary(self) -> dict[str, float]:
-        return {
-            "detection_rate": float(np.mean(self.det)),
-            "link_satisfaction": float(np.mean(self.sat)),
-            "mean_reward": float(np.mean(self.rew)),
-            "max_rx_ratio": float(np.max(self.ratio)),
-            "median_rx_ratio": float(np.median(self.ratio)),
-            "connected_fraction": float(np.mean(self.conn)),
-            "mean_power_mw": 1e3 * float(np.mean(self.power)),
-        }
-
-
-def evaluate(act: Any, preset: str, predictor: str, seeds: list[int], steps: int) -> dict[str, float]:
-    """Run ``act(obs) -> action`` on CovertComm-v0 for each seed; return the metrics of DESIGN.md section 7."""
-    import gymnasium as gym
-
-    import covert_env  # noqa: F401
-
-    env = gym.make("CovertComm-v0", preset=preset, predictor=predictor, max_episode_steps=steps)
-    metrics = _Metrics()
-    for seed in seeds:
-        obs, _ = env.reset(seed=seed)
-        for _ in range(steps):
-            obs, r, _, _, info = env.step(act(obs))
-            metrics.add(info, r)
-    env.close()
-    return metrics.summary()
-
-
-def evaluate_multi_agent(model: Any, preset: str, predictor: str, seeds: list[int], steps: int) -> dict[str, float]:
-    """A parameter-shared per-node policy on the PettingZoo env, same seeds and metrics as :func:`evaluate`."""
-    from covert_env import parallel_env
-
-    env = parallel_env(preset=preset, predictor=predictor, max_cycles=steps)
-    metrics = _Metrics()
-    first = env.possible_agents[0]
-    for seed in seeds:
-        obs, _ = env.reset(seed=seed)
-        for _ in range(steps):
-            rows = np.stack([obs[a] for a in env.possible_agents])
-            u, _ = model.predict(rows, deterministic=True)
-            obs, rewards, _, _, infos = env.step({a: u[i] for i, a in enumerate(env.possible_agents)})
-            metrics.add(infos[first], rewards[first])
-    return metrics.summary()
+        return SharedRLPolicy(config, path=policy)
+    return RLPolicy(config, path=policy, preset=preset if policy is None else None,
+                    predictor=predictor or "gkae")
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
     import torch
 
-    from baselines.rl_policy import DEFAULT_MODEL_PATH, RLPolicy, load_model
-    from covert_env.config import make_config
-
-    _check_positive_int("--seeds", args.seeds)
-    _check_positive_int("--steps", args.steps)
-    torch.set_num_threads(1)
-    config = make_config(args.preset)
-    path = Path(args.policy or DEFAULT_MODEL_PATH)
-    model = load_model(path)
-    seeds = list(range(1000, 1000 + args.seeds))
-    results: dict[str, dict[str, float]] = {}
-    if getattr(model, "covert_rl", {}).get("multi_agent"):
-        results["rl_shared"] = evaluate_multi_agent(model, args.preset, args.predictor, seeds, args.steps)
-        controllers: dict[str, Any] = {}
-    else:
-        policy = RLPolicy(config, path=path)
-        controllers = {"rl": lambda obs: policy.predict(obs, deterministic=True)[0]}
     import baselines
+    from baselines.rl_episodes import evaluate
 
-    for name, controller in (("closed_form", "per_node"), ("silence", "silence"), ("full_power", "full_power")):
-        bound = baselines.get(controller, config)
-        controllers[name] = lambda obs, c=bound: c.predict(obs, deterministic=True)[0]
-    for name, act in controllers.items():
-        results[name] = evaluate(act, args.preset, args.predictor, seeds, args.steps)
+    for key in ("seeds", "steps"):
+        if getattr(args, key) < 1:
+            raise ValueError(f"--{key} must be a positive integer, got {getattr(args, key)!r}")
+    torch.set_num_threads(1)
+    policy = load_controller(args.policy, args.preset, args.predictor)
+    predictor = args.predictor or policy.predictor_name
+    seeds = list(range(1000, 1000 + args.seeds))
+    results = {policy.name: evaluate(policy, args.preset, predictor, seeds, args.steps)}
+    if not args.no_references:
+        for name in ("per_node", "covert_first", "silence", "full_power"):
+            results[name] = evaluate(baselines.get(name, args.preset), args.preset, predictor, seeds, args.steps)
     cols = list(next(iter(results.values())))
-    print(f"preset={args.preset} predictor={args.predictor} seeds={seeds[0]}..{seeds[-1]} steps={args.steps} "
-          f"policy={path}")
-    print(f"{'controller':<12} " + " ".join(f"{c:>18}" for c in cols))
+    print(f"preset={args.preset} predictor={predictor} seeds={seeds[0]}..{seeds[-1]} steps={args.steps} "
+          f"policy={policy.path}")
+    print(f"{'controller':<13} " + " ".join(f"{c:>20}" for c in cols))
     for name, row in results.items():
-        print(f"{name:<12} " + " ".join(f"{row[c]:>18.4f}" for c in cols))
+        print(f"{name:<13} " + " ".join(f"{row[c]:>20.4f}" for c in cols))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        payload = {"preset": args.preset, "predictor": args.predictor, "seeds": seeds, "steps": args.steps,
-                   "policy": str(path), "results": results}
+        payload = {"preset": args.preset, "predictor": predictor, "seeds": seeds, "steps": args.steps,
+                   "policy": str(policy.path), "results": results}
         Path(args.json).write_text(json.dumps(payload, indent=2))
     return 0

@@ -18,7 +18,7 @@ from covert_env.config import make_config
 from covert_env.gym_env import CovertCommEnv
 from covert_uav import cli
 
-OFFLINE = [name for name in baselines.available() if name != "rl"]  # rl is its owner's to test
+OFFLINE = [name for name in baselines.available() if name not in ("rl", "rl_shared")]  # the RL owner tests these
 STATUSES = {OK, DETECTED_AT_FORECAST, OVER_PMAX, REDUCED}
 
 
