@@ -306,7 +306,8 @@ def latest_checkpoint(folder: Path) -> Path | None:
     return max(found)[1] if found else None
 
 
-def _save_checkpoint(model: Any, folder: Path, env: NodeVecEnv, meta: dict, rows: list, wall_s: float) -> None:
+def _save_checkpoint(model: Any, folder: Path, env: NodeVecEnv, meta: dict, rows: list, wall_s: float,
+                     keep: int = 2) -> None:
     import torch
 
     path = folder / f"step_{env.episode * env.spec.episode_env_steps:09d}.zip"
@@ -314,6 +315,9 @@ def _save_checkpoint(model: Any, folder: Path, env: NodeVecEnv, meta: dict, rows
              "rows": list(rows), "wall_s": wall_s}
     _atomic_write(path.with_suffix(".state.pt"), lambda f: torch.save(state, f))
     save_model(model, path, meta)
+    for old in sorted(p for p in folder.iterdir() if _CKPT_RE.match(p.name))[:-keep]:  # keep the newest
+        for f in (old, old.with_suffix(".json"), old.with_suffix(".state.pt")):
+            f.unlink(missing_ok=True)
 
 
 class _Logger(BaseCallback):

@@ -33,7 +33,7 @@ def _weights(model):
 @pytest.fixture(scope="module")
 def central_file(tmp_path_factory):
     out = tmp_path_factory.mktemp("central") / "ppo.zip"
-    train(TrainSpec(**TINY, env_steps=32), out, note=lambda m: None)
+    train(TrainSpec(**TINY, env_steps=32), out, log_path=out.with_suffix(".csv"), note=lambda m: None)
     return out
 
 
@@ -262,3 +262,20 @@ def test_rllib_one_iteration_writes_a_checkpoint_that_eval_rl_loads(tmp_path, ca
                    "--no-references"])
     assert rc == 0
     assert "rl_shared" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------- examples
+
+def test_learning_curve_example_plots_training_logs(tmp_path, central_file):
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("example_rl_curves", Path(__file__).parents[1] / "examples" / "rl_learning_curves.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["example_rl_curves"] = module
+    spec.loader.exec_module(module)
+    np.testing.assert_allclose(module.running_mean(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])
+    (tmp_path / "ppo_tiny.csv").write_text(central_file.with_suffix(".csv").read_text())
+    out = tmp_path / "curves.png"
+    assert module.main(module.Args(models=str(tmp_path), out=str(out), window=2)) == ["ppo_tiny"]
+    assert out.stat().st_size > 10_000
