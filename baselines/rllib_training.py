@@ -153,7 +153,8 @@ def _env_steps(result: dict[str, Any]) -> int:
 def train_rllib(spec: TrainSpec, out: str | Path, *, resume: bool = False, address: str | None = None,
                 num_env_runners: int = 1, threads: int = 1, max_iterations: int | None = None,
                 note: Callable[[str], None] = print) -> dict[str, Any]:
-    """Train with RLlib until ``spec.env_steps`` (or ``max_iterations``); returns steps, wall time, rate."""
+    """Train with RLlib until ``spec.env_steps`` (or ``max_iterations``); returns steps, wall time, rate
+    and (env steps, seconds) of each iteration (checkpoint writing excluded)."""
     try:
         import ray
     except ImportError as err:
@@ -182,10 +183,12 @@ def train_rllib(spec: TrainSpec, out: str | Path, *, resume: bool = False, addre
             note(f"train-rl: resuming from {out} at {done} env steps")
         elif resume:
             note(f"train-rl: no checkpoint at {out}; starting from scratch")
-        t0, start, it, sampled = time.time(), done, 0, 0
+        t0, start, it, sampled, per_iteration = time.time(), done, 0, 0, []
         while done < spec.env_steps and (max_iterations is None or it < max_iterations):
+            t_it = time.time()
             result = algo.train()
             it += 1
+            per_iteration.append((_env_steps(result) - sampled, time.time() - t_it))
             sampled = _env_steps(result)
             done = start + sampled
             _atomic_save(algo, out, {**meta, "env_steps": done})
@@ -193,7 +196,7 @@ def train_rllib(spec: TrainSpec, out: str | Path, *, resume: bool = False, addre
         algo.stop()
     finally:
         ray.shutdown()
-    return {"env_steps": done, "wall_s": wall, "iterations": it,
+    return {"env_steps": done, "wall_s": wall, "iterations": it, "per_iteration": per_iteration,
             "env_steps_per_s": (done - start) / wall if wall > 0 else 0.0}
 
 
