@@ -149,7 +149,8 @@ def check_policy_scenario(meta: Mapping[str, Any], config: ScenarioConfig, path:
     if preset is not None and meta.get("preset") != preset:
         raise ValueError(f"{where} was trained on preset {meta.get('preset')!r}, not on preset {preset!r}")
     if check_fields:
-        saved = meta.get("scenario", {})
+        # a field the file predates is taken at its default (new fields default to the old behaviour)
+        saved = {**ScenarioConfig().to_dict(), **meta.get("scenario", {})}
         diff = {k: (saved.get(k), v) for k, v in config.to_dict().items()
                 if k not in _IGNORED_FIELDS and saved.get(k) != v}
         if diff:
