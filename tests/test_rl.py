@@ -279,3 +279,15 @@ def test_learning_curve_example_plots_training_logs(tmp_path, central_file):
     out = tmp_path / "curves.png"
     assert module.main(module.Args(models=str(tmp_path), out=str(out), window=2)) == ["ppo_tiny"]
     assert out.stat().st_size > 10_000
+
+
+def test_eval_rl_runs_a_policy_file_and_the_references(central_file, tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    rc = cli.main(["eval-rl", "--policy", str(central_file), "--preset", "hard_flocking", "--predictor",
+                   "constant_velocity", "--seeds", "1", "--steps", "5", "--json", str(out)])
+    assert rc == 0
+    results = json.loads(out.read_text())["results"]
+    assert set(results) == {"rl", "per_node", "covert_first", "silence", "full_power"}
+    assert results["silence"]["link_satisfaction"] == 0.0
+    assert results["full_power"]["link_satisfaction"] >= results["per_node"]["link_satisfaction"]
+    assert "rl " in capsys.readouterr().out
