@@ -69,6 +69,7 @@ class TrainSpec:
     learning_rate: float = 1e-3
     log_std_init: float = -0.7
     initial_bias: float = 1.0  # network output at start: every node kept (u > 0) with high probability
+    fixed_log_std: bool = True  # exploration of the gate never collapses (see train())
     net_arch: tuple[int, ...] = (64, 64)
     detection_weight: float = 2.0
     checkpoint_every: int = 1  # episodes between checkpoints
@@ -398,6 +399,7 @@ def train(spec: TrainSpec, out: str | Path, *, resume: bool = False, log_path: s
         state = torch.load(start.with_suffix(".state.pt"), weights_only=False)
         env.episode, rows, wall_before = state["episode"], state["rows"], state["wall_s"]
         model.set_env(env)
+        model.policy.log_std.requires_grad_(not spec.fixed_log_std)
         torch.set_rng_state(state["torch_rng"])
         np.random.set_state(state["numpy_rng"])
         note(f"train-rl: resuming from {start} at {model.num_timesteps // env.N} env steps")
@@ -411,6 +413,10 @@ def train(spec: TrainSpec, out: str | Path, *, resume: bool = False, log_path: s
         )
         with torch.no_grad():
             model.policy.action_net.bias.fill_(spec.initial_bias)
+        # The reward depends on u only through its sign, so a node learns "silence" only from
+        # samples that cross 0; a learned std shrinks for the many nodes that should keep and
+        # then no sample of a node that should be silent crosses 0 any more. Keep it fixed.
+        model.policy.log_std.requires_grad_(not spec.fixed_log_std)
     total = spec.env_steps * env.N
     logger = _Logger(env, Path(log_path) if log_path else None, ckpts, meta, rows, wall_before, progress)
     if total > model.num_timesteps:
