@@ -183,14 +183,14 @@ def train_rllib(spec: TrainSpec, out: str | Path, *, resume: bool = False, addre
             note(f"train-rl: resuming from {out} at {done} env steps")
         elif resume:
             note(f"train-rl: no checkpoint at {out}; starting from scratch")
-        t0, start, it, sampled, per_iteration = time.time(), done, 0, 0, []
+        # RLlib's lifetime step counter is restored with the checkpoint, so it counts from ``done``
+        t0, start, it, sampled, per_iteration = time.time(), done, 0, done, []
         while done < spec.env_steps and (max_iterations is None or it < max_iterations):
             t_it = time.time()
             result = algo.train()
             it += 1
             per_iteration.append((_env_steps(result) - sampled, time.time() - t_it))
-            sampled = _env_steps(result)
-            done = start + sampled
+            sampled = done = _env_steps(result)
             _atomic_save(algo, out, {**meta, "env_steps": done})
         wall = time.time() - t0
         algo.stop()

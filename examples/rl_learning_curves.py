@@ -53,10 +53,12 @@ def main(args: Args) -> list[str]:
     panels = [("reward", "env reward per step"), ("detection_rate", "detection rate"),
               ("link_satisfaction", "link satisfaction")]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    for path in logs:
+    colours = plt.get_cmap("tab20").colors
+    for i, path in enumerate(logs):
         log = read_log(path)
+        style = {"color": colours[(2 * i) % 20 + (2 * i) // 20], "lw": 1.2, "ls": "--" if "last_seen" in path.stem else "-"}
         for ax, (key, _) in zip(axes, panels):
-            ax.plot(log["env_steps"] / 1e3, running_mean(log[key], args.window), label=path.stem, lw=1.2)
+            ax.plot(log["env_steps"] / 1e3, running_mean(log[key], args.window), label=path.stem, **style)
     for ax, (key, title) in zip(axes, panels):
         ax.set_xlabel("env steps (thousands)")
         ax.set_title(title)

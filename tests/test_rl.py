@@ -262,6 +262,13 @@ def test_rllib_one_iteration_writes_a_checkpoint_that_eval_rl_loads(tmp_path, ca
                    "--no-references"])
     assert rc == 0
     assert "rl_shared" in capsys.readouterr().out
+    # resume: restores the algorithm from the folder and trains on to the new step count
+    rc = cli.main(["train-rl", "--engine", "rllib", "--kind", "shared", "--preset", "hard_flocking",
+                   "--predictor", "constant_velocity", "--timesteps", "40", "--n-steps", "20",
+                   "--episode-steps", "20", "--batch-size", "100", "--no-progress", "--out", str(out), "--resume"])
+    assert rc == 0
+    assert "resuming from" in capsys.readouterr().err
+    assert json.loads((out / "covert_rl.json").read_text())["env_steps"] == 40
 
 
 # ----------------------------------------------------------------- examples
