@@ -137,11 +137,18 @@ def load_controller(policy: str | None, preset: str, predictor: str | None) -> A
                     predictor=predictor or "gkae")
 
 
+EVAL_COLUMNS = (("reward", "mean_reward"), ("detected", "detection_rate"), ("links>=C", "link_satisfaction"),
+                ("connected", "connected_fraction"), ("rx max", "rx_ratio_max"), ("power mW", "mean_power_mw"),
+                ("ms", "decision_ms_median"))
+
+
 def cmd_eval(args: argparse.Namespace) -> int:
+    """The policy and the references on the same seeds, through :func:`covert_uav.evaluation.run_episodes`."""
     import torch
 
     import baselines
-    from baselines.rl_episodes import evaluate
+
+    from .evaluation import run_episodes
 
     for key in ("seeds", "steps"):
         if getattr(args, key) < 1:
@@ -150,16 +157,18 @@ def cmd_eval(args: argparse.Namespace) -> int:
     policy = load_controller(args.policy, args.preset, args.predictor)
     predictor = args.predictor or policy.predictor_name
     seeds = list(range(1000, 1000 + args.seeds))
-    results = {policy.name: evaluate(policy, args.preset, predictor, seeds, args.steps)}
+    controllers: dict[str, Any] = {policy.name: policy}
     if not args.no_references:
         for name in ("per_node", "covert_first", "silence", "full_power"):
-            results[name] = evaluate(baselines.get(name, args.preset), args.preset, predictor, seeds, args.steps)
-    cols = list(next(iter(results.values())))
+            controllers[name] = baselines.get(name, args.preset)
+    results = {name: run_episodes(c, policy.config, seeds, args.steps, predictor=predictor).metrics.as_dict()
+               for name, c in controllers.items()}
     print(f"preset={args.preset} predictor={predictor} seeds={seeds[0]}..{seeds[-1]} steps={args.steps} "
           f"policy={policy.path}")
-    print(f"{'controller':<13} " + " ".join(f"{c:>20}" for c in cols))
+    print(f"{'controller':<13} " + " ".join(f"{h:>9}" for h, _ in EVAL_COLUMNS))
     for name, row in results.items():
-        print(f"{name:<13} " + " ".join(f"{row[c]:>20.4f}" for c in cols))
+        print(f"{name:<13} " + " ".join(f"{row[k]:>9.4f}" for _, k in EVAL_COLUMNS))
+    print("columns: " + ", ".join(f"{h} = {k}" for h, k in EVAL_COLUMNS))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         payload = {"preset": args.preset, "predictor": predictor, "seeds": seeds, "steps": args.steps,

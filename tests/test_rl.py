@@ -4,6 +4,7 @@ policy-file checks, the shipped policies, the shared policy on the PettingZoo en
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 from pathlib import Path
 
@@ -251,7 +252,10 @@ def test_shared_policy_acts_through_the_parallel_env_for_its_n_only(tmp_path):
 # -------------------------------------------------------------------- RLlib
 
 def test_rllib_one_iteration_writes_a_checkpoint_that_eval_rl_loads(tmp_path, capsys):
-    pytest.importorskip("ray.rllib", reason="Ray RLlib is an optional extra (CI installs it in a venv of its own)")
+    if "rllib" in os.environ.get("COVERT_INTEGRATIONS", ""):  # CI's RLlib venv: required there
+        import ray.rllib  # noqa: F401
+    else:
+        pytest.importorskip("ray.rllib", reason="Ray RLlib is an optional extra (CI installs it in a venv of its own)")
     out = tmp_path / "rllib_ckpt"
     rc = cli.main(["train-rl", "--engine", "rllib", "--kind", "shared", "--preset", "hard_flocking",
                    "--predictor", "constant_velocity", "--timesteps", "20", "--n-steps", "20",
