@@ -26,6 +26,10 @@ import numpy as np
 
 from .evaluation import METRIC_NAMES, run_episodes
 
+#: controllers that load a trained policy per preset (a row is skipped with a note where none fits)
+LEARNED_CONTROLLERS = ("rl", "rl_shared")
+HARD_PRESETS = ("hard", "hard_flocking", "hard_flocking_noisy")
+
 #: (controller, predictor, variant, presets) run by default; predictor None: the RL
 #: policy's own choice; variant "": the controller's default options, else a key of
 #: :data:`VARIANTS`; presets None: every preset, else only those (two_way's MILP
@@ -56,6 +60,8 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...
     ("full_power", "oracle", "", None),
     ("silence", "oracle", "", None),
     ("rl", None, "", None),
+    ("rl", "last_seen", "", HARD_PRESETS),
+    ("rl_shared", None, "", HARD_PRESETS),
 )
 
 VARIANTS = ("nomargin", "speedmargin", "calibrated", "network")
@@ -203,9 +209,14 @@ class Resources:
         options = dict(BENCHMARK_OPTIONS.get(name, {}))
         if variant:
             options.update(_variant_options(variant, config, predictor))
+        learned = name in LEARNED_CONTROLLERS
+        if learned:  # the shipped policy of this preset, trained with this predictor (gkae by default)
+            options["preset"] = preset
+            if predictor is not None:
+                options["predictor"] = predictor
         try:
             return baselines.get(name, config, **options)
-        except (FileNotFoundError, ImportError, RuntimeError) as err:
+        except (FileNotFoundError, ImportError, RuntimeError) + ((ValueError,) if learned else ()) as err:
             self._failed[key] = str(err)
             self.note(f"note: controller {name!r} is not available on preset {preset!r} ({err}); skipping its row")
             return None

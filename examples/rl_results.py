@@ -29,7 +29,7 @@ def main(args: Args) -> list[dict]:
     import torch
 
     import baselines
-    from baselines.rl_episodes import evaluate
+    from covert_uav.evaluation import run_episodes
     from baselines.rl_policy import MODELS_DIR
     from covert_uav.cmd_rl import load_controller
 
@@ -44,12 +44,12 @@ def main(args: Args) -> list[dict]:
             if meta["preset"] != preset:
                 continue
             controller = load_controller(str(path), preset, None)
-            r = evaluate(controller, preset, meta["predictor"], seeds, args.steps)
+            r = run_episodes(controller, preset, seeds, args.steps, predictor=meta["predictor"]).metrics.as_dict()
             rows.append({"preset": preset, "controller": controller.name, "predictor": meta["predictor"],
                          "file": path.name, "train_env_steps": meta.get("env_steps_done"),
                          "train_wall_s": meta.get("wall_s"), **r})
         for name in ("per_node", "covert_first"):
-            r = evaluate(baselines.get(name, preset), preset, "gkae", seeds, args.steps)
+            r = run_episodes(baselines.get(name, preset), preset, seeds, args.steps, predictor="gkae").metrics.as_dict()
             rows.append({"preset": preset, "controller": name, "predictor": "gkae", "file": "", **r})
     print(f"seeds {seeds[0]}..{seeds[-1]}, {args.steps} steps each\n")
     print("| preset | controller | predictor | detected | link satisfaction | mean power mW | decision ms | trained (env steps, wall s) |")

@@ -29,7 +29,7 @@ class Args:
 
 
 def main(args: Args) -> dict[str, float]:
-    from baselines.rl_episodes import evaluate
+    from covert_uav.evaluation import run_episodes
     from baselines.rl_training import TrainSpec
     from baselines.rllib_policy import RLlibPolicy
     from baselines.rllib_training import train_rllib
@@ -46,7 +46,7 @@ def main(args: Args) -> dict[str, float]:
 
     # 2. Act: the checkpoint's RLModule as a controller on the PettingZoo env (acts_on = "parallel").
     policy = RLlibPolicy(make_config(args.preset), path=args.out)
-    metrics = evaluate(policy, args.preset, args.predictor, seeds=[1000], steps=args.eval_steps)
+    metrics = run_episodes(policy, args.preset, seeds=[1000], steps=args.eval_steps, predictor=args.predictor).metrics.as_dict()
     print(f"rl_shared (RLlib) on {args.preset}: detected {metrics['detection_rate']:.1%} of steps, "
           f"link satisfaction {metrics['link_satisfaction']:.1%}, {metrics['decision_ms_median']:.2f} ms per decision")
     return {**metrics, "env_steps_per_s": run["env_steps_per_s"]}
