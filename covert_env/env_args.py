@@ -64,3 +64,10 @@ def check_positive_int(name: str, value: Any, allow_none: bool = False) -> int |
     if value is None and allow_none:
         return None
     return check_integer(name, value, minimum=1)
+
+
+def check_render_mode(render_mode: Any, modes: list[str]) -> str | None:
+    """``render_mode``: None or one of the environment's ``metadata["render_modes"]``."""
+    if render_mode is not None and render_mode not in modes:
+        raise ValueError(f"render_mode must be one of {modes} or None, got {render_mode!r}")
+    return render_mode

@@ -13,10 +13,11 @@ from gymnasium import spaces
 
 from .actions import action_to_power, check_action
 from .config import ScenarioConfig
-from .env_args import build_config, resolve_predictor
+from .env_args import build_config, check_render_mode, resolve_predictor
 from .observation import CentralObserver, central_flat_space, central_space, flatten_central
 from .render import RenderingMixin
 from .simulator import CovertSimulator, info_of
+from .validation import check_bool
 
 ENV_KEYWORDS = ("preset", "config", "predictor", "render_mode", "flatten_observation")
 
@@ -113,12 +114,8 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         **overrides: Any,
     ):
         self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        if not isinstance(flatten_observation, (bool, np.bool_)):
-            raise ValueError(f"flatten_observation must be True or False, got {flatten_observation!r}")
-        self.render_mode = render_mode
-        self.flatten_observation = bool(flatten_observation)
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.flatten_observation = check_bool("flatten_observation", flatten_observation)
         self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1)
         N = self.config.ground.num_nodes
         self.action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)

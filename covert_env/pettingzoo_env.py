@@ -57,7 +57,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from .actions import action_to_power, check_actions
 from .config import ScenarioConfig
-from .env_args import build_config, check_positive_int, resolve_predictor
+from .env_args import build_config, check_positive_int, check_render_mode, resolve_predictor
 from .observation import NodeObserver, global_state, node_space, state_space
 from .render import RenderingMixin
 from .simulator import CovertSimulator, info_of
@@ -81,9 +81,7 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
     ):
         self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
         self.max_cycles = check_positive_int("max_cycles", max_cycles)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1)
         N = self.config.ground.num_nodes
         self.possible_agents = [f"node_{i}" for i in range(N)]

@@ -39,10 +39,11 @@ from gymnasium.vector.utils import batch_space
 
 from .actions import action_to_power, check_actions
 from .config import ScenarioConfig
-from .env_args import build_config, check_positive_int, resolve_predictor
+from .env_args import build_config, check_render_mode, check_positive_int, resolve_predictor
 from .observation import CentralObserver, central_flat_space, central_space, flatten_central
 from .render import RenderingMixin
 from .simulator import CovertSimulator
+from .validation import check_bool
 
 ENV_KEYWORDS = ("num_envs", "preset", "config", "predictor", "max_episode_steps", "render_mode",
                 "flatten_observation", "autoreset_mode")
@@ -91,12 +92,8 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
         self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
         self.num_envs = check_positive_int("num_envs", num_envs)
         self.max_episode_steps = check_positive_int("max_episode_steps", max_episode_steps, allow_none=True)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        if not isinstance(flatten_observation, (bool, np.bool_)):
-            raise ValueError(f"flatten_observation must be True or False, got {flatten_observation!r}")
-        self.render_mode = render_mode
-        self.flatten_observation = bool(flatten_observation)
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.flatten_observation = check_bool("flatten_observation", flatten_observation)
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=self.num_envs)
