@@ -35,18 +35,22 @@ def benchmark_plots(rows: list[dict[str, Any]], ratios: dict[tuple[str, str], np
 
     metrics = (("detection_rate", "detection rate"), ("link_satisfaction", "link satisfaction"),
                ("connected_fraction", "steps connected"))
-    fig, axes = plt.subplots(len(metrics), 1, figsize=(max(8, 0.7 * len(labels) * len(presets)), 9), sharex=True)
-    x = np.arange(len(labels))
-    width = 0.8 / max(1, len(presets))
+    # one panel per metric side by side, one horizontal group of bars per row: readable for any row count
+    fig, axes = plt.subplots(1, len(metrics), figsize=(15, max(4.0, 0.18 * len(labels) * len(presets) + 1.5)),
+                             sharey=True)
+    y = np.arange(len(labels))
+    height = 0.8 / max(1, len(presets))
     for ax, (key, title) in zip(np.atleast_1d(axes), metrics):
         for k, preset in enumerate(presets):
             values = [lookup[(l, preset)][key] if (l, preset) in lookup else np.nan for l in labels]
-            ax.bar(x + (k - (len(presets) - 1) / 2) * width, values, width, label=preset)
-        ax.set_ylabel(title)
-        ax.set_ylim(0, 1.05)
-        ax.grid(axis="y", alpha=0.3)
-    np.atleast_1d(axes)[0].legend(title="preset")
-    np.atleast_1d(axes)[-1].set_xticks(x, labels, rotation=40, ha="right")
+            ax.barh(y + (k - (len(presets) - 1) / 2) * height, values, height, label=preset)
+        ax.set_title(title)
+        ax.set_xlim(0, 1.05)
+        ax.grid(axis="x", alpha=0.3)
+    first = np.atleast_1d(axes)[0]
+    first.set_yticks(y, labels, fontsize=8)
+    first.invert_yaxis()
+    np.atleast_1d(axes)[-1].legend(title="preset", fontsize=8, loc="lower right")
     fig.tight_layout()
     path = out / "benchmark_bars.png"
     fig.savefig(path, dpi=110)
