@@ -61,6 +61,7 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...
     ("silence", "oracle", "", None),
     ("rl", None, "", None),
     ("rl", "last_seen", "", HARD_PRESETS),
+    ("rl", "gkae+tracker", "", ("hard_flocking_noisy",)),
     ("rl_shared", None, "", HARD_PRESETS),
 )
 
