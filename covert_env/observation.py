@@ -45,19 +45,6 @@ def _clip(x: np.ndarray, low: float, high: float) -> np.ndarray:
     return np.minimum(x, _F32(high), out=x)
 
 
-def to_dbm(power_w: np.ndarray) -> np.ndarray:
-    """W -> dBm as float32 (the observations' precision), clipped to [DBM_LOW, DBM_HIGH]."""
-    dbm = np.log10(np.maximum(np.asarray(power_w, dtype=_F32), _TINY))
-    dbm *= _F32(10.0)
-    dbm += _F32(30.0)
-    return _clip(dbm, DBM_LOW, DBM_HIGH)
-
-
-def to_db(gain: np.ndarray) -> np.ndarray:
-    with np.errstate(divide="ignore"):
-        return np.clip(10.0 * np.log10(gain), GAIN_DB_LOW, 0.0)
-
-
 def log_ratio(rx_ratio: np.ndarray) -> np.ndarray:
     """log10 of rx_ratio, clipped to [RATIO_LOG_LOW, RATIO_LOG_HIGH] (0 -> the low end), float32."""
     out = np.log10(np.maximum(np.asarray(rx_ratio, dtype=_F32), _TINY))

@@ -163,22 +163,17 @@ class CovertSimulator:
         gain = w.gain[:, j]
         self.received_power = channel.received_power(gain, power)
         self.rx_ratio = self.received_power.max(axis=1) / cfg.detection.detection_threshold_w
-        self.uav_detection_probability = self._uav_probability(gain, power, self.received_power)
-        if self._radiometer:
+        self.uav_detection_probability = channel.uav_detection_probability(cfg, gain, power, self.received_power)
+        if self._radiometer:  # detected is drawn from the network's probability
             self.detection_probability = channel.network_detection_probability(self.uav_detection_probability)
+            self.detected = w.detection_draw[:, j] < self.detection_probability
         else:  # 0 or 1 per UAV: the network's probability is the largest
             self.detection_probability = self.uav_detection_probability.max(axis=1)
-        if self._radiometer:
-            self.detected = w.detection_draw[:, j] < self.detection_probability
-        else:
             self.detected = self.detection_probability > 0.5
         self.reward = reward(cfg, self.num_satisfied, self.detection_probability, power.sum(axis=1))
         self.t += 1
         if self.t - self.sensed_at >= cfg.sensing.sensing_interval:
             self._sense()
-
-    def _uav_probability(self, gain: np.ndarray, power: np.ndarray, received: np.ndarray) -> np.ndarray:
-        return channel.uav_detection_probability(self.config, gain, power, received)
 
     # ---------------------------------------------------------------- sensing
     def _with_diagonal(self, pairs: np.ndarray) -> np.ndarray:
@@ -215,8 +210,7 @@ class CovertSimulator:
         for b, rng in enumerate(self._sensing_rngs):
             rng.random(out=draws[b])
         visible = draws >= s.sensing_dropout
-        tracks[~visible[:, None, :, None].repeat(tracks.shape[1], 1).repeat(3, 3)] = np.nan
-        return tracks, visible
+        return np.where(visible[:, None, :, None], tracks, np.nan), visible
 
     def _forecast(self, k: int) -> np.ndarray:
         """The CU's forecast for steps t+1 .. t+S, (B, S, L, 3) m."""

@@ -46,7 +46,7 @@ def constant_turn_base(tracks: np.ndarray, horizon: int) -> tuple[np.ndarray, np
 
     The turn per step is the heading increment of the last two displacements,
     speed and climb their means (``ConstantTurn(fit_steps=2)``). Steps are
-    summed in float32 (about 1e-4 m off at 80 steps), which is 3x faster, and
+    summed in float32 (cheaper, and far below a metre off over a forecast), and
     added to the last position in float64 (float32 would round km coordinates).
     """
     d1 = tracks[:, -1] - tracks[:, -2]

@@ -32,7 +32,7 @@ since reset), so a tracker needs no scenario.
 Everything is numpy over a leading (B, L) batch: B swarms with a shared clock.
 Stone Soup and filterpy filter one target at a time through Python objects: a
 (B, L) batch with a bank of models would be a Python loop over B L K filters per
-instant, far from 1 ms per sensing instant. The filters here are closed-form 2x2
+instant, too slow for the env's sensing instants. The filters here are closed-form 2x2
 algebra, tested against a hand-computed step and least squares.
 """
 
