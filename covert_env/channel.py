@@ -172,6 +172,38 @@ def components(adjacency: np.ndarray) -> tuple[int, np.ndarray]:
     return int(np.count_nonzero(labels == np.arange(n))), labels
 
 
+def batch_component_sizes(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Components of each undirected boolean graph of a stack (B, N, N): the label of every
+    node (B, N), the smallest node index in its component, and the size of the component
+    each node belongs to (B, N). Min-label propagation with pointer jumping, as
+    :func:`components`, on all graphs at once."""
+    B, n, _ = adjacency.shape
+    labels = np.broadcast_to(np.arange(n), (B, n)).copy()
+    while True:
+        smallest = np.where(adjacency, labels[:, None, :], n).min(axis=2)
+        np.minimum(smallest, labels, out=smallest)
+        new = np.take_along_axis(smallest, smallest, axis=1)
+        if np.array_equal(new, labels):
+            break
+        labels = new
+    offset = (np.arange(B) * n)[:, None]
+    counts = np.bincount((labels + offset).ravel(), minlength=B * n)
+    return labels, counts[labels + offset]
+
+
+def connectivity_metrics(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The network as an operator sees it, per graph of a stack (B, N, N) of two-way links:
+    the fraction of the N(N-1)/2 node pairs that reach each other (B,), the largest
+    component's share of the N nodes (B,), and each node's component size (B, N)."""
+    n = adjacency.shape[1]
+    _, sizes = batch_component_sizes(adjacency)
+    if n < 2:
+        pairs = np.ones(adjacency.shape[0])
+    else:  # each node counts the others in its component; each pair is counted twice
+        pairs = (sizes - 1).sum(axis=1) / (n * (n - 1))
+    return pairs, sizes.max(axis=1) / n, sizes
+
+
 def air_gain(config: ScenarioConfig, uav_positions: np.ndarray, node_positions: np.ndarray) -> np.ndarray:
     """Air-ground power gain d_ln^-eta' (..., L, N) for UAV positions (..., L, 3) and node
     positions (..., N, 3) (leading axes broadcast): line of sight, no fading."""

@@ -135,6 +135,8 @@ class CovertSimulator:
         self.out_link_matrix = np.zeros((B, N, N), dtype=bool)
         self.two_way = self.out_link_matrix
         self.connected = np.zeros(B, dtype=bool)
+        self.connected_pairs = np.zeros(B)
+        self.largest_component = np.zeros(B)
         self.num_satisfied = np.zeros(B, dtype=int)
         self.received_power = np.zeros((B, L))
         self.rx_ratio = np.zeros(B)
@@ -159,7 +161,8 @@ class CovertSimulator:
         self.out_links = reach.sum(axis=2, dtype=np.intp)
         self.num_satisfied = (self.out_links >= cfg.ground.required_links).sum(axis=1)
         self.two_way = reach & reach.transpose(0, 2, 1)
-        self.connected = channel.batch_is_connected(self.two_way)
+        self.connected_pairs, self.largest_component, _ = channel.connectivity_metrics(self.two_way)
+        self.connected = self.largest_component == 1.0
         gain = w.gain[:, j]
         self.received_power = channel.received_power(gain, power)
         self.rx_ratio = self.received_power.max(axis=1) / cfg.detection.detection_threshold_w
@@ -349,6 +352,8 @@ class CovertSimulator:
             "uav_detection_probability": self.uav_detection_probability.copy(),
             "out_links": self.out_links.copy(),
             "connected": self.connected.copy(),
+            "connected_pairs": self.connected_pairs.copy(),
+            "largest_component": self.largest_component.copy(),
             "link_satisfaction": self.num_satisfied / N,
             "forecast_next": self.forecast_next.copy(),
             "steps_since_sensing": np.full(self.num_envs, self.t - self.sensed_at),

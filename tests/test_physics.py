@@ -250,3 +250,27 @@ def test_patrol_stays_near_zone_and_bounded_turn():
     steps = np.diff(traj[:, :, :2], axis=0)
     heading = np.unwrap(np.arctan2(steps[..., 1], steps[..., 0]), axis=0)
     assert np.abs(np.diff(heading, axis=0)).max() <= 0.3 * 0.1 + 1e-4  # wind bends the ground track slightly
+
+
+def test_connectivity_metrics_count_pairs_and_the_largest_component_by_hand():
+    # 5 nodes: a chain 0-1-2 and a pair 3-4 -> pairs 3 + 1 of 10, largest 3 of 5
+    a = np.zeros((2, 5, 5), dtype=bool)
+    for i, j in [(0, 1), (1, 2), (3, 4)]:
+        a[0, i, j] = a[0, j, i] = True
+    a[1] = True  # complete graph
+    pairs, largest, sizes = channel.connectivity_metrics(a)
+    assert pairs.tolist() == [0.4, 1.0]
+    assert largest.tolist() == [0.6, 1.0]
+    assert sizes[0].tolist() == [3, 3, 3, 2, 2]
+
+
+def test_connectivity_metrics_agree_with_the_single_graph_components_on_random_graphs():
+    rng = np.random.default_rng(3)
+    a = rng.random((50, 12, 12)) < 0.12
+    a |= a.transpose(0, 2, 1)
+    labels, sizes = channel.batch_component_sizes(a)
+    for b in range(50):
+        count, single = channel.components(a[b])
+        assert labels[b].tolist() == single.tolist()
+        assert sizes[b].tolist() == [int((single == single[i]).sum()) for i in range(12)]
+    assert np.array_equal(channel.connectivity_metrics(a)[1] == 1.0, channel.batch_is_connected(a))
