@@ -47,7 +47,7 @@ class CovertFirst(Controller):
     exactly (right for the oracle).
 
     ``calibrated="NAME"`` sizes the radius from the predictor's calibrated error
-    radius instead (:mod:`predictors.calibration`): r is the radius, at
+    radius instead (:mod:`predictors.tracking.radii`): r is the radius, at
     ``coverage``, of the forecast step in use (age_steps + sensing delay + 1),
     looked up once at construction for this config's swarm motion and sensing
     noise; ``margin_m`` and ``margin_rate_mps`` are then unused. Beyond the
@@ -85,7 +85,7 @@ class CovertFirst(Controller):
         self.coverage = coverage
         self.radius_table_m: np.ndarray | None = None
         if calibrated is not None:
-            from predictors.calibration import error_radius
+            from predictors.tracking.radii import error_radius
 
             self.radius_table_m = error_radius(calibrated, config, coverage=coverage)
 

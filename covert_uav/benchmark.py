@@ -85,7 +85,7 @@ def _variant_options(variant: str, config: Any, predictor: str | None = None) ->
       (v + v_wind) * dt * (age_steps + 1): a guaranteed bound for ``last_seen``
       forecasts (the observation describes the step after the age).
     * ``calibrated``: the row's predictor's calibrated 95% error radius at the
-      forecast's age (:mod:`predictors.calibration`).
+      forecast's age (:mod:`predictors.evaluation.calibration`).
     * ``network``: hold the network's detection probability at epsilon instead of
       each UAV's (radiometer; the same as the default under threshold detectors).
     """

@@ -1,6 +1,6 @@
 """``covert-uav eval-predictors``: forecast error of every predictor on held-out flights, and Fig. 4.
 
-The windows, the scores and the tables are :mod:`covert_uav.predictor_evaluation`;
+The windows, the scores and the tables are :mod:`predictors.evaluation.windows`;
 this module parses, prints and writes.
 """
 
@@ -28,7 +28,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="load predictor NAME from the model file PATH (e.g. gkae=my_models/gkae.pt), repeatable")
     parser.add_argument("--figure-predictor", default="gkae", help="predictor drawn in Fig. 4 (constant_turn if it cannot be loaded)")
     parser.add_argument("--no-plots", action="store_true", help="skip Fig. 4")
-    from predictors.evaluation import add_sensed_arguments
+    from predictors.evaluation.sensed import add_sensed_arguments
 
     add_sensed_arguments(parser)  # sensed episodes: noise levels, coverage of the error radii, 8-UAV swarms
     parser.set_defaults(func=run)
@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
 
     import predictors
 
-    from . import predictor_evaluation as pe
+    from predictors.evaluation import windows as pe
     from .cmd_benchmark import parse_models
     from .outputs import console, run_folder, write_csv, write_json
     from .plots import fig4_plot
@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     screen = console()
     for item in pe.tables(rows, args.flights):
         screen.print(item)
-    from predictors.evaluation import plot_noisy_fig4, sensed_section
+    from predictors.evaluation.sensed import plot_noisy_fig4, sensed_section
 
     sensed_rows = sensed_section(args, screen, names, parse_models(args.model))
     payload = {"meta": meta, "rows": rows, "sensed_rows": sensed_rows}

@@ -1,9 +1,9 @@
 """Predictor data and training subcommands: ``make-dataset``, ``train-gkae``, ``eval-family``, ``sweep-koopman-dim``.
 
-They parse arguments, call :mod:`predictors.datasets`, :mod:`predictors.trainer`
-and :mod:`predictors.family_eval`, and print or write the results. Torch loads
+They parse arguments, call :mod:`predictors.training.datasets`, :mod:`predictors.training.trainer`
+and :mod:`predictors.evaluation.family`, and print or write the results. Torch loads
 inside the command functions, so the tool starts fast. The seed of a training
-run seeds the run's one ``torch.Generator`` (see :mod:`predictors.trainer`).
+run seeds the run's one ``torch.Generator`` (see :mod:`predictors.training.trainer`).
 """
 
 from __future__ import annotations
@@ -19,11 +19,11 @@ LEARNED = ("gkae", "kae", "gru", "transformer")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from predictors.families import MEMBERS
+    from predictors.training.families import MEMBERS
 
     p = subparsers.add_parser(
         "make-dataset", help="fly train/val/test flights of the swarm-behaviour family into one .npz",
-        description="Fly flights of the family members (predictors.families) with 2-12 UAVs at the scenario's "
+        description="Fly flights of the family members (predictors.training.families) with 2-12 UAVs at the scenario's "
                     f"physical scale and save them with what they hold. Members: {', '.join(MEMBERS)}.")
     p.add_argument("--out", required=True, type=Path, help="output .npz path")
     p.add_argument("--members", default=",".join(MEMBERS),
@@ -43,7 +43,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     p = subparsers.add_parser("train-gkae", help="train a learned forecaster: gkae, kae, gru or transformer",
                               description="Train on a make-dataset file with one recipe for every model "
-                                          "(predictors.trainer); resumable, atomic checkpoints, CSV log. Load the "
+                                          "(predictors.training.trainer); resumable, atomic checkpoints, CSV log. Load the "
                                           "result with predictors.get(MODEL, path=OUT) or --predictor MODEL:OUT.")
     _training_args(p)
     p.add_argument("--out", required=True, type=Path, help="model file to write (checkpoint: OUT.ckpt)")
@@ -105,7 +105,7 @@ def _members(text: str) -> tuple[tuple[str, ...], tuple[float, ...]]:
 
 
 def make_dataset_cmd(args: argparse.Namespace) -> int:
-    from predictors.datasets import DatasetConfig, make_dataset
+    from predictors.training.datasets import DatasetConfig, make_dataset
 
     members, weights = _members(args.members)
     config = DatasetConfig(members=members, weights=weights, train_flights=args.flights, val_flights=args.val_flights,
@@ -118,9 +118,9 @@ def make_dataset_cmd(args: argparse.Namespace) -> int:
 
 
 def model_config(args: argparse.Namespace, koopman_dim: int | None = None):
-    from predictors.gkae import GKAEConfig
-    from predictors.seq_gru import GRUConfig
-    from predictors.seq_transformer import TransformerConfig
+    from predictors.learned.gkae import GKAEConfig
+    from predictors.learned.seq_gru import GRUConfig
+    from predictors.learned.seq_transformer import TransformerConfig
 
     size = {} if args.hidden is None else {"hidden": args.hidden}
     if args.model in ("gkae", "kae"):
@@ -131,15 +131,15 @@ def model_config(args: argparse.Namespace, koopman_dim: int | None = None):
 
 
 def train_config(args: argparse.Namespace, epochs: int, max_train_windows: int = 0):
-    from predictors.trainer import TrainConfig
+    from predictors.training.trainer import TrainConfig
 
     return TrainConfig(epochs=epochs, batch_uavs=args.batch_uavs, learning_rate=args.lr, pred_steps=args.pred_steps,
                        seed=args.seed, threads=args.threads, max_train_windows=max_train_windows)
 
 
 def train_cmd(args: argparse.Namespace) -> int:
-    from predictors.datasets import load_dataset
-    from predictors.trainer import train
+    from predictors.training.datasets import load_dataset
+    from predictors.training.trainer import train
 
     command = "covert-uav " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     t0 = time.perf_counter()
@@ -160,10 +160,10 @@ def load_named(spec: str):
 
 
 def eval_family_cmd(args: argparse.Namespace) -> int:
-    from predictors.datasets import dataset_meta, load_dataset
-    from predictors.family_eval import HORIZONS, evaluate_members, evaluate_windows, preset_windows
+    from predictors.training.datasets import dataset_meta, load_dataset
+    from predictors.evaluation.family import HORIZONS, evaluate_members, evaluate_windows, preset_windows
 
-    from predictors.limits import PhysicalLimits
+    from predictors.tracking.limits import PhysicalLimits
 
     loaded = dict(load_named(s.strip()) for s in args.predictors.split(",") if s.strip())
     if not args.physical_limits:
@@ -181,7 +181,7 @@ def eval_family_cmd(args: argparse.Namespace) -> int:
                     "preset:flocking": f"covert_env flocking preset, 4 UAVs, {args.preset_flights} test flights as in eval-predictors",
                     "physical_limits": bool(args.physical_limits), "seconds": round(time.perf_counter() - t0, 1)},
            "training": training, "rows": rows}
-    from predictors.fileio import atomic_write
+    from predictors.learned.fileio import atomic_write
 
     atomic_write(args.out, lambda fh: fh.write(json.dumps(out, indent=1).encode()))
     print(table(rows, list(loaded)))
@@ -207,9 +207,9 @@ def sweep_cmd(args: argparse.Namespace) -> int:
     import numpy as np
 
     import predictors
-    from predictors.datasets import load_dataset
-    from predictors.family_eval import evaluate_members
-    from predictors.trainer import train
+    from predictors.training.datasets import load_dataset
+    from predictors.evaluation.family import evaluate_members
+    from predictors.training.trainer import train
 
     dims = [int(s) for s in args.dims.split(",") if s.strip()]
     if not dims or min(dims) < 2:

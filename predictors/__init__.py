@@ -17,15 +17,15 @@ TRACKED_SUFFIX = "+tracker"
 
 # name -> "module:Class"; imported on demand so that torch loads only for learned models.
 REGISTRY: dict[str, str] = {
-    "last_seen": "predictors.last_seen:LastSeen",
-    "constant_velocity": "predictors.constant_velocity:ConstantVelocity",
-    "gkae": "predictors.gkae:GKAEPredictor",
-    "kae": "predictors.gkae:KAEPredictor",
-    "gkae_nograph": "predictors.gkae:GKAENoGraph",
-    "gru": "predictors.seq_gru:GRUPredictor",
-    "transformer": "predictors.seq_transformer:TransformerPredictor",
-    "constant_turn": "predictors.constant_turn:ConstantTurn",
-    "dmd": "predictors.dmd:DelayDMD",
+    "last_seen": "predictors.classical.last_seen:LastSeen",
+    "constant_velocity": "predictors.classical.constant_velocity:ConstantVelocity",
+    "gkae": "predictors.learned.gkae:GKAEPredictor",
+    "kae": "predictors.learned.gkae:KAEPredictor",
+    "gkae_nograph": "predictors.learned.gkae:GKAENoGraph",
+    "gru": "predictors.learned.seq_gru:GRUPredictor",
+    "transformer": "predictors.learned.seq_transformer:TransformerPredictor",
+    "constant_turn": "predictors.classical.constant_turn:ConstantTurn",
+    "dmd": "predictors.classical.dmd:DelayDMD",
 }
 
 

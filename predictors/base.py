@@ -24,20 +24,20 @@ sensed keeps its last sensed track, forecast further ahead by its age: this is
 what makes every stateless predictor work unchanged. A predictor with a
 ``tracker_config`` (``constant_turn``, ``constant_velocity`` and ``dmd`` by
 default; any predictor through :func:`tracked`) instead fuses every instant in a
-:class:`~predictors.tracker.Tracker` and forecasts from its estimates: the
+:class:`~predictors.tracking.tracker.Tracker` and forecasts from its estimates: the
 classical ones from the filtered state directly, any other by forecasting from
 the smoothed track that the filtered state implies.
 
 ``predictor.for_scenario(config)`` tells a predictor the scenario it serves: its
 physical bounds and its tracker's range of turn rates then come from the config
 (without it, the loosest bounds over every preset). The env should call it once
-at construction; the calibrated error radii (:mod:`predictors.calibration`)
+at construction; the calibrated error radii (:mod:`predictors.evaluation.calibration`)
 assume it. ``predictor.error_radius(config)`` gives those radii.
 
 A new predictor is one file with a subclass that implements
 :meth:`Predictor._predict_batch` (batched) or only :meth:`Predictor.predict`
 (one swarm; batches then loop over it). Input checking lives here, once, and
-every forecast is held to :class:`~predictors.limits.PhysicalLimits`: a forecast
+every forecast is held to :class:`~predictors.tracking.limits.PhysicalLimits`: a forecast
 that implies a faster speed or a sharper turn is replaced (by default projected
 onto the bounds), counted in ``limited_forecasts`` and flagged per UAV in
 ``last_limited``, without a warning.
@@ -53,8 +53,8 @@ import numpy as np
 
 from covert_env.validation import MAX_HORIZON_STEPS, check_horizon as _check_horizon, check_integer, check_real_array
 
-from .limits import PhysicalLimits, project, turn_range, violations
-from .tracker import Tracker, TrackerConfig
+from predictors.tracking.limits import PhysicalLimits, project, turn_range, violations
+from predictors.tracking.tracker import Tracker, TrackerConfig
 
 
 @lru_cache(maxsize=1)
@@ -92,7 +92,7 @@ class Predictor:
 
     def for_scenario(self, config) -> "Predictor":
         """Tell the predictor which scenario it serves (a config or a preset name): the physical
-        bounds and the tracker's range of turn rates then come from it (:mod:`predictors.limits`),
+        bounds and the tracker's range of turn rates then come from it (:mod:`predictors.tracking.limits`),
         as a radar tracker's model set comes from the target class. Returns self."""
         from covert_env.config import make_config
 
@@ -238,8 +238,8 @@ class Predictor:
     def error_radius(self, config, noise_m: float | None = None, coverage: float = 0.95) -> np.ndarray:
         """Calibrated error radii (p,) m per horizon step at ``coverage``, for this predictor's
         registry name with its default settings, used through :meth:`sense`
-        (:func:`predictors.calibration.error_radius`)."""
-        from .calibration import error_radius
+        (:func:`predictors.tracking.radii.error_radius`)."""
+        from predictors.tracking.radii import error_radius
 
         return error_radius(self.name, config, noise_m, coverage)
 
@@ -282,7 +282,7 @@ def as_predictor(obj: Any) -> Predictor:
 
 def tracked(predictor: Any, config: TrackerConfig | None = None) -> Predictor:
     """A predictor that, through :meth:`Predictor.sense`, forecasts from the smoothed track of a
-    :class:`~predictors.tracker.Tracker` fusing every instant (e.g. ``tracked(predictors.get("gkae"))``).
+    :class:`~predictors.tracking.tracker.Tracker` fusing every instant (e.g. ``tracked(predictors.get("gkae"))``).
     ``predict``/``predict_batch`` stay those of ``predictor``."""
     if config is not None and not isinstance(config, TrackerConfig):
         raise ValueError(f"config must be a TrackerConfig or None, got {config!r}")

@@ -8,15 +8,9 @@ import pytest
 import predictors
 from baselines.covert_first import CovertFirst
 from covert_env.config import make_config
-from predictors.calibration import (
-    RADIUS_SLACK_M,
-    conformal_radius,
-    coverage_of,
-    error_radius,
-    load_table,
-    motion_signature,
-)
-from predictors.evaluation import run_sensed, scenario, sensed_flights
+from predictors.evaluation.calibration import RADIUS_SLACK_M, conformal_radius
+from predictors.tracking.radii import coverage_of, error_radius, load_table, motion_signature
+from predictors.evaluation.sensed import run_sensed, scenario, sensed_flights
 
 
 def test_conformal_radius_by_hand():

@@ -127,7 +127,7 @@ def test_simulate_writes_its_own_folder(tmp_path, monkeypatch, capsys):
 def test_eval_predictors_tables_fit_100_columns():
     from rich.console import Console
 
-    from covert_uav import predictor_evaluation as pe
+    from predictors.evaluation import windows as pe
 
     rows = [{"preset": preset, "role": "robustness" if preset == "patrol" else "main", "predictor": name,
              "windows": 560, "status": "ok", "rmse_m": {str(h): 123.456 for h in pe.HORIZONS}, "eps_pred": 1.2345e-10}

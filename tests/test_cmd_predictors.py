@@ -7,7 +7,7 @@ import json
 import pytest
 
 from covert_uav import cli
-from predictors.datasets import dataset_meta
+from predictors.training.datasets import dataset_meta
 
 
 def test_make_dataset_train_and_eval_family_end_to_end(tmp_path):

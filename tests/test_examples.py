@@ -2,28 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 
 import covert_env
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+from scripts import load_script
 
-
-def load_example(name: str):
-    module_name = f"example_{name}"
-    spec = importlib.util.spec_from_file_location(module_name, EXAMPLES / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[module_name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_quickstart_runs(capsys):
-    module = load_example("quickstart")
+    module = load_script("examples/quickstart.py")
     summary = module.main(module.Args(steps=25))
     assert set(summary) == {"detection_rate", "link_satisfaction", "rx_ratio_max", "random_detection_rate"}
     assert 0.0 <= summary["detection_rate"] <= 1.0 and summary["link_satisfaction"] > 0.5

@@ -10,7 +10,7 @@ import pytest
 
 import baselines
 import predictors
-from predictors.constant_velocity import ConstantVelocity
+from predictors.classical.constant_velocity import ConstantVelocity
 from covert_uav import cli
 from covert_uav.evaluation import run_episodes
 
@@ -86,7 +86,7 @@ def test_an_own_per_node_controller_acts_on_the_pettingzoo_env():
 # --- your own GKAE file ----------------------------------------------------------------------
 
 def test_an_own_gkae_file_loads_by_path_in_python_and_on_the_command_line(tmp_path, capsys):
-    from predictors.gkae import GKAEPredictor
+    from predictors.learned.gkae import GKAEPredictor
 
     path = tmp_path / "my_gkae.pt"
     mine = GKAEPredictor.untrained(seed=3)

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from covert_env.config import make_config
-from predictors.constant_turn import ConstantTurn
-from predictors.data import cut_windows
-from predictors.datasets import DatasetConfig, dataset_meta, load_dataset, make_dataset
-from predictors.families import MEMBERS, simulate_flight, turn_rate_bound
-from predictors.metrics import rmse_by_horizon
+from predictors.classical.constant_turn import ConstantTurn
+from predictors.training.windows import cut_windows
+from predictors.training.datasets import DatasetConfig, dataset_meta, load_dataset, make_dataset
+from predictors.training.families import MEMBERS, simulate_flight, turn_rate_bound
+from predictors.evaluation.metrics import rmse_by_horizon
 
 
 @pytest.mark.parametrize("member", sorted(MEMBERS))

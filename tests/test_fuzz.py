@@ -1,14 +1,15 @@
 """Seeded fuzzing (a few hundred cases): random configurations, controller
 options and malformed controller observations. Every invalid input must be
 refused with a ValueError or TypeError naming the parameter, every valid one
-accepted with finite outputs. ``examples/fuzz.py`` runs thousands, with a table."""
+accepted with finite outputs. ``python -m tools.fuzz`` runs thousands, with a table."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from covert_uav import fuzzing, fuzzing_arrays
+from scripts import load_script
+from tools import fuzzing, fuzzing_arrays
 
 
 def failures(results):
@@ -104,21 +105,8 @@ def test_fuzzed_actions_are_accepted_exactly_when_valid(vector):
     assert row["accepted"] >= 50 and row["refused"] >= 150
 
 
-def _load_example(name: str):
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent.parent / "examples" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(f"example_{name}", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_fuzz_example_runs_with_a_tiny_budget(capsys, tmp_path):
-    module = _load_example("fuzz")
+    module = load_script("tools/fuzz.py")
     args = module.Args(configs=20, corners=5, actions=20, vector_actions=10, controllers=10, predictors=10,
                        memory_gib=0.0, json=str(tmp_path / "fuzz.json"))
     summary = module.main(args)
@@ -129,7 +117,7 @@ def test_fuzz_example_runs_with_a_tiny_budget(capsys, tmp_path):
 
 
 def test_solver_repeatability_example_runs_with_a_tiny_budget(capsys):
-    module = _load_example("solver_repeatability")
+    module = load_script("benchmarks/solver_repeatability.py")
     rows = module.main(module.Args(steps=3, burners=1))
     assert [row["identical"] for row in rows[:2]] == [True, True]  # the node-budget rows
     assert "| controller |" in capsys.readouterr().out

@@ -10,13 +10,13 @@ import torch
 
 import predictors
 from covert_env.validation import MAX_HORIZON_STEPS
-from predictors.constant_turn import ConstantTurn
-from predictors.datasets import DatasetConfig, Split, fly_split
-from predictors.features import constant_turn_base
-from predictors.gkae import GKAEConfig, GKAENoGraph, GKAEPredictor, KAEPredictor, KoopmanNet
-from predictors.learned import tensors
-from predictors.metrics import rmse_by_horizon
-from predictors.trainer import TrainConfig, train
+from predictors.classical.constant_turn import ConstantTurn
+from predictors.training.datasets import DatasetConfig, Split, fly_split
+from predictors.learned.features import constant_turn_base
+from predictors.learned.gkae import GKAEConfig, GKAENoGraph, GKAEPredictor, KAEPredictor, KoopmanNet
+from predictors.learned.base import tensors
+from predictors.evaluation.metrics import rmse_by_horizon
+from predictors.training.trainer import TrainConfig, train
 
 TINY = GKAEConfig(koopman_dim=4, hidden=8, encoder_hidden=8)
 TINY_TRAIN = TrainConfig(epochs=3, batch_uavs=64, threads=1, seed=3)
@@ -26,7 +26,7 @@ TINY_DATA = DatasetConfig(members=("circles", "flock"), train_flights=3, val_fli
 
 @pytest.fixture(scope="module")
 def tracks() -> np.ndarray:
-    from predictors.data import make_windows
+    from predictors.training.windows import make_windows
 
     return make_windows("flocking", "test", 1, flight_steps=300).tracks[:6]
 
@@ -190,7 +190,7 @@ def test_resume_rejects_other_settings(tmp_path, tiny_data):
 def test_shipped_model_loads_via_registry_and_beats_constant_velocity(tracks, name):
     p = predictors.get(name)
     assert p.name == name and p.info.get("command", "").startswith("covert-uav train-gkae")
-    from predictors.data import make_windows
+    from predictors.training.windows import make_windows
 
     w = make_windows("flocking", "test", 2, flight_steps=400, stride=40)
     cv = predictors.get("constant_velocity").predict_batch(w.tracks, 80)

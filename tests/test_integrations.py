@@ -22,7 +22,8 @@ import pytest
 
 import covert_env
 
-EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
+from scripts import load_script
+
 ENV_ID = "covert_env:CovertComm-v0"
 EXTRAS = {"stable_baselines3": "sb3", "supersuit": "supersuit", "ray": "rllib", "torchrl": "torchrl",
           "benchmarl": "benchmarl", "tianshou": "tianshou"}
@@ -47,11 +48,7 @@ def need(module: str):
 
 
 def load_example(name: str):
-    spec = importlib.util.spec_from_file_location(f"example_{name}", os.path.join(EXAMPLES, f"{name}.py"))
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
+    return load_script(f"examples/{name}.py")
 
 
 @pytest.fixture(autouse=True)

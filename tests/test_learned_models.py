@@ -10,12 +10,12 @@ import pytest
 import torch
 
 import predictors
-from predictors.datasets import DatasetConfig, Split, fly_split
-from predictors.fileio import FORMAT_VERSION, checksum, read_payload, write_payload
-from predictors.gkae import GKAEConfig, GKAEPredictor, KAEPredictor
-from predictors.seq_gru import GRUConfig, GRUPredictor
-from predictors.seq_transformer import TransformerConfig, TransformerPredictor
-from predictors.trainer import TrainConfig, train
+from predictors.training.datasets import DatasetConfig, Split, fly_split
+from predictors.learned.fileio import FORMAT_VERSION, checksum, read_payload, write_payload
+from predictors.learned.gkae import GKAEConfig, GKAEPredictor, KAEPredictor
+from predictors.learned.seq_gru import GRUConfig, GRUPredictor
+from predictors.learned.seq_transformer import TransformerConfig, TransformerPredictor
+from predictors.training.trainer import TrainConfig, train
 
 MODELS = {
     "gkae": (GKAEPredictor, GKAEConfig(koopman_dim=4, hidden=8, encoder_hidden=8, koopman="auxiliary")),
@@ -27,7 +27,7 @@ MODELS = {
 
 @pytest.fixture(scope="module")
 def tracks() -> np.ndarray:
-    from predictors.data import make_windows
+    from predictors.training.windows import make_windows
 
     return make_windows("flocking", "test", 1, flight_steps=300).tracks[:4]
 
@@ -42,7 +42,7 @@ def tiny_data() -> dict[str, Split]:
 def _model(kind, seed=7):
     """An untrained network, without the physical bounds every forecast is held to (an
     untrained one breaks them; these tests are about the network itself)."""
-    from predictors.limits import PhysicalLimits
+    from predictors.tracking.limits import PhysicalLimits
 
     cls, cfg = MODELS[kind]
     p = cls.untrained(cfg, seed=seed)
@@ -143,8 +143,8 @@ def test_sequence_baselines_are_equivariant(tracks, kind):
 
 
 def test_transformer_holds_its_correction_beyond_its_horizon(tracks):
-    from predictors.features import constant_turn_base
-    from predictors.limits import PhysicalLimits
+    from predictors.learned.features import constant_turn_base
+    from predictors.tracking.limits import PhysicalLimits
 
     p = _model("transformer")
     p.limits = PhysicalLimits(1e9, 1e9)  # the untrained net's forecast is not held to flight limits here
@@ -156,7 +156,7 @@ def test_transformer_holds_its_correction_beyond_its_horizon(tracks):
 
 
 def test_unknown_trainable_kind_is_an_error():
-    from predictors.trainer import predictor_class
+    from predictors.training.trainer import predictor_class
 
     with pytest.raises(ValueError, match="model must be one of"):
         predictor_class("lstm")

@@ -9,13 +9,13 @@ import pytest
 
 import predictors
 from covert_uav import cli
-from predictors.constant_turn import ConstantTurn
-from predictors.constant_velocity import ConstantVelocity
-from predictors.data import make_windows
-from predictors.dmd import DelayDMD, NotFittedError
-from predictors.last_seen import LastSeen
-from predictors.limits import PhysicalLimits
-from predictors.metrics import eps_pred, rmse_by_horizon
+from predictors.classical.constant_turn import ConstantTurn
+from predictors.classical.constant_velocity import ConstantVelocity
+from predictors.training.windows import make_windows
+from predictors.classical.dmd import DelayDMD, NotFittedError
+from predictors.classical.last_seen import LastSeen
+from predictors.tracking.limits import PhysicalLimits
+from predictors.evaluation.metrics import eps_pred, rmse_by_horizon
 
 
 @pytest.fixture(scope="module")
@@ -213,9 +213,26 @@ def test_dmd_rejects_bad_arguments_and_data():
         DelayDMD().fit(np.zeros((10, 3)))
 
 
-def test_dmd_default_model_is_deterministic(ready):
-    again = DelayDMD.load_default()
-    np.testing.assert_array_equal(again.operator_, ready["dmd"].operator_)
+def test_the_shipped_dmd_equals_a_fresh_fit_of_its_recipe(ready):
+    from predictors.training.windows import fit_default_dmd
+
+    np.testing.assert_array_equal(fit_default_dmd().operator_, ready["dmd"].operator_)
+
+
+def test_dmd_file_round_trips_and_refuses_an_edited_operator(tmp_path):
+    import json
+
+    model = DelayDMD(delays=3).fit(linear_flights(2, 40, 0)[0])
+    path = model.save(tmp_path / "dmd.json")
+    np.testing.assert_array_equal(DelayDMD.load(path).operator_, model.operator_)
+    body = json.loads(path.read_text())
+    body["operator"][0][0] += 1e-9
+    path.write_text(json.dumps(body))
+    with pytest.raises(ValueError, match="dmd.json.*sha256"):
+        DelayDMD.load(path)
+    path.write_text("not json")
+    with pytest.raises(ValueError, match="dmd.json: not a readable DMD model file"):
+        DelayDMD.load(path)
 
 
 # --- eval-predictors -------------------------------------------------------------------
@@ -412,7 +429,7 @@ def test_nan_outside_the_dropout_path_is_a_clear_error():
 def test_tracked_constant_turn_fuses_instants_under_noise(paper_windows):
     """1 m of noise: after a few instants the tracked forecast beats the one-track fit by far."""
     from covert_env.config import make_config
-    from predictors.evaluation import rms, run_sensed, sensed_flights
+    from predictors.evaluation.sensed import rms, run_sensed, sensed_flights
 
     config = make_config("paper")
     truth = sensed_flights(config, "test", 2, 400)
@@ -437,7 +454,7 @@ def adversarial_tracks() -> dict[str, np.ndarray]:
 
 def test_no_forecast_breaks_the_physical_bounds_on_adversarial_tracks(ready):
     from predictors.base import default_limits
-    from predictors.limits import violations
+    from predictors.tracking.limits import violations
 
     limits = default_limits()
     for kind, track in adversarial_tracks().items():
@@ -455,7 +472,7 @@ def test_no_forecast_breaks_the_physical_bounds_on_adversarial_tracks(ready):
 
 
 def test_the_projection_keeps_lawful_forecasts_and_bounds_the_others():
-    from predictors.limits import PhysicalLimits, project, violations
+    from predictors.tracking.limits import PhysicalLimits, project, violations
 
     limits = PhysicalLimits(30.0, 0.6)
     lawful = circles(np.array([0.05]), 2.5, 41)
@@ -472,7 +489,7 @@ def test_the_projection_keeps_lawful_forecasts_and_bounds_the_others():
 def test_any_predictor_forecasts_from_the_tracker_through_the_generic_path():
     """"gkae+tracker": the GKAE fed the smoothed track the tracker's state implies."""
     from covert_env.config import make_config
-    from predictors.evaluation import rms, run_sensed, sensed_flights
+    from predictors.evaluation.sensed import rms, run_sensed, sensed_flights
 
     config = make_config("paper")
     truth = sensed_flights(config, "test", 2, 400)

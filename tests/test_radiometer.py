@@ -12,6 +12,7 @@ import pytest
 
 import baselines
 from baselines.base import detection_limits_w
+from scripts import load_script
 from covert_env import radiometer
 from covert_env.config import MAX_RADIOMETER_SAMPLES, make_config
 from covert_env.gym_env import CovertCommEnv
@@ -352,15 +353,7 @@ def test_env_reports_the_radiometer_probability_of_the_received_power(overrides)
 
 
 def test_detection_probability_example_runs(tmp_path):
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parent.parent / "examples" / "detection_probability.py"
-    spec = importlib.util.spec_from_file_location("example_detection_probability", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
+    module = load_script("benchmarks/detection_probability.py")
     runs = tuple(r for r in module.RUNS if r[2] in ("oracle", "last_seen"))
     out = tmp_path / "p.png"
     summary = module.main(module.Args(steps=30, out=str(out), runs=runs))
@@ -372,7 +365,7 @@ def test_detection_probability_example_runs(tmp_path):
 
 
 def test_radiometer_readme_line_compares_gkae_with_the_baselines():
-    from covert_uav import readme_tables
+    from tools import readme_tables
     from covert_uav.benchmark import RESULT_KEYS
 
     def row(label, violations, excess):

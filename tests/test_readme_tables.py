@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from covert_uav import readme_tables
+from tools import readme_tables
 from covert_uav.benchmark import RESULT_KEYS
 
 

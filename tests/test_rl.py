@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from scripts import load_script
 import covert_env  # noqa: F401  registers CovertComm-v0
 from baselines.rl_features import central_rows, gate_action, node_rows, central_row_size, node_row_size
 from baselines.rl_policy import MODELS_DIR, RLPolicy, load_policy
@@ -278,13 +279,7 @@ def test_rllib_one_iteration_writes_a_checkpoint_that_eval_rl_loads(tmp_path, ca
 # ----------------------------------------------------------------- examples
 
 def test_learning_curve_example_plots_training_logs(tmp_path, central_file):
-    import importlib.util
-    import sys
-
-    spec = importlib.util.spec_from_file_location("example_rl_curves", Path(__file__).parents[1] / "examples" / "rl_learning_curves.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["example_rl_curves"] = module
-    spec.loader.exec_module(module)
+    module = load_script("benchmarks/rl_learning_curves.py")
     np.testing.assert_allclose(module.running_mean(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])
     (tmp_path / "ppo_tiny.csv").write_text(central_file.with_suffix(".csv").read_text())
     out = tmp_path / "curves.png"

@@ -64,7 +64,7 @@ def episode_actions(name: str, steps: int, **options) -> list[bytes]:
 @pytest.mark.parametrize("name", ["two_way", "covert_first"])
 def test_default_limits_repeat_bit_for_bit(name):
     """Node budgets do not look at the clock: two runs of a seeded episode agree
-    (examples/solver_repeatability.py checks the same under load)."""
+    (benchmarks/solver_repeatability.py checks the same under load)."""
     assert episode_actions(name, 30) == episode_actions(name, 30)
 
 

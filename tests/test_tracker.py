@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from predictors.limits import PhysicalLimits
-from predictors.tracker import Tracker, TrackerConfig, lag_sums, predict, transition, update
+from predictors.tracking.limits import PhysicalLimits
+from predictors.tracking.tracker import Tracker, TrackerConfig, lag_sums, predict, transition, update
 
 
 def test_one_kalman_step_by_hand():
@@ -141,8 +141,8 @@ def test_bad_settings_name_the_parameter():
 
 
 def test_scenario_bounds_and_turn_range_by_hand():
-    from predictors.constant_turn import ConstantTurn
-    from predictors.limits import turn_range
+    from predictors.classical.constant_turn import ConstantTurn
+    from predictors.tracking.limits import turn_range
 
     assert turn_range("paper") == pytest.approx((0.15, 0.35))  # 0.25 rad/s, no spread, 0.1 margin
     assert turn_range("flocking") == pytest.approx((-0.7, 0.7))  # 0.4 spread + 0.2 steering + 0.1

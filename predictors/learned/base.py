@@ -1,0 +1,144 @@
+"""The shared frame of every learned forecaster: a correction to constant turn.
+
+A learned predictor is a :class:`CorrectionNet` (torch) behind
+:class:`LearnedPredictor`. The net maps features of the tracks
+(:mod:`predictors.learned.features`) to a correction in each UAV's heading frame, in
+units of ``residual_scale_m``, for steps 1..horizon; the predictor adds it,
+rotated back into the area frame, to the constant-turn base. Where a net has
+learned that nothing can be corrected it outputs zeros and the forecast is
+constant turn. The trainer (:mod:`predictors.training.trainer`) and the file format
+(:mod:`predictors.learned.fileio`) work on any such pair.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+from torch import nn
+
+from predictors.base import Predictor
+from predictors.learned.features import add_from_heading_frame, constant_turn_base
+from predictors.learned.fileio import load_model, load_state, save_model
+
+MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+#: swarms per forward pass at inference (bounds the memory of large batches)
+CHUNK = 2048
+
+
+class CorrectionNet(nn.Module):
+    """Interface of the networks: features in, heading-frame corrections out.
+
+    Shapes:
+        ``features(tracks (B, H, L, 3), theta (B, L))`` -> dict of float32 arrays;
+        ``forward(features as tensors, horizon)`` -> (corrections (B, horizon, L, 2), auxiliary loss);
+        ``forecast(features as arrays, horizon)`` -> corrections as a float32 array.
+    """
+
+    config: Any
+
+    def features(self, tracks: np.ndarray, theta: np.ndarray) -> dict[str, np.ndarray]:
+        raise NotImplementedError
+
+    def forward(self, feats: dict[str, torch.Tensor], horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
+        raise NotImplementedError
+
+    def forecast(self, feats: dict[str, np.ndarray], horizon: int) -> np.ndarray:
+        """Inference; the default runs :meth:`forward` under ``torch.no_grad()``."""
+        with torch.no_grad():
+            out, _ = self(tensors(feats), horizon)
+        return out.numpy()
+
+    def reset_parameters(self, generator: torch.Generator) -> None:
+        """Every parameter from ``generator`` or a constant (reproducible): matrices
+        Uniform(+-1/sqrt(fan_in)), biases 0, other vectors (norm scales) 1.
+        Subclasses override what needs another start (Koopman eigenvalues)."""
+        with torch.no_grad():
+            for name, p in self.named_parameters():
+                if p.dim() >= 2:
+                    bound = 1.0 / float(np.sqrt(p.shape[-1]))
+                    p.uniform_(-bound, bound, generator=generator)
+                elif "bias" in name.rsplit(".", 1)[-1]:
+                    p.zero_()
+                else:
+                    p.fill_(1.0)
+
+
+def tensors(feats: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in feats.items()}
+
+
+class LearnedPredictor(Predictor):
+    """A trained :class:`CorrectionNet` behind the Predictor interface (numpy in, numpy out).
+
+    Subclasses set ``name`` (the registry name), ``kind`` (the file's model
+    kind; defaults to ``name``), ``config_class`` and ``net_class``.
+    """
+
+    kind: ClassVar[str] = ""
+    config_class: ClassVar[type]
+    net_class: ClassVar[type]
+
+    def __init__(self, net: CorrectionNet | None = None, info: dict[str, Any] | None = None):
+        """``net=None``: an untrained default network (weights from seed 0)."""
+        if net is None:
+            net = self.new_net(self.config_class(), seed=0)
+        if not isinstance(net, self.net_class):
+            raise ValueError(f"{type(self).__name__} needs a {self.net_class.__name__}, got {type(net).__name__}")
+        self.net = net.eval()
+        self.config = net.config
+        self.min_track_length = max(3, net.config.history + 1)
+        self.info = dict(info or {})
+
+    @classmethod
+    def new_net(cls, config: Any, seed: int = 0) -> CorrectionNet:
+        net = cls.net_class(config)
+        net.reset_parameters(torch.Generator().manual_seed(seed))
+        return net
+
+    @classmethod
+    def untrained(cls, config: Any = None, seed: int = 0, **options: Any) -> "LearnedPredictor":
+        """A randomly initialised predictor (tests, smoke runs)."""
+        return cls(cls.new_net(config if config is not None else cls.config_class(), seed), **options)
+
+    def _predict_batch(self, tracks: np.ndarray, horizon: int) -> np.ndarray:
+        out = []
+        for i in range(0, len(tracks), CHUNK):
+            part = tracks[i : i + CHUNK]
+            base, theta = constant_turn_base(part, horizon)
+            corr = self.net.forecast(self.net.features(part, theta), horizon)
+            out.append(add_from_heading_frame(base, corr, theta, self.config.residual_scale_m))
+        return out[0] if len(out) == 1 else np.concatenate(out)
+
+    # -- files ---------------------------------------------------------------
+
+    def save(self, path: str | Path) -> Path:
+        """One checked file (:mod:`predictors.learned.fileio`): settings, weights, training info; written atomically."""
+        return save_model(path, self.file_kind(), dataclasses.asdict(self.config), self.net.state_dict(), self.info)
+
+    @classmethod
+    def load(cls, path: str | Path, **options: Any) -> "LearnedPredictor":
+        settings, state, info = load_model(path, cls.file_kind())
+        try:
+            config = cls.config_class(**settings)
+            config.validate()
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{path}: settings are not a valid {cls.config_class.__name__} ({err})") from None
+        net = cls.net_class(config)
+        load_state(net, state, path)
+        return cls(net, info=info, **options)
+
+    @classmethod
+    def file_kind(cls) -> str:
+        return cls.kind or cls.name
+
+    @classmethod
+    def load_default(cls, path: str | Path | None = None, **options: Any) -> "LearnedPredictor":
+        """The shipped model ``predictors/models/<kind>.pt``, or the file at ``path``."""
+        return cls.load(MODELS_DIR / f"{cls.file_kind()}.pt" if path is None else path, **options)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.config})"
