@@ -5,18 +5,19 @@ scenario config; ``baselines.available()`` lists the names. Every controller
 plans against the observation's ``uav_forecast``, so any controller runs
 with any of the environment's predictors.
 
-=============  =====================================================================
-name           what it solves
-=============  =====================================================================
-uniform        paper P2': one power for all, ``max_n tau_n(C)`` (closed form)
-per_node       paper P2, out-links: ``P_n = tau_n(C)`` (closed form)
-two_way        P2 with >= C two-way links per node: MILP (HiGHS), min max received power
-covert_first   most satisfied nodes, undetected at the forecast with a margin: MILP
-full_power     every node at Pmax (bound)
-silence        every node silent (bound)
-rl             learned per-node gate on the central observation, one PPO file per preset (rl_policy.py)
-rl_shared      the same gate learned per node on its own PettingZoo observation (rl_shared.py)
-=============  =====================================================================
+================  =====================================================================
+name              what it solves
+================  =====================================================================
+uniform           paper P2': one power for all, ``max_n tau_n(C)`` (closed form)
+per_node          paper P2, out-links: ``P_n = tau_n(C)`` (closed form)
+two_way           P2 with >= C two-way links per node: MILP (HiGHS), min max received power
+covert_first      most satisfied nodes, undetected at the forecast with a margin: MILP
+covert_connected  the most connected network undetected at the forecast (same margins): greedy + flow MILP
+full_power        every node at Pmax (bound)
+silence           every node silent (bound)
+rl                learned per-node gate on the central observation, one PPO file per preset (rl_policy.py)
+rl_shared         the same gate learned per node on its own PettingZoo observation (rl_shared.py)
+================  =====================================================================
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ REGISTRY: dict[str, str] = {
     "per_node": "baselines.per_node:PerNodePower",
     "two_way": "baselines.two_way:TwoWayPower",
     "covert_first": "baselines.covert_first:CovertFirst",
+    "covert_connected": "baselines.covert_connected:CovertConnected",
     "full_power": "baselines.bounds:FullPower",
     "silence": "baselines.bounds:Silence",
     "rl": "baselines.rl_policy:RLPolicy",

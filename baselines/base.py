@@ -53,7 +53,7 @@ from covert_env import radiometer
 from covert_env.actions import power_to_action
 from covert_env.config import ScenarioConfig
 from covert_env.observation import DBM_HIGH, central_space
-from covert_env.validation import check_real_array
+from covert_env.validation import check_nonnegative, check_real_array
 
 #: relative headroom added to every planned link power, so that float32
 #: observations and actions never round a needed power just below its threshold
@@ -84,6 +84,43 @@ def detection_limits_w(config: ScenarioConfig, covertness: str = "per_uav") -> t
     if covertness == "per_uav":
         return uav, np.inf
     return uav, radiometer.network_received_power_bound(eps, det)
+
+
+class ForecastMargin:
+    """The horizontal radius r (m) around each forecast UAV position within which the
+    covertness-first controllers hold covertness (docs/model.md section 6), growing with
+    the forecast's age since errors grow with the horizon::
+
+        r = margin_m + margin_rate_mps * age_steps * dt_s
+
+    with age_steps = forecast_age * sensing_interval; or, with ``calibrated="NAME"``, the
+    predictor NAME's calibrated error radius at ``coverage`` for the forecast step in use
+    (age_steps + sensing delay + 1; :mod:`predictors.tracking.radii`), looked up once for
+    this config's swarm motion and sensing noise and extended linearly beyond the table."""
+
+    def __init__(self, config: ScenarioConfig, margin_m: float, margin_rate_mps: float,
+                 calibrated: str | None = None, coverage: float = 0.95):
+        self.config = config
+        self.margin_m = check_nonnegative("margin_m", margin_m, maximum=1e6, unit="m")
+        self.margin_rate_mps = check_nonnegative("margin_rate_mps", margin_rate_mps, maximum=1e4, unit="m/s")
+        self.calibrated = calibrated
+        self.coverage = coverage
+        self.radius_table_m: np.ndarray | None = None
+        if calibrated is not None:
+            from predictors.tracking.radii import error_radius
+
+            self.radius_table_m = error_radius(calibrated, config, coverage=coverage)
+
+    def radius_m(self, obs: Mapping[str, np.ndarray]) -> float:
+        """r (m) for this observation's forecast age."""
+        age_steps = float(obs["forecast_age"][0]) * self.config.sensing.sensing_interval
+        if self.radius_table_m is None:
+            return self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s
+        table = self.radius_table_m
+        k = int(round(age_steps)) + int(getattr(self.config.sensing, "sensing_delay_steps", 0))  # index of step k + 1
+        if k < len(table):
+            return float(table[k])
+        return float(table[-1] + (k - len(table) + 1) * max(table[-1] - table[-2], 0.0))
 
 
 class Controller(ABC):

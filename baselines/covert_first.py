@@ -8,7 +8,7 @@ import numpy as np
 
 from covert_env.validation import check_nonnegative
 
-from .base import OK, OVER_PMAX, Controller
+from .base import OK, OVER_PMAX, Controller, ForecastMargin
 from .milp import DEFAULT_NODE_LIMIT, check_limits, solve
 
 #: status when some nodes are silenced to stay below P_det at the forecast
@@ -75,30 +75,19 @@ class CovertFirst(Controller):
         coverage: float = 0.95,
     ):
         super().__init__(config, covertness)
-        self.margin_m = check_nonnegative("margin_m", margin_m, maximum=1e6, unit="m")
-        self.margin_rate_mps = check_nonnegative("margin_rate_mps", margin_rate_mps, maximum=1e4, unit="m/s")
+        self.margin = ForecastMargin(config, margin_m, margin_rate_mps, calibrated, coverage)
+        self.margin_m, self.margin_rate_mps = self.margin.margin_m, self.margin.margin_rate_mps
         self.margin_db = check_nonnegative("margin_db", margin_db, maximum=100.0, unit="dB")
         self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
         self.last_silenced = 0
         self.last_optimal = True
         self.calibrated = calibrated
         self.coverage = coverage
-        self.radius_table_m: np.ndarray | None = None
-        if calibrated is not None:
-            from predictors.tracking.radii import error_radius
-
-            self.radius_table_m = error_radius(calibrated, config, coverage=coverage)
+        self.radius_table_m = self.margin.radius_table_m
 
     def margin_radius_m(self, obs: Mapping[str, np.ndarray]) -> float:
         """Horizontal uncertainty radius r (m) for this observation's forecast age."""
-        age_steps = float(obs["forecast_age"][0]) * self.config.sensing.sensing_interval
-        if self.radius_table_m is None:
-            return self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s
-        table = self.radius_table_m
-        k = int(round(age_steps)) + int(getattr(self.config.sensing, "sensing_delay_steps", 0))  # index of step k + 1
-        if k < len(table):
-            return float(table[k])
-        return float(table[-1] + (k - len(table) + 1) * max(table[-1] - table[-2], 0.0))
+        return self.margin.radius_m(obs)
 
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         need = self.required_power_w(obs)

@@ -63,11 +63,13 @@ class Rows:
 @dataclass(frozen=True)
 class Solution:
     """``x`` is None when no feasible point was found within the limits;
-    ``optimal`` is False when a limit stopped the solve."""
+    ``optimal`` is False when a limit stopped the solve; ``infeasible``: HiGHS proved
+    that no point exists."""
 
     x: np.ndarray | None
     optimal: bool
     message: str
+    infeasible: bool = False
 
 
 def check_limits(time_limit_s: object, node_limit: object) -> tuple[float | None, int | None]:
@@ -123,7 +125,7 @@ def _run(problem: tuple, options: dict[str, object]) -> Solution:
     cost, integrality, bounds, constraints = problem
     result = milp(cost, integrality=integrality, bounds=bounds, constraints=constraints, options=options)
     x = None if result.x is None else np.asarray(result.x, dtype=float)
-    return Solution(x=x, optimal=result.status == 0, message=str(result.message))
+    return Solution(x=x, optimal=result.status == 0, message=str(result.message), infeasible=result.status == 2)
 
 
 def _child(conn, problem: tuple, options: dict[str, object]) -> None:

@@ -204,6 +204,23 @@ def connectivity_metrics(adjacency: np.ndarray) -> tuple[np.ndarray, np.ndarray,
     return pairs, sizes.max(axis=1) / n, sizes
 
 
+def sink_reach(adjacency: np.ndarray, sinks: tuple[int, ...], largest_component: np.ndarray) -> np.ndarray:
+    """The share of the N nodes that reach a sink over two-way links, per graph of a stack
+    (B, N, N): the nodes in a component that holds one of ``sinks`` (a sink reaches itself,
+    so a silent sink alone gives 1/N). With no sink configured every node is a candidate
+    command post, and the best one reaches its component: the value is then
+    ``largest_component`` (B,), the largest component's share, returned as a copy."""
+    if not sinks:
+        return np.array(largest_component, dtype=float)
+    reached = np.zeros(adjacency.shape[:2], dtype=bool)
+    reached[:, list(sinks)] = True
+    while True:  # breadth-first from every sink at once: one round per hop
+        grown = reached | (adjacency & reached[:, None, :]).any(axis=2)
+        if np.array_equal(grown, reached):
+            return reached.mean(axis=1)
+        reached = grown
+
+
 def air_gain(config: ScenarioConfig, uav_positions: np.ndarray, node_positions: np.ndarray) -> np.ndarray:
     """Air-ground power gain d_ln^-eta' (..., L, N) for UAV positions (..., L, 3) and node
     positions (..., N, 3) (leading axes broadcast): line of sight, no fading."""

@@ -102,6 +102,22 @@ def _check_name(name: str, value: Any, choices: tuple[str, ...]) -> str:
     return str(check_choice(name, value, choices))
 
 
+def indices(maximum: int) -> Any:
+    """A tuple of distinct indices in 0 .. maximum (lists and numpy arrays of integers
+    accepted, stored as a tuple of int in the order given); the default is the empty tuple."""
+    check = functools.partial(check_index_tuple, maximum=maximum)
+    return field(default=(), metadata={"check": check, "range": f"distinct indices in 0 .. {maximum}"})
+
+
+def check_index_tuple(name: str, value: Any, maximum: int) -> tuple[int, ...]:
+    if not (isinstance(value, (tuple, list, range)) or (type(value).__name__ == "ndarray" and value.ndim == 1)):
+        raise ValueError(f"{name} must be a tuple of distinct indices in 0 .. {maximum}, got {value!r}")
+    out = tuple(check_integer(f"{name}[{k}]", v, minimum=0, maximum=maximum) for k, v in enumerate(value))
+    if len(set(out)) != len(out):
+        raise ValueError(f"{name} must hold distinct indices, got {out!r}")
+    return out
+
+
 class _Checked:
     """Checks and normalises every declared field at construction."""
 
@@ -159,6 +175,7 @@ class GroundConfig(_Checked):
     fading: str = choice("rayleigh", FADING_MODELS)  # "rayleigh": nu ~ Exp(1), reciprocal, redrawn every step; "none": nu = 1
     fading_known: bool = flag(True)  # the CU sees the next step's fading before it acts
     outage_probability: float = real(0.1, ge=1e-6, lt=1.0)  # per-link outage target used when fading is not known
+    sink_nodes: tuple[int, ...] = indices(MAX_NODES - 1)  # nodes that every node should reach (a command post); () for none
 
     def _check_relations(self) -> None:
         if self.num_nodes < self.required_links + 1:
@@ -166,6 +183,10 @@ class GroundConfig(_Checked):
                 f"num_nodes={self.num_nodes} is too small for required_links={self.required_links}: "
                 f"each node needs C other nodes, so num_nodes must be at least required_links + 1 "
                 f"= {self.required_links + 1}"
+            )
+        if any(k >= self.num_nodes for k in self.sink_nodes):
+            raise ValueError(
+                f"sink_nodes={self.sink_nodes} names a node outside 0 .. num_nodes - 1 = {self.num_nodes - 1}"
             )
 
     @property

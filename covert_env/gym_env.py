@@ -77,7 +77,10 @@ class CovertCommEnv(RenderingMixin, gym.Env):
 
     At reset and every step: ``uav_positions`` (L, 3) m, ``node_positions``
     (N, 3) m, ``tx_power`` (N,) W, ``received_power`` (L,) W, ``rx_ratio``,
-    ``detected``, ``out_links`` (N,), ``connected``, plus
+    ``detected``, ``out_links`` (N,), ``connected``, ``connected_pairs`` (the share
+    of node pairs joined over two-way links), ``largest_component`` (its share of
+    nodes), ``sink_reach`` (the share of nodes in a component with one of the
+    config's ``sink_nodes``; ``largest_component`` when none is named), plus
     ``link_satisfaction``, ``forecast_next`` (L, 3) m, ``steps_since_sensing``.
 
     ## Arguments

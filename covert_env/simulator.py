@@ -137,6 +137,7 @@ class CovertSimulator:
         self.connected = np.zeros(B, dtype=bool)
         self.connected_pairs = np.zeros(B)
         self.largest_component = np.zeros(B)
+        self.sink_reach = np.zeros(B)
         self.num_satisfied = np.zeros(B, dtype=int)
         self.received_power = np.zeros((B, L))
         self.rx_ratio = np.zeros(B)
@@ -163,6 +164,7 @@ class CovertSimulator:
         self.two_way = reach & reach.transpose(0, 2, 1)
         self.connected_pairs, self.largest_component, _ = channel.connectivity_metrics(self.two_way)
         self.connected = self.largest_component == 1.0
+        self.sink_reach = channel.sink_reach(self.two_way, cfg.ground.sink_nodes, self.largest_component)
         gain = w.gain[:, j]
         self.received_power = channel.received_power(gain, power)
         self.rx_ratio = self.received_power.max(axis=1) / cfg.detection.detection_threshold_w
@@ -354,6 +356,7 @@ class CovertSimulator:
             "connected": self.connected.copy(),
             "connected_pairs": self.connected_pairs.copy(),
             "largest_component": self.largest_component.copy(),
+            "sink_reach": self.sink_reach.copy(),
             "link_satisfaction": self.num_satisfied / N,
             "forecast_next": self.forecast_next.copy(),
             "steps_since_sensing": np.full(self.num_envs, self.t - self.sensed_at),

@@ -177,14 +177,30 @@ def bool_value(rng: np.random.Generator) -> tuple[Any, bool]:
     return options[rng.integers(len(options))]
 
 
-def field_value(rng: np.random.Generator, f) -> tuple[Any, bool]:
+def indices_value(rng: np.random.Generator, maximum: int) -> tuple[Any, bool | None]:
+    """A value for a tuple-of-indices field: valid by itself, or None when only the
+    relation to num_nodes decides (an index may exceed the scenario's nodes)."""
+    pick = rng.integers(8)
+    if pick < 4:
+        k = rng.choice(30, size=rng.integers(0, 4), replace=False)
+        wrap = [tuple, list, np.array, lambda v: tuple(np.int64(x) for x in v)][rng.integers(4)]
+        return wrap([int(x) for x in k]), None
+    wrong = [3, "0", (1, 1), (-1,), (maximum + 1,), (True,), (0.0,), np.zeros((1, 1), int), {0: 1}, None]
+    return wrong[rng.integers(len(wrong))], False
+
+
+def field_value(rng: np.random.Generator, f) -> tuple[Any, bool | None]:
     check = f.metadata["check"]
     optional = bool(f.metadata.get("optional"))
     if optional:
         if rng.integers(4) == 0:
             return None, True
         check = check.keywords["check"]
+    from covert_env.config import check_index_tuple
+
     kw = getattr(check, "keywords", {})
+    if getattr(check, "func", None) is check_index_tuple:
+        return indices_value(rng, kw["maximum"])
     if "choices" in kw:
         value, ok = choice_value(rng, kw["choices"])
     elif "min_inclusive" in kw:
@@ -226,7 +242,7 @@ def config_cases(rng: np.random.Generator, count: int, run_env: bool = True) -> 
             value, ok = field_value(rng, f)
             overrides[f.name] = value
             names.append(f.name)
-            if not ok:
+            if ok is False:
                 invalid.append(f.name)
         preset = presets[rng.integers(len(presets))]
         seed = int(rng.integers(2**31))
@@ -245,6 +261,8 @@ def _config_run(preset: str, overrides: dict[str, Any], seed: int, run_env: bool
         for key, value in overrides.items():  # stored as the plain number given
             stored = flat[key]
             if stored is None and value is None:  # an optional field left to be derived
+                continue
+            if isinstance(stored, tuple) and all(type(k) is int for k in stored):  # a tuple of indices
                 continue
             if type(stored) not in (int, float, bool, str):
                 return f"outside: {key} stored as {type(stored).__name__}"

@@ -1,0 +1,160 @@
+"""Covert connectivity: the two-way links to keep so that the network holds together
+while no forecast UAV can detect it."""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from covert_env.validation import check_bool, check_choice, check_integer, check_nonnegative
+
+from .base import OK, OVER_PMAX, Controller, ForecastMargin
+from .connectivity import GREEDY_OBJECTIVES, OBJECTIVES, LinkProblem, greedy
+from .covert_first import REDUCED, ROUNDING_SLACK
+from .milp import DEFAULT_NODE_LIMIT, check_limits
+
+SOLVERS = ("milp", "greedy")
+
+
+class CovertConnected(Controller):
+    """Choose the two-way links to keep, and so every node's power, to maximise the
+    network's connectivity subject to no detection at the forecast UAV positions with a
+    safety margin (docs/model.md section 6); among plans of equal value, the least total
+    power.
+
+    ``objective``:
+
+    * ``"largest_component"`` (default): the node count of the largest component;
+    * ``"connected_pairs"``: the node pairs joined over two-way links;
+    * ``"sink_reach"``: the nodes in a component with one of the config's
+      ``sink_nodes`` (a command post; at least one must be named);
+    * ``"two_way_links"``: the nodes with at least C two-way links, with no
+      connectivity asked (the two_way end: with the covertness rows slack this is
+      :class:`baselines.two_way.TwoWayPower`'s ``objective="total_power"`` problem);
+    * ``"out_links"``: the nodes with at least C out-links (the covert_first end:
+      :class:`baselines.covert_first.CovertFirst`'s problem, with total power as
+      its tie-break).
+
+    Covertness is covert_first's, with the same margins: every UAV may be anywhere
+    within a horizontal radius r of its forecast (``margin_m``, ``margin_rate_mps``, or
+    ``calibrated="PREDICTOR"`` with ``coverage``; :class:`baselines.base.ForecastMargin`),
+    the gains are the worst case over that disc, and the received power is held at
+    ``uav_limit_w * 10^(-margin_db/10)`` (and the network row under
+    ``covertness="network"``). The plan is checked at the forecast before it is returned.
+
+    ``solver="milp"`` (default): the greedy heuristic first; when it does not reach the
+    upper bound (the value of every individually covert link at once) the flow MILP of
+    :mod:`baselines.connectivity_milp` (HiGHS, ``node_limit`` branch-and-bound nodes:
+    the same answer at any load; optionally a wall-clock ``time_limit_s``), and the
+    better of the two plans. ``solver="greedy"``: the heuristic alone
+    (:func:`baselines.connectivity.greedy`, trying ``greedy_roots`` roots for the largest
+    component); for the first three objectives only.
+
+    After each call: ``last_value`` (the plan's objective value, an integer),
+    ``last_bound`` (the upper bound), ``last_optimal`` (the value is proven optimal: it
+    meets the bound or the MILP closed its gap), and ``last_status``: ``"ok"`` when the
+    whole network is joined (every node, pair or node reaching a sink), ``"over_pmax"``
+    when even at Pmax without UAVs it could not be, else ``"reduced"``.
+    """
+
+    name = "covert_connected"
+
+    def __init__(
+        self,
+        config,
+        objective: str = "largest_component",
+        solver: str = "milp",
+        margin_m: float = 10.0,
+        margin_rate_mps: float = 2.5,
+        margin_db: float = 0.0,
+        calibrated: str | None = None,
+        coverage: float = 0.95,
+        node_limit: int | None = DEFAULT_NODE_LIMIT,
+        time_limit_s: float | None = None,
+        greedy_roots: int = 16,
+        exact_tie_break: bool = False,
+        covertness: str = "per_uav",
+    ):
+        super().__init__(config, covertness)
+        self.objective = check_choice("objective", objective, OBJECTIVES)
+        self.solver = check_choice("solver", solver, SOLVERS)
+        if self.solver == "greedy" and self.objective not in GREEDY_OBJECTIVES:
+            raise ValueError(f"solver='greedy' solves objective in {list(GREEDY_OBJECTIVES)}, got objective={objective!r}")
+        if self.objective == "sink_reach" and not config.ground.sink_nodes:
+            raise ValueError("objective='sink_reach' needs the config's sink_nodes (e.g. sink_nodes=(0,)), got none")
+        self.margin = ForecastMargin(config, margin_m, margin_rate_mps, calibrated, coverage)
+        self.margin_db = check_nonnegative("margin_db", margin_db, maximum=100.0, unit="dB")
+        self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
+        self.greedy_roots = check_integer("greedy_roots", greedy_roots, minimum=1, maximum=10**6)
+        self.exact_tie_break = check_bool("exact_tie_break", exact_tie_break)
+        if self.exact_tie_break and self.solver != "milp":
+            raise ValueError("exact_tie_break=True needs solver='milp' (the heuristic does not minimise power)")
+        self.last_value = 0
+        self.last_bound = 0
+        self.last_optimal = True
+        self.last_solver = ""  # which plan was returned: "greedy" or "milp"
+
+    def problem(self, obs: Mapping[str, np.ndarray]) -> LinkProblem:
+        """This step's :class:`LinkProblem` from a checked observation."""
+        limit = 10.0 ** (-self.margin_db / 10.0) * (1.0 - ROUNDING_SLACK)
+        load = self.worst_case_gain(obs, self.margin.radius_m(obs)) / self.uav_limit_w
+        N = len(load[0])
+        cap = np.full(N, self.max_power_w)
+        aggregate = self.config.detection.detector != "per_node"
+        if not aggregate:
+            cap = np.minimum(cap, limit / load.max(axis=0))
+        return LinkProblem(thr=self.link_thresholds_w(obs), load=load, limit=limit,
+                           network_limit=limit * self.network_limit_w / self.uav_limit_w, cap=cap,
+                           aggregate=aggregate, sinks=tuple(self.config.ground.sink_nodes),
+                           required_links=self.required_links)
+
+    def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        problem = self.problem(obs)
+        objective = self.objective
+        bound = problem.bound(objective)
+        plans: list[tuple[np.ndarray, str]] = []
+        at_least = None
+        if objective in GREEDY_OBJECTIVES:
+            plan = greedy(problem, objective, self.greedy_roots)
+            plans.append((plan, "greedy"))
+            at_least = problem.value(plan, objective) + (0 if self.exact_tie_break else 1)
+        proven = at_least is not None and at_least > bound
+        if self.solver == "milp" and not proven:
+            from .connectivity_milp import solve_milp
+
+            power, proven = solve_milp(problem, objective, at_least=at_least, node_limit=self.node_limit,
+                                       deadline=self.deadline(self.time_limit_s), exact_tie_break=self.exact_tie_break)
+            if power is not None:
+                plans.append((power, "milp"))
+        best, best_key = np.zeros(problem.num_nodes), (problem.value(np.zeros(problem.num_nodes), objective), 0.0)
+        self.last_solver = "silence"
+        for power, solver in plans:
+            if not problem.covert(power):  # a solver's rounding past a limit: never returned
+                continue
+            key = (problem.value(power, objective), -float(power.sum()))
+            if key > best_key:
+                best, best_key, self.last_solver = power, key, solver
+        self.last_value, self.last_bound = best_key[0], bound
+        self.last_optimal = bool(proven or best_key[0] >= bound)
+        if best_key[0] >= problem.best_value(objective):
+            self.last_status = OK
+        elif self._reachable(problem) < problem.best_value(objective):
+            self.last_status = OVER_PMAX
+        else:
+            self.last_status = REDUCED
+        return best
+
+    def _reachable(self, problem: LinkProblem) -> int:
+        """The value with every link within Pmax and no UAV: what over_pmax is judged by."""
+        free = LinkProblem(thr=problem.thr, load=np.zeros_like(problem.load), limit=np.inf, network_limit=np.inf,
+                           cap=np.full(problem.num_nodes, self.max_power_w), aggregate=False,
+                           sinks=problem.sinks, required_links=problem.required_links)
+        return free.bound(self.objective)
+
+    def __repr__(self) -> str:
+        m = self.margin
+        where = (f"calibrated={m.calibrated!r}, coverage={m.coverage}" if m.calibrated is not None
+                 else f"margin_m={m.margin_m}, margin_rate_mps={m.margin_rate_mps}")
+        return (f"CovertConnected(objective={self.objective!r}, solver={self.solver!r}, {where}, "
+                f"margin_db={self.margin_db}, node_limit={self.node_limit}, covertness={self.covertness!r})")
