@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from covert_env import channel
+
 #: the objectives: what a plan is worth (see :meth:`LinkProblem.value`)
 OBJECTIVES = ("largest_component", "connected_pairs", "sink_reach", "two_way_links", "out_links")
 #: the objectives the greedy heuristic handles (the two ends are solved by the MILP only)
@@ -120,10 +122,9 @@ class LinkProblem:
 
 
 def component_labels(adjacency: np.ndarray) -> np.ndarray:
-    """Each node's component label (N,) of an undirected boolean graph (SciPy's csgraph)."""
-    from scipy.sparse.csgraph import connected_components
-
-    return connected_components(adjacency, directed=False)[1]
+    """Each node's component label (N,) of an undirected boolean graph: the smallest node
+    index in its component (:func:`covert_env.channel.components`)."""
+    return channel.components(adjacency)[1]
 
 
 def greedy(problem: LinkProblem, objective: str, roots: int) -> np.ndarray:
@@ -139,6 +140,8 @@ def greedy(problem: LinkProblem, objective: str, roots: int) -> np.ndarray:
         raise ValueError(f"the greedy heuristic solves {list(GREEDY_OBJECTIVES)}, not objective={objective!r}")
     i, j = problem.pairs()
     N = problem.num_nodes
+    if len(i) == 0:  # no link can be kept: silence
+        return np.zeros(N)
     if objective == "connected_pairs":
         return _merge(problem, i, j)
     if objective == "sink_reach":
@@ -197,13 +200,13 @@ def _share(problem: LinkProblem, i: np.ndarray, j: np.ndarray, add_i: np.ndarray
     if not problem.aggregate:
         return None, (add_i + add_j) / (problem.thr[i, j] + problem.thr[j, i])
     extra = problem.load[:, None, i] * add_i + problem.load[:, None, j] * add_j  # (L, R, K)
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # 0 * inf = nan: a pair already linked, never chosen
         inverse = np.where(residual > 0.0, 1.0 / np.maximum(residual, 1e-300), np.inf)[:, :, None]
         share = (extra * inverse).max(axis=0)
         if np.isfinite(problem.network_limit):
             net = np.where(network_residual > 0.0, 1.0 / np.maximum(network_residual, 1e-300), np.inf)[:, None]
             share = np.maximum(share, extra.sum(axis=0) * net)
-    return extra, np.nan_to_num(share, nan=np.inf)
+    return extra, share
 
 
 def _merge(problem: LinkProblem, i: np.ndarray, j: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ from typing import Mapping
 
 import numpy as np
 
+from covert_env.config import MAX_NODES
 from covert_env.validation import check_bool, check_choice, check_integer, check_nonnegative
 
 from .base import OK, OVER_PMAX, Controller, ForecastMargin
@@ -44,12 +45,16 @@ class CovertConnected(Controller):
     ``covertness="network"``). The plan is checked at the forecast before it is returned.
 
     ``solver="milp"`` (default): the greedy heuristic first; when it does not reach the
-    upper bound (the value of every individually covert link at once) the flow MILP of
-    :mod:`baselines.connectivity_milp` (HiGHS, ``node_limit`` branch-and-bound nodes:
-    the same answer at any load; optionally a wall-clock ``time_limit_s``), and the
-    better of the two plans. ``solver="greedy"``: the heuristic alone
-    (:func:`baselines.connectivity.greedy`, trying ``greedy_roots`` roots for the largest
-    component); for the first three objectives only.
+    upper bound (the value of every individually covert link at once), the flow MILP of
+    :mod:`baselines.connectivity_milp` searches for a strictly better plan (HiGHS,
+    ``node_limit`` branch-and-bound nodes: the same answer at any load; optionally a
+    wall-clock ``time_limit_s``), on networks of at most ``milp_up_to_n`` nodes (beyond,
+    the MILP's root alone can take minutes: the heuristic's plan stands). The objective's
+    value is then exact; the power tie-break is the heuristic's, or the MILP's within the
+    gap that proves the value, unless ``exact_tie_break=True`` (always the MILP, solved to
+    a relative gap of 1e-9: slow, for checks). ``solver="greedy"``: the heuristic alone
+    (:func:`baselines.connectivity.greedy`, growing ``greedy_roots`` trees for the largest
+    component), for the first three objectives.
 
     After each call: ``last_value`` (the plan's objective value, an integer),
     ``last_bound`` (the upper bound), ``last_optimal`` (the value is proven optimal: it
@@ -73,6 +78,7 @@ class CovertConnected(Controller):
         node_limit: int | None = DEFAULT_NODE_LIMIT,
         time_limit_s: float | None = None,
         greedy_roots: int = 16,
+        milp_up_to_n: int = 30,
         exact_tie_break: bool = False,
         covertness: str = "per_uav",
     ):
@@ -87,6 +93,7 @@ class CovertConnected(Controller):
         self.margin_db = check_nonnegative("margin_db", margin_db, maximum=100.0, unit="dB")
         self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
         self.greedy_roots = check_integer("greedy_roots", greedy_roots, minimum=1, maximum=10**6)
+        self.milp_up_to_n = check_integer("milp_up_to_n", milp_up_to_n, minimum=2, maximum=MAX_NODES)
         self.exact_tie_break = check_bool("exact_tie_break", exact_tie_break)
         if self.exact_tie_break and self.solver != "milp":
             raise ValueError("exact_tie_break=True needs solver='milp' (the heuristic does not minimise power)")
@@ -120,7 +127,8 @@ class CovertConnected(Controller):
             plans.append((plan, "greedy"))
             at_least = problem.value(plan, objective) + (0 if self.exact_tie_break else 1)
         proven = at_least is not None and at_least > bound
-        if self.solver == "milp" and not proven:
+        use_milp = self.solver == "milp" and (problem.num_nodes <= self.milp_up_to_n or not plans)
+        if use_milp and not proven:
             from .connectivity_milp import solve_milp
 
             power, proven = solve_milp(problem, objective, at_least=at_least, node_limit=self.node_limit,
