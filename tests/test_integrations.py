@@ -167,6 +167,29 @@ def test_sb3_pettingzoo_example_shares_one_policy_over_supersuit():
     assert 0.0 <= result["link_satisfaction"] <= 1.0
 
 
+@pytest.mark.parametrize("mode", ["next_step", "same_step", "disabled"])
+def test_gymnasium_vector_observation_wrappers_take_the_autoreset_modes_docs_integrations_says(mode):
+    """docs/integrations.md, "Autoreset modes": NormalizeObservation only NEXT_STEP, FlattenObservation
+    NEXT_STEP or DISABLED; NormalizeReward (not an observation wrapper) any mode."""
+    from gymnasium.wrappers.vector import FlattenObservation, NormalizeObservation, NormalizeReward
+
+    accepts = {NormalizeObservation: {"next_step"}, FlattenObservation: {"next_step", "disabled"},
+               NormalizeReward: {"next_step", "same_step", "disabled"}}
+    for wrapper, modes in accepts.items():
+        venv = gym.make_vec(ENV_ID, num_envs=2, autoreset_mode=mode,
+                            flatten_observation=wrapper is not FlattenObservation)
+        try:
+            wrapped = wrapper(venv)
+            wrapped.reset(seed=0)
+            wrapped.step(venv.action_space.sample())
+        except ValueError as err:
+            assert mode not in modes, f"{wrapper.__name__} refused {mode}: {err}"
+            assert "autoreset" in str(err).lower()
+        else:
+            assert mode in modes, f"{wrapper.__name__} accepted {mode}; docs/integrations.md says it does not"
+        venv.close()
+
+
 def test_cleanrl_example_runs_one_update_past_the_episode_ends():
     module = load_example("cleanrl_ppo")
     result = module.main(module.Args(tiny=True))

@@ -39,3 +39,23 @@ def test_an_unknown_marker_is_an_error():
 
 def test_the_readme_is_in_sync_with_docs_results():
     assert readme_tables.main(["--check"]) == 0
+
+
+def test_tables_live_in_any_page_and_check_covers_every_page(tmp_path, monkeypatch):
+    (tmp_path / "benchmark.json").write_text(json.dumps([bench_row("per_node+oracle", 0.0)]))
+    readme, page = tmp_path / "README.md", tmp_path / "benchmark.md"
+    readme.write_text("front page\n")
+    page.write_text("# Benchmark\n<!-- table:benchmark -->\nold\n<!-- /table:benchmark -->\n")
+    monkeypatch.setattr(readme_tables, "pages", lambda: [readme, page])
+    monkeypatch.setattr(readme_tables, "SOURCES", {"benchmark": readme_tables.SOURCES["benchmark"]})
+    results = ["--results", str(tmp_path)]
+    assert readme_tables.main(["--check", *results]) == 1          # the docs page is stale
+    assert readme_tables.main(results) == 0
+    assert "| per_node+oracle | paper |" in page.read_text() and readme.read_text() == "front page\n"
+    assert readme_tables.main(["--check", *results]) == 0
+    page.write_text("# Benchmark\n")                                  # the table is in no page
+    assert readme_tables.main(["--check", *results]) == 1
+    readme.write_text("<!-- table:benchmark -->\n<!-- /table:benchmark -->\n")
+    page.write_text("<!-- table:benchmark -->\n<!-- /table:benchmark -->\n")
+    with pytest.raises(ValueError, match="table:benchmark is marked in .*README.md and in .*benchmark.md"):
+        readme_tables.main(["--check", *results])

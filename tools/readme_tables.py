@@ -1,15 +1,16 @@
-"""Regenerate the README's result tables from the commands' JSON, so numbers cannot drift.
+"""Regenerate the docs' result tables from the commands' JSON, so numbers cannot drift.
 
-Each table lives between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->``
-in README.md and is rebuilt from ``docs/results/<file>.json``, written by the
-command in :data:`SOURCES`::
+Each table lives between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` in
+whichever page holds it (README.md or any ``docs/*.md``; :func:`pages` lists them) and is
+rebuilt from ``docs/results/<file>.json``, written by the command in :data:`SOURCES`::
 
     python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores), then rewrite
-    python -m tools.readme_tables          # rewrite README.md from the JSON files as they are
-    python -m tools.readme_tables --check  # exit 1 if README.md is out of date
+    python -m tools.readme_tables          # rewrite every page from the JSON files as they are
+    python -m tools.readme_tables --check  # exit 1 if a page is out of date or a table is in no page
 
-A missing JSON file leaves its section as it is (with a note); a marker with
-no renderer is an error.
+A missing JSON file leaves its section as it is (with a note); a marker with no renderer,
+or a table marked in two places, is an error. To move a table, move its marked section
+to another page: nothing here names the page.
 """
 
 from __future__ import annotations
@@ -247,7 +248,7 @@ def family_table(payload: dict[str, Any]) -> str:
 
 
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
-#: ``covert-uav`` arguments, or a script under examples/
+#: ``covert-uav`` arguments, or a script under benchmarks/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "benchmark": ("benchmark.json", benchmark_table, ("benchmark", "--no-plots")),
     "radiometer": ("benchmark_radiometer.json", radiometer_table,
@@ -298,7 +299,7 @@ def render(text: str, results: Path = RESULTS, note: Callable[[str], Any] = prin
     def replace(match: re.Match) -> str:
         name = match["name"]
         if name not in SOURCES:
-            raise ValueError(f"README marker table:{name} has no renderer; known tables are {sorted(SOURCES)}")
+            raise ValueError(f"marker table:{name} has no renderer; known tables are {sorted(SOURCES)}")
         file, renderer, _ = SOURCES[name]
         path = results / file
         if not path.is_file():
@@ -311,12 +312,24 @@ def render(text: str, results: Path = RESULTS, note: Callable[[str], Any] = prin
     return _SECTION.sub(replace, text)
 
 
+def pages(root: Path = ROOT) -> list[Path]:
+    """Every page that may hold a table: README.md, then docs/*.md by name."""
+    return [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+
+
+def tables_in(text: str) -> list[str]:
+    """The names of the marked tables in ``text``, in order."""
+    return [m["name"] for m in _SECTION.finditer(text)]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--readme", type=Path, default=ROOT / "README.md", help="the file to rewrite")
+    parser.add_argument("--page", type=Path, action="append", default=None,
+                        help="a page to rewrite (repeat for several; default: README.md and every docs/*.md)")
     parser.add_argument("--results", type=Path, default=RESULTS, help="folder of the commands' JSON files")
-    parser.add_argument("--check", action="store_true", help="change nothing; exit 1 if the file is out of date")
+    parser.add_argument("--check", action="store_true",
+                        help="change nothing; exit 1 if a page is out of date or a table is in no page")
     parser.add_argument("--run", nargs="*", metavar="TABLE", default=None,
                         help=f"first run the commands of these tables (none named: all of {list(SOURCES)})")
     args = parser.parse_args(argv)
@@ -325,16 +338,29 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             parser.error(f"--run: unknown table(s) {unknown}; expected some of {list(SOURCES)}")
         run_commands(args.run or list(SOURCES), args.results)
-    old = args.readme.read_text()
-    new = render(old, args.results)
+    targets = args.page or pages()
+    stale, where = [], {}
+    for page in targets:
+        old = page.read_text()
+        for name in tables_in(old):
+            if name in where:
+                raise ValueError(f"table:{name} is marked in {where[name]} and in {page}; keep one")
+            where[name] = page
+        new = render(old, args.results)
+        if new == old:
+            continue
+        if args.check:
+            stale.append(page)
+        else:
+            page.write_text(new)
+            print(f"rewrote the tables of {page}")
     if args.check:
-        if new != old:
-            print(f"{args.readme} is out of date: run python -m tools.readme_tables", file=sys.stderr)
-            return 1
-        return 0
-    if new != old:
-        args.readme.write_text(new)
-        print(f"rewrote the tables of {args.readme}")
+        for page in stale:
+            print(f"{page} is out of date: run python -m tools.readme_tables", file=sys.stderr)
+        missing = [] if args.page else [n for n in SOURCES if n not in where]
+        if missing:
+            print(f"table(s) {missing} are marked in no page of {[str(p) for p in targets]}", file=sys.stderr)
+        return 1 if stale or missing else 0
     return 0
 
 
