@@ -13,19 +13,29 @@ to the policy). Each zip has a JSON copy of its metadata beside it (preset,
 predictor, steps, seed, wall time, the command). ``RLPolicy(config)`` picks
 the file for the config's preset.
 
-Every policy file is checked on load (:func:`load_policy`): it must hold a
-PPO model (an A2C or SAC zip is refused, whatever its metadata says), carry
-this project's metadata with the right controller kind and feature layout,
-weights that match the digest stored with them, and be trained for this
-scenario (same N and L always; the same scenario fields unless
-``check_scenario=False``). Every failure is a ValueError naming the file and
-the mismatch.
+Policy files are written by :func:`save_policy` (training calls it) and
+checked on load (:func:`load_policy`): the zip may hold only the members an
+SB3 PPO file has plus :data:`DIGEST_MEMBER`, a sha256 over the names and bytes
+of every other member (so every weight, the optimizer state, the SB3 data with
+every hyperparameter, and every metadata field are covered: any edit made
+without the package's writer is refused); the metadata may hold only the keys
+in :data:`META_KEYS`. The file must hold a PPO model (an A2C or SAC zip is
+refused, whatever its metadata says), carry this project's metadata with the
+right controller kind and feature layout, weights that match the digest stored
+with them, and be trained for this scenario (same N and L always; the same
+scenario fields unless ``check_scenario=False``). Every failure is a
+ValueError naming the file and the mismatch.
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
+import os
+import tempfile
 import zipfile
+import zlib
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -43,6 +53,18 @@ META_ATTR = "covert_rl"
 _PPO_KEYS = ("n_epochs", "clip_range", "batch_size", "target_kl")
 #: scenario fields that do not change what a policy faces (the reward is for training only)
 _IGNORED_FIELDS = ("detection_penalty", "satisfaction_reward", "power_penalty")
+#: the zip member holding the file digest (SB3 ignores members that are not data or .pth)
+DIGEST_MEMBER = "covert_rl.sha256"
+#: the members an SB3 PPO zip may hold (the first two it must)
+SB3_MEMBERS = ("data", "policy.pth", "policy.optimizer.pth", "pytorch_variables.pth",
+               "_stable_baselines3_version", "system_info.txt")
+#: the metadata keys a policy file may carry (no other is allowed); a new key goes here
+META_KEYS = frozenset({
+    "algorithm", "controller", "kind", "feature_version", "preset", "predictor", "scenario", "num_nodes",
+    "num_uavs", "seed", "spec", "command", "stable_baselines3", "env_steps_done", "wall_s", "weights_sha256",
+})
+#: the keys only a finished run has (a training checkpoint lacks them); every other key is required
+OPTIONAL_META_KEYS = frozenset({"env_steps_done", "wall_s"})
 
 
 def policy_path(preset: str, kind: str = "central", predictor: str = "gkae") -> Path:
@@ -87,11 +109,120 @@ def resolve_path(config: ScenarioConfig, path: str | Path | None, preset: str | 
 
 
 def _zip_data(path: Path) -> dict[str, Any]:
+    """The SB3 ``data`` member of a policy file, parsed (not checked: see :func:`load_policy`)."""
+    return _parse_data(_members(path.read_bytes() if path.is_file() else b"", f"RL policy file {str(path)!r}"),
+                       f"RL policy file {str(path)!r}")
+
+
+def _members(raw: bytes, where: str) -> dict[str, bytes]:
+    """Every member of a policy zip by name, refusing a bad zip, repeated, unknown or missing members."""
     try:
-        with zipfile.ZipFile(path) as z:
-            return json.loads(z.read("data"))
-    except (zipfile.BadZipFile, KeyError, json.JSONDecodeError, UnicodeDecodeError, OSError) as err:
-        raise ValueError(f"RL policy file {str(path)!r} is not a Stable-Baselines3 model zip: {err}") from None
+        with zipfile.ZipFile(io.BytesIO(raw)) as z:
+            names = z.namelist()
+            members = {name: z.read(name) for name in names}
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, OSError, EOFError, ValueError, RuntimeError,
+            NotImplementedError) as err:  # a bad CRC, a bad compressed stream, an encrypted member ...
+        raise ValueError(f"{where} is not a Stable-Baselines3 model zip: {err}") from None
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ValueError(f"{where} holds the member(s) {repeated} more than once; the file is corrupted or edited")
+    unknown = sorted(set(names) - set(SB3_MEMBERS) - {DIGEST_MEMBER})
+    if unknown:
+        raise ValueError(f"{where} holds member(s) {unknown} that a policy file does not have "
+                         f"(expected some of {list(SB3_MEMBERS)} and {DIGEST_MEMBER!r})")
+    missing = [n for n in SB3_MEMBERS[:2] if n not in members]
+    if missing:
+        raise ValueError(f"{where} is not a Stable-Baselines3 model zip: no member(s) {missing}")
+    return members
+
+
+def _parse_data(members: dict[str, bytes], where: str) -> dict[str, Any]:
+    try:
+        data = json.loads(members["data"])
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise ValueError(f"{where} is not a Stable-Baselines3 model zip: its data is not JSON ({err})") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"{where} is not a Stable-Baselines3 model zip: its data is a {type(data).__name__}")
+    return data
+
+
+def file_digest(members: Mapping[str, bytes]) -> str:
+    """sha256 over every member but :data:`DIGEST_MEMBER`, in name order: name, length, bytes."""
+    h = hashlib.sha256()
+    for name in sorted(members):
+        if name != DIGEST_MEMBER:
+            blob = members[name]
+            h.update(name.encode() + b"\0" + len(blob).to_bytes(8, "little"))
+            h.update(blob)
+    return h.hexdigest()
+
+
+def weights_digest(model: Any) -> str:
+    """sha256 over the policy's parameters in state_dict order (names, shapes, bytes)."""
+    h = hashlib.sha256()
+    for name, tensor in model.policy.state_dict().items():
+        t = tensor.detach().cpu().contiguous()
+        h.update(name.encode())
+        h.update(str(tuple(t.shape)).encode())
+        h.update(t.numpy().tobytes())
+    return h.hexdigest()
+
+
+def signed_zip(members: Mapping[str, bytes]) -> bytes:
+    """A policy zip of ``members`` (SB3's, in their order) with :data:`DIGEST_MEMBER` appended."""
+    body = {k: v for k, v in members.items() if k != DIGEST_MEMBER}
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_STORED) as z:
+        for name, blob in body.items():
+            z.writestr(zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0)), blob)
+        z.writestr(zipfile.ZipInfo(DIGEST_MEMBER, date_time=(1980, 1, 1, 0, 0, 0)), file_digest(body))
+    return out.getvalue()
+
+
+def atomic_write(path: Path, write: Any) -> None:
+    """Write a file through ``write(f)`` into a temporary beside it, then rename: whole or absent."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _check_meta_keys(meta: Mapping[str, Any], where: str) -> None:
+    unknown, missing = sorted(set(meta) - META_KEYS), sorted(META_KEYS - OPTIONAL_META_KEYS - set(meta))
+    if unknown or missing:
+        what = "; ".join(([f"unknown key(s) {unknown}"] if unknown else []) + ([f"no {missing}"] if missing else []))
+        raise ValueError(f"{where}: its covert-uav metadata has {what}; a policy file carries "
+                         f"{sorted(META_KEYS)} (baselines.rl_policy.META_KEYS; {sorted(OPTIONAL_META_KEYS)} optional)")
+
+
+def save_policy(model: Any, path: str | Path, meta: Mapping[str, Any]) -> Path:
+    """Write a PPO ``model`` as a policy file: the SB3 zip with ``meta`` plus the weights' digest
+    (``weights_sha256``) in its data, signed with :data:`DIGEST_MEMBER`, and a JSON copy of the
+    metadata beside it (``.json``); both written atomically. ``meta`` must hold every key of
+    :data:`META_KEYS` but ``weights_sha256`` (those of :data:`OPTIONAL_META_KEYS` may be left out) and no other. Returns the path."""
+    path = Path(path)
+    where = f"RL policy file {str(path)!r}"
+    if path.suffix != ".zip":
+        raise ValueError(f"path must name a .zip file, got {str(path)!r}")
+    full = {**meta, "weights_sha256": weights_digest(model)}
+    _check_meta_keys(full, where)
+    model.covert_rl = full
+    buffer = io.BytesIO()
+    model.save(buffer, include=[META_ATTR])
+    raw = signed_zip(_members(buffer.getvalue(), where))
+    atomic_write(path, lambda f: f.write(raw))
+    text = json.dumps(full, indent=2, sort_keys=True).encode()
+    atomic_write(path.with_suffix(".json"), lambda f: f.write(text))
+    return path
 
 
 def load_policy(path: str | Path, kind: str) -> tuple[Any, dict[str, Any]]:
@@ -100,7 +231,9 @@ def load_policy(path: str | Path, kind: str) -> tuple[Any, dict[str, Any]]:
     where = f"RL policy file {str(path)!r}"
     if not path.is_file():
         raise FileNotFoundError(f"{where} not found; train one with `covert-uav train-rl --out {path}`")
-    data = _zip_data(path)
+    raw = path.read_bytes()  # checked and loaded from these bytes: nothing can change in between
+    members = _members(raw, where)
+    data = _parse_data(members, where)
     missing = [k for k in _PPO_KEYS if k not in data]
     if missing:
         raise ValueError(f"{where} does not hold a PPO model (no {missing} in its data; an A2C, SAC or other "
@@ -108,6 +241,14 @@ def load_policy(path: str | Path, kind: str) -> tuple[Any, dict[str, Any]]:
     meta = data.get(META_ATTR)
     if not isinstance(meta, dict) or "num_nodes" not in meta:
         raise ValueError(f"{where} has no covert-uav metadata ({META_ATTR!r}); was it written by `covert-uav train-rl`?")
+    if DIGEST_MEMBER not in members:
+        raise ValueError(f"{where} has no file digest ({DIGEST_MEMBER!r}): it was not written by this package's "
+                         f"writer (baselines.rl_policy.save_policy, used by `covert-uav train-rl`), or is older")
+    stored, found = members[DIGEST_MEMBER].decode("ascii", "replace"), file_digest(members)
+    if stored != found:
+        raise ValueError(f"{where}: its contents do not match the digest stored with them ({stored[:80]!r} stored, "
+                         f"{found!r} found); the file is corrupted or edited")
+    _check_meta_keys(meta, where)
     if meta.get("algorithm") != "PPO":
         raise ValueError(f"{where}: its metadata says algorithm={meta.get('algorithm')!r}, expected 'PPO'")
     if meta.get("feature_version") != FEATURE_VERSION:
@@ -120,11 +261,9 @@ def load_policy(path: str | Path, kind: str) -> tuple[Any, dict[str, Any]]:
     from stable_baselines3 import PPO
 
     try:
-        model = PPO.load(str(path), device="cpu")
+        model = PPO.load(io.BytesIO(raw), device="cpu")
     except Exception as err:  # SB3 raises zipfile, pickle, json or torch errors on a bad file
         raise ValueError(f"{where} could not be loaded as an SB3 PPO model: {err}") from err
-    from .rl_training import weights_digest
-
     digest = weights_digest(model)
     if meta.get("weights_sha256") != digest:
         raise ValueError(f"{where}: its weights do not match the digest stored with them "

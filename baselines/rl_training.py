@@ -28,10 +28,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
-import os
 import re
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +42,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from covert_env.config import make_config
 from covert_env.validation import check_choice, check_integer, check_positive
 
+from .rl_policy import atomic_write, save_policy
 from .rl_features import FEATURE_VERSION, central_row_size, central_rows, gate_action, node_row_size, node_rows
 
 KINDS = ("central", "shared")
@@ -257,41 +255,9 @@ class NodeVecEnv(VecEnv):
 
 # ----------------------------------------------------------------- checkpoints
 
-def weights_digest(model: Any) -> str:
-    """sha256 over the policy's parameters in state_dict order (names, shapes, bytes)."""
-    h = hashlib.sha256()
-    for name, tensor in model.policy.state_dict().items():
-        t = tensor.detach().cpu().contiguous()
-        h.update(name.encode())
-        h.update(str(tuple(t.shape)).encode())
-        h.update(t.numpy().tobytes())
-    return h.hexdigest()
-
-
-def _atomic_write(path: Path, write: Callable[[Any], None]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_model(model: Any, path: Path, meta: dict[str, Any]) -> None:
-    """The SB3 zip with ``meta`` (plus the weights' digest) inside, and a JSON copy beside it."""
-    import json
-
-    model.covert_rl = {**meta, "weights_sha256": weights_digest(model)}
-    _atomic_write(path, lambda f: model.save(f, include=["covert_rl"]))
-    text = json.dumps(model.covert_rl, indent=2, sort_keys=True).encode()
-    _atomic_write(path.with_suffix(".json"), lambda f: f.write(text))
+    """The signed policy file with ``meta`` and a JSON copy beside it (:func:`baselines.rl_policy.save_policy`)."""
+    save_policy(model, path, meta)
 
 
 def checkpoint_dir(out: Path) -> Path:
@@ -314,7 +280,7 @@ def _save_checkpoint(model: Any, folder: Path, env: NodeVecEnv, meta: dict, rows
     path = folder / f"step_{env.episode * env.spec.episode_env_steps:09d}.zip"
     state = {"torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(), "episode": env.episode,
              "rows": list(rows), "wall_s": wall_s}
-    _atomic_write(path.with_suffix(".state.pt"), lambda f: torch.save(state, f))
+    atomic_write(path.with_suffix(".state.pt"), lambda f: torch.save(state, f))
     save_model(model, path, meta)
     for old in sorted(p for p in folder.iterdir() if _CKPT_RE.match(p.name))[:-keep]:  # keep the newest
         for f in (old, old.with_suffix(".json"), old.with_suffix(".state.pt")):
@@ -359,7 +325,7 @@ def write_log(path: Path, rows: list[dict[str, float]]) -> None:
     w.writeheader()
     w.writerows(rows)
     data = buf.getvalue().encode()
-    _atomic_write(Path(path), lambda f: f.write(data))
+    atomic_write(Path(path), lambda f: f.write(data))
 
 
 # ------------------------------------------------------------------------ train

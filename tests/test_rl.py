@@ -182,10 +182,10 @@ def test_edited_weights_wrong_kind_and_bad_files_are_refused(tmp_path, central_f
     model, meta = load_policy(central_file, "central")
     with torch.no_grad():
         model.policy.action_net.bias += 0.01
-    model.covert_rl = meta  # the old digest
+    model.covert_rl = meta  # the old digest, saved by SB3's writer: no file digest
     model.save(tmp_path / "edited.zip", include=["covert_rl"])
     config = make_config("hard_flocking")
-    with pytest.raises(ValueError, match=r"edited\.zip.*do not match the digest"):
+    with pytest.raises(ValueError, match=r"edited\.zip.*no file digest"):
         RLPolicy(config, path=tmp_path / "edited.zip")
     with pytest.raises(ValueError, match=r"ppo\.zip.*is a rl \(central unit\) policy.*rl_shared"):
         SharedRLPolicy(config, path=central_file)
