@@ -47,15 +47,34 @@ def resolve_predictor(predictor: Any, config: ScenarioConfig) -> Any:
                 f"predictor must be 'oracle' or one of {predictors.available()} (each also as NAME+tracker), "
                 f"got {predictor!r}"
             )
-        return predictors.get(predictor).for_scenario(config)
-    if callable(getattr(predictor, "sense", None)):
-        return predictor
-    if callable(getattr(predictor, "predict", None)):
-        return predictors.as_predictor(predictor)
-    raise ValueError(
-        f"predictor must be 'oracle', a name in {predictors.available()} or an object with "
-        f"predict(track, horizon), got {predictor!r}"
-    )
+        resolved = predictors.get(predictor).for_scenario(config)
+    elif callable(getattr(predictor, "sense", None)):
+        resolved = predictor
+    elif callable(getattr(predictor, "predict", None)):
+        resolved = predictors.as_predictor(predictor)
+    else:
+        raise ValueError(
+            f"predictor must be 'oracle', a name in {predictors.available()} or an object with "
+            f"predict(track, horizon), got {predictor!r}"
+        )
+    _check_track_length(resolved, config)
+    return resolved
+
+
+def _check_track_length(predictor: Any, config: ScenarioConfig) -> None:
+    """A predictor that forecasts from the sensed tracks as they are (no tracker) needs tracks of
+    its ``min_track_length``: refuse a shorter ``track_length`` now, not at the first reset."""
+    need = getattr(predictor, "min_track_length", None)
+    if getattr(predictor, "tracker_config", None) is not None or not isinstance(need, int):
+        return
+    have = config.sensing.track_length
+    if have < need:
+        name = getattr(predictor, "name", "") or type(predictor).__name__
+        raise ValueError(
+            f"track_length={have} is too short for predictor {name!r}, which needs tracks of at least {need} "
+            f"positions (its min_track_length); set track_length >= {need}, or use {name + '+tracker'!r} "
+            f"(a tracker fuses every sensing instant and accepts tracks of 2 positions)"
+        )
 
 
 def check_positive_int(name: str, value: Any, allow_none: bool = False) -> int | None:

@@ -39,7 +39,11 @@ positions relative to the cluster centre (km) for centralised critics.
 After the last step (every agent truncated) ``agents`` is empty and a further
 ``step`` returns empty dicts, as PettingZoo's own parallel envs do. In the AEC
 form a truncated agent must be stepped with ``None`` (PettingZoo's dead-agent
-convention); a real action for it is a ``ValueError`` and changes nothing.
+convention); a real action for it is a ``ValueError`` and changes nothing. Every
+other agent's action is checked at its own turn: a bad one is refused there
+(``ValueError`` or ``TypeError``, naming the agent) and the same agent acts again.
+Observations are fresh arrays: writing into one changes neither the env nor
+``state()``.
 An unknown constructor keyword is a ``TypeError``.
 """
 
@@ -158,16 +162,24 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
             raise ValueError(f"actions given for unknown agent(s) {unknown}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}")
         raw = np.empty(len(self.possible_agents))
         for agent in self.agents:
-            value = actions[agent]
-            shape = np.shape(value) if not isinstance(value, (list, tuple)) else (len(value),)
-            if shape not in ((), (1,)):
-                raise ValueError(f"action of {agent} must be one number (shape (1,)), got shape {shape}")
-            raw[self._index[agent]] = check_actions(np.reshape(value, (1,)) if shape == () else value, (1,), name=f"action of {agent}")[0]
+            raw[self._index[agent]] = self.check_agent_action(agent, actions[agent])[0]
         return raw
 
+    def check_agent_action(self, agent: str, value: Any) -> np.ndarray:
+        """One agent's action checked (one number, finite) and clipped to [-1, 1], as (1,) float64."""
+        try:
+            shape = np.shape(value) if not isinstance(value, (list, tuple)) else (len(value),)
+        except ValueError:  # ragged nesting
+            shape = None
+        if shape not in ((), (1,)):
+            raise ValueError(f"action of {agent} must be one number (shape (1,)), got {value!r} (shape {shape})")
+        return check_actions(np.reshape(value, (1,)) if shape == () else value, (1,), name=f"action of {agent}")
+
     def _observe(self) -> dict[str, np.ndarray]:
+        # the observations are a copy: writing into one changes neither the env nor state()
         self._rows = self._observer.observe(self.sim)[0]
-        return {a: self._rows[i] for i, a in enumerate(self.possible_agents)}
+        rows = self._rows.copy()
+        return {a: rows[i] for i, a in enumerate(self.possible_agents)}
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         batch = self.sim.info()
@@ -187,10 +199,13 @@ class _AECWrapper(parallel_to_aec_wrapper):
 
     def step(self, action):
         agent = self.agent_selection
-        if (self.terminations.get(agent) or self.truncations.get(agent)) and action is not None:
-            raise ValueError(
-                f"{agent} is done (terminated or truncated): the only valid action is None, got {action!r}"
-            )
+        if self.terminations.get(agent) or self.truncations.get(agent):
+            if action is not None:
+                raise ValueError(
+                    f"{agent} is done (terminated or truncated): the only valid action is None, got {action!r}"
+                )
+        elif agent is not None:  # checked at the agent's own turn: a bad action is refused before it is kept
+            action = self.env.check_agent_action(agent, action)
         super().step(action)
 
 

@@ -124,9 +124,13 @@ class Predictor:
             raise RuntimeError(f"{type(self).__name__} returned shape {out.shape}, expected {expected}")
         if not np.isfinite(out).all():
             step = int(np.argwhere(~np.isfinite(out))[0][1]) + 1
+            extent = f"tracks with coordinates up to {float(np.abs(tracks).max()):.3g} m"
+            if step == 1:  # the horizon cannot be the cause
+                raise ValueError(f"tracks: {type(self).__name__} returned a non-finite forecast from step 1 on for "
+                                 f"{extent}: these tracks are beyond what it can compute with (metres in the area frame)")
             raise ValueError(
-                f"{type(self).__name__} returned a non-finite forecast at step {step} of horizon {horizon}: "
-                f"ask for a shorter horizon"
+                f"{type(self).__name__} returned a non-finite forecast at step {step} of horizon {horizon} for "
+                f"{extent}: ask for a shorter horizon, or check the tracks"
             )
         return self._limit(tracks, out)
 
@@ -336,4 +340,5 @@ def _check_track_shape(arr: np.ndarray, min_length: int) -> None:
     if B < 1 or L < 1:
         raise ValueError(f"tracks must hold at least one swarm and one UAV, got shape {arr.shape}")
     if H < min_length:
-        raise ValueError(f"track length H must be at least {min_length}, got H={H} (tracks shape {arr.shape})")
+        raise ValueError(f"track length H must be at least {min_length}, got H={H} (tracks shape {arr.shape}); "
+                         f"an environment's tracks hold track_length positions: set track_length >= {min_length}")

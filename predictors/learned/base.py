@@ -108,8 +108,18 @@ class LearnedPredictor(Predictor):
         out = []
         for i in range(0, len(tracks), CHUNK):
             part = tracks[i : i + CHUNK]
-            base, theta = constant_turn_base(part, horizon)
-            corr = self.net.forecast(self.net.features(part, theta), horizon)
+            with np.errstate(all="ignore"):  # non-finite features are refused below, naming the tracks
+                base, theta = constant_turn_base(part, horizon)
+                feats = self.net.features(part, theta)
+            bad = [k for k, v in feats.items() if not np.isfinite(v).all()]
+            if bad or not np.isfinite(base).all():
+                raise ValueError(
+                    f"tracks: {type(self).__name__} cannot compute with tracks whose coordinates reach "
+                    f"{float(np.abs(part).max()):.3g} m and steps {float(np.abs(np.diff(part, axis=1)).max()):.3g} m "
+                    f"(its {'features ' + str(bad) if bad else 'constant-turn base'} overflow); positions are metres "
+                    f"in the area frame, steps of a few metres"
+                )
+            corr = self.net.forecast(feats, horizon)
             out.append(add_from_heading_frame(base, corr, theta, self.config.residual_scale_m))
         return out[0] if len(out) == 1 else np.concatenate(out)
 
