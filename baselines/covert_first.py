@@ -53,6 +53,13 @@ class CovertFirst(Controller):
     noise; ``margin_m`` and ``margin_rate_mps`` are then unused. Beyond the
     table's last step the radius is extended linearly. The controller sees only
     the observation, so it must be told which predictor produced the forecast.
+    ``radii`` (p,) m gives the table directly instead (e.g. calibrated on demand for a
+    scenario the shipped table does not cover:
+    ``predictors.evaluation.radius_cache.radius_for``).
+
+    ``margin_scale`` multiplies the radius, whichever way it is sized: 0 trusts the
+    forecast, 1 is the radius as sized; sweeping it traces the controller's frontier
+    of detection against links (:mod:`covert_uav.frontier`).
 
     ``last_status``: ``"ok"`` when every node is satisfied, ``"reduced"``
     when some are silenced to stay covert, ``"over_pmax"`` when some node
@@ -73,6 +80,8 @@ class CovertFirst(Controller):
         covertness: str = "per_uav",
         calibrated: str | None = None,
         coverage: float = 0.95,
+        radii: np.ndarray | None = None,
+        margin_scale: float = 1.0,
     ):
         super().__init__(config, covertness)
         self.margin_m = check_nonnegative("margin_m", margin_m, maximum=1e6, unit="m")
@@ -83,8 +92,14 @@ class CovertFirst(Controller):
         self.last_optimal = True
         self.calibrated = calibrated
         self.coverage = coverage
+        self.margin_scale = check_nonnegative("margin_scale", margin_scale, maximum=1e3)
         self.radius_table_m: np.ndarray | None = None
-        if calibrated is not None:
+        if radii is not None:
+            table = np.asarray(radii, dtype=float)
+            if table.ndim != 1 or len(table) < 2 or not np.isfinite(table).all() or (table < 0).any():
+                raise ValueError(f"radii must be a 1-D array of at least 2 finite radii >= 0 m, got shape {table.shape}")
+            self.radius_table_m = table
+        elif calibrated is not None:
             from predictors.tracking.radii import error_radius
 
             self.radius_table_m = error_radius(calibrated, config, coverage=coverage)
@@ -93,12 +108,12 @@ class CovertFirst(Controller):
         """Horizontal uncertainty radius r (m) for this observation's forecast age."""
         age_steps = float(obs["forecast_age"][0]) * self.config.sensing.sensing_interval
         if self.radius_table_m is None:
-            return self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s
+            return self.margin_scale * (self.margin_m + self.margin_rate_mps * age_steps * self.config.dt_s)
         table = self.radius_table_m
         k = int(round(age_steps)) + int(getattr(self.config.sensing, "sensing_delay_steps", 0))  # index of step k + 1
         if k < len(table):
-            return float(table[k])
-        return float(table[-1] + (k - len(table) + 1) * max(table[-1] - table[-2], 0.0))
+            return self.margin_scale * float(table[k])
+        return self.margin_scale * float(table[-1] + (k - len(table) + 1) * max(table[-1] - table[-2], 0.0))
 
     def powers(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         need = self.required_power_w(obs)
@@ -155,12 +170,11 @@ class CovertFirst(Controller):
         return candidates[sol.x > 0.5]
 
     def __repr__(self) -> str:
-        if self.calibrated is not None:
-            return (
-                f"CovertFirst(calibrated={self.calibrated!r}, coverage={self.coverage}, "
-                f"margin_db={self.margin_db}, covertness={self.covertness!r})"
-            )
+        scale = "" if self.margin_scale == 1.0 else f", margin_scale={self.margin_scale}"
+        if self.radius_table_m is not None:
+            sized = f"calibrated={self.calibrated!r}, coverage={self.coverage}" if self.calibrated else "radii=..."
+            return f"CovertFirst({sized}{scale}, margin_db={self.margin_db}, covertness={self.covertness!r})"
         return (
-            f"CovertFirst(margin_m={self.margin_m}, margin_rate_mps={self.margin_rate_mps}, "
+            f"CovertFirst(margin_m={self.margin_m}, margin_rate_mps={self.margin_rate_mps}{scale}, "
             f"margin_db={self.margin_db}, covertness={self.covertness!r})"
         )

@@ -1,14 +1,17 @@
-"""The controller benchmark: every controller/predictor pairing on the same seeds.
+"""The benchmark's rows: controller/predictor pairings, their variants, and how each is built.
 
-A *pairing* (a row) is a controller from :mod:`baselines` and the predictor
-the environment uses to forecast the UAVs for it (``"oracle"``: the true
-future). Episode e of every pairing runs with env seed ``seed + e``, so all
-pairings see the same node layouts, fading and UAV flights (the simulator
-draws them independently of the powers and of the predictor). Each row is
-one :func:`covert_uav.evaluation.run_episodes` call; its metrics are those of
-:mod:`covert_uav.evaluation`, pooled over every step of every episode.
-``detected_when_feasible`` is the detection rate on the steps where the
-controller said its problem was feasible at the forecast.
+A *pairing* (a row) is a controller from :mod:`baselines` and the predictor the
+environment uses to forecast the UAVs for it (``"oracle"``: the true future), as a
+token ``controller+predictor[:variant][*scale]``. Episode e of every row of a task
+runs with the same env seed, so all rows see the same node layouts, fading and UAV
+flights (the simulator draws them independently of the powers and of the predictor).
+Each row's episodes are :func:`covert_uav.evaluation.run_episodes` calls; the tasks
+are :mod:`covert_uav.suite`'s, the runs :mod:`covert_uav.results`', the statistics
+:mod:`covert_uav.stats`'.
+
+The bound is ``covert_first+oracle:nomargin`` (the true future, no margin: no
+detection, the most links a covertness-first plan can have); ``covert_first+oracle``
+pays the default 10 m + 2.5 m/s margin it does not need.
 
 Python API::
 
@@ -19,44 +22,38 @@ Python API::
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import copy
+from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from .evaluation import METRIC_NAMES, run_episodes
+from .evaluation import METRIC_NAMES
 
 #: controllers that load a trained policy per preset (a row is skipped with a note where none fits)
 LEARNED_CONTROLLERS = ("rl", "rl_shared")
 HARD_PRESETS = ("hard", "hard_flocking", "hard_flocking_noisy")
 
-#: (controller, predictor, variant, presets) run by default; predictor None: the RL
-#: policy's own choice; variant "": the controller's default options, else a key of
-#: :data:`VARIANTS`; presets None: every preset, else only those (two_way's MILP
-#: takes tens of ms a step, so the default run solves it on the paper preset only).
+#: (controller, predictor, variant, presets) of the preset rows (``--preset`` and the ``paper``
+#: suite); predictor None: the RL policy's own choice; variant "": the controller's default
+#: options; presets None: every preset, else only those (two_way's MILP takes tens of ms a
+#: step, so it runs on the paper preset only).
 DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...] = (
     ("uniform", "oracle", "", None),
     ("per_node", "oracle", "", None),
     ("two_way", "oracle", "", ("paper",)),
     ("covert_first", "oracle", "", None),
     ("covert_first", "oracle", "nomargin", None),
-    ("uniform", "gkae", "", None),
     ("per_node", "gkae", "", None),
     ("covert_first", "gkae", "", None),
     ("covert_first", "gkae", "nomargin", None),
-    ("covert_first", "kae", "", None),
-    ("covert_first", "kae", "nomargin", None),
     ("covert_first", "constant_turn", "", None),
     ("covert_first", "constant_turn", "nomargin", None),
-    ("per_node", "constant_velocity", "", None),
-    ("covert_first", "constant_velocity", "", None),
     ("per_node", "last_seen", "", None),
     ("covert_first", "last_seen", "", None),
     ("covert_first", "last_seen", "speedmargin", None),
-    ("covert_first", "gkae+tracker", "", None),
     ("covert_first", "gkae+tracker", "calibrated", None),
     ("covert_first", "constant_turn", "calibrated", None),
-    ("covert_first", "last_seen", "calibrated", None),
     ("full_power", "oracle", "", None),
     ("silence", "oracle", "", None),
     ("rl", None, "", None),
@@ -66,26 +63,32 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...
 )
 
 VARIANTS = ("nomargin", "speedmargin", "calibrated", "network")
+#: variants whose radius a margin scale multiplies (the default margin too)
+SCALABLE = ("", "speedmargin", "calibrated")
 #: controllers whose result does not depend on the forecast: their rows drop "+predictor"
 FORECAST_FREE = ("full_power", "silence")
 DEFAULT_PRESETS = ("paper", "hard", "hard_flocking", "hard_flocking_noisy")
 #: constructor options the benchmark passes: a node budget, never a wall-clock limit, so
 #: that the same seed gives the same numbers on an idle and on a loaded machine
 BENCHMARK_OPTIONS: dict[str, dict[str, Any]] = {"two_way": {"node_limit": 2000}}
+#: the calibrated variant's coverage
+CALIBRATED_COVERAGE = 0.95
 
-#: the keys of a result row, in order (the CSV columns)
-RESULT_KEYS = ("controller", "preset", "predictor", "detector", "episodes", "steps_per_episode", "seed", *METRIC_NAMES)
+#: the keys of a result row that name it, then its metrics (the CSV adds each metric's interval)
+ROW_KEYS = ("task", "controller", "role", "preset", "predictor", "detector", "episodes", "steps_per_episode", "seed")
+RESULT_KEYS = (*ROW_KEYS, *METRIC_NAMES)
 
 
 def _variant_options(variant: str, config: Any, predictor: str | None = None) -> dict[str, Any]:
     """Constructor options of a named covert_first variant (row label ``...:variant``).
 
-    * ``nomargin``: trust the forecast exactly (right for the oracle).
+    * ``nomargin``: trust the forecast exactly (right for the oracle: the bound).
     * ``speedmargin``: the radius a UAV can cover since it was last seen,
       (v + v_wind) * dt * (age_steps + 1): a guaranteed bound for ``last_seen``
       forecasts (the observation describes the step after the age).
     * ``calibrated``: the row's predictor's calibrated 95% error radius at the
-      forecast's age (:mod:`predictors.evaluation.calibration`).
+      forecast's age, from the shipped table or calibrated on demand for this scenario
+      (:func:`predictors.evaluation.radius_cache.radius_for`).
     * ``network``: hold the network's detection probability at epsilon instead of
       each UAV's (radiometer; the same as the default under threshold detectors).
     """
@@ -105,10 +108,14 @@ def _variant_options(variant: str, config: Any, predictor: str | None = None) ->
 
 @dataclass(frozen=True)
 class Pairing:
+    """One row: ``controller+predictor[:variant][*scale]``; ``scale`` multiplies covert_first's
+    margin radius (the frontier sweeps it); ``presets``: where the row runs (None: everywhere)."""
+
     controller: str
     predictor: str | None
     variant: str = ""
-    presets: tuple[str, ...] | None = None  # None: run on every preset
+    presets: tuple[str, ...] | None = field(default=None, compare=False)
+    scale: float = 1.0
 
     def runs_on(self, preset: str) -> bool:
         return self.presets is None or preset in self.presets
@@ -117,7 +124,15 @@ class Pairing:
     def label(self) -> str:
         if self.controller in FORECAST_FREE:
             return self.controller
-        return f"{self.controller}+{self.predictor}" + (f":{self.variant}" if self.variant else "")
+        text = f"{self.controller}+{self.predictor}" + (f":{self.variant}" if self.variant else "")
+        return text + (f"*{self.scale:g}" if self.scale != 1.0 else "")
+
+
+def pairing(controller: str, predictor: str | None, variant: str = "", scale: float = 1.0) -> Pairing:
+    """A Pairing with the margin scale folded in: scale 0 is the ``nomargin`` variant."""
+    if scale == 0.0 and variant in SCALABLE:
+        return Pairing(controller, predictor, "nomargin")
+    return Pairing(controller, predictor, variant, scale=float(scale))
 
 
 def predictor_names() -> list[str]:
@@ -127,12 +142,37 @@ def predictor_names() -> list[str]:
     return ["oracle", *predictors.available(), *(f"{n}{predictors.TRACKED_SUFFIX}" for n in predictors.available())]
 
 
-def parse_pairings(text: str | None) -> list[Pairing]:
-    """``--controllers``: None for the defaults, else a comma list of controller names
-    (every default pairing of that controller) or ``controller+predictor[:variant]`` tokens.
-    An unknown controller, predictor or variant is a ValueError naming it and the valid names."""
+def parse_token(token: str) -> Pairing | str:
+    """``controller+predictor[:variant][*scale]`` -> Pairing, or a bare controller name (str).
+    An unknown controller, predictor, variant or scale is a ValueError naming it."""
     import baselines
 
+    body, star, scale_text = token.partition("*")
+    name, _, rest = body.partition("+")
+    predictor, _, variant = rest.partition(":")
+    if name not in baselines.available():
+        raise ValueError(f"--controllers: unknown controller {name!r} in {token!r}; expected one of {baselines.available()}")
+    if predictor and predictor not in predictor_names():
+        raise ValueError(f"--controllers: unknown predictor {predictor!r} in {token!r}; expected one of {predictor_names()}")
+    if variant and (variant not in VARIANTS or name != "covert_first"):
+        raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; covert_first has {list(VARIANTS)}")
+    scale = 1.0
+    if star:
+        try:
+            scale = float(scale_text)
+        except ValueError:
+            scale = -1.0
+        if not (0.0 <= scale <= 1e3) or name != "covert_first" or variant not in SCALABLE or not predictor:
+            raise ValueError(f"--controllers: bad margin scale in {token!r}: covert_first+PREDICTOR[:variant]*S takes "
+                             f"a number S in [0, 1000] with the variants {[v for v in SCALABLE if v]} or none")
+    if not predictor:
+        return name
+    return pairing(name, predictor, variant, scale)
+
+
+def parse_pairings(text: str | None) -> list[Pairing]:
+    """``--controllers``: None for the preset defaults, else a comma list of controller names
+    (every default pairing of that controller) or row tokens (:func:`parse_token`)."""
     defaults = [Pairing(*entry) for entry in DEFAULT_PAIRINGS]
     if text is None:
         return defaults
@@ -140,19 +180,12 @@ def parse_pairings(text: str | None) -> list[Pairing]:
     for token in (t.strip() for t in text.split(",")):
         if not token:
             continue
-        name, _, rest = token.partition("+")
-        predictor, _, variant = rest.partition(":")
-        if name not in baselines.available():
-            raise ValueError(f"--controllers: unknown controller {name!r} in {token!r}; expected one of {baselines.available()}")
-        if predictor and predictor not in predictor_names():
-            raise ValueError(f"--controllers: unknown predictor {predictor!r} in {token!r}; expected one of {predictor_names()}")
-        if variant and (variant not in VARIANTS or name != "covert_first"):
-            raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; covert_first has {list(VARIANTS)}")
-        if predictor:
-            out.append(Pairing(name, predictor, variant))
+        parsed = parse_token(token)
+        if isinstance(parsed, Pairing):
+            out.append(parsed)
         else:
-            matching = [Pairing(p.controller, p.predictor, p.variant) for p in defaults if p.controller == name]
-            out.extend(matching or [Pairing(name, "oracle")])  # a controller with no default row: with the oracle
+            matching = [Pairing(p.controller, p.predictor, p.variant) for p in defaults if p.controller == parsed]
+            out.extend(matching or [Pairing(parsed, "oracle")])  # a controller with no default row: with the oracle
     if not out:
         raise ValueError(f"--controllers selected nothing from {text!r}")
     return list(dict.fromkeys(out))
@@ -171,13 +204,50 @@ def parse_presets(values: list[str] | None) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-class Resources:
-    """Loads each predictor once (from ``model_paths[name]`` when given); remembers
-    what could not be loaded, so a missing optional model skips its rows with a note."""
+@dataclass(frozen=True)
+class RowPlan:
+    """A row ready to run anywhere (picklable): what a worker needs to rebuild it."""
 
-    def __init__(self, note: Callable[[str], None] = print, model_paths: Mapping[str, str] | None = None):
+    label: str
+    pairing: Pairing
+    controller: str
+    options: dict[str, Any]
+    predictor: str
+    model_path: str | None
+
+    def build(self, config: Any) -> tuple[Any, Any]:
+        """(controller, predictor) for ``config``: the predictor fresh (a copy of one loaded per process)."""
+        import baselines
+
+        predictor = "oracle" if self.predictor == "oracle" else load_predictor(self.predictor, self.model_path)
+        if predictor != "oracle":
+            predictor.for_scenario(config)
+        return baselines.get(self.controller, config, **self.options), predictor
+
+
+_LOADED: dict[tuple[str, str | None], Any] = {}
+
+
+def load_predictor(name: str, path: str | None = None) -> Any:
+    """A fresh copy of predictor ``name`` (loaded once per process, from ``path`` if given)."""
+    import predictors
+
+    key = (name, path)
+    if key not in _LOADED:
+        _LOADED[key] = predictors.get(name, path=path) if path is not None else predictors.get(name)
+    return copy.deepcopy(_LOADED[key])
+
+
+class Resources:
+    """Plans rows: loads each predictor once (from ``model_paths[name]`` when given), builds each
+    controller once to check it, sizes calibrated radii (shipped or on demand); remembers what
+    could not be loaded, so a missing optional model skips its rows with a note."""
+
+    def __init__(self, note: Callable[[str], None] = print, model_paths: Mapping[str, str] | None = None,
+                 progress: bool = True):
         self.note = note
         self.model_paths = dict(model_paths or {})
+        self.progress = progress
         self._predictors: dict[str, Any] = {}
         self._failed: dict[str, str] = {}
 
@@ -188,39 +258,61 @@ class Resources:
         if name in self._failed:
             return None
         if name not in self._predictors:
-            import predictors
-
-            if name in self.model_paths:  # a file the user named: any problem is an error
-                self._predictors[name] = predictors.get(name, path=self.model_paths[name])
-                return self._predictors[name]
             try:
-                self._predictors[name] = predictors.get(name)
+                self._predictors[name] = load_predictor(name, self.model_path(name))
             except (FileNotFoundError, ImportError, RuntimeError) as err:
+                if self.model_path(name) is not None:  # a file the user named: any problem is an error
+                    raise
                 self._failed[name] = str(err)
                 self.note(f"note: predictor {name!r} is not available ({err}); skipping its rows")
                 return None
         return self._predictors[name]
 
-    def controller(self, name: str, config: Any, preset: str, variant: str = "", predictor: str | None = None) -> Any | None:
+    def model_path(self, name: str) -> str | None:
+        import predictors
+
+        base = name[: -len(predictors.TRACKED_SUFFIX)] if name.endswith(predictors.TRACKED_SUFFIX) else name
+        return self.model_paths.get(name, self.model_paths.get(base))
+
+    def plan(self, p: Pairing, config: Any, preset: str) -> RowPlan | None:
+        """The row's plan on ``config`` (task base preset ``preset``), or None (noted) if it cannot run."""
         import baselines
 
-        key = f"controller:{name}:{preset}:{variant}:{predictor}"
+        key = f"controller:{p.label}:{preset}:{hash(config)}"
         if key in self._failed:
             return None
-        options = dict(BENCHMARK_OPTIONS.get(name, {}))
-        if variant:
-            options.update(_variant_options(variant, config, predictor))
-        learned = name in LEARNED_CONTROLLERS
-        if learned:  # the shipped policy of this preset, trained with this predictor (gkae by default)
-            options["preset"] = preset
-            if predictor is not None:
-                options["predictor"] = predictor
+        options = dict(BENCHMARK_OPTIONS.get(p.controller, {}))
+        learned = p.controller in LEARNED_CONTROLLERS
         try:
-            return baselines.get(name, config, **options)
+            if p.variant == "calibrated":
+                options.update(calibrated=p.predictor, radii=self.radii(p.predictor, config))
+            elif p.variant:
+                options.update(_variant_options(p.variant, config, p.predictor))
+            if p.scale != 1.0:
+                options["margin_scale"] = p.scale
+            if learned:  # the shipped policy of this preset, trained with this predictor (gkae by default)
+                options["preset"] = preset
+                if p.predictor is not None:
+                    options["predictor"] = p.predictor
+            controller = baselines.get(p.controller, config, **options)
         except (FileNotFoundError, ImportError, RuntimeError) + ((ValueError,) if learned else ()) as err:
             self._failed[key] = str(err)
-            self.note(f"note: controller {name!r} is not available on preset {preset!r} ({err}); skipping its row")
+            self.note(f"note: {p.label or p.controller} is not available on this task ({err}); skipping its row")
             return None
+        name = p.predictor or rl_predictor(controller, self)
+        if self.predictor(name) is None:
+            return None
+        if learned:
+            options["predictor"] = name
+        return RowPlan(Pairing(p.controller, name, p.variant, scale=p.scale).label, p, p.controller, options, name,
+                       self.model_path(name))
+
+    def radii(self, name: str, config: Any) -> np.ndarray:
+        """The calibrated radii of predictor ``name`` on ``config`` (shipped table, cache or a new calibration)."""
+        from predictors.evaluation.radius_cache import radius_for
+
+        return radius_for(name, config, CALIBRATED_COVERAGE, model_path=self.model_path(name),
+                          progress=True if self.progress else None)
 
 
 def rl_predictor(controller: Any, resources: Resources) -> str:
@@ -247,121 +339,23 @@ def run_benchmark(
     progress: bool = True,
     overrides: Mapping[str, Any] | None = None,
     model_paths: Mapping[str, str] | None = None,
+    workers: int | None = 1,
 ) -> tuple[list[dict[str, Any]], dict[tuple[str, str], np.ndarray]]:
     """Run every pairing on every preset (with configuration ``overrides``, e.g.
-    ``{"detector": "per_node"}``); return the result rows (keys :data:`RESULT_KEYS`)
-    and, per (label, preset), the rx_ratio of every step (for the plots).
+    ``{"detector": "per_node"}``), each preset a task; return the result rows (keys
+    :data:`RESULT_KEYS`, with ``ci``: each metric's interval) and, per (label, preset),
+    the rx_ratio of every step (for the plots)."""
+    from .results import run_tasks
+    from .suite import Task
 
-    ``progress``: one tqdm bar per row over its steps (its estimate is that row's own)."""
-    from tqdm import tqdm
-
-    from covert_env.config import make_config
-    from covert_env.validation import check_integer
-
-    episodes = check_integer("episodes", episodes, minimum=1)
-    steps = check_integer("steps", steps, minimum=1)
-    overrides = dict(overrides or {})
-    configs = {preset: make_config(preset, **overrides) for preset in presets}  # bad overrides fail before any run
-    resources = Resources(note, model_paths)
-    rows: list[dict[str, Any]] = []
-    ratios: dict[tuple[str, str], np.ndarray] = {}
-    todo = [(preset, p) for preset in presets for p in pairings if p.runs_on(preset)]
-    for i, (preset, pairing) in enumerate(todo, 1):
-        config = configs[preset]
-        controller = resources.controller(pairing.controller, config, preset, pairing.variant, pairing.predictor)
-        if controller is None:
-            continue
-        predictor_name = pairing.predictor or rl_predictor(controller, resources)
-        pairing = Pairing(pairing.controller, predictor_name, pairing.variant)
-        predictor = resources.predictor(predictor_name)
-        if predictor is None:
-            continue
-        if predictor != "oracle":
-            predictor.for_scenario(config)  # this preset's physical bounds and tracker settings
-        with tqdm(total=episodes * steps, unit="step", smoothing=0, leave=False, disable=not progress,
-                  desc=f"[{i}/{len(todo)}] {preset}: {pairing.label}") as bar:
-            result = run_episodes(controller, config, [seed + e for e in range(episodes)], steps,
-                                  predictor=predictor, progress=bar.update)
-        rows.append({
-            "controller": pairing.label,
-            "preset": preset,
-            "predictor": predictor_name,
-            "detector": config.detection.detector,
-            "episodes": episodes,
-            "steps_per_episode": steps,
-            "seed": seed,
-            **result.metrics.as_dict(),
-        })
-        ratios[(pairing.label, preset)] = result.records.rx_ratio
+    tasks, rows_of = [], {}
+    for preset in presets:
+        task = Task(preset, f"preset {preset!r}", "a shipped scenario", preset, dict(overrides or {}),
+                    episodes=episodes, steps=steps, seed=seed, frontiers=())
+        tasks.append(task)
+        rows_of[task.name] = [p for p in pairings if p.runs_on(preset)]
+    results = run_tasks(tasks, rows=rows_of, note=note, progress=progress, model_paths=model_paths,
+                        workers=workers, reference=None)
+    rows = [row for r in results for row in r.json_rows()]
+    ratios = {(label, r.task.name): row.evaluation.records.rx_ratio for r in results for label, row in r.rows.items()}
     return rows, ratios
-
-
-# ------------------------------------------------------------------ the printed table
-
-#: short names in the printed table (the JSON and CSV keep the full names)
-ABBREVIATIONS = {
-    "covert_first": "cf", "per_node": "pn", "uniform": "uni", "two_way": "2way", "full_power": "full",
-    "silence": "silent", "constant_turn": "ct", "constant_velocity": "cv", "last_seen": "ls",
-    "oracle": "orc", "nomargin": "nm", "speedmargin": "sm", "calibrated": "cal", "network": "net",
-    "tracker": "trk", "transformer": "tfm",
-}
-#: (header, row key, format, meaning) of the printed table's columns
-COLUMNS = (
-    ("det", "detection_rate", "pct", "steps detected"),
-    ("det|ok", "detected_when_feasible", "pct", "steps detected among those planned feasible"),
-    ("P", "detection_probability_mean", "g2", "mean detection probability"),
-    ("P>eps", "covertness_violation_rate", "pct", "steps with detection probability > epsilon"),
-    ("excess", "excess_detection_probability", "g2", "mean of max(0, P - epsilon)"),
-    ("rx max", "rx_ratio_max", "g3", "max of max_l R_l / P_det"),
-    ("rx p95", "rx_ratio_p95", "g3", "95th percentile of it"),
-    ("links", "link_satisfaction", "pct", "node-steps with >= C out-links"),
-    ("conn", "connected_fraction", "pct", "steps with a connected two-way graph"),
-    ("mW", "mean_power_mw", "g3", "mean transmit power per node"),
-    ("ms", "decision_ms_median", "f2", "median decision time per step"),
-)
-
-
-def short_label(label: str) -> str:
-    """``covert_first+last_seen:speedmargin`` -> ``cf+ls:sm`` (see :data:`ABBREVIATIONS`)."""
-    import re
-
-    return "".join(ABBREVIATIONS.get(part, part) for part in re.split(r"([+:])", label))
-
-
-def _format(value: Any, kind: str) -> str:
-    if value is None:
-        return "-"
-    if kind == "pct":
-        return f"{100 * value:.1f}%"
-    if kind == "f2":
-        return f"{value:.2f}"
-    return f"{value:.{kind[1]}g}"
-
-
-def tables(rows: list[dict[str, Any]]) -> list[Any]:
-    """One rich Table per preset and detector (under 100 columns), then the legend."""
-    from rich import box
-    from rich.table import Table
-    from rich.text import Text
-
-    out: list[Any] = []
-    groups = list(dict.fromkeys((r["preset"], r.get("detector", "")) for r in rows))
-    used: set[str] = set()
-    for preset, detector in groups:
-        part = [r for r in rows if (r["preset"], r.get("detector", "")) == (preset, detector)]
-        first = part[0]
-        title = (f"preset {preset}, detector {detector}: {first['episodes']} x {first['steps_per_episode']} steps, "
-                 f"seeds {first['seed']}..{first['seed'] + first['episodes'] - 1}")
-        t = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False, padding=(0, 0, 0, 1))
-        t.add_column("row", no_wrap=True)
-        for header, *_ in COLUMNS:
-            t.add_column(header, justify="right", no_wrap=True)
-        for r in part:
-            used.update(x for x in r["controller"].replace(":", "+").split("+"))
-            t.add_row(short_label(r["controller"]), *[_format(r[key], kind) for _, key, kind, _ in COLUMNS])
-        out.append(t)
-    names = ", ".join(f"{short} = {name}" for name, short in ABBREVIATIONS.items() if name in used)
-    columns = "; ".join(f"{header}: {meaning}" for header, _, _, meaning in COLUMNS)
-    out.append(Text(f"rows: controller+predictor[:variant]; {names}.\ncolumns: {columns}; "
-                    "R_l: power received at UAV l; epsilon: config.detection.covertness_epsilon."))
-    return out

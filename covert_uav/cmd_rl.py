@@ -25,6 +25,8 @@ from typing import Any
 
 from baselines.rl_training import TrainSpec
 
+from .settings import add_set_argument
+
 _D = TrainSpec()
 
 
@@ -78,6 +80,7 @@ def register(subparsers: Any) -> None:
     e.add_argument("--steps", type=int, default=400, help="steps per episode (default 400)")
     e.add_argument("--no-references", action="store_true", help="evaluate the policy only")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
+    add_set_argument(e)
     e.set_defaults(func=cmd_eval)
 
 
@@ -118,11 +121,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def load_controller(policy: str | None, preset: str, predictor: str | None) -> Any:
-    """A policy controller from a zip (rl or rl_shared, by its metadata) or an RLlib checkpoint folder."""
+def load_controller(policy: str | None, preset: str, predictor: str | None, overrides: dict | None = None) -> Any:
+    """A policy controller from a zip (rl or rl_shared, by its metadata) or an RLlib checkpoint folder,
+    on ``preset`` with configuration ``overrides`` (``--set``)."""
     from covert_env.config import make_config
 
-    config = make_config(preset)
+    config = make_config(preset, **(overrides or {}))
     if policy is not None and Path(policy).is_dir():
         from baselines.rllib_policy import RLlibPolicy
 
@@ -153,14 +157,20 @@ def cmd_eval(args: argparse.Namespace) -> int:
     for key in ("seeds", "steps"):
         if getattr(args, key) < 1:
             raise ValueError(f"--{key} must be a positive integer, got {getattr(args, key)!r}")
+    from .settings import parse_sets
+
+    overrides = parse_sets(args.set)
+    from covert_env.config import make_config
+
+    make_config(args.preset, **overrides)  # a bad setting fails here, naming the field
     torch.set_num_threads(1)
-    policy = load_controller(args.policy, args.preset, args.predictor)
+    policy = load_controller(args.policy, args.preset, args.predictor, overrides)
     predictor = args.predictor or policy.predictor_name
     seeds = list(range(1000, 1000 + args.seeds))
     controllers: dict[str, Any] = {policy.name: policy}
     if not args.no_references:
         for name in ("per_node", "covert_first", "silence", "full_power"):
-            controllers[name] = baselines.get(name, args.preset)
+            controllers[name] = baselines.get(name, policy.config)
     results = {name: run_episodes(c, policy.config, seeds, args.steps, predictor=predictor).metrics.as_dict()
                for name, c in controllers.items()}
     print(f"preset={args.preset} predictor={predictor} seeds={seeds[0]}..{seeds[-1]} steps={args.steps} "
@@ -171,7 +181,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     print("columns: " + ", ".join(f"{h} = {k}" for h, k in EVAL_COLUMNS))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        payload = {"preset": args.preset, "predictor": predictor, "seeds": seeds, "steps": args.steps,
+        payload = {"preset": args.preset, "set": overrides, "predictor": predictor, "seeds": seeds, "steps": args.steps,
                    "policy": str(policy.path), "results": results}
         Path(args.json).write_text(json.dumps(payload, indent=2))
     return 0

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from .settings import add_set_argument
+
 #: (metric, label) rows of the printed table; definitions in covert_uav.evaluation
 LABELS = (
     ("detection_rate", "steps detected (fraction)"),
@@ -39,6 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="folder for the plot and metrics.json; None: a new outputs/simulate/<UTC time>")
     p.add_argument("--json", default=None, help="write the metrics as JSON to this path; without --out, nothing else is written")
     p.add_argument("--no-plot", action="store_true", help="skip the plot")
+    add_set_argument(p)
     p.set_defaults(func=run)
 
 
@@ -63,10 +66,16 @@ def run(args: argparse.Namespace) -> int:
 
     from .evaluation import run_episodes
     from .outputs import console, run_folder, write_json
-    from .plots import episode_plot
+    from covert_env.config import make_config
 
-    overrides = {} if args.detector is None else {"detector": args.detector}
-    env = covert_env.CovertCommEnv(preset=args.preset, predictor=predictor_from_cli(args.predictor), **overrides)
+    from .plots import episode_plot
+    from .settings import parse_sets
+
+    overrides = parse_sets(args.set)
+    if args.detector is not None:
+        overrides["detector"] = args.detector
+    config = make_config(args.preset, **overrides)  # a bad setting fails here, naming the field
+    env = covert_env.CovertCommEnv(config=config, predictor=predictor_from_cli(args.predictor))
     controller = baselines.get(args.controller, env.config)
     result = run_episodes(controller, env, [args.seed], args.steps, keep_info=("received_power", "uav_positions"))
     metrics = result.metrics.as_dict()
@@ -79,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         table.add_row(label, f"{metrics[key]:.3g}")
     console().print(table)
 
-    payload = {"args": {k: v for k, v in vars(args).items() if k != "func"},
+    payload = {"args": {k: v for k, v in vars(args).items() if k != "func"}, "set": parse_sets(args.set),
                "covertness_epsilon": result.covertness_epsilon, **metrics}
     written = []
     if args.json:

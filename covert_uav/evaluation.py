@@ -36,6 +36,7 @@ max_l received power at UAV l / P_det):
 
 ================================  ===============================================================
 ``detection_rate``                mean_t detected_t (some UAV detected the network)
+``episode_detection_rate``        share of episodes with at least one detected step
 ``detection_probability_mean``    mean_t P_t (0 or 1 under the threshold detectors)
 ``covertness_violation_rate``     mean_t [P_t > eps]
 ``excess_detection_probability``  mean_t max(0, P_t - eps)
@@ -44,6 +45,9 @@ max_l received power at UAV l / P_det):
 ``rx_ratio_p95``                  95th percentile of R_t (linear interpolation)
 ``link_satisfaction``             mean_t (nodes with >= C out-links) / N: the node-steps
 ``connected_fraction``            mean_t [the two-way link graph is connected]
+``connected_pairs``               mean_t of the fraction of node pairs joined by a path of
+                                  two-way links (``info["connected_pairs"]``)
+``largest_component``             mean_t of the largest two-way component's share of the nodes
 ``mean_power_mw``                 mean_t mean_n P_n,t, in mW
 ``decision_ms_median``            median over steps of the wall time of one predict, ms
 ``feasible_fraction``             mean_t [last_status == "ok"]; None without a status
@@ -51,6 +55,13 @@ max_l received power at UAV l / P_det):
 ``mean_reward``                   mean_t of the env's shared reward
 ``steps``                         T
 ================================  ===============================================================
+
+``run_episodes`` also summarises each episode on its own (``Evaluation.episodes``, one
+:class:`Metrics` per seed; ``Evaluation.per_episode(name)`` as an array): episodes are
+the independent units over which :mod:`covert_uav.stats` computes intervals, and
+:data:`INTERVALS` says how for each metric. To add a metric that is the mean over steps
+of an info key: a field of :class:`Metrics`, its key in :data:`STEP_MEANS` and its kind
+in :data:`INTERVALS` (the benchmark's JSON, CSV and intervals follow).
 """
 
 from __future__ import annotations
@@ -68,7 +79,11 @@ from covert_env.validation import check_integer
 PARALLEL = "parallel"
 CENTRAL = "central"
 #: info keys recorded every step (the metrics' inputs)
-RECORDED = ("detected", "detection_probability", "rx_ratio", "link_satisfaction", "connected")
+RECORDED = ("detected", "detection_probability", "rx_ratio", "link_satisfaction", "connected", "connected_pairs",
+            "largest_component")
+#: metric -> the recorded column it is the mean over steps of
+STEP_MEANS = {"link_satisfaction": "link_satisfaction", "connected_fraction": "connected",
+              "connected_pairs": "connected_pairs", "largest_component": "largest_component"}
 
 
 @dataclass(frozen=True)
@@ -83,6 +98,8 @@ class StepRecords:
     rx_ratio: np.ndarray  # (T,) float, max_l R_l / P_det
     link_satisfaction: np.ndarray  # (T,) float, fraction of nodes with >= C out-links
     connected: np.ndarray  # (T,) bool
+    connected_pairs: np.ndarray  # (T,) float, fraction of node pairs joined over two-way links
+    largest_component: np.ndarray  # (T,) float, largest two-way component's share of the nodes
     mean_power_w: np.ndarray  # (T,) float, mean transmit power over nodes, W
     reward: np.ndarray  # (T,) float, the shared reward
     decision_s: np.ndarray  # (T,) float, wall time of predict, s
@@ -92,12 +109,21 @@ class StepRecords:
     def __len__(self) -> int:
         return len(self.rx_ratio)
 
+    def select(self, mask: np.ndarray) -> "StepRecords":
+        """The steps where ``mask`` (T,) is True (e.g. ``records.episode == k``)."""
+        mask = np.asarray(mask, dtype=bool)
+        arrays = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name not in ("status_ok", "extra")}
+        return StepRecords(**{k: v[mask] for k, v in arrays.items()},
+                           status_ok=None if self.status_ok is None else self.status_ok[mask],
+                           extra={k: v[mask] for k, v in self.extra.items()})
+
 
 @dataclass(frozen=True)
 class Metrics:
     """The summary of :class:`StepRecords`; definitions in the module docstring."""
 
     detection_rate: float
+    episode_detection_rate: float
     detection_probability_mean: float
     covertness_violation_rate: float
     excess_detection_probability: float
@@ -106,6 +132,8 @@ class Metrics:
     rx_ratio_p95: float
     link_satisfaction: float
     connected_fraction: float
+    connected_pairs: float
+    largest_component: float
     mean_power_mw: float
     decision_ms_median: float
     feasible_fraction: float | None
@@ -119,15 +147,61 @@ class Metrics:
 
 #: metric names in a result row, in order
 METRIC_NAMES = tuple(f.name for f in dataclasses.fields(Metrics))
+#: how :mod:`covert_uav.stats` gives each metric its 95% interval over the episodes: "mean": a
+#: step-weighted mean (cluster bootstrap of the pooled mean); "ratio": the same, weighted by the
+#: feasible steps; "max", "median", "p95": the pooled statistic recomputed on resampled
+#: episodes; "wilson": a rate of independent episodes (Wilson score interval); "exact": a count
+INTERVALS = {
+    "detection_rate": "mean", "episode_detection_rate": "wilson", "detection_probability_mean": "mean",
+    "covertness_violation_rate": "mean", "excess_detection_probability": "mean", "rx_ratio_max": "max",
+    "rx_ratio_median": "median", "rx_ratio_p95": "p95", "link_satisfaction": "mean", "connected_fraction": "mean",
+    "connected_pairs": "mean", "largest_component": "mean", "mean_power_mw": "mean", "decision_ms_median": "median",
+    "feasible_fraction": "mean", "detected_when_feasible": "ratio", "mean_reward": "mean", "steps": "exact",
+}
+#: metrics that measure the machine, not the method (they differ between runs of the same seeds)
+TIMING_METRICS = ("decision_ms_median",)
 
 
 @dataclass(frozen=True)
 class Evaluation:
-    """What :func:`run_episodes` returns."""
+    """What :func:`run_episodes` returns: the records, the pooled metrics and each episode's."""
 
     records: StepRecords
     metrics: Metrics
     covertness_epsilon: float
+    episodes: tuple[Metrics, ...] = ()  # one per seed, in seed order
+
+    def per_episode(self, name: str) -> np.ndarray:
+        """Metric ``name`` of every episode, (E,) float (None becomes NaN)."""
+        if name not in METRIC_NAMES:
+            raise ValueError(f"unknown metric {name!r}; expected one of {list(METRIC_NAMES)}")
+        return np.array([np.nan if getattr(m, name) is None else getattr(m, name) for m in self.episodes], dtype=float)
+
+    @classmethod
+    def from_records(cls, records: StepRecords, covertness_epsilon: float) -> "Evaluation":
+        """Pooled and per-episode metrics of ``records`` (episodes numbered 0 .. E-1 in order)."""
+        episodes = tuple(summarise(records.select(records.episode == k), covertness_epsilon)
+                         for k in np.unique(records.episode))
+        return cls(records, summarise(records, covertness_epsilon), covertness_epsilon, episodes)
+
+
+def concatenate(parts: Sequence[Evaluation]) -> Evaluation:
+    """One Evaluation of the episodes of ``parts`` in order (e.g. chunks of seeds run apart):
+    equal to one :func:`run_episodes` over all their seeds, timings aside."""
+    if not parts:
+        raise ValueError("concatenate needs at least one Evaluation")
+    offset, pieces = 0, []
+    for part in parts:
+        r = part.records
+        pieces.append(dataclasses.replace(r, episode=r.episode + offset))
+        offset += len(part.episodes) if part.episodes else len(np.unique(r.episode))
+    first = pieces[0]
+    arrays = {f.name: np.concatenate([getattr(p, f.name) for p in pieces]) for f in dataclasses.fields(first)
+              if f.name not in ("status_ok", "extra")}
+    has_status = all(p.status_ok is not None for p in pieces)
+    records = StepRecords(**arrays, status_ok=np.concatenate([p.status_ok for p in pieces]) if has_status else None,
+                          extra={k: np.concatenate([p.extra[k] for p in pieces]) for k in first.extra})
+    return Evaluation.from_records(records, parts[0].covertness_epsilon)
 
 
 def summarise(records: StepRecords, covertness_epsilon: float) -> Metrics:
@@ -142,16 +216,18 @@ def summarise(records: StepRecords, covertness_epsilon: float) -> Metrics:
         ok = np.asarray(records.status_ok, dtype=bool)
         feasible = float(ok.mean())
         detected_ok = float(detected[ok].mean()) if ok.any() else None
+    episode_hit = [detected[records.episode == k].any() for k in np.unique(records.episode)]
+    means = {name: float(np.mean(getattr(records, column))) for name, column in STEP_MEANS.items()}
     return Metrics(
         detection_rate=float(detected.mean()),
+        episode_detection_rate=float(np.mean(episode_hit)),
         detection_probability_mean=float(p.mean()),
         covertness_violation_rate=float(np.mean(p > covertness_epsilon)),
         excess_detection_probability=float(np.mean(np.maximum(0.0, p - covertness_epsilon))),
         rx_ratio_max=float(rx.max()),
         rx_ratio_median=float(np.median(rx)),
         rx_ratio_p95=float(np.percentile(rx, 95)),
-        link_satisfaction=float(np.mean(records.link_satisfaction)),
-        connected_fraction=float(np.mean(records.connected)),
+        **means,
         mean_power_mw=1e3 * float(np.mean(records.mean_power_w)),
         decision_ms_median=1e3 * float(np.median(records.decision_s)),
         feasible_fraction=feasible,
@@ -233,9 +309,7 @@ def run_episodes(
     finally:
         if owned:
             env.close()
-    records = log.records()
-    epsilon = float(config.detection.covertness_epsilon)
-    return Evaluation(records, summarise(records, epsilon), epsilon)
+    return Evaluation.from_records(log.records(), float(config.detection.covertness_epsilon))
 
 
 class _Log:
@@ -247,8 +321,7 @@ class _Log:
         self.extra: dict[str, list] = {k: [] for k in self.keep}
 
     def add(self, k: int, seed: int, t: int, info: Mapping[str, Any], reward: float, seconds: float, status: Any) -> None:
-        self.rows.append((k, seed, t, info["detected"], info["detection_probability"], info["rx_ratio"],
-                          info["link_satisfaction"], info["connected"], float(np.asarray(info["tx_power"]).mean()),
+        self.rows.append((k, seed, t, *(info[key] for key in RECORDED), float(np.asarray(info["tx_power"]).mean()),
                           float(reward), seconds, status))
         for key in self.keep:
             if key not in info:

@@ -1,4 +1,4 @@
-"""The commands' plots: benchmark bars and rx_ratio boxes, one episode, Fig. 4.
+"""The commands' plots: benchmark bars, frontiers and rx_ratio boxes, one episode, Fig. 4.
 
 matplotlib is imported inside each function (Agg backend), so importing this
 module costs nothing.
@@ -21,54 +21,55 @@ def _pyplot():
     return plt
 
 
-def benchmark_plots(rows: list[dict[str, Any]], ratios: dict[tuple[str, str], np.ndarray], out_dir: str) -> list[str]:
-    """Bar charts (detection, link satisfaction, connectivity per row and preset) and
-    rx_ratio box plots; returns the paths written."""
+def benchmark_plots(results: list[Any], out_dir: str) -> list[str]:
+    """Per task: bars of detection (symlog axis) and node-steps at C links (zoomed) with their
+    intervals, the frontiers (:func:`frontier_plot`) and rx_ratio box plots; returns the paths."""
     plt = _pyplot()
+
+    from .tables import core_labels
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    presets = list(dict.fromkeys(r["preset"] for r in rows))
-    labels = list(dict.fromkeys(r["controller"] for r in rows))
-    lookup = {(r["controller"], r["preset"]): r for r in rows}
     paths = []
-
-    metrics = (("detection_rate", "detection rate"), ("link_satisfaction", "link satisfaction"),
-               ("connected_fraction", "steps connected"))
-    # one panel per metric side by side, one horizontal group of bars per row: readable for any row count
-    fig, axes = plt.subplots(1, len(metrics), figsize=(15, max(4.0, 0.18 * len(labels) * len(presets) + 1.5)),
-                             sharey=True)
-    y = np.arange(len(labels))
-    height = 0.8 / max(1, len(presets))
-    for ax, (key, title) in zip(np.atleast_1d(axes), metrics):
-        for k, preset in enumerate(presets):
-            values = [lookup[(l, preset)][key] if (l, preset) in lookup else np.nan for l in labels]
-            ax.barh(y + (k - (len(presets) - 1) / 2) * height, values, height, label=preset)
-        ax.set_title(title)
-        ax.set_xlim(0, 1.05)
-        ax.grid(axis="x", alpha=0.3)
-    first = np.atleast_1d(axes)[0]
-    first.set_yticks(y, labels, fontsize=8)
-    first.invert_yaxis()
-    np.atleast_1d(axes)[-1].legend(title="preset", fontsize=8, loc="lower right")
+    height = sum(max(2.0, 0.28 * len(core_labels(r)) + 1.0) for r in results)
+    fig, axes = plt.subplots(len(results), 2, figsize=(13, height), squeeze=False)
+    for (ax_d, ax_l), result in zip(axes, results):
+        labels = core_labels(result)
+        y = np.arange(len(labels))
+        for ax, metric, title in ((ax_d, "detection_rate", "steps detected %"),
+                                  (ax_l, "link_satisfaction", "node-steps at C links %")):
+            est = [result.estimate(l, metric) for l in labels]
+            value = np.array([100 * e.value for e in est])
+            err = np.array([[100 * (e.value - e.low) for e in est], [100 * (e.high - e.value) for e in est]])
+            ax.barh(y, value, xerr=err, color=["tab:green" if result.rows[l].role == "bound" else "tab:blue"
+                                               for l in labels], capsize=2)
+            ax.set_yticks(y, labels if ax is ax_d else [""] * len(labels), fontsize=7)
+            ax.invert_yaxis()
+            ax.set_title(f"{result.task.name}: {title} (bars: 95% intervals)", fontsize=9)
+            ax.grid(axis="x", alpha=0.3)
+        ax_d.set_xscale("symlog", linthresh=0.1)
+        ax_d.set_xlim(0, 100)
+        low = min(100 * result.estimate(l, "link_satisfaction").low for l in labels)
+        ax_l.set_xlim(max(0.0, 5 * np.floor(low / 5) - 5), 100)
     fig.tight_layout()
     path = out / "benchmark_bars.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     paths.append(str(path))
+    if any(r.forecasters() for r in results):
+        paths.append(frontier_plot(results, out / "frontiers.png"))
 
-    fig, axes = plt.subplots(len(presets), 1, figsize=(max(8, 0.6 * len(labels)), 3.8 * len(presets)), squeeze=False)
-    for ax, preset in zip(axes[:, 0], presets):
-        names = [l for l in labels if (l, preset) in ratios and ratios[(l, preset)].max() > 0]
-        data = [np.maximum(ratios[(l, preset)], 1e-6) for l in names]
+    fig, axes = plt.subplots(len(results), 1, figsize=(12, 3.8 * len(results)), squeeze=False)
+    for ax, result in zip(axes[:, 0], results):
+        labels = [l for l in core_labels(result) if result.rows[l].evaluation.records.rx_ratio.max() > 0]
+        data = [np.maximum(result.rows[l].evaluation.records.rx_ratio, 1e-6) for l in labels]
         if data:
             ax.boxplot(data, whis=(5, 95), showfliers=False)
-            ax.set_xticks(np.arange(1, len(names) + 1), names, rotation=40, ha="right")
+            ax.set_xticks(np.arange(1, len(labels) + 1), labels, rotation=30, ha="right", fontsize=7)
         ax.axhline(1.0, color="k", ls="--", lw=1, label="P_det")
-        ax.axhline(0.82, color="gray", ls=":", lw=1, label="0.82 (paper: 18% below)")
         ax.set_yscale("log")
         ax.set_ylabel("max_l R_l / P_det")
-        ax.set_title(f"preset {preset}: rx_ratio per step (box 25-75%, whiskers 5-95%)")
+        ax.set_title(f"{result.task.name}: rx_ratio per step (box 25-75%, whiskers 5-95%)", fontsize=9)
         ax.legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), fontsize=8)
     fig.tight_layout()
     path = out / "rx_ratio.png"
@@ -76,6 +77,46 @@ def benchmark_plots(rows: list[dict[str, Any]], ratios: dict[tuple[str, str], np
     plt.close(fig)
     paths.append(str(path))
     return paths
+
+
+def frontier_plot(results: list[Any], path: str | Path) -> str:
+    """One panel per task: each forecaster's covert_first frontier, detection (symlog, %) against
+    node-steps at C links (%), with 95% intervals; the bound, the baseline and 1% detection marked."""
+    plt = _pyplot()
+
+    from .suite import BASELINE, BOUND
+
+    results = [r for r in results if r.forecasters()]
+    fig, axes = plt.subplots(1, len(results), figsize=(5.2 * len(results), 4.4), squeeze=False)
+    for ax, result in zip(axes[0], results):
+        for k, f in enumerate(result.forecasters()):
+            points = [p for p in result.curve(f).points if p.label != "silence"]
+            d = np.array([100 * p.detection.value for p in points])
+            l = np.array([100 * p.links.value for p in points])
+            xerr = np.array([[100 * (p.detection.value - p.detection.low) for p in points],
+                             [100 * (p.detection.high - p.detection.value) for p in points]])
+            yerr = np.array([[100 * (p.links.value - p.links.low) for p in points],
+                             [100 * (p.links.high - p.links.value) for p in points]])
+            vop = result.value_of_prediction(f)
+            tag = "" if vop is None or vop.value is None else f" (value {vop.value:.2f})"
+            ax.errorbar(d, l, xerr=xerr, yerr=yerr, marker="o", ms=4, lw=1.2, capsize=2, color=f"C{k}", label=f + tag)
+        for label, marker, name in ((BOUND, "*", "bound: oracle, no margin"), (BASELINE, "s", "baseline: last_seen, speed margin")):
+            if label in result.rows:
+                e_d, e_l = result.estimate(label, "detection_rate"), result.estimate(label, "link_satisfaction")
+                ax.plot(100 * e_d.value, 100 * e_l.value, marker, ms=12 if marker == "*" else 8, color="k",
+                        mfc="gold" if marker == "*" else "none", label=name, zorder=5)
+        ax.axvline(1.0, color="tab:red", ls=":", lw=1, label="1% detected")
+        ax.set_xscale("symlog", linthresh=0.1)
+        ax.set_xlim(-0.01, 100)
+        ax.set_xlabel("steps detected % (symlog)")
+        ax.set_ylabel("node-steps at C links %")
+        ax.set_title(f"{result.task.name}: covert_first over its margin", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
 
 
 def smooth(x: np.ndarray, window: int) -> np.ndarray:

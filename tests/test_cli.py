@@ -60,9 +60,9 @@ def test_two_benchmark_runs_write_two_folders_and_json_alone_writes_only_json(tm
     assert len(runs) == 2 and all((r / "results.json").is_file() and (r / "results.csv").is_file() for r in runs)
     assert cli.main([*args, "--json", "only.json"]) == 0
     assert len(list((tmp_path / "outputs" / "benchmark").iterdir())) == 2
-    rows = json.loads((tmp_path / "only.json").read_text())
+    rows = json.loads((tmp_path / "only.json").read_text())["rows"]
     assert [r["controller"] for r in rows] == ["silence"] and rows[0]["detection_rate"] == 0.0
-    assert set(rows[0]) == set(benchmark.RESULT_KEYS)
+    assert set(benchmark.RESULT_KEYS) <= set(rows[0]) and set(rows[0]["ci"]) == set(benchmark.METRIC_NAMES)
 
 
 def test_benchmark_detector_option_reaches_the_config(tmp_path, capsys):
@@ -70,35 +70,12 @@ def test_benchmark_detector_option_reaches_the_config(tmp_path, capsys):
     rc = cli.main(["benchmark", "--quick", "--preset", "hard", "--controllers", "per_node+oracle",
                    "--detector", "per_node", "--no-progress", "--json", str(path)])
     assert rc == 0
-    (row,) = json.loads(path.read_text())
+    (row,) = json.loads(path.read_text())["rows"]
     assert row["detector"] == "per_node"
     # every covertness metric is in the row (0 or 1 per step under a threshold detector)
     for key in ("detection_probability_mean", "covertness_violation_rate", "excess_detection_probability"):
         assert 0.0 <= row[key] <= 1.0
     assert "detector per_node" in capsys.readouterr().out
-
-
-def test_benchmark_tables_fit_100_columns_without_cutting_names():
-    from rich.console import Console
-
-    rows = []
-    for label in ("covert_first+last_seen:speedmargin", "covert_first+constant_velocity", "two_way+oracle",
-                  "full_power", "rl+constant_velocity"):
-        row = {"controller": label, "preset": "hard_flocking", "detector": "aggregate", "episodes": 3,
-               "steps_per_episode": 400, "seed": 0, "predictor": "x"}
-        row.update({k: 1.0 for k in benchmark.METRIC_NAMES})
-        row.update(mean_power_mw=100.0, decision_ms_median=123.45, rx_ratio_max=137.0, rx_ratio_p95=132.0,
-                   detected_when_feasible=None)
-        rows.append(row)
-    screen = Console(width=100, file=io.StringIO(), record=True)
-    for item in benchmark.tables(rows):
-        screen.print(item)
-    text = screen.export_text()
-    assert max(len(line) for line in text.splitlines()) <= 100
-    assert "…" not in text
-    for label in ("cf+ls:sm", "cf+cv", "2way+orc", "full", "rl+cv", "cf = covert_first", "sm = speedmargin"):
-        assert label in text
-    assert benchmark.short_label("covert_first+last_seen:speedmargin") == "cf+ls:sm"
 
 
 def test_eval_rl_compares_the_policy_with_the_references(tmp_path, capsys):
@@ -145,7 +122,7 @@ def test_benchmark_with_the_radiometer_reports_graded_detection(tmp_path, capsys
     rc = cli.main(["benchmark", "--quick", "--preset", "hard", "--controllers", "per_node+oracle,silence",
                    "--detector", "radiometer", "--no-progress", "--json", str(path)])
     assert rc == 0
-    rows = {r["controller"]: r for r in json.loads(path.read_text())}
+    rows = {r["controller"]: r for r in json.loads(path.read_text())["rows"]}
     graded = rows["per_node+oracle"]
     assert graded["detector"] == "radiometer"
     assert 0.0 < graded["detection_probability_mean"] < 1.0  # neither 0 nor 1 on every step

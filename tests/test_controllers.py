@@ -316,7 +316,7 @@ def test_benchmark_command_writes_json_and_csv(tmp_path, capsys):
         "--json", str(path), "--csv", str(tmp_path / "bench.csv"), "--out", str(tmp_path),
     ])
     assert rc == 0
-    rows = json.loads(path.read_text())
+    rows = json.loads(path.read_text())["rows"]
     names = [(r["controller"], r["preset"]) for r in rows]
     for preset in ("paper", "hard"):
         for label in ("per_node+oracle", "per_node+last_seen", "covert_first+constant_velocity",
@@ -332,9 +332,9 @@ def test_benchmark_command_writes_json_and_csv(tmp_path, capsys):
         a, b = by[("per_node+oracle", preset)], by[("per_node+last_seen", preset)]
         assert a["link_satisfaction"] == b["link_satisfaction"] and a["mean_power_mw"] == b["mean_power_mw"]
         assert by[("silence", preset)]["detection_rate"] == 0.0
-    assert (tmp_path / "bench.csv").read_text().splitlines()[0].startswith("controller,preset,predictor")
+    assert (tmp_path / "bench.csv").read_text().splitlines()[0].startswith("task,controller,role,preset,predictor")
     assert (tmp_path / "benchmark_bars.png").stat().st_size > 0
-    assert "preset hard, detector aggregate" in capsys.readouterr().out
+    assert "task preset_hard: hard, detector aggregate" in capsys.readouterr().out
 
 
 def test_benchmark_rejects_unknown_names(capsys):

@@ -13,7 +13,8 @@ from covert_uav.evaluation import METRIC_NAMES, SharedPolicy, StepRecords, run_e
 
 def records(**columns) -> StepRecords:
     n = len(columns["rx_ratio"])
-    base = dict(episode=np.zeros(n, int), seed=np.zeros(n, int), step=np.arange(n), reward=np.zeros(n))
+    base = dict(episode=np.zeros(n, int), seed=np.zeros(n, int), step=np.arange(n), reward=np.zeros(n),
+                connected_pairs=np.ones(n), largest_component=np.ones(n))
     return StepRecords(**{**base, **{k: v if v is None or isinstance(v, dict) else np.asarray(v) for k, v in columns.items()}})
 
 
@@ -24,6 +25,8 @@ def test_metrics_of_hand_made_records():
         rx_ratio=[0.1, 0.5, 0.9, 2.0],
         link_satisfaction=[1.0, 0.5, 1.0, 1.0],
         connected=[True, False, True, True],
+        connected_pairs=[1.0, 0.25, 1.0, 1.0],
+        largest_component=[1.0, 0.5, 1.0, 1.0],
         mean_power_w=[1e-3, 2e-3, 3e-3, 4e-3],
         decision_s=[1e-3, 3e-3, 2e-3, 10e-3],
         status_ok=[True, True, False, True],
@@ -39,6 +42,8 @@ def test_metrics_of_hand_made_records():
     assert m.rx_ratio_p95 == pytest.approx(0.9 + 0.85 * 1.1)  # rank 0.95 * 3 = 2.85, linear
     assert m.link_satisfaction == 0.875
     assert m.connected_fraction == 0.75
+    assert m.connected_pairs == pytest.approx(3.25 / 4) and m.largest_component == pytest.approx(3.5 / 4)
+    assert m.episode_detection_rate == 1.0  # the one episode has a detected step
     assert m.mean_power_mw == pytest.approx(2.5)
     assert m.decision_ms_median == pytest.approx(2.5)
     assert m.feasible_fraction == 0.75

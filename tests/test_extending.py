@@ -74,7 +74,7 @@ def test_an_own_controller_runs_in_the_evaluation_and_the_benchmark(tmp_path, mo
     path = tmp_path / "rows.json"
     assert cli.main(["benchmark", "--quick", "--preset", "hard", "--controllers", "capped_per_node+oracle",
                      "--no-progress", "--json", str(path)]) == 0
-    (row,) = json.loads(path.read_text())
+    (row,) = json.loads(path.read_text())["rows"]
     assert row["controller"] == "capped_per_node+oracle" and row["detection_rate"] == 0.0
 
 
@@ -106,7 +106,7 @@ def test_an_own_gkae_file_loads_by_path_in_python_and_on_the_command_line(tmp_pa
     rows_path = tmp_path / "rows.json"
     assert cli.main(["benchmark", "--quick", "--preset", "paper", "--controllers", "covert_first+gkae",
                      "--model", f"gkae={path}", "--no-progress", "--json", str(rows_path)]) == 0
-    (row,) = json.loads(rows_path.read_text())
+    (row,) = json.loads(rows_path.read_text())["rows"]
     assert row["predictor"] == "gkae"
     eval_path = tmp_path / "errors.json"
     assert cli.main(["eval-predictors", "--flights", "1", "--predictors", "gkae", "--model", f"gkae={path}",

@@ -39,8 +39,45 @@ def _markdown(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def benchmark_table(rows: list[dict[str, Any]]) -> str:
-    """Every row of ``covert-uav benchmark --json``, full names, one line each."""
+def _ci(r: dict[str, Any], key: str, digits: int = 1) -> str:
+    low, high = r.get("ci", {}).get(key, (None, None))
+    value = r[key]
+    if value is None:
+        return "-"
+    return f"{100 * value:.{digits}f}" + ("" if low is None else f" [{100 * low:.{digits}f}, {100 * high:.{digits}f}]")
+
+
+def suite_table(payload: dict[str, Any]) -> str:
+    """``covert-uav benchmark --json`` of a suite: per task its headline, then its rows with
+    95% intervals and the paired difference against the bound."""
+    out = []
+    for summary in payload["tasks"]:
+        task = summary["task"]
+        rows = [r for r in payload["rows"] if r["task"] == task["name"] and r["role"] != "frontier"]
+        out.append(f"**{task['name']}** ({task['preset']} + "
+                   + ", ".join(f"{k}={v}" for k, v in task["overrides"].items())
+                   + f"; {task['episodes']} episodes x {task['steps']} steps): {task['hard_because']}.\n")
+        out += [f"* {line}" for line in payload["headline"][task["name"]]]
+        body = []
+        for r in rows:
+            d = (r.get("difference") or {}).get("link_satisfaction")
+            diff = "-" if d is None or r["controller"] == r["difference"]["against"] else \
+                f"{100 * d['value']:+.1f} [{100 * d['low']:.1f}, {100 * d['high']:.1f}]"
+            name = r["controller"] + (f" ({r['role']})" if r["role"] else "")
+            body.append([name, _ci(r, "link_satisfaction"), diff, _ci(r, "detection_rate", 2),
+                         _ci(r, "connected_pairs"), _g(r["mean_power_mw"])])
+        out.append("\n" + _markdown(["row", "node-steps at C links %", "minus the bound, pts", "steps detected %",
+                                      "node pairs connected %", "power (mW)"], body) + "\n")
+    return "\n".join(out) + "\ncells: value [95% interval over episodes]; differences are paired (same seeds)."
+
+
+def benchmark_table(rows: list[dict[str, Any]] | dict[str, Any]) -> str:
+    """Every row of ``covert-uav benchmark --json``, full names, one line each (a suite's
+    output: :func:`suite_table`)."""
+    if isinstance(rows, dict):
+        if rows.get("headline") and not all(t["task"]["name"].startswith("preset_") for t in rows["tasks"]):
+            return suite_table(rows)
+        rows = rows["rows"]
     graded = any(r.get("detector") == "radiometer" for r in rows)
     header = ["controller + predictor", "preset", "detected", "detected when feasible"]
     if graded:
@@ -82,6 +119,7 @@ def radiometer_table(rows: list[dict[str, Any]]) -> str:
     """``covert-uav benchmark --detector radiometer`` on the hard presets, then the measured line:
     how much GKAE-driven covertness-first control lowers the violations (steps with P > epsilon)
     and the excess (mean of max(0, P - epsilon)) against last_seen and constant_velocity forecasts."""
+    rows = rows["rows"] if isinstance(rows, dict) else rows
     by = {(r["preset"], r["controller"]): r for r in rows}
     lines = []
     for preset in dict.fromkeys(r["preset"] for r in rows):

@@ -59,11 +59,17 @@ def scenario(preset: str | ScenarioConfig, num_uavs: int | None = None) -> Scena
     return config
 
 
-def sensed_flights(config: ScenarioConfig, split: str, num_flights: int, steps: int) -> np.ndarray:
-    """True positions (F, H - 1 + steps + horizon, L, 3) m: row H - 1 + t is step t of the episode."""
+def sensed_flights(config: ScenarioConfig, split: str, num_flights: int, steps: int, progress=None) -> np.ndarray:
+    """True positions (F, H - 1 + steps + horizon, L, 3) m: row H - 1 + t is step t of the episode.
+    ``progress``: called with 1 after each flight (e.g. a tqdm bar's ``update``)."""
     s = config.sensing
     length = s.track_length - 1 + steps + s.prediction_horizon
-    return np.stack([simulate_trajectory(config, length, np.random.default_rng(seed)) for seed in flight_seeds(split, num_flights)])
+    flights = []
+    for seed in flight_seeds(split, num_flights):
+        flights.append(simulate_trajectory(config, length, np.random.default_rng(seed)))
+        if progress is not None:
+            progress(1)
+    return np.stack(flights)
 
 
 def run_sensed(

@@ -80,7 +80,9 @@ def error_radius(
     sig = motion_signature(cfg)
     motion = next((m for m, info in table["motions"].items() if info["signature"] == sig), None)
     if motion is None:
-        raise ValueError(f"no calibrated motion matches this config's swarm (calibrated: {sorted(table['motions'])}); calibrate it first")
+        raise ValueError(f"no calibrated motion matches this config's swarm (calibrated: {sorted(table['motions'])}); "
+                         "calibrate it with predictors.evaluation.radius_cache.radius_for(name, config) and pass "
+                         "the radii on (covert_first: radii=...); the benchmark does so itself")
     levels = sorted(table["noise_levels_m"])
     above = [x for x in levels if x >= noise_m - 1e-12]
     if not above:
