@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from baselines.rl_training import TrainSpec
+from baselines.rl_spec import TrainSpec
 
 _D = TrainSpec()
 
