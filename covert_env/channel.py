@@ -211,8 +211,19 @@ def air_gain(config: ScenarioConfig, uav_positions: np.ndarray, node_positions: 
     for k in range(3):  # per coordinate: faster than a reduction over a length-3 axis
         diff = uav_positions[..., :, k, None] - node_positions[..., None, :, k]
         d2 = d2 + diff * diff
+    return gain_of_squared_distance(config, d2)
+
+
+def gain_of_squared_distance(config: ScenarioConfig, d2: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """d^-eta' from squared distances d^2 (m^2), any shape (into ``out`` if given)."""
     eta = config.detection.air_path_loss_exponent
-    return 1.0 / d2 if eta == 2.0 else d2 ** (-eta / 2.0)
+    if eta == 2.0:
+        return np.divide(1.0, d2, out=out)
+    gain = d2 ** (-eta / 2.0)
+    if out is None:
+        return gain
+    out[...] = gain
+    return out
 
 
 def received_power(gain: np.ndarray, power: np.ndarray) -> np.ndarray:

@@ -20,8 +20,8 @@ import math
 import numpy as np
 from gymnasium import spaces
 
-from . import channel
-from .actions import power_to_action
+from . import channel, kernels
+from .actions import LOWEST_ACTION
 from .config import ScenarioConfig
 from .simulator import CovertSimulator
 
@@ -59,10 +59,29 @@ def relative(sim: CovertSimulator, positions: np.ndarray) -> np.ndarray:
     return _clip(rel, -span, span)
 
 
-def required_action(required_power_w: np.ndarray, config: ScenarioConfig) -> np.ndarray:
-    """The action that gives each node C out-links (capped at Pmax), float32."""
-    power = np.minimum(required_power_w * (1.0 + REQUIRED_HEADROOM), config.ground.max_power_w)
-    return power_to_action(power, config, checked=True).astype(_F32)
+def required_action(required_power_dbm: np.ndarray, config: ScenarioConfig) -> np.ndarray:
+    """The action that gives each node C out-links (capped at Pmax), float32: the action of
+    ``(1 + REQUIRED_HEADROOM)`` times the required power, from its dBm (float32) directly,
+    ``1 + (2 / decades) log10(P / Pmax)`` (see :mod:`covert_env.actions`)."""
+    a = np.asarray(required_power_dbm, dtype=float) - 30.0
+    a /= 10.0
+    a += math.log10((1.0 + REQUIRED_HEADROOM) / config.ground.max_power_w)
+    a *= 2.0 / config.power_decades
+    a += 1.0
+    np.maximum(a, LOWEST_ACTION, out=a)
+    return np.minimum(a, 1.0, out=a).astype(_F32)
+
+
+def gain_db(config: ScenarioConfig, squared_distance_m2: np.ndarray) -> np.ndarray:
+    """Air-ground gains in dB, clipped to [GAIN_DB_LOW, 0], float32, from squared distances
+    (float64, overwritten)."""
+    with np.errstate(divide="ignore"):
+        gain = channel.gain_of_squared_distance(config, squared_distance_m2, out=squared_distance_m2)
+        inverse = np.divide(1.0, gain, out=gain)
+        db = np.minimum(inverse, 1e20, out=inverse).astype(_F32)
+        np.log(db, out=db)
+    db *= kernels.DB_PER_NEPER
+    return _clip(db, GAIN_DB_LOW, 0.0)
 
 
 def forecast_age(sim: CovertSimulator) -> float:
@@ -113,15 +132,13 @@ def central_flat_space(config: ScenarioConfig) -> spaces.Box:
     return spaces.Box(low, high, dtype=_F32)
 
 
-def dbm_to_w(dbm: np.ndarray) -> np.ndarray:
-    """dBm (float32) -> W (float64)."""
-    return 10.0 ** ((np.asarray(dbm, dtype=float) - 30.0) / 10.0)
-
-
-def dense_thresholds(sim: CovertSimulator) -> np.ndarray:
-    """The known link thresholds for step t+1 as (B, N, N) dBm float32 (diagonal +inf)."""
-    N = sim.config.ground.num_nodes
-    return np.take(sim.known_threshold_dbm_next, sim.dense_pair_index.ravel(), axis=1).reshape(-1, N, N)
+def dense_thresholds(sim: CovertSimulator, out: np.ndarray, divisor: float = 1.0) -> np.ndarray:
+    """The known link thresholds for step t+1 as (B, N, N) dBm float32, clipped to
+    [DBM_LOW, DBM_HIGH] (the diagonal's +inf is DBM_HIGH) and divided by ``divisor``, into ``out``."""
+    known = sim.window.known_threshold_dbm
+    row = min(sim.t - sim.sensed_at, known.shape[1] - 1)
+    kernels.get(sim.backend).dense_pairs(known, row, _F32(DBM_LOW), _F32(DBM_HIGH), _F32(divisor), out)
+    return out
 
 
 class CentralObserver:
@@ -145,17 +162,16 @@ class CentralObserver:
             self._required_action = np.empty((B, S, N), _F32)
             self._forecast = np.empty((B, S, L, 3), _F32)
             self._gain_db = np.empty((B, S, L, N), _F32)
-        chunk = max(1, 2**18 // (S * L * N))
+        chunk = max(1, 2**15 // (S * L * N))  # sub-envs whose temporaries fit in cache
+        d2 = np.empty((min(chunk, B), S, L, N))
+        squared_distance = kernels.get(sim.backend).squared_distance
         for b0 in range(0, B, chunk):
             part = slice(b0, min(b0 + chunk, B))
-            self._required_action[part] = required_action(dbm_to_w(w.required_power_dbm[part]), self.config)
+            n = part.stop - b0
+            self._required_action[part] = required_action(w.required_power_dbm[part], self.config)
             self._forecast[part] = relative(sim, w.forecast[part])
-            with np.errstate(divide="ignore"):
-                gain = channel.air_gain(self.config, w.forecast[part], sim.node_positions[part, None])
-            d2 = np.minimum(1.0 / gain, 1e20).astype(_F32)
-            gain_db = np.log10(d2)
-            gain_db *= _F32(-10.0)
-            self._gain_db[part] = _clip(gain_db, GAIN_DB_LOW, 0.0)
+            squared_distance(w.forecast[part], sim.node_positions[part], d2[:n])
+            self._gain_db[part] = gain_db(self.config, d2[:n])
         self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
 
     @property
@@ -167,11 +183,11 @@ class CentralObserver:
         if sim.window is not self._window:
             self._convert(sim)
         j = sim.t - sim.sensed_at
-        B = sim.num_envs
+        B, N = sim.num_envs, self.config.ground.num_nodes
         return {
             "required_power_dbm": _clip(sim.required_power_dbm_next.copy(), DBM_LOW, DBM_HIGH),
             "required_action": self._required_action[:, j].copy(),
-            "link_threshold_dbm": _clip(dense_thresholds(sim), DBM_LOW, DBM_HIGH),
+            "link_threshold_dbm": dense_thresholds(sim, np.empty((B, N, N), dtype=_F32)),
             "node_xy": self._node_xy.copy(),
             "uav_forecast": self._forecast[:, j].copy(),
             "uav_gain_db": self._gain_db[:, j].copy(),
@@ -275,8 +291,8 @@ class NodeObserver:
         rows[..., 5] = log_ratio(sim.rx_ratio)[:, None]
         rows[..., 6] = sim.out_links / cfg.ground.required_links
         rows[..., 7] = sim.detected[:, None]
-        links = _clip(dense_thresholds(sim), DBM_LOW, DBM_HIGH)
-        rows[..., self._layout["link_threshold_dbm_over_10"]] = links / _F32(10.0)
+        B, N = sim.num_envs, cfg.ground.num_nodes
+        dense_thresholds(sim, rows[..., self._layout["link_threshold_dbm_over_10"]].reshape(B, N, N), divisor=10.0)
         return rows
 
 

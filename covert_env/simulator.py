@@ -26,6 +26,10 @@ sensing noise and dropouts, and the radiometer's detection draws. So UAV motion
 and fading for a seed are the same whatever the predictor, the powers, the
 sensing settings and the detector, and sub-env b equals a batch of one reset
 with the same generator.
+
+Kernels. The loops over nodes and node pairs run in :mod:`covert_env.kernels`
+(``backend="numba"``: compiled; ``"numpy"``: the reference), which give the same
+numbers bit for bit; the draws stay here, in numpy.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from . import channel
+from . import channel, kernels, radiometer
 from .config import ScenarioConfig
 from .mobility import SwarmBatch
 
@@ -79,11 +83,14 @@ class CovertSimulator:
 
     ``predictor`` is ``"oracle"`` or an object with ``reset(batch_size)`` and
     ``sense(tracks, horizon, *, visible, elapsed_steps)`` (see :mod:`predictors.base`);
-    the environments resolve names."""
+    the environments resolve names. ``backend``: the kernels, ``"numba"`` or ``"numpy"``
+    (None: :data:`covert_env.kernels.BACKEND`)."""
 
-    def __init__(self, config: ScenarioConfig, predictor: Any, num_envs: int = 1):
+    def __init__(self, config: ScenarioConfig, predictor: Any, num_envs: int = 1, backend: str | None = None):
         if predictor != ORACLE and not callable(getattr(predictor, "sense", None)):
             raise ValueError(f"predictor must be 'oracle' or have sense(tracks, horizon, ...), got {predictor!r}")
+        self.backend = kernels.check_backend(backend)
+        kernels.get(self.backend)  # numba compiles (or loads its cache) now, not in the first step
         self.config = config
         self.predictor = predictor
         self.num_envs = int(num_envs)
@@ -94,6 +101,7 @@ class CovertSimulator:
         self.dense_pair_index = channel.dense_pair_index(N)
         self._dense_flat = self.dense_pair_index.ravel()
         self._radiometer = config.detection.detector == "radiometer"
+        self._detector_code = kernels.DETECTOR_CODES[config.detection.detector]
         self._buffers: tuple[np.ndarray, ...] | None = None
 
     # ------------------------------------------------------------------ reset
@@ -114,10 +122,12 @@ class CovertSimulator:
         distance = np.sqrt((diff * diff).sum(axis=-1))  # (B, P)
         g = cfg.ground
         self._mean_threshold = g.target_snr_linear * g.noise_power_w * distance**g.ground_path_loss_exponent
-        self._mean_threshold_dbm = _dbm_f32(self._mean_threshold)
+        self._mean_threshold_dbm = np.ascontiguousarray(_dbm_f32(self._mean_threshold))
         # What a controller sees when fading is hidden: an outage target on Rayleigh links.
         self._outage_threshold_dbm = self._with_diagonal(
             _dbm_f32(self._mean_threshold / -np.log1p(-g.outage_probability)))[:, None]
+        self._outage_required_dbm = np.empty((B, 1, N), dtype=np.float32)
+        kernels.get(self.backend).required_power(self._outage_threshold_dbm, g.required_links, self._outage_required_dbm)
         self._swarm = SwarmBatch(cfg, self.centre_xy, swarm_rngs)
         # The swarm starts early enough for the longest track any sensing setting asks for,
         # so its flight does not depend on the delay.
@@ -128,16 +138,15 @@ class CovertSimulator:
         self._ready = True
         if self.predictor != ORACLE:
             self.predictor.reset(B)
+        self._threshold_row: np.ndarray | None = None  # the last step's pair thresholds (B, P+1)
         self._sense()
         self.uav_positions = self._traj[:, -self._traj_t0].copy()
         self.tx_power = np.zeros((B, N))
-        self.out_links = np.zeros((B, N), dtype=int)
-        self.out_link_matrix = np.zeros((B, N, N), dtype=bool)
-        self.two_way = self.out_link_matrix
+        self.out_links = np.zeros((B, N), dtype=np.intp)
         self.connected = np.zeros(B, dtype=bool)
         self.connected_pairs = np.zeros(B)
         self.largest_component = np.zeros(B)
-        self.num_satisfied = np.zeros(B, dtype=int)
+        self.num_satisfied = np.zeros(B, dtype=np.intp)
         self.received_power = np.zeros((B, L))
         self.rx_ratio = np.zeros(B)
         self.uav_detection_probability = np.zeros((B, L))
@@ -151,29 +160,28 @@ class CovertSimulator:
         if not self._ready:
             raise RuntimeError("call reset() before step()")
         cfg = self.config
-        N = cfg.ground.num_nodes
+        k = kernels.get(self.backend)
+        B, N, L = self.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs
         w, j = self.window, self.t - self.sensed_at
         self.uav_positions = w.uav_positions[:, j]
-        self.tx_power = power
-        threshold = np.take(w.threshold_dbm[:, j], self._dense_flat, axis=1).reshape(-1, N, N)
-        reach = _floor_f32(power_to_dbm(power))[:, :, None] >= threshold
-        self.out_link_matrix = reach
-        self.out_links = reach.sum(axis=2, dtype=np.intp)
-        self.num_satisfied = (self.out_links >= cfg.ground.required_links).sum(axis=1)
-        self.two_way = reach & reach.transpose(0, 2, 1)
-        self.connected_pairs, self.largest_component, _ = channel.connectivity_metrics(self.two_way)
+        self.tx_power = power = np.ascontiguousarray(power, dtype=np.float64)
+        self._threshold_row = w.threshold_dbm[:, j]
+        # fresh arrays every step: what an earlier step returned is never overwritten
+        self.out_links, self.num_satisfied = np.empty((B, N), dtype=np.intp), np.empty(B, dtype=np.intp)
+        self.connected_pairs, self.largest_component = np.empty(B), np.empty(B)
+        k.links(w.threshold_dbm, j, power_to_dbm(power), cfg.ground.required_links, self.out_links,
+                self.num_satisfied, self.connected_pairs, self.largest_component)
         self.connected = self.largest_component == 1.0
-        gain = w.gain[:, j]
-        self.received_power = channel.received_power(gain, power)
-        self.rx_ratio = self.received_power.max(axis=1) / cfg.detection.detection_threshold_w
-        self.uav_detection_probability = channel.uav_detection_probability(cfg, gain, power, self.received_power)
+        self.received_power, self.uav_detection_probability = np.empty((B, L)), np.empty((B, L))
+        self.rx_ratio, self.detection_probability, total_power = np.empty(B), np.empty(B), np.empty(B)
+        self.detected = np.empty(B, dtype=bool)
+        k.detect(w.gain, j, power, self._detector_code, cfg.detection.detection_threshold_w, self.received_power,
+                 self.rx_ratio, total_power, self.uav_detection_probability, self.detection_probability, self.detected)
         if self._radiometer:  # detected is drawn from the network's probability
+            self.uav_detection_probability = radiometer.uav_detection_probability(self.received_power, cfg.detection)
             self.detection_probability = channel.network_detection_probability(self.uav_detection_probability)
             self.detected = w.detection_draw[:, j] < self.detection_probability
-        else:  # 0 or 1 per UAV: the network's probability is the largest
-            self.detection_probability = self.uav_detection_probability.max(axis=1)
-            self.detected = self.detection_probability > 0.5
-        self.reward = reward(cfg, self.num_satisfied, self.detection_probability, power.sum(axis=1))
+        self.reward = reward(cfg, self.num_satisfied, self.detection_probability, total_power)
         self.t += 1
         if self.t - self.sensed_at >= cfg.sensing.sensing_interval:
             self._sense()
@@ -239,35 +247,34 @@ class CovertSimulator:
         chunks of sub-envs so every temporary stays small (in cache)."""
         cfg = self.config
         S = cfg.sensing.sensing_interval
-        B, N, L, C = self.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs, cfg.ground.required_links
-        P = len(self._pair_i)
+        B, N, C = self.num_envs, cfg.ground.num_nodes, cfg.ground.required_links
         self.sensed_at = self.t
         self._ensure_trajectory(self.t + S)
         k = self.t - self._traj_t0
         forecast = self._forecast(k)
         true_positions = self._traj[:, k + 1 : k + 1 + S]
         fading_known = cfg.ground.fading_known or cfg.ground.fading == "none"
+        if self._threshold_row is not None:  # the last step's row outlives the buffer it is in
+            self._threshold_row = self._threshold_row.copy()
         threshold, required, gain, nu = self._window_buffers()
+        k = kernels.get(self.backend)
         chunk = len(nu)
         for b0 in range(0, B, chunk):
             part = slice(b0, min(b0 + chunk, B))
             n = part.stop - b0
-            channel.draw_fading_pairs(cfg, N, S, self._rngs[part], out=nu[:n])
-            # thr = mean / nu, in dBm: mean_dbm - 10 log10(nu)
-            dbm = np.log10(np.maximum(nu[:n], np.float32(1e-30)))  # a float32 draw can be exactly 0
-            dbm *= np.float32(-10.0)
-            dbm += self._mean_threshold_dbm[part, None, :]
-            threshold[part, :, :P] = dbm
-            if fading_known:
-                dense = np.take(threshold[part], self._dense_flat, axis=-1).reshape(n, S, N, N)
-                required[part] = np.partition(dense, C - 1, axis=-1)[..., C - 1]
-            gain[part] = channel.air_gain(cfg, true_positions[part], self.node_positions[part, None])
+            log_nu = channel.draw_fading_pairs(cfg, N, S, self._rngs[part], out=nu[:n])
+            np.maximum(log_nu, np.float32(1e-30), out=log_nu)  # a float32 draw can be exactly 0
+            np.log(log_nu, out=log_nu)
+            # thr = mean / nu, in dBm: mean_dbm - 10 log10(nu); tau_i(C) when the CU knows the fading
+            k.window_thresholds(log_nu, self._mean_threshold_dbm[part], C if fading_known else 0, threshold[part],
+                                required[part])
+            k.squared_distance(true_positions[part], self.node_positions[part], gain[part])
+            channel.gain_of_squared_distance(cfg, gain[part], out=gain[part])
         if fading_known:
             known = threshold
         else:  # the outage thresholds do not change within an episode
             known = self._outage_threshold_dbm
-            dense = known[..., self.dense_pair_index]
-            required = np.broadcast_to(np.partition(dense, C - 1, axis=-1)[..., C - 1], (B, S, N))
+            required = np.broadcast_to(self._outage_required_dbm, (B, S, N))
         draws = None
         if self._radiometer:
             draws = self._draws
@@ -323,6 +330,21 @@ class CovertSimulator:
         return self.window.required_power_dbm[:, self.t - self.sensed_at]
 
     @property
+    def out_link_matrix(self) -> np.ndarray:
+        """i reaches j at the last step, (B, N, N) bool (computed on demand)."""
+        B, N = self.tx_power.shape
+        if self._threshold_row is None:
+            return np.zeros((B, N, N), dtype=bool)
+        thr = np.take(self._threshold_row, self._dense_flat, axis=1).reshape(B, N, N)
+        return kernels.floor_f32(power_to_dbm(self.tx_power))[:, :, None] >= thr
+
+    @property
+    def two_way(self) -> np.ndarray:
+        """Two-way links at the last step, (B, N, N) bool (computed on demand)."""
+        reach = self.out_link_matrix
+        return reach & reach.transpose(0, 2, 1)
+
+    @property
     def satisfied(self) -> np.ndarray:
         """Nodes with at least C out-links at the last step, (B, N) bool."""
         return self.out_links >= self.config.ground.required_links
@@ -366,16 +388,6 @@ def power_to_dbm(power_w: np.ndarray) -> np.ndarray:
     dbm *= 10.0
     dbm += 30.0
     return dbm
-
-
-def _floor_f32(x: np.ndarray) -> np.ndarray:
-    """The largest float32 <= x: for a float32 threshold t, ``x >= t`` exactly when
-    ``_floor_f32(x) >= t``, so powers compare with float32 thresholds without rounding error."""
-    y = x.astype(np.float32)
-    above = y > x
-    if above.any():
-        y[above] = np.nextafter(y[above], np.float32(-np.inf))
-    return y
 
 
 def _dbm_f32(power_w: np.ndarray) -> np.ndarray:

@@ -1,0 +1,244 @@
+"""The kernels of :mod:`covert_env.kernels`, compiled with numba (imported on first use).
+
+Each function has the numpy reference's name, arguments and results, and does the same
+IEEE operations in the same order: float32 where the reference is float32, sums over
+nodes in numpy's pairwise order (:func:`_pairwise_sum`), no fast-math, no threads. One
+explicit signature per kernel, compiled when this module is imported and cached on disk.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numba.cpython.unsafe.numbers import trailing_zeros
+
+NAME = "numba"
+
+_OPTIONS = dict(cache=True, nogil=True, error_model="numpy")
+_INF32 = np.float32(np.inf)
+_DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))  # covert_env.kernels.DB_PER_NEPER
+
+
+@njit("float64(float64[::1], int64, int64)", **_OPTIONS)
+def _pairwise_sum(a, start, n):
+    """numpy's pairwise summation of ``a[start:start+n]`` (loops_utils.h.src), the order
+    ``np.add.reduce`` uses along a contiguous axis: 8 accumulators up to 128 values, halves above."""
+    if n < 8:
+        res = -0.0
+        for i in range(start, start + n):
+            res += a[i]
+        return res
+    if n <= 128:
+        r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
+        r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
+        m = n - n % 8
+        i = 8
+        while i < m:
+            k = start + i
+            r0 += a[k]
+            r1 += a[k + 1]
+            r2 += a[k + 2]
+            r3 += a[k + 3]
+            r4 += a[k + 4]
+            r5 += a[k + 5]
+            r6 += a[k + 6]
+            r7 += a[k + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[start + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise_sum(a, start, n2) + _pairwise_sum(a, start + n2, n - n2)
+
+
+@njit("void(float32[::1], float32[::1], float32[::1])", inline="never", **_OPTIONS)
+def _insert_level(here, lower, t):
+    """``here <- max(lower, min(here, t))`` elementwise (a loop the compiler vectorises)."""
+    for s in range(here.shape[0]):
+        h, v = here[s], t[s]
+        low = h if h < v else v
+        down = lower[s]
+        here[s] = down if down > low else low
+
+
+@njit("void(float32[:, ::1], int64, int64, float32[:, ::1], float32[:, ::1])", **_OPTIONS)
+def _select(pairs_t, N, C, best, required):
+    """tau_i(C) of every node at every step of a window: the C-th smallest of the node's
+    link thresholds, from ``pairs_t`` (P, S) (pair p's threshold at each step), into
+    ``required`` (S, N). ``best[c]`` (c = 1 .. C) holds the c-th smallest so far at each
+    step and ``best[0]`` is -inf; one more value t becomes, at every step at once,
+    ``best[c] <- max(best[c-1], min(best[c], t))`` for c = C .. 1: a sorted insertion
+    without branches that keeps the C smallest. Values are only compared, never
+    computed, so the result is exactly the reference's partition."""
+    S = pairs_t.shape[1]
+    best[0, :] = -_INF32
+    for i in range(N):
+        best[1:, :] = _INF32  # the diagonal's +inf is in every row
+        for k in range(N):
+            if k != i:
+                a, z = (k, i) if k < i else (i, k)
+                t = pairs_t[a * (2 * N - a - 1) // 2 + z - a - 1]
+                for c in range(C, 0, -1):
+                    _insert_level(best[c], best[c - 1], t)
+        for s in range(S):
+            required[s, i] = best[C, s]
+
+
+@njit("void(float32[:, :, ::1], float32[:, ::1], int64, float32[:, :, ::1], float32[:, :, ::1])", **_OPTIONS)
+def window_thresholds(log_nu, mean_dbm, links_needed, threshold, required):
+    n, S, P = log_nu.shape
+    N = required.shape[2]
+    pairs_t = np.empty((P, S), dtype=np.float32)
+    best = np.empty((links_needed + 1, S), dtype=np.float32)
+    for b in range(n):
+        for s in range(S):
+            for p in range(P):
+                t = log_nu[b, s, p] * _DB_PER_NEPER + mean_dbm[b, p]
+                threshold[b, s, p] = t
+                pairs_t[p, s] = t
+        if links_needed > 0:
+            _select(pairs_t, N, links_needed, best, required[b])
+
+
+@njit("void(float32[:, :, ::1], int64, float32[:, :, ::1])", **_OPTIONS)
+def required_power(threshold, links_needed, required):
+    n, S, N = required.shape
+    P = N * (N - 1) // 2
+    pairs_t = np.empty((P, S), dtype=np.float32)
+    best = np.empty((links_needed + 1, S), dtype=np.float32)
+    for b in range(n):
+        for s in range(S):
+            for p in range(P):
+                pairs_t[p, s] = threshold[b, s, p]
+        _select(pairs_t, N, links_needed, best, required[b])
+
+
+@njit("void(float64[:, :, :, :], float64[:, :, ::1], float64[:, :, :, ::1])", **_OPTIONS)
+def squared_distance(uav, nodes, out):
+    n, S, L, N = out.shape
+    for b in range(n):
+        for s in range(S):
+            for l in range(L):
+                ux, uy, uz = uav[b, s, l, 0], uav[b, s, l, 1], uav[b, s, l, 2]
+                for i in range(N):
+                    dx, dy, dz = ux - nodes[b, i, 0], uy - nodes[b, i, 1], uz - nodes[b, i, 2]
+                    d2 = 0.0 + dx * dx
+                    d2 = d2 + dy * dy
+                    out[b, s, l, i] = d2 + dz * dz
+
+
+@njit("void(float32[:, :, ::1], int64, float64[:, ::1], int64, int64[:, ::1], int64[::1], float64[::1], float64[::1])",
+      **_OPTIONS)
+def links(threshold, row, power_dbm, links_needed, out_links, satisfied, connected_pairs, largest_component):
+    """As the reference. A power x (float64) reaches a float32 threshold t exactly when
+    ``x >= float64(t)``, which is what the reference's float32 floor of x computes. Two-way
+    links are bit sets, words of 64 nodes: ``adj[w, u]`` holds u's neighbours 64w .. 64w+63;
+    components are found by a depth-first sweep that takes every node once."""
+    B, N = power_dbm.shape
+    W = (N + 63) // 64
+    counts = np.empty(N, dtype=np.int64)
+    adj = np.empty((W, N), dtype=np.uint64)
+    seen = np.empty(W, dtype=np.uint64)
+    stack = np.empty(N, dtype=np.int64)
+    one, zero = np.uint64(1), np.uint64(0)
+    for b in range(B):
+        x = power_dbm[b]
+        thr = threshold[b, row]
+        counts[:] = 0
+        adj[:] = zero
+        base = 0
+        for i in range(N):  # the pairs (i, k > i) lie at base .. base + N - i - 2
+            fi = x[i]
+            wi, bit_i = i >> 6, np.uint64(i & 63)
+            count = 0
+            for w in range((i + 1) >> 6, W):
+                mine = zero
+                for k in range(max(i + 1, 64 * w), min(N, 64 * w + 64)):
+                    t = np.float64(thr[base + k - i - 1])
+                    there = fi >= t
+                    back = x[k] >= t
+                    count += np.int64(there)
+                    counts[k] += np.int64(back)
+                    both = np.uint64(there and back)
+                    adj[wi, k] |= both << bit_i
+                    mine |= both << np.uint64(k - 64 * w)
+                adj[w, i] |= mine
+            counts[i] += count
+            base += N - i - 1
+        count = 0
+        for i in range(N):
+            out_links[b, i] = counts[i]
+            count += counts[i] >= links_needed
+        satisfied[b] = count
+        seen[:] = zero
+        joined, largest = 0, 0
+        for start in range(N):
+            if seen[start >> 6] & (one << np.uint64(start & 63)):
+                continue
+            seen[start >> 6] |= one << np.uint64(start & 63)
+            stack[0], top, size = start, 1, 0
+            while top > 0:
+                top -= 1
+                u = stack[top]
+                size += 1
+                for w in range(W):
+                    new = adj[w, u] & ~seen[w]
+                    seen[w] |= new
+                    while new:
+                        stack[top] = 64 * w + trailing_zeros(new)
+                        top += 1
+                        new &= new - one
+            joined += size * (size - 1)
+            largest = max(largest, size)
+        connected_pairs[b] = joined / (N * (N - 1))
+        largest_component[b] = largest / N
+
+
+@njit("void(float64[:, :, :, ::1], int64, float64[:, ::1], int64, float64, float64[:, ::1], float64[::1], "
+      "float64[::1], float64[:, ::1], float64[::1], boolean[::1])", **_OPTIONS)
+def detect(gain, row, power, detector, threshold_w, received, rx_ratio, total_power, uav_probability, probability,
+           detected):
+    B, L, N = received.shape[0], received.shape[1], power.shape[1]
+    term = np.empty(N)
+    for b in range(B):
+        g = gain[b, row]
+        top = -np.inf
+        network = 0.0
+        for l in range(L):
+            strongest = -np.inf
+            for n in range(N):
+                term[n] = g[l, n] * power[b, n]
+                strongest = max(strongest, term[n])
+            r = 0.0 + _pairwise_sum(term, 0, N)
+            received[b, l] = r
+            top = max(top, r)
+            if detector != 2:
+                level = r if detector == 0 else strongest
+                hit = 1.0 if level > threshold_w else 0.0
+                uav_probability[b, l] = hit
+                network = max(network, hit)
+        rx_ratio[b] = top / threshold_w
+        total_power[b] = 0.0 + _pairwise_sum(power[b], 0, N)
+        if detector != 2:
+            probability[b] = network
+            detected[b] = network > 0.5
+
+
+@njit("void(float32[:, :, ::1], int64, float32, float32, float32, float32[:, :, :])", **_OPTIONS)
+def dense_pairs(pairs, row, low, high, divisor, out):
+    B, N = out.shape[0], out.shape[1]
+    P = N * (N - 1) // 2
+    for b in range(B):
+        v = pairs[b, row]
+        diagonal = min(max(v[P], low), high) / divisor
+        p = 0
+        for i in range(N):
+            out[b, i, i] = diagonal
+            for k in range(i + 1, N):
+                x = min(max(v[p], low), high) / divisor
+                p += 1
+                out[b, i, k] = x
+                out[b, k, i] = x

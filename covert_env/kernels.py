@@ -1,0 +1,185 @@
+"""The hot loops of a step and of a window build, as kernels with one backend switch.
+
+A kernel writes its results into arrays it is given (one row of every sub-env at a
+time); the step and the window build that call them live in
+:mod:`covert_env.simulator`, once. Two implementations of every kernel:
+
+* ``"numpy"``: the reference, plain vectorised numpy (this module);
+* ``"numba"``: the same arithmetic compiled with numba (:mod:`covert_env._numba_kernels`),
+  one loop per sub-env with no temporaries: the batch runs at the speed of its
+  arithmetic, and a batch of one pays no numpy call overhead per operation.
+
+Both give the same numbers bit for bit: the compiled loops do the same IEEE operations
+in the same order (sums over nodes follow numpy's pairwise summation), and every
+transcendental function (exp, log10, log1p, powers) stays in numpy, outside the
+kernels, on both paths. Random numbers are drawn by each sub-env's own
+``np.random.Generator`` into arrays, then handed to the kernels.
+
+Choosing: ``CovertSimulator(..., backend="numpy")`` (and the ``backend`` keyword of
+every environment), else :data:`BACKEND`, which starts as the ``COVERT_BACKEND``
+environment variable (default ``"numba"``). Without numba the numpy kernels run, with
+one warning. Compiled code is cached on disk (numba's ``cache=True``: next to this
+file, or in the user's cache folder when the package is installed read-only, or in
+``NUMBA_CACHE_DIR``), so only the first process on a machine compiles.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import types
+import warnings
+
+import numpy as np
+
+BACKENDS = ("numba", "numpy")
+
+#: the backend a simulator uses when none is given; "numba" or "numpy"
+BACKEND: str = os.environ.get("COVERT_BACKEND", "numba").strip().lower() or "numba"
+
+#: detector codes of :func:`detect`
+DETECTOR_CODES = {"aggregate": 0, "per_node": 1, "radiometer": 2}
+
+_loaded: dict[str, types.ModuleType] = {}
+
+
+def check_backend(backend: object) -> str:
+    """``backend`` as a valid name (None: :data:`BACKEND`); a ValueError names the choices."""
+    name = BACKEND if backend is None else backend
+    if not isinstance(name, str) or name.lower() not in BACKENDS:
+        where = "covert_env.kernels.BACKEND (or COVERT_BACKEND)" if backend is None else "backend"
+        raise ValueError(f"{where} must be one of {list(BACKENDS)}, got {name!r}")
+    return name.lower()
+
+
+def get(backend: str | None = None) -> types.ModuleType:
+    """The kernel module of ``backend`` (None: :data:`BACKEND`): this module's numpy
+    reference, or the compiled one (numba imported on first use; if it cannot be,
+    a warning once and the numpy kernels)."""
+    name = check_backend(backend)
+    if name not in _loaded:
+        if name == "numpy":
+            _loaded[name] = _numpy_kernels()
+        else:
+            try:
+                from . import _numba_kernels
+            except ImportError as err:
+                warnings.warn(f"covert_env: numba is not available ({err}); the numpy kernels run instead "
+                              f"(pip install numba for the compiled step)", RuntimeWarning, stacklevel=2)
+                _loaded[name] = _numpy_kernels()
+            else:
+                _loaded[name] = _numba_kernels
+    return _loaded[name]
+
+
+def _numpy_kernels() -> types.ModuleType:
+    module = types.ModuleType("covert_env.kernels.numpy_reference")
+    module.NAME = "numpy"
+    for fn in (window_thresholds, required_power, squared_distance, links, detect, dense_pairs):
+        setattr(module, fn.__name__, fn)
+    return module
+
+
+# ---------------------------------------------------------------- the numpy reference
+
+@functools.lru_cache(maxsize=8)
+def _dense_flat(num_nodes: int) -> np.ndarray:
+    """:func:`covert_env.channel.dense_pair_index`, flat (N*N,), read-only."""
+    from .channel import dense_pair_index
+
+    out = dense_pair_index(num_nodes).ravel()
+    out.setflags(write=False)
+    return out
+
+
+#: -10 / ln 10 in float32: a threshold in dBm is ``mean_dbm + DB_PER_NEPER * ln(nu)``
+DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))
+
+
+def window_thresholds(log_nu: np.ndarray, mean_dbm: np.ndarray, links_needed: int, threshold: np.ndarray,
+                      required: np.ndarray) -> None:
+    """Link thresholds of a window in dBm, ``mean_dbm - 10 log10(nu)`` computed as
+    ``log_nu * DB_PER_NEPER + mean_dbm`` (float32), into ``threshold[..., :P]`` (n, S, P+1)
+    from ``log_nu`` = ln of the fading draws (n, S, P) float32 (overwritten) and the mean
+    thresholds (n, P); and, when ``links_needed > 0``, tau_i(C) (n, S, N) into ``required``."""
+    P = log_nu.shape[-1]
+    log_nu *= DB_PER_NEPER
+    log_nu += mean_dbm[:, None, :]
+    threshold[..., :P] = log_nu
+    if links_needed > 0:
+        required_power(threshold, links_needed, required)
+
+
+def required_power(threshold: np.ndarray, links_needed: int, required: np.ndarray) -> None:
+    """tau_i(C): the C-th smallest link threshold of each node, (n, S, N) float32, from
+    pair thresholds (n, S, P+1) with the diagonal's +inf last."""
+    N = required.shape[-1]
+    n, S = threshold.shape[:2]
+    dense = np.take(threshold, _dense_flat(N), axis=-1).reshape(n, S, N, N)
+    required[...] = np.partition(dense, links_needed - 1, axis=-1)[..., links_needed - 1]
+
+
+def squared_distance(uav: np.ndarray, nodes: np.ndarray, out: np.ndarray) -> None:
+    """Squared UAV-node distances (n, S, L, N) m^2 for UAV positions (n, S, L, 3) and node
+    positions (n, N, 3): ``((0 + dx^2) + dy^2) + dz^2``, coordinate by coordinate."""
+    d2 = 0.0
+    for k in range(3):
+        diff = uav[..., :, k, None] - nodes[:, None, None, :, k]
+        d2 = d2 + diff * diff
+    out[...] = d2
+
+
+def floor_f32(x: np.ndarray) -> np.ndarray:
+    """The largest float32 <= x: for a float32 threshold t, ``x >= t`` exactly when
+    ``floor_f32(x) >= t``, so powers compare with float32 thresholds without rounding error."""
+    y = x.astype(np.float32)
+    above = y > x
+    if above.any():
+        y[above] = np.nextafter(y[above], np.float32(-np.inf))
+    return y
+
+
+def links(threshold: np.ndarray, row: int, power_dbm: np.ndarray, links_needed: int, out_links: np.ndarray,
+          satisfied: np.ndarray, connected_pairs: np.ndarray, largest_component: np.ndarray) -> None:
+    """One step's links for every sub-env from the pair thresholds ``threshold[:, row]``
+    (B, S, P+1) float32 dBm and the powers (B, N) dBm float64: out-links per node (B, N),
+    nodes with at least ``links_needed`` (B,), the fraction of node pairs joined by
+    two-way links (B,) and the largest two-way component's share of the nodes (B,)."""
+    from . import channel
+
+    B, N = power_dbm.shape
+    thr = np.take(threshold[:, row], _dense_flat(N), axis=1).reshape(B, N, N)
+    reach = floor_f32(power_dbm)[:, :, None] >= thr
+    out_links[...] = reach.sum(axis=2, dtype=np.intp)
+    satisfied[...] = (out_links >= links_needed).sum(axis=1)
+    connected_pairs[...], largest_component[...], _ = channel.connectivity_metrics(reach & reach.transpose(0, 2, 1))
+
+
+def detect(gain: np.ndarray, row: int, power: np.ndarray, detector: int, threshold_w: float, received: np.ndarray,
+           rx_ratio: np.ndarray, total_power: np.ndarray, uav_probability: np.ndarray, probability: np.ndarray,
+           detected: np.ndarray) -> None:
+    """One step's received powers at every UAV (B, L) W from the gains ``gain[:, row]``
+    (B, S, L, N) and the powers (B, N) W, max_l R_l / P_det (B,), the total power (B,) W;
+    under a threshold detector (:data:`DETECTOR_CODES` 0 aggregate, 1 per node) each UAV's
+    detection (0 or 1, (B, L)), the network's (the largest, (B,)) and the flag (B,) bool.
+    The radiometer's probabilities (code 2) are left to :mod:`covert_env.radiometer`."""
+    contribution = gain[:, row] * power[:, None, :]
+    received[...] = contribution.sum(axis=-1)
+    rx_ratio[...] = received.max(axis=1) / threshold_w
+    total_power[...] = power.sum(axis=1)
+    if detector == 2:
+        return
+    level = received if detector == 0 else contribution.max(axis=-1)
+    uav_probability[...] = level > threshold_w
+    probability[...] = uav_probability.max(axis=1)
+    detected[...] = probability > 0.5
+
+
+def dense_pairs(pairs: np.ndarray, row: int, low: float, high: float, divisor: float, out: np.ndarray) -> None:
+    """The symmetric (B, N, N) matrix of the pair values ``pairs[:, row]`` (B, S, P+1) float32
+    (diagonal: the last entry), clipped to [low, high] and divided by ``divisor``, into ``out``."""
+    B, N = out.shape[:2]
+    dense = np.take(pairs[:, row], _dense_flat(N), axis=1).reshape(B, N, N)
+    np.maximum(dense, np.float32(low), out=dense)
+    np.minimum(dense, np.float32(high), out=dense)
+    out[...] = dense / np.float32(divisor)
