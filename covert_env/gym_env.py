@@ -19,7 +19,7 @@ from .render import RenderingMixin
 from .simulator import CovertSimulator, info_of
 from .validation import check_bool
 
-ENV_KEYWORDS = ("preset", "config", "predictor", "render_mode", "flatten_observation")
+ENV_KEYWORDS = ("preset", "config", "predictor", "render_mode", "flatten_observation", "backend")
 
 
 class CovertCommEnv(RenderingMixin, gym.Env):
@@ -86,7 +86,8 @@ class CovertCommEnv(RenderingMixin, gym.Env):
     ``config`` (:class:`ScenarioConfig`), any flat configuration field (e.g.
     ``uav_altitude_m=150.0``), ``predictor`` (``"oracle"``, a name in
     ``predictors.available()`` or a Predictor), ``render_mode``,
-    ``flatten_observation``. An unknown keyword is a ``TypeError``.
+    ``flatten_observation``, ``backend`` (the step's kernels, ``"numba"`` or ``"numpy"``:
+    the same numbers, see :mod:`covert_env.kernels`). An unknown keyword is a ``TypeError``.
 
     ## Example
 
@@ -111,12 +112,13 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         predictor: Any = "constant_velocity",
         render_mode: str | None = None,
         flatten_observation: bool = False,
+        backend: str | None = None,
         **overrides: Any,
     ):
         self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.flatten_observation = check_bool("flatten_observation", flatten_observation)
-        self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1)
+        self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1, backend=backend)
         N = self.config.ground.num_nodes
         self.action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)
         self.observation_space = central_flat_space(self.config) if self.flatten_observation else central_space(self.config)

@@ -26,6 +26,7 @@ file, or in the user's cache folder when the package is installed read-only, or 
 from __future__ import annotations
 
 import functools
+import importlib
 import os
 import types
 import warnings
@@ -62,13 +63,11 @@ def get(backend: str | None = None) -> types.ModuleType:
             _loaded[name] = _numpy_kernels()
         else:
             try:
-                from . import _numba_kernels
+                _loaded[name] = importlib.import_module(f"{__package__}._numba_kernels")
             except ImportError as err:
                 warnings.warn(f"covert_env: numba is not available ({err}); the numpy kernels run instead "
                               f"(pip install numba for the compiled step)", RuntimeWarning, stacklevel=2)
                 _loaded[name] = _numpy_kernels()
-            else:
-                _loaded[name] = _numba_kernels
     return _loaded[name]
 
 

@@ -6,7 +6,8 @@ model, the sensing and the reward are those of :class:`covert_env.CovertCommEnv`
 
 Keyword arguments: every configuration field (see ``covert_env.config``),
 ``preset``, ``config``, ``predictor``, ``max_cycles`` (default 800 steps,
-then every agent is truncated) and ``render_mode``.
+then every agent is truncated), ``render_mode`` and ``backend`` (the step's
+kernels, ``"numba"`` or ``"numpy"``: the same numbers, see :mod:`covert_env.kernels`).
 
 Action (per agent): ``Box(-1, 1, (1,), float32)``, the node's power on the log
 scale of :mod:`covert_env.actions` (-1 is silence). Finite out-of-range values
@@ -62,7 +63,7 @@ from .observation import NodeObserver, global_state, node_space, state_space
 from .render import RenderingMixin
 from .simulator import CovertSimulator, info_of
 
-ENV_KEYWORDS = ("preset", "config", "predictor", "max_cycles", "render_mode")
+ENV_KEYWORDS = ("preset", "config", "predictor", "max_cycles", "render_mode", "backend")
 
 
 class CovertParallelEnv(RenderingMixin, ParallelEnv):
@@ -77,12 +78,13 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         predictor: Any = "constant_velocity",
         max_cycles: int = 800,
         render_mode: str | None = None,
+        backend: str | None = None,
         **overrides: Any,
     ):
         self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
         self.max_cycles = check_positive_int("max_cycles", max_cycles)
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
-        self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1)
+        self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1, backend=backend)
         N = self.config.ground.num_nodes
         self.possible_agents = [f"node_{i}" for i in range(N)]
         self.agents: list[str] = []

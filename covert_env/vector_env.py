@@ -46,7 +46,7 @@ from .simulator import CovertSimulator
 from .validation import check_bool
 
 ENV_KEYWORDS = ("num_envs", "preset", "config", "predictor", "max_episode_steps", "render_mode",
-                "flatten_observation", "autoreset_mode")
+                "flatten_observation", "autoreset_mode", "backend")
 
 _MODE_NAMES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
                "disabled": AutoresetMode.DISABLED}
@@ -69,7 +69,7 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
     """``num_envs`` copies of ``CovertComm-v0`` stepped as one batch.
 
     Arguments as :class:`covert_env.CovertCommEnv` (``preset``, ``config``,
-    ``predictor``, ``flatten_observation``, any configuration field), plus
+    ``predictor``, ``flatten_observation``, ``backend``, any configuration field), plus
     ``num_envs``, ``max_episode_steps`` (default 800) and ``autoreset_mode``.
     Actions: (B, N) in [-1, 1]. The observation is the single env's with a
     leading B axis.
@@ -87,6 +87,7 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
         render_mode: str | None = None,
         flatten_observation: bool = False,
         autoreset_mode: Any = AutoresetMode.NEXT_STEP,
+        backend: str | None = None,
         **overrides: Any,
     ):
         self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
@@ -96,7 +97,8 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
         self.flatten_observation = check_bool("flatten_observation", flatten_observation)
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
-        self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=self.num_envs)
+        self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=self.num_envs,
+                                   backend=backend)
         N = self.config.ground.num_nodes
         self.single_action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)
         self.single_observation_space = (central_flat_space(self.config) if self.flatten_observation

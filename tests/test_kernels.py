@@ -1,0 +1,284 @@
+"""The two kernel backends (covert_env.kernels): the compiled (numba) and the numpy reference
+give the same numbers bit for bit, kernel by kernel on hand-made edge cases and through the
+environments over whole episodes, for every preset and autoreset mode; the switch, the
+fallback without numba, and the on-disk cache that spares a second process the compile."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import covert_env
+from covert_env import CovertCommEnv, CovertCommVectorEnv, kernels
+from covert_env.channel import dense_pair_index
+from covert_env.config import PRESETS
+
+NUMPY = kernels.get("numpy")
+NUMBA = kernels.get("numba")
+
+
+def test_the_compiled_backend_is_numba():
+    assert NUMBA.NAME == "numba" and NUMPY.NAME == "numpy"  # numba is a dependency: no silent fallback here
+
+
+# ------------------------------------------------------------------ kernel by kernel
+
+def _both(name, *args, outputs):
+    """Run kernel ``name`` of both backends on copies of ``outputs``; return both results."""
+    results = []
+    for k in (NUMPY, NUMBA):
+        outs = [o.copy() for o in outputs]
+        getattr(k, name)(*[a.copy() if isinstance(a, np.ndarray) else a for a in args], *outs)
+        results.append(outs)
+    return results
+
+
+def _assert_same(a, b):
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+        assert x.dtype == y.dtype
+
+
+@pytest.mark.parametrize("N,C", [(2, 1), (3, 2), (25, 5), (25, 24), (64, 3), (65, 64), (100, 8)])
+def test_window_thresholds_and_required_power_agree(N, C):
+    rng = np.random.default_rng(N * 100 + C)
+    n, S, P = 3, 7, N * (N - 1) // 2
+    # ln of fading draws with repeats (ties) and the float32 floor of a zero draw
+    log_nu = np.log(np.maximum(rng.standard_exponential((n, S, P), dtype=np.float32), np.float32(1e-30)))
+    log_nu[:, 0, : P // 2] = np.round(log_nu[:, 0, : P // 2])
+    log_nu[:, 1, 0] = np.log(np.float32(1e-30))
+    mean = rng.uniform(-30.0, 10.0, (n, P)).astype(np.float32)
+    threshold = np.full((n, S, P + 1), np.inf, dtype=np.float32)
+    required = np.zeros((n, S, N), dtype=np.float32)
+    a, b = _both("window_thresholds", log_nu, mean, C, outputs=[threshold, required])
+    _assert_same(a, b)
+    thr = a[0]
+    by_hand = np.sort(thr[..., dense_pair_index(N)], axis=-1)[..., C - 1]  # the C-th smallest per row
+    np.testing.assert_array_equal(a[1], by_hand)
+    _assert_same(*_both("required_power", thr, C, outputs=[required]))
+
+
+@pytest.mark.parametrize("N", [2, 25, 63, 64, 65, 130])
+def test_links_and_components_agree(N):
+    rng = np.random.default_rng(N)
+    B, S, P = 12, 3, N * (N - 1) // 2
+    threshold = np.full((B, S, P + 1), np.inf, dtype=np.float32)
+    threshold[..., :P] = rng.uniform(-20.0, 20.0, (B, S, P))
+    power = rng.uniform(-15.0, 25.0, (B, N)) + rng.uniform(-10, 10, (B, 1))  # sparse to dense graphs
+    power[0] = -2970.0  # silence: no links
+    power[1] = 1e3  # every link
+    # powers exactly at a float32 threshold and one float64 ulp below it: the reference's float32 floor
+    k = dense_pair_index(N)[0, 1]
+    threshold[3], power[3] = threshold[2], power[2]
+    power[2, 0] = float(threshold[2, 1, k])
+    power[3, 0] = np.nextafter(float(threshold[2, 1, k]), -np.inf)
+    outputs = [np.zeros((B, N), np.intp), np.zeros(B, np.intp), np.zeros(B), np.zeros(B)]
+    a, b = _both("links", threshold, 1, power, min(5, N - 1), outputs=outputs)
+    _assert_same(a, b)
+    assert a[0][0].sum() == 0 and a[2][0] == 0.0 and a[3][0] == 1.0 / N
+    assert (a[0][1] == N - 1).all() and a[2][1] == 1.0 and a[3][1] == 1.0
+    assert a[0][2, 0] >= 1 and (a[0][3, 0] == a[0][2, 0] - 1)  # the pair (0, 1) counts exactly at its threshold
+
+
+@pytest.mark.parametrize("N", [2, 7, 8, 9, 25, 128, 129, 300, 1000])
+@pytest.mark.parametrize("detector", [0, 1, 2])
+def test_detection_agrees_with_numpys_pairwise_sums(N, detector):
+    rng = np.random.default_rng(N + detector)
+    B, S, L = 6, 2, 3
+    gain = rng.exponential(size=(B, S, L, N)) * 10.0 ** rng.uniform(-12, -6, (B, S, L, N))
+    power = rng.uniform(0, 0.1, (B, N)) * (rng.uniform(size=(B, N)) < 0.7)
+    contribution = gain[:, 1] * power[:, None]
+    level = contribution.max(axis=-1) if detector == 1 else contribution.sum(axis=-1)
+    threshold_w = float(np.median(level.max(axis=1)))  # about half the networks detected
+    outputs = [np.zeros((B, L)), np.zeros(B), np.zeros(B), np.zeros((B, L)), np.zeros(B), np.zeros(B, bool)]
+    a, b = _both("detect", gain, 1, power, detector, threshold_w, outputs=outputs)
+    _assert_same(a, b)
+    np.testing.assert_array_equal(a[2], power.sum(axis=1))
+    if detector != 2:
+        assert 0 < a[5].sum() < B  # some detected, some not
+
+
+def test_dense_pairs_and_squared_distance_agree():
+    rng = np.random.default_rng(3)
+    N, B, S = 30, 4, 3
+    pairs = rng.uniform(-200.0, 100.0, (B, S, N * (N - 1) // 2 + 1)).astype(np.float32)
+    pairs[..., -1] = np.inf
+    for low, high, divisor in ((-120.0, 60.0, 1.0), (-120.0, 60.0, 10.0)):
+        out = np.zeros((B, N, N), np.float32)
+        args = (pairs, 2, np.float32(low), np.float32(high), np.float32(divisor))
+        a, b = _both("dense_pairs", *args, outputs=[out])
+        _assert_same(a, b)
+        assert (np.diagonal(a[0], axis1=1, axis2=2) == np.float32(high) / np.float32(divisor)).all()
+    for k in (NUMPY, NUMBA):  # into a strided view, as the node observation does
+        rows = np.zeros((B, N, 7 + N), np.float32)
+        k.dense_pairs(pairs, 2, np.float32(-120), np.float32(60), np.float32(10), rows[..., 7:])
+        np.testing.assert_array_equal(rows[..., 7:], a[0])
+        assert (rows[..., :7] == 0).all()
+    uav = rng.uniform(0, 2000, (B, S + 2, 4, 3))[:, 1:-1]  # a strided view, as the window's
+    nodes = rng.uniform(0, 2000, (B, N, 3))
+    _assert_same(*_both("squared_distance", uav, nodes, outputs=[np.zeros((B, S, 4, N))]))
+
+
+# ------------------------------------------------------- through the environments
+
+def _policy(obs, flat, config, rng, step):
+    """Near-threshold actions (each node's required action, nudged) or random ones."""
+    if step % 3 == 0:
+        return rng.uniform(-1.2, 1.2, (len(obs) if flat else len(obs["required_action"]), config.ground.num_nodes))
+    required = obs[:, covert_env.observation.central_flat_layout(config)["required_action"]] if flat \
+        else obs["required_action"]
+    return required + rng.choice([-1e-6, 0.0, 0.0, 1e-3], size=required.shape)
+
+
+def _episodes(backend, num_episodes=2, B=2, T=85, mode=AutoresetMode.NEXT_STEP, flat=False, **kwargs):
+    venv = CovertCommVectorEnv(num_envs=B, max_episode_steps=T, autoreset_mode=mode, flatten_observation=flat,
+                               backend=backend, **kwargs)
+    assert venv.sim.backend == backend
+    config = venv.unwrapped.config
+    rng = np.random.default_rng(0)
+    obs, infos = venv.reset(seed=11)
+    trace = [(obs, infos)]
+    for _ in range(num_episodes):
+        for t in range(T):
+            obs, *rest = venv.step(_policy(obs, flat, config, rng, t))
+            trace.append((obs, *rest))
+        if mode == AutoresetMode.NEXT_STEP:
+            obs, *rest = venv.step(np.zeros((B, config.ground.num_nodes)))
+            trace.append((obs, *rest))
+        elif mode == AutoresetMode.DISABLED:
+            obs, infos = venv.reset()
+            trace.append((obs, infos))
+    return trace
+
+
+def _assert_traces_equal(a, b):
+    assert len(a) == len(b)
+    for step, (x, y) in enumerate(zip(a, b)):
+        for u, v in zip(x, y):
+            if isinstance(u, dict):
+                assert u.keys() == v.keys()
+                for key in u:
+                    if isinstance(u[key], dict):
+                        _assert_traces_equal([(u[key],)], [(v[key],)])
+                    else:
+                        np.testing.assert_array_equal(u[key], v[key], err_msg=f"step {step}, {key}")
+            else:
+                np.testing.assert_array_equal(u, v, err_msg=f"step {step}")
+
+
+@pytest.mark.parametrize("preset", sorted(PRESETS))
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+def test_both_backends_give_the_same_episodes(preset, mode):
+    flat = mode == AutoresetMode.DISABLED
+    _assert_traces_equal(_episodes("numpy", preset=preset, mode=mode, flat=flat),
+                         _episodes("numba", preset=preset, mode=mode, flat=flat))
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"detector": "radiometer"},
+    {"detector": "radiometer", "radiometer_samples": 16},
+    {"detector": "per_node"},
+    {"fading_known": False},
+    {"fading": "none"},
+    {"num_nodes": 70, "num_uavs": 2, "required_links": 1},  # two words per bit set
+    {"num_nodes": 2, "required_links": 1, "air_path_loss_exponent": 2.5},
+    {"sensing_interval": 1, "prediction_horizon": 3},
+], ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()))
+def test_both_backends_agree_on_edge_configurations(kwargs):
+    _assert_traces_equal(_episodes("numpy", num_episodes=1, **kwargs),
+                         _episodes("numba", num_episodes=1, **kwargs))
+
+
+@pytest.mark.parametrize("backend", kernels.BACKENDS)
+def test_sub_env_i_is_the_single_env_seeded_seed_plus_i_and_a_batch_of_one_is_one(backend):
+    B, T = 3, 90
+    venv = CovertCommVectorEnv(num_envs=B, preset="hard_flocking_noisy", max_episode_steps=None, backend=backend)
+    one = CovertCommVectorEnv(num_envs=1, preset="hard_flocking_noisy", max_episode_steps=None, backend=backend)
+    singles = [CovertCommEnv(preset="hard_flocking_noisy", backend=backend) for _ in range(B)]
+    obs, _ = venv.reset(seed=40)
+    one_obs, _ = one.reset(seed=42)
+    single = [env.reset(seed=40 + i)[0] for i, env in enumerate(singles)]
+    rng = np.random.default_rng(5)
+    for t in range(T):
+        a = rng.uniform(-1, 1, (B, 25)) if t % 2 else obs["required_action"]
+        obs, rewards, _, _, infos = venv.step(a)
+        one_obs, one_rewards, _, _, one_infos = one.step(a[2:])
+        for i, env in enumerate(singles):
+            o, r, _, _, info = env.step(a[i])
+            assert r == rewards[i]
+            for key in o:
+                np.testing.assert_array_equal(o[key], obs[key][i], err_msg=key)
+            for key, value in info.items():
+                np.testing.assert_array_equal(value, infos[key][i], err_msg=key)
+        assert one_rewards[0] == rewards[2]
+        for key in one_obs:
+            np.testing.assert_array_equal(one_obs[key][0], obs[key][2], err_msg=key)
+
+
+# ------------------------------------------------------------- choosing, falling back
+
+def test_backend_is_checked_by_name():
+    with pytest.raises(ValueError, match=r"backend must be one of \['numba', 'numpy'\], got 'cuda'"):
+        CovertCommEnv(backend="cuda")
+    with pytest.raises(ValueError, match="backend must be one of"):
+        covert_env.parallel_env(backend=3)
+
+
+def test_module_switch_picks_the_default(monkeypatch):
+    monkeypatch.setattr(kernels, "BACKEND", "numpy")
+    assert CovertCommEnv().sim.backend == "numpy"
+    assert CovertCommVectorEnv(num_envs=2, backend="numba").sim.backend == "numba"
+    monkeypatch.setattr(kernels, "BACKEND", "fortran")
+    with pytest.raises(ValueError, match=r"COVERT_BACKEND\) must be one of"):
+        CovertCommEnv()
+
+
+def test_without_numba_the_numpy_kernels_run_with_one_warning(monkeypatch):
+    monkeypatch.setattr(kernels, "_loaded", {})
+    monkeypatch.setitem(sys.modules, "covert_env._numba_kernels", None)  # import fails as if not installed
+    with pytest.warns(RuntimeWarning, match="numba is not available"):
+        assert kernels.get("numba").NAME == "numpy"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = CovertCommEnv(backend="numba")  # no second warning
+    env.reset(seed=0)
+    env.step(np.zeros(25, np.float32))
+
+
+_CACHE_PROBE = """
+import json
+from covert_env import _numba_kernels as k
+stats = {name: [sum(f.stats.cache_hits.values()), sum(f.stats.cache_misses.values())]
+         for name, f in vars(k).items() if hasattr(f, "stats")}
+print(json.dumps(stats))
+"""
+
+
+def test_a_second_process_loads_the_compiled_kernels_from_the_cache():
+    # this process has imported the kernels (compiled or loaded them); a new one only loads
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([os.getcwd(), os.environ.get("PYTHONPATH", "")])}
+    result = subprocess.run([sys.executable, "-c", _CACHE_PROBE], capture_output=True, text=True, check=True, env=env)
+    stats = json.loads(result.stdout.strip().splitlines()[-1])
+    assert {"links", "detect", "window_thresholds", "required_power", "dense_pairs", "squared_distance"} <= set(stats)
+    for name, (hits, misses) in stats.items():
+        assert misses == 0 and hits >= 1, f"{name} was compiled again: {hits} cache hits, {misses} misses"
+
+
+def test_known_answer_physics_tests_pass_on_the_numpy_backend():
+    """The physics and pinned-physics files, again, with COVERT_BACKEND=numpy (this run uses numba)."""
+    files = ["tests/test_physics.py", "tests/test_pinned_physics.py", "tests/test_radiometer_env.py"]
+    env = {**os.environ, "COVERT_BACKEND": "numpy"}
+    probe = "import covert_env; print(covert_env.CovertCommEnv().sim.backend)"
+    assert subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env,
+                          check=True).stdout.split() == ["numpy"]
+    result = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *files],
+                            capture_output=True, text=True, env=env)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
+    assert " passed" in result.stdout and "failed" not in result.stdout
