@@ -22,7 +22,8 @@ import pytest
 
 import covert_env
 
-EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples")
+from scripts import load_script
+
 ENV_ID = "covert_env:CovertComm-v0"
 EXTRAS = {"stable_baselines3": "sb3", "supersuit": "supersuit", "ray": "rllib", "torchrl": "torchrl",
           "benchmarl": "benchmarl", "tianshou": "tianshou"}
@@ -47,11 +48,7 @@ def need(module: str):
 
 
 def load_example(name: str):
-    spec = importlib.util.spec_from_file_location(f"example_{name}", os.path.join(EXAMPLES, f"{name}.py"))
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    return module
+    return load_script(f"examples/{name}.py")
 
 
 @pytest.fixture(autouse=True)
@@ -168,6 +165,29 @@ def test_sb3_pettingzoo_example_shares_one_policy_over_supersuit():
     assert result["timesteps"] == 3 * 8 * n_nodes  # three rollouts of 8 steps, one row per node
     assert result["steps"] == 20  # the evaluation episode ran to max_cycles
     assert 0.0 <= result["link_satisfaction"] <= 1.0
+
+
+@pytest.mark.parametrize("mode", ["next_step", "same_step", "disabled"])
+def test_gymnasium_vector_observation_wrappers_take_the_autoreset_modes_docs_integrations_says(mode):
+    """docs/integrations.md, "Autoreset modes": NormalizeObservation only NEXT_STEP, FlattenObservation
+    NEXT_STEP or DISABLED; NormalizeReward (not an observation wrapper) any mode."""
+    from gymnasium.wrappers.vector import FlattenObservation, NormalizeObservation, NormalizeReward
+
+    accepts = {NormalizeObservation: {"next_step"}, FlattenObservation: {"next_step", "disabled"},
+               NormalizeReward: {"next_step", "same_step", "disabled"}}
+    for wrapper, modes in accepts.items():
+        venv = gym.make_vec(ENV_ID, num_envs=2, autoreset_mode=mode,
+                            flatten_observation=wrapper is not FlattenObservation)
+        try:
+            wrapped = wrapper(venv)
+            wrapped.reset(seed=0)
+            wrapped.step(venv.action_space.sample())
+        except ValueError as err:
+            assert mode not in modes, f"{wrapper.__name__} refused {mode}: {err}"
+            assert "autoreset" in str(err).lower()
+        else:
+            assert mode in modes, f"{wrapper.__name__} accepted {mode}; docs/integrations.md says it does not"
+        venv.close()
 
 
 def test_cleanrl_example_runs_one_update_past_the_episode_ends():

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import torch
 
+from scripts import load_script
 import covert_env  # noqa: F401  registers CovertComm-v0
 from baselines.rl_features import central_rows, gate_action, node_rows, central_row_size, node_row_size
 from baselines.rl_policy import MODELS_DIR, RLPolicy, load_policy
@@ -181,10 +182,10 @@ def test_edited_weights_wrong_kind_and_bad_files_are_refused(tmp_path, central_f
     model, meta = load_policy(central_file, "central")
     with torch.no_grad():
         model.policy.action_net.bias += 0.01
-    model.covert_rl = meta  # the old digest
+    model.covert_rl = meta  # the old digest, saved by SB3's writer: no file digest
     model.save(tmp_path / "edited.zip", include=["covert_rl"])
     config = make_config("hard_flocking")
-    with pytest.raises(ValueError, match=r"edited\.zip.*do not match the digest"):
+    with pytest.raises(ValueError, match=r"edited\.zip.*no file digest"):
         RLPolicy(config, path=tmp_path / "edited.zip")
     with pytest.raises(ValueError, match=r"ppo\.zip.*is a rl \(central unit\) policy.*rl_shared"):
         SharedRLPolicy(config, path=central_file)
@@ -278,13 +279,7 @@ def test_rllib_one_iteration_writes_a_checkpoint_that_eval_rl_loads(tmp_path, ca
 # ----------------------------------------------------------------- examples
 
 def test_learning_curve_example_plots_training_logs(tmp_path, central_file):
-    import importlib.util
-    import sys
-
-    spec = importlib.util.spec_from_file_location("example_rl_curves", Path(__file__).parents[1] / "examples" / "rl_learning_curves.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["example_rl_curves"] = module
-    spec.loader.exec_module(module)
+    module = load_script("benchmarks/rl_learning_curves.py")
     np.testing.assert_allclose(module.running_mean(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])
     (tmp_path / "ppo_tiny.csv").write_text(central_file.with_suffix(".csv").read_text())
     out = tmp_path / "curves.png"
