@@ -53,6 +53,13 @@ class CovertFirst(Controller):
     noise; ``margin_m`` and ``margin_rate_mps`` are then unused. Beyond the
     table's last step the radius is extended linearly. The controller sees only
     the observation, so it must be told which predictor produced the forecast.
+    ``radii`` (p,) m gives the table directly instead (e.g. calibrated on demand for a
+    scenario the shipped table does not cover:
+    ``predictors.evaluation.radius_cache.radius_for``).
+
+    ``margin_scale`` multiplies the radius, whichever way it is sized: 0 trusts the
+    forecast, 1 is the radius as sized; sweeping it traces the controller's frontier
+    of detection against links (:mod:`covert_uav.frontier`).
 
     ``last_status``: ``"ok"`` when every node is satisfied, ``"reduced"``
     when some are silenced to stay covert, ``"over_pmax"`` when some node
@@ -73,9 +80,11 @@ class CovertFirst(Controller):
         covertness: str = "per_uav",
         calibrated: str | None = None,
         coverage: float = 0.95,
+        radii: np.ndarray | None = None,
+        margin_scale: float = 1.0,
     ):
         super().__init__(config, covertness)
-        self.margin = ForecastMargin(config, margin_m, margin_rate_mps, calibrated, coverage)
+        self.margin = ForecastMargin(config, margin_m, margin_rate_mps, calibrated, coverage, radii, margin_scale)
         self.margin_m, self.margin_rate_mps = self.margin.margin_m, self.margin.margin_rate_mps
         self.margin_db = check_nonnegative("margin_db", margin_db, maximum=100.0, unit="dB")
         self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
@@ -83,6 +92,7 @@ class CovertFirst(Controller):
         self.last_optimal = True
         self.calibrated = calibrated
         self.coverage = coverage
+        self.margin_scale = self.margin.margin_scale
         self.radius_table_m = self.margin.radius_table_m
 
     def margin_radius_m(self, obs: Mapping[str, np.ndarray]) -> float:
@@ -144,12 +154,11 @@ class CovertFirst(Controller):
         return candidates[sol.x > 0.5]
 
     def __repr__(self) -> str:
-        if self.calibrated is not None:
-            return (
-                f"CovertFirst(calibrated={self.calibrated!r}, coverage={self.coverage}, "
-                f"margin_db={self.margin_db}, covertness={self.covertness!r})"
-            )
+        scale = "" if self.margin_scale == 1.0 else f", margin_scale={self.margin_scale}"
+        if self.radius_table_m is not None:
+            sized = f"calibrated={self.calibrated!r}, coverage={self.coverage}" if self.calibrated else "radii=..."
+            return f"CovertFirst({sized}{scale}, margin_db={self.margin_db}, covertness={self.covertness!r})"
         return (
-            f"CovertFirst(margin_m={self.margin_m}, margin_rate_mps={self.margin_rate_mps}, "
+            f"CovertFirst(margin_m={self.margin_m}, margin_rate_mps={self.margin_rate_mps}{scale}, "
             f"margin_db={self.margin_db}, covertness={self.covertness!r})"
         )

@@ -28,12 +28,8 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import hashlib
-import os
 import re
-import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -43,55 +39,13 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from covert_env.config import make_config
-from covert_env.validation import check_choice, check_integer, check_positive
 
+from .rl_policy import atomic_write, save_policy
 from .rl_features import FEATURE_VERSION, central_row_size, central_rows, gate_action, node_row_size, node_rows
+from .rl_spec import KINDS, TrainSpec  # noqa: F401  (both part of this module's API)
 
-KINDS = ("central", "shared")
 LOG_COLUMNS = ("env_steps", "wall_s", "reward", "detection_rate", "link_satisfaction", "mean_power_mw", "node_reward")
 _CKPT_RE = re.compile(r"^step_(\d+)\.zip$")
-
-
-@dataclass(frozen=True)
-class TrainSpec:
-    """One training run. Steps count scenario steps (all N nodes act in one)."""
-
-    preset: str = "hard_flocking"
-    predictor: str = "gkae"
-    kind: str = "central"
-    env_steps: int = 400_000
-    seed: int = 0
-    n_envs: int = 8  # K environments
-    n_steps: int = 80  # steps per environment per rollout
-    episode_steps: int = 800
-    batch_size: int = 2000  # node rows per minibatch
-    n_epochs: int = 4
-    learning_rate: float = 1e-3
-    log_std_init: float = -0.7
-    initial_bias: float = 1.0  # network output at start: every node kept (u > 0) with high probability
-    fixed_log_std: bool = True  # exploration of the gate never collapses (see train())
-    net_arch: tuple[int, ...] = (64, 64)
-    detection_weight: float = 2.0
-    checkpoint_every: int = 1  # episodes between checkpoints
-
-    def validate(self) -> "TrainSpec":
-        check_choice("kind", self.kind, KINDS)
-        for name in ("env_steps", "n_envs", "n_steps", "episode_steps", "batch_size", "n_epochs", "checkpoint_every"):
-            check_integer(name, getattr(self, name), minimum=1)
-        check_integer("seed", self.seed, minimum=0)
-        check_positive("learning_rate", self.learning_rate)
-        check_positive("detection_weight", self.detection_weight)
-        if self.episode_steps % self.n_steps:
-            raise ValueError(
-                f"episode_steps={self.episode_steps} must be a multiple of n_steps={self.n_steps}: "
-                f"checkpoints are taken at episode boundaries"
-            )
-        make_config(self.preset)  # names the preset if unknown
-        return self
-
-    @property
-    def episode_env_steps(self) -> int:
-        return self.episode_steps * self.n_envs
 
 
 # ------------------------------------------------------------------------ reward
@@ -257,41 +211,9 @@ class NodeVecEnv(VecEnv):
 
 # ----------------------------------------------------------------- checkpoints
 
-def weights_digest(model: Any) -> str:
-    """sha256 over the policy's parameters in state_dict order (names, shapes, bytes)."""
-    h = hashlib.sha256()
-    for name, tensor in model.policy.state_dict().items():
-        t = tensor.detach().cpu().contiguous()
-        h.update(name.encode())
-        h.update(str(tuple(t.shape)).encode())
-        h.update(t.numpy().tobytes())
-    return h.hexdigest()
-
-
-def _atomic_write(path: Path, write: Callable[[Any], None]) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_model(model: Any, path: Path, meta: dict[str, Any]) -> None:
-    """The SB3 zip with ``meta`` (plus the weights' digest) inside, and a JSON copy beside it."""
-    import json
-
-    model.covert_rl = {**meta, "weights_sha256": weights_digest(model)}
-    _atomic_write(path, lambda f: model.save(f, include=["covert_rl"]))
-    text = json.dumps(model.covert_rl, indent=2, sort_keys=True).encode()
-    _atomic_write(path.with_suffix(".json"), lambda f: f.write(text))
+    """The signed policy file with ``meta`` and a JSON copy beside it (:func:`baselines.rl_policy.save_policy`)."""
+    save_policy(model, path, meta)
 
 
 def checkpoint_dir(out: Path) -> Path:
@@ -314,7 +236,7 @@ def _save_checkpoint(model: Any, folder: Path, env: NodeVecEnv, meta: dict, rows
     path = folder / f"step_{env.episode * env.spec.episode_env_steps:09d}.zip"
     state = {"torch_rng": torch.get_rng_state(), "numpy_rng": np.random.get_state(), "episode": env.episode,
              "rows": list(rows), "wall_s": wall_s}
-    _atomic_write(path.with_suffix(".state.pt"), lambda f: torch.save(state, f))
+    atomic_write(path.with_suffix(".state.pt"), lambda f: torch.save(state, f))
     save_model(model, path, meta)
     for old in sorted(p for p in folder.iterdir() if _CKPT_RE.match(p.name))[:-keep]:  # keep the newest
         for f in (old, old.with_suffix(".json"), old.with_suffix(".state.pt")):
@@ -359,7 +281,7 @@ def write_log(path: Path, rows: list[dict[str, float]]) -> None:
     w.writeheader()
     w.writerows(rows)
     data = buf.getvalue().encode()
-    _atomic_write(Path(path), lambda f: f.write(data))
+    atomic_write(Path(path), lambda f: f.write(data))
 
 
 # ------------------------------------------------------------------------ train

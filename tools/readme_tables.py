@@ -1,15 +1,16 @@
-"""Regenerate the README's result tables from the commands' JSON, so numbers cannot drift.
+"""Regenerate the docs' result tables from the commands' JSON, so numbers cannot drift.
 
-Each table lives between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->``
-in README.md and is rebuilt from ``docs/results/<file>.json``, written by the
-command in :data:`SOURCES`::
+Each table lives between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` in
+whichever page holds it (README.md or any ``docs/*.md``; :func:`pages` lists them) and is
+rebuilt from ``docs/results/<file>.json``, written by the command in :data:`SOURCES`::
 
     python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores), then rewrite
-    python -m tools.readme_tables          # rewrite README.md from the JSON files as they are
-    python -m tools.readme_tables --check  # exit 1 if README.md is out of date
+    python -m tools.readme_tables          # rewrite every page from the JSON files as they are
+    python -m tools.readme_tables --check  # exit 1 if a page is out of date or a table is in no page
 
-A missing JSON file leaves its section as it is (with a note); a marker with
-no renderer is an error.
+A missing JSON file leaves its section as it is (with a note); a marker with no renderer,
+or a table marked in two places, is an error. To move a table, move its marked section
+to another page: nothing here names the page.
 """
 
 from __future__ import annotations
@@ -39,8 +40,45 @@ def _markdown(header: list[str], rows: list[list[str]]) -> str:
     return "\n".join(lines)
 
 
-def benchmark_table(rows: list[dict[str, Any]]) -> str:
-    """Every row of ``covert-uav benchmark --json``, full names, one line each."""
+def _ci(r: dict[str, Any], key: str, digits: int = 1) -> str:
+    low, high = r.get("ci", {}).get(key, (None, None))
+    value = r[key]
+    if value is None:
+        return "-"
+    return f"{100 * value:.{digits}f}" + ("" if low is None else f" [{100 * low:.{digits}f}, {100 * high:.{digits}f}]")
+
+
+def suite_table(payload: dict[str, Any]) -> str:
+    """``covert-uav benchmark --json`` of a suite: per task its headline, then its rows with
+    95% intervals and the paired difference against the bound."""
+    out = []
+    for summary in payload["tasks"]:
+        task = summary["task"]
+        rows = [r for r in payload["rows"] if r["task"] == task["name"] and r["role"] != "frontier"]
+        out.append(f"**{task['name']}** ({task['preset']} + "
+                   + ", ".join(f"{k}={v}" for k, v in task["overrides"].items())
+                   + f"; {task['episodes']} episodes x {task['steps']} steps): {task['hard_because']}.\n")
+        out += [f"* {line}" for line in payload["headline"][task["name"]]]
+        body = []
+        for r in rows:
+            d = (r.get("difference") or {}).get("link_satisfaction")
+            diff = "-" if d is None or r["controller"] == r["difference"]["against"] else \
+                f"{100 * d['value']:+.1f} [{100 * d['low']:.1f}, {100 * d['high']:.1f}]"
+            name = r["controller"] + (f" ({r['role']})" if r["role"] else "")
+            body.append([name, _ci(r, "link_satisfaction"), diff, _ci(r, "detection_rate", 2),
+                         _ci(r, "connected_pairs"), _g(r["mean_power_mw"])])
+        out.append("\n" + _markdown(["row", "node-steps at C links %", "minus the bound, pts", "steps detected %",
+                                      "node pairs connected %", "power (mW)"], body) + "\n")
+    return "\n".join(out) + "\ncells: value [95% interval over episodes]; differences are paired (same seeds)."
+
+
+def benchmark_table(rows: list[dict[str, Any]] | dict[str, Any]) -> str:
+    """Every row of ``covert-uav benchmark --json``, full names, one line each (a suite's
+    output: :func:`suite_table`)."""
+    if isinstance(rows, dict):
+        if rows.get("headline") and not all(t["task"]["name"].startswith("preset_") for t in rows["tasks"]):
+            return suite_table(rows)
+        rows = rows["rows"]
     graded = any(r.get("detector") == "radiometer" for r in rows)
     header = ["controller + predictor", "preset", "detected", "detected when feasible"]
     if graded:
@@ -82,6 +120,7 @@ def radiometer_table(rows: list[dict[str, Any]]) -> str:
     """``covert-uav benchmark --detector radiometer`` on the hard presets, then the measured line:
     how much GKAE-driven covertness-first control lowers the violations (steps with P > epsilon)
     and the excess (mean of max(0, P - epsilon)) against last_seen and constant_velocity forecasts."""
+    rows = rows["rows"] if isinstance(rows, dict) else rows
     by = {(r["preset"], r["controller"]): r for r in rows}
     lines = []
     for preset in dict.fromkeys(r["preset"] for r in rows):
@@ -247,7 +286,7 @@ def family_table(payload: dict[str, Any]) -> str:
 
 
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
-#: ``covert-uav`` arguments, or a script under examples/
+#: ``covert-uav`` arguments, or a script under benchmarks/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "benchmark": ("benchmark.json", benchmark_table, ("benchmark", "--no-plots")),
     "radiometer": ("benchmark_radiometer.json", radiometer_table,
@@ -298,7 +337,7 @@ def render(text: str, results: Path = RESULTS, note: Callable[[str], Any] = prin
     def replace(match: re.Match) -> str:
         name = match["name"]
         if name not in SOURCES:
-            raise ValueError(f"README marker table:{name} has no renderer; known tables are {sorted(SOURCES)}")
+            raise ValueError(f"marker table:{name} has no renderer; known tables are {sorted(SOURCES)}")
         file, renderer, _ = SOURCES[name]
         path = results / file
         if not path.is_file():
@@ -311,12 +350,24 @@ def render(text: str, results: Path = RESULTS, note: Callable[[str], Any] = prin
     return _SECTION.sub(replace, text)
 
 
+def pages(root: Path = ROOT) -> list[Path]:
+    """Every page that may hold a table: README.md, then docs/*.md by name."""
+    return [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+
+
+def tables_in(text: str) -> list[str]:
+    """The names of the marked tables in ``text``, in order."""
+    return [m["name"] for m in _SECTION.finditer(text)]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    parser.add_argument("--readme", type=Path, default=ROOT / "README.md", help="the file to rewrite")
+    parser.add_argument("--page", type=Path, action="append", default=None,
+                        help="a page to rewrite (repeat for several; default: README.md and every docs/*.md)")
     parser.add_argument("--results", type=Path, default=RESULTS, help="folder of the commands' JSON files")
-    parser.add_argument("--check", action="store_true", help="change nothing; exit 1 if the file is out of date")
+    parser.add_argument("--check", action="store_true",
+                        help="change nothing; exit 1 if a page is out of date or a table is in no page")
     parser.add_argument("--run", nargs="*", metavar="TABLE", default=None,
                         help=f"first run the commands of these tables (none named: all of {list(SOURCES)})")
     args = parser.parse_args(argv)
@@ -325,16 +376,29 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             parser.error(f"--run: unknown table(s) {unknown}; expected some of {list(SOURCES)}")
         run_commands(args.run or list(SOURCES), args.results)
-    old = args.readme.read_text()
-    new = render(old, args.results)
+    targets = args.page or pages()
+    stale, where = [], {}
+    for page in targets:
+        old = page.read_text()
+        for name in tables_in(old):
+            if name in where:
+                raise ValueError(f"table:{name} is marked in {where[name]} and in {page}; keep one")
+            where[name] = page
+        new = render(old, args.results)
+        if new == old:
+            continue
+        if args.check:
+            stale.append(page)
+        else:
+            page.write_text(new)
+            print(f"rewrote the tables of {page}")
     if args.check:
-        if new != old:
-            print(f"{args.readme} is out of date: run python -m tools.readme_tables", file=sys.stderr)
-            return 1
-        return 0
-    if new != old:
-        args.readme.write_text(new)
-        print(f"rewrote the tables of {args.readme}")
+        for page in stale:
+            print(f"{page} is out of date: run python -m tools.readme_tables", file=sys.stderr)
+        missing = [] if args.page else [n for n in SOURCES if n not in where]
+        if missing:
+            print(f"table(s) {missing} are marked in no page of {[str(p) for p in targets]}", file=sys.stderr)
+        return 1 if stale or missing else 0
     return 0
 
 
