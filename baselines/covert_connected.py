@@ -39,7 +39,8 @@ class CovertConnected(Controller):
 
     Covertness is covert_first's, with the same margins: every UAV may be anywhere
     within a horizontal radius r of its forecast (``margin_m``, ``margin_rate_mps``, or
-    ``calibrated="PREDICTOR"`` with ``coverage``; :class:`baselines.base.ForecastMargin`),
+    ``calibrated="PREDICTOR"`` with ``coverage`` or a ``radii`` table, all times
+    ``margin_scale``; :class:`baselines.base.ForecastMargin`),
     the gains are the worst case over that disc, and the received power is held at
     ``uav_limit_w * 10^(-margin_db/10)`` (and the network row under
     ``covertness="network"``). The plan is checked at the forecast before it is returned.
@@ -75,6 +76,8 @@ class CovertConnected(Controller):
         margin_db: float = 0.0,
         calibrated: str | None = None,
         coverage: float = 0.95,
+        radii: np.ndarray | None = None,
+        margin_scale: float = 1.0,
         node_limit: int | None = DEFAULT_NODE_LIMIT,
         time_limit_s: float | None = None,
         greedy_roots: int = 16,
@@ -89,7 +92,7 @@ class CovertConnected(Controller):
             raise ValueError(f"solver='greedy' solves objective in {list(GREEDY_OBJECTIVES)}, got objective={objective!r}")
         if self.objective == "sink_reach" and not config.ground.sink_nodes:
             raise ValueError("objective='sink_reach' needs the config's sink_nodes (e.g. sink_nodes=(0,)), got none")
-        self.margin = ForecastMargin(config, margin_m, margin_rate_mps, calibrated, coverage)
+        self.margin = ForecastMargin(config, margin_m, margin_rate_mps, calibrated, coverage, radii, margin_scale)
         self.margin_db = check_nonnegative("margin_db", margin_db, maximum=100.0, unit="dB")
         self.time_limit_s, self.node_limit = check_limits(time_limit_s, node_limit)
         self.greedy_roots = check_integer("greedy_roots", greedy_roots, minimum=1, maximum=10**6)

@@ -63,6 +63,8 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...
 )
 
 VARIANTS = ("nomargin", "speedmargin", "calibrated", "network")
+#: the controllers that take covert_first's margins (its variants and the margin scale)
+MARGIN_CONTROLLERS = ("covert_first", "covert_connected")
 #: variants whose radius a margin scale multiplies (the default margin too)
 SCALABLE = ("", "speedmargin", "calibrated")
 #: controllers whose result does not depend on the forecast: their rows drop "+predictor"
@@ -154,15 +156,16 @@ def parse_token(token: str) -> Pairing | str:
         raise ValueError(f"--controllers: unknown controller {name!r} in {token!r}; expected one of {baselines.available()}")
     if predictor and predictor not in predictor_names():
         raise ValueError(f"--controllers: unknown predictor {predictor!r} in {token!r}; expected one of {predictor_names()}")
-    if variant and (variant not in VARIANTS or name != "covert_first"):
-        raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; covert_first has {list(VARIANTS)}")
+    if variant and (variant not in VARIANTS or name not in MARGIN_CONTROLLERS):
+        raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; {' and '.join(MARGIN_CONTROLLERS)} "
+                         f"have {list(VARIANTS)}")
     scale = 1.0
     if star:
         try:
             scale = float(scale_text)
         except ValueError:
             scale = -1.0
-        if not (0.0 <= scale <= 1e3) or name != "covert_first" or variant not in SCALABLE or not predictor:
+        if not (0.0 <= scale <= 1e3) or name not in MARGIN_CONTROLLERS or variant not in SCALABLE or not predictor:
             raise ValueError(f"--controllers: bad margin scale in {token!r}: covert_first+PREDICTOR[:variant]*S takes "
                              f"a number S in [0, 1000] with the variants {[v for v in SCALABLE if v]} or none")
     if not predictor:

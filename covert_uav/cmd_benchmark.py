@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "outputs/benchmark/<UTC time> (or --out). Tasks and their measurements: docs/benchmark.md."
         ),
     )
-    bench.add_argument("--suite", default="default", help="task suite: default, paper (the presets) or full")
+    bench.add_argument("--suite", default="default", help="task suite: default, paper (the presets), connectivity or full")
     bench.add_argument("--task", action="append", default=None,
                        help="run only these tasks (repeatable or a comma list; any suite's task, or preset_<preset>)")
     bench.add_argument("--preset", action="append", default=None,

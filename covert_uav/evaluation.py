@@ -48,6 +48,8 @@ max_l received power at UAV l / P_det):
 ``connected_pairs``               mean_t of the fraction of node pairs joined by a path of
                                   two-way links (``info["connected_pairs"]``)
 ``largest_component``             mean_t of the largest two-way component's share of the nodes
+``sink_reach``                    mean_t of the share of nodes in a component with a sink
+                                  (``info["sink_reach"]``; ``largest_component`` without sinks)
 ``mean_power_mw``                 mean_t mean_n P_n,t, in mW
 ``decision_ms_median``            median over steps of the wall time of one predict, ms
 ``feasible_fraction``             mean_t [last_status == "ok"]; None without a status
@@ -80,10 +82,11 @@ PARALLEL = "parallel"
 CENTRAL = "central"
 #: info keys recorded every step (the metrics' inputs)
 RECORDED = ("detected", "detection_probability", "rx_ratio", "link_satisfaction", "connected", "connected_pairs",
-            "largest_component")
+            "largest_component", "sink_reach")
 #: metric -> the recorded column it is the mean over steps of
 STEP_MEANS = {"link_satisfaction": "link_satisfaction", "connected_fraction": "connected",
-              "connected_pairs": "connected_pairs", "largest_component": "largest_component"}
+              "connected_pairs": "connected_pairs", "largest_component": "largest_component",
+              "sink_reach": "sink_reach"}
 
 
 @dataclass(frozen=True)
@@ -100,6 +103,7 @@ class StepRecords:
     connected: np.ndarray  # (T,) bool
     connected_pairs: np.ndarray  # (T,) float, fraction of node pairs joined over two-way links
     largest_component: np.ndarray  # (T,) float, largest two-way component's share of the nodes
+    sink_reach: np.ndarray  # (T,) float, share of nodes in a component with a sink
     mean_power_w: np.ndarray  # (T,) float, mean transmit power over nodes, W
     reward: np.ndarray  # (T,) float, the shared reward
     decision_s: np.ndarray  # (T,) float, wall time of predict, s
@@ -134,6 +138,7 @@ class Metrics:
     connected_fraction: float
     connected_pairs: float
     largest_component: float
+    sink_reach: float
     mean_power_mw: float
     decision_ms_median: float
     feasible_fraction: float | None
@@ -155,7 +160,7 @@ INTERVALS = {
     "detection_rate": "mean", "episode_detection_rate": "wilson", "detection_probability_mean": "mean",
     "covertness_violation_rate": "mean", "excess_detection_probability": "mean", "rx_ratio_max": "max",
     "rx_ratio_median": "median", "rx_ratio_p95": "p95", "link_satisfaction": "mean", "connected_fraction": "mean",
-    "connected_pairs": "mean", "largest_component": "mean", "mean_power_mw": "mean", "decision_ms_median": "median",
+    "connected_pairs": "mean", "largest_component": "mean", "sink_reach": "mean", "mean_power_mw": "mean", "decision_ms_median": "median",
     "feasible_fraction": "mean", "detected_when_feasible": "ratio", "mean_reward": "mean", "steps": "exact",
 }
 #: metrics that measure the machine, not the method (they differ between runs of the same seeds)

@@ -123,6 +123,27 @@ TASKS: dict[str, Task] = {t.name: t for t in (
          "a central unit that tracks the swarm rarely must forecast, not guess from the last fix",
          "hard_flocking", _SPARSE, seed=100),
 )}
+#: covert connectivity (covert_connected against the controllers that ask for links or for
+#: covertness), the same forecasters and margins for each; two_way's MILP is slow: two rows
+_CONNECTIVITY_ROWS = (
+    "covert_connected+oracle:nomargin", BOUND, "two_way+oracle", "per_node+oracle",
+    "covert_connected+gkae+tracker:calibrated", "covert_first+gkae+tracker:calibrated", "two_way+gkae+tracker",
+    "per_node+gkae+tracker",
+    "covert_connected+gkae", "covert_first+gkae", "per_node+gkae",
+    "covert_connected+constant_turn:calibrated", "covert_first+constant_turn:calibrated", "per_node+constant_turn",
+    "covert_connected+last_seen:speedmargin", BASELINE, "per_node+last_seen",
+)
+CONNECTIVITY_TASKS: dict[str, Task] = {t.name: t for t in (
+    Task("connectivity",
+         "the covertness-first plan serves nodes one by one: its two-way graph falls apart near a UAV",
+         "an operator needs the nodes to reach each other (and a command post, node 0) over links no UAV hears",
+         "hard_flocking", {"sink_nodes": (0,)}, episodes=16, steps=400, seed=0, rows=_CONNECTIVITY_ROWS, frontiers=()),
+    Task("connectivity_noisy",
+         "as connectivity, with 1 m of sensing noise: forecasts from noisy tracks need calibrated margins",
+         "the same operator, with a realistic sensor",
+         "hard_flocking_noisy", {"sink_nodes": (0,)}, episodes=16, steps=400, seed=0, rows=_CONNECTIVITY_ROWS,
+         frontiers=()),
+)}
 #: the shipped presets as tasks (the ``paper`` family)
 PAPER_TASKS: dict[str, Task] = {
     f"preset_{name}": Task(f"preset_{name}", f"preset {name!r} as shipped", "the paper's setting and its variants",
@@ -133,7 +154,8 @@ PAPER_TASKS: dict[str, Task] = {
 SUITES: dict[str, tuple[Task, ...]] = {
     "default": tuple(TASKS.values()),
     "paper": tuple(PAPER_TASKS.values()),
-    "full": tuple(TASKS.values()) + tuple(PAPER_TASKS.values()),
+    "full": tuple(TASKS.values()) + tuple(PAPER_TASKS.values()) + tuple(CONNECTIVITY_TASKS.values()),
+    "connectivity": tuple(CONNECTIVITY_TASKS.values()),
 }
 
 
@@ -145,7 +167,7 @@ def get_suite(name: str) -> tuple[Task, ...]:
 
 def get_task(name: str) -> Task:
     """A task of any suite by name (``preset_NAME`` for each preset of :data:`PRESETS`)."""
-    known = {**TASKS, **PAPER_TASKS}
+    known = {**TASKS, **PAPER_TASKS, **CONNECTIVITY_TASKS}
     if name in known:
         return known[name]
     if name.startswith("preset_") and name[len("preset_"):] in PRESETS:

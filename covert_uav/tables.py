@@ -38,6 +38,10 @@ GROUPS = {
         ("detected when\nplanned feasible %", "detected_when_feasible", _PCT, 2)),
     "received power at the UAVs (x P_det)": (("median", "rx_ratio_median", _NUM, 3), ("95th percentile", "rx_ratio_p95", _NUM, 3),
                                              ("max", "rx_ratio_max", _NUM, 3)),
+    "connectivity against detection": (("steps\ndetected %", "detection_rate", _PCT, 2),
+                                       ("node pairs\nconnected %", "connected_pairs", _PCT, 1),
+                                       ("largest\ncomponent %", "largest_component", _PCT, 1),
+                                       ("nodes reaching\na sink %", "sink_reach", _PCT, 1)),
     "links and connectivity": (("node-steps at\nC links %", "link_satisfaction", _PCT, 1),
                                ("steps\nconnected %", "connected_fraction", _PCT, 1),
                                ("node pairs\nconnected %", "connected_pairs", _PCT, 1)),
@@ -63,7 +67,7 @@ def readable(label: str, role: str = "") -> str:
     if not rest:
         return controller
     predictor, _, variant = rest.partition(":")
-    margin = _WORDS.get(variant, variant) if controller == "covert_first" else variant
+    margin = _WORDS.get(variant, variant) if controller in ("covert_first", "covert_connected") else variant
     text = predictor + (f", {margin}" if margin else "") + (f" x{scale}" if scale else "")
     if role in _ROLE_WORDS:
         text += f" ({_ROLE_WORDS[role]})"

@@ -283,7 +283,7 @@ def test_malformed_observations_raise_clear_errors():
 
 
 def test_registry_and_options_errors():
-    assert set(OFFLINE) == {"uniform", "per_node", "two_way", "covert_first", "full_power", "silence"}
+    assert set(OFFLINE) == {"uniform", "per_node", "two_way", "covert_first", "covert_connected", "full_power", "silence"}
     assert "rl" in baselines.available()
     with pytest.raises(ValueError, match="unknown controller 'greedy'"):
         baselines.get("greedy", "paper")

@@ -14,7 +14,7 @@ from covert_uav.evaluation import METRIC_NAMES, SharedPolicy, StepRecords, run_e
 def records(**columns) -> StepRecords:
     n = len(columns["rx_ratio"])
     base = dict(episode=np.zeros(n, int), seed=np.zeros(n, int), step=np.arange(n), reward=np.zeros(n),
-                connected_pairs=np.ones(n), largest_component=np.ones(n))
+                connected_pairs=np.ones(n), largest_component=np.ones(n), sink_reach=np.ones(n))
     return StepRecords(**{**base, **{k: v if v is None or isinstance(v, dict) else np.asarray(v) for k, v in columns.items()}})
 
 
@@ -27,6 +27,7 @@ def test_metrics_of_hand_made_records():
         connected=[True, False, True, True],
         connected_pairs=[1.0, 0.25, 1.0, 1.0],
         largest_component=[1.0, 0.5, 1.0, 1.0],
+        sink_reach=[1.0, 0.25, 0.5, 1.0],
         mean_power_w=[1e-3, 2e-3, 3e-3, 4e-3],
         decision_s=[1e-3, 3e-3, 2e-3, 10e-3],
         status_ok=[True, True, False, True],
@@ -43,6 +44,7 @@ def test_metrics_of_hand_made_records():
     assert m.link_satisfaction == 0.875
     assert m.connected_fraction == 0.75
     assert m.connected_pairs == pytest.approx(3.25 / 4) and m.largest_component == pytest.approx(3.5 / 4)
+    assert m.sink_reach == pytest.approx(2.75 / 4)
     assert m.episode_detection_rate == 1.0  # the one episode has a detected step
     assert m.mean_power_mw == pytest.approx(2.5)
     assert m.decision_ms_median == pytest.approx(2.5)
