@@ -134,7 +134,7 @@ def load_controller(policy: str | None, preset: str, predictor: str | None) -> A
 
         return SharedRLPolicy(config, path=policy)
     return RLPolicy(config, path=policy, preset=preset if policy is None else None,
-                    predictor=predictor or "gkae")
+                    predictor=(predictor or "gkae").partition(":")[0])  # gkae:PATH runs the gkae policy
 
 
 EVAL_COLUMNS = (("reward", "mean_reward"), ("detected", "detection_rate"), ("links>=C", "link_satisfaction"),
@@ -154,14 +154,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
         if getattr(args, key) < 1:
             raise ValueError(f"--{key} must be a positive integer, got {getattr(args, key)!r}")
     torch.set_num_threads(1)
+    from .cmd_simulate import predictor_from_cli
+
     policy = load_controller(args.policy, args.preset, args.predictor)
     predictor = args.predictor or policy.predictor_name
+    forecaster = predictor_from_cli(predictor) if ":" in predictor else predictor  # NAME:PATH, a model file
     seeds = list(range(1000, 1000 + args.seeds))
     controllers: dict[str, Any] = {policy.name: policy}
     if not args.no_references:
         for name in ("per_node", "covert_first", "silence", "full_power"):
             controllers[name] = baselines.get(name, args.preset)
-    results = {name: run_episodes(c, policy.config, seeds, args.steps, predictor=predictor).metrics.as_dict()
+    results = {name: run_episodes(c, policy.config, seeds, args.steps, predictor=forecaster).metrics.as_dict()
                for name, c in controllers.items()}
     print(f"preset={args.preset} predictor={predictor} seeds={seeds[0]}..{seeds[-1]} steps={args.steps} "
           f"policy={policy.path}")

@@ -68,3 +68,23 @@ def test_a_page_that_links_a_missing_file_fails(tmp_path):
     page.write_text("see [the model](nope.md)\n")
     with pytest.raises(AssertionError, match="does not exist"):
         test_every_relative_link_and_anchor_resolves(page)
+
+
+#: pages whose Python blocks run here as written (extending.md's are tests/test_extending.py's recipes;
+#: integrations.md's need each RL library and a long training, and examples/ holds the tested form)
+SNIPPET_PAGES = ("README.md", "environments.md", "benchmark.md")
+
+
+def python_blocks(page: Path) -> list[str]:
+    return [m.group(1) for m in re.finditer(r"^```python\n(.*?)^```", page.read_text(), re.M | re.S)]
+
+
+@pytest.mark.parametrize("name", SNIPPET_PAGES)
+def test_the_python_snippets_of_the_front_pages_run_as_written(name, tmp_path, monkeypatch):
+    page = next(p for p in PAGES if p.name == name)
+    blocks = python_blocks(page)
+    assert blocks, f"{name} has no Python block"
+    monkeypatch.chdir(tmp_path)
+    for code in blocks:
+        code = re.sub(r"\bsteps=\d+", "steps=40", code)  # episode length: the one budget shrunk
+        exec(compile(code, f"{name} snippet", "exec"), {"__name__": "__snippet__"})
