@@ -25,6 +25,7 @@ import importlib
 from typing import Any
 
 from covert_env.config import ScenarioConfig, make_config
+from covert_env.validation import unknown_name
 
 from .base import Controller
 
@@ -50,7 +51,7 @@ def get(name: str, config: ScenarioConfig | str | None = "paper", **options: Any
     """A ready controller by registry name. ``config``: a :class:`ScenarioConfig` or a
     preset name; ``options`` go to the controller's constructor."""
     if name not in REGISTRY:
-        raise ValueError(f"unknown controller {name!r}; expected one of {available()}")
+        raise unknown_name("controller", name, available())
     if not isinstance(config, ScenarioConfig):
         config = make_config(config)
     module_name, cls_name = REGISTRY[name].split(":")

@@ -75,6 +75,17 @@ def policy_path(preset: str, kind: str = "central", predictor: str = "gkae") -> 
     return MODELS_DIR / f"{stem}.zip"
 
 
+def train_command(preset: str, kind: str = "central", predictor: str = "gkae") -> str:
+    """The ``covert-uav train-rl`` line that writes the file :func:`policy_path` looks for."""
+    path = policy_path(preset, kind, predictor)
+    try:
+        path = path.relative_to(Path.cwd())
+    except ValueError:
+        pass
+    return " ".join(["covert-uav train-rl", *(["--kind shared"] if kind == "shared" else []), f"--preset {preset}",
+                     *([f"--predictor {predictor}"] if predictor != "gkae" else []), f"--out {path}"])
+
+
 def shipped_presets(kind: str = "central", predictor: str = "gkae") -> list[str]:
     return [p for p in sorted(PRESETS) if policy_path(p, kind, predictor).is_file()]
 
@@ -103,7 +114,7 @@ def resolve_path(config: ScenarioConfig, path: str | Path | None, preset: str | 
     if not found.is_file():
         raise FileNotFoundError(
             f"no shipped {kind} policy for preset {preset!r} with predictor {predictor!r} ({str(found)!r}); "
-            f"shipped for: {shipped_presets(kind, predictor)}; train one with `covert-uav train-rl --preset {preset}`"
+            f"shipped for: {shipped_presets(kind, predictor)}; make it with `{train_command(preset, kind, predictor)}`"
         )
     return found
 

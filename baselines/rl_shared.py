@@ -62,7 +62,7 @@ class SharedRLPolicy:
             raise ValueError(
                 f"rl_shared policy {str(self.path)!r} was trained for N={trained} nodes (agents node_0..node_{trained - 1}); "
                 f"got observations for {len(observations)} agent(s): {sorted(observations)[:3]}...; "
-                f"train a shared policy for this N with `covert-uav train-rl --kind shared --num-nodes ...`"
+                f"policies are trained on a preset's scenario (`covert-uav train-rl --kind shared --preset PRESET`)"
             )
         size = node_observation_size(self.config)
         rows = np.empty((len(self.agents), size))

@@ -34,7 +34,7 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
-from .validation import MAX_HORIZON_STEPS, check_bool, check_choice, check_integer, check_real
+from .validation import MAX_HORIZON_STEPS, check_bool, check_choice, check_integer, check_real, unknown_name
 
 MOBILITY_MODELS = ("paper", "flocking", "patrol")
 TURN_CONSENSUS = ("turn_rate", "heading")
@@ -365,7 +365,7 @@ def make_config(preset: str | ScenarioConfig | None = "paper", **overrides: Any)
         base = ScenarioConfig().to_dict()
     elif isinstance(preset, str):
         if preset not in PRESETS:
-            raise ValueError(f"unknown preset {preset!r}; expected one of {sorted(PRESETS)}")
+            raise unknown_name("preset", preset, sorted(PRESETS))
         base = {**ScenarioConfig().to_dict(), **PRESETS[preset]}
     else:
         raise ValueError(f"preset must be a name, a ScenarioConfig or None, got {preset!r}")

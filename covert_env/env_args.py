@@ -7,11 +7,11 @@ a did-you-mean over the environment's own keywords and every configuration field
 
 from __future__ import annotations
 
-import difflib
 from typing import Any, Mapping
 
 from .config import FIELD_NAMES, ScenarioConfig, make_config
 from .simulator import ORACLE
+from .validation import did_you_mean
 
 
 def build_config(env_name: str, preset: Any, config: ScenarioConfig | None, overrides: Mapping[str, Any],
@@ -21,8 +21,7 @@ def build_config(env_name: str, preset: Any, config: ScenarioConfig | None, over
     if unknown:
         valid = list(env_keywords) + sorted(FIELD_NAMES)
         key = unknown[0]
-        close = difflib.get_close_matches(key, valid, n=3)
-        hint = f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+        hint = did_you_mean(key, valid)
         raise TypeError(
             f"{env_name}() got an unexpected keyword argument {key!r}{hint} "
             f"Its keywords are {', '.join(env_keywords)}, and any configuration field "

@@ -8,6 +8,7 @@ non-finite values are refused. Nothing here imports Gymnasium, PettingZoo or tor
 
 from __future__ import annotations
 
+import difflib
 import math
 import numbers
 from typing import Any, Sequence
@@ -77,10 +78,26 @@ def check_nonnegative(name: str, value: Any, *, maximum: float | None = None, un
     return check_real(name, value, minimum=0.0, maximum=maximum, unit=unit)
 
 
+def did_you_mean(value: Any, choices: Sequence[str]) -> str:
+    """``"; did you mean 'x'?"`` naming the choices closest to ``value`` (difflib), or ``""``."""
+    if not isinstance(value, str):
+        return ""
+    close = difflib.get_close_matches(value, [str(c) for c in choices], n=3, cutoff=0.6)
+    return f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
+
+
+def unknown_name(kind: str, value: Any, choices: Sequence[str], *, prefix: str = "", hint: str = "") -> ValueError:
+    """The error for a name that is not one of ``choices`` (a preset, controller, predictor, ...):
+    ``"unknown KIND 'x'; expected one of [...]; did you mean 'y'?"``, after ``prefix`` (e.g.
+    ``"--preset: "``), ending with ``hint``. Returned, for the caller to raise."""
+    return ValueError(f"{prefix}unknown {kind} {value!r}; expected one of {list(choices)}{hint}"
+                      f"{did_you_mean(value, choices)}")
+
+
 def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
-    """One of a fixed set of strings."""
+    """One of a fixed set of strings; a near miss gets a did-you-mean."""
     if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name} must be one of {list(choices)}, got {_describe(value)}")
+        raise ValueError(f"{name} must be one of {list(choices)}, got {_describe(value)}{did_you_mean(value, choices)}")
     return value
 
 

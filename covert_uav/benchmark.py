@@ -24,6 +24,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from covert_env.validation import did_you_mean, unknown_name
+
 from .evaluation import METRIC_NAMES, run_episodes
 
 #: controllers that load a trained policy per preset (a row is skipped with a note where none fits)
@@ -100,7 +102,7 @@ def _variant_options(variant: str, config: Any, predictor: str | None = None) ->
         return {"calibrated": predictor}
     if variant == "network":
         return {"covertness": "network"}
-    raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
+    raise unknown_name("variant", variant, list(VARIANTS))
 
 
 @dataclass(frozen=True)
@@ -143,11 +145,12 @@ def parse_pairings(text: str | None) -> list[Pairing]:
         name, _, rest = token.partition("+")
         predictor, _, variant = rest.partition(":")
         if name not in baselines.available():
-            raise ValueError(f"--controllers: unknown controller {name!r} in {token!r}; expected one of {baselines.available()}")
+            raise unknown_name("controller", name, baselines.available(), prefix=f"--controllers: in {token!r}: ")
         if predictor and predictor not in predictor_names():
-            raise ValueError(f"--controllers: unknown predictor {predictor!r} in {token!r}; expected one of {predictor_names()}")
+            raise unknown_name("predictor", predictor, predictor_names(), prefix=f"--controllers: in {token!r}: ")
         if variant and (variant not in VARIANTS or name != "covert_first"):
-            raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; covert_first has {list(VARIANTS)}")
+            raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; covert_first has "
+                             f"{list(VARIANTS)}{did_you_mean(variant, VARIANTS)}")
         if predictor:
             out.append(Pairing(name, predictor, variant))
         else:
@@ -167,7 +170,7 @@ def parse_presets(values: list[str] | None) -> list[str]:
     names = [n.strip() for v in values for n in v.split(",") if n.strip()]
     for name in names:
         if name not in PRESETS:
-            raise ValueError(f"--preset: unknown preset {name!r}; expected one of {sorted(PRESETS)}")
+            raise unknown_name("preset", name, sorted(PRESETS), prefix="--preset: ")
     return list(dict.fromkeys(names))
 
 
@@ -219,7 +222,8 @@ class Resources:
             return baselines.get(name, config, **options)
         except (FileNotFoundError, ImportError, RuntimeError) + ((ValueError,) if learned else ()) as err:
             self._failed[key] = str(err)
-            self.note(f"note: controller {name!r} is not available on preset {preset!r} ({err}); skipping its row")
+            row = f"{name}+{predictor}" if learned and predictor else name
+            self.note(f"note: row {row} is not available on preset {preset!r}, skipping it: {err}")
             return None
 
 

@@ -60,6 +60,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def parse_models(values: list[str]) -> dict[str, str]:
     """``--model NAME=PATH`` options -> {name: path}."""
     import predictors
+    from covert_env.validation import unknown_name
 
     out = {}
     for value in values:
@@ -67,7 +68,7 @@ def parse_models(values: list[str]) -> dict[str, str]:
         if not sep or not path:
             raise ValueError(f"--model must be NAME=PATH, got {value!r}")
         if name not in predictors.available():
-            raise ValueError(f"--model: unknown predictor {name!r}; expected one of {predictors.available()}")
+            raise unknown_name("predictor", name, predictors.available(), prefix="--model: ")
         out[name] = path
     return out
 

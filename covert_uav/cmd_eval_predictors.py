@@ -28,6 +28,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="load predictor NAME from the model file PATH (e.g. gkae=my_models/gkae.pt), repeatable")
     parser.add_argument("--figure-predictor", default="gkae", help="predictor drawn in Fig. 4 (constant_turn if it cannot be loaded)")
     parser.add_argument("--no-plots", action="store_true", help="skip Fig. 4")
+    parser.add_argument("--full", action="store_true",
+                        help="print every sensed-episode row (preset x swarm size x noise x predictor), not the "
+                             "one-line-per-predictor summary; the JSON always holds every row")
     from predictors.evaluation.sensed import add_sensed_arguments
 
     add_sensed_arguments(parser)  # sensed episodes: noise levels, coverage of the error radii, 8-UAV swarms

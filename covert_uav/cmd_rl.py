@@ -26,6 +26,8 @@ from typing import Any
 from baselines.rl_training import TrainSpec
 
 _D = TrainSpec()
+#: --kind when none is given: each engine's default (RLlib trains only the shared per-node policy)
+DEFAULT_KIND = {"sb3": _D.kind, "rllib": "shared"}
 
 
 def register(subparsers: Any) -> None:
@@ -41,9 +43,10 @@ def register(subparsers: Any) -> None:
         ),
     )
     p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3", help="training library (default sb3)")
-    p.add_argument("--kind", choices=("central", "shared"), default="central",
+    p.add_argument("--kind", choices=("central", "shared"), default=None,
                    help="central: rows from the central unit's observation (controller rl); shared: each node on "
-                        "its own PettingZoo observation (controller rl_shared). --engine rllib trains shared only")
+                        "its own PettingZoo observation (controller rl_shared); None: the engine's default, "
+                        f"{', '.join(f'{k} with --engine {e}' for e, k in DEFAULT_KIND.items())} (its only kind)")
     p.add_argument("--preset", default=_D.preset, help=f"scenario preset (default {_D.preset})")
     p.add_argument("--predictor", default=_D.predictor, help=f"the env's UAV forecaster (default {_D.predictor})")
     p.add_argument("--timesteps", type=int, default=_D.env_steps, help=f"scenario steps (default {_D.env_steps})")
@@ -84,8 +87,11 @@ def register(subparsers: Any) -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     out = Path(args.out or f"outputs/train-rl/{'rllib' if args.engine == 'rllib' else 'ppo'}_{args.preset}"
                + ("" if args.engine == "rllib" else ".zip"))
+    kind = args.kind or DEFAULT_KIND[args.engine]
+    if args.engine == "rllib" and kind != "shared":
+        raise ValueError(f"--engine rllib trains the shared per-node policy only (--kind shared), got --kind {kind}")
     spec = TrainSpec(
-        preset=args.preset, predictor=args.predictor, kind=args.kind, env_steps=args.timesteps, seed=args.seed,
+        preset=args.preset, predictor=args.predictor, kind=kind, env_steps=args.timesteps, seed=args.seed,
         n_envs=args.n_envs, n_steps=args.n_steps, episode_steps=args.episode_steps, batch_size=args.batch_size,
         learning_rate=args.learning_rate, detection_weight=args.detection_weight,
         checkpoint_every=args.checkpoint_every,

@@ -45,13 +45,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 def predictor_from_cli(text: str):
     """``oracle``, a registry name, or ``NAME:PATH`` (a model file: ``predictors.get(NAME, path=PATH)``)."""
     import predictors
+    from covert_env.validation import did_you_mean
 
     if text == "oracle":
         return "oracle"
     name, sep, path = text.partition(":")
     if not predictors.known(name):
         raise ValueError(f"--predictor: unknown predictor {name!r}; expected 'oracle', one of {predictors.available()} "
-                         f"(each also as NAME{predictors.TRACKED_SUFFIX}), or NAME:PATH for a model file")
+                         f"(each also as NAME{predictors.TRACKED_SUFFIX}), or NAME:PATH for a model file"
+                         + did_you_mean(name, ["oracle", *predictors.available()]))
     return predictors.get(name, path=path) if sep else predictors.get(name)
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from covert_env.validation import unknown_name
+
 from .base import Predictor, as_predictor, check_horizon, check_tracks, tracked
 
 #: suffix of a registry name that forecasts from the tracker's smoothed track (e.g. "gkae+tracker")
@@ -58,7 +60,7 @@ def get(name: str, **options: Any) -> Predictor:
         return name
     if name not in REGISTRY:
         hint = " ('oracle' is env-side: pass predictor='oracle' to the environment)" if name == "oracle" else ""
-        raise ValueError(f"unknown predictor {name!r}; expected one of {available()}{hint}")
+        raise unknown_name("predictor", name, available(), hint=hint)
     module_name, cls_name = REGISTRY[name].split(":")
     cls = getattr(importlib.import_module(module_name), cls_name)
     path = options.pop("path", None)

@@ -197,6 +197,23 @@ def sensed_table(rows: list[dict]) -> list[list[str]]:
 
 
 SENSED_COLUMNS = ("preset", "L", "noise m", "predictor", "next/last", "RMSE@80 m", "cov 95%")
+SUMMARY_COLUMNS = ("predictor", "no noise", "noisy", "worst", "where", "cov 95%")
+
+
+def sensed_summary(rows: list[dict]) -> list[list[str]]:
+    """One line per predictor of the sensed rows: the median next-step RMS ratio to last_seen
+    over the noise-free and over the noisy rows, the worst ratio and where, the coverage range."""
+    out = []
+    for name in dict.fromkeys(r["predictor"] for r in rows):
+        mine = [r for r in rows if r["predictor"] == name]
+        clean = [r["next_step_rms_ratio"] for r in mine if r["noise_m"] == 0]
+        noisy = [r["next_step_rms_ratio"] for r in mine if r["noise_m"] > 0]
+        worst = max(mine, key=lambda r: r["next_step_rms_ratio"])
+        cov = [r["coverage"] for r in mine if r["coverage"] is not None]
+        out.append([name, f"{np.median(clean):.3f}" if clean else "-", f"{np.median(noisy):.3f}" if noisy else "-",
+                    f"{worst['next_step_rms_ratio']:.3f}", f"{worst['preset']} L={worst['num_uavs']} {worst['noise_m']:g} m",
+                    f"{min(cov):.2f}-{max(cov):.2f}" if cov else "-"])
+    return out
 
 
 def example_forecast(name: str, preset: str, noise_m: float, instant: int = 3, flight: int = 0) -> dict[str, np.ndarray]:
@@ -243,14 +260,19 @@ def sensed_section(args, console=None, names=None, model_paths=None) -> list[dic
     if console is not None:
         from rich.table import Table
 
-        table = Table(title=f"Sensed episodes: every sensing instant through sense, noisy tracks ({flights} test flights x 800 steps)",
+        full = bool(getattr(args, "full", False))
+        columns, lines = (SENSED_COLUMNS, sensed_table(rows)) if full else (SUMMARY_COLUMNS, sensed_summary(rows))
+        conditions = len({(r["preset"], r["num_uavs"], r["noise_m"]) for r in rows})
+        table = Table(title=f"Sensed episodes: every sensing instant through sense, noisy tracks ({flights} test flights x 800 steps)"
+                            + ("" if full else f", summary over {conditions} preset x L x noise rows (--full: every row)"),
                       caption="L: UAVs. next/last: RMS over every step of the error of the forecast for t+1, divided by "
-                              "last_seen's on the same flights. cov 95%: share of errors within the calibrated 95% radius "
-                              "(predictors/models/calibration.json).")
-        for c in SENSED_COLUMNS:
-            table.add_column(c, justify="left" if c in ("preset", "predictor") else "right", no_wrap=True)
-        for r in sensed_table(rows):
-            table.add_row(*r)
+                              "last_seen's on the same flights (summary: its median over the noise-free and over the noisy "
+                              "rows, the worst row and where). cov 95%: share of errors within the calibrated 95% radius "
+                              "(predictors/models/calibration.json; summary: its range over the rows).")
+        for c in columns:
+            table.add_column(c, justify="left" if c in ("preset", "predictor", "where") else "right", no_wrap=True)
+        for line in lines:
+            table.add_row(*line)
         console.print(table)
     return rows
 

@@ -20,6 +20,8 @@ from typing import Any, Callable
 
 import numpy as np
 
+from covert_env.validation import unknown_name
+
 PRESETS = ("paper", "flocking", "patrol")
 ROBUSTNESS_PRESETS = ("patrol",)  # not a training distribution of the learned predictors
 HORIZONS = (1, 10, 20, 40, 80)  # steps at which RMSE is reported
@@ -41,7 +43,7 @@ def parse_names(text: str | None, available: list[str]) -> list[str]:
         raise ValueError(f"--predictors must name at least one predictor, got {text!r}")
     unknown = [n for n in names if n not in available]
     if unknown:
-        raise ValueError(f"--predictors: unknown name(s) {unknown}; expected a comma list from {available}")
+        raise unknown_name("predictor", unknown[0], available, prefix="--predictors: ")
     return list(dict.fromkeys(names))
 
 

@@ -27,7 +27,7 @@ from typing import Iterator
 import numpy as np
 
 from covert_env.config import make_config
-from covert_env.validation import check_integer, check_nonnegative, check_positive
+from covert_env.validation import check_integer, check_nonnegative, check_positive, unknown_name
 
 from predictors.training.families import MEMBERS, simulate_flight
 from predictors.learned.fileio import atomic_write
@@ -60,7 +60,8 @@ class DatasetConfig:
             raise ValueError("members must name at least one family member")
         for m in self.members:
             if m not in MEMBERS:
-                raise ValueError(f"members: unknown member {m!r}; expected some of {sorted(MEMBERS)}")
+                raise unknown_name("member", m, sorted(MEMBERS), prefix="members: ",
+                                   hint=" (the paper's swarm is 'circles')" if m == "paper" else "")
         if len(set(self.members)) != len(self.members):
             raise ValueError(f"members must not repeat, got {self.members}")
         if self.weights and len(self.weights) != len(self.members):
