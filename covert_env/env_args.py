@@ -1,4 +1,6 @@
-"""What every environment layer shares: its keyword arguments and the predictor it uses.
+"""What every environment layer shares: its keyword arguments, the predictor it uses, and
+the manual of its presets and info contract (:data:`PRESET_DOC`, :data:`INFO_DOC`, put into
+each environment's docstring by :func:`document`; a test checks them against the code).
 
 Unknown keywords are a ``TypeError``, as Python raises for an unexpected keyword
 argument (clients such as TorchRL rely on that to retry without an option), with
@@ -12,6 +14,53 @@ from typing import Any, Mapping
 from .config import FIELD_NAMES, ScenarioConfig, make_config
 from .simulator import ORACLE
 from .validation import did_you_mean
+
+
+#: every preset of :data:`covert_env.config.PRESETS`, in its order, and what it is
+PRESET_DOC: dict[str, str] = {
+    "paper": "the paper's Tables I and II, with docs/model.md's choices for what they omit",
+    "hard": "detection binds: UAVs at 150 m, a 15 dB SNR target",
+    "flocking": "a manoeuvring swarm whose UAVs steer each other",
+    "patrol": "waypoint patrols over the surveillance zone",
+    "hard_flocking": "hard and flocking together: forecast quality decides the outcome",
+    "hard_flocking_noisy": "hard_flocking with 1 m of Gaussian sensing noise per coordinate",
+}
+
+#: every key of the info contract (:meth:`covert_env.simulator.CovertSimulator.info`), in its order
+INFO_DOC: dict[str, str] = {
+    "uav_positions": "(L, 3) m, the UAVs' true positions",
+    "node_positions": "(N, 3) m, the ground nodes' positions",
+    "tx_power": "(N,) W, each node's transmit power this step",
+    "received_power": "(L,) W, the aggregate power R_l each UAV receives",
+    "rx_ratio": "max over UAVs of R_l / P_det",
+    "detected": "whether a UAV detected the network this step",
+    "detection_probability": "the network's detection probability (0 or 1 under the threshold detectors)",
+    "uav_detection_probability": "(L,), each UAV's detection probability",
+    "out_links": "(N,), each node's out-links at the target SNR",
+    "connected": "whether the two-way link graph is one component",
+    "connected_pairs": "share of node pairs that reach each other over two-way links",
+    "largest_component": "share of the nodes in the largest component of that graph",
+    "link_satisfaction": "share of nodes with at least C out-links",
+    "forecast_next": "(L, 3) m, the forecast UAV positions for the next step",
+    "steps_since_sensing": "steps since the last sensing instant",
+}
+
+
+def document(doc: str | None) -> str | None:
+    """``doc`` with its lines ``PRESET_LIST`` and ``INFO_CONTRACT`` replaced by the bullet lists of
+    :data:`PRESET_DOC` and :data:`INFO_DOC`, indented as the marker line is."""
+    if doc is None:  # python -OO
+        return None
+    lines = []
+    for line in doc.splitlines():
+        name = line.strip()
+        table = {"PRESET_LIST": PRESET_DOC, "INFO_CONTRACT": INFO_DOC}.get(name)
+        if table is None:
+            lines.append(line)
+            continue
+        indent = line[: len(line) - len(line.lstrip())]
+        lines += [f"{indent}* ``{key}``: {text}" for key, text in table.items()]
+    return "\n".join(lines) + ("\n" if doc.endswith("\n") else "")
 
 
 def build_config(env_name: str, preset: Any, config: ScenarioConfig | None, overrides: Mapping[str, Any],

@@ -13,7 +13,7 @@ from gymnasium import spaces
 
 from .actions import action_to_power, check_action
 from .config import ScenarioConfig
-from .env_args import build_config, check_render_mode, resolve_predictor
+from .env_args import build_config, check_render_mode, document, resolve_predictor
 from .observation import CentralObserver, central_flat_space, central_space, flatten_central
 from .render import RenderingMixin
 from .simulator import CovertSimulator, info_of
@@ -75,18 +75,20 @@ class CovertCommEnv(RenderingMixin, gym.Env):
 
     ## Info
 
-    At reset and every step: ``uav_positions`` (L, 3) m, ``node_positions``
-    (N, 3) m, ``tx_power`` (N,) W, ``received_power`` (L,) W, ``rx_ratio``,
-    ``detected``, ``out_links`` (N,), ``connected``, plus
-    ``link_satisfaction``, ``forecast_next`` (L, 3) m, ``steps_since_sensing``.
+    At reset and every step, a dict of:
+
+    INFO_CONTRACT
 
     ## Arguments
 
-    ``preset`` (``"paper"``, ``"hard"``, ``"flocking"``, ``"patrol"``), a
+    ``preset`` (default ``"paper"``; :data:`covert_env.config.PRESETS`), a
     ``config`` (:class:`ScenarioConfig`), any flat configuration field (e.g.
     ``uav_altitude_m=150.0``), ``predictor`` (``"oracle"``, a name in
     ``predictors.available()`` or a Predictor), ``render_mode``,
-    ``flatten_observation``. An unknown keyword is a ``TypeError``.
+    ``flatten_observation``. An unknown keyword is a ``TypeError``, a
+    misspelled preset a ``ValueError`` with a did-you-mean. The presets:
+
+    PRESET_LIST
 
     ## Example
 
@@ -151,3 +153,6 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         if self.flatten_observation:
             return flatten_central(obs)[0]
         return {key: value[0] for key, value in obs.items()}
+
+
+CovertCommEnv.__doc__ = document(CovertCommEnv.__doc__)  # the presets and the info contract

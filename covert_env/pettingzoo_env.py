@@ -61,7 +61,7 @@ from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
 from .actions import action_to_power, check_actions
 from .config import ScenarioConfig
-from .env_args import build_config, check_positive_int, check_render_mode, resolve_predictor
+from .env_args import build_config, check_positive_int, check_render_mode, document, resolve_predictor
 from .observation import NodeObserver, global_state, node_space, state_space
 from .render import RenderingMixin
 from .simulator import CovertSimulator, info_of
@@ -70,7 +70,21 @@ ENV_KEYWORDS = ("preset", "config", "predictor", "max_cycles", "render_mode")
 
 
 class CovertParallelEnv(RenderingMixin, ParallelEnv):
-    """Covert communication under UAV surveillance, one agent per ground node."""
+    """Covert communication under UAV surveillance, one agent per ground node.
+
+    The model, the keywords and the reward are :class:`covert_env.CovertCommEnv`'s;
+    actions, observations, ``state()`` and the AEC form are in the module docstring
+    (``help(covert_env.pettingzoo_env)``). ``max_cycles`` (default 800) steps, then every
+    agent is truncated.
+
+    ## Presets (``preset=``, default ``"paper"``)
+
+    PRESET_LIST
+
+    ## Info (one dict per agent, equal values, separate objects)
+
+    INFO_CONTRACT
+    """
 
     metadata = {"render_modes": ["human", "rgb_array"], "name": "covert_comm_v0", "is_parallelizable": True, "render_fps": 10}
 
@@ -191,6 +205,9 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         if self._rows is None:
             raise RuntimeError("state() called before reset(); call reset() first")
         return global_state(self.sim, self._rows[None])[0]
+
+
+CovertParallelEnv.__doc__ = document(CovertParallelEnv.__doc__)  # the presets and the info contract
 
 
 class _AECWrapper(parallel_to_aec_wrapper):

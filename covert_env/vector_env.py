@@ -39,7 +39,7 @@ from gymnasium.vector.utils import batch_space
 
 from .actions import action_to_power, check_actions
 from .config import ScenarioConfig
-from .env_args import build_config, check_render_mode, check_positive_int, resolve_predictor
+from .env_args import build_config, check_render_mode, check_positive_int, document, resolve_predictor
 from .observation import CentralObserver, central_flat_space, central_space, flatten_central
 from .render import RenderingMixin
 from .simulator import CovertSimulator
@@ -73,6 +73,14 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
     ``num_envs``, ``max_episode_steps`` (default 800) and ``autoreset_mode``.
     Actions: (B, N) in [-1, 1]. The observation is the single env's with a
     leading B axis.
+
+    ## Presets (``preset=``, default ``"paper"``)
+
+    PRESET_LIST
+
+    ## Info (each value with a leading B axis and its ``_key`` mask)
+
+    INFO_CONTRACT
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -183,3 +191,6 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
         for key in list(infos):
             infos[f"_{key}"] = np.ones(self.num_envs, dtype=bool)
         return infos
+
+
+CovertCommVectorEnv.__doc__ = document(CovertCommVectorEnv.__doc__)  # the presets and the info contract

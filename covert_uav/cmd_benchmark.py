@@ -31,7 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     bench.add_argument("--steps", type=int, default=400, help="steps per episode, 0.1 s each")
     bench.add_argument("--seed", type=int, default=0, help="env seed of episode 0; episode e uses seed + e")
     bench.add_argument("--preset", action="append", default=None,
-                       help="preset name, repeatable or a comma list; None: paper, hard, hard_flocking")
+                       help="preset name, repeatable or a comma list; None: paper, hard, hard_flocking, hard_flocking_noisy")
     bench.add_argument("--controllers", default=None,
                        help="comma list of controller names (all their default pairings) or "
                             "controller+predictor[:variant] tokens, e.g. 'per_node,covert_first+constant_turn'; "

@@ -42,30 +42,30 @@ def register(subparsers: Any) -> None:
             "uninterrupted run)."
         ),
     )
-    p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3", help="training library (default sb3)")
+    p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3", help="training library")
     p.add_argument("--kind", choices=("central", "shared"), default=None,
                    help="central: rows from the central unit's observation (controller rl); shared: each node on "
                         "its own PettingZoo observation (controller rl_shared); None: the engine's default, "
                         f"{', '.join(f'{k} with --engine {e}' for e, k in DEFAULT_KIND.items())} (its only kind)")
-    p.add_argument("--preset", default=_D.preset, help=f"scenario preset (default {_D.preset})")
-    p.add_argument("--predictor", default=_D.predictor, help=f"the env's UAV forecaster (default {_D.predictor})")
-    p.add_argument("--timesteps", type=int, default=_D.env_steps, help=f"scenario steps (default {_D.env_steps})")
-    p.add_argument("--seed", type=int, default=_D.seed, help="seed of torch, numpy and the scenarios (default 0)")
-    p.add_argument("--n-envs", type=int, default=_D.n_envs, help=f"environments stepped together (default {_D.n_envs})")
-    p.add_argument("--n-steps", type=int, default=_D.n_steps, help=f"steps per env per rollout (default {_D.n_steps})")
-    p.add_argument("--episode-steps", type=int, default=_D.episode_steps, help=f"steps per episode (default {_D.episode_steps})")
-    p.add_argument("--batch-size", type=int, default=_D.batch_size, help=f"node rows per minibatch (default {_D.batch_size})")
-    p.add_argument("--learning-rate", type=float, default=_D.learning_rate, help=f"Adam step size (default {_D.learning_rate})")
+    p.add_argument("--preset", default=_D.preset, help="scenario preset")
+    p.add_argument("--predictor", default=_D.predictor, help="the env's UAV forecaster")
+    p.add_argument("--timesteps", type=int, default=_D.env_steps, help="scenario steps")
+    p.add_argument("--seed", type=int, default=_D.seed, help="seed of torch, numpy and the scenarios")
+    p.add_argument("--n-envs", type=int, default=_D.n_envs, help="environments stepped together")
+    p.add_argument("--n-steps", type=int, default=_D.n_steps, help="steps per env per rollout")
+    p.add_argument("--episode-steps", type=int, default=_D.episode_steps, help="steps per episode")
+    p.add_argument("--batch-size", type=int, default=_D.batch_size, help="node rows per minibatch")
+    p.add_argument("--learning-rate", type=float, default=_D.learning_rate, help="Adam step size")
     p.add_argument("--detection-weight", type=float, default=_D.detection_weight,
-                   help="weight of the per-node detection blame, in units of N x detection_penalty (default 2)")
-    p.add_argument("--checkpoint-every", type=int, default=_D.checkpoint_every, help="episodes between checkpoints (default 1)")
-    p.add_argument("--out", default=None, help="model .zip (default outputs/train-rl/ppo_<preset>.zip); "
-                                               "with --engine rllib a checkpoint folder")
-    p.add_argument("--log", default=None, help="learning-curve CSV (default <out without .zip>.csv)")
+                   help="weight of the per-node detection blame, in units of N x detection_penalty")
+    p.add_argument("--checkpoint-every", type=int, default=_D.checkpoint_every, help="episodes between checkpoints")
+    p.add_argument("--out", default=None, help="model .zip, with --engine rllib a checkpoint folder; None: "
+                                               "outputs/train-rl/ppo_<preset>.zip (rllib: outputs/train-rl/rllib_<preset>)")
+    p.add_argument("--log", default=None, help="learning-curve CSV; None: <out without .zip>.csv")
     p.add_argument("--resume", action="store_true", help="continue from the latest checkpoint")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    p.add_argument("--address", default=None, help="--engine rllib: Ray cluster to join (default: a local Ray instance)")
-    p.add_argument("--num-env-runners", type=int, default=1, help="--engine rllib: env runner processes (default 1)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--address", default=None, help="--engine rllib: Ray cluster to join; None: a local Ray instance")
+    p.add_argument("--num-env-runners", type=int, default=1, help="--engine rllib: env runner processes")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_train)
 
@@ -74,11 +74,11 @@ def register(subparsers: Any) -> None:
         help="evaluate a learned policy against closed form, covertness-first, silence and full power",
         description="Run a policy (SB3 zip or RLlib checkpoint folder) and references on the same seeds.",
     )
-    e.add_argument("--policy", default=None, help="policy file or RLlib checkpoint (default: the shipped one for --preset)")
-    e.add_argument("--preset", default="hard_flocking", help="scenario preset (default hard_flocking)")
-    e.add_argument("--predictor", default=None, help="the env's forecaster (default: the one the policy was trained with)")
-    e.add_argument("--seeds", type=int, default=4, help="episodes, seeds 1000 .. 1000+seeds-1 (default 4)")
-    e.add_argument("--steps", type=int, default=400, help="steps per episode (default 400)")
+    e.add_argument("--policy", default=None, help="policy file or RLlib checkpoint; None: the shipped one for --preset")
+    e.add_argument("--preset", default="hard_flocking", help="scenario preset")
+    e.add_argument("--predictor", default=None, help="the env's forecaster, a name or NAME:PATH for a model file; None: the one the policy was trained with")
+    e.add_argument("--seeds", type=int, default=4, help="episodes, seeds 1000 .. 1000+seeds-1")
+    e.add_argument("--steps", type=int, default=400, help="steps per episode")
     e.add_argument("--no-references", action="store_true", help="evaluate the policy only")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
     e.set_defaults(func=cmd_eval)

@@ -27,7 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     f"physical scale and save them with what they hold. Members: {', '.join(MEMBERS)}.")
     p.add_argument("--out", required=True, type=Path, help="output .npz path")
     p.add_argument("--members", default=",".join(MEMBERS),
-                   help="comma-separated members, each optionally NAME:WEIGHT for a mixture (all members, weight 1)")
+                   help="comma-separated members, each optionally NAME:WEIGHT for a mixture (weight 1 without one)")
     p.add_argument("--flights", type=int, default=24, help="training flights per member at weight 1")
     p.add_argument("--val-flights", type=int, default=4, help="validation flights per member")
     p.add_argument("--test-flights", type=int, default=8, help="test flights per member")
@@ -50,9 +50,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--epochs", type=int, default=20, help="training epochs")
     p.add_argument("--koopman-dim", type=int, default=32, help="Koopman dimension b, gkae/kae")
     p.add_argument("--hidden", type=int, default=None,
-                   help="width: gkae/kae encoder, gru state, transformer d_model (default: the model's own)")
+                   help="width: gkae/kae encoder, gru state, transformer d_model; None: the model's own")
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")
-    p.add_argument("--log-dir", type=Path, default=None, help="CSV log folder (default: next to OUT)")
+    p.add_argument("--log-dir", type=Path, default=None, help="CSV log folder; None: next to OUT")
     p.set_defaults(func=train_cmd)
 
     p = subparsers.add_parser("eval-family", help="per-member RMSE with intervals over flights; JSON",
@@ -64,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="comma-separated registry names, or NAME=PATH for a model file")
     p.add_argument("--preset-flights", type=int, default=10, help="test flights of the flocking preset")
     p.add_argument("--physical-limits", action="store_true",
-                   help="hold forecasts to the physical bounds as predictors.get does (default: score the raw forecasts)")
+                   help="hold forecasts to the physical bounds as predictors.get does; without it, score the raw forecasts")
     p.add_argument("--out", "--json", dest="out", type=Path, default=Path("outputs/eval-family/predictors.json"), help="JSON file")
     p.set_defaults(func=eval_family_cmd)
 

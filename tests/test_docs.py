@@ -88,3 +88,26 @@ def test_the_python_snippets_of_the_front_pages_run_as_written(name, tmp_path, m
     for code in blocks:
         code = re.sub(r"\bsteps=\d+", "steps=40", code)  # episode length: the one budget shrunk
         exec(compile(code, f"{name} snippet", "exec"), {"__name__": "__snippet__"})
+
+
+def test_env_docstrings_list_every_preset_and_every_info_key_of_the_code():
+    """The docstrings' lists are generated from covert_env.env_args.PRESET_DOC and INFO_DOC; these
+    must hold exactly the code's presets and the keys each environment's info really has."""
+    import gymnasium as gym
+
+    from covert_env.env_args import INFO_DOC, PRESET_DOC
+    from covert_env.vector_env import CovertCommVectorEnv
+
+    keys = info_keys()
+    assert list(PRESET_DOC) == list(PRESETS), "covert_env.env_args.PRESET_DOC must describe every preset, in order"
+    assert list(INFO_DOC) == keys, "covert_env.env_args.INFO_DOC must describe every info key, in order"
+    parallel = covert_env.parallel_env(preset="paper")
+    _, infos = parallel.reset(seed=0)
+    assert all(list(info) == keys for info in infos.values())
+    venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=2)
+    _, batch = venv.reset(seed=0)
+    assert [k for k in batch if not k.startswith("_")] == keys
+    for cls in (covert_env.CovertCommEnv, covert_env.CovertParallelEnv, CovertCommVectorEnv):
+        for name in [*PRESETS, *keys]:
+            assert f"``{name}``" in cls.__doc__, f"{cls.__name__}'s docstring does not name ``{name}``"
+        assert "INFO_CONTRACT" not in cls.__doc__ and "PRESET_LIST" not in cls.__doc__
