@@ -82,7 +82,7 @@ def did_you_mean(value: Any, choices: Sequence[str]) -> str:
     """``"; did you mean 'x'?"`` naming the choices closest to ``value`` (difflib), or ``""``."""
     if not isinstance(value, str):
         return ""
-    close = difflib.get_close_matches(value, [str(c) for c in choices], n=3, cutoff=0.6)
+    close = difflib.get_close_matches(value, [str(c) for c in choices], n=3, cutoff=0.7)
     return f"; did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
 
 

@@ -113,7 +113,7 @@ def test_benchmark_help_names_the_default_presets_the_run_uses():
 def test_a_misspelled_name_on_the_command_line_gets_a_did_you_mean(argv, expected, capsys):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
-    assert expected in err and "expected" in err and "one of [" in err
+    assert expected in err and re.search(r"expected .*\['\w+', '\w+'", err), err  # the valid names, then the guess
 
 
 def test_make_config_and_the_registries_offer_the_same_did_you_mean():

@@ -46,6 +46,16 @@ def test_every_relative_link_and_anchor_resolves(page):
             assert fragment in anchors, f"{page.name}: link {target!r}: no heading #{fragment} in {file.name}"
 
 
+#: a repository path in an inline code span, e.g. `predictors/tracking/tracker.py` (placeholders skipped)
+REPO_PATH = re.compile(r"`((?:covert_env|predictors|baselines|covert_uav|benchmarks|examples|tools|tests|docs)/[\w/.\-]*)`")
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_every_repository_path_a_page_names_exists(page):
+    for path in REPO_PATH.findall(page.read_text()):
+        assert (ROOT / path.rstrip("/")).exists(), f"{page.name} names `{path}`, which is not in the repository"
+
+
 def test_every_docs_page_is_linked_from_the_readme():
     readme = (ROOT / "README.md").read_text()
     for page in PAGES[1:]:

@@ -20,7 +20,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from covert_env.validation import unknown_name
+from covert_env.validation import did_you_mean
 
 PRESETS = ("paper", "flocking", "patrol")
 ROBUSTNESS_PRESETS = ("patrol",)  # not a training distribution of the learned predictors
@@ -43,7 +43,8 @@ def parse_names(text: str | None, available: list[str]) -> list[str]:
         raise ValueError(f"--predictors must name at least one predictor, got {text!r}")
     unknown = [n for n in names if n not in available]
     if unknown:
-        raise unknown_name("predictor", unknown[0], available, prefix="--predictors: ")
+        raise ValueError(f"--predictors: unknown name(s) {unknown}; expected a comma list from {available}"
+                         + did_you_mean(unknown[0], available))
     return list(dict.fromkeys(names))
 
 

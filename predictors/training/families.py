@@ -41,7 +41,7 @@ import numpy as np
 
 from covert_env.config import ScenarioConfig, make_config
 from covert_env.mobility import simulate_trajectory
-from covert_env.validation import check_integer, unknown_name
+from covert_env.validation import check_choice, check_integer
 
 
 @dataclass(frozen=True)
@@ -307,7 +307,7 @@ def simulate_flight(member: str, num_uavs: int, steps: int, rng: np.random.Gener
     """Positions (steps, L, 3) m of one flight of ``member`` at ``config``'s physical scale
     (default: the paper preset), after ``warmup_steps`` steps that are flown and dropped."""
     if member not in MEMBERS:
-        raise unknown_name("member", member, sorted(MEMBERS))
+        check_choice("member", member, sorted(MEMBERS))
     L = check_integer("num_uavs", num_uavs, minimum=1, maximum=64)
     steps = check_integer("steps", steps, minimum=1, maximum=1_000_000)
     warmup_steps = check_integer("warmup_steps", warmup_steps, minimum=0, maximum=1_000_000)
