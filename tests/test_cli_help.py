@@ -22,8 +22,13 @@ DEFAULT = re.compile(r"\(default:? ")
 #: options whose default is None and whose help names what None stands for as a list of values:
 #: (command, dest) -> the code's value, as the help must list it
 NONE_MEANS = {
-    ("benchmark", "preset"): lambda: __import__("covert_uav.benchmark", fromlist=["x"]).DEFAULT_PRESETS,
+    ("benchmark", "scales"): lambda: __import__("covert_uav.frontier", fromlist=["x"]).SCALES,
 }
+
+
+def as_listed(value) -> str:
+    """A code value as a help text lists it: 0.25, 2 (not 2.0), names as they are."""
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def subcommands() -> dict[str, argparse.ArgumentParser]:
@@ -76,7 +81,8 @@ def test_every_default_shown_in_help_is_the_codes_default(command):
             if (command, action.dest) in NONE_MEANS:
                 expected = NONE_MEANS[(command, action.dest)]()
                 listed = [w.strip(" .;") for w in meaning.split(",")]
-                assert listed == list(expected), f"{name}: help says None means {listed}, the code uses {list(expected)}"
+                assert listed == [as_listed(v) for v in expected], (
+                    f"{name}: help says None means {listed}, the code uses {list(expected)}")
             else:
                 assert not re.fullmatch(r"[\w.\-]+(, *[\w.\-]+)+", meaning.strip()), (
                     f"{name}: help lists what None means ({meaning!r}) but no test knows the code's value: "
@@ -88,17 +94,22 @@ def test_a_hand_written_default_that_drifted_is_caught():
     parser = argparse.ArgumentParser(formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     doubled = parser.add_argument("--engine", default="sb3", help="training library (default sb3)")
     assert shown_defaults(rendered_help(parser, doubled)) == ["sb3", "sb3"]
-    old = "preset name, repeatable or a comma list; None: paper, hard, hard_flocking (default: None)"
+    old = "margin scales of the sweep, comma list; None: 0,0.5,1,2 (default: None)"
     meaning = old.split("None: ", 1)[1].split(" (default")[0]
-    assert [w.strip() for w in meaning.split(",")] != list(NONE_MEANS[("benchmark", "preset")]())
+    assert [w.strip() for w in meaning.split(",")] != [as_listed(v) for v in NONE_MEANS[("benchmark", "scales")]()]
 
 
-def test_benchmark_help_names_the_default_presets_the_run_uses():
-    from covert_uav import benchmark
+def test_benchmark_help_names_every_suite_and_the_tasks_episodes():
+    from covert_uav.suite import SUITES, Task
 
-    text = subcommands()["benchmark"].format_help()
-    assert ", ".join(benchmark.DEFAULT_PRESETS) in " ".join(text.split())
-    assert benchmark.parse_presets(None) == list(benchmark.DEFAULT_PRESETS)
+    parser = subcommands()["benchmark"]
+    actions = {a.dest: a for a in parser._actions}
+    suite_help = rendered_help(parser, actions["suite"])
+    for name in SUITES:
+        assert re.search(rf"\b{name}\b", suite_help), f"benchmark --suite help does not name suite {name!r}"
+    assert actions["suite"].default in SUITES
+    episodes = re.findall(r"\((\d+)\)", rendered_help(parser, actions["episodes"]))
+    assert episodes == [] or episodes == [str(Task.__dataclass_fields__["episodes"].default)]
 
 
 @pytest.mark.parametrize("argv, expected", [
@@ -133,14 +144,14 @@ def test_make_config_and_the_registries_offer_the_same_did_you_mean():
 
 def test_the_rl_note_names_the_missing_row_and_a_command_that_writes_the_file_it_looks_for():
     from baselines.rl_policy import policy_path, train_command
-    from covert_uav.benchmark import Resources
+    from covert_uav.benchmark import Resources, pairing
     from covert_env import make_config
 
     notes = []
-    resources = Resources(note=notes.append)
-    assert resources.controller("rl", make_config("hard"), "hard", predictor="gkae+tracker") is None
+    resources = Resources(note=notes.append, progress=False)
+    assert resources.plan(pairing("rl", "gkae+tracker"), make_config("hard"), "hard") is None
     (note,) = notes
-    assert "row rl+gkae+tracker is not available on preset 'hard'" in note
+    assert "row rl+gkae+tracker is not available on this task (preset 'hard')" in note
     line = note.split("make it with `")[1].split("`")[0]
     assert line == train_command("hard", "central", "gkae+tracker")
     args = cli.build_parser().parse_args(shlex.split(line)[1:])
