@@ -29,7 +29,8 @@ INLINE = re.compile(r"`(covert-uav [^`]+)`")
 #: per command, the options that shrink its budget: each replaces the doc's value or is added
 #: (None: a flag). A fenced command without an entry here, and not marked long-running, fails.
 TINY: dict[str, dict[str, str | None]] = {
-    "benchmark": {"--episodes": "1", "--steps": "5", "--no-progress": None, "--no-plots": None},
+    "benchmark": {"--episodes": "2", "--steps": "5", "--frontiers": "none", "--workers": "1", "--no-progress": None,
+                  "--no-plots": None},
     "simulate": {"--steps": "20", "--no-plot": None},
     "reproduce": {"--quick": None},
     "eval-predictors": {"--flights": "2", "--sensed-flights": "2", "--noise-levels": "1", "--swarm-sizes": "4",
