@@ -28,6 +28,8 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from covert_env.validation import did_you_mean, unknown_name
+
 from .evaluation import METRIC_NAMES
 
 #: controllers that load a trained policy per preset (a row is skipped with a note where none fits)
@@ -105,7 +107,7 @@ def _variant_options(variant: str, config: Any, predictor: str | None = None) ->
         return {"calibrated": predictor}
     if variant == "network":
         return {"covertness": "network"}
-    raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
+    raise unknown_name("variant", variant, list(VARIANTS))
 
 
 @dataclass(frozen=True)
@@ -153,12 +155,12 @@ def parse_token(token: str) -> Pairing | str:
     name, _, rest = body.partition("+")
     predictor, _, variant = rest.partition(":")
     if name not in baselines.available():
-        raise ValueError(f"--controllers: unknown controller {name!r} in {token!r}; expected one of {baselines.available()}")
+        raise unknown_name("controller", name, baselines.available(), prefix=f"--controllers: in {token!r}: ")
     if predictor and predictor not in predictor_names():
-        raise ValueError(f"--controllers: unknown predictor {predictor!r} in {token!r}; expected one of {predictor_names()}")
+        raise unknown_name("predictor", predictor, predictor_names(), prefix=f"--controllers: in {token!r}: ")
     if variant and (variant not in VARIANTS or name not in MARGIN_CONTROLLERS):
         raise ValueError(f"--controllers: unknown variant {variant!r} in {token!r}; {' and '.join(MARGIN_CONTROLLERS)} "
-                         f"have {list(VARIANTS)}")
+                         f"have {list(VARIANTS)}{did_you_mean(variant, VARIANTS)}")
     scale = 1.0
     if star:
         try:
@@ -203,7 +205,7 @@ def parse_presets(values: list[str] | None) -> list[str]:
     names = [n.strip() for v in values for n in v.split(",") if n.strip()]
     for name in names:
         if name not in PRESETS:
-            raise ValueError(f"--preset: unknown preset {name!r}; expected one of {sorted(PRESETS)}")
+            raise unknown_name("preset", name, sorted(PRESETS), prefix="--preset: ")
     return list(dict.fromkeys(names))
 
 
@@ -300,7 +302,8 @@ class Resources:
             controller = baselines.get(p.controller, config, **options)
         except (FileNotFoundError, ImportError, RuntimeError) + ((ValueError,) if learned else ()) as err:
             self._failed[key] = str(err)
-            self.note(f"note: {p.label or p.controller} is not available on this task ({err}); skipping its row")
+            self.note(f"note: row {p.label or p.controller} is not available on this task (preset {preset!r}): {err}; "
+                      "skipping it")
             return None
         name = p.predictor or rl_predictor(controller, self)
         if self.predictor(name) is None:

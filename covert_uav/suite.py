@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, Mapping
 
 from covert_env.config import PRESETS, ScenarioConfig, make_config
-from covert_env.validation import check_integer
+from covert_env.validation import check_integer, did_you_mean, unknown_name
 
 #: the benchmark's seeds stay below the calibration's validation flights
 MAX_SEED = 1_000_000
@@ -161,7 +161,7 @@ SUITES: dict[str, tuple[Task, ...]] = {
 
 def get_suite(name: str) -> tuple[Task, ...]:
     if name not in SUITES:
-        raise ValueError(f"unknown suite {name!r}; expected one of {sorted(SUITES)}")
+        raise unknown_name("suite", name, sorted(SUITES))
     return SUITES[name]
 
 
@@ -173,7 +173,8 @@ def get_task(name: str) -> Task:
     if name.startswith("preset_") and name[len("preset_"):] in PRESETS:
         preset = name[len("preset_"):]
         return Task(name, f"preset {preset!r} as shipped", "one of the shipped scenarios", preset, frontiers=())
-    raise ValueError(f"unknown task {name!r}; expected one of {sorted(known)} or preset_<preset>")
+    raise ValueError(f"unknown task {name!r}; expected one of {sorted(known)} or preset_<preset>"
+                     + did_you_mean(name, [*known, *(f"preset_{p}" for p in PRESETS)]))
 
 
 def task_config(task: Task | str, **extra: Any) -> ScenarioConfig:
