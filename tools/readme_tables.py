@@ -22,6 +22,8 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
+from tools.connectivity_tables import connectivity_scale_table, connectivity_table
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
 
@@ -300,6 +302,10 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
+    "connectivity": ("connectivity.json", connectivity_table,
+                     ("benchmark", "--no-plots", "--suite", "connectivity", "--workers", "2")),
+    "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table,
+                           ("benchmarks/covert_connectivity_scale.py",)),
 }
 
 
