@@ -300,7 +300,7 @@ class Resources:
             controller = baselines.get(p.controller, config, **options)
         except (FileNotFoundError, ImportError, RuntimeError) + ((ValueError,) if learned else ()) as err:
             self._failed[key] = str(err)
-            self.note(f"note: row {p.label or p.controller} is not available on this task (preset {preset!r}): {err}; "
+            self.note(f"note: row {p.label if p.predictor else p.controller} is not available on this task (preset {preset!r}): {err}; "
                       "skipping it")
             return None
         name = p.predictor or rl_predictor(controller, self)
