@@ -132,20 +132,22 @@ def squared_distance(uav, nodes, out):
 
 @njit("void(float32[:, :, ::1], int64, float64[:, ::1], int64, int64[:, ::1], int64[::1], float64[::1], float64[::1])",
       **_OPTIONS)
-def links(threshold, row, power_dbm, links_needed, out_links, satisfied, connected_pairs, largest_component):
+def links(threshold, row, log10_power, links_needed, out_links, satisfied, connected_pairs, largest_component):
     """As the reference. A power x (float64) reaches a float32 threshold t exactly when
     ``x >= float64(t)``, which is what the reference's float32 floor of x computes. Two-way
     links are bit sets, words of 64 nodes: ``adj[w, u]`` holds u's neighbours 64w .. 64w+63;
     components are found by a depth-first sweep that takes every node once."""
-    B, N = power_dbm.shape
+    B, N = log10_power.shape
     W = (N + 63) // 64
+    x = np.empty(N)
     counts = np.empty(N, dtype=np.int64)
     adj = np.empty((W, N), dtype=np.uint64)
     seen = np.empty(W, dtype=np.uint64)
     stack = np.empty(N, dtype=np.int64)
     one, zero = np.uint64(1), np.uint64(0)
     for b in range(B):
-        x = power_dbm[b]
+        for i in range(N):
+            x[i] = log10_power[b, i] * 10.0 + 30.0  # dBm, as the reference: multiply, then add
         thr = threshold[b, row]
         counts[:] = 0
         adj[:] = zero
@@ -225,6 +227,14 @@ def detect(gain, row, power, detector, threshold_w, received, rx_ratio, total_po
         if detector != 2:
             probability[b] = network
             detected[b] = network > 0.5
+
+
+@njit("void(int64[::1], float64[::1], float64[::1], float64[::1], float64[::1])", **_OPTIONS)
+def reward(num_satisfied, probability, total_power_w, weights, out):
+    satisfaction, detection, power, num_nodes, max_total_power = weights[0], weights[1], weights[2], weights[3], weights[4]
+    for b in range(out.shape[0]):
+        out[b] = satisfaction * (num_satisfied[b] / num_nodes) - detection * probability[b] \
+            - power * total_power_w[b] / max_total_power
 
 
 @njit("void(float32[:, :, ::1], int64, float32, float32, float32, float32[:, :, :])", **_OPTIONS)

@@ -40,13 +40,14 @@ def check_actions(actions: Any, shape: tuple[int, ...], name: str = "action") ->
     if arr.shape != tuple(shape):
         raise ValueError(f"{name} must have shape {tuple(shape)}, got shape {arr.shape}")
     a = arr.astype(np.float64)
-    clipped = np.minimum(np.maximum(a, -1.0), 1.0)  # NaN stays NaN; clipped first, so no sum overflows
-    if not math.isfinite(clipped.sum()) or np.isinf(a).any():
+    # NaN or inf anywhere makes the largest or the smallest non-finite (reductions that never overflow)
+    if not (math.isfinite(np.maximum.reduce(a, axis=None, initial=0.0))
+            and math.isfinite(np.minimum.reduce(a, axis=None, initial=0.0))):
         bad = np.argwhere(~np.isfinite(a))
         where = "node index(es)" if a.ndim == 1 else "(env, node)"
         listed = bad[:, 0].tolist() if a.ndim == 1 else bad[0].tolist()
         raise ValueError(f"{name} must be finite; got {float(a[tuple(bad[0])])!r} at {where} {listed}")
-    return clipped
+    return np.minimum(np.maximum(a, -1.0), 1.0)
 
 
 def check_action(action: Any, num_nodes: int) -> np.ndarray:

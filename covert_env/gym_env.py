@@ -16,7 +16,7 @@ from .config import ScenarioConfig
 from .env_args import build_config, check_render_mode, resolve_predictor
 from .observation import CentralObserver, central_flat_space, central_space, flatten_central
 from .render import RenderingMixin
-from .simulator import CovertSimulator, info_of
+from .simulator import CovertSimulator
 from .validation import check_bool
 
 ENV_KEYWORDS = ("preset", "config", "predictor", "render_mode", "flatten_observation", "backend")
@@ -137,7 +137,7 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         self._ready = True
         if self.render_mode == "human":
             self.render()
-        return self._observe(), info_of(self.sim.info(), 0)
+        return self._observe(), self.sim.info(0)
 
     def step(self, action: np.ndarray):
         if not self._ready:
@@ -146,10 +146,8 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         self.sim.step(action_to_power(a, self.config)[None])
         if self.render_mode == "human":
             self.render()
-        return self._observe(), float(self.sim.reward[0]), False, False, info_of(self.sim.info(), 0)
+        return self._observe(), float(self.sim.reward[0]), False, False, self.sim.info(0)
 
     def _observe(self):
-        obs = self._observer.observe(self.sim)
-        if self.flatten_observation:
-            return flatten_central(obs)[0]
-        return {key: value[0] for key, value in obs.items()}
+        obs = self._observer.observe(self.sim, 0)
+        return flatten_central(obs, batched=False) if self.flatten_observation else obs

@@ -57,6 +57,9 @@ def get(backend: str | None = None) -> types.ModuleType:
     """The kernel module of ``backend`` (None: :data:`BACKEND`): this module's numpy
     reference, or the compiled one (numba imported on first use; if it cannot be,
     a warning once and the numpy kernels)."""
+    module = _loaded.get(backend)  # a resolved name: one lookup per step
+    if module is not None:
+        return module
     name = check_backend(backend)
     if name not in _loaded:
         if name == "numpy":
@@ -74,7 +77,7 @@ def get(backend: str | None = None) -> types.ModuleType:
 def _numpy_kernels() -> types.ModuleType:
     module = types.ModuleType("covert_env.kernels.numpy_reference")
     module.NAME = "numpy"
-    for fn in (window_thresholds, required_power, squared_distance, links, detect, dense_pairs):
+    for fn in (window_thresholds, required_power, squared_distance, links, detect, reward, dense_pairs):
         setattr(module, fn.__name__, fn)
     return module
 
@@ -138,15 +141,18 @@ def floor_f32(x: np.ndarray) -> np.ndarray:
     return y
 
 
-def links(threshold: np.ndarray, row: int, power_dbm: np.ndarray, links_needed: int, out_links: np.ndarray,
+def links(threshold: np.ndarray, row: int, log10_power: np.ndarray, links_needed: int, out_links: np.ndarray,
           satisfied: np.ndarray, connected_pairs: np.ndarray, largest_component: np.ndarray) -> None:
     """One step's links for every sub-env from the pair thresholds ``threshold[:, row]``
-    (B, S, P+1) float32 dBm and the powers (B, N) dBm float64: out-links per node (B, N),
-    nodes with at least ``links_needed`` (B,), the fraction of node pairs joined by
-    two-way links (B,) and the largest two-way component's share of the nodes (B,)."""
+    (B, S, P+1) float32 dBm and ``log10(max(P, 1e-300))`` of the powers P (B, N) W (the
+    powers in dBm are ``10 x + 30``): out-links per node (B, N), nodes with at least
+    ``links_needed`` (B,), the fraction of node pairs joined by two-way links (B,) and the
+    largest two-way component's share of the nodes (B,)."""
     from . import channel
 
-    B, N = power_dbm.shape
+    B, N = log10_power.shape
+    power_dbm = log10_power * 10.0
+    power_dbm += 30.0
     thr = np.take(threshold[:, row], _dense_flat(N), axis=1).reshape(B, N, N)
     reach = floor_f32(power_dbm)[:, :, None] >= thr
     out_links[...] = reach.sum(axis=2, dtype=np.intp)
@@ -172,6 +178,20 @@ def detect(gain: np.ndarray, row: int, power: np.ndarray, detector: int, thresho
     uav_probability[...] = level > threshold_w
     probability[...] = uav_probability.max(axis=1)
     detected[...] = probability > 0.5
+
+
+def weighted_reward(num_satisfied, probability, total_power_w, weights):
+    """``w0 (num_satisfied / w3) - w1 probability - w2 total_power_w / w4`` with
+    ``weights`` = (satisfaction reward, detection penalty, power penalty, N, N Pmax):
+    the reward of :func:`covert_env.simulator.reward`, scalars or arrays."""
+    satisfaction, detection, power, num_nodes, max_total_power = weights
+    return satisfaction * (num_satisfied / num_nodes) - detection * probability - power * total_power_w / max_total_power
+
+
+def reward(num_satisfied: np.ndarray, probability: np.ndarray, total_power_w: np.ndarray, weights: np.ndarray,
+           out: np.ndarray) -> None:
+    """One step's rewards (B,) (:func:`weighted_reward`, ``weights`` float64 (5,))."""
+    out[...] = weighted_reward(num_satisfied, probability, total_power_w, tuple(weights.tolist()))
 
 
 def dense_pairs(pairs: np.ndarray, row: int, low: float, high: float, divisor: float, out: np.ndarray) -> None:

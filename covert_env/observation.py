@@ -36,19 +36,18 @@ REQUIRED_HEADROOM = 1e-5
 _F32 = np.float32
 
 
-_TINY = _F32(1e-30)  # below every clip range, so log10 never sees 0
+_TINY_0D = np.array(1e-30, _F32)  # below every clip range, so log10 never sees 0
 
 
 def _clip(x: np.ndarray, low: float, high: float) -> np.ndarray:
-    """In-place clip of a float32 array (two ufuncs: cheaper than np.clip on small arrays)."""
-    np.maximum(x, _F32(low), out=x)
-    return np.minimum(x, _F32(high), out=x)
+    """A float32 array clipped to [low, high] (two ufuncs with 0-d bounds: cheaper than
+    np.clip or ``out=`` on the small arrays of a step)."""
+    return np.minimum(np.maximum(x, np.array(low, _F32)), np.array(high, _F32))
 
 
 def log_ratio(rx_ratio: np.ndarray) -> np.ndarray:
     """log10 of rx_ratio, clipped to [RATIO_LOG_LOW, RATIO_LOG_HIGH] (0 -> the low end), float32."""
-    out = np.log10(np.maximum(np.asarray(rx_ratio, dtype=_F32), _TINY))
-    return _clip(out, RATIO_LOG_LOW, RATIO_LOG_HIGH)
+    return _clip(np.log10(np.maximum(rx_ratio.astype(_F32), _TINY_0D)), RATIO_LOG_LOW, RATIO_LOG_HIGH)
 
 
 def relative(sim: CovertSimulator, positions: np.ndarray) -> np.ndarray:
@@ -132,10 +131,13 @@ def central_flat_space(config: ScenarioConfig) -> spaces.Box:
     return spaces.Box(low, high, dtype=_F32)
 
 
-def dense_thresholds(sim: CovertSimulator, out: np.ndarray, divisor: float = 1.0) -> np.ndarray:
-    """The known link thresholds for step t+1 as (B, N, N) dBm float32, clipped to
-    [DBM_LOW, DBM_HIGH] (the diagonal's +inf is DBM_HIGH) and divided by ``divisor``, into ``out``."""
+def dense_thresholds(sim: CovertSimulator, out: np.ndarray, divisor: float = 1.0, b: int | None = None) -> np.ndarray:
+    """The known link thresholds for step t+1 as (B, N, N) dBm float32 (with ``b``, sub-env
+    b's, (1, N, N)), clipped to [DBM_LOW, DBM_HIGH] (the diagonal's +inf is DBM_HIGH) and
+    divided by ``divisor``, into ``out``."""
     known = sim.window.known_threshold_dbm
+    if b is not None:
+        known = known[b : b + 1]
     row = min(sim.t - sim.sensed_at, known.shape[1] - 1)
     kernels.get(sim.backend).dense_pairs(known, row, _F32(DBM_LOW), _F32(DBM_HIGH), _F32(divisor), out)
     return out
@@ -159,6 +161,7 @@ class CentralObserver:
         B, S, N = w.required_power_dbm.shape
         L = w.forecast.shape[2]
         if getattr(self, "_gain_db", None) is None or self._gain_db.shape != (B, S, L, N):
+            self._required_dbm = np.empty((B, S, N), _F32)
             self._required_action = np.empty((B, S, N), _F32)
             self._forecast = np.empty((B, S, L, 3), _F32)
             self._gain_db = np.empty((B, S, L, N), _F32)
@@ -168,6 +171,7 @@ class CentralObserver:
         for b0 in range(0, B, chunk):
             part = slice(b0, min(b0 + chunk, B))
             n = part.stop - b0
+            self._required_dbm[part] = _clip(w.required_power_dbm[part], DBM_LOW, DBM_HIGH)
             self._required_action[part] = required_action(w.required_power_dbm[part], self.config)
             self._forecast[part] = relative(sim, w.forecast[part])
             squared_distance(w.forecast[part], sim.node_positions[part], d2[:n])
@@ -176,28 +180,39 @@ class CentralObserver:
 
     @property
     def nbytes_per_env(self) -> float:
-        blocks = (self._required_action, self._forecast, self._gain_db, self._node_xy)
+        blocks = (self._required_dbm, self._required_action, self._forecast, self._gain_db, self._node_xy)
         return sum(b.nbytes for b in blocks) / len(self._node_xy) if self._window is not None else 0.0
 
-    def observe(self, sim: CovertSimulator) -> dict[str, np.ndarray]:
+    def observe(self, sim: CovertSimulator, b: int | None = None) -> dict[str, np.ndarray]:
+        """Every sub-env's observation, (B, ...) per key, or with ``b``, sub-env b's alone."""
         if sim.window is not self._window:
             self._convert(sim)
         j = sim.t - sim.sensed_at
-        B, N = sim.num_envs, self.config.ground.num_nodes
+        N = self.config.ground.num_nodes
+        every = b is None
+        env = slice(None) if every else b
+        age = np.empty((sim.num_envs, 1) if every else (1,), dtype=_F32)
+        age.fill(forecast_age(sim))
+        links = np.empty((sim.num_envs, N, N) if every else (N, N), dtype=_F32)
+        dense_thresholds(sim, links if every else links[None], b=b)
+        ratio = log_ratio(sim.rx_ratio if every else sim.rx_ratio[b : b + 1])
         return {
-            "required_power_dbm": _clip(sim.required_power_dbm_next.copy(), DBM_LOW, DBM_HIGH),
-            "required_action": self._required_action[:, j].copy(),
-            "link_threshold_dbm": dense_thresholds(sim, np.empty((B, N, N), dtype=_F32)),
-            "node_xy": self._node_xy.copy(),
-            "uav_forecast": self._forecast[:, j].copy(),
-            "uav_gain_db": self._gain_db[:, j].copy(),
-            "forecast_age": np.full((B, 1), forecast_age(sim), dtype=_F32),
-            "last_rx_ratio_log10": log_ratio(sim.rx_ratio)[:, None],
+            "required_power_dbm": self._required_dbm[env, j].copy(),
+            "required_action": self._required_action[env, j].copy(),
+            "link_threshold_dbm": links,
+            "node_xy": self._node_xy[env].copy(),
+            "uav_forecast": self._forecast[env, j].copy(),
+            "uav_gain_db": self._gain_db[env, j].copy(),
+            "forecast_age": age,
+            "last_rx_ratio_log10": ratio[:, None] if every else ratio,
         }
 
 
-def flatten_central(obs: dict[str, np.ndarray]) -> np.ndarray:
-    """(B, D) float32: the Dict observation's values in :data:`CENTRAL_KEYS` order."""
+def flatten_central(obs: dict[str, np.ndarray], batched: bool = True) -> np.ndarray:
+    """(B, D) float32: the Dict observation's values in :data:`CENTRAL_KEYS` order; (D,)
+    for one env's observation (``batched=False``)."""
+    if not batched:
+        return np.concatenate([obs[key].ravel() for key in CENTRAL_KEYS])
     B = obs[CENTRAL_KEYS[0]].shape[0]
     return np.concatenate([obs[key].reshape(B, -1) for key in CENTRAL_KEYS], axis=1)
 

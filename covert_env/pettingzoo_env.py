@@ -65,7 +65,7 @@ from .config import ScenarioConfig
 from .env_args import build_config, check_positive_int, check_render_mode, resolve_predictor
 from .observation import NodeObserver, global_state, node_space, state_space
 from .render import RenderingMixin
-from .simulator import CovertSimulator, info_of
+from .simulator import CovertSimulator
 
 ENV_KEYWORDS = ("preset", "config", "predictor", "max_cycles", "render_mode", "backend")
 
@@ -184,10 +184,11 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         return {a: rows[i] for i, a in enumerate(self.possible_agents)}
 
     def _infos(self) -> dict[str, dict[str, Any]]:
-        batch = self.sim.info()
-        for value in batch.values():  # the agents' dicts share these arrays: none may change them
-            value.setflags(write=False)
-        return {a: info_of(batch, 0) for a in self.agents}
+        info = self.sim.info(0)
+        for value in info.values():  # the agents' dicts share these arrays: none may change them
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+        return {a: dict(info) for a in self.agents}
 
     def state(self) -> np.ndarray:
         if self._rows is None:

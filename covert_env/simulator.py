@@ -65,14 +65,13 @@ class Window:
     threshold_dbm: np.ndarray  # (B, S, P+1) float32, true link thresholds with that step's fading
     known_threshold_dbm: np.ndarray  # (B, S or 1, P+1) float32, what the CU can use (true, or an outage target)
     required_power_dbm: np.ndarray  # (B, S, N) float32, tau_i(C) from the known thresholds
-    gain: np.ndarray  # (B, S, L, N) float64, true air-ground gains (received power is exact)
     detection_draw: np.ndarray | None  # (B, S) uniforms for the radiometer's detection flag
 
     @property
     def nbytes(self) -> int:
         """Bytes held (broadcast views count once)."""
         arrays = {id(a): a for a in (self.uav_positions, self.forecast, self.threshold_dbm, self.known_threshold_dbm,
-                                     self.required_power_dbm, self.gain, self.detection_draw) if a is not None}
+                                     self.required_power_dbm, self.detection_draw) if a is not None}
         return sum(a.nbytes if a.flags.owndata else (a.base.nbytes if a.base is not None else a.nbytes)
                    for a in arrays.values())
 
@@ -102,6 +101,7 @@ class CovertSimulator:
         self._dense_flat = self.dense_pair_index.ravel()
         self._radiometer = config.detection.detector == "radiometer"
         self._detector_code = kernels.DETECTOR_CODES[config.detection.detector]
+        self._reward_weights = np.array(_reward_weights(config))
         self._buffers: tuple[np.ndarray, ...] | None = None
 
     # ------------------------------------------------------------------ reset
@@ -153,6 +153,8 @@ class CovertSimulator:
         self.detection_probability = np.zeros(B)
         self.detected = np.zeros(B, dtype=bool)
         self.reward = np.zeros(B)
+        self._total_power = np.zeros(B)
+        self._gain = np.zeros((B, 1, L, N))
 
     # ------------------------------------------------------------------- step
     def step(self, power: np.ndarray) -> None:
@@ -161,27 +163,25 @@ class CovertSimulator:
             raise RuntimeError("call reset() before step()")
         cfg = self.config
         k = kernels.get(self.backend)
-        B, N, L = self.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs
         w, j = self.window, self.t - self.sensed_at
         self.uav_positions = w.uav_positions[:, j]
         self.tx_power = power = np.ascontiguousarray(power, dtype=np.float64)
         self._threshold_row = w.threshold_dbm[:, j]
-        # fresh arrays every step: what an earlier step returned is never overwritten
-        self.out_links, self.num_satisfied = np.empty((B, N), dtype=np.intp), np.empty(B, dtype=np.intp)
-        self.connected_pairs, self.largest_component = np.empty(B), np.empty(B)
-        k.links(w.threshold_dbm, j, power_to_dbm(power), cfg.ground.required_links, self.out_links,
+        # the kernels write this step's outcome over the last one (info() hands out copies)
+        k.links(w.threshold_dbm, j, np.log10(np.maximum(power, 1e-300)), cfg.ground.required_links, self.out_links,
                 self.num_satisfied, self.connected_pairs, self.largest_component)
         self.connected = self.largest_component == 1.0
-        self.received_power, self.uav_detection_probability = np.empty((B, L)), np.empty((B, L))
-        self.rx_ratio, self.detection_probability, total_power = np.empty(B), np.empty(B), np.empty(B)
-        self.detected = np.empty(B, dtype=bool)
-        k.detect(w.gain, j, power, self._detector_code, cfg.detection.detection_threshold_w, self.received_power,
-                 self.rx_ratio, total_power, self.uav_detection_probability, self.detection_probability, self.detected)
+        # the true air-ground gains (B, 1, L, N), so received power is exact
+        k.squared_distance(w.uav_positions[:, j : j + 1], self.node_positions, self._gain)
+        channel.gain_of_squared_distance(cfg, self._gain, out=self._gain)
+        k.detect(self._gain, 0, power, self._detector_code, cfg.detection.detection_threshold_w, self.received_power,
+                 self.rx_ratio, self._total_power, self.uav_detection_probability, self.detection_probability,
+                 self.detected)
         if self._radiometer:  # detected is drawn from the network's probability
             self.uav_detection_probability = radiometer.uav_detection_probability(self.received_power, cfg.detection)
             self.detection_probability = channel.network_detection_probability(self.uav_detection_probability)
             self.detected = w.detection_draw[:, j] < self.detection_probability
-        self.reward = reward(cfg, self.num_satisfied, self.detection_probability, total_power)
+        k.reward(self.num_satisfied, self.detection_probability, self._total_power, self._reward_weights, self.reward)
         self.t += 1
         if self.t - self.sensed_at >= cfg.sensing.sensing_interval:
             self._sense()
@@ -256,7 +256,7 @@ class CovertSimulator:
         fading_known = cfg.ground.fading_known or cfg.ground.fading == "none"
         if self._threshold_row is not None:  # the last step's row outlives the buffer it is in
             self._threshold_row = self._threshold_row.copy()
-        threshold, required, gain, nu = self._window_buffers()
+        threshold, required, nu = self._window_buffers()
         k = kernels.get(self.backend)
         chunk = len(nu)
         for b0 in range(0, B, chunk):
@@ -268,8 +268,6 @@ class CovertSimulator:
             # thr = mean / nu, in dBm: mean_dbm - 10 log10(nu); tau_i(C) when the CU knows the fading
             k.window_thresholds(log_nu, self._mean_threshold_dbm[part], C if fading_known else 0, threshold[part],
                                 required[part])
-            k.squared_distance(true_positions[part], self.node_positions[part], gain[part])
-            channel.gain_of_squared_distance(cfg, gain[part], out=gain[part])
         if fading_known:
             known = threshold
         else:  # the outage thresholds do not change within an episode
@@ -287,23 +285,22 @@ class CovertSimulator:
             threshold_dbm=threshold,
             known_threshold_dbm=known,
             required_power_dbm=required,
-            gain=gain,
             detection_draw=draws,
         )
 
-    def _window_buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _window_buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The window's arrays, allocated once and rewritten at every sensing instant (a fresh
         100 MB array per window costs more in page faults than the work written into it), and
         the fading buffer of one chunk of sub-envs. A :class:`Window` is valid until the next."""
         if self._buffers is None:
             cfg = self.config
             S = cfg.sensing.sensing_interval
-            B, N, L = self.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs
+            B, N = self.num_envs, cfg.ground.num_nodes
             P = len(self._pair_i)
             threshold = np.empty((B, S, P + 1), dtype=np.float32)
             threshold[..., P] = np.inf
             chunk = min(B, max(1, _CHUNK_BYTES // (S * N * N * 4)))
-            self._buffers = (threshold, np.empty((B, S, N), dtype=np.float32), np.empty((B, S, L, N)),
+            self._buffers = (threshold, np.empty((B, S, N), dtype=np.float32),
                              np.empty((chunk, S, P), dtype=np.float32))
             self._draws = np.empty((B, S)) if self._radiometer else None
         return self._buffers
@@ -360,26 +357,45 @@ class CovertSimulator:
                 + self.node_positions.nbytes) / self.num_envs
 
     # ----------------------------------------------------------------- info
-    def info(self) -> dict[str, np.ndarray]:
-        """The info contract with a leading B axis on every value (fresh arrays)."""
-        N = self.config.ground.num_nodes
-        return {
-            "uav_positions": self.uav_positions.copy(),
-            "node_positions": self.node_positions.copy(),
-            "tx_power": np.array(self.tx_power, dtype=float),
-            "received_power": self.received_power.copy(),
-            "rx_ratio": self.rx_ratio.copy(),
-            "detected": self.detected.copy(),
-            "detection_probability": self.detection_probability.copy(),
-            "uav_detection_probability": self.uav_detection_probability.copy(),
-            "out_links": self.out_links.copy(),
-            "connected": self.connected.copy(),
-            "connected_pairs": self.connected_pairs.copy(),
-            "largest_component": self.largest_component.copy(),
-            "link_satisfaction": self.num_satisfied / N,
-            "forecast_next": self.forecast_next.copy(),
-            "steps_since_sensing": np.full(self.num_envs, self.t - self.sensed_at),
+    def info(self, b: int | None = None) -> dict[str, Any]:
+        """The info contract: every value with a leading B axis (fresh arrays), or with
+        ``b``, sub-env b's alone (fresh arrays, Python scalars for per-step scalars)."""
+        N, j = self.config.ground.num_nodes, self.t - self.sensed_at
+        every = b is None
+        values = {
+            "uav_positions": self.uav_positions,
+            "node_positions": self.node_positions,
+            "tx_power": self.tx_power,
+            "received_power": self.received_power,
+            "rx_ratio": self.rx_ratio,
+            "detected": self.detected,
+            "detection_probability": self.detection_probability,
+            "uav_detection_probability": self.uav_detection_probability,
+            "out_links": self.out_links,
+            "connected": self.connected,
+            "connected_pairs": self.connected_pairs,
+            "largest_component": self.largest_component,
+            "link_satisfaction": self.num_satisfied / N if every else int(self.num_satisfied[b]) / N,
+            "forecast_next": self.window.forecast[:, j] if every else self.window.forecast[b, j],
+            "steps_since_sensing": np.full(self.num_envs, j) if every else j,
         }
+        if every:
+            return {key: np.array(value, dtype=float) if key == "tx_power" else value.copy()
+                    for key, value in values.items()}
+        out = {}
+        for key, value in values.items():
+            if key in _DERIVED:
+                out[key] = value if key != "forecast_next" else value.copy()
+            elif value.ndim == 1:
+                out[key] = _SCALAR[value.dtype.kind](value[b])
+            else:
+                out[key] = np.array(value[b], dtype=float) if key == "tx_power" else value[b].copy()
+        return out
+
+
+#: info entries computed for one sub-env by info() itself
+_DERIVED = frozenset(("link_satisfaction", "forecast_next", "steps_since_sensing"))
+_SCALAR = {"f": float, "b": bool, "i": int, "u": int}  # a sub-env's per-step scalar as a Python one
 
 
 def power_to_dbm(power_w: np.ndarray) -> np.ndarray:
@@ -398,23 +414,14 @@ def _dbm_f32(power_w: np.ndarray) -> np.ndarray:
     return dbm
 
 
-def info_of(batch_info: dict[str, np.ndarray], b: int) -> dict[str, Any]:
-    """Sub-env b's info dict from :meth:`CovertSimulator.info` (whose arrays are fresh):
-    views for array entries, Python scalars for per-step scalars."""
-    out: dict[str, Any] = {}
-    for key, value in batch_info.items():
-        item = value[b]
-        out[key] = item.item() if item.ndim == 0 else item
-    return out
-
-
 def reward(config: ScenarioConfig, num_satisfied: Any, detection_probability: Any, total_power_w: Any) -> Any:
     """satisfaction_reward * (fraction of nodes with >= C links) - detection_penalty *
     detection probability (0 or 1 under the threshold detectors) - power_penalty * mean(P) / Pmax;
     scalars or arrays (one value per environment)."""
+    return kernels.weighted_reward(num_satisfied, detection_probability, total_power_w, _reward_weights(config))
+
+
+def _reward_weights(config: ScenarioConfig) -> tuple[float, float, float, float, float]:
     r, g = config.reward, config.ground
-    return (
-        r.satisfaction_reward * (num_satisfied / g.num_nodes)
-        - r.detection_penalty * detection_probability
-        - r.power_penalty * total_power_w / (g.num_nodes * g.max_power_w)
-    )
+    return (r.satisfaction_reward, r.detection_penalty, r.power_penalty, float(g.num_nodes),
+            g.num_nodes * g.max_power_w)

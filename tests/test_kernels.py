@@ -65,26 +65,39 @@ def test_window_thresholds_and_required_power_agree(N, C):
     _assert_same(*_both("required_power", thr, C, outputs=[required]))
 
 
+def _log10_power_at(dbm: float, below: bool) -> float:
+    """An x with ``10 x + 30`` (float64) exactly ``dbm`` or, with ``below``, the largest x whose
+    ``10 x + 30`` is below it: powers at a link threshold and one rounding step under it."""
+    x = (dbm - 30.0) / 10.0
+    for _ in range(8):
+        x = np.nextafter(x, np.inf)
+    while x * 10.0 + 30.0 >= dbm:
+        x = np.nextafter(x, -np.inf)
+    return x if below else float(np.nextafter(x, np.inf))
+
+
 @pytest.mark.parametrize("N", [2, 25, 63, 64, 65, 130])
 def test_links_and_components_agree(N):
     rng = np.random.default_rng(N)
     B, S, P = 12, 3, N * (N - 1) // 2
     threshold = np.full((B, S, P + 1), np.inf, dtype=np.float32)
     threshold[..., :P] = rng.uniform(-20.0, 20.0, (B, S, P))
-    power = rng.uniform(-15.0, 25.0, (B, N)) + rng.uniform(-10, 10, (B, 1))  # sparse to dense graphs
-    power[0] = -2970.0  # silence: no links
-    power[1] = 1e3  # every link
-    # powers exactly at a float32 threshold and one float64 ulp below it: the reference's float32 floor
+    # log10 of the powers in W: dBm = 10 x + 30, sparse to dense graphs
+    log10_power = (rng.uniform(-45.0, -5.0, (B, N)) + rng.uniform(-10, 10, (B, 1))) / 10.0
+    log10_power[0] = -300.0  # silence: no links
+    log10_power[1] = 100.0  # every link
+    # node 0 exactly at the float32 threshold of the pair (0, 1), then just under it
     k = dense_pair_index(N)[0, 1]
-    threshold[3], power[3] = threshold[2], power[2]
-    power[2, 0] = float(threshold[2, 1, k])
-    power[3, 0] = np.nextafter(float(threshold[2, 1, k]), -np.inf)
+    threshold[3], log10_power[3] = threshold[2], log10_power[2]
+    at = float(threshold[2, 1, k])
+    log10_power[2, 0], log10_power[3, 0] = _log10_power_at(at, below=False), _log10_power_at(at, below=True)
+    assert log10_power[2, 0] * 10.0 + 30.0 == at > log10_power[3, 0] * 10.0 + 30.0
     outputs = [np.zeros((B, N), np.intp), np.zeros(B, np.intp), np.zeros(B), np.zeros(B)]
-    a, b = _both("links", threshold, 1, power, min(5, N - 1), outputs=outputs)
+    a, b = _both("links", threshold, 1, log10_power, min(5, N - 1), outputs=outputs)
     _assert_same(a, b)
     assert a[0][0].sum() == 0 and a[2][0] == 0.0 and a[3][0] == 1.0 / N
     assert (a[0][1] == N - 1).all() and a[2][1] == 1.0 and a[3][1] == 1.0
-    assert a[0][2, 0] >= 1 and (a[0][3, 0] == a[0][2, 0] - 1)  # the pair (0, 1) counts exactly at its threshold
+    assert a[0][2, 0] >= 1 and a[0][3, 0] == a[0][2, 0] - 1  # the pair (0, 1) counts exactly at its threshold
 
 
 @pytest.mark.parametrize("N", [2, 7, 8, 9, 25, 128, 129, 300, 1000])
