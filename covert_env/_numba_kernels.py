@@ -241,14 +241,21 @@ def reward(num_satisfied, probability, total_power_w, weights, out):
 def dense_pairs(pairs, row, low, high, divisor, out):
     B, N = out.shape[0], out.shape[1]
     P = N * (N - 1) // 2
+    scale = divisor != np.float32(1.0)  # x / 1 is x: the central observation divides by nothing
     for b in range(B):
         v = pairs[b, row]
-        diagonal = min(max(v[P], low), high) / divisor
         p = 0
         for i in range(N):
-            out[b, i, i] = diagonal
+            x = v[P]
+            x = low if x < low else x
+            x = high if x > high else x
+            out[b, i, i] = x / divisor if scale else x
             for k in range(i + 1, N):
-                x = min(max(v[p], low), high) / divisor
+                x = v[p]
                 p += 1
+                x = low if x < low else x  # as np.maximum, then np.minimum (NaN stays NaN)
+                x = high if x > high else x
+                if scale:
+                    x = x / divisor
                 out[b, i, k] = x
                 out[b, k, i] = x

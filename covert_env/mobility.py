@@ -195,11 +195,13 @@ class SwarmBatch:
         x = x0[:, None, :] + np.cumsum(dt * (cfg.uav_speed_mps * np.cos(phi) + self._wind[0]), axis=1)
         y = y0[:, None, :] + np.cumsum(dt * (cfg.uav_speed_mps * np.sin(phi) + self._wind[1]), axis=1)
         # step k+1 averages over the neighbours at the positions before it (k = 0 is the current one)
-        before_x = np.concatenate([x0[:, None], x[:, :-1]], axis=1)
-        before_y = np.concatenate([y0[:, None], y[:, :-1]], axis=1)
-        dx = before_x[..., :, None] - before_x[..., None, :]
-        dy = before_y[..., :, None] - before_y[..., None, :]
-        complete = (dx * dx + dy * dy <= self._d2).all(axis=(2, 3))  # (g, m)
+        before_x = np.concatenate([x0[:, None], x[:, :-1]], axis=1).transpose(2, 0, 1)  # (L, g, m)
+        before_y = np.concatenate([y0[:, None], y[:, :-1]], axis=1).transpose(2, 0, 1)
+        complete = np.ones((g, m), dtype=bool)
+        for l in range(1, before_x.shape[0]):  # each pair once: its distance is the same both ways
+            dx = before_x[l] - before_x[:l]
+            dy = before_y[l] - before_y[:l]
+            complete &= (dx * dx + dy * dy <= self._d2).all(axis=0)  # (g, m)
         filled = np.where(complete.all(axis=1), m, np.argmin(complete, axis=1))
         keep = np.arange(m)[None, :] < filled[:, None]
         block = out[group, start:]

@@ -298,17 +298,18 @@ class NodeObserver:
         block[..., lay["uav_margin_db_over_10"]] = _clip(margin_db, GAIN_DB_LOW, -GAIN_DB_LOW) / _F32(10.0)
         self._block = block
 
-    def observe(self, sim: CovertSimulator) -> np.ndarray:
+    def observe(self, sim: CovertSimulator, b: int | None = None) -> np.ndarray:
+        """Every sub-env's rows (B, N, D), or with ``b``, sub-env b's (N, D)."""
         if sim.window is not self._window:
             self._convert(sim)
         cfg = self.config
-        rows = self._block[:, sim.t - sim.sensed_at].copy()
-        rows[..., 5] = log_ratio(sim.rx_ratio)[:, None]
-        rows[..., 6] = sim.out_links / cfg.ground.required_links
-        rows[..., 7] = sim.detected[:, None]
-        B, N = sim.num_envs, cfg.ground.num_nodes
-        dense_thresholds(sim, rows[..., self._layout["link_threshold_dbm_over_10"]].reshape(B, N, N), divisor=10.0)
-        return rows
+        env = slice(None) if b is None else slice(b, b + 1)
+        rows = self._block[env, sim.t - sim.sensed_at].copy()
+        rows[..., 5] = log_ratio(sim.rx_ratio[env])[:, None]
+        rows[..., 6] = sim.out_links[env] / cfg.ground.required_links
+        rows[..., 7] = sim.detected[env, None]
+        dense_thresholds(sim, rows[..., self._layout["link_threshold_dbm_over_10"]], divisor=10.0, b=b)
+        return rows if b is None else rows[0]
 
 
 def state_space(config: ScenarioConfig) -> spaces.Box:

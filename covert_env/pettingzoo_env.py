@@ -142,9 +142,9 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         reward = float(self.sim.reward[0])
         truncated = self.num_cycles >= self.max_cycles
         agents = self.agents
-        rewards = {a: reward for a in agents}
-        terminations = {a: False for a in agents}
-        truncations = {a: truncated for a in agents}
+        rewards = dict.fromkeys(agents, reward)
+        terminations = dict.fromkeys(agents, False)
+        truncations = dict.fromkeys(agents, truncated)
         infos = self._infos()
         if truncated:
             self.agents = []
@@ -163,6 +163,14 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         if unknown:
             raise ValueError(f"actions given for unknown agent(s) {unknown}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}")
         raw = np.empty(len(self.possible_agents))
+        values = [actions[agent] for agent in self.agents]
+        if _one_number_arrays(values):
+            try:  # the usual input, checked as one vector; a bad entry is named by the loop below
+                raw[[self._index[agent] for agent in self.agents]] = check_actions(
+                    np.concatenate(values), (len(values),), name="actions")
+                return raw
+            except ValueError:
+                pass
         for agent in self.agents:
             raw[self._index[agent]] = self.check_agent_action(agent, actions[agent])[0]
         return raw
@@ -179,9 +187,8 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
 
     def _observe(self) -> dict[str, np.ndarray]:
         # the observations are a copy: writing into one changes neither the env nor state()
-        self._rows = self._observer.observe(self.sim)[0]
-        rows = self._rows.copy()
-        return {a: rows[i] for i, a in enumerate(self.possible_agents)}
+        self._rows = self._observer.observe(self.sim, 0)
+        return dict(zip(self.possible_agents, self._rows.copy()))
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         info = self.sim.info(0)
@@ -194,6 +201,14 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         if self._rows is None:
             raise RuntimeError("state() called before reset(); call reset() first")
         return global_state(self.sim, self._rows[None])[0]
+
+
+def _one_number_arrays(values: list[Any]) -> bool:
+    """Whether every value is a plain numeric array of shape (1,)."""
+    for value in values:
+        if type(value) is not np.ndarray or value.shape != (1,) or value.dtype.kind not in "iuf":
+            return False
+    return True
 
 
 class _AECWrapper(parallel_to_aec_wrapper):
