@@ -64,43 +64,45 @@ def _insert_level(here, lower, t):
         here[s] = down if down > low else low
 
 
-@njit("void(float32[:, ::1], int64, int64, float32[:, ::1], float32[:, ::1])", **_OPTIONS)
-def _select(pairs_t, N, C, best, required):
-    """tau_i(C) of every node at every step of a window: the C-th smallest of the node's
-    link thresholds, from ``pairs_t`` (P, S) (pair p's threshold at each step), into
-    ``required`` (S, N). ``best[c]`` (c = 1 .. C) holds the c-th smallest so far at each
-    step and ``best[0]`` is -inf; one more value t becomes, at every step at once,
+@njit("void(float32[:, ::1], int64, int64, int64, float32[:, ::1], float32[:, ::1])", **_OPTIONS)
+def _select(pairs_t, n, N, C, best, required):
+    """tau_i(C) of every node at n steps: the C-th smallest of the node's link thresholds,
+    from ``pairs_t[:, :n]`` (P, >= n) (pair p's threshold at each step), into ``required``
+    (n, N). ``best[c, :n]`` (c = 1 .. C) holds the c-th smallest so far at each step and
+    ``best[0]`` is -inf; one more value t becomes, at every step at once,
     ``best[c] <- max(best[c-1], min(best[c], t))`` for c = C .. 1: a sorted insertion
     without branches that keeps the C smallest. Values are only compared, never
     computed, so the result is exactly the reference's partition."""
-    S = pairs_t.shape[1]
     best[0, :] = -_INF32
     for i in range(N):
         best[1:, :] = _INF32  # the diagonal's +inf is in every row
         for k in range(N):
             if k != i:
                 a, z = (k, i) if k < i else (i, k)
-                t = pairs_t[a * (2 * N - a - 1) // 2 + z - a - 1]
+                t = pairs_t[a * (2 * N - a - 1) // 2 + z - a - 1, :n]
                 for c in range(C, 0, -1):
-                    _insert_level(best[c], best[c - 1], t)
-        for s in range(S):
+                    _insert_level(best[c, :n], best[c - 1, :n], t)
+        for s in range(n):
             required[s, i] = best[C, s]
 
 
-@njit("void(float32[:, :, ::1], float32[:, ::1], int64, float32[:, :, ::1], float32[:, :, ::1])", **_OPTIONS)
-def window_thresholds(log_nu, mean_dbm, links_needed, threshold, required):
+@njit("void(float32[:, :, ::1], float32[:, ::1], int64, float32[:, :, ::1], int64, float32[:, :, ::1])", **_OPTIONS)
+def window_thresholds(log_nu, mean_dbm, links_needed, threshold, first, required):
     n, S, P = log_nu.shape
     N = required.shape[2]
-    pairs_t = np.empty((P, S), dtype=np.float32)
-    best = np.empty((links_needed + 1, S), dtype=np.float32)
+    block = S  # all steps at once: the longest vector loops (smaller blocks pay more per insertion)
+    pairs_t = np.empty((P, block), dtype=np.float32)
+    best = np.empty((links_needed + 1, block), dtype=np.float32)
     for b in range(n):
-        for s in range(S):
-            for p in range(P):
-                t = log_nu[b, s, p] * _DB_PER_NEPER + mean_dbm[b, p]
-                threshold[b, s, p] = t
-                pairs_t[p, s] = t
-        if links_needed > 0:
-            _select(pairs_t, N, links_needed, best, required[b])
+        for s0 in range(0, S, block):
+            m = min(block, S - s0)
+            for s in range(s0, s0 + m):
+                for p in range(P):
+                    t = log_nu[b, s, p] * _DB_PER_NEPER + mean_dbm[b, p]
+                    threshold[s, first + b, p] = t
+                    pairs_t[p, s - s0] = t
+            if links_needed > 0:
+                _select(pairs_t, m, N, links_needed, best, required[b, s0 : s0 + m])
 
 
 @njit("void(float32[:, :, ::1], int64, float32[:, :, ::1])", **_OPTIONS)
@@ -112,8 +114,8 @@ def required_power(threshold, links_needed, required):
     for b in range(n):
         for s in range(S):
             for p in range(P):
-                pairs_t[p, s] = threshold[b, s, p]
-        _select(pairs_t, N, links_needed, best, required[b])
+                pairs_t[p, s] = threshold[s, b, p]
+        _select(pairs_t, S, N, links_needed, best, required[b])
 
 
 @njit("void(float64[:, :, :, :], float64[:, :, ::1], float64[:, :, :, ::1])", **_OPTIONS)
@@ -148,7 +150,7 @@ def links(threshold, row, log10_power, links_needed, out_links, satisfied, conne
     for b in range(B):
         for i in range(N):
             x[i] = log10_power[b, i] * 10.0 + 30.0  # dBm, as the reference: multiply, then add
-        thr = threshold[b, row]
+        thr = threshold[row, b]
         counts[:] = 0
         adj[:] = zero
         base = 0
@@ -237,25 +239,28 @@ def reward(num_satisfied, probability, total_power_w, weights, out):
             - power * total_power_w[b] / max_total_power
 
 
-@njit("void(float32[:, :, ::1], int64, float32, float32, float32, float32[:, :, :])", **_OPTIONS)
-def dense_pairs(pairs, row, low, high, divisor, out):
+@njit("void(float32[:, :, ::1], int64, int64, float32, float32, float32, float32[:, :, :])", **_OPTIONS)
+def dense_pairs(pairs, row, first, low, high, divisor, out):
+    """As the reference: the diagonal and the upper triangle row by row from the pairs
+    (contiguous), then the lower triangle mirrored from it."""
     B, N = out.shape[0], out.shape[1]
     P = N * (N - 1) // 2
     scale = divisor != np.float32(1.0)  # x / 1 is x: the central observation divides by nothing
     for b in range(B):
-        v = pairs[b, row]
+        v, o = pairs[row, first + b], out[b]
+        x = v[P]
+        x = low if x < low else x  # as np.maximum, then np.minimum (NaN stays NaN)
+        x = high if x > high else x
+        diagonal = x / divisor if scale else x
         p = 0
         for i in range(N):
-            x = v[P]
-            x = low if x < low else x
-            x = high if x > high else x
-            out[b, i, i] = x / divisor if scale else x
+            o[i, i] = diagonal
             for k in range(i + 1, N):
-                x = v[p]
-                p += 1
-                x = low if x < low else x  # as np.maximum, then np.minimum (NaN stays NaN)
+                x = v[p + k - i - 1]
+                x = low if x < low else x
                 x = high if x > high else x
-                if scale:
-                    x = x / divisor
-                out[b, i, k] = x
-                out[b, k, i] = x
+                o[i, k] = x / divisor if scale else x
+            p += N - i - 1
+        for i in range(N):
+            for k in range(i):
+                o[i, k] = o[k, i]

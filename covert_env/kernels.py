@@ -99,25 +99,27 @@ DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))
 
 
 def window_thresholds(log_nu: np.ndarray, mean_dbm: np.ndarray, links_needed: int, threshold: np.ndarray,
-                      required: np.ndarray) -> None:
+                      first: int, required: np.ndarray) -> None:
     """Link thresholds of a window in dBm, ``mean_dbm - 10 log10(nu)`` computed as
-    ``log_nu * DB_PER_NEPER + mean_dbm`` (float32), into ``threshold[..., :P]`` (n, S, P+1)
-    from ``log_nu`` = ln of the fading draws (n, S, P) float32 (overwritten) and the mean
-    thresholds (n, P); and, when ``links_needed > 0``, tau_i(C) (n, S, N) into ``required``."""
-    P = log_nu.shape[-1]
+    ``log_nu * DB_PER_NEPER + mean_dbm`` (float32), for the n sub-envs from ``first`` on,
+    into ``threshold[:, first : first + n, :P]`` (step-major, (S, B, P+1)), from ``log_nu``
+    = ln of their fading draws (n, S, P) float32 (overwritten) and their mean thresholds
+    (n, P); and, when ``links_needed > 0``, tau_i(C) (n, S, N) into ``required``."""
+    n, S, P = log_nu.shape
     log_nu *= DB_PER_NEPER
     log_nu += mean_dbm[:, None, :]
-    threshold[..., :P] = log_nu
+    part = threshold[:, first : first + n]
+    part[..., :P] = log_nu.transpose(1, 0, 2)
     if links_needed > 0:
-        required_power(threshold, links_needed, required)
+        required_power(part, links_needed, required)
 
 
 def required_power(threshold: np.ndarray, links_needed: int, required: np.ndarray) -> None:
     """tau_i(C): the C-th smallest link threshold of each node, (n, S, N) float32, from
-    pair thresholds (n, S, P+1) with the diagonal's +inf last."""
+    step-major pair thresholds (S, n, P+1) with the diagonal's +inf last."""
     N = required.shape[-1]
-    n, S = threshold.shape[:2]
-    dense = np.take(threshold, _dense_flat(N), axis=-1).reshape(n, S, N, N)
+    S, n = threshold.shape[:2]
+    dense = np.take(threshold.transpose(1, 0, 2), _dense_flat(N), axis=-1).reshape(n, S, N, N)
     required[...] = np.partition(dense, links_needed - 1, axis=-1)[..., links_needed - 1]
 
 
@@ -143,8 +145,8 @@ def floor_f32(x: np.ndarray) -> np.ndarray:
 
 def links(threshold: np.ndarray, row: int, log10_power: np.ndarray, links_needed: int, out_links: np.ndarray,
           satisfied: np.ndarray, connected_pairs: np.ndarray, largest_component: np.ndarray) -> None:
-    """One step's links for every sub-env from the pair thresholds ``threshold[:, row]``
-    (B, S, P+1) float32 dBm and ``log10(max(P, 1e-300))`` of the powers P (B, N) W (the
+    """One step's links for every sub-env from the pair thresholds ``threshold[row]``
+    (step-major, (S, B, P+1) float32 dBm) and ``log10(max(P, 1e-300))`` of the powers P (B, N) W (the
     powers in dBm are ``10 x + 30``): out-links per node (B, N), nodes with at least
     ``links_needed`` (B,), the fraction of node pairs joined by two-way links (B,) and the
     largest two-way component's share of the nodes (B,)."""
@@ -153,7 +155,7 @@ def links(threshold: np.ndarray, row: int, log10_power: np.ndarray, links_needed
     B, N = log10_power.shape
     power_dbm = log10_power * 10.0
     power_dbm += 30.0
-    thr = np.take(threshold[:, row], _dense_flat(N), axis=1).reshape(B, N, N)
+    thr = np.take(threshold[row], _dense_flat(N), axis=1).reshape(B, N, N)
     reach = floor_f32(power_dbm)[:, :, None] >= thr
     out_links[...] = reach.sum(axis=2, dtype=np.intp)
     satisfied[...] = (out_links >= links_needed).sum(axis=1)
@@ -194,11 +196,13 @@ def reward(num_satisfied: np.ndarray, probability: np.ndarray, total_power_w: np
     out[...] = weighted_reward(num_satisfied, probability, total_power_w, tuple(weights.tolist()))
 
 
-def dense_pairs(pairs: np.ndarray, row: int, low: float, high: float, divisor: float, out: np.ndarray) -> None:
-    """The symmetric (B, N, N) matrix of the pair values ``pairs[:, row]`` (B, S, P+1) float32
-    (diagonal: the last entry), clipped to [low, high] and divided by ``divisor``, into ``out``."""
-    B, N = out.shape[:2]
-    dense = np.take(pairs[:, row], _dense_flat(N), axis=1).reshape(B, N, N)
+def dense_pairs(pairs: np.ndarray, row: int, first: int, low: float, high: float, divisor: float,
+                out: np.ndarray) -> None:
+    """The symmetric (n, N, N) matrices of the pair values ``pairs[row, first : first + n]``
+    (step-major, (S, B, P+1) float32; diagonal: the last entry), clipped to [low, high] and
+    divided by ``divisor``, into ``out``."""
+    n, N = out.shape[:2]
+    dense = np.take(pairs[row, first : first + n], _dense_flat(N), axis=1).reshape(n, N, N)
     np.maximum(dense, np.float32(low), out=dense)
     np.minimum(dense, np.float32(high), out=dense)
     out[...] = dense / np.float32(divisor)

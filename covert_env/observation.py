@@ -135,11 +135,10 @@ def dense_thresholds(sim: CovertSimulator, out: np.ndarray, divisor: float = 1.0
     """The known link thresholds for step t+1 as (B, N, N) dBm float32 (with ``b``, sub-env
     b's, (1, N, N)), clipped to [DBM_LOW, DBM_HIGH] (the diagonal's +inf is DBM_HIGH) and
     divided by ``divisor``, into ``out``."""
-    known = sim.window.known_threshold_dbm
-    if b is not None:
-        known = known[b : b + 1]
-    row = min(sim.t - sim.sensed_at, known.shape[1] - 1)
-    kernels.get(sim.backend).dense_pairs(known, row, _F32(DBM_LOW), _F32(DBM_HIGH), _F32(divisor), out)
+    known = sim.window.known_by_step
+    row = min(sim.t - sim.sensed_at, known.shape[0] - 1)
+    kernels.get(sim.backend).dense_pairs(known, row, 0 if b is None else b, _F32(DBM_LOW), _F32(DBM_HIGH),
+                                         _F32(divisor), out)
     return out
 
 

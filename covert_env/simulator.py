@@ -68,12 +68,26 @@ class Window:
     detection_draw: np.ndarray | None  # (B, S) uniforms for the radiometer's detection flag
 
     @property
+    def threshold_by_step(self) -> np.ndarray:
+        """``threshold_dbm`` as it is stored, step-major (S, B, P+1): a step reads one block."""
+        return self.threshold_dbm.transpose(1, 0, 2)
+
+    @property
+    def known_by_step(self) -> np.ndarray:
+        """``known_threshold_dbm`` as it is stored, step-major (S or 1, B, P+1)."""
+        return self.known_threshold_dbm.transpose(1, 0, 2)
+
+    @property
     def nbytes(self) -> int:
-        """Bytes held (broadcast views count once)."""
-        arrays = {id(a): a for a in (self.uav_positions, self.forecast, self.threshold_dbm, self.known_threshold_dbm,
-                                     self.required_power_dbm, self.detection_draw) if a is not None}
-        return sum(a.nbytes if a.flags.owndata else (a.base.nbytes if a.base is not None else a.nbytes)
-                   for a in arrays.values())
+        """Bytes held (views of one buffer count once)."""
+        arrays = [a for a in (self.uav_positions, self.forecast, self.threshold_dbm, self.known_threshold_dbm,
+                              self.required_power_dbm, self.detection_draw) if a is not None]
+        owners = {}
+        for a in arrays:
+            while a.base is not None and isinstance(a.base, np.ndarray):
+                a = a.base
+            owners[id(a)] = a.nbytes
+        return sum(owners.values())
 
 
 class CovertSimulator:
@@ -115,19 +129,20 @@ class CovertSimulator:
         self._rngs = list(rngs)
         self.node_positions = np.stack([channel.place_nodes(cfg, rng) for rng in self._rngs])  # (B, N, 3)
         self.centre_xy = np.full(2, cfg.area_m / 2.0)
-        swarm_rngs = [rng.spawn(1)[0] for rng in self._rngs]
-        self._sensing_rngs = [rng.spawn(1)[0] for rng in self._rngs]
-        self._detection_rngs = [rng.spawn(1)[0] for rng in self._rngs]
+        children = [rng.spawn(3) for rng in self._rngs]  # as three spawn(1) calls, in this order
+        swarm_rngs = [c[0] for c in children]
+        self._sensing_rngs = [c[1] for c in children]
+        self._detection_rngs = [c[2] for c in children]
         diff = self.node_positions[:, self._pair_i] - self.node_positions[:, self._pair_j]
         distance = np.sqrt((diff * diff).sum(axis=-1))  # (B, P)
         g = cfg.ground
         self._mean_threshold = g.target_snr_linear * g.noise_power_w * distance**g.ground_path_loss_exponent
         self._mean_threshold_dbm = np.ascontiguousarray(_dbm_f32(self._mean_threshold))
         # What a controller sees when fading is hidden: an outage target on Rayleigh links.
-        self._outage_threshold_dbm = self._with_diagonal(
-            _dbm_f32(self._mean_threshold / -np.log1p(-g.outage_probability)))[:, None]
+        outage = self._with_diagonal(_dbm_f32(self._mean_threshold / -np.log1p(-g.outage_probability)))[None]
+        self._outage_threshold_dbm = outage.transpose(1, 0, 2)  # (B, 1, P+1), stored step-major
         self._outage_required_dbm = np.empty((B, 1, N), dtype=np.float32)
-        kernels.get(self.backend).required_power(self._outage_threshold_dbm, g.required_links, self._outage_required_dbm)
+        kernels.get(self.backend).required_power(outage, g.required_links, self._outage_required_dbm)
         self._swarm = SwarmBatch(cfg, self.centre_xy, swarm_rngs)
         # The swarm starts early enough for the longest track any sensing setting asks for,
         # so its flight does not depend on the delay.
@@ -166,9 +181,9 @@ class CovertSimulator:
         w, j = self.window, self.t - self.sensed_at
         self.uav_positions = w.uav_positions[:, j]
         self.tx_power = power = np.ascontiguousarray(power, dtype=np.float64)
-        self._threshold_row = w.threshold_dbm[:, j]
+        self._threshold_row = w.threshold_by_step[j]
         # the kernels write this step's outcome over the last one (info() hands out copies)
-        k.links(w.threshold_dbm, j, np.log10(np.maximum(power, 1e-300)), cfg.ground.required_links, self.out_links,
+        k.links(w.threshold_by_step, j, np.log10(np.maximum(power, 1e-300)), cfg.ground.required_links, self.out_links,
                 self.num_satisfied, self.connected_pairs, self.largest_component)
         self.connected = self.largest_component == 1.0
         # the true air-ground gains (B, 1, L, N), so received power is exact
@@ -256,7 +271,8 @@ class CovertSimulator:
         fading_known = cfg.ground.fading_known or cfg.ground.fading == "none"
         if self._threshold_row is not None:  # the last step's row outlives the buffer it is in
             self._threshold_row = self._threshold_row.copy()
-        threshold, required, nu = self._window_buffers()
+        by_step, required, nu = self._window_buffers()
+        threshold = by_step.transpose(1, 0, 2)  # (B, S, P+1)
         k = kernels.get(self.backend)
         chunk = len(nu)
         for b0 in range(0, B, chunk):
@@ -266,7 +282,7 @@ class CovertSimulator:
             np.maximum(log_nu, np.float32(1e-30), out=log_nu)  # a float32 draw can be exactly 0
             np.log(log_nu, out=log_nu)
             # thr = mean / nu, in dBm: mean_dbm - 10 log10(nu); tau_i(C) when the CU knows the fading
-            k.window_thresholds(log_nu, self._mean_threshold_dbm[part], C if fading_known else 0, threshold[part],
+            k.window_thresholds(log_nu, self._mean_threshold_dbm[part], C if fading_known else 0, by_step, b0,
                                 required[part])
         if fading_known:
             known = threshold
@@ -297,7 +313,7 @@ class CovertSimulator:
             S = cfg.sensing.sensing_interval
             B, N = self.num_envs, cfg.ground.num_nodes
             P = len(self._pair_i)
-            threshold = np.empty((B, S, P + 1), dtype=np.float32)
+            threshold = np.empty((S, B, P + 1), dtype=np.float32)  # step-major: a step reads one block
             threshold[..., P] = np.inf
             chunk = min(B, max(1, _CHUNK_BYTES // (S * N * N * 4)))
             self._buffers = (threshold, np.empty((B, S, N), dtype=np.float32),
@@ -318,8 +334,8 @@ class CovertSimulator:
     @property
     def known_threshold_dbm_next(self) -> np.ndarray:
         """Link thresholds (B, P+1) dBm float32 the CU can use for step t+1 (pairs, then +inf)."""
-        w = self.window
-        return w.known_threshold_dbm[:, min(self.t - self.sensed_at, w.known_threshold_dbm.shape[1] - 1)]
+        known = self.window.known_by_step
+        return known[min(self.t - self.sensed_at, known.shape[0] - 1)]
 
     @property
     def required_power_dbm_next(self) -> np.ndarray:

@@ -55,14 +55,20 @@ def test_window_thresholds_and_required_power_agree(N, C):
     log_nu[:, 0, : P // 2] = np.round(log_nu[:, 0, : P // 2])
     log_nu[:, 1, 0] = np.log(np.float32(1e-30))
     mean = rng.uniform(-30.0, 10.0, (n, P)).astype(np.float32)
-    threshold = np.full((n, S, P + 1), np.inf, dtype=np.float32)
-    required = np.zeros((n, S, N), dtype=np.float32)
-    a, b = _both("window_thresholds", log_nu, mean, C, outputs=[threshold, required])
-    _assert_same(a, b)
-    thr = a[0]
+    results = []
+    for k in (NUMPY, NUMBA):  # sub-envs 1 .. n of n + 2, stored step-major
+        threshold = np.full((S, n + 2, P + 1), np.inf, dtype=np.float32)
+        required = np.zeros((n, S, N), dtype=np.float32)
+        k.window_thresholds(log_nu.copy(), mean, C, threshold, 1, required)
+        results.append((threshold, required))
+    _assert_same(*results)
+    threshold, required = results[0]
+    assert np.isinf(threshold[:, [0, n + 1]]).all()  # the other sub-envs untouched
+    thr = threshold[:, 1 : n + 1].transpose(1, 0, 2)  # (n, S, P+1)
+    np.testing.assert_array_equal(thr[..., :P], log_nu * kernels.DB_PER_NEPER + mean[:, None])
     by_hand = np.sort(thr[..., dense_pair_index(N)], axis=-1)[..., C - 1]  # the C-th smallest per row
-    np.testing.assert_array_equal(a[1], by_hand)
-    _assert_same(*_both("required_power", thr, C, outputs=[required]))
+    np.testing.assert_array_equal(required, by_hand)
+    _assert_same(*_both("required_power", np.ascontiguousarray(threshold[:, 1 : n + 1]), C, outputs=[required]))
 
 
 def _log10_power_at(dbm: float, below: bool) -> float:
@@ -93,7 +99,8 @@ def test_links_and_components_agree(N):
     log10_power[2, 0], log10_power[3, 0] = _log10_power_at(at, below=False), _log10_power_at(at, below=True)
     assert log10_power[2, 0] * 10.0 + 30.0 == at > log10_power[3, 0] * 10.0 + 30.0
     outputs = [np.zeros((B, N), np.intp), np.zeros(B, np.intp), np.zeros(B), np.zeros(B)]
-    a, b = _both("links", threshold, 1, log10_power, min(5, N - 1), outputs=outputs)
+    by_step = np.ascontiguousarray(threshold.transpose(1, 0, 2))  # as the window stores them
+    a, b = _both("links", by_step, 1, log10_power, min(5, N - 1), outputs=outputs)
     _assert_same(a, b)
     assert a[0][0].sum() == 0 and a[2][0] == 0.0 and a[3][0] == 1.0 / N
     assert (a[0][1] == N - 1).all() and a[2][1] == 1.0 and a[3][1] == 1.0
@@ -121,18 +128,20 @@ def test_detection_agrees_with_numpys_pairwise_sums(N, detector):
 def test_dense_pairs_and_squared_distance_agree():
     rng = np.random.default_rng(3)
     N, B, S = 30, 4, 3
-    pairs = rng.uniform(-200.0, 100.0, (B, S, N * (N - 1) // 2 + 1)).astype(np.float32)
+    pairs = rng.uniform(-200.0, 100.0, (S, B, N * (N - 1) // 2 + 1)).astype(np.float32)  # step-major
     pairs[..., -1] = np.inf
     for low, high, divisor in ((-120.0, 60.0, 1.0), (-120.0, 60.0, 10.0)):
         out = np.zeros((B, N, N), np.float32)
-        args = (pairs, 2, np.float32(low), np.float32(high), np.float32(divisor))
+        args = (pairs, 2, 0, np.float32(low), np.float32(high), np.float32(divisor))
         a, b = _both("dense_pairs", *args, outputs=[out])
         _assert_same(a, b)
         assert (np.diagonal(a[0], axis1=1, axis2=2) == np.float32(high) / np.float32(divisor)).all()
-    for k in (NUMPY, NUMBA):  # into a strided view, as the node observation does
-        rows = np.zeros((B, N, 7 + N), np.float32)
-        k.dense_pairs(pairs, 2, np.float32(-120), np.float32(60), np.float32(10), rows[..., 7:])
-        np.testing.assert_array_equal(rows[..., 7:], a[0])
+        by_hand = np.minimum(np.maximum(pairs[2][:, dense_pair_index(N)], np.float32(low)), np.float32(high))
+        np.testing.assert_array_equal(a[0], by_hand / np.float32(divisor))
+    for k in (NUMPY, NUMBA):  # sub-env 3 alone, into a strided view, as the node observation does
+        rows = np.zeros((1, N, 7 + N), np.float32)
+        k.dense_pairs(pairs, 2, 3, np.float32(-120), np.float32(60), np.float32(10), rows[..., 7:])
+        np.testing.assert_array_equal(rows[0, :, 7:], a[0][3])
         assert (rows[..., :7] == 0).all()
     uav = rng.uniform(0, 2000, (B, S + 2, 4, 3))[:, 1:-1]  # a strided view, as the window's
     nodes = rng.uniform(0, 2000, (B, N, 3))
