@@ -13,7 +13,7 @@ from gymnasium import spaces
 
 from .actions import action_to_power, check_action
 from .config import ScenarioConfig
-from .env_args import build_config, check_render_mode, resolve_predictor
+from .env_args import build_config, check_render_mode, document, resolve_predictor
 from .observation import CentralObserver, central_flat_space, central_space, flatten_central
 from .render import RenderingMixin
 from .simulator import CovertSimulator
@@ -75,19 +75,21 @@ class CovertCommEnv(RenderingMixin, gym.Env):
 
     ## Info
 
-    At reset and every step: ``uav_positions`` (L, 3) m, ``node_positions``
-    (N, 3) m, ``tx_power`` (N,) W, ``received_power`` (L,) W, ``rx_ratio``,
-    ``detected``, ``out_links`` (N,), ``connected``, plus
-    ``link_satisfaction``, ``forecast_next`` (L, 3) m, ``steps_since_sensing``.
+    At reset and every step, a dict of:
+
+    INFO_CONTRACT
 
     ## Arguments
 
-    ``preset`` (``"paper"``, ``"hard"``, ``"flocking"``, ``"patrol"``), a
+    ``preset`` (default ``"paper"``; :data:`covert_env.config.PRESETS`), a
     ``config`` (:class:`ScenarioConfig`), any flat configuration field (e.g.
     ``uav_altitude_m=150.0``), ``predictor`` (``"oracle"``, a name in
     ``predictors.available()`` or a Predictor), ``render_mode``,
     ``flatten_observation``, ``backend`` (the step's kernels, ``"numba"`` or ``"numpy"``:
-    the same numbers, see :mod:`covert_env.kernels`). An unknown keyword is a ``TypeError``.
+    the same numbers, see :mod:`covert_env.kernels`). An unknown keyword is a ``TypeError``,
+    a misspelled preset a ``ValueError`` with a did-you-mean. The presets:
+
+    PRESET_LIST
 
     ## Example
 
@@ -151,3 +153,6 @@ class CovertCommEnv(RenderingMixin, gym.Env):
     def _observe(self):
         obs = self._observer.observe(self.sim, 0)
         return flatten_central(obs, batched=False) if self.flatten_observation else obs
+
+
+CovertCommEnv.__doc__ = document(CovertCommEnv.__doc__)  # the presets and the info contract

@@ -25,7 +25,11 @@ from typing import Any
 
 from baselines.rl_spec import TrainSpec
 
+from .settings import add_set_argument
+
 _D = TrainSpec()
+#: --kind when none is given: each engine's default (RLlib trains only the shared per-node policy)
+DEFAULT_KIND = {"sb3": _D.kind, "rllib": "shared"}
 
 
 def register(subparsers: Any) -> None:
@@ -40,29 +44,30 @@ def register(subparsers: Any) -> None:
             "uninterrupted run)."
         ),
     )
-    p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3", help="training library (default sb3)")
-    p.add_argument("--kind", choices=("central", "shared"), default="central",
+    p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3", help="training library")
+    p.add_argument("--kind", choices=("central", "shared"), default=None,
                    help="central: rows from the central unit's observation (controller rl); shared: each node on "
-                        "its own PettingZoo observation (controller rl_shared). --engine rllib trains shared only")
-    p.add_argument("--preset", default=_D.preset, help=f"scenario preset (default {_D.preset})")
-    p.add_argument("--predictor", default=_D.predictor, help=f"the env's UAV forecaster (default {_D.predictor})")
-    p.add_argument("--timesteps", type=int, default=_D.env_steps, help=f"scenario steps (default {_D.env_steps})")
-    p.add_argument("--seed", type=int, default=_D.seed, help="seed of torch, numpy and the scenarios (default 0)")
-    p.add_argument("--n-envs", type=int, default=_D.n_envs, help=f"environments stepped together (default {_D.n_envs})")
-    p.add_argument("--n-steps", type=int, default=_D.n_steps, help=f"steps per env per rollout (default {_D.n_steps})")
-    p.add_argument("--episode-steps", type=int, default=_D.episode_steps, help=f"steps per episode (default {_D.episode_steps})")
-    p.add_argument("--batch-size", type=int, default=_D.batch_size, help=f"node rows per minibatch (default {_D.batch_size})")
-    p.add_argument("--learning-rate", type=float, default=_D.learning_rate, help=f"Adam step size (default {_D.learning_rate})")
+                        "its own PettingZoo observation (controller rl_shared); None: the engine's default, "
+                        f"{', '.join(f'{k} with --engine {e}' for e, k in DEFAULT_KIND.items())} (its only kind)")
+    p.add_argument("--preset", default=_D.preset, help="scenario preset")
+    p.add_argument("--predictor", default=_D.predictor, help="the env's UAV forecaster")
+    p.add_argument("--timesteps", type=int, default=_D.env_steps, help="scenario steps")
+    p.add_argument("--seed", type=int, default=_D.seed, help="seed of torch, numpy and the scenarios")
+    p.add_argument("--n-envs", type=int, default=_D.n_envs, help="environments stepped together")
+    p.add_argument("--n-steps", type=int, default=_D.n_steps, help="steps per env per rollout")
+    p.add_argument("--episode-steps", type=int, default=_D.episode_steps, help="steps per episode")
+    p.add_argument("--batch-size", type=int, default=_D.batch_size, help="node rows per minibatch")
+    p.add_argument("--learning-rate", type=float, default=_D.learning_rate, help="Adam step size")
     p.add_argument("--detection-weight", type=float, default=_D.detection_weight,
-                   help="weight of the per-node detection blame, in units of N x detection_penalty (default 2)")
-    p.add_argument("--checkpoint-every", type=int, default=_D.checkpoint_every, help="episodes between checkpoints (default 1)")
-    p.add_argument("--out", default=None, help="model .zip (default outputs/train-rl/ppo_<preset>.zip); "
-                                               "with --engine rllib a checkpoint folder")
-    p.add_argument("--log", default=None, help="learning-curve CSV (default <out without .zip>.csv)")
+                   help="weight of the per-node detection blame, in units of N x detection_penalty")
+    p.add_argument("--checkpoint-every", type=int, default=_D.checkpoint_every, help="episodes between checkpoints")
+    p.add_argument("--out", default=None, help="model .zip, with --engine rllib a checkpoint folder; None: "
+                                               "outputs/train-rl/ppo_<preset>.zip (rllib: outputs/train-rl/rllib_<preset>)")
+    p.add_argument("--log", default=None, help="learning-curve CSV; None: <out without .zip>.csv")
     p.add_argument("--resume", action="store_true", help="continue from the latest checkpoint")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    p.add_argument("--address", default=None, help="--engine rllib: Ray cluster to join (default: a local Ray instance)")
-    p.add_argument("--num-env-runners", type=int, default=1, help="--engine rllib: env runner processes (default 1)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--address", default=None, help="--engine rllib: Ray cluster to join; None: a local Ray instance")
+    p.add_argument("--num-env-runners", type=int, default=1, help="--engine rllib: env runner processes")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_train)
 
@@ -71,21 +76,25 @@ def register(subparsers: Any) -> None:
         help="evaluate a learned policy against closed form, covertness-first, silence and full power",
         description="Run a policy (SB3 zip or RLlib checkpoint folder) and references on the same seeds.",
     )
-    e.add_argument("--policy", default=None, help="policy file or RLlib checkpoint (default: the shipped one for --preset)")
-    e.add_argument("--preset", default="hard_flocking", help="scenario preset (default hard_flocking)")
-    e.add_argument("--predictor", default=None, help="the env's forecaster (default: the one the policy was trained with)")
-    e.add_argument("--seeds", type=int, default=4, help="episodes, seeds 1000 .. 1000+seeds-1 (default 4)")
-    e.add_argument("--steps", type=int, default=400, help="steps per episode (default 400)")
+    e.add_argument("--policy", default=None, help="policy file or RLlib checkpoint; None: the shipped one for --preset")
+    e.add_argument("--preset", default="hard_flocking", help="scenario preset")
+    e.add_argument("--predictor", default=None, help="the env's forecaster, a name or NAME:PATH for a model file; None: the one the policy was trained with")
+    e.add_argument("--seeds", type=int, default=4, help="episodes, seeds 1000 .. 1000+seeds-1")
+    e.add_argument("--steps", type=int, default=400, help="steps per episode")
     e.add_argument("--no-references", action="store_true", help="evaluate the policy only")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
+    add_set_argument(e)
     e.set_defaults(func=cmd_eval)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     out = Path(args.out or f"outputs/train-rl/{'rllib' if args.engine == 'rllib' else 'ppo'}_{args.preset}"
                + ("" if args.engine == "rllib" else ".zip"))
+    kind = args.kind or DEFAULT_KIND[args.engine]
+    if args.engine == "rllib" and kind != "shared":
+        raise ValueError(f"--engine rllib trains the shared per-node policy only (--kind shared), got --kind {kind}")
     spec = TrainSpec(
-        preset=args.preset, predictor=args.predictor, kind=args.kind, env_steps=args.timesteps, seed=args.seed,
+        preset=args.preset, predictor=args.predictor, kind=kind, env_steps=args.timesteps, seed=args.seed,
         n_envs=args.n_envs, n_steps=args.n_steps, episode_steps=args.episode_steps, batch_size=args.batch_size,
         learning_rate=args.learning_rate, detection_weight=args.detection_weight,
         checkpoint_every=args.checkpoint_every,
@@ -118,11 +127,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def load_controller(policy: str | None, preset: str, predictor: str | None) -> Any:
-    """A policy controller from a zip (rl or rl_shared, by its metadata) or an RLlib checkpoint folder."""
+def load_controller(policy: str | None, preset: str, predictor: str | None, overrides: dict | None = None) -> Any:
+    """A policy controller from a zip (rl or rl_shared, by its metadata) or an RLlib checkpoint folder,
+    on ``preset`` with configuration ``overrides`` (``--set``)."""
     from covert_env.config import make_config
 
-    config = make_config(preset)
+    config = make_config(preset, **(overrides or {}))
     if policy is not None and Path(policy).is_dir():
         from baselines.rllib_policy import RLlibPolicy
 
@@ -134,7 +144,7 @@ def load_controller(policy: str | None, preset: str, predictor: str | None) -> A
 
         return SharedRLPolicy(config, path=policy)
     return RLPolicy(config, path=policy, preset=preset if policy is None else None,
-                    predictor=predictor or "gkae")
+                    predictor=(predictor or "gkae").partition(":")[0])  # gkae:PATH runs the gkae policy
 
 
 EVAL_COLUMNS = (("reward", "mean_reward"), ("detected", "detection_rate"), ("links>=C", "link_satisfaction"),
@@ -153,15 +163,24 @@ def cmd_eval(args: argparse.Namespace) -> int:
     for key in ("seeds", "steps"):
         if getattr(args, key) < 1:
             raise ValueError(f"--{key} must be a positive integer, got {getattr(args, key)!r}")
+    from .settings import parse_sets
+
+    overrides = parse_sets(args.set)
+    from covert_env.config import make_config
+
+    make_config(args.preset, **overrides)  # a bad setting fails here, naming the field
     torch.set_num_threads(1)
-    policy = load_controller(args.policy, args.preset, args.predictor)
+    from .cmd_simulate import predictor_from_cli
+
+    policy = load_controller(args.policy, args.preset, args.predictor, overrides)
     predictor = args.predictor or policy.predictor_name
+    forecaster = predictor_from_cli(predictor) if ":" in predictor else predictor  # NAME:PATH, a model file
     seeds = list(range(1000, 1000 + args.seeds))
     controllers: dict[str, Any] = {policy.name: policy}
     if not args.no_references:
         for name in ("per_node", "covert_first", "silence", "full_power"):
-            controllers[name] = baselines.get(name, args.preset)
-    results = {name: run_episodes(c, policy.config, seeds, args.steps, predictor=predictor).metrics.as_dict()
+            controllers[name] = baselines.get(name, policy.config)
+    results = {name: run_episodes(c, policy.config, seeds, args.steps, predictor=forecaster).metrics.as_dict()
                for name, c in controllers.items()}
     print(f"preset={args.preset} predictor={predictor} seeds={seeds[0]}..{seeds[-1]} steps={args.steps} "
           f"policy={policy.path}")
@@ -171,7 +190,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
     print("columns: " + ", ".join(f"{h} = {k}" for h, k in EVAL_COLUMNS))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        payload = {"preset": args.preset, "predictor": predictor, "seeds": seeds, "steps": args.steps,
+        payload = {"preset": args.preset, "set": overrides, "predictor": predictor, "seeds": seeds, "steps": args.steps,
                    "policy": str(policy.path), "results": results}
         Path(args.json).write_text(json.dumps(payload, indent=2))
     return 0
