@@ -7,7 +7,8 @@
   ``gymnasium.make("covert_env:CovertComm-v0")`` works without an import.
 * :class:`CovertCommVectorEnv`: B central units stepped as one numpy batch,
   ``gymnasium.make_vec("covert_env:CovertComm-v0", num_envs=B)``.
-* :class:`CovertSimulator`, :func:`make_config`: the plain-numpy model underneath.
+* :class:`CovertSimulator`, :func:`make_config`: the batch-first model underneath (its loops in
+  :mod:`covert_env.kernels`: compiled with numba, or the numpy reference).
 """
 
 from __future__ import annotations

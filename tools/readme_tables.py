@@ -195,13 +195,20 @@ def eval_rl_table(payload: dict[str, Any]) -> str:
 
 
 def throughput_table(payload: dict[str, Any]) -> str:
-    """``python benchmarks/throughput.py --json``: env-steps/s of every env form, with the reference."""
+    """``python benchmarks/throughput.py --json``: env-steps/s of every env form, with the reference
+    (the ratio is of CPU-time rates, the less load-sensitive ones)."""
     rows = payload["rows"]
-    ref = next((r["env_steps_per_s"] for r in rows if r["env"].startswith("mpe2")), float("nan"))
+    ref = next((r["cpu_env_steps_per_s"] for r in rows if r["env"].startswith("mpe2")), float("nan"))
     body = [[r["env"], r["size"], f"{r['env_steps_per_s']:.0f}", f"{r['cpu_env_steps_per_s']:.0f}",
-             f"{r['env_steps_per_s'] / ref:.1f}", f"{r['mb_per_env']:.3f}", f"{r['reset_s']:.3f}"] for r in rows]
-    note = (f"One thread; wall-clock and CPU-time env-steps/s (median of timed runs), memory per sub-env and the "
-            f"time of one reset of the batch; load average {payload['load_average']:.1f} during the run.")
+             f"{r['cpu_env_steps_per_s'] / ref:.1f}", f"{r['mb_per_env']:.3f}", f"{r['reset_s']:.3f}"] for r in rows]
+    backend = payload.get("backend", "numpy")
+    note = (f"One thread, {backend} kernels; wall-clock and CPU-time env-steps/s (median of "
+            f"{payload.get('repeats', 3)} timed runs), memory per sub-env and the time of one reset of the batch; "
+            f"load average {payload['load_average']:.1f} during the run.")
+    compiled = payload.get("compile") or {}
+    if compiled:
+        note += (f" The compiled kernels took {compiled['first_s']:.1f} CPU s to compile in a first process and "
+                 f"{compiled['cached_s']:.2f} CPU s to load from numba's cache in a second.")
     header = ["environment", "size", "env-steps/s", "cpu env-steps/s", "x simple_spread", "MB/env", "reset (s)"]
     return _markdown(header, body) + "\n\n" + note
 
