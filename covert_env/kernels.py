@@ -11,7 +11,7 @@ time); the step and the window build that call them live in
 
 Both give the same numbers bit for bit: the compiled loops do the same IEEE operations
 in the same order (sums over nodes follow numpy's pairwise summation), and every
-transcendental function (exp, log10, log1p, powers) stays in numpy, outside the
+transcendental function (exp, log, log10, log1p, powers) stays in numpy, outside the
 kernels, on both paths. Random numbers are drawn by each sub-env's own
 ``np.random.Generator`` into arrays, then handed to the kernels.
 

@@ -195,19 +195,24 @@ class SwarmBatch:
         x = x0[:, None, :] + np.cumsum(dt * (cfg.uav_speed_mps * np.cos(phi) + self._wind[0]), axis=1)
         y = y0[:, None, :] + np.cumsum(dt * (cfg.uav_speed_mps * np.sin(phi) + self._wind[1]), axis=1)
         # step k+1 averages over the neighbours at the positions before it (k = 0 is the current one)
-        before_x = np.concatenate([x0[:, None], x[:, :-1]], axis=1).transpose(2, 0, 1)  # (L, g, m)
-        before_y = np.concatenate([y0[:, None], y[:, :-1]], axis=1).transpose(2, 0, 1)
-        complete = np.ones((g, m), dtype=bool)
+        before_x = np.ascontiguousarray(np.concatenate([x0[:, None], x[:, :-1]], axis=1).transpose(2, 0, 1))
+        before_y = np.ascontiguousarray(np.concatenate([y0[:, None], y[:, :-1]], axis=1).transpose(2, 0, 1))
+        complete = np.ones((g, m), dtype=bool)  # before_x, before_y: (L, g, m)
         for l in range(1, before_x.shape[0]):  # each pair once: its distance is the same both ways
             dx = before_x[l] - before_x[:l]
             dy = before_y[l] - before_y[:l]
             complete &= (dx * dx + dy * dy <= self._d2).all(axis=0)  # (g, m)
         filled = np.where(complete.all(axis=1), m, np.argmin(complete, axis=1))
-        keep = np.arange(m)[None, :] < filled[:, None]
-        block = out[group, start:]
-        block[..., 0] = np.where(keep[..., None], x, block[..., 0])
-        block[..., 1] = np.where(keep[..., None], y, block[..., 1])
-        out[group, start:] = block
+        rows = group if len(group) < out.shape[0] else slice(None)  # group is sorted: all swarms, or some
+        if (filled == m).all():  # every swarm stays complete: the whole block is the closed form
+            out[rows, start:, :, 0] = x
+            out[rows, start:, :, 1] = y
+        else:
+            keep = np.arange(m)[None, :] < filled[:, None]
+            block = out[rows, start:]
+            block[..., 0] = np.where(keep[..., None], x, block[..., 0])
+            block[..., 1] = np.where(keep[..., None], y, block[..., 1])
+            out[rows, start:] = block
         moved = filled > 0
         last = np.maximum(filled - 1, 0)
         rows = np.arange(g)

@@ -170,18 +170,22 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         """The (N,) action vector from a dict of per-agent actions, checked."""
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict of agent -> action, got {type(actions).__name__}")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"actions missing for agent(s) {missing}")
-        unknown = [a for a in actions if a not in self._index]
-        if unknown:
-            raise ValueError(f"actions given for unknown agent(s) {unknown}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}")
+        every = len(self.agents) == len(self.possible_agents)
+        if not (every and actions.keys() == self._index.keys()):  # the usual case: one comparison
+            missing = [a for a in self.agents if a not in actions]
+            if missing:
+                raise ValueError(f"actions missing for agent(s) {missing}")
+            unknown = [a for a in actions if a not in self._index]
+            if unknown:
+                raise ValueError(f"actions given for unknown agent(s) {unknown}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}")
         raw = np.empty(len(self.possible_agents))
         values = [actions[agent] for agent in self.agents]
         if _one_number_arrays(values):
             try:  # the usual input, checked as one vector; a bad entry is named by the loop below
-                raw[[self._index[agent] for agent in self.agents]] = check_actions(
-                    np.concatenate(values), (len(values),), name="actions")
+                checked = check_actions(np.concatenate(values), (len(values),), name="actions")
+                if every:  # self.agents is possible_agents, in order
+                    return checked
+                raw[[self._index[agent] for agent in self.agents]] = checked
                 return raw
             except ValueError:
                 pass

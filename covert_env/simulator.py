@@ -45,8 +45,8 @@ from .mobility import SwarmBatch
 
 ORACLE = "oracle"
 
-#: the dense (N, N) link thresholds of a window are built for this many bytes of sub-envs at
-#: a time, so temporaries stay in cache
+#: a window's fading draws (and the numpy kernels' dense (N, N) thresholds) are made for this
+#: many bytes of sub-envs at a time, so temporaries stay in cache
 _CHUNK_BYTES = 2**20
 
 
@@ -57,7 +57,8 @@ class Window:
     Link thresholds (the power node i needs to reach j at the target SNR) are kept in dBm,
     float32, per node pair i < j (P = N(N-1)/2) plus a last column of +inf for the diagonal
     (see :func:`covert_env.channel.dense_pair_index`): the physics compares powers with
-    exactly these values, and the CU observes exactly these values."""
+    exactly these values, and the CU observes exactly these values. They are stored
+    step-major (:attr:`threshold_by_step`); the (B, S, P+1) fields are views."""
 
     start: int
     uav_positions: np.ndarray  # (B, S, L, 3) m, true
