@@ -37,6 +37,7 @@ _F32 = np.float32
 
 
 _TINY_0D = np.array(1e-30, _F32)  # below every clip range, so log10 never sees 0
+_DBM_LOW_F32, _DBM_HIGH_F32 = _F32(DBM_LOW), _F32(DBM_HIGH)
 
 
 def _clip(x: np.ndarray, low: float, high: float) -> np.ndarray:
@@ -137,7 +138,7 @@ def dense_thresholds(sim: CovertSimulator, out: np.ndarray, divisor: float = 1.0
     divided by ``divisor``, into ``out``."""
     known = sim.window.known_by_step
     row = min(sim.t - sim.sensed_at, known.shape[0] - 1)
-    kernels.get(sim.backend).dense_pairs(known, row, 0 if b is None else b, _F32(DBM_LOW), _F32(DBM_HIGH),
+    kernels.get(sim.backend).dense_pairs(known, row, 0 if b is None else b, _DBM_LOW_F32, _DBM_HIGH_F32,
                                          _F32(divisor), out)
     return out
 
