@@ -301,6 +301,7 @@ def check_policy_scenario(meta: Mapping[str, Any], config: ScenarioConfig, path:
     if check_fields:
         # a field the file predates is taken at its default (new fields default to the old behaviour)
         saved = {**ScenarioConfig().to_dict(), **meta.get("scenario", {})}
+        saved = {k: tuple(v) if isinstance(v, list) else v for k, v in saved.items()}  # JSON stores tuples as lists
         diff = {k: (saved.get(k), v) for k, v in config.to_dict().items()
                 if k not in _IGNORED_FIELDS and saved.get(k) != v}
         if diff:
