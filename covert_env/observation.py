@@ -284,9 +284,12 @@ class NodeObserver:
         c._convert(sim)
         B, S, N = w.required_power_dbm.shape
         L = cfg.uav.num_uavs
-        block = np.empty((B, S, N, node_observation_size(cfg)), dtype=_F32)
+        shape = (B, S, N, node_observation_size(cfg))
+        if getattr(self, "_block", None) is None or self._block.shape != shape:  # rewritten every window
+            self._block = np.empty(shape, dtype=_F32)
+        block = self._block
         block[..., 0] = c._required_action
-        block[..., 1] = _clip(w.required_power_dbm.astype(_F32), DBM_LOW, DBM_HIGH) / _F32(10.0)
+        block[..., 1] = c._required_dbm / _F32(10.0)
         block[..., 2:4] = ((sim.node_positions[:, :, :2] - sim.centre_xy) / cfg.ground.cluster_side_m)[:, None]
         block[..., 4] = (np.arange(S, dtype=_F32) / S)[None, :, None]
         rel = w.forecast[:, :, None, :, :2] - sim.node_positions[:, None, :, None, :2]  # (B, S, N, L, 2) m
@@ -296,7 +299,6 @@ class NodeObserver:
         margin_db = c._gain_db.transpose(0, 1, 3, 2) + _F32(
             10.0 * math.log10(cfg.ground.max_power_w / cfg.detection.detection_threshold_w))
         block[..., lay["uav_margin_db_over_10"]] = _clip(margin_db, GAIN_DB_LOW, -GAIN_DB_LOW) / _F32(10.0)
-        self._block = block
 
     def observe(self, sim: CovertSimulator, b: int | None = None) -> np.ndarray:
         """Every sub-env's rows (B, N, D), or with ``b``, sub-env b's (N, D)."""
