@@ -271,3 +271,91 @@ def dense_pairs(pairs, row, first, low, high, divisor, out):
         for i in range(N):
             for k in range(i):
                 o[i, k] = o[k, i]
+
+
+# ------------------------------------------------ fused: one call per step (a batch of one pays no overheads)
+
+@njit(["boolean(float32[::1], float64, float64, float64[::1])", "boolean(float64[::1], float64, float64, float64[::1])"],
+      **_OPTIONS)
+def power_argument(action, half_span, offset, out):
+    for i in range(action.shape[0]):
+        a = np.float64(action[i])
+        if not np.isfinite(a):
+            return False
+        a = max(min(a, 1.0), -1.0)
+        out[i] = -np.inf if a <= -1.0 else half_span * a + offset
+    return True
+
+
+@njit("void(float32[:, :, ::1], int64, float64[:, ::1], float64[:, ::1], int64, int64[::1], float64[:, :, :, :], "
+      "float64[:, :, ::1], float64[:, :, :, ::1], boolean, int64, float64, float64[::1], int64[:, ::1], int64[::1], "
+      "float64[::1], float64[::1], float64[::1], boolean[::1], float64[:, ::1], float64[::1], float64[::1], "
+      "float64[:, ::1], float64[::1], boolean[::1], float64[::1])", **_OPTIONS)
+def step(threshold, row, log10_power, power, links_needed, sinks, uav, nodes, gain, compute_gain, detector,
+         threshold_w, weights, out_links, satisfied, connected_pairs, largest_component, sink_reach, connected,
+         received, rx_ratio, total_power, uav_probability, probability, detected, reward_out):
+    links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied, connected_pairs, largest_component,
+          sink_reach)
+    for b in range(connected.shape[0]):
+        connected[b] = largest_component[b] == 1.0
+    if compute_gain:
+        squared_distance(uav, nodes, gain)
+        g = gain.reshape(-1)
+        for i in range(g.shape[0]):
+            g[i] = 1.0 / g[i]  # IEEE division: numpy's np.divide(1.0, d2) bit for bit
+    detect(gain, 0, power, detector, threshold_w, received, rx_ratio, total_power, uav_probability, probability,
+           detected)
+    if detector != 2:
+        reward(satisfied, probability, total_power, weights, reward_out)
+
+
+_LOW_DBM, _HIGH_DBM, _ONE, _TEN = np.float32(-120.0), np.float32(60.0), np.float32(1.0), np.float32(10.0)
+_LOW_RATIO, _HIGH_RATIO = np.float32(-6.0), np.float32(6.0)
+
+
+@njit(inline="always")
+def _clip_ratio(x):
+    x = _LOW_RATIO if x < _LOW_RATIO else x  # as np.maximum, then np.minimum (NaN stays NaN)
+    return _HIGH_RATIO if x > _HIGH_RATIO else x
+
+
+@njit("void(float32[:, :, ::1], float32[:, :, ::1], float32[:, :, ::1], float32[:, :, :, ::1], float32[:, :, :, ::1], "
+      "int64, float32[:, :, ::1], int64, int64, float64, float32[::1], float32[:, :], float32[:, :], float32[:, :, :], "
+      "float32[:, :, :], float32[:, :, :], float32[:, :, :], float32[:, :], float32[:, :])", **_OPTIONS)
+def central_observation(required_dbm, required_action, node_xy, forecast, gain_db, j, known, known_row, first, age,
+                        log_ratio, out_dbm, out_action, out_links, out_xy, out_forecast, out_gain, out_age, out_ratio):
+    n, N = out_dbm.shape
+    L = out_forecast.shape[1]
+    dense_pairs(known, known_row, first, _LOW_DBM, _HIGH_DBM, _ONE, out_links)
+    age32 = np.float32(age)
+    for b in range(n):
+        e = first + b
+        for i in range(N):
+            out_dbm[b, i] = required_dbm[e, j, i]
+            out_action[b, i] = required_action[e, j, i]
+            out_xy[b, i, 0] = node_xy[e, i, 0]
+            out_xy[b, i, 1] = node_xy[e, i, 1]
+        for l in range(L):
+            for c in range(3):
+                out_forecast[b, l, c] = forecast[e, j, l, c]
+            for i in range(N):
+                out_gain[b, l, i] = gain_db[e, j, l, i]
+        out_age[b, 0] = age32
+        out_ratio[b, 0] = _clip_ratio(log_ratio[b])
+
+
+@njit("void(float32[:, :, :, ::1], int64, int64, float32[::1], int64[:, ::1], int64, boolean[::1], float32[:, :, ::1], "
+      "int64, float32[:, :, ::1])", **_OPTIONS)
+def node_observation(block, j, first, log_ratio, out_links, links_needed, detected, known, known_row, out):
+    n, N, D = out.shape
+    for b in range(n):
+        e = first + b
+        ratio = _clip_ratio(log_ratio[b])
+        flag = np.float32(1.0) if detected[e] else np.float32(0.0)
+        for i in range(N):
+            for c in range(D - N):
+                out[b, i, c] = block[e, j, i, c]
+            out[b, i, 5] = ratio
+            out[b, i, 6] = np.float32(out_links[e, i] / links_needed)
+            out[b, i, 7] = flag
+    dense_pairs(known, known_row, first, _LOW_DBM, _HIGH_DBM, _TEN, out[:, :, D - N:])

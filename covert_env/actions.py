@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from . import kernels
 from .config import ScenarioConfig
 
 
@@ -61,6 +62,25 @@ def action_to_power(action: np.ndarray, config: ScenarioConfig) -> np.ndarray:
     power = np.exp(half_span * action + (math.log(config.ground.max_power_w) - half_span))
     power[action <= -1.0] = 0.0
     return power
+
+
+def checked_power(actions: Any, shape: tuple[int, ...], config: ScenarioConfig, name: str = "action",
+                  backend: str | None = None) -> np.ndarray:
+    """``action_to_power(check_actions(actions, shape, name), config)``, the same numbers: a
+    float32 or float64 array of ``shape`` goes through one kernel (``backend``'s, see
+    :mod:`covert_env.kernels`) and numpy's ``exp``; anything else, and any error, through
+    :func:`check_actions` (which raises, naming where)."""
+    if (type(actions) is np.ndarray and actions.shape == shape and actions.dtype in _FLOATS
+            and actions.flags.c_contiguous):
+        half_span = config.power_decades * math.log(10.0) / 2.0
+        argument = np.empty(shape)
+        if kernels.get(backend).power_argument(actions.reshape(-1), half_span,
+                                               math.log(config.ground.max_power_w) - half_span, argument.reshape(-1)):
+            return np.exp(argument, out=argument)  # exp(-inf) = 0 W: silence
+    return action_to_power(check_actions(actions, shape, name), config)
+
+
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 def power_to_action(power: np.ndarray, config: ScenarioConfig, checked: bool = False) -> np.ndarray:

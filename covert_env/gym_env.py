@@ -11,10 +11,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .actions import action_to_power, check_action
+from .actions import checked_power
 from .config import ScenarioConfig
 from .env_args import build_config, check_render_mode, document, resolve_predictor
-from .observation import CentralObserver, central_flat_space, central_space, flatten_central
+from .observation import CentralObserver, central_flat_space, central_space
 from .render import RenderingMixin
 from .simulator import CovertSimulator
 from .validation import check_bool
@@ -123,6 +123,7 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1, backend=backend)
         N = self.config.ground.num_nodes
         self.action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)
+        self._action_shape = (N,)
         self.observation_space = central_flat_space(self.config) if self.flatten_observation else central_space(self.config)
         self._renderer = None
         self._observer = CentralObserver(self.config)
@@ -144,15 +145,13 @@ class CovertCommEnv(RenderingMixin, gym.Env):
     def step(self, action: np.ndarray):
         if not self._ready:
             raise RuntimeError("call reset() before step()")
-        a = check_action(action, self.config.ground.num_nodes)
-        self.sim.step(action_to_power(a, self.config)[None])
+        self.sim.step(checked_power(action, self._action_shape, self.config, backend=self.sim.backend)[None])
         if self.render_mode == "human":
             self.render()
         return self._observe(), float(self.sim.reward[0]), False, False, self.sim.info(0)
 
     def _observe(self):
-        obs = self._observer.observe(self.sim, 0)
-        return flatten_central(obs, batched=False) if self.flatten_observation else obs
+        return self._observer.observe(self.sim, 0, flat=self.flatten_observation)
 
 
 CovertCommEnv.__doc__ = document(CovertCommEnv.__doc__)  # the presets and the info contract

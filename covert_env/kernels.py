@@ -77,7 +77,8 @@ def get(backend: str | None = None) -> types.ModuleType:
 def _numpy_kernels() -> types.ModuleType:
     module = types.ModuleType("covert_env.kernels.numpy_reference")
     module.NAME = "numpy"
-    for fn in (window_thresholds, required_power, squared_distance, links, detect, reward, dense_pairs):
+    for fn in (window_thresholds, required_power, squared_distance, links, detect, reward, dense_pairs,
+               power_argument, step, central_observation, node_observation):
         setattr(module, fn.__name__, fn)
     return module
 
@@ -210,3 +211,77 @@ def dense_pairs(pairs: np.ndarray, row: int, first: int, low: float, high: float
     np.maximum(dense, np.float32(low), out=dense)
     np.minimum(dense, np.float32(high), out=dense)
     out[...] = dense / np.float32(divisor)
+
+
+# ------------------------------------------------ fused: one call per step (a batch of one pays no overheads)
+
+def power_argument(action: np.ndarray, half_span: float, offset: float, out: np.ndarray) -> bool:
+    """The exponent of the action mapping (:func:`covert_env.actions.action_to_power`) for flat
+    actions (float32 or float64): ``half_span * a + offset`` with a clipped to [-1, 1], -inf where
+    a <= -1 (silence: exp gives 0 W), into ``out`` (float64). False, with ``out`` unspecified,
+    when an action is not finite (the caller then raises the detailed error)."""
+    a = action.astype(np.float64)
+    if not (np.isfinite(np.maximum.reduce(a, initial=0.0)) and np.isfinite(np.minimum.reduce(a, initial=0.0))):
+        return False
+    a = np.minimum(np.maximum(a, -1.0), 1.0)
+    arg = half_span * a + offset
+    arg[a <= -1.0] = -np.inf
+    out[...] = arg
+    return True
+
+
+def step(threshold, row, log10_power, power, links_needed, sinks, uav, nodes, gain, compute_gain, detector,
+         threshold_w, weights, out_links, satisfied, connected_pairs, largest_component, sink_reach, connected,
+         received, rx_ratio, total_power, uav_probability, probability, detected, reward_out) -> None:
+    """A whole step's outcome in one call: :func:`links`, ``connected`` (largest component
+    1.0), the true air-ground gains ``1 / d^2`` (B, 1, L, N) of the UAV positions ``uav``
+    (B, 1, L, 3) when ``compute_gain`` (air path-loss exponent 2; else ``gain`` holds them),
+    :func:`detect` and, under a threshold detector, :func:`reward`."""
+    links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied, connected_pairs, largest_component,
+          sink_reach)
+    connected[...] = largest_component == 1.0
+    if compute_gain:
+        squared_distance(uav, nodes, gain)
+        np.divide(1.0, gain, out=gain)
+    detect(gain, 0, power, detector, threshold_w, received, rx_ratio, total_power, uav_probability, probability,
+           detected)
+    if detector != 2:
+        reward(satisfied, probability, total_power, weights, reward_out)
+
+
+def _clip32(x: np.ndarray, low: float, high: float) -> np.ndarray:
+    return np.minimum(np.maximum(x, np.float32(low)), np.float32(high))
+
+
+def central_observation(required_dbm, required_action, node_xy, forecast, gain_db, j, known, known_row, first, age,
+                        log_ratio, out_dbm, out_action, out_links, out_xy, out_forecast, out_gain, out_age,
+                        out_ratio) -> None:
+    """The central observation of the n sub-envs from ``first`` on (n = len of the outputs, each
+    with a leading n axis) at window row ``j``: the window blocks (B, S, ...) float32 and
+    ``node_xy`` (B, N, 2) copied, the known thresholds as :func:`dense_pairs` (clipped to
+    [-120, 60] dBm), ``age`` (float) and ``log_ratio`` (n,) float32 clipped to [-6, 6]."""
+    n = len(out_dbm)
+    e = slice(first, first + n)
+    out_dbm[...] = required_dbm[e, j]
+    out_action[...] = required_action[e, j]
+    dense_pairs(known, known_row, first, -120.0, 60.0, 1.0, out_links)
+    out_xy[...] = node_xy[e]
+    out_forecast[...] = forecast[e, j]
+    out_gain[...] = gain_db[e, j]
+    out_age[...] = age
+    out_ratio[...] = _clip32(log_ratio, -6.0, 6.0)[:, None]
+
+
+def node_observation(block, j, first, log_ratio, out_links, links_needed, detected, known, known_row,
+                     out) -> None:
+    """Every node's row (n, N, D) of the n sub-envs from ``first`` on at window row ``j``: the
+    power-independent columns from ``block`` (B, S, N, D) float32, then last step's
+    ``log_ratio`` (n,) clipped to [-6, 6], out-links / C, detected, and the known thresholds
+    / 10 (:func:`dense_pairs`) in the last N columns."""
+    n, N = out.shape[:2]
+    e = slice(first, first + n)
+    out[...] = block[e, j]
+    out[..., 5] = _clip32(log_ratio, -6.0, 6.0)[:, None]
+    out[..., 6] = out_links[e] / links_needed
+    out[..., 7] = detected[e, None]
+    dense_pairs(known, known_row, first, -120.0, 60.0, 10.0, out[..., out.shape[2] - N:])

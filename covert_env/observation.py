@@ -152,6 +152,7 @@ class CentralObserver:
     def __init__(self, config: ScenarioConfig):
         self.config = config
         self._window = None
+        self._shapes: dict[str, tuple[int, ...]] | None = None
 
     def _convert(self, sim: CovertSimulator) -> None:
         """The window's power-independent blocks, in chunks of sub-envs (small temporaries)
@@ -183,29 +184,36 @@ class CentralObserver:
         blocks = (self._required_dbm, self._required_action, self._forecast, self._gain_db, self._node_xy)
         return sum(b.nbytes for b in blocks) / len(self._node_xy) if self._window is not None else 0.0
 
-    def observe(self, sim: CovertSimulator, b: int | None = None) -> dict[str, np.ndarray]:
-        """Every sub-env's observation, (B, ...) per key, or with ``b``, sub-env b's alone."""
+    def observe(self, sim: CovertSimulator, b: int | None = None, flat: bool = False) -> dict[str, np.ndarray] | np.ndarray:
+        """Every sub-env's observation, (B, ...) per key, or with ``b``, sub-env b's alone; with
+        ``flat``, as :func:`flatten_central` gives it ((B, D), or (D,) with ``b``), built in place.
+        One kernel call writes it all (fresh arrays every call)."""
         if sim.window is not self._window:
             self._convert(sim)
+        n = sim.num_envs if b is None else 1
+        if self._shapes is None:
+            N, L = self.config.ground.num_nodes, self.config.uav.num_uavs
+            self._shapes = {"required_power_dbm": (N,), "required_action": (N,), "link_threshold_dbm": (N, N),
+                            "node_xy": (N, 2), "uav_forecast": (L, 3), "uav_gain_db": (L, N), "forecast_age": (1,),
+                            "last_rx_ratio_log10": (1,)}
+            self._layout = central_flat_layout(self.config)
+        if flat:
+            out = np.empty((n, self._layout[CENTRAL_KEYS[-1]].stop), _F32)
+            parts = [out[:, self._layout[key]].reshape((n,) + self._shapes[key]) for key in CENTRAL_KEYS]
+        else:
+            parts = [np.empty((n,) + self._shapes[key], _F32) for key in CENTRAL_KEYS]
         j = sim.t - sim.sensed_at
-        N = self.config.ground.num_nodes
-        every = b is None
-        env = slice(None) if every else b
-        age = np.empty((sim.num_envs, 1) if every else (1,), dtype=_F32)
-        age.fill(forecast_age(sim))
-        links = np.empty((sim.num_envs, N, N) if every else (N, N), dtype=_F32)
-        dense_thresholds(sim, links if every else links[None], b=b)
-        ratio = log_ratio(sim.rx_ratio if every else sim.rx_ratio[b : b + 1])
-        return {
-            "required_power_dbm": self._required_dbm[env, j].copy(),
-            "required_action": self._required_action[env, j].copy(),
-            "link_threshold_dbm": links,
-            "node_xy": self._node_xy[env].copy(),
-            "uav_forecast": self._forecast[env, j].copy(),
-            "uav_gain_db": self._gain_db[env, j].copy(),
-            "forecast_age": age,
-            "last_rx_ratio_log10": ratio[:, None] if every else ratio,
-        }
+        known = sim.window.known_by_step
+        rx = sim.rx_ratio if b is None else sim.rx_ratio[b : b + 1]
+        kernels.get(sim.backend).central_observation(
+            self._required_dbm, self._required_action, self._node_xy, self._forecast, self._gain_db, j, known,
+            min(j, known.shape[0] - 1), 0 if b is None else b, forecast_age(sim),
+            np.log10(np.maximum(rx.astype(_F32), _TINY_0D)), *parts)
+        if flat:
+            return out if b is None else out[0]
+        if b is None:
+            return dict(zip(CENTRAL_KEYS, parts))
+        return {key: part[0] for key, part in zip(CENTRAL_KEYS, parts)}
 
 
 def flatten_central(obs: dict[str, np.ndarray], batched: bool = True) -> np.ndarray:
@@ -301,16 +309,17 @@ class NodeObserver:
         block[..., lay["uav_margin_db_over_10"]] = _clip(margin_db, GAIN_DB_LOW, -GAIN_DB_LOW) / _F32(10.0)
 
     def observe(self, sim: CovertSimulator, b: int | None = None) -> np.ndarray:
-        """Every sub-env's rows (B, N, D), or with ``b``, sub-env b's (N, D)."""
+        """Every sub-env's rows (B, N, D), or with ``b``, sub-env b's (N, D) (fresh arrays)."""
         if sim.window is not self._window:
             self._convert(sim)
-        cfg = self.config
-        env = slice(None) if b is None else slice(b, b + 1)
-        rows = self._block[env, sim.t - sim.sensed_at].copy()
-        rows[..., 5] = log_ratio(sim.rx_ratio[env])[:, None]
-        rows[..., 6] = sim.out_links[env] / cfg.ground.required_links
-        rows[..., 7] = sim.detected[env, None]
-        dense_thresholds(sim, rows[..., self._layout["link_threshold_dbm_over_10"]], divisor=10.0, b=b)
+        n = sim.num_envs if b is None else 1
+        rows = np.empty((n,) + self._block.shape[2:], _F32)
+        rx = sim.rx_ratio if b is None else sim.rx_ratio[b : b + 1]
+        known = sim.window.known_by_step
+        j = sim.t - sim.sensed_at
+        kernels.get(sim.backend).node_observation(
+            self._block, j, 0 if b is None else b, np.log10(np.maximum(rx.astype(_F32), _TINY_0D)), sim.out_links,
+            self.config.ground.required_links, sim.detected, known, min(j, known.shape[0] - 1), rows)
         return rows if b is None else rows[0]
 
 

@@ -60,7 +60,7 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils import wrappers
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 
-from .actions import action_to_power, check_actions
+from .actions import action_to_power, check_actions, checked_power
 from .config import ScenarioConfig
 from .env_args import build_config, check_positive_int, check_render_mode, document, resolve_predictor
 from .observation import NodeObserver, global_state, node_space, state_space
@@ -150,7 +150,7 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
     def step(self, actions: dict[str, Any]):
         if not self.agents:  # the episode has ended: nothing acts, as in PettingZoo's own envs
             return {}, {}, {}, {}, {}
-        self.sim.step(action_to_power(self._check(actions), self.config)[None])
+        self.sim.step(self._powers(actions)[None])
         self.num_cycles += 1
         obs = self._observe()
         reward = float(self.sim.reward[0])
@@ -165,6 +165,20 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         if self.render_mode == "human":
             self.render()
         return obs, rewards, terminations, truncations, infos
+
+    def _powers(self, actions: dict[str, Any]) -> np.ndarray:
+        """The (N,) powers (W) from a dict of per-agent actions, checked: the usual input (every
+        agent, in order, one-number float arrays) in one kernel call."""
+        if (type(actions) is dict and len(self.agents) == len(self.possible_agents)
+                and actions.keys() == self._index.keys()):
+            values = [actions[agent] for agent in self.agents]
+            if _one_number_arrays(values):
+                try:
+                    return checked_power(np.concatenate(values), (len(values),), self.config, name="actions",
+                                         backend=self.sim.backend)
+                except ValueError:  # a bad entry is named by the checks below
+                    pass
+        return action_to_power(self._check(actions), self.config)
 
     def _check(self, actions: dict[str, Any]) -> np.ndarray:
         """The (N,) action vector from a dict of per-agent actions, checked."""

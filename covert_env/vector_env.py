@@ -37,10 +37,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .actions import action_to_power, check_actions
+from .actions import checked_power
 from .config import ScenarioConfig
 from .env_args import build_config, check_render_mode, check_positive_int, document, resolve_predictor
-from .observation import CentralObserver, central_flat_space, central_space, flatten_central
+from .observation import CentralObserver, central_flat_space, central_space
 from .render import RenderingMixin
 from .simulator import CovertSimulator
 from .validation import check_bool
@@ -159,8 +159,7 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
                 zeros = np.zeros(B, dtype=bool)
                 return obs, np.zeros(B), zeros, zeros.copy(), infos
             raise RuntimeError("the episode has ended (autoreset_mode=DISABLED): call reset() before step()")
-        a = check_actions(actions, (B, N), name="actions")
-        self.sim.step(action_to_power(a, self.config))
+        self.sim.step(checked_power(actions, (B, N), self.config, name="actions", backend=self.sim.backend))
         rewards = self.sim.reward.copy()
         self.steps += 1
         truncated = self.max_episode_steps is not None and self.steps >= self.max_episode_steps
@@ -180,8 +179,7 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
 
     # ---------------------------------------------------------------- helpers
     def _observe(self):
-        obs = self._observer.observe(self.sim)
-        return flatten_central(obs) if self.flatten_observation else obs
+        return self._observer.observe(self.sim, flat=self.flatten_observation)
 
     @property
     def nbytes_per_env(self) -> float:
