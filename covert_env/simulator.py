@@ -383,7 +383,25 @@ class CovertSimulator:
         """The info contract: every value with a leading B axis (fresh arrays), or with
         ``b``, sub-env b's alone (fresh arrays, Python scalars for per-step scalars)."""
         N, j = self.config.ground.num_nodes, self.t - self.sensed_at
-        every = b is None
+        if b is not None:  # one sub-env: built directly (a single env pays this every step)
+            return {
+                "uav_positions": self.uav_positions[b].copy(),
+                "node_positions": self.node_positions[b].copy(),
+                "tx_power": self.tx_power[b].copy(),  # float64 (N,)
+                "received_power": self.received_power[b].copy(),
+                "rx_ratio": self.rx_ratio.item(b),
+                "detected": self.detected.item(b),
+                "detection_probability": self.detection_probability.item(b),
+                "uav_detection_probability": self.uav_detection_probability[b].copy(),
+                "out_links": self.out_links[b].copy(),
+                "connected": self.connected.item(b),
+                "connected_pairs": self.connected_pairs.item(b),
+                "largest_component": self.largest_component.item(b),
+                "sink_reach": self.sink_reach.item(b),
+                "link_satisfaction": self.num_satisfied.item(b) / N,
+                "forecast_next": self.window.forecast[b, j].copy(),
+                "steps_since_sensing": j,
+            }
         values = {
             "uav_positions": self.uav_positions,
             "node_positions": self.node_positions,
@@ -398,27 +416,12 @@ class CovertSimulator:
             "connected_pairs": self.connected_pairs,
             "largest_component": self.largest_component,
             "sink_reach": self.sink_reach,
-            "link_satisfaction": self.num_satisfied / N if every else int(self.num_satisfied[b]) / N,
-            "forecast_next": self.window.forecast[:, j] if every else self.window.forecast[b, j],
-            "steps_since_sensing": np.full(self.num_envs, j) if every else j,
+            "link_satisfaction": self.num_satisfied / N,
+            "forecast_next": self.window.forecast[:, j],
+            "steps_since_sensing": np.full(self.num_envs, j),
         }
-        if every:
-            return {key: np.array(value, dtype=float) if key == "tx_power" else value.copy()
-                    for key, value in values.items()}
-        out = {}
-        for key, value in values.items():
-            if key in _DERIVED:
-                out[key] = value if key != "forecast_next" else value.copy()
-            elif value.ndim == 1:
-                out[key] = _SCALAR[value.dtype.kind](value[b])
-            else:
-                out[key] = np.array(value[b], dtype=float) if key == "tx_power" else value[b].copy()
-        return out
-
-
-#: info entries computed for one sub-env by info() itself
-_DERIVED = frozenset(("link_satisfaction", "forecast_next", "steps_since_sensing"))
-_SCALAR = {"f": float, "b": bool, "i": int, "u": int}  # a sub-env's per-step scalar as a Python one
+        return {key: np.array(value, dtype=float) if key == "tx_power" else value.copy()
+                for key, value in values.items()}
 
 
 def power_to_dbm(power_w: np.ndarray) -> np.ndarray:

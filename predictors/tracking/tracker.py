@@ -330,9 +330,10 @@ class Tracker:
         m = z.shape[1]
         if self.config.measurement_std_m is not None or m < 5:
             return
-        t = np.arange(m, dtype=float) - (m - 1) / 2.0
-        V = np.vander(t / max(1.0, t.max()), 4)
-        r = np.einsum("ij,bjlc->bilc", np.eye(m) - V @ np.linalg.pinv(V), z)
+        if ("residual", m) not in self._cache:  # the residuals' projection of a cubic fit, per track length
+            t = np.arange(m, dtype=float) - (m - 1) / 2.0
+            self._cache[("residual", m)] = np.eye(m) - (V := np.vander(t / max(1.0, t.max()), 4)) @ np.linalg.pinv(V)
+        r = np.einsum("ij,bjlc->bilc", self._cache[("residual", m)], z)
         self._rss += ((r**2).sum(axis=(1, 3)) * vis).sum(axis=1)
         self._dof += 3.0 * (m - 4) * vis.sum(axis=1)
 
@@ -426,12 +427,12 @@ class Tracker:
         mean_p, mean_v = (w * self.p).sum(-1), (w * self.v).sum(-1)
         # the mode, refined by a parabola through the log-weights of its neighbours
         k = np.clip(np.argmax(self.logw, axis=-1), 1, len(turns) - 2)[..., None]
-        lm, l0, lp = (np.take_along_axis(self.logw, k + d, -1)[..., 0] for d in (-1, 0, 1))
+        lm, l0, lp = np.moveaxis(np.take_along_axis(self.logw, around := k + np.arange(-1, 2), -1), -1, 0)
         curv = lm - 2.0 * l0 + lp
         delta = np.clip(np.where(curv < 0, 0.5 * (lm - lp) / np.where(curv < 0, curv, -1.0), 0.0), -0.5, 0.5)
 
         def at_mode(x: np.ndarray) -> np.ndarray:
-            xm, x0, xp = (np.take_along_axis(x, k + d, -1)[..., 0] for d in (-1, 0, 1))
+            xm, x0, xp = np.moveaxis(np.take_along_axis(x, around, -1), -1, 0)  # the mode and its neighbours
             return x0 + delta * (xp - xm) / 2.0 + delta**2 * (xp - 2.0 * x0 + xm) / 2.0
 
         sharp = std_w < SHARP_SPACINGS * spacing
