@@ -319,9 +319,15 @@ def _clip_ratio(x):
     return _HIGH_RATIO if x > _HIGH_RATIO else x
 
 
-@njit("void(float32[:, :, ::1], float32[:, :, ::1], float32[:, :, ::1], float32[:, :, :, ::1], float32[:, :, :, ::1], "
-      "int64, float32[:, :, ::1], int64, int64, float64, float32[::1], float32[:, :], float32[:, :], float32[:, :, :], "
-      "float32[:, :, :], float32[:, :, :], float32[:, :, :], float32[:, :], float32[:, :])", **_OPTIONS)
+_CENTRAL = ("void(float32[:, :, ::1], float32[:, :, ::1], float32[:, :, ::1], float32[:, :, :, ::1], "
+            "float32[:, :, :, ::1], int64, float32[:, :, ::1], int64, int64, float64, float32[::1], {0}, {0}, {1}, {1}, "
+            "{1}, {1}, {0}, {0})")
+
+
+# outputs: separate arrays (the Dict observation) or views of one (B, D) array (the flat one); one
+# signature each, so that neither pays the dispatcher's search for a conversion
+@njit([_CENTRAL.format("float32[:, ::1]", "float32[:, :, ::1]"), _CENTRAL.format("float32[:, :]", "float32[:, :, :]")],
+      **_OPTIONS)
 def central_observation(required_dbm, required_action, node_xy, forecast, gain_db, j, known, known_row, first, age,
                         log_ratio, out_dbm, out_action, out_links, out_xy, out_forecast, out_gain, out_age, out_ratio):
     n, N = out_dbm.shape
