@@ -313,7 +313,7 @@ _LOW_DBM, _HIGH_DBM, _ONE, _TEN = np.float32(-120.0), np.float32(60.0), np.float
 _LOW_RATIO, _HIGH_RATIO = np.float32(-6.0), np.float32(6.0)
 
 
-@njit(inline="always")
+@njit("float32(float32)", inline="always", **_OPTIONS)
 def _clip_ratio(x):
     x = _LOW_RATIO if x < _LOW_RATIO else x  # as np.maximum, then np.minimum (NaN stays NaN)
     return _HIGH_RATIO if x > _HIGH_RATIO else x
