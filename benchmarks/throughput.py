@@ -5,6 +5,8 @@ MPE's simple_spread measured in the same run for reference. One thread.
     python benchmarks/throughput.py --quick           # seconds: a smoke run
     python benchmarks/throughput.py --backend numpy   # the numpy reference kernels
     python benchmarks/throughput.py --json out.json   # also write the rows as JSON
+    python benchmarks/throughput.py --json out.json --before old.json --before-label 4680934
+        # ... with the rows of an earlier commit's run (this script, same session) for the ratio
 
 Rows: the native vector env (``gymnasium.make_vec``) at B = 1 .. 4096 sub-envs with
 N = 25 nodes, L = 4 UAVs, at B = 1, 256 with N = 100, L = 8 and at B = 1, 8 with
@@ -49,6 +51,8 @@ class Args:
     quick: bool = False
     backend: str = "numba"
     json: str = ""
+    before: str = ""  # a JSON file this script wrote for an earlier commit, in the same session
+    before_label: str = ""
 
 
 @dataclass
@@ -197,9 +201,15 @@ def main(args: Args) -> list[Row]:
         print(f"{r.env:24s} {r.size:11s} {r.env_steps_per_s:9.0f} {r.cpu_env_steps_per_s:9.0f} "
               f"{r.cpu_env_steps_per_s / ref:9.1f} {r.mb_per_env:7.3f} {r.reset_s:8.3f}")
     if args.json:
+        payload = {"load_average": load, "backend": args.backend, "repeats": args.repeats, "compile": compile_s,
+                   "rows": [asdict(r) for r in rows]}
+        if args.before:
+            with open(args.before) as fh:
+                earlier = json.load(fh)
+            payload["before"] = {"label": args.before_label or args.before, "load_average": earlier["load_average"],
+                                 "compile": earlier.get("compile") or {}, "rows": earlier["rows"]}
         with open(args.json, "w") as fh:
-            json.dump({"load_average": load, "backend": args.backend, "repeats": args.repeats, "compile": compile_s,
-                       "rows": [asdict(r) for r in rows]}, fh, indent=1)
+            json.dump(payload, fh, indent=1)
     return rows
 
 
@@ -210,5 +220,9 @@ if __name__ == "__main__":
     parser.add_argument("--backend", choices=("numba", "numpy"), default=Args.backend,
                         help="the step's kernels: compiled, or the numpy reference")
     parser.add_argument("--json", default="", help="also write the rows to this JSON file")
+    parser.add_argument("--before", default="", help="with --json: embed this earlier run's JSON (another commit, "
+                        "same session) for a before/after ratio")
+    parser.add_argument("--before-label", default="", help="what --before measured (e.g. a commit)")
     ns = parser.parse_args()
-    main(Args(repeats=ns.repeats, quick=ns.quick, backend=ns.backend, json=ns.json))
+    main(Args(repeats=ns.repeats, quick=ns.quick, backend=ns.backend, json=ns.json, before=ns.before,
+              before_label=ns.before_label))

@@ -212,6 +212,17 @@ def throughput_table(payload: dict[str, Any]) -> str:
         note += (f" The compiled kernels took {compiled['first_s']:.1f} CPU s to compile in a first process and "
                  f"{compiled['cached_s']:.2f} CPU s to load from numba's cache in a second.")
     header = ["environment", "size", "env-steps/s", "cpu env-steps/s", "x simple_spread", "MB/env", "reset (s)"]
+    before = payload.get("before")
+    if before:  # an earlier commit's run in the same session: CPU-time rate and reset time, after / before
+        old = {(r["env"], r["size"]): r for r in before["rows"]}
+        header += ["cpu x before", "reset x before"]
+        for line, r in zip(body, rows):
+            b = old.get((r["env"], r["size"]))
+            line += ["-", "-"] if b is None else [f"{r['cpu_env_steps_per_s'] / b['cpu_env_steps_per_s']:.2f}",
+                                                  "-" if r["reset_s"] != r["reset_s"] else f"{b['reset_s'] / r['reset_s']:.2f}"]
+        note += (f" Before: the same script at {before['label']}, run in the same session just after (load average "
+                 f"{before['load_average']:.1f}); the ratios are after / before of CPU-time rates and before / after "
+                 f"of reset times (above 1: faster now).")
     return _markdown(header, body) + "\n\n" + note
 
 
