@@ -155,8 +155,10 @@ MUTATIONS: tuple[Mutation, ...] = (
              TRACKER, "forecast turns the right way"),
     Mutation("F40", _TRK, "np.where(curv < 0, 0.5 * (lm - lp)", "np.where(curv < 0, 0.5 * (lp - lm)", TRACKER,
              "mode refined by the parabola's vertex"),
-    Mutation("F41", _TRK, "pos_std = np.sqrt(np.maximum((w * self.a).sum(-1), 0.0) / 2.0)",
-             "pos_std = np.sqrt(np.maximum((w * self.a).sum(-1), 0.0))", TRACKER, "position std per coordinate"),
+    Mutation("F41", _TRK, "pos_std = np.sqrt(np.maximum((w * (self.a + spread)).sum(-1), 0.0) / 2.0)",
+             "pos_std = np.sqrt(np.maximum((w * (self.a + spread)).sum(-1), 0.0))", TRACKER, "position std per coordinate"),
+    Mutation("F54", _TRK, "(w * (self.a + spread)).sum(-1)", "(w * self.a).sum(-1)", TRACKER,
+             "position std includes the bank's spread"),
     # --- solvers ---------------------------------------------------------------------------------
     Mutation("F42", _CF, "feasible &= (load <= limit).all(axis=0)", "feasible &= (load <= limit).any(axis=0)", SOLVERS,
              "per_node covert_first: every UAV"),

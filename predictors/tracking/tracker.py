@@ -102,9 +102,9 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class TrackState:
-    """Estimates at the last sensed time, per swarm and UAV: ``position`` (B, L, 3) m, ``velocity`` (B, L, 3) m per step (the next step's
-    displacement), ``turn`` (B, L) rad per step, ``position_std`` (B, L) m (per
-    horizontal coordinate), ``turn_std`` (B, L) rad per step, ``dt_s`` the step."""
+    """Estimates at the last sensed time, per swarm and UAV: ``position`` (B, L, 3) m, ``velocity`` (B, L, 3) m per step
+    (the next step's displacement), ``turn`` (B, L) rad per step, ``position_std`` (B, L) m (per horizontal
+    coordinate: the posterior RMS error of ``position``), ``turn_std`` (B, L) rad per step, ``dt_s`` the step."""
 
     position: np.ndarray
     velocity: np.ndarray
@@ -445,5 +445,6 @@ class Tracker:
         turn = np.clip(turn, -self.limits.max_turn_rad, self.limits.max_turn_rad)
         position = np.stack([p.real, p.imag, self.z[..., 0]], axis=-1)
         velocity = np.stack([v.real, v.imag, vz], axis=-1)
-        pos_std = np.sqrt(np.maximum((w * self.a).sum(-1), 0.0) / 2.0)
+        spread = np.abs(self.p - p[..., None]) ** 2  # a filter's mean off the estimate adds to its error
+        pos_std = np.sqrt(np.maximum((w * (self.a + spread)).sum(-1), 0.0) / 2.0)
         return TrackState(position, velocity, turn, pos_std, std_w, self.limits.dt_s)
