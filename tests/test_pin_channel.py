@@ -184,3 +184,28 @@ def test_finite_sample_detection_probability_never_decreases_with_received_power
     p = radiometer.uav_detection_probability(a * np.expm1(g), cfg)
     assert np.all(np.diff(p) >= 0.0)
     assert p[0] == 0.0 and p[-1] == pytest.approx(1.0)
+
+
+# ------------------------------------------------------------ a delayed forecast's rows (F19)
+
+class Ramp:
+    """A predictor whose forecast row k is the last sensed position moved k + 1 metres east."""
+
+    def reset(self, batch_size):
+        self.last = None
+
+    def sense(self, tracks, horizon, *, visible=None, elapsed_steps=0):
+        self.last = tracks[:, -1].copy()
+        return self.last[:, None] + np.arange(1, horizon + 1)[None, :, None, None] * np.array([1.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("delay", [0, 20])
+def test_a_delayed_forecast_starts_at_the_next_step(delay):
+    """The track ends ``delay`` steps before the instant, so the forecast of step t + 1 is the
+    predictor's row ``delay + t`` (t steps after the instant)."""
+    ramp = Ramp()
+    env = covert_env.CovertCommEnv(predictor=ramp, sensing_delay_steps=delay)
+    _, info = env.reset(seed=0)
+    for t in range(5):
+        np.testing.assert_array_equal(info["forecast_next"], ramp.last[0] + [delay + t + 1, 0.0, 0.0])
+        _, _, _, _, info = env.step(np.zeros(25))

@@ -229,11 +229,13 @@ def test_two_way_links_need_both_directions_when_thresholds_differ():
     config = make_config("paper", num_nodes=6, required_links=2, num_uavs=1)
     obs = random_obs(3, config, spread_m=200.0)
     thr = obs["link_threshold_dbm"].astype(float)
-    thr[0, 1:4] = 25.0  # node 0 cannot reach 1..3 within Pmax = 20 dBm, they can reach it
+    thr[0, 1:5] = 25.0  # node 0 reaches only node 5 within Pmax = 20 dBm; 1..4 can reach node 0
     obs = make_obs(config, obs["node_xy"].astype(float), obs["uav_forecast"].astype(float), thr)
     ctrl = baselines.get("two_way", config)
     power = ctrl.powers(ctrl.check_observation(obs))
     t = ctrl.link_thresholds_w(ctrl.check_observation(obs))
     reach = power[:, None] >= t
+    two = (reach & reach.T).sum(axis=1)
     assert (power <= ctrl.max_power_w).all()
-    assert ((reach & reach.T).sum(axis=1) >= 2).all()
+    assert two[0] == 1 and (two[1:] >= 2).all()  # node 0 has the one partner it can have
+    assert ctrl.last_status == "over_pmax"

@@ -69,7 +69,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("M17", _TW, "(rank < self.max_partners) | (rank.T < self.max_partners)",
              "(rank < self.max_partners) & (rank.T < self.max_partners)", SOLVERS, "max_partners keeps a pair cheap for either end"),
     Mutation("M18", _MILP, "mip_rel_gap: float = 1e-6,", "mip_rel_gap: float = 0.05,", SOLVERS, "MILP solved to optimality"),
-    Mutation("M19", _MILP, "optimal=result.status == 0,", "optimal=result.status in (0, 1),", SOLVERS,
+    Mutation("M19", _MILP, "optimal=result.status == 0,", "optimal=result.status in (0, 1, 4),", SOLVERS,
              "a limit-stopped solve is not optimal"),
     # --- a fresh set: channel -----------------------------------------------------------------
     Mutation("F01", _CH, "return (gain * power[..., None, :]).sum(axis=-1)", "return (gain * power[..., None, :]).max(axis=-1)",
@@ -148,9 +148,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("F36", _TRK, "C, R = C_all[:, n], np.exp(1j * turn * n)", "C, R = C_all[:, n], np.exp(1j * turn * (n - 1))", TRACKER,
              "n-step turn of the velocity"),
     Mutation("F37", _TRK, "    b2 = b + Qvv\n", "    b2 = b\n", TRACKER, "velocity variance grows"),
-    Mutation("F38", _TRK, "loglik = -m * np.log(np.pi * s2)", "loglik = -m * np.log(s2)", TRACKER, "likelihood constant",
-             equivalent="-m log(pi) is the same for every filter of a UAV's bank (m and s2 are shared), and the "
-                        "log-weights are renormalised over the bank right after, so nothing the tracker returns changes"),
+    Mutation("F38", _TRK, "loglik = -m * np.log(np.pi * s2)", "loglik = -m * np.log(s2)", TRACKER,
+             "the Kalman update's log-likelihood (the bank's weights do not see the constant; update() returns it)"),
     Mutation("F39", _TRK, "powers[..., 1:] = np.exp(1j * self.turn)[..., None]", "powers[..., 1:] = np.exp(-1j * self.turn)[..., None]",
              TRACKER, "forecast turns the right way"),
     Mutation("F40", _TRK, "np.where(curv < 0, 0.5 * (lm - lp)", "np.where(curv < 0, 0.5 * (lp - lm)", TRACKER,
