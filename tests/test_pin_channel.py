@@ -46,6 +46,7 @@ def test_received_power_for_any_air_exponent_by_hand(eta):
         assert info["rx_ratio"] == pytest.approx(by_hand.max() / 0.5e-6, rel=1e-12)
     gain = channel.air_gain(env.config, info["uav_positions"], info["node_positions"])
     np.testing.assert_allclose(gain, d ** -eta, rtol=1e-13)
+    np.testing.assert_allclose(channel.received_power(gain, info["tx_power"]), by_hand, rtol=1e-12)
 
 
 # ---------------------------------------------------- links at their threshold (M02 F08 F09 F14)
@@ -63,6 +64,7 @@ def test_a_node_at_exactly_its_threshold_keeps_its_link_and_just_below_loses_it(
         power = dbm_w(tau) * factor
         _, _, _, _, info = env.step(power_to_action(power, env.config))
         np.testing.assert_array_equal(info["out_links"][inside], links)
+        np.testing.assert_array_equal(env.unwrapped.sim.out_link_matrix[0].sum(axis=1), info["out_links"])
         if links == C:
             assert info["link_satisfaction"] == 1.0  # exactly C links counts as satisfied
 
@@ -78,6 +80,8 @@ def test_one_way_and_two_way_links_on_three_nodes():
     # 0 and 1 reach everyone, 2 is silent: 0->2 and 1->2 are one-way, only 0<->1 is two-way
     _, _, _, _, info = env.step(power_to_action(np.array([loud, loud, 0.0]), env.config))
     np.testing.assert_array_equal(info["out_links"], [2, 2, 0])
+    np.testing.assert_array_equal(env.unwrapped.sim.two_way[0], [[False, True, False], [True, False, False], [False] * 3])
+    assert env.unwrapped.sim.num_components() == 2
     assert info["connected"] is False
     assert info["largest_component"] == pytest.approx(2 / 3)
     assert info["connected_pairs"] == pytest.approx(1 / 3)  # one pair of three
@@ -140,6 +144,27 @@ def test_the_fading_implied_by_the_thresholds_is_exp1():
 
 
 # ---------------------------------------------------------------- detection (F03 F04 F06)
+
+@pytest.mark.parametrize("detector", ["aggregate", "per_node"])
+def test_a_uav_receiving_exactly_p_det_does_not_detect(detector):
+    """One node sends; P_det is set to exactly the power the UAV receives (1 / d^2 times the
+    node's power, d^2 summed coordinate by coordinate as the core does): not detected; the next
+    float below it: detected. UAV motion and the layout do not depend on P_det or the powers."""
+    config = dict(predictor="oracle", num_uavs=1, fading="none", detector=detector)
+    action = -np.ones(25)
+    action[7] = 0.3
+    env = covert_env.CovertCommEnv(**config)
+    env.reset(seed=2)
+    info = env.step(action)[4]
+    diff = info["uav_positions"][0] - info["node_positions"][7]
+    received = info["tx_power"][7] * (1.0 / ((0.0 + diff[0] * diff[0] + diff[1] * diff[1]) + diff[2] * diff[2]))
+    assert info["received_power"][0] == received
+    for p_det, detected in ((received, False), (np.nextafter(received, 0.0), True)):
+        env = covert_env.CovertCommEnv(**config, detection_threshold_w=float(p_det))
+        env.reset(seed=2)
+        info = env.step(action)[4]
+        assert info["received_power"][0] == received
+        assert info["detected"] is detected and info["detection_probability"] == float(detected)
 
 def test_detection_is_strictly_above_p_det_and_the_network_compounds():
     cfg = make_config("paper", num_nodes=2, num_uavs=2, required_links=1)

@@ -9,8 +9,10 @@ behaviour it names is broken?
 Each mutation is one edit of one line (a text that must occur exactly once in its file, so a
 stale entry is an error, not a silent pass). The repository's files (git's tracked and
 untracked-but-not-ignored ones) are copied once into a temporary folder; each mutation is
-applied there, its chosen tests run (``pytest -x``, Python without bytecode caches so no stale
-module survives a restore), and the file is restored before the next one. The checkout itself
+applied there, its chosen tests run (``pytest -x``, under the kernel backend the mutation
+names, ``COVERT_BACKEND``; no bytecode written, a fresh numba cache for a mutated compiled
+kernel, and a new modification time on every write, so no stale module or compiled code
+survives a restore), and the file is restored before the next one. The checkout itself
 is never written. A baseline run of every chosen test on the unmutated copy comes first: a
 red baseline stops the run.
 
@@ -75,8 +77,13 @@ def check_applies(m: Mutation, root: Path) -> str | None:
     return None
 
 
-def run_tests(copy: Path, tests: tuple[str, ...], timeout_s: float) -> tuple[int, str]:
-    env = {**os.environ, "PYTHONPATH": str(copy), "PYTHONDONTWRITEBYTECODE": "1", "MPLBACKEND": "Agg"}
+def run_tests(copy: Path, tests: tuple[str, ...], timeout_s: float, backend: str | None = None,
+              numba_cache: Path | None = None) -> tuple[int, str]:
+    env = {**os.environ, "PYTHONPATH": str(copy), "PYTHONDONTWRITEBYTECODE": "1", "MPLBACKEND": "Agg",
+           "NUMBA_CACHE_DIR": str(numba_cache or copy / ".numba_cache")}
+    env.pop("COVERT_BACKEND", None)
+    if backend is not None:
+        env["COVERT_BACKEND"] = backend
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-W", "ignore", *tests]
     try:
         proc = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True, timeout=timeout_s)
@@ -95,11 +102,15 @@ def mutate_one(m: Mutation, copy: Path, timeout_s: float) -> Result:
     path = copy / m.path
     original = path.read_text()
     start = time.perf_counter()
+    # a mutated compiled kernel gets a numba cache of its own, so no compiled code outlives it
+    cache = copy / f".numba_cache_{m.id}" if m.path.endswith("_numba_kernels.py") else None
     try:
-        path.write_text(original.replace(m.find, m.replace))
-        rc, detail = run_tests(copy, m.tests, timeout_s)
+        _write(path, original.replace(m.find, m.replace))
+        rc, detail = run_tests(copy, m.tests, timeout_s, m.backend, cache)
     finally:
-        path.write_text(original)  # restored whatever happened
+        _write(path, original)  # restored whatever happened
+        if cache is not None:
+            shutil.rmtree(cache, ignore_errors=True)
     seconds = time.perf_counter() - start
     if rc == 0:
         status = "equivalent" if m.equivalent else "survived"
@@ -109,11 +120,22 @@ def mutate_one(m: Mutation, copy: Path, timeout_s: float) -> Result:
     return Result(m.id, m.path, change, status, detail, round(seconds, 1))
 
 
+_stamp = [time.time_ns()]
+
+
+def _write(path: Path, text: str) -> None:
+    """Write ``text`` and give the file a modification time never used before, so no cache
+    keyed by (mtime, size) (Python's, numba's) can take one version for another."""
+    path.write_text(text)
+    _stamp[0] = max(_stamp[0] + 1_000_000, time.time_ns())
+    os.utime(path, ns=(_stamp[0], _stamp[0]))
+
+
 def markdown(results: list[Result]) -> str:
     rows = ["| id | file | what it breaks | change | result | by |", "|---|---|---|---|---|---|"]
     notes = {m.id: m.note for m in MUTATIONS}
     for r in results:
-        change = r.change.replace("|", "\\|")
+        change = r.change.replace("|", "\\|").replace("\n", " ")
         detail = r.detail.replace("|", "\\|")
         rows.append(f"| {r.id} | `{r.path}` | {notes.get(r.id, '')} | `{change}` | {r.status} | {detail} |")
     counts = {s: sum(r.status == s for r in results) for s in ("killed", "equivalent", "survived", "stale", "not run")}
@@ -129,11 +151,14 @@ def run(mutations: list[Mutation], budget_s: float, timeout_s: float, root: Path
     with tempfile.TemporaryDirectory(prefix="covert-mutate-") as tmp:
         copy = Path(tmp)
         copy_repo(root, copy)
-        tests = tuple(dict.fromkeys(t for m in mutations for t in m.tests))
-        rc, detail = run_tests(copy, tests, max(timeout_s, 60.0) * 4)
-        if rc != 0:
-            raise RuntimeError(f"the chosen tests fail without any mutation ({detail}); fix them first")
-        out(f"baseline: {len(tests)} test target(s) pass ({time.perf_counter() - started:.0f} s)")
+        for backend in dict.fromkeys(m.backend for m in mutations):  # each backend the mutations run under
+            tests = tuple(dict.fromkeys(t for m in mutations if m.backend == backend for t in m.tests))
+            rc, detail = run_tests(copy, tests, max(timeout_s, 60.0) * 4, backend)
+            if rc != 0:
+                raise RuntimeError(f"the chosen tests fail without any mutation (backend {backend or 'default'}: "
+                                   f"{detail}); fix them first")
+            out(f"baseline ({backend or 'default'} backend): {len(tests)} test target(s) pass "
+                f"({time.perf_counter() - started:.0f} s)")
         results = []
         for m in mutations:
             if time.perf_counter() - started > budget_s:

@@ -1,13 +1,15 @@
 """The hand-written mutations of :mod:`tools.mutate`: one line each, over the physics
 (covert_env/channel.py, simulator.py, mobility.py, radiometer.py), the tracker
 (predictors/tracking/tracker.py) and the solvers (baselines/covert_first.py,
-two_way.py, milp.py). M01-M19 are the survivors listed in issue 19; F01-F53 are a
-fresh set. ``equivalent`` holds the argument for a mutation no test can tell from the
-original (it is then expected to survive).
-
-A mutation of the numpy reference path that the compiled kernels replace at run time
-must be killed through the public API with the kernels both off and on; see
-docs/testing.md.
+two_way.py, milp.py), and the step's kernels (covert_env/kernels.py, the numpy
+reference, run with ``backend="numpy"``; covert_env/_numba_kernels.py, the compiled
+ones, the default). M01-M19 are the survivors listed in issue 19, a suffix ``n`` the same
+mutation of the compiled kernel, ``s`` of the simulator's on-demand link matrices, ``k``
+of the numpy kernel where the channel function is no longer on the env's path; F01-F55
+are a fresh set. ``equivalent`` holds the argument for a mutation no test can tell from
+the original (it is then expected to survive). The tests kill every mutation through the
+public API (envs, channel, swarm, tracker, controller and solver functions), never by
+comparing the two kernel backends.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ class Mutation:
     tests: tuple[str, ...]
     note: str
     equivalent: str | None = None
+    backend: str | None = None  # COVERT_BACKEND for the run: "numpy" or "numba" (None: the default)
 
 
 CHANNEL = ("tests/test_pin_channel.py", "tests/test_physics.py", "tests/test_pinned_physics.py")
@@ -34,18 +37,32 @@ TRACKER = ("tests/test_pin_tracker.py", "tests/test_tracker.py")
 SOLVERS = ("tests/test_pin_solvers.py", "tests/test_solvers.py", "tests/test_controllers.py")
 
 _CH, _SIM, _MOB, _RAD = "covert_env/channel.py", "covert_env/simulator.py", "covert_env/mobility.py", "covert_env/radiometer.py"
+_KNP, _KNB = "covert_env/kernels.py", "covert_env/_numba_kernels.py"  # the numpy reference kernels, the compiled ones
+NP, NB = "numpy", "numba"
 _TRK = "predictors/tracking/tracker.py"
 _CF, _TW, _MILP = "baselines/covert_first.py", "baselines/two_way.py", "baselines/milp.py"
 
 MUTATIONS: tuple[Mutation, ...] = (
     # --- issue 19's survivors --------------------------------------------------------------
     Mutation("M01", _CH, "d2 ** (-eta / 2.0)", "d2 ** (-eta / 2.02)", CHANNEL, "air gain exponent for eta' != 2"),
-    Mutation("M02", _SIM, "_floor_f32(power_to_dbm(power))[:, :, None] >= threshold",
-             "_floor_f32(power_to_dbm(power))[:, :, None] > threshold", CHANNEL, "a node at exactly its threshold keeps its link"),
-    Mutation("M03", _SIM, "self.two_way = reach & reach.transpose(0, 2, 1)", "self.two_way = reach | reach.transpose(0, 2, 1)",
-             CHANNEL, "two-way links need both directions"),
-    Mutation("M04", _SIM, "dbm = np.log10(np.maximum(nu[:n], np.float32(1e-30)))", "dbm = np.log(np.maximum(nu[:n], np.float32(1e-30)))",
-             CHANNEL, "fading in dB (its scale)"),
+    Mutation("M02", _KNP, "reach = floor_f32(power_dbm)[:, :, None] >= thr", "reach = floor_f32(power_dbm)[:, :, None] > thr",
+             CHANNEL, "a node at exactly its threshold keeps its link", backend=NP),
+    Mutation("M02n", _KNB, "there = fi >= t", "there = fi > t", CHANNEL, "(compiled) a node at its threshold keeps its link",
+             backend=NB),
+    Mutation("M02s", _SIM, "return kernels.floor_f32(power_to_dbm(self.tx_power))[:, :, None] >= thr",
+             "return kernels.floor_f32(power_to_dbm(self.tx_power))[:, :, None] > thr", CHANNEL,
+             "(on-demand link matrix) a node at its threshold keeps its link"),
+    Mutation("M03", _KNP, "channel.connectivity_metrics(reach & reach.transpose(0, 2, 1))",
+             "channel.connectivity_metrics(reach | reach.transpose(0, 2, 1))", CHANNEL, "two-way links need both directions",
+             backend=NP),
+    Mutation("M03n", _KNB, "both = np.uint64(there and back)", "both = np.uint64(there or back)", CHANNEL,
+             "(compiled) two-way links need both directions", backend=NB),
+    Mutation("M03s", _SIM, "return reach & reach.transpose(0, 2, 1)", "return reach | reach.transpose(0, 2, 1)", CHANNEL,
+             "(on-demand two-way matrix) both directions"),
+    Mutation("M04", _KNP, "DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))", "DB_PER_NEPER = np.float32(-10.0)", CHANNEL,
+             "fading in dB (its scale): ln taken for log10", backend=NP),
+    Mutation("M04n", _KNB, "_DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))", "_DB_PER_NEPER = np.float32(-10.0)", CHANNEL,
+             "(compiled) fading in dB: ln taken for log10", backend=NB),
     Mutation("M05", _SIM, "self._mean_threshold / -np.log1p(-g.outage_probability)",
              "self._mean_threshold / -np.log1p(-1.01 * g.outage_probability)", CHANNEL, "outage threshold, fading unknown"),
     Mutation("M06", _MOB, "cohesion = np.sin(bearing - phi)", "cohesion = np.sin(phi - bearing)", MOTION, "flocking cohesion gathers"),
@@ -73,38 +90,74 @@ MUTATIONS: tuple[Mutation, ...] = (
              "a limit-stopped solve is not optimal"),
     # --- a fresh set: channel -----------------------------------------------------------------
     Mutation("F01", _CH, "return (gain * power[..., None, :]).sum(axis=-1)", "return (gain * power[..., None, :]).max(axis=-1)",
-             CHANNEL, "aggregate received power sums the nodes"),
+             CHANNEL, "aggregate received power sums the nodes (channel function)"),
+    Mutation("F01k", _KNP, "received[...] = contribution.sum(axis=-1)", "received[...] = contribution.max(axis=-1)", CHANNEL,
+             "aggregate received power sums the nodes", backend=NP),
+    Mutation("F01n", _KNB, "r = 0.0 + _pairwise_sum(term, 0, N)", "r = strongest", CHANNEL,
+             "(compiled) aggregate received power sums the nodes", backend=NB),
     Mutation("F02", _CH, "for k in range(3):  # per coordinate", "for k in range(2):  # per coordinate", CHANNEL,
-             "air distance is 3-D"),
+             "air distance is 3-D (channel function, the observation's gains)"),
+    Mutation("F02k", _KNP, "    for k in range(3):\n", "    for k in range(2):\n", CHANNEL, "air distance is 3-D", backend=NP),
+    Mutation("F02n", _KNB, "out[b, s, l, i] = d2 + dz * dz", "out[b, s, l, i] = d2", CHANNEL, "(compiled) air distance is 3-D",
+             backend=NB),
     Mutation("F03", _CH, "return (received > det.detection_threshold_w).astype(float)",
-             "return (received >= det.detection_threshold_w).astype(float)", CHANNEL, "detected only above P_det"),
+             "return (received >= det.detection_threshold_w).astype(float)", CHANNEL, "detected only above P_det (channel function)"),
+    Mutation("F03k", _KNP, "uav_probability[...] = level > threshold_w", "uav_probability[...] = level >= threshold_w", CHANNEL,
+             "detected only above P_det", backend=NP),
+    Mutation("F03n", _KNB, "hit = 1.0 if level > threshold_w else 0.0", "hit = 1.0 if level >= threshold_w else 0.0", CHANNEL,
+             "(compiled) detected only above P_det", backend=NB),
     Mutation("F04", _CH, "return 1.0 - np.multiply.reduce(1.0 - uav_probability, axis=-1)", "return uav_probability.max(axis=-1)",
              RADIOMETER, "network probability compounds the wardens"),
     Mutation("F05", _CH, "pairs = (sizes - 1).sum(axis=1) / (n * (n - 1))", "pairs = (sizes - 1).sum(axis=1) / (n * n)", CHANNEL,
-             "connected pairs share"),
+             "connected pairs share", backend=NP),
+    Mutation("F05n", _KNB, "connected_pairs[b] = joined / (N * (N - 1))", "connected_pairs[b] = joined / (N * N)", CHANNEL,
+             "(compiled) connected pairs share", backend=NB),
     Mutation("F06", _CH, "((gain * power[..., None, :]).max(axis=-1) > det", "((gain * power[..., None, :]).sum(axis=-1) > det",
-             CHANNEL, "per_node detector: the strongest node"),
+             CHANNEL, "per_node detector: the strongest node (channel function)"),
+    Mutation("F06k", _KNP, "level = received if detector == 0 else contribution.max(axis=-1)",
+             "level = received if detector == 0 else received", CHANNEL, "per_node detector: the strongest node", backend=NP),
+    Mutation("F06n", _KNB, "level = r if detector == 0 else strongest", "level = r if detector == 0 else r", CHANNEL,
+             "(compiled) per_node detector: the strongest node", backend=NB),
     Mutation("F53", _CH, "return reach & reach.T", "return reach | reach.T", CHANNEL, "two_way_links function"),
     # --- simulator -------------------------------------------------------------------------------
     Mutation("F07", _SIM, "* distance**g.ground_path_loss_exponent", "* distance**(g.ground_path_loss_exponent + 0.01)", CHANNEL,
              "ground path-loss exponent"),
-    Mutation("F08", _SIM, "required[part] = np.partition(dense, C - 1, axis=-1)[..., C - 1]",
-             "required[part] = np.partition(dense, C, axis=-1)[..., C]", CHANNEL, "tau_i(C) is the C-th smallest threshold"),
-    Mutation("F09", _SIM, "(self.out_links >= cfg.ground.required_links).sum(axis=1)", "(self.out_links > cfg.ground.required_links).sum(axis=1)",
-             CHANNEL, "a node with exactly C links is satisfied"),
+    Mutation("F08", _KNP, "np.partition(dense, links_needed - 1, axis=-1)[..., links_needed - 1]",
+             "np.partition(dense, links_needed, axis=-1)[..., links_needed]", CHANNEL, "tau_i(C) is the C-th smallest threshold",
+             backend=NP),
+    Mutation("F08n", _KNB, "required[s, i] = best[C, s]", "required[s, i] = best[C - 1, s]", CHANNEL,
+             "(compiled) tau_i(C) is the C-th smallest threshold", backend=NB),
+    Mutation("F09", _KNP, "satisfied[...] = (out_links >= links_needed).sum(axis=1)", "satisfied[...] = (out_links > links_needed).sum(axis=1)",
+             CHANNEL, "a node with exactly C links is satisfied", backend=NP),
+    Mutation("F09n", _KNB, "count += counts[i] >= links_needed", "count += counts[i] > links_needed", CHANNEL,
+             "(compiled) a node with exactly C links is satisfied", backend=NB),
     Mutation("F10", _SIM, "- r.detection_penalty * detection_probability", "+ r.detection_penalty * detection_probability", CHANNEL,
              "reward: detection penalised"),
     Mutation("F11", _SIM, "total_power_w / (g.num_nodes * g.max_power_w)", "total_power_w / g.max_power_w", CHANNEL,
              "reward: mean power over Pmax"),
-    Mutation("F12", _SIM, "self.rx_ratio = self.received_power.max(axis=1)", "self.rx_ratio = self.received_power.mean(axis=1)",
-             CHANNEL, "rx_ratio is the largest UAV's"),
-    Mutation("F13", _SIM, "self.detected = self.detection_probability > 0.5", "self.detected = self.detection_probability >= 0.5",
-             CHANNEL, "threshold detectors' flag",
-             equivalent="under the threshold detectors every UAV's probability is exactly 0.0 or 1.0 "
-                        "(channel.uav_detection_probability casts a bool), so > 0.5 and >= 0.5 agree on every input"),
-    Mutation("F14", _SIM, "y[above] = np.nextafter(y[above], np.float32(-np.inf))",
-             "y[above] = np.nextafter(y[above], np.float32(np.inf))", CHANNEL, "a power just below a threshold makes no link"),
-    Mutation("F15", _SIM, "dbm *= np.float32(-10.0)", "dbm *= np.float32(-11.0)", CHANNEL, "fading applied in dB with factor 10"),
+    Mutation("F12", _KNP, "rx_ratio[...] = received.max(axis=1) / threshold_w", "rx_ratio[...] = received.mean(axis=1) / threshold_w",
+             CHANNEL, "rx_ratio is the largest UAV's", backend=NP),
+    Mutation("F12n", _KNB, "top = max(top, r)", "top = r", CHANNEL, "(compiled) rx_ratio is the largest UAV's", backend=NB),
+    Mutation("F13", _KNP, "detected[...] = probability > 0.5", "detected[...] = probability >= 0.5", CHANNEL,
+             "threshold detectors' flag", backend=NP,
+             equivalent="under the threshold detectors every UAV's probability is exactly 0.0 or 1.0 (a bool "
+                        "written into a float array), so > 0.5 and >= 0.5 agree on every input"),
+    Mutation("F13n", _KNB, "detected[b] = network > 0.5", "detected[b] = network >= 0.5", CHANNEL,
+             "(compiled) threshold detectors' flag", backend=NB,
+             equivalent="network is the largest of the UAVs' hits, each exactly 0.0 or 1.0, so > 0.5 and >= 0.5 agree"),
+    Mutation("F14", _KNP, "y[above] = np.nextafter(y[above], np.float32(-np.inf))",
+             "y[above] = np.nextafter(y[above], np.float32(np.inf))", CHANNEL, "a power just below a threshold makes no link",
+             backend=NP),
+    Mutation("F14n", _KNB, "there = fi >= t", "there = np.float32(fi) >= t", CHANNEL,
+             "(compiled) a power just below a threshold makes no link (no rounding of the power)", backend=NB),
+    Mutation("F15", _KNP, "DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))", "DB_PER_NEPER = np.float32(-11.0 / np.log(10.0))",
+             CHANNEL, "fading applied in dB with factor 10", backend=NP),
+    Mutation("F15n", _KNB, "_DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))", "_DB_PER_NEPER = np.float32(-11.0 / np.log(10.0))",
+             CHANNEL, "(compiled) fading applied in dB with factor 10", backend=NB),
+    Mutation("F55", _KNP, "out[...] = dense / np.float32(divisor)", "out[...] = dense / np.float32(divisor * 1.001)", CHANNEL,
+             "the observation's link thresholds", backend=NP),
+    Mutation("F55n", _KNB, "x = min(max(v[p], low), high) / divisor", "x = min(max(v[p], low), high) / (divisor * np.float32(1.001))",
+             CHANNEL, "(compiled) the observation's link thresholds", backend=NB),
     Mutation("F16", _SIM, "tracks += s.sensing_noise_m * noise", "tracks += 0.9 * s.sensing_noise_m * noise", SENSING,
              "sensing noise standard deviation"),
     Mutation("F17", _SIM, "visible = draws >= s.sensing_dropout", "visible = draws >= 2.0 * s.sensing_dropout", SENSING,
@@ -115,6 +168,8 @@ MUTATIONS: tuple[Mutation, ...] = (
              "a delayed forecast starts at the next step"),
     Mutation("F20", _SIM, "self.connected = self.largest_component == 1.0", "self.connected = self.largest_component >= 0.5",
              CHANNEL, "connected means one component"),
+    Mutation("F20n", _KNB, "largest_component[b] = largest / N", "largest_component[b] = largest / (N + 1)", CHANNEL,
+             "(compiled) the largest component's share", backend=NB),
     # --- mobility --------------------------------------------------------------------------------
     Mutation("F21", _MOB, "return (dx * dx + dy * dy <= self._d2) & self._not_self", "return (dx * dx + dy * dy < self._d2) & self._not_self",
              MOTION, "a UAV exactly D away is a neighbour"),
