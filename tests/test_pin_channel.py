@@ -10,7 +10,9 @@ import pytest
 
 import covert_env
 from covert_env import channel, power_to_action, radiometer
+from covert_env.actions import action_to_power
 from covert_env.config import make_config
+from covert_env.simulator import power_to_dbm
 
 #: wide power range, so every node's threshold is an action the env can send
 WIDE = dict(max_power_w=10.0, power_decades=20.0, predictor="oracle")
@@ -67,6 +69,24 @@ def test_a_node_at_exactly_its_threshold_keeps_its_link_and_just_below_loses_it(
         np.testing.assert_array_equal(env.unwrapped.sim.out_link_matrix[0].sum(axis=1), info["out_links"])
         if links == C:
             assert info["link_satisfaction"] == 1.0  # exactly C links counts as satisfied
+
+
+def test_a_power_exactly_at_the_threshold_in_dbm_makes_the_link():
+    """Each node's action walked float by float until its power is exactly its C-th threshold
+    in dBm (``power_to_dbm``, float64, equal to the float32 threshold): exactly C links."""
+    env = covert_env.CovertCommEnv(**WIDE)
+    C = env.config.ground.required_links
+    obs, _ = env.reset(seed=5)
+    ranked = np.sort(obs["link_threshold_dbm"].astype(float), axis=1)
+    tau = ranked[:, C - 1]
+    action = power_to_action(dbm_w(tau), env.config)
+    for _ in range(200):
+        dbm = power_to_dbm(action_to_power(action, env.config)[None])[0]
+        action = np.where(dbm == tau, action, np.nextafter(action, action + np.where(dbm < tau, 1.0, -1.0)))
+    _, _, _, _, info = env.step(action)
+    exact = (power_to_dbm(info["tx_power"][None])[0] == tau) & (ranked[:, C] > tau) & (tau > -119.0)
+    assert exact.sum() >= 10
+    np.testing.assert_array_equal(info["out_links"][exact], C)
 
 
 # ---------------------------------------- two-way links on a hand-built 3-node case (M03 F05 F20)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -28,9 +29,11 @@ def _members(raw: bytes) -> dict[str, bytes]:
 def _zip(members: dict[str, bytes] | list[tuple[str, bytes]]) -> bytes:
     """A well-formed zip (valid CRCs) of exactly these members: corruption the zip layer cannot see."""
     out = io.BytesIO()
-    with zipfile.ZipFile(out, "w") as z:
-        for name, blob in (members.items() if isinstance(members, dict) else members):
-            z.writestr(name, blob)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # "Duplicate name": the point of one variant
+        with zipfile.ZipFile(out, "w") as z:
+            for name, blob in (members.items() if isinstance(members, dict) else members):
+                z.writestr(name, blob)
     return out.getvalue()
 
 

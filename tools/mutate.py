@@ -1,10 +1,11 @@
 """A mutation run over the physics, tracker and solver modules: does each test fail when the
 behaviour it names is broken?
 
-    python -m tools.mutate                       # every mutation of tools/mutations.py
+    python -m tools.mutate                       # every mutation of tools/mutations.py (or python tools/mutate.py)
     python -m tools.mutate --only M03,M17        # some of them
     python -m tools.mutate --budget-s 300        # stop starting new ones after 300 s
-    python -m tools.mutate --json out.json       # the results as JSON too
+    python -m tools.mutate --json out.json       # the results as JSON too (docs/results/mutations.json
+                                                 # is docs/testing.md's table: python -m tools.readme_tables)
 
 Each mutation is one edit of one line (a text that must occur exactly once in its file, so a
 stale entry is an error, not a silent pass). The repository's files (git's tracked and
@@ -35,7 +36,10 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from tools.mutations import MUTATIONS, Mutation
+if __package__ in (None, ""):  # run as a script (python tools/mutate.py): the repository root is the import root
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from tools.mutations import MUTATIONS, Mutation  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -285,6 +285,25 @@ def family_table(payload: dict[str, Any]) -> str:
     return _markdown(["member", "kind", *names], body) + "\n\n" + note
 
 
+def mutations_table(rows: list[dict[str, Any]]) -> str:
+    """``tools/mutate.py --json``: each mutation, what it breaks, and the test that killed it
+    (or why it is equivalent)."""
+    from tools.mutations import MUTATIONS
+
+    notes = {m.id: m.note for m in MUTATIONS}
+    body = []
+    for r in rows:
+        change = r["change"].replace("\n", " ").replace("|", "\\|")
+        by = r["detail"]
+        if r["status"] == "killed" and by.startswith(("FAILED ", "ERROR ")):
+            by = "`" + by.split(" ", 1)[1].split(" - ")[0].replace("tests/", "") + "`"
+        body.append([r["id"], f"`{r['path']}`", notes.get(r["id"], ""), f"`{change}`", r["status"], by.replace("|", "\\|")])
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("killed", "equivalent", "survived", "stale", "not run")}
+    summary = (f"{len(rows)} mutations: {counts['killed']} killed, {counts['equivalent']} equivalent, "
+               f"{counts['survived']} unexplained survivors, {counts['stale']} stale, {counts['not run']} not run.")
+    return _markdown(["id", "file", "what it breaks", "change", "result", "killed by (or why equivalent)"], body) + "\n\n" + summary
+
+
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
 #: ``covert-uav`` arguments, or a script under benchmarks/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
@@ -300,6 +319,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
+    "mutations": ("mutations.json", mutations_table, ("tools/mutate.py",)),
 }
 
 
