@@ -4,7 +4,8 @@ Each table lives between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` in
 whichever page holds it (README.md or any ``docs/*.md``; :func:`pages` lists them) and is
 rebuilt from ``docs/results/<file>.json``, written by the command in :data:`SOURCES`::
 
-    python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores), then rewrite
+    python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores, and the mutation
+                                           # run's 30 more: --run TABLE ... for some), then rewrite
     python -m tools.readme_tables          # rewrite every page from the JSON files as they are
     python -m tools.readme_tables --check  # exit 1 if a page is out of date or a table is in no page
 
