@@ -65,7 +65,7 @@ from .config import ScenarioConfig
 from .env_args import build_config, check_positive_int, check_render_mode, document, resolve_predictor
 from .observation import NodeObserver, global_state, node_space, state_space
 from .render import RenderingMixin
-from .simulator import CovertSimulator, info_of
+from .simulator import CovertSimulator
 
 ENV_KEYWORDS = ("preset", "config", "predictor", "max_cycles", "render_mode", "backend")
 
@@ -156,9 +156,9 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         reward = float(self.sim.reward[0])
         truncated = self.num_cycles >= self.max_cycles
         agents = self.agents
-        rewards = {a: reward for a in agents}
-        terminations = {a: False for a in agents}
-        truncations = {a: truncated for a in agents}
+        rewards = dict.fromkeys(agents, reward)
+        terminations = dict.fromkeys(agents, False)
+        truncations = dict.fromkeys(agents, truncated)
         infos = self._infos()
         if truncated:
             self.agents = []
@@ -170,13 +170,25 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         """The (N,) action vector from a dict of per-agent actions, checked."""
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict of agent -> action, got {type(actions).__name__}")
-        missing = [a for a in self.agents if a not in actions]
-        if missing:
-            raise ValueError(f"actions missing for agent(s) {missing}")
-        unknown = [a for a in actions if a not in self._index]
-        if unknown:
-            raise ValueError(f"actions given for unknown agent(s) {unknown}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}")
+        every = len(self.agents) == len(self.possible_agents)
+        if not (every and actions.keys() == self._index.keys()):  # the usual case: one comparison
+            missing = [a for a in self.agents if a not in actions]
+            if missing:
+                raise ValueError(f"actions missing for agent(s) {missing}")
+            unknown = [a for a in actions if a not in self._index]
+            if unknown:
+                raise ValueError(f"actions given for unknown agent(s) {unknown}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}")
         raw = np.empty(len(self.possible_agents))
+        values = [actions[agent] for agent in self.agents]
+        if _one_number_arrays(values):
+            try:  # the usual input, checked as one vector; a bad entry is named by the loop below
+                checked = check_actions(np.concatenate(values), (len(values),), name="actions")
+                if every:  # self.agents is possible_agents, in order
+                    return checked
+                raw[[self._index[agent] for agent in self.agents]] = checked
+                return raw
+            except ValueError:
+                pass
         for agent in self.agents:
             raw[self._index[agent]] = self.check_agent_action(agent, actions[agent])[0]
         return raw
@@ -193,15 +205,15 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
 
     def _observe(self) -> dict[str, np.ndarray]:
         # the observations are a copy: writing into one changes neither the env nor state()
-        self._rows = self._observer.observe(self.sim)[0]
-        rows = self._rows.copy()
-        return {a: rows[i] for i, a in enumerate(self.possible_agents)}
+        self._rows = self._observer.observe(self.sim, 0)
+        return dict(zip(self.possible_agents, self._rows.copy()))
 
     def _infos(self) -> dict[str, dict[str, Any]]:
-        batch = self.sim.info()
-        for value in batch.values():  # the agents' dicts share these arrays: none may change them
-            value.setflags(write=False)
-        return {a: info_of(batch, 0) for a in self.agents}
+        info = self.sim.info(0)
+        for value in info.values():  # the agents' dicts share these arrays: none may change them
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+        return {a: dict(info) for a in self.agents}
 
     def state(self) -> np.ndarray:
         if self._rows is None:
@@ -210,6 +222,14 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
 
 
 CovertParallelEnv.__doc__ = document(CovertParallelEnv.__doc__)  # the presets and the info contract
+
+
+def _one_number_arrays(values: list[Any]) -> bool:
+    """Whether every value is a plain numeric array of shape (1,)."""
+    for value in values:
+        if type(value) is not np.ndarray or value.shape != (1,) or value.dtype.kind not in "iuf":
+            return False
+    return True
 
 
 class _AECWrapper(parallel_to_aec_wrapper):
