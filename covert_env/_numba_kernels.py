@@ -132,9 +132,10 @@ def squared_distance(uav, nodes, out):
                     out[b, s, l, i] = d2 + dz * dz
 
 
-@njit("void(float32[:, :, ::1], int64, float64[:, ::1], int64, int64[:, ::1], int64[::1], float64[::1], float64[::1])",
-      **_OPTIONS)
-def links(threshold, row, log10_power, links_needed, out_links, satisfied, connected_pairs, largest_component):
+@njit("void(float32[:, :, ::1], int64, float64[:, ::1], int64, int64[::1], int64[:, ::1], int64[::1], float64[::1], "
+      "float64[::1], float64[::1])", **_OPTIONS)
+def links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied, connected_pairs, largest_component,
+          sink_reach):
     """As the reference. A power x (float64) reaches a float32 threshold t exactly when
     ``x >= float64(t)``, which is what the reference's float32 floor of x computes. Two-way
     links are bit sets, words of 64 nodes: ``adj[w, u]`` holds u's neighbours 64w .. 64w+63;
@@ -146,6 +147,9 @@ def links(threshold, row, log10_power, links_needed, out_links, satisfied, conne
     adj = np.empty((W, N), dtype=np.uint64)
     seen = np.empty(W, dtype=np.uint64)
     stack = np.empty(N, dtype=np.int64)
+    is_sink = np.zeros(N, dtype=np.bool_)
+    for k in sinks:
+        is_sink[k] = True
     one, zero = np.uint64(1), np.uint64(0)
     for b in range(B):
         for i in range(N):
@@ -178,16 +182,17 @@ def links(threshold, row, log10_power, links_needed, out_links, satisfied, conne
             count += counts[i] >= links_needed
         satisfied[b] = count
         seen[:] = zero
-        joined, largest = 0, 0
+        joined, largest, reached = 0, 0, 0
         for start in range(N):
             if seen[start >> 6] & (one << np.uint64(start & 63)):
                 continue
             seen[start >> 6] |= one << np.uint64(start & 63)
-            stack[0], top, size = start, 1, 0
+            stack[0], top, size, has_sink = start, 1, 0, False
             while top > 0:
                 top -= 1
                 u = stack[top]
                 size += 1
+                has_sink |= is_sink[u]
                 for w in range(W):
                     new = adj[w, u] & ~seen[w]
                     seen[w] |= new
@@ -197,8 +202,10 @@ def links(threshold, row, log10_power, links_needed, out_links, satisfied, conne
                         new &= new - one
             joined += size * (size - 1)
             largest = max(largest, size)
+            reached += size if has_sink else 0
         connected_pairs[b] = joined / (N * (N - 1))
         largest_component[b] = largest / N
+        sink_reach[b] = reached / N if len(sinks) else largest / N
 
 
 @njit("void(float64[:, :, :, ::1], int64, float64[:, ::1], int64, float64, float64[:, ::1], float64[::1], "

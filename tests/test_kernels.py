@@ -98,13 +98,18 @@ def test_links_and_components_agree(N):
     at = float(threshold[2, 1, k])
     log10_power[2, 0], log10_power[3, 0] = _log10_power_at(at, below=False), _log10_power_at(at, below=True)
     assert log10_power[2, 0] * 10.0 + 30.0 == at > log10_power[3, 0] * 10.0 + 30.0
-    outputs = [np.zeros((B, N), np.intp), np.zeros(B, np.intp), np.zeros(B), np.zeros(B)]
+    outputs = [np.zeros((B, N), np.intp), np.zeros(B, np.intp), np.zeros(B), np.zeros(B), np.zeros(B)]
     by_step = np.ascontiguousarray(threshold.transpose(1, 0, 2))  # as the window stores them
-    a, b = _both("links", by_step, 1, log10_power, min(5, N - 1), outputs=outputs)
-    _assert_same(a, b)
-    assert a[0][0].sum() == 0 and a[2][0] == 0.0 and a[3][0] == 1.0 / N
-    assert (a[0][1] == N - 1).all() and a[2][1] == 1.0 and a[3][1] == 1.0
-    assert a[0][2, 0] >= 1 and a[0][3, 0] == a[0][2, 0] - 1  # the pair (0, 1) counts exactly at its threshold
+    for sinks in ([], [0], sorted({0, N // 2, N - 1})):
+        a, b = _both("links", by_step, 1, log10_power, min(5, N - 1), np.array(sinks, np.int64), outputs=outputs)
+        _assert_same(a, b)
+        assert a[0][0].sum() == 0 and a[2][0] == 0.0 and a[3][0] == 1.0 / N
+        assert (a[0][1] == N - 1).all() and a[2][1] == 1.0 and a[3][1] == 1.0
+        assert a[0][2, 0] >= 1 and a[0][3, 0] == a[0][2, 0] - 1  # the pair (0, 1) counts exactly at its threshold
+        # sink reach: silence leaves each sink alone, every link joins all; no sink: the largest component
+        assert a[4][0] == (len(sinks) / N if sinks else 1.0 / N) and a[4][1] == 1.0
+        if not sinks:
+            np.testing.assert_array_equal(a[4], a[3])
 
 
 @pytest.mark.parametrize("N", [2, 7, 8, 9, 25, 128, 129, 300, 1000])
@@ -212,6 +217,7 @@ def test_both_backends_give_the_same_episodes(preset, mode):
     {"num_nodes": 70, "num_uavs": 2, "required_links": 1},  # two words per bit set
     {"num_nodes": 2, "required_links": 1, "air_path_loss_exponent": 2.5},
     {"sensing_interval": 1, "prediction_horizon": 3},
+    {"sink_nodes": (0, 5, 24)},
 ], ids=lambda kw: ",".join(f"{k}={v}" for k, v in kw.items()))
 def test_both_backends_agree_on_edge_configurations(kwargs):
     _assert_traces_equal(_episodes("numpy", num_episodes=1, **kwargs),
