@@ -1,7 +1,7 @@
 """The hand-written mutations of :mod:`tools.mutate`: one line each, over the physics
 (covert_env/channel.py, simulator.py, mobility.py, radiometer.py), the tracker
-(predictors/tracking/tracker.py) and the solvers (baselines/covert_first.py,
-two_way.py, milp.py), and the step's kernels (covert_env/kernels.py, the numpy
+(predictors/tracking/tracker.py) and the solvers (baselines/covert_first.py and its
+forecast margin in base.py, two_way.py, milp.py), and the step's kernels (covert_env/kernels.py, the numpy
 reference, run with ``backend="numpy"``; covert_env/_numba_kernels.py, the compiled
 ones, the default). M01-M19 are the survivors listed in issue 19, a suffix ``n`` the same
 mutation of the compiled kernel, ``s`` of the simulator's on-demand link matrices, ``k``
@@ -41,6 +41,7 @@ _KNP, _KNB = "covert_env/kernels.py", "covert_env/_numba_kernels.py"  # the nump
 NP, NB = "numpy", "numba"
 _TRK = "predictors/tracking/tracker.py"
 _CF, _TW, _MILP = "baselines/covert_first.py", "baselines/two_way.py", "baselines/milp.py"
+_BASE = "baselines/base.py"  # covert_first's forecast margin (ForecastMargin)
 
 MUTATIONS: tuple[Mutation, ...] = (
     # --- issue 19's survivors --------------------------------------------------------------
@@ -52,9 +53,8 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("M02s", _SIM, "return kernels.floor_f32(power_to_dbm(self.tx_power))[:, :, None] >= thr",
              "return kernels.floor_f32(power_to_dbm(self.tx_power))[:, :, None] > thr", CHANNEL,
              "(on-demand link matrix) a node at its threshold keeps its link"),
-    Mutation("M03", _KNP, "channel.connectivity_metrics(reach & reach.transpose(0, 2, 1))",
-             "channel.connectivity_metrics(reach | reach.transpose(0, 2, 1))", CHANNEL, "two-way links need both directions",
-             backend=NP),
+    Mutation("M03", _KNP, "two_way = reach & reach.transpose(0, 2, 1)", "two_way = reach | reach.transpose(0, 2, 1)", CHANNEL,
+             "two-way links need both directions", backend=NP),
     Mutation("M03n", _KNB, "both = np.uint64(there and back)", "both = np.uint64(there or back)", CHANNEL,
              "(compiled) two-way links need both directions", backend=NB),
     Mutation("M03s", _SIM, "return reach & reach.transpose(0, 2, 1)", "return reach | reach.transpose(0, 2, 1)", CHANNEL,
@@ -76,7 +76,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("M11", _TRK, "m = H if first else min(H, elapsed)", "m = H if first else min(H, elapsed + 1)", TRACKER,
              "each measurement fused once"),
     Mutation("M12", _TRK, "T = np.exp(-0.5 * d**2) + 1e-9", "T = np.exp(-0.5 * d**2) + 1e-3", TRACKER, "turn-mode mixing floor"),
-    Mutation("M13", _CF, "self.margin_m + self.margin_rate_mps * age_steps", "self.margin_m + self.margin_rate_mps * 0.99 * age_steps",
+    Mutation("M13", _BASE, "self.margin_m + self.margin_rate_mps * age_steps", "self.margin_m + self.margin_rate_mps * 0.99 * age_steps",
              SOLVERS, "margin radius growth"),
     Mutation("M14", _CF, "feasible = need <= self.max_power_w", "feasible = need < self.max_power_w", SOLVERS,
              "a node needing exactly Pmax is kept"),
@@ -222,7 +222,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              SOLVERS, "last_silenced counts a node at exactly Pmax"),
     Mutation("F44", _CF, "limit = 10.0 ** (-self.margin_db / 10.0)", "limit = 10.0 ** (-self.margin_db / 20.0)", SOLVERS,
              "margin_db in power dB"),
-    Mutation("F45", _CF, "age_steps = float(obs[\"forecast_age\"][0]) * self.config.sensing.sensing_interval",
+    Mutation("F45", _BASE, "age_steps = float(obs[\"forecast_age\"][0]) * self.config.sensing.sensing_interval",
              "age_steps = float(obs[\"forecast_age\"][0])", SOLVERS, "forecast age in steps"),
     Mutation("F46", _TW, "pair_cost = np.maximum(thr, thr.T)", "pair_cost = np.minimum(thr, thr.T)", SOLVERS,
              "a two-way pair needs both ends"),
