@@ -4,7 +4,8 @@ Each table lives between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` in
 whichever page holds it (README.md or any ``docs/*.md``; :func:`pages` lists them) and is
 rebuilt from ``docs/results/<file>.json``, written by the command in :data:`SOURCES`::
 
-    python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores), then rewrite
+    python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores, and the mutation
+                                           # run's 30 more: --run TABLE ... for some), then rewrite
     python -m tools.readme_tables          # rewrite every page from the JSON files as they are
     python -m tools.readme_tables --check  # exit 1 if a page is out of date or a table is in no page
 
@@ -305,6 +306,25 @@ def family_table(payload: dict[str, Any]) -> str:
     return _markdown(["member", "kind", *names], body) + "\n\n" + note
 
 
+def mutations_table(rows: list[dict[str, Any]]) -> str:
+    """``tools/mutate.py --json``: each mutation, what it breaks, and the test that killed it
+    (or why it is equivalent)."""
+    from tools.mutations import MUTATIONS
+
+    notes = {m.id: m.note for m in MUTATIONS}
+    body = []
+    for r in rows:
+        change = r["change"].replace("\n", " ").replace("|", "\\|")
+        by = r["detail"]
+        if r["status"] == "killed" and by.startswith(("FAILED ", "ERROR ")):
+            by = "`" + by.split(" ", 1)[1].split(" - ")[0].replace("tests/", "") + "`"
+        body.append([r["id"], f"`{r['path']}`", notes.get(r["id"], ""), f"`{change}`", r["status"], by.replace("|", "\\|")])
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("killed", "equivalent", "survived", "stale", "not run")}
+    summary = (f"{len(rows)} mutations: {counts['killed']} killed, {counts['equivalent']} equivalent, "
+               f"{counts['survived']} unexplained survivors, {counts['stale']} stale, {counts['not run']} not run.")
+    return _markdown(["id", "file", "what it breaks", "change", "result", "killed by (or why equivalent)"], body) + "\n\n" + summary
+
+
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
 #: ``covert-uav`` arguments, or a script under benchmarks/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
@@ -324,6 +344,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
                      ("benchmark", "--no-plots", "--suite", "connectivity", "--workers", "2")),
     "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table,
                            ("benchmarks/covert_connectivity_scale.py",)),
+    "mutations": ("mutations.json", mutations_table, ("tools/mutate.py",)),
 }
 
 
