@@ -205,10 +205,20 @@ class CentralObserver:
         j = sim.t - sim.sensed_at
         known = sim.window.known_by_step
         rx = sim.rx_ratio if b is None else sim.rx_ratio[b : b + 1]
-        kernels.get(sim.backend).central_observation(
-            self._required_dbm, self._required_action, self._node_xy, self._forecast, self._gain_db, j, known,
-            min(j, known.shape[0] - 1), 0 if b is None else b, forecast_age(sim),
-            np.log10(np.maximum(rx.astype(_F32), _TINY_0D)), *parts)
+        first, row = 0 if b is None else b, min(j, known.shape[0] - 1)
+        k = kernels.get(sim.backend)
+        if n == 1:  # one kernel call, no numpy call per key
+            k.central_observation(self._required_dbm, self._required_action, self._node_xy, self._forecast,
+                                  self._gain_db, j, known, row, first, forecast_age(sim),
+                                  np.log10(np.maximum(rx.astype(_F32), _TINY_0D)), *parts)
+        else:  # the same values; numpy's block copies are faster over many sub-envs
+            for part, block in zip(parts, (self._required_dbm[:, j], self._required_action[:, j], None, self._node_xy,
+                                          self._forecast[:, j], self._gain_db[:, j])):
+                if block is not None:
+                    part[...] = block
+            k.dense_pairs(known, row, first, _DBM_LOW_F32, _DBM_HIGH_F32, _F32(1.0), parts[2])
+            parts[6][...] = forecast_age(sim)
+            parts[7][...] = log_ratio(rx)[:, None]
         if flat:
             return out if b is None else out[0]
         if b is None:

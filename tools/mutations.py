@@ -168,8 +168,10 @@ MUTATIONS: tuple[Mutation, ...] = (
              SENSING, "sensing delay"),
     Mutation("F19", _SIM, "forecast = out[:, d : d + S].astype(float)", "forecast = out[:, :S].astype(float)", SENSING,
              "a delayed forecast starts at the next step"),
-    Mutation("F20", _SIM, "self.connected = self.largest_component == 1.0", "self.connected = self.largest_component >= 0.5",
-             CHANNEL, "connected means one component"),
+    Mutation("F20", _KNP, "connected[...] = largest_component == 1.0", "connected[...] = largest_component >= 0.5",
+             CHANNEL, "connected means one component", backend=NP),
+    Mutation("F20c", _KNB, "connected[b] = largest_component[b] == 1.0", "connected[b] = largest_component[b] >= 0.5",
+             CHANNEL, "(compiled) connected means one component", backend=NB),
     Mutation("F20n", _KNB, "largest_component[b] = largest / N", "largest_component[b] = largest / (N + 1)", CHANNEL,
              "(compiled) the largest component's share", backend=NB),
     # --- mobility --------------------------------------------------------------------------------

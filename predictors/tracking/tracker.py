@@ -327,12 +327,11 @@ class Tracker:
 
     def _estimate_noise(self, z: np.ndarray, vis: np.ndarray) -> None:
         """Pool the residual variance of a cubic fit to each new track (needs >= 5 positions)."""
-        m = z.shape[1]
-        if self.config.measurement_std_m is not None or m < 5:
+        if self.config.measurement_std_m is not None or (m := z.shape[1]) < 5:
             return
-        if ("residual", m) not in self._cache:  # the residuals' projection of a cubic fit, per track length
-            t = np.arange(m, dtype=float) - (m - 1) / 2.0
-            self._cache[("residual", m)] = np.eye(m) - (V := np.vander(t / max(1.0, t.max()), 4)) @ np.linalg.pinv(V)
+        if ("residual", m) not in self._cache:  # the projection onto a cubic fit's residuals, once per track length
+            V = np.vander((t := np.arange(m, dtype=float) - (m - 1) / 2.0) / max(1.0, t.max()), 4)
+            self._cache[("residual", m)] = np.eye(m) - V @ np.linalg.pinv(V)
         r = np.einsum("ij,bjlc->bilc", self._cache[("residual", m)], z)
         self._rss += ((r**2).sum(axis=(1, 3)) * vis).sum(axis=1)
         self._dof += 3.0 * (m - 4) * vis.sum(axis=1)
