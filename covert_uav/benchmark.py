@@ -274,8 +274,9 @@ class Resources:
         base = name[: -len(predictors.TRACKED_SUFFIX)] if name.endswith(predictors.TRACKED_SUFFIX) else name
         return self.model_paths.get(name, self.model_paths.get(base))
 
-    def plan(self, p: Pairing, config: Any, preset: str) -> RowPlan | None:
-        """The row's plan on ``config`` (task base preset ``preset``), or None (noted) if it cannot run."""
+    def plan(self, p: Pairing, config: Any, preset: str, policies: Mapping[str, str] | None = None) -> RowPlan | None:
+        """The row's plan on ``config`` (task base preset ``preset``), or None (noted) if it cannot run.
+        ``policies``: {learned controller: policy file} trained for this task (else the preset's)."""
         import baselines
 
         key = f"controller:{p.label}:{preset}:{hash(config)}"
@@ -290,14 +291,18 @@ class Resources:
                 options.update(_variant_options(p.variant, config, p.predictor))
             if p.scale != 1.0:
                 options["margin_scale"] = p.scale
-            if learned:  # the shipped policy of this preset, trained with this predictor (gkae by default)
+            if learned and p.controller in (policies or {}):  # a policy trained for this task
+                options["path"] = str(policies[p.controller])
+            elif learned:  # the shipped policy of this preset, trained with this predictor (gkae by default)
                 options["preset"] = preset
+            if learned:
                 if p.predictor is not None:
                     options["predictor"] = p.predictor
             controller = baselines.get(p.controller, config, **options)
         except (FileNotFoundError, ImportError, RuntimeError) + ((ValueError,) if learned else ()) as err:
             self._failed[key] = str(err)
-            self.note(f"note: {p.label or p.controller} is not available on this task ({err}); skipping its row")
+            self.note(f"note: {p.label if p.predictor else p.controller} is not available on this task ({err}); "
+                      "skipping its row")
             return None
         name = p.predictor or rl_predictor(controller, self)
         if self.predictor(name) is None:

@@ -184,7 +184,7 @@ def run_tasks(
         plans: dict[str, RowPlan] = {}
         core_labels: set[str] = set()
         for k, p in enumerate(core + list(dict.fromkeys(extra))):
-            plan = resources.plan(p, config, task.preset)
+            plan = resources.plan(p, config, task.preset, task.policies)
             if plan is not None and plan.label not in plans:
                 plans[plan.label] = plan
                 if k < len(core):

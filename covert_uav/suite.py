@@ -13,7 +13,7 @@ one token in :data:`DEFAULT_ROWS`::
 
     task = suite.get_task("sparse_sensing")
     config = task.config()                     # the validated ScenarioConfig
-    task.seeds()                               # [0, 1, ..., 15]
+    task.seeds()                               # [200, 201, ..., 215]
     suite.SUITES["default"]                    # the tasks `covert-uav benchmark` runs
 
 Seeds below :data:`MAX_SEED` keep the benchmark's flights apart from the
@@ -37,14 +37,13 @@ BOUND = "covert_first+oracle:nomargin"
 BASELINE = "covert_first+last_seen:speedmargin"
 
 #: rows of a task that names none: the bound, the baseline, the forecasters driving
-#: covertness-first with their calibrated radii, the default-margin oracle, the closed
-#: form (not covert) and the learned gates (skipped with a note where no policy fits)
+#: covertness-first with their calibrated radii, the closed form (not covert) and the
+#: learned gates (skipped with a note where no policy fits)
 DEFAULT_ROWS: tuple[str, ...] = (
     BOUND,
     BASELINE,
     "covert_first+gkae+tracker:calibrated",
     "covert_first+constant_turn:calibrated",
-    "covert_first+oracle",
     "per_node+gkae+tracker",
     "rl",
     "rl_shared",
@@ -58,7 +57,10 @@ class Task:
     """One benchmark scenario. ``hard_because`` / ``why_care``: one line each, printed with
     its table. ``overrides``: configuration fields over ``preset``. ``rows``: row tokens
     (None: :data:`DEFAULT_ROWS`); ``frontiers``: forecasters to sweep the margin of (None:
-    :data:`DEFAULT_FRONTIERS`, () none). Episodes use env seeds ``seed .. seed + episodes - 1``."""
+    :data:`DEFAULT_FRONTIERS`, () none); ``policies``: {learned controller: policy file trained
+    on this task's config} (a learned row without one loads its base preset's policy, which
+    refuses a scenario it was not trained on: the row is skipped with a note). Episodes use
+    env seeds ``seed .. seed + episodes - 1``."""
 
     name: str
     hard_because: str
@@ -70,11 +72,13 @@ class Task:
     seed: int = 0
     rows: tuple[str, ...] | None = None
     frontiers: tuple[str, ...] | None = None
+    policies: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").isalnum():
             raise ValueError(f"task name must be letters, digits and '_', got {self.name!r}")
         object.__setattr__(self, "overrides", dict(self.overrides))
+        object.__setattr__(self, "policies", dict(self.policies))
         check_integer("episodes", self.episodes, minimum=1)
         check_integer("steps", self.steps, minimum=1)
         check_integer("seed", self.seed, minimum=0)
@@ -111,27 +115,63 @@ class Task:
         return {"name": self.name, "hard_because": self.hard_because, "why_care": self.why_care,
                 "preset": self.preset, "overrides": dict(self.overrides), "episodes": self.episodes,
                 "steps": self.steps, "seed": self.seed, "rows": list(self.row_tokens()),
-                "frontiers": list(self.frontier_forecasters())}
+                "frontiers": list(self.frontier_forecasters()), "policies": dict(self.policies)}
 
 
-# the measured tasks (docs/benchmark.md shows the measurements they were chosen from)
-_SPARSE = {"num_uavs": 8, "uav_altitude_m": 100.0, "sensing_interval": 150, "prediction_horizon": 150}
+# the measured tasks (benchmarks/suite_selection.py measured the candidates; docs/benchmark.md)
+_EIGHT_LOW = {"num_uavs": 8, "uav_altitude_m": 100.0}
+_EVERY_15_S = {"sensing_interval": 150, "prediction_horizon": 150}
+_EVERY_12_S = {"sensing_interval": 120, "prediction_horizon": 120}
 
 TASKS: dict[str, Task] = {t.name: t for t in (
+    Task("sparse_circling",
+         "8 UAVs at 100 m circling in consensus, sensed every 15 s: regular, but far from the last fix",
+         "what prediction buys at most: a model of the motion forecasts it almost exactly",
+         "hard", {**_EIGHT_LOW, **_EVERY_15_S}, seed=100),
     Task("sparse_sensing",
-         "8 manoeuvring UAVs at 100 m, seen only every 15 s: forecasts age far beyond a turn",
-         "a central unit that tracks the swarm rarely must forecast, not guess from the last fix",
-         "hard_flocking", _SPARSE, seed=100),
+         "8 manoeuvring UAVs at 100 m, sensed every 15 s: a forecast must hold through several turns",
+         "rare tracks are the common case; the forecast decides how many nodes may talk",
+         "hard_flocking", {**_EIGHT_LOW, **_EVERY_15_S}, seed=200),
+    Task("sparse_patrol",
+         "8 UAVs patrolling waypoints at 100 m, sensed every 15 s: the next turn is unseen",
+         "a surveillance pattern the forecasters do not capture: the gap to the bound stays open",
+         "patrol", {**_EIGHT_LOW, "target_snr_db": 15.0, **_EVERY_15_S}, seed=300),
+    Task("noisy_tracks",
+         "tracks 5 m noisy, 20% dropped, 2 s late, every 12 s: calibrated radii grow with the noise",
+         "real sensing is imperfect; can a forecaster beat the guaranteed speed bound despite it?",
+         "hard_flocking", {**_EIGHT_LOW, "uav_altitude_m": 120.0, **_EVERY_12_S, "sensing_noise_m": 5.0,
+                           "sensing_dropout": 0.2, "sensing_delay_steps": 20}, seed=400),
+    Task("low_dense_swarm",
+         "12 manoeuvring UAVs at 80 m, sensed every 10 s: almost every node is near some UAV",
+         "dense, low surveillance is where covertness costs the most links",
+         "hard_flocking", {"num_uavs": 12, "uav_altitude_m": 80.0, "sensing_interval": 100,
+                           "prediction_horizon": 100}, seed=600),
+    Task("large_network",
+         "50 nodes in 350 m under 8 UAVs at 120 m, sensed every 12 s: more nodes near each UAV",
+         "networks grow: does the value of forecasting hold at twice the nodes?",
+         "hard_flocking", {**_EIGHT_LOW, "uav_altitude_m": 120.0, **_EVERY_12_S, "num_nodes": 50,
+                           "cluster_side_m": 350.0}, seed=700),
 )}
+#: the main job's tasks, graded by how much of the gap forecasting closes (no frontier sweeps:
+#: each forecaster's value is read off its calibrated row; the full suite sweeps the margins)
+DEFAULT_TASKS = ("sparse_circling", "sparse_sensing", "sparse_patrol")
+#: rows of the shipped presets (the ``paper`` family)
+PAPER_ROWS: tuple[str, ...] = (
+    "uniform+oracle", "per_node+oracle", BOUND, "covert_first+oracle", BASELINE,
+    "covert_first+gkae", "covert_first+gkae+tracker:calibrated", "covert_first+constant_turn:calibrated",
+    "per_node+gkae", "full_power", "silence", "rl", "rl_shared",
+)
 #: the shipped presets as tasks (the ``paper`` family)
 PAPER_TASKS: dict[str, Task] = {
-    f"preset_{name}": Task(f"preset_{name}", f"preset {name!r} as shipped", "the paper's setting and its variants",
-                           name, {}, episodes=16, steps=400, seed=0, frontiers=())
+    f"preset_{name}": Task(f"preset_{name}", f"preset {name!r} as shipped (docs/environments.md)",
+                           "the paper's setting and its variants, where the shipped policies run",
+                           name, {}, episodes=16, steps=400, seed=0, frontiers=(),
+                           rows=PAPER_ROWS + (("two_way+oracle",) if name == "paper" else ()))
     for name in ("paper", "hard", "hard_flocking", "hard_flocking_noisy")
 }
 
 SUITES: dict[str, tuple[Task, ...]] = {
-    "default": tuple(TASKS.values()),
+    "default": tuple(TASKS[n].replace(frontiers=()) for n in DEFAULT_TASKS),
     "paper": tuple(PAPER_TASKS.values()),
     "full": tuple(TASKS.values()) + tuple(PAPER_TASKS.values()),
 }

@@ -252,6 +252,27 @@ def test_benchmarl_example():
     assert result["iterations"] == 1 and result["frames"] == 20
 
 
+def test_rllib_ray_runs_the_benchmark_episodes_as_the_local_workers_do():
+    """``covert-uav benchmark --address``: the same rows from Ray tasks as from this process."""
+    ray = need("ray")
+    from covert_uav import results, suite
+    from covert_uav.evaluation import TIMING_METRICS
+
+    task = suite.get_task("preset_hard").replace(episodes=2, steps=15)
+    rows = ["per_node+oracle", "covert_first+last_seen:speedmargin"]
+
+    def metrics(result):
+        return [{k: v for k, v in row.items() if k not in (*TIMING_METRICS, "ci", "difference")}
+                for row in result.json_rows()]
+
+    here = results.run_task(task, rows=rows, frontiers=(), progress=False)
+    try:
+        remote = results.run_task(task, rows=rows, frontiers=(), progress=False, address="local")
+    finally:
+        ray.shutdown()
+    assert metrics(remote) == metrics(here) and len(metrics(here)) == 2
+
+
 def test_benchmarl_module_says_how_to_install_it_when_missing(monkeypatch):
     for name in [m for m in sys.modules if m.startswith("benchmarl.")]:
         monkeypatch.delitem(sys.modules, name)
