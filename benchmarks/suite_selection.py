@@ -24,22 +24,13 @@ from covert_uav import stats, suite
 from covert_uav.suite import BASELINE, BOUND, Task
 
 ROWS = (BOUND, BASELINE, "covert_first+gkae+tracker:calibrated", "covert_first+constant_turn:calibrated")
-_LOW = {"num_uavs": 8, "uav_altitude_m": 100.0}
+#: the suite's tasks, the shipped preset they harden and the candidate left out (every
+#: threshold-detector candidate with a gap entered the suite; the radiometer's rows detect
+#: on about a fifth of the steps whatever the forecast, so it stays a variant of the paper presets)
 CANDIDATES = (
     Task("hard_flocking", "as shipped", "-", "hard_flocking"),
-    Task("sparse_sensing", "-", "-", "hard_flocking", {**_LOW, "sensing_interval": 150, "prediction_horizon": 150}),
-    Task("sparse_circling", "-", "-", "hard", {**_LOW, "sensing_interval": 150, "prediction_horizon": 150}),
-    Task("sparse_patrol", "-", "-", "patrol", {**_LOW, "uav_altitude_m": 100.0, "target_snr_db": 15.0,
-                                               "sensing_interval": 150, "prediction_horizon": 150}),
-    Task("low_dense_swarm", "-", "-", "hard_flocking", {"num_uavs": 12, "uav_altitude_m": 80.0,
-                                                        "sensing_interval": 100, "prediction_horizon": 100}),
-    Task("noisy_dropout_delay", "-", "-", "hard_flocking", {**_LOW, "uav_altitude_m": 120.0, "sensing_interval": 120,
-                                                            "prediction_horizon": 120, "sensing_noise_m": 5.0,
-                                                            "sensing_dropout": 0.2, "sensing_delay_steps": 20}),
-    Task("large_network", "-", "-", "hard_flocking", {**_LOW, "uav_altitude_m": 120.0, "sensing_interval": 120,
-                                                      "prediction_horizon": 120, "num_nodes": 50,
-                                                      "cluster_side_m": 350.0}),
-    Task("radiometer_warden", "-", "-", "hard_flocking", {**_LOW, "uav_altitude_m": 120.0, "sensing_interval": 120,
+    *suite.TASKS.values(),
+    Task("radiometer_warden", "-", "-", "hard_flocking", {"num_uavs": 8, "uav_altitude_m": 120.0, "sensing_interval": 120,
                                                           "prediction_horizon": 120, "detector": "radiometer"}),
 )
 
