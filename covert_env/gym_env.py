@@ -13,10 +13,10 @@ from gymnasium import spaces
 
 from .actions import action_to_power, check_action
 from .config import ScenarioConfig
-from .env_args import build_config, check_render_mode, resolve_predictor
+from .env_args import build_config, check_render_mode, document, resolve_predictor
 from .observation import CentralObserver, central_flat_space, central_space, flatten_central
 from .render import RenderingMixin
-from .simulator import CovertSimulator, info_of
+from .simulator import CovertSimulator
 from .validation import check_bool
 
 ENV_KEYWORDS = ("preset", "config", "predictor", "render_mode", "flatten_observation", "backend")
@@ -75,19 +75,21 @@ class CovertCommEnv(RenderingMixin, gym.Env):
 
     ## Info
 
-    At reset and every step: ``uav_positions`` (L, 3) m, ``node_positions``
-    (N, 3) m, ``tx_power`` (N,) W, ``received_power`` (L,) W, ``rx_ratio``,
-    ``detected``, ``out_links`` (N,), ``connected``, plus
-    ``link_satisfaction``, ``forecast_next`` (L, 3) m, ``steps_since_sensing``.
+    At reset and every step, a dict of:
+
+    INFO_CONTRACT
 
     ## Arguments
 
-    ``preset`` (``"paper"``, ``"hard"``, ``"flocking"``, ``"patrol"``), a
+    ``preset`` (default ``"paper"``; :data:`covert_env.config.PRESETS`), a
     ``config`` (:class:`ScenarioConfig`), any flat configuration field (e.g.
     ``uav_altitude_m=150.0``), ``predictor`` (``"oracle"``, a name in
     ``predictors.available()`` or a Predictor), ``render_mode``,
     ``flatten_observation``, ``backend`` (the step's kernels, ``"numba"`` or ``"numpy"``:
-    the same numbers, see :mod:`covert_env.kernels`). An unknown keyword is a ``TypeError``.
+    the same numbers, see :mod:`covert_env.kernels`). An unknown keyword is a ``TypeError``,
+    a misspelled preset a ``ValueError`` with a did-you-mean. The presets:
+
+    PRESET_LIST
 
     ## Example
 
@@ -137,7 +139,7 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         self._ready = True
         if self.render_mode == "human":
             self.render()
-        return self._observe(), info_of(self.sim.info(), 0)
+        return self._observe(), self.sim.info(0)
 
     def step(self, action: np.ndarray):
         if not self._ready:
@@ -146,10 +148,11 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         self.sim.step(action_to_power(a, self.config)[None])
         if self.render_mode == "human":
             self.render()
-        return self._observe(), float(self.sim.reward[0]), False, False, info_of(self.sim.info(), 0)
+        return self._observe(), float(self.sim.reward[0]), False, False, self.sim.info(0)
 
     def _observe(self):
-        obs = self._observer.observe(self.sim)
-        if self.flatten_observation:
-            return flatten_central(obs)[0]
-        return {key: value[0] for key, value in obs.items()}
+        obs = self._observer.observe(self.sim, 0)
+        return flatten_central(obs, batched=False) if self.flatten_observation else obs
+
+
+CovertCommEnv.__doc__ = document(CovertCommEnv.__doc__)  # the presets and the info contract

@@ -46,6 +46,16 @@ def test_every_relative_link_and_anchor_resolves(page):
             assert fragment in anchors, f"{page.name}: link {target!r}: no heading #{fragment} in {file.name}"
 
 
+#: a repository path in an inline code span, e.g. `predictors/tracking/tracker.py` (placeholders skipped)
+REPO_PATH = re.compile(r"`((?:covert_env|predictors|baselines|covert_uav|benchmarks|examples|tools|tests|docs)/[\w/.\-]*)`")
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
+def test_every_repository_path_a_page_names_exists(page):
+    for path in REPO_PATH.findall(page.read_text()):
+        assert (ROOT / path.rstrip("/")).exists(), f"{page.name} names `{path}`, which is not in the repository"
+
+
 def test_every_docs_page_is_linked_from_the_readme():
     readme = (ROOT / "README.md").read_text()
     for page in PAGES[1:]:
@@ -68,3 +78,46 @@ def test_a_page_that_links_a_missing_file_fails(tmp_path):
     page.write_text("see [the model](nope.md)\n")
     with pytest.raises(AssertionError, match="does not exist"):
         test_every_relative_link_and_anchor_resolves(page)
+
+
+#: pages whose Python blocks run here as written (extending.md's are tests/test_extending.py's recipes;
+#: integrations.md's need each RL library and a long training, and examples/ holds the tested form)
+SNIPPET_PAGES = ("README.md", "environments.md", "benchmark.md")
+
+
+def python_blocks(page: Path) -> list[str]:
+    return [m.group(1) for m in re.finditer(r"^```python\n(.*?)^```", page.read_text(), re.M | re.S)]
+
+
+@pytest.mark.parametrize("name", SNIPPET_PAGES)
+def test_the_python_snippets_of_the_front_pages_run_as_written(name, tmp_path, monkeypatch):
+    page = next(p for p in PAGES if p.name == name)
+    blocks = python_blocks(page)
+    assert blocks, f"{name} has no Python block"
+    monkeypatch.chdir(tmp_path)
+    for code in blocks:
+        code = re.sub(r"\bsteps=\d+", "steps=40", code)  # episode length: the one budget shrunk
+        exec(compile(code, f"{name} snippet", "exec"), {"__name__": "__snippet__"})
+
+
+def test_env_docstrings_list_every_preset_and_every_info_key_of_the_code():
+    """The docstrings' lists are generated from covert_env.env_args.PRESET_DOC and INFO_DOC; these
+    must hold exactly the code's presets and the keys each environment's info really has."""
+    import gymnasium as gym
+
+    from covert_env.env_args import INFO_DOC, PRESET_DOC
+    from covert_env.vector_env import CovertCommVectorEnv
+
+    keys = info_keys()
+    assert list(PRESET_DOC) == list(PRESETS), "covert_env.env_args.PRESET_DOC must describe every preset, in order"
+    assert list(INFO_DOC) == keys, "covert_env.env_args.INFO_DOC must describe every info key, in order"
+    parallel = covert_env.parallel_env(preset="paper")
+    _, infos = parallel.reset(seed=0)
+    assert all(list(info) == keys for info in infos.values())
+    venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=2)
+    _, batch = venv.reset(seed=0)
+    assert [k for k in batch if not k.startswith("_")] == keys
+    for cls in (covert_env.CovertCommEnv, covert_env.CovertParallelEnv, CovertCommVectorEnv):
+        for name in [*PRESETS, *keys]:
+            assert f"``{name}``" in cls.__doc__, f"{cls.__name__}'s docstring does not name ``{name}``"
+        assert "INFO_CONTRACT" not in cls.__doc__ and "PRESET_LIST" not in cls.__doc__
