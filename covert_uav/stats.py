@@ -186,10 +186,10 @@ def binomial(outcomes: Sequence[bool], indices: np.ndarray | np.random.Generator
 
 
 def _combine(a: Estimate, b: Estimate, op: Callable[[Any, Any], Any], method: str) -> Estimate:
+    if a.value is None or b.value is None:  # e.g. detected_when_feasible of a row never feasible
+        return Estimate(None, None, None, method, a.level, None)
     if a.draws is None or b.draws is None or a.draws.shape != b.draws.shape:
         raise ValueError("a paired combination needs both estimates' draws from the same resample indices")
-    if a.value is None or b.value is None:
-        return Estimate(None, None, None, method, a.level, None)
     with np.errstate(invalid="ignore", divide="ignore"):
         draws = op(a.draws, b.draws)
         value = op(np.float64(a.value), np.float64(b.value))

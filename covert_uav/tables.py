@@ -158,15 +158,20 @@ def headline(result: Any) -> list[str]:
                  f"{_pts(links[best], signed=False)}% links; tied: {', '.join(ties) if ties else 'none'}")
     else:
         line1 = f"best covert row: none of the rows stays at <= {100 * COVERT_LEVEL:g}% detected"
-    if BOUND in result.rows and BASELINE in result.rows:
+    gap = result.difference(BOUND, "link_satisfaction", BASELINE) if BOUND in result.rows and BASELINE in result.rows else None
+    if gap is not None and not gap.excludes_zero:
+        line2 = (f"value of prediction: the bound and last_seen:speedmargin tie on links ({_pts(gap)} pts): "
+                 "forecasting cannot matter on this task")
+    elif gap is not None:
         parts = [f"{f} {cell(result.value_of_prediction(f), 1.0, 2)}" for f in result.forecasters() if f != "last_seen"]
         line2 = (f"value of prediction (share closed of the links gap from last_seen:speedmargin "
                  f"{_pts(links[BASELINE], signed=False)}% to the bound {_pts(links[BOUND], signed=False)}%, "
                  f"at <= 1% detected): " + ("; ".join(parts) if parts else "no forecaster row"))
     else:
         line2 = "value of prediction: needs the bound and the baseline rows"
-    gkae = next((l for l in labels if result.rows[l].plan.controller == "covert_first"
-                 and result.rows[l].plan.predictor.startswith("gkae")), None)
+    driven = [l for l in labels if result.rows[l].plan.controller == "covert_first"
+              and result.rows[l].plan.predictor.startswith("gkae")]
+    gkae = next((l for l in driven if l.endswith(":calibrated")), driven[0] if driven else None)
     rl = [l for l in labels if result.rows[l].plan.controller.startswith("rl")]
     if gkae is None:
         line3 = "GKAE-driven control: no covert_first+gkae row on this task"

@@ -76,6 +76,10 @@ def test_paired_difference_of_identical_rows_is_exactly_zero():
     d = stats.difference(a, b)
     assert (d.value, d.low, d.high) == (0.0, 0.0, 0.0) and not d.excludes_zero
     assert not np.any(d.draws)
+    undefined = stats.Estimate(None, None, None, "ratio")  # a metric one row does not have
+    assert stats.difference(a, undefined).value is None and stats.difference(undefined, a).low is None
+    with pytest.raises(ValueError, match="same resample indices"):
+        stats.difference(a, stats.bootstrap_mean(X, stats.resample_indices(5, np.random.default_rng(1), 10)))
     shifted = stats.difference(stats.bootstrap_mean(X + 0.1, idx), a)
     assert shifted.value == pytest.approx(0.1) and shifted.low == pytest.approx(0.1) and shifted.excludes_zero
 
