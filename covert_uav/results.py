@@ -63,7 +63,11 @@ class TaskResult:
     indices: np.ndarray  # (B, E): the resampled episodes every row's intervals use
     frontiers: tuple[str, ...] = ()
     reference: str | None = BOUND  # the row every paired difference is against by default
-    curves: dict[str, fr.Curve] = field(default_factory=dict)
+    curves: dict[str, fr.Curve] = field(default_factory=dict)  # forecaster -> frontier (filled at construction)
+
+    def __post_init__(self) -> None:
+        for forecaster in self.forecasters():
+            self.curve(forecaster)
 
     def estimate(self, label: str, metric: str) -> Estimate:
         if label not in self.rows:

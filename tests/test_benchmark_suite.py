@@ -169,3 +169,53 @@ def test_calibration_cache_miss_hit_and_a_damaged_file(tmp_path, monkeypatch):
     assert len(calls) == 2
     learned = rc.signature("gkae+tracker", config)
     assert learned["model_sha256"] is not None and len(learned["model_sha256"]) == 64
+
+
+def test_calibrated_rows_run_on_a_scenario_no_table_covers(tmp_path, monkeypatch, capsys):
+    import functools
+
+    from predictors.evaluation import radius_cache as rc
+    from predictors.tracking.radii import error_radius
+
+    sets = ["num_uavs=12", "uav_altitude_m=80", "sensing_interval=250", "prediction_horizon=250"]
+    config = suite.get_task("sparse_sensing").config(num_uavs=12, uav_altitude_m=80.0, sensing_interval=250,
+                                                      prediction_horizon=250)
+    with pytest.raises(ValueError, match="no calibrated motion matches"):
+        error_radius("constant_turn", config)  # the shipped table does not cover it
+    monkeypatch.setenv("COVERT_UAV_CACHE", str(tmp_path))
+    monkeypatch.setattr(rc, "radius_for", functools.partial(rc.radius_for, flights=8, steps=300))  # a small calibration
+    path = tmp_path / "b.json"
+    argv = ["benchmark", "--task", "sparse_sensing", *[w for s in sets for w in ("--set", s)], "--controllers",
+            "covert_first+constant_turn:calibrated,covert_first+gkae+tracker:calibrated", "--episodes", "1",
+            "--steps", "20", "--frontiers", "none", "--workers", "1", "--no-progress", "--json", str(path)]
+    assert cli.main(argv) == 0
+    rows = json.loads(path.read_text())["rows"]
+    assert [r["controller"] for r in rows] == ["covert_first+constant_turn:calibrated",
+                                               "covert_first+gkae+tracker:calibrated"]
+    assert len(list((tmp_path / "radii").iterdir())) == 2  # one calibration per predictor, cached
+    assert cli.main(argv) == 0  # the second run reads the cache
+
+
+def test_the_suite_selection_script_measures_the_gap():
+    from scripts import load_script
+
+    module = load_script("benchmarks/suite_selection.py")
+    (row,) = module.measure([suite.get_task("preset_hard")], episodes=2, steps=5, workers=1, progress=False)
+    assert set(row) >= {"bound", "baseline", "gap", "apart", "rows"}
+    assert row["gap"]["value"] == pytest.approx(row["bound"]["value"] - row["baseline"]["value"])
+
+
+def test_run_frontier_gives_each_forecaster_its_curve():
+    from covert_uav import frontier
+
+    task = suite.get_task("sparse_sensing").replace(episodes=2, steps=12)
+    result = frontier.run_frontier(task, ["last_seen"], scales=(0, 0.5, 1), progress=False)
+    curve = result.curves["last_seen"]
+    assert [p.label for p in curve.points][-1] == "silence"
+    assert {p.label for p in curve.points[:-1]} == {"covert_first+last_seen:nomargin", "covert_first+last_seen:speedmargin*0.5",
+                                                    "covert_first+last_seen:speedmargin"}
+    reach = frontier.value_at_detection(curve, 0.01)
+    assert reach.low <= reach.value <= reach.high
+    assert reach.value >= result.estimate(suite.BASELINE, "link_satisfaction").value  # the baseline is on the curve
+    vop = result.value_of_prediction("last_seen")
+    assert vop is not None and (vop.value is None or vop.value >= 0.0)
