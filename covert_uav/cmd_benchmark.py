@@ -90,6 +90,22 @@ def parse_models(values: list[str]) -> dict[str, str]:
     return out
 
 
+def parse_scales(text: str) -> tuple[float, ...]:
+    """``--scales 0,0.5,1`` -> margin scales, each a number in [0, 1000]."""
+    out = []
+    for word in _names([text]):
+        try:
+            value = float(word)
+        except ValueError:
+            value = -1.0
+        if not 0.0 <= value <= 1e3:
+            raise ValueError(f"--scales takes a comma list of numbers in [0, 1000], got {word!r} in {text!r}")
+        out.append(value)
+    if not out:
+        raise ValueError(f"--scales selected no scale from {text!r}")
+    return tuple(out)
+
+
 def _names(values: list[str] | None) -> list[str]:
     return [n.strip() for v in values or () for n in v.split(",") if n.strip()]
 
@@ -134,7 +150,11 @@ def run(args: argparse.Namespace) -> int:
     frontiers = None if args.frontiers is None else [f for f in _names([args.frontiers]) if f != "none"]
     if args.quick or args.preset:
         frontiers = [] if frontiers is None else frontiers
-    scales = SCALES if args.scales is None else tuple(float(s) for s in _names([args.scales]))
+    scales = SCALES if args.scales is None else parse_scales(args.scales)
+    if args.reference is not None:
+        from .benchmark import parse_token
+
+        parse_token(args.reference)  # a typo is an error naming the token
     workers = check_workers(args.workers)
     results = res.run_tasks(tasks, rows=rows, frontiers=frontiers, scales=scales, overrides=overrides,
                             workers=workers, address=args.address, progress=not args.no_progress,

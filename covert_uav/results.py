@@ -213,6 +213,8 @@ def run_tasks(
             evaluation = concatenate([part for (owner, part) in zip(owners, parts) if owner == (t, label)])
             role = ROLES.get(label, "" if label in core_labels else "frontier")
             results[label] = RowResult(label, plan, evaluation, metric_intervals(evaluation, idx), role)
+        if reference not in (None, BOUND) and reference not in results:  # a reference the user named
+            note(f"note: the reference row {reference} did not run on task {task.name}; no paired differences there")
         out.append(TaskResult(task, config, results, idx, sweeps, reference if reference in results else None))
     return out
 

@@ -64,6 +64,13 @@ def test_set_errors_exit_2_naming_the_field(command, capsys, tmp_path, monkeypat
     assert not (tmp_path / "x.json").exists()
 
 
+def test_bad_scales_and_references_exit_2_naming_them(capsys):
+    assert cli.main(["benchmark", "--quick", "--scales", "0,x"]) == 2
+    assert "--scales takes a comma list of numbers in [0, 1000], got 'x'" in capsys.readouterr().err
+    assert cli.main(["benchmark", "--quick", "--reference", "covert_frist+oracle"]) == 2
+    assert "unknown controller 'covert_frist'" in capsys.readouterr().err
+
+
 def test_set_reaches_the_config_and_the_output(tmp_path, capsys):
     path = tmp_path / "b.json"
     assert cli.main(["benchmark", "--quick", "--preset", "hard", "--controllers", "per_node+oracle",
