@@ -163,7 +163,9 @@ def headline(result: Any) -> list[str]:
         line2 = (f"value of prediction: the bound and last_seen:speedmargin tie on links ({_pts(gap)} pts): "
                  "forecasting cannot matter on this task")
     elif gap is not None:
-        parts = [f"{f} {cell(result.value_of_prediction(f), 1.0, 2)}" for f in result.forecasters() if f != "last_seen"]
+        swept = [f for f in result.forecasters() if f != "last_seen" or len(result.curve(f).points) > 2]
+        parts = [f"{f}{' (its margin swept)' if f == 'last_seen' else ''} {cell(result.value_of_prediction(f), 1.0, 2)}"
+                 for f in swept]
         line2 = (f"value of prediction (share closed of the links gap from last_seen:speedmargin "
                  f"{_pts(links[BASELINE], signed=False)}% to the bound {_pts(links[BOUND], signed=False)}%, "
                  f"at <= 1% detected): " + ("; ".join(parts) if parts else "no forecaster row"))
