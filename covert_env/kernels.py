@@ -143,13 +143,15 @@ def floor_f32(x: np.ndarray) -> np.ndarray:
     return y
 
 
-def links(threshold: np.ndarray, row: int, log10_power: np.ndarray, links_needed: int, out_links: np.ndarray,
-          satisfied: np.ndarray, connected_pairs: np.ndarray, largest_component: np.ndarray) -> None:
+def links(threshold: np.ndarray, row: int, log10_power: np.ndarray, links_needed: int, sinks: np.ndarray,
+          out_links: np.ndarray, satisfied: np.ndarray, connected_pairs: np.ndarray, largest_component: np.ndarray,
+          sink_reach: np.ndarray) -> None:
     """One step's links for every sub-env from the pair thresholds ``threshold[row]``
     (step-major, (S, B, P+1) float32 dBm) and ``log10(max(P, 1e-300))`` of the powers P (B, N) W (the
     powers in dBm are ``10 x + 30``): out-links per node (B, N), nodes with at least
-    ``links_needed`` (B,), the fraction of node pairs joined by two-way links (B,) and the
-    largest two-way component's share of the nodes (B,)."""
+    ``links_needed`` (B,), the fraction of node pairs joined by two-way links (B,), the
+    largest two-way component's share of the nodes (B,), and the share of nodes in a
+    component with one of ``sinks`` (int64 node indices; none: the largest component's share) (B,)."""
     from . import channel
 
     B, N = log10_power.shape
@@ -159,7 +161,9 @@ def links(threshold: np.ndarray, row: int, log10_power: np.ndarray, links_needed
     reach = floor_f32(power_dbm)[:, :, None] >= thr
     out_links[...] = reach.sum(axis=2, dtype=np.intp)
     satisfied[...] = (out_links >= links_needed).sum(axis=1)
-    connected_pairs[...], largest_component[...], _ = channel.connectivity_metrics(reach & reach.transpose(0, 2, 1))
+    two_way = reach & reach.transpose(0, 2, 1)
+    connected_pairs[...], largest_component[...], _ = channel.connectivity_metrics(two_way)
+    sink_reach[...] = channel.sink_reach(two_way, tuple(int(k) for k in sinks), largest_component)
 
 
 def detect(gain: np.ndarray, row: int, power: np.ndarray, detector: int, threshold_w: float, received: np.ndarray,

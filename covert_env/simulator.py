@@ -116,6 +116,7 @@ class CovertSimulator:
         self._dense_flat = self.dense_pair_index.ravel()
         self._radiometer = config.detection.detector == "radiometer"
         self._detector_code = kernels.DETECTOR_CODES[config.detection.detector]
+        self._sinks = np.array(config.ground.sink_nodes, dtype=np.int64)
         self._reward_weights = np.array(_reward_weights(config))
         self._buffers: tuple[np.ndarray, ...] | None = None
 
@@ -162,6 +163,7 @@ class CovertSimulator:
         self.connected = np.zeros(B, dtype=bool)
         self.connected_pairs = np.zeros(B)
         self.largest_component = np.zeros(B)
+        self.sink_reach = np.zeros(B)
         self.num_satisfied = np.zeros(B, dtype=np.intp)
         self.received_power = np.zeros((B, L))
         self.rx_ratio = np.zeros(B)
@@ -184,8 +186,8 @@ class CovertSimulator:
         self.tx_power = power = np.ascontiguousarray(power, dtype=np.float64)
         self._threshold_row = w.threshold_by_step[j]
         # the kernels write this step's outcome over the last one (info() hands out copies)
-        k.links(w.threshold_by_step, j, np.log10(np.maximum(power, 1e-300)), cfg.ground.required_links, self.out_links,
-                self.num_satisfied, self.connected_pairs, self.largest_component)
+        k.links(w.threshold_by_step, j, np.log10(np.maximum(power, 1e-300)), cfg.ground.required_links, self._sinks,
+                self.out_links, self.num_satisfied, self.connected_pairs, self.largest_component, self.sink_reach)
         self.connected = self.largest_component == 1.0
         # the true air-ground gains (B, 1, L, N), so received power is exact
         k.squared_distance(w.uav_positions[:, j : j + 1], self.node_positions, self._gain)
@@ -392,6 +394,7 @@ class CovertSimulator:
             "connected": self.connected,
             "connected_pairs": self.connected_pairs,
             "largest_component": self.largest_component,
+            "sink_reach": self.sink_reach,
             "link_satisfaction": self.num_satisfied / N if every else int(self.num_satisfied[b]) / N,
             "forecast_next": self.window.forecast[:, j] if every else self.window.forecast[b, j],
             "steps_since_sensing": np.full(self.num_envs, j) if every else j,
