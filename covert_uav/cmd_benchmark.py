@@ -30,7 +30,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "outputs/benchmark/<UTC time> (or --out). Tasks and their measurements: docs/benchmark.md."
         ),
     )
-    bench.add_argument("--suite", default="default", help="task suite: default, paper (the presets), connectivity or full")
+    bench.add_argument("--suite", default="default",
+                       help="task suite: default (the main job: three tasks, 16 episodes x 300 steps, no margin "
+                            "sweeps), paper (the presets), connectivity or full")
+    bench.add_argument("--full", action="store_true",
+                       help="the full suite (the same as --suite full): every task at its own length with its "
+                            "margin frontiers, the presets with their RL rows, covert connectivity")
     bench.add_argument("--task", action="append", default=None,
                        help="run only these tasks (repeatable or a comma list; any suite's task, or preset_<preset>)")
     bench.add_argument("--preset", action="append", default=None,
@@ -121,11 +126,22 @@ def select_tasks(args: argparse.Namespace) -> tuple[list, dict | list | None]:
         pairings = bm.parse_pairings(args.controllers)
         rows = {t.name: [p for p in pairings if p.runs_on(t.preset)] for t in tasks}
     else:
-        tasks = [suite.get_task(n) for n in _names(args.task)] if args.task else list(suite.get_suite(args.suite))
+        name = "full" if args.full else args.suite
+        tasks = [suite.get_task(n) for n in _names(args.task)] if args.task else list(suite.get_suite(name))
         rows = bm.parse_pairings(args.controllers) if args.controllers else None
     episodes, steps = (1, 40) if args.quick else (args.episodes, args.steps)
     changes = {k: v for k, v in (("episodes", episodes), ("steps", steps), ("seed", args.seed)) if v is not None}
     return [t.replace(**changes) if changes else t for t in tasks], rows
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its finished worker processes (user + system)."""
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not on POSIX: this process only
+        return time.process_time()
+    own, workers = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + workers.ru_utime + workers.ru_stime
 
 
 def run(args: argparse.Namespace) -> int:
@@ -166,9 +182,10 @@ def run(args: argparse.Namespace) -> int:
     for item in tables.render(results, wide=args.wide):
         screen.print(item)
         screen.print()
-    payload = res.payload(results, command=["covert-uav", "benchmark", *sys.argv[2:]], suite=args.suite,
+    payload = res.payload(results, command=["covert-uav", "benchmark", *sys.argv[2:]],
+                          suite="full" if args.full else args.suite,
                           overrides=overrides, run={"workers": workers, "address": args.address,
-                                                    "wall_s": time.perf_counter() - start})
+                                                    "wall_s": time.perf_counter() - start, "cpu_s": _cpu_s()})
     written = []
     if args.json:
         written.append(write_json(payload, args.json))
@@ -182,5 +199,6 @@ def run(args: argparse.Namespace) -> int:
             written.append(write_csv(res.csv_rows(payload["rows"]), out / "results.csv", res.csv_keys()))
         if not args.no_plots:
             written += benchmark_plots(results, str(out))
-    print(f"{time.perf_counter() - start:.0f} s with {workers} worker(s); wrote " + ", ".join(str(p) for p in written))
+    print(f"{time.perf_counter() - start:.0f} s ({_cpu_s():.0f} s CPU) with {workers} worker(s); wrote "
+          + ", ".join(str(p) for p in written))
     return 0

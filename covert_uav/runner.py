@@ -28,6 +28,8 @@ from covert_env.validation import check_integer
 
 #: env steps a worker process must have to do for starting it to pay (a smaller run stays here)
 MIN_STEPS_PER_WORKER = 2000
+#: jobs each worker gets at least (a row's seeds are split to reach it)
+JOBS_PER_WORKER = 12
 
 
 @dataclass(frozen=True)
@@ -56,8 +58,9 @@ def check_workers(workers: Any) -> int:
 
 
 def chunk_seeds(seeds: Sequence[int], rows: int, workers: int) -> list[tuple[int, ...]]:
-    """Split one row's seeds into chunks so that ``rows`` rows give every worker about three jobs."""
-    pieces = max(1, min(len(seeds), math.ceil(3 * workers / max(1, rows)))) if workers > 1 else 1
+    """Split one row's seeds into chunks so that ``rows`` rows give every worker at least
+    :data:`JOBS_PER_WORKER` jobs (rows differ in cost: small last jobs keep the workers busy to the end)."""
+    pieces = max(1, min(len(seeds), math.ceil(JOBS_PER_WORKER * workers / max(1, rows)))) if workers > 1 else 1
     size = math.ceil(len(seeds) / pieces)
     return [tuple(seeds[i:i + size]) for i in range(0, len(seeds), size)]
 

@@ -155,6 +155,10 @@ TASKS: dict[str, Task] = {t.name: t for t in (
 #: the main job's tasks, graded by how much of the gap forecasting closes (no frontier sweeps:
 #: each forecaster's value is read off its calibrated row; the full suite sweeps the margins)
 DEFAULT_TASKS = ("sparse_circling", "sparse_sensing", "sparse_patrol")
+#: the main job's episode length: two sensing cycles of 150 steps (the tasks themselves, as
+#: ``--task NAME`` and the full suite run them: 450), so that the default run stays a few
+#: minutes on two cores with 16 episodes per row
+DEFAULT_STEPS = 300
 #: rows of the shipped presets (the ``paper`` family)
 PAPER_ROWS: tuple[str, ...] = (
     "uniform+oracle", "per_node+oracle", BOUND, "covert_first+oracle", BASELINE,
@@ -192,7 +196,7 @@ PAPER_TASKS: dict[str, Task] = {
 }
 
 SUITES: dict[str, tuple[Task, ...]] = {
-    "default": tuple(TASKS[n].replace(frontiers=()) for n in DEFAULT_TASKS),
+    "default": tuple(TASKS[n].replace(frontiers=(), steps=DEFAULT_STEPS) for n in DEFAULT_TASKS),
     "paper": tuple(PAPER_TASKS.values()),
     "full": tuple(TASKS.values()) + tuple(PAPER_TASKS.values()) + tuple(CONNECTIVITY_TASKS.values()),
     "connectivity": tuple(CONNECTIVITY_TASKS.values()),

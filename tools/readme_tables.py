@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from tools.connectivity_tables import connectivity_scale_table, connectivity_table
+from tools.suite_tables import frontier_table
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
@@ -50,6 +51,11 @@ def _ci(r: dict[str, Any], key: str, digits: int = 1) -> str:
     return f"{100 * value:.{digits}f}" + ("" if low is None else f" [{100 * low:.{digits}f}, {100 * high:.{digits}f}]")
 
 
+def _ci_plain(r: dict[str, Any], key: str) -> str:
+    low, high = r.get("ci", {}).get(key, (None, None))
+    return "-" if r[key] is None else _g(r[key]) + ("" if low is None else f" [{_g(low)}, {_g(high)}]")
+
+
 def suite_table(payload: dict[str, Any]) -> str:
     """``covert-uav benchmark --json`` of a suite: per task its headline, then its rows with
     95% intervals and the paired difference against the bound."""
@@ -68,7 +74,7 @@ def suite_table(payload: dict[str, Any]) -> str:
                 f"{100 * d['value']:+.1f} [{100 * d['low']:.1f}, {100 * d['high']:.1f}]"
             name = r["controller"] + (f" ({r['role']})" if r["role"] else "")
             body.append([name, _ci(r, "link_satisfaction"), diff, _ci(r, "detection_rate", 2),
-                         _ci(r, "connected_pairs"), _g(r["mean_power_mw"])])
+                         _ci(r, "connected_pairs"), _ci_plain(r, "mean_power_mw")])
         out.append("\n" + _markdown(["row", "node-steps at C links %", "minus the bound, pts", "steps detected %",
                                       "node pairs connected %", "power (mW)"], body) + "\n")
     return "\n".join(out) + "\ncells: value [95% interval over episodes]; differences are paired (same seeds)."
@@ -298,6 +304,9 @@ def family_table(payload: dict[str, Any]) -> str:
 #: ``covert-uav`` arguments, or a script under benchmarks/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "benchmark": ("benchmark.json", benchmark_table, ("benchmark", "--no-plots")),
+    "frontiers": ("benchmark_frontiers.json", frontier_table,
+                  ("benchmark", "--no-plots", "--frontiers", "last_seen,constant_turn,gkae+tracker", "--scales",
+                   "0,0.5,1,2", "--episodes", "8", "--steps", "450")),
     "radiometer": ("benchmark_radiometer.json", radiometer_table,
                    ("benchmark", "--no-plots", "--detector", "radiometer", "--preset", "hard,hard_flocking",
                     "--controllers", RADIOMETER_ROWS, "--episodes", "3", "--steps", "800")),
