@@ -41,6 +41,21 @@ def test_every_suite_task_builds_and_bad_tasks_are_errors_naming_them():
     assert suite.get_task("preset_patrol").config() == make_config("patrol")
 
 
+def test_the_main_job_runs_the_default_suite_short_and_full_runs_every_task():
+    from covert_uav.cmd_benchmark import select_tasks
+
+    parser = cli.build_parser()
+    tasks, rows = select_tasks(parser.parse_args(["benchmark"]))
+    assert [t.name for t in tasks] == list(suite.DEFAULT_TASKS) and rows is None
+    for task in tasks:  # 16 episodes of 300 steps, no margin sweep; the task itself keeps its length
+        assert (task.episodes, task.steps, task.frontier_forecasters()) == (16, suite.DEFAULT_STEPS, ())
+        assert {suite.BOUND, suite.BASELINE} <= set(task.row_tokens())
+        assert suite.get_task(task.name).steps == 450 and suite.get_task(task.name).frontier_forecasters()
+    full, _ = select_tasks(parser.parse_args(["benchmark", "--full"]))
+    assert [t.name for t in full] == [t.name for t in suite.SUITES["full"]]
+    assert {t.steps for t in select_tasks(parser.parse_args(["benchmark", "--full", "--steps", "7"]))[0]} == {7}
+
+
 def test_row_tokens_with_a_margin_scale():
     assert parse_token("covert_first+gkae+tracker:calibrated*0.5").label == "covert_first+gkae+tracker:calibrated*0.5"
     assert parse_token("covert_first+last_seen:speedmargin*0").label == "covert_first+last_seen:nomargin"
