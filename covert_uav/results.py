@@ -64,6 +64,7 @@ class TaskResult:
     frontiers: tuple[str, ...] = ()
     reference: str | None = BOUND  # the row every paired difference is against by default
     curves: dict[str, fr.Curve] = field(default_factory=dict)  # forecaster -> frontier (filled at construction)
+    settings: Mapping[str, Any] = field(default_factory=dict)  # config fields set over the task's (--set)
 
     def __post_init__(self) -> None:
         for forecaster in self.forecasters():
@@ -215,7 +216,8 @@ def run_tasks(
             results[label] = RowResult(label, plan, evaluation, metric_intervals(evaluation, idx), role)
         if reference not in (None, BOUND) and reference not in results:  # a reference the user named
             note(f"note: the reference row {reference} did not run on task {task.name}; no paired differences there")
-        out.append(TaskResult(task, config, results, idx, sweeps, reference if reference in results else None))
+        out.append(TaskResult(task, config, results, idx, sweeps, reference if reference in results else None,
+                              settings=dict(overrides or {})))
     return out
 
 

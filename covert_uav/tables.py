@@ -186,7 +186,7 @@ def headline(result: Any) -> list[str]:
                   f"{_pts(result.difference(gkae, 'detection_rate', l), 2)} pts detected" for l in rl]
         if BOUND in result.rows:
             versus.append(f"vs bound: {_pts(result.difference(gkae, 'link_satisfaction', BOUND))} pts links")
-        line3 = f"{gkae} " + ("; ".join(versus) if versus else "(no RL row fits this task)")
+        line3 = f"{gkae} " + ("; ".join(versus) if versus else "(no bound row)")
         if not rl:
             line3 += "; no RL policy fits this task"
     return [line1, line2, line3]
@@ -194,7 +194,9 @@ def headline(result: Any) -> list[str]:
 
 def task_header(result: Any) -> str:
     task = result.task
-    settings = ", ".join(f"{k}={v}" for k, v in task.overrides.items())
+    settings = ", ".join(f"{k}={v}" for k, v in task.overrides.items() if k not in result.settings)
+    settings += (", " if settings and result.settings else "") + ", ".join(
+        f"--set {k}={v}" for k, v in result.settings.items() if k != "detector")
     return (f"task {task.name}: {task.preset}{' + ' + settings if settings else ''}, detector "
             f"{result.config.detection.detector}; {task.episodes} episodes x "
             f"{task.steps} steps, seeds {task.seed}..{task.seed + task.episodes - 1}\n"

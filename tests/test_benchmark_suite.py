@@ -93,6 +93,7 @@ def test_set_reaches_the_config_and_the_output(tmp_path, capsys):
     payload = json.loads(path.read_text())
     assert payload["set"] == {"num_nodes": 12, "required_links": 3}
     assert payload["tasks"][0]["config"]["num_nodes"] == 12
+    assert "task preset_hard: hard + --set num_nodes=12, --set required_links=3, detector" in capsys.readouterr().out
     sim = tmp_path / "s.json"
     assert cli.main(["simulate", "--steps", "3", "--set", "num_uavs=2", "--no-plot", "--json", str(sim)]) == 0
     assert json.loads(sim.read_text())["set"] == {"num_uavs": 2}
