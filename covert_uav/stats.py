@@ -186,7 +186,7 @@ def binomial(outcomes: Sequence[bool], indices: np.ndarray | np.random.Generator
 
 
 def _combine(a: Estimate, b: Estimate, op: Callable[[Any, Any], Any], method: str) -> Estimate:
-    if a.value is None or b.value is None:  # undefined on one side (e.g. no feasible step): no draws needed
+    if a.value is None or b.value is None:  # e.g. detected_when_feasible of a row never feasible
         return Estimate(None, None, None, method, a.level, None)
     if a.draws is None or b.draws is None or a.draws.shape != b.draws.shape:
         raise ValueError("a paired combination needs both estimates' draws from the same resample indices")
