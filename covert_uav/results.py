@@ -63,7 +63,12 @@ class TaskResult:
     indices: np.ndarray  # (B, E): the resampled episodes every row's intervals use
     frontiers: tuple[str, ...] = ()
     reference: str | None = BOUND  # the row every paired difference is against by default
-    curves: dict[str, fr.Curve] = field(default_factory=dict)
+    curves: dict[str, fr.Curve] = field(default_factory=dict)  # forecaster -> frontier (filled at construction)
+    settings: Mapping[str, Any] = field(default_factory=dict)  # config fields set over the task's (--set)
+
+    def __post_init__(self) -> None:
+        for forecaster in self.forecasters():
+            self.curve(forecaster)
 
     def estimate(self, label: str, metric: str) -> Estimate:
         if label not in self.rows:
@@ -184,7 +189,7 @@ def run_tasks(
         plans: dict[str, RowPlan] = {}
         core_labels: set[str] = set()
         for k, p in enumerate(core + list(dict.fromkeys(extra))):
-            plan = resources.plan(p, config, task.preset)
+            plan = resources.plan(p, config, task.preset, task.policies)
             if plan is not None and plan.label not in plans:
                 plans[plan.label] = plan
                 if k < len(core):
@@ -209,7 +214,10 @@ def run_tasks(
             evaluation = concatenate([part for (owner, part) in zip(owners, parts) if owner == (t, label)])
             role = ROLES.get(label, "" if label in core_labels else "frontier")
             results[label] = RowResult(label, plan, evaluation, metric_intervals(evaluation, idx), role)
-        out.append(TaskResult(task, config, results, idx, sweeps, reference if reference in results else None))
+        if reference not in (None, BOUND) and reference not in results:  # a reference the user named
+            note(f"note: the reference row {reference} did not run on task {task.name}; no paired differences there")
+        out.append(TaskResult(task, config, results, idx, sweeps, reference if reference in results else None,
+                              settings=dict(overrides or {})))
     return out
 
 
