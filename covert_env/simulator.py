@@ -186,23 +186,20 @@ class CovertSimulator:
         self.uav_positions = w.uav_positions[:, j]
         self.tx_power = power = np.ascontiguousarray(power, dtype=np.float64)
         self._threshold_row = w.threshold_by_step[j]
-        # one kernel writes this step's outcome over the last one (info() hands out copies)
-        uav = w.uav_positions[:, j : j + 1]
+        uav = w.uav_positions[:, j : j + 1]  # one kernel writes the step's outcome over the last (info() copies)
         if not self._unit_gain:  # d^-eta' with eta' != 2: numpy's power, then the kernel
             k.squared_distance(uav, self.node_positions, self._gain)
             channel.gain_of_squared_distance(cfg, self._gain, out=self._gain)
-        k.step(w.threshold_by_step, j, np.log10(np.maximum(power, 1e-300)), power, cfg.ground.required_links,
-               self._sinks, uav, self.node_positions, self._gain, self._unit_gain, self._detector_code,
-               cfg.detection.detection_threshold_w, self._reward_weights, self.out_links, self.num_satisfied,
-               self.connected_pairs, self.largest_component, self.sink_reach, self.connected, self.received_power,
-               self.rx_ratio, self._total_power, self.uav_detection_probability, self.detection_probability,
-               self.detected, self.reward)
+        k.step(w.threshold_by_step, j, np.log10(np.maximum(power, 1e-300)), power, cfg.ground.required_links, self._sinks,
+               uav, self.node_positions, self._gain, self._unit_gain, self._detector_code, cfg.detection.detection_threshold_w,
+               self._reward_weights, self.out_links, self.num_satisfied, self.connected_pairs, self.largest_component,
+               self.sink_reach, self.connected, self.received_power, self.rx_ratio, self._total_power,
+               self.uav_detection_probability, self.detection_probability, self.detected, self.reward)
         if self._radiometer:  # detected is drawn from the network's probability
             self.uav_detection_probability = radiometer.uav_detection_probability(self.received_power, cfg.detection)
             self.detection_probability = channel.network_detection_probability(self.uav_detection_probability)
             self.detected = w.detection_draw[:, j] < self.detection_probability
-            k.reward(self.num_satisfied, self.detection_probability, self._total_power, self._reward_weights,
-                     self.reward)
+            k.reward(self.num_satisfied, self.detection_probability, self._total_power, self._reward_weights, self.reward)
         self.t += 1
         if self.t - self.sensed_at >= cfg.sensing.sensing_interval:
             self._sense()
