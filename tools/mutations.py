@@ -201,7 +201,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("F33", _RAD, "return 1.0 - np.prod(1.0 - p, axis=axis)", "return p.max(axis=axis)", RADIOMETER,
              "radiometer network probability"),
     # --- tracker ---------------------------------------------------------------------------------
-    Mutation("F34", _TRK, "is not None or m < 5:", "is not None or m < 6:", TRACKER, "noise estimated from 5 positions on"),
+    Mutation("F34", _TRK, "is not None or (m := z.shape[1]) < 5:", "is not None or (m := z.shape[1]) < 6:", TRACKER, "noise estimated from 5 positions on"),
     Mutation("F35", _TRK, "self._qv = (self.config.accel_std_mps2 * dt * dt) ** 2", "self._qv = (self.config.accel_std_mps2 * dt) ** 2",
              TRACKER, "process noise per step"),
     Mutation("F36", _TRK, "C, R = C_all[:, n], np.exp(1j * turn * n)", "C, R = C_all[:, n], np.exp(1j * turn * (n - 1))", TRACKER,
