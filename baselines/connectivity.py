@@ -47,6 +47,10 @@ class LinkProblem:
     def num_nodes(self) -> int:
         return len(self.thr)
 
+    def c_link_power(self) -> np.ndarray:
+        """tau_n(C) (N,) W: the least power that gives each node C out-links."""
+        return np.sort(self.thr, axis=1)[:, self.required_links - 1]
+
     def pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """The candidate two-way links (i < j), (K,) each: both ends can reach each other within
         their caps, and the pair alone is covert (no covert plan keeps any other pair)."""
@@ -101,7 +105,7 @@ class LinkProblem:
         candidate pair at once (each within the caps and covert alone)."""
         N = self.num_nodes
         if objective == "out_links":  # nodes whose tau_n(C) fits their cap and is covert alone
-            tau = np.sort(self.thr, axis=1)[:, self.required_links - 1]
+            tau = self.c_link_power()
             ok = tau <= self.cap
             if self.aggregate:
                 alone = self.load * np.where(ok, tau, 0.0)[None, :]

@@ -30,6 +30,12 @@ so that all of it is worth less than one unit of the objective):
   no flow.
 * ``out_links`` (the covert_first end): one level per node, tau_n(C); value the
   number of nodes at it; no links, no flow.
+
+The lexicographic plan (``then="links"``): each node's chain also holds a level at
+tau_n(C) (where it fits the cap), the objective's value becomes a row (at least a given
+value, the connectivity optimum), and the objective is the number of nodes at their
+tau_n(C) level, then the least total power: among the plans of that connectivity, the
+most nodes with C out-links.
 """
 
 from __future__ import annotations
@@ -43,21 +49,29 @@ from .milp import Rows, Solution, solve
 TIE_BREAK_WEIGHT = 0.5
 
 
-def solve_milp(problem: LinkProblem, objective: str, *, at_least: int | None = None, node_limit: int | None,
-               deadline: float | None, exact_tie_break: bool = False) -> tuple[np.ndarray | None, bool]:
+def solve_milp(problem: LinkProblem, objective: str, *, at_least: int | None = None, then: str = "power",
+               node_limit: int | None, deadline: float | None, exact_tie_break: bool = False
+               ) -> tuple[np.ndarray | None, bool]:
     """The MILP's plan (powers (N,) W, or None when there is none within the limits) and
     whether the answer is proven: the plan is optimal, or (with ``at_least``, a value
     every returned plan must reach, e.g. one more than a known plan's) no such plan exists.
     The objective's value is solved to optimality; the power tie-break only to within the
-    gap that proves it, unless ``exact_tie_break`` (a relative gap of 1e-9: slower)."""
-    model = _Model(problem, objective)
+    gap that proves it, unless ``exact_tie_break`` (a relative gap of 1e-9: slower).
+    ``then="links"`` (with ``at_least``): the plan of at least that value with the most
+    nodes at C out-links, then the least power (the lexicographic plan)."""
+    if then == "links" and (at_least is None or objective == "out_links"):
+        raise ValueError(f"then='links' needs at_least and a connectivity objective, got {at_least=}, {objective=}")
+    model = _Model(problem, objective, c_levels=then == "links")
     if at_least is not None:
         cols = np.array(sorted(model.value_cost))
         weights = np.array([model.value_cost[c] for c in cols])
         model.rows(np.zeros(len(cols)), cols, weights, float(at_least), np.inf, 1)
+    if then == "links":  # the value is a row now: count the nodes at tau_n(C)
+        model.value_cost = {int(v): 1.0 for v in model.z[model.c_level]}
     # the objective is an integer plus a tie-break worth less than TIE_BREAK_WEIGHT: a gap
     # below (1 - TIE_BREAK_WEIGHT) of one unit proves the integer part optimal
-    gap = 1e-9 if exact_tie_break else (1.0 - TIE_BREAK_WEIGHT) * 0.8 / max(problem.bound(objective), 1)
+    top = len(model.c_level) if then == "links" else problem.bound(objective)
+    gap = 1e-9 if exact_tie_break else (1.0 - TIE_BREAK_WEIGHT) * 0.8 / max(top, 1)
     sol = model.solve(node_limit=node_limit, deadline=deadline, mip_rel_gap=gap)
     if sol.x is None:
         return None, sol.infeasible
@@ -67,8 +81,9 @@ def solve_milp(problem: LinkProblem, objective: str, *, at_least: int | None = N
 class _Model:
     """Variables are numbered as they are added; rows collect as triplets."""
 
-    def __init__(self, problem: LinkProblem, objective: str):
+    def __init__(self, problem: LinkProblem, objective: str, c_levels: bool = False):
         self.p = problem
+        self.c_levels = c_levels
         self.objective = objective
         self.n = 0
         self.lower: list[np.ndarray] = []
@@ -107,22 +122,23 @@ class _Model:
     def _levels(self) -> None:
         p = self.p
         N = p.num_nodes
+        tau = p.c_link_power()
+        fits = np.flatnonzero(tau <= p.cap)
         if self.objective == "out_links":  # one level per node: tau_n(C), where it fits
-            tau = np.sort(p.thr, axis=1)[:, p.required_links - 1]
-            owner = np.flatnonzero(tau <= p.cap)
-            values = tau[owner]
             self.pi = self.pj = np.zeros(0, dtype=int)
-            self.end_level = np.zeros(0, dtype=int)
+            ends, values = fits, tau[fits]
         else:
             self.pi, self.pj = p.pairs()
-            K = len(self.pi)
-            ends = np.concatenate([self.pi, self.pj])
-            others = np.concatenate([self.pj, self.pi])
-            order = np.lexsort((p.thr[ends, others], ends))
-            owner = ends[order]
-            values = p.thr[owner, others[order]]
-            self.end_level = np.empty(2 * K, dtype=int)  # level index of each pair end (i ends, then j ends)
-            self.end_level[order] = np.arange(2 * K)
+            extra = fits if self.c_levels else np.zeros(0, dtype=int)
+            ends = np.concatenate([self.pi, self.pj, extra])
+            values = np.concatenate([p.thr[self.pi, self.pj], p.thr[self.pj, self.pi], tau[extra]])
+        order = np.lexsort((values, ends))
+        owner, values = ends[order], values[order]
+        position = np.empty(len(order), dtype=int)  # each entry's level index
+        position[order] = np.arange(len(order))
+        K = len(self.pi)
+        self.end_level = position[:2 * K]  # the level of each pair end (i ends, then j ends)
+        self.c_level = position[2 * K:]  # the level at tau_n(C) of each node where it fits (if any)
         first = np.ones(len(owner), dtype=bool)
         first[1:] = owner[1:] != owner[:-1]
         self.increment = np.where(first, values, np.diff(values, prepend=0.0))
@@ -208,7 +224,7 @@ class _Model:
         off = node != root
         self.difference_rows(c[off], diag[root[off]])  # c_nr <= c_rr
         # a kept link joins one class: |c_ir - c_jr| <= 1 - y_p for r <= i; c_jr <= 1 - y_p for i < r <= j
-        pr, rr = [], []
+        pr, rr = [np.zeros(0, dtype=int)], [np.zeros(0, dtype=int)]  # (no pairs: no rows)
         for k in range(K):
             i, j = self.pi[k], self.pj[k]
             pr.append(np.full(j + 1, k))

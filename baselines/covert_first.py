@@ -17,6 +17,34 @@ REDUCED = "reduced"
 ROUNDING_SLACK = 1e-5
 
 
+def most_satisfied(load: np.ndarray, limit: float | np.ndarray, network_limit: float, tie: np.ndarray, *,
+                   node_limit: int | None, deadline: float | None, milp: bool = True) -> tuple[np.ndarray, bool]:
+    """covert_first's knapsack: the most items (K,) to switch on so that no UAV's load (L, K) passes
+    ``limit`` (per UAV, scalar or (L,)) and the sum over the UAVs stays within ``network_limit``;
+    among sets of one size, the least ``tie`` summed (K,; any feasible set's sum below 0.5). A mask (K,)
+    and whether it is proven optimal. The MILP (HiGHS, ``node_limit`` nodes) unless ``milp=False`` or it
+    finds nothing in time: then greedy, the item of least worst-case load first."""
+    L, K = load.shape
+    limit = np.broadcast_to(np.asarray(limit, float), (L,))
+    total = load.sum(axis=1)
+    if (total <= limit).all() and total.sum() <= network_limit:
+        return np.ones(K, dtype=bool), True
+    if milp:
+        rows = [(dict(enumerate(load[l])), -np.inf, limit[l]) for l in range(L)]
+        if np.isfinite(network_limit):
+            rows.append((dict(enumerate(load.sum(axis=0))), -np.inf, network_limit))
+        sol = solve(tie - 1.0, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), mip_rel_gap=0.1 / K,
+                    node_limit=node_limit, deadline=deadline)
+        if sol.x is not None:
+            return sol.x > 0.5, sol.optimal
+    on, total = np.zeros(K, dtype=bool), np.zeros(L)
+    for k in np.argsort(load.max(axis=0), kind="stable"):
+        if (total + load[:, k] <= limit).all() and (total + load[:, k]).sum() <= network_limit:
+            total += load[:, k]
+            on[k] = True
+    return on, False
+
+
 class CovertFirst(Controller):
     """Maximise the number of nodes with C out-links subject to no detection at
     the forecast UAV positions, with a safety margin (docs/model.md section 6).
@@ -114,12 +142,14 @@ class CovertFirst(Controller):
             feasible &= (load <= limit).all(axis=0)
         load = np.where(feasible[None, :], load, 0.0)
         candidates = np.flatnonzero(feasible)
-        total = load[:, candidates].sum(axis=1)
-        if per_node or (total.max() <= limit and total.sum() <= self._network_limit):
-            on = candidates  # every candidate fits: no MILP needed
-            self.last_optimal = True
+        if per_node:  # every candidate is within its limit on its own: no sum to hold
+            on, self.last_optimal = candidates, True
         else:
-            on = self._solve(load, candidates, limit)
+            sub = load[:, candidates]  # a covert set loads every UAV by <= limit: the tie-break sums to < 0.5
+            chosen, self.last_optimal = most_satisfied(
+                sub, limit, self._network_limit, 0.5 * sub.sum(axis=0) / (len(sub) * limit),
+                node_limit=self.node_limit, deadline=self.deadline(self.time_limit_s))
+            on = candidates[chosen]
         power = np.zeros(N)
         power[on] = need[on]
         self.last_silenced = int(np.count_nonzero(need <= self.max_power_w)) - len(on)
@@ -130,28 +160,6 @@ class CovertFirst(Controller):
         else:
             self.last_status = OK
         return power
-
-    def _solve(self, load: np.ndarray, candidates: np.ndarray, limit: float) -> np.ndarray:
-        """Indices of the nodes to satisfy: max count, then the least worst-case power
-        summed over the UAVs (a linear tie-break: HiGHS solves it far faster than a min-max one)."""
-        K, L = len(candidates), len(load)
-        sub = load[:, candidates]  # (L, K)
-        rows = [(dict(enumerate(sub[l])), -np.inf, limit) for l in range(L)]
-        if np.isfinite(self._network_limit):
-            rows.append((dict(enumerate(sub.sum(axis=0))), -np.inf, self._network_limit))
-        # each selected set loads every UAV by <= limit, so the tie-break totals < 0.5 node
-        cost = -1.0 + 0.5 * sub.sum(axis=0) / (L * limit)
-        sol = solve(cost, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), mip_rel_gap=0.1 / K,
-                    node_limit=self.node_limit, deadline=self.deadline(self.time_limit_s))
-        self.last_optimal = sol.optimal
-        if sol.x is None:  # no solution in time: greedy, cheapest worst-case load first
-            on, total = [], np.zeros(L)
-            for k in np.argsort(sub.max(axis=0)):
-                if (total + sub[:, k]).max() <= limit and (total + sub[:, k]).sum() <= self._network_limit:
-                    total += sub[:, k]
-                    on.append(candidates[k])
-            return np.array(on, dtype=int)
-        return candidates[sol.x > 0.5]
 
     def __repr__(self) -> str:
         scale = "" if self.margin_scale == 1.0 else f", margin_scale={self.margin_scale}"

@@ -44,9 +44,9 @@ def small():
     return [(config, o) for o in binding] + [(loose_config, o) for o in loose]
 
 
-def brute_force(p: LinkProblem, objective: str) -> tuple[int, float]:
-    """The best value over every covert combination of power levels ({0} and each node's
-    thresholds within its cap), and the least total power among the plans that reach it."""
+def _grid(p: LinkProblem, objective: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every covert combination of power levels ({0} and each node's thresholds within its cap),
+    with each plan's value and its count of nodes with C out-links."""
     levels = [np.concatenate([[0.0], np.unique(row[row <= p.cap[n]])]) for n, row in enumerate(p.thr)]
     grid = np.array(list(itertools.product(*levels)))
     if p.aggregate:  # under per_node the caps are the whole constraint
@@ -55,15 +55,32 @@ def brute_force(p: LinkProblem, objective: str) -> tuple[int, float]:
     reach = grid[:, :, None] >= p.thr[None]
     adjacency = reach & reach.transpose(0, 2, 1)
     labels, sizes = channel.batch_component_sizes(adjacency)
+    out_links = (reach.sum(axis=2) >= p.required_links).sum(axis=1)
     value = {
         "largest_component": sizes.max(axis=1),
         "connected_pairs": (sizes - 1).sum(axis=1) // 2,
         "sink_reach": (labels[:, :, None] == labels[:, None, list(p.sinks)]).any(axis=2).sum(axis=1),
         "two_way_links": (adjacency.sum(axis=2) >= p.required_links).sum(axis=1),
-        "out_links": (reach.sum(axis=2) >= p.required_links).sum(axis=1),
+        "out_links": out_links,
     }[objective]
+    return grid, value, out_links
+
+
+def brute_force(p: LinkProblem, objective: str) -> tuple[int, float]:
+    """The best value over every covert plan of :func:`_grid`, and the least total power among
+    the plans that reach it."""
+    grid, value, _ = _grid(p, objective)
     best = value.max()
     return int(best), float(grid[value == best].sum(axis=1).min())
+
+
+def brute_force_lexicographic(p: LinkProblem, objective: str) -> tuple[int, int, float]:
+    """The lexicographic optimum over the same plans: the best value, then the most nodes with C
+    out-links among the plans of that value, then the least total power among those."""
+    grid, value, links = _grid(p, objective)
+    at = value == value.max()
+    most = links[at].max()
+    return int(value.max()), int(most), float(grid[at & (links == most)].sum(axis=1).min())
 
 
 def plan(ctrl, obs) -> tuple[np.ndarray, LinkProblem]:
@@ -76,10 +93,10 @@ def plan(ctrl, obs) -> tuple[np.ndarray, LinkProblem]:
 
 @pytest.mark.parametrize("objective", [*CONNECTIVITY, "two_way_links", "out_links"])
 def test_the_milp_matches_exhaustive_search_on_small_networks(small, objective):
-    binding = limited = 0
+    binding = limited = raised = 0
     for config, obs in small:
         ctrl = baselines.get("covert_connected", config, objective=objective, margin_m=0.0, margin_rate_mps=0.0,
-                             exact_tie_break=True)
+                             exact_tie_break=True, then="power")
         power, p = plan(ctrl, obs)
         value, least_power = brute_force(p, objective)
         assert p.value(power, objective) == value == ctrl.last_value
@@ -87,7 +104,19 @@ def test_the_milp_matches_exhaustive_search_on_small_networks(small, objective):
         assert p.covert(power) and ctrl.last_optimal
         binding += p.bound(objective) > value  # below the bound of the individually covert links
         limited += ctrl.last_status == REDUCED  # below what Pmax alone allows
+        # the lexicographic plan: the same value, then the most nodes at C out-links, then the least power
+        lex = baselines.get("covert_connected", config, objective=objective, margin_m=0.0, margin_rate_mps=0.0,
+                            exact_tie_break=True)
+        power_lex, _ = plan(lex, obs)
+        value_lex, most, least_at_most = brute_force_lexicographic(p, objective)
+        assert value_lex == value == p.value(power_lex, objective) == lex.last_value
+        assert p.value(power_lex, "out_links") == most == lex.last_c_links
+        assert power_lex.sum() == pytest.approx(least_at_most, rel=1e-9)
+        assert p.covert(power_lex)
+        raised += most > p.value(power, "out_links")  # the C-link stage changed the plan
     assert binding >= 2 and limited >= 5
+    if objective != "out_links":
+        assert raised >= 5
 
 
 def test_the_default_milp_and_the_greedy_reach_the_exhaustive_value_or_below(small):
@@ -95,18 +124,31 @@ def test_the_default_milp_and_the_greedy_reach_the_exhaustive_value_or_below(sma
         for objective in CONNECTIVITY:
             ctrl = baselines.get("covert_connected", config, objective=objective, margin_m=0.0, margin_rate_mps=0.0)
             power, p = plan(ctrl, obs)
-            value, _ = brute_force(p, objective)
+            value, most, _ = brute_force_lexicographic(p, objective)
             assert p.value(power, objective) == value and ctrl.last_optimal
+            # the C-link stage from the connectivity plans: never more than the lexicographic optimum, and
+            # never fewer than the connectivity plan alone (links are only added)
+            alone = baselines.get("covert_connected", config, objective=objective, margin_m=0.0, margin_rate_mps=0.0,
+                                  then="power")
+            power_alone, _ = plan(alone, obs)
+            assert p.value(power_alone, "out_links") <= ctrl.last_c_links <= most
+            assert p.covert(power) and p.value(power_alone, objective) == value
             quick = greedy(p, objective, roots=6)
             assert p.covert(quick) and p.value(quick, objective) <= value
 
 
-def test_the_milp_matches_exhaustive_search_at_seven_nodes():
+@pytest.mark.parametrize("then", ["links", "power"])
+def test_the_milp_matches_exhaustive_search_at_seven_nodes(then):
     obs_list, config = observations("hard", (5,), 40, 10, **{**BINDING, "num_nodes": 7})
     for obs in obs_list:
-        ctrl = baselines.get("covert_connected", config, margin_m=0.0, margin_rate_mps=0.0, exact_tie_break=True)
+        ctrl = baselines.get("covert_connected", config, margin_m=0.0, margin_rate_mps=0.0, exact_tie_break=True,
+                             then=then)
         power, p = plan(ctrl, obs)
-        value, least_power = brute_force(p, "largest_component")
+        if then == "power":
+            value, least_power = brute_force(p, "largest_component")
+        else:
+            value, most, least_power = brute_force_lexicographic(p, "largest_component")
+            assert p.value(power, "out_links") == most
         assert p.value(power, "largest_component") == value
         assert power.sum() == pytest.approx(least_power, rel=1e-9)
 
@@ -154,6 +196,56 @@ def test_a_star_by_hand():
     # the command post at leaf 4: the centre at 4 W with leaf 4 (0.6) and leaf 1 (0.7); leaf 2 would be 0.9
     assert solve_exactly(p, "sink_reach").tolist() == [4.0, 1.0, 0.0, 0.0, 4.0]
     assert p.bound("largest_component") == 5
+
+
+def on_problem(p: LinkProblem, **options):
+    """A controller that plans on the hand-made problem ``p`` whatever it observes."""
+    ctrl = baselines.get("covert_connected", make_config("hard", num_nodes=p.num_nodes, required_links=p.required_links), **options)
+    ctrl.problem = lambda obs: p
+    return ctrl
+
+
+def one_way(p: LinkProblem, edges: dict) -> LinkProblem:
+    """``p`` with one-way out-links i -> j at the given thresholds (no link back)."""
+    thr = p.thr.copy()
+    for (i, j), t in edges.items():
+        thr[i, j] = t
+    return LinkProblem(thr=thr, load=p.load, limit=p.limit, network_limit=p.network_limit, cap=p.cap,
+                       aggregate=p.aggregate, sinks=p.sinks, required_links=p.required_links)
+
+
+def test_the_c_link_stage_by_hand_on_a_chain():
+    # the chain 0 -1W- 1 -2W- 2 and node 3, which reaches node 2 one way at 0.5 W (node 2 cannot answer);
+    # loads per W [0.1, 0.1, 0.15, 0.1], limit 0.66. The component 0-1-2 at [1, 2, 2, 0] loads 0.6; the
+    # 0.06 left raises node 3 to its out-link (0.05): every node has C = 1 out-link.
+    p = one_way(by_hand({(0, 1): 1.0, (1, 2): 2.0}, [0.1, 0.1, 0.15, 0.1], 0.66), {(3, 2): 0.5})
+    # covert_first's plan [1, 1, 2, 0.5] (0.55) has every out-link but only the component 0-1
+    assert p.value(np.array([1.0, 1.0, 2.0, 0.5]), "largest_component") == 2
+    from baselines.connectivity_milp import solve_milp
+
+    power, proven = solve_milp(p, "largest_component", at_least=3, then="links", node_limit=None, deadline=None,
+                               exact_tie_break=True)
+    assert proven and power.tolist() == [1.0, 2.0, 2.0, 0.5]
+    for options in ({}, {"solver": "greedy"}, {"exact_tie_break": True}):
+        ctrl = on_problem(p, **options)
+        assert ctrl.powers({}).tolist() == [1.0, 2.0, 2.0, 0.5]
+        assert (ctrl.last_value, ctrl.last_c_links) == (3, 4)
+    ctrl = on_problem(p, then="power")
+    assert ctrl.powers({}).tolist() == [1.0, 2.0, 2.0, 0.0] and ctrl.last_c_links == 3
+
+
+def test_the_c_link_stage_can_need_other_links_than_the_least_power_ones():
+    # pairs 0-1 at 1 W (loads 0.3 per W each: 0.6) and 2-3 at 1.5 W (0.1 per W: 0.3); node 4 reaches
+    # node 0 one way at 0.9 W (0.33 per W: 0.297); limit 0.65: one pair only, the largest component is 2.
+    # Least power: 0-1 [1, 1, 0, 0, 0], and nothing else fits. The most out-links: 2-3 and node 4 (0.597,
+    # 3 nodes, 3.9 W; 2-3 and node 0 is 0.6 and 4 W), which is also covert_first's plan.
+    p = one_way(by_hand({(0, 1): 1.0, (2, 3): 1.5}, [0.3, 0.3, 0.1, 0.1, 0.33], 0.65), {(4, 0): 0.9})
+    assert solve_exactly(p, "largest_component").tolist() == [1.0, 1.0, 0.0, 0.0, 0.0]
+    assert on_problem(p, then="power", exact_tie_break=True).powers({}).tolist() == [1.0, 1.0, 0.0, 0.0, 0.0]
+    for options in ({}, {"solver": "greedy"}, {"exact_tie_break": True}):
+        ctrl = on_problem(p, **options)
+        assert ctrl.powers({}).tolist() == [0.0, 0.0, 1.5, 1.5, 0.9]
+        assert (ctrl.last_value, ctrl.last_c_links, ctrl.last_solver) == (2, 3, "covert_first")
 
 
 # --- covertness --------------------------------------------------------------------------
@@ -213,8 +305,8 @@ def test_the_other_detectors_and_the_network_row_are_held(overrides, covertness)
                              exact_tie_break=True)
         power, p = plan(ctrl, obs)
         assert not ctrl.forecast_detected(ctrl.check_observation(obs), power)
-        value, least_power = brute_force(p, "largest_component")
-        assert p.value(power, "largest_component") == value
+        value, most, least_power = brute_force_lexicographic(p, "largest_component")
+        assert p.value(power, "largest_component") == value and p.value(power, "out_links") == most
         assert power.sum() == pytest.approx(least_power, rel=1e-9)
 
 
@@ -253,10 +345,17 @@ def test_with_slack_covertness_two_way_links_is_two_way_at_least_total_power(sma
 def test_with_slack_covertness_it_is_the_least_power_connected_network(small):
     for config, obs in small[::3]:
         loose = config.replace(detection_threshold_w=1.0)
-        ctrl = baselines.get("covert_connected", loose, exact_tie_break=True)
+        ctrl = baselines.get("covert_connected", loose, exact_tie_break=True, then="power")
         power, p = plan(ctrl, obs)
         assert ctrl.last_status == OK and p.value(power, "largest_component") == loose.ground.num_nodes
         assert power.sum() == pytest.approx(brute_force(p, "largest_component")[1], rel=1e-9)
+        # then the C-link stage: every node at C out-links as well, each at the least power that does both
+        links = baselines.get("covert_connected", loose, exact_tie_break=True)
+        both, _ = plan(links, obs)
+        fits = p.c_link_power() <= p.cap
+        assert p.value(both, "largest_component") == loose.ground.num_nodes
+        assert links.last_c_links == fits.sum() and (both[fits] >= p.c_link_power()[fits]).all()
+        assert both.sum() == pytest.approx(brute_force_lexicographic(p, "largest_component")[2], rel=1e-9)
 
 
 # --- determinism ----------------------------------------------------------------------------
