@@ -1,13 +1,17 @@
-"""covert_connected at scale: decision time at N = 25 and N = 100, and the greedy heuristic's
-optimality gap against the MILP on small networks where detection binds.
+"""covert_connected at scale: decision time at N = 25 and N = 100, and the heuristics' optimality
+gaps against the MILPs on small networks where detection binds.
 
 Decision time is CPU time (``time.process_time``) of one ``predict``, median over the steps of
 one episode per seed, with covert_first's on the same observations as the reference measured
-in the same run; the load average is recorded. The gap is measured on networks small enough
-for the MILP to finish (eight UAVs at 100 m, a 20 dB target: the covertness budget binds):
-``(MILP value - greedy value) / N`` per step, and how often the greedy is below the MILP.
-At every size, ``value / bound`` compares a plan with the upper bound (every individually
-covert link at once), a certificate that needs no MILP.
+in the same run; the load average is recorded. Rows: the default (``then="links"``: the
+connectivity objective, then the most nodes at C out-links, then least power), the greedy
+solver, and ``then="power"`` (round 1's plan: the connectivity objective, then least power).
+The gaps are measured on networks small enough for the MILPs to finish (eight UAVs at 100 m,
+a 20 dB target: the covertness budget binds): the connectivity value, ``(MILP - greedy) / N``
+per step and how often the greedy is below the MILP; and the C-link stage, the default's nodes
+at C out-links against the lexicographic MILP's (``solve_milp(then="links")`` at the default's
+connectivity value). At every size, ``value / bound`` compares a plan with the upper bound
+(every individually covert link at once), a certificate that needs no MILP.
 
     python benchmarks/covert_connectivity_scale.py --json docs/results/covert_connectivity_scale.json
 """
@@ -43,14 +47,18 @@ def observations(preset: str, nodes: int, seeds: list[int], steps: int, **overri
     return out, env.config
 
 
+ROWS = (("covert_connected (milp)", "covert_connected", {}),
+        ("covert_connected (greedy)", "covert_connected", {"solver": "greedy"}),
+        ("covert_connected (then=power)", "covert_connected", {"then": "power"}),
+        ("covert_first (reference)", "covert_first", {}))
+
+
 def timing(preset: str, nodes: int, seeds: list[int], steps: int, **overrides) -> dict:
     obs_list, config = observations(preset, nodes, seeds, steps, **overrides)
     rows = {}
-    for label, name, options in (("covert_connected (milp)", "covert_connected", {}),
-                                 ("covert_connected (greedy)", "covert_connected", {"solver": "greedy"}),
-                                 ("covert_first (reference)", "covert_first", {})):
+    for label, name, options in ROWS:
         ctrl = baselines.get(name, config, margin_m=0.0, margin_rate_mps=0.0, **options)
-        seconds, ratio, proven = [], [], []
+        seconds, ratio, proven, c_links = [], [], [], []
         for obs in obs_list:
             t0 = time.process_time()
             ctrl.predict(obs)
@@ -58,10 +66,11 @@ def timing(preset: str, nodes: int, seeds: list[int], steps: int, **overrides) -
             if name == "covert_connected":
                 ratio.append(ctrl.last_value / ctrl.last_bound)
                 proven.append(ctrl.last_optimal)
+                c_links.append(ctrl.last_c_links / nodes)
         s = 1e3 * np.asarray(seconds)
         rows[label] = {"median_ms": float(np.median(s)), "p90_ms": float(np.percentile(s, 90)), "max_ms": float(s.max()),
-                       **({"value_over_bound": float(np.mean(ratio)), "proven_optimal": float(np.mean(proven))}
-                          if ratio else {})}
+                       **({"value_over_bound": float(np.mean(ratio)), "proven_optimal": float(np.mean(proven)),
+                           "c_link_share": float(np.mean(c_links))} if ratio else {})}
         print(f"N={nodes} {preset} {overrides or ''} {label}: {rows[label]}", flush=True)
     return {"preset": preset, "num_nodes": nodes, "overrides": overrides, "steps": len(obs_list), "rows": rows}
 
@@ -71,7 +80,8 @@ def gap(nodes: int, seeds: list[int], steps: int, every: int, node_limit: int) -
     ctrl = baselines.get("covert_connected", config, margin_m=0.0, margin_rate_mps=0.0)
     rows = []
     for obs in obs_list[::every]:
-        p = ctrl.problem(ctrl.check_observation(obs))
+        o = ctrl.check_observation(obs)
+        p = ctrl.problem(o)
         t0 = time.process_time()
         plan = greedy(p, "largest_component", ctrl.greedy_roots)
         t_greedy = time.process_time() - t0
@@ -80,7 +90,14 @@ def gap(nodes: int, seeds: list[int], steps: int, every: int, node_limit: int) -
         milp, proven = solve_milp(p, "largest_component", node_limit=node_limit, deadline=None)
         t_milp = time.process_time() - t0
         m = p.value(milp, "largest_component") if milp is not None else g
-        rows.append((g, max(m, g), p.bound("largest_component"), proven, t_greedy, t_milp))
+        ctrl.powers(o)  # the default plan: its C-link count against the lexicographic MILP's at its value
+        t0 = time.process_time()
+        lex, lex_proven = solve_milp(p, "largest_component", at_least=ctrl.last_value, then="links",
+                                     node_limit=node_limit, deadline=None)
+        t_lex = time.process_time() - t0
+        best_c = max(p.value(lex, "out_links") if lex is not None else 0, ctrl.last_c_links)
+        rows.append((g, max(m, g), p.bound("largest_component"), proven, t_greedy, t_milp,
+                     ctrl.last_c_links, best_c, lex_proven, t_lex))
     r = np.array(rows, dtype=float)
     out = {"num_nodes": nodes, "overrides": BINDING, "instances": len(r), "node_limit": node_limit,
            "milp_proven": float(r[:, 3].mean()),
@@ -89,7 +106,11 @@ def gap(nodes: int, seeds: list[int], steps: int, every: int, node_limit: int) -
            "greedy_below_milp": float((r[:, 0] < r[:, 1]).mean()),
            "milp_below_bound": float((r[:, 1] < r[:, 2]).mean()),
            "greedy_median_ms": 1e3 * float(np.median(r[:, 4])), "milp_median_ms": 1e3 * float(np.median(r[:, 5])),
-           "milp_max_ms": 1e3 * float(r[:, 5].max())}
+           "milp_max_ms": 1e3 * float(r[:, 5].max()),
+           "c_link_share": float((r[:, 6] / nodes).mean()), "lex_c_link_share": float((r[:, 7] / nodes).mean()),
+           "c_gap_mean_share_of_nodes": float(((r[:, 7] - r[:, 6]) / nodes).mean()),
+           "c_gap_max_nodes": int((r[:, 7] - r[:, 6]).max()), "c_below_lex": float((r[:, 6] < r[:, 7]).mean()),
+           "lex_proven": float(r[:, 8].mean()), "lex_median_ms": 1e3 * float(np.median(r[:, 9]))}
     print(f"gap N={nodes}: {out}", flush=True)
     return out
 
