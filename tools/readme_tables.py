@@ -22,8 +22,6 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from tools.connectivity_tables import connectivity_scale_table, connectivity_table
-
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
 
@@ -50,13 +48,16 @@ def _ci(r: dict[str, Any], key: str, digits: int = 1) -> str:
     return f"{100 * value:.{digits}f}" + ("" if low is None else f" [{100 * low:.{digits}f}, {100 * high:.{digits}f}]")
 
 
+def _tasks(payload: dict[str, Any]) -> list[tuple[dict[str, Any], list[dict[str, Any]]]]:  # (task, its rows)
+    return [(t["task"], [r for r in payload["rows"] if r["task"] == t["task"]["name"] and r["role"] != "frontier"])
+            for t in payload["tasks"]]
+
+
 def suite_table(payload: dict[str, Any]) -> str:
     """``covert-uav benchmark --json`` of a suite: per task its headline, then its rows with
     95% intervals and the paired difference against the bound."""
     out = []
-    for summary in payload["tasks"]:
-        task = summary["task"]
-        rows = [r for r in payload["rows"] if r["task"] == task["name"] and r["role"] != "frontier"]
+    for task, rows in _tasks(payload):
         out.append(f"**{task['name']}** ({task['preset']} + "
                    + ", ".join(f"{k}={v}" for k, v in task["overrides"].items())
                    + f"; {task['episodes']} episodes x {task['steps']} steps): {task['hard_because']}.\n")
@@ -294,6 +295,38 @@ def family_table(payload: dict[str, Any]) -> str:
     return _markdown(["member", "kind", *names], body) + "\n\n" + note
 
 
+def connectivity_table(payload: dict[str, Any]) -> str:
+    """``covert-uav benchmark --suite connectivity --json``: detection against connectivity, with intervals."""
+    out, keys = [], ("detection_rate", "connected_pairs", "largest_component", "sink_reach", "link_satisfaction")
+    for task, rows in _tasks(payload):
+        out += [f"**{task['name']}** ({task['preset']}; {task['episodes']} episodes x {task['steps']} steps, seeds "
+                f"{task['seed']}..{task['seed'] + task['episodes'] - 1}): {task['hard_because']}.\n",
+                _markdown(["row", "steps detected %", "node pairs connected %", "largest component %",
+                           "nodes reaching node 0 %", "node-steps at C links %", "mW", "ms/step"],
+                          [[r["controller"], *(_ci(r, k, 2 if k == "detection_rate" else 1) for k in keys),
+                            _g(r["mean_power_mw"]), f"{r['decision_ms_median']:.2f}"] for r in rows]), ""]
+    return "\n".join(out) + ("Cells: value [95% interval] over episodes (episode bootstrap); rows whose intervals "
+                             "overlap are ties. ms/step: median wall time of one decision on the machine of that run.")
+
+
+def connectivity_scale_table(payload: dict[str, Any]) -> str:
+    """``benchmarks/covert_connectivity_scale.py --json``: decision CPU time at N = 25 and 100; the heuristics' gaps."""
+    body = [[str(t["num_nodes"]), "hard_flocking" + (" + 8 UAVs at 100 m, 20 dB" if t["overrides"] else ""), label,
+             *(f"{r[k]:.1f}" for k in ("median_ms", "p90_ms", "max_ms")),
+             *(_pct(r.get(k)) for k in ("value_over_bound", "proven_optimal", "c_link_share"))]
+            for t in payload["timing"] for label, r in t["rows"].items()]
+    gaps = [[str(g["num_nodes"]), str(g["instances"]), *(_pct(g[k]) for k in ("milp_proven", "greedy_below_milp")),
+             f"{100 * g['gap_mean_share_of_nodes']:.2f}%", str(g["gap_max_nodes"]), _pct(g["c_link_share"]),
+             _pct(g["lex_c_link_share"]), f"{100 * g['c_gap_mean_share_of_nodes']:.2f}%", str(g["c_gap_max_nodes"]),
+             _pct(g["lex_proven"])] for g in payload["gap"]]
+    return (_markdown(["N", "scenario", "controller", "median ms", "p90 ms", "max ms", "value / bound", "proven optimal",
+                       "nodes at C links"], body) + "\n\nCPU time of one decision (oracle forecasts, no margin), load "
+            f"average {payload['load_average_start']:.1f} at the start, {payload['load_average_end']:.1f} at the end.\n\n"
+            + _markdown(["N", "instances", "MILP proven", "greedy below MILP", "mean gap (share of N)", "max gap (nodes)",
+                         "at C links", "lexicographic MILP", "C-link gap (share of N)", "max C-link gap",
+                         "lexicographic proven"], gaps))
+
+
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
 #: ``covert-uav`` arguments, or a script under benchmarks/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
@@ -309,10 +342,8 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
-    "connectivity": ("connectivity.json", connectivity_table,
-                     ("benchmark", "--no-plots", "--suite", "connectivity", "--workers", "2")),
-    "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table,
-                           ("benchmarks/covert_connectivity_scale.py",)),
+    "connectivity": ("connectivity.json", connectivity_table, ("benchmark", "--no-plots", "--suite", "connectivity")),
+    "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table, ("benchmarks/covert_connectivity_scale.py",)),
 }
 
 
