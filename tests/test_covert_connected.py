@@ -264,6 +264,7 @@ def brute_force_worst_gain(obs, margin_m: float) -> np.ndarray:
     dict(margin_m=30.0, margin_rate_mps=5.0, margin_db=1.0),
     dict(objective="connected_pairs", solver="greedy"),
     dict(objective="sink_reach"),
+    dict(radii=np.array([5.0, 15.0, 40.0]), margin_scale=1.5, then="power"),  # a calibrated table's radii
 ])
 def test_every_returned_plan_is_covert_at_the_forecast(options):
     env = CovertCommEnv(preset="hard_flocking", predictor="constant_turn", num_nodes=12, sink_nodes=(3,),
