@@ -4,7 +4,8 @@ Each table lives between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` in
 whichever page holds it (README.md or any ``docs/*.md``; :func:`pages` lists them) and is
 rebuilt from ``docs/results/<file>.json``, written by the command in :data:`SOURCES`::
 
-    python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores), then rewrite
+    python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores, and the mutation
+                                           # run's 30 more: --run TABLE ... for some), then rewrite
     python -m tools.readme_tables          # rewrite every page from the JSON files as they are
     python -m tools.readme_tables --check  # exit 1 if a page is out of date or a table is in no page
 
@@ -22,35 +23,10 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
+from tools.table_format import _ci, _g, _markdown, _pct, _tasks
+
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
-
-
-def _pct(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.1f}%"
-
-
-def _g(x: float | None, digits: int = 3) -> str:
-    return "-" if x is None else f"{x:.{digits}g}"
-
-
-def _markdown(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
-def _ci(r: dict[str, Any], key: str, digits: int = 1) -> str:
-    low, high = r.get("ci", {}).get(key, (None, None))
-    value = r[key]
-    if value is None:
-        return "-"
-    return f"{100 * value:.{digits}f}" + ("" if low is None else f" [{100 * low:.{digits}f}, {100 * high:.{digits}f}]")
-
-
-def _tasks(payload: dict[str, Any]) -> list[tuple[dict[str, Any], list[dict[str, Any]]]]:  # (task, its rows)
-    return [(t["task"], [r for r in payload["rows"] if r["task"] == t["task"]["name"] and r["role"] != "frontier"])
-            for t in payload["tasks"]]
 
 
 def suite_table(payload: dict[str, Any]) -> str:
@@ -305,6 +281,9 @@ def connectivity_table(payload: dict[str, Any]) -> str:
                            "nodes reaching node 0 %", "node-steps at C links %", "mW", "ms/step"],
                           [[r["controller"], *(_ci(r, k, 2 if k == "detection_rate" else 1) for k in keys),
                             _g(r["mean_power_mw"]), f"{r['decision_ms_median']:.2f}"] for r in rows]), ""]
+    if payload.get("replaced"):  # tools/replace_rows.py
+        out.append(f"The {payload['replaced']['controller']} rows: a later run on the same seeds "
+                   f"(`{' '.join(payload['replaced']['command'])}`), whose shared rows agree in every metric.\n")
     return "\n".join(out) + ("Cells: value [95% interval] over episodes (episode bootstrap); rows whose intervals "
                              "overlap are ties. ms/step: median wall time of one decision on the machine of that run.")
 
@@ -327,6 +306,25 @@ def connectivity_scale_table(payload: dict[str, Any]) -> str:
                          "lexicographic proven"], gaps))
 
 
+def mutations_table(rows: list[dict[str, Any]]) -> str:
+    """``tools/mutate.py --json``: each mutation, what it breaks, and the test that killed it
+    (or why it is equivalent)."""
+    from tools.mutations import MUTATIONS
+
+    notes = {m.id: m.note for m in MUTATIONS}
+    body = []
+    for r in rows:
+        change = r["change"].replace("\n", " ").replace("|", "\\|")
+        by = r["detail"]
+        if r["status"] == "killed" and by.startswith(("FAILED ", "ERROR ")):
+            by = "`" + by.split(" ", 1)[1].split(" - ")[0].replace("tests/", "") + "`"
+        body.append([r["id"], f"`{r['path']}`", notes.get(r["id"], ""), f"`{change}`", r["status"], by.replace("|", "\\|")])
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("killed", "equivalent", "survived", "stale", "not run")}
+    summary = (f"{len(rows)} mutations: {counts['killed']} killed, {counts['equivalent']} equivalent, "
+               f"{counts['survived']} unexplained survivors, {counts['stale']} stale, {counts['not run']} not run.")
+    return _markdown(["id", "file", "what it breaks", "change", "result", "killed by (or why equivalent)"], body) + "\n\n" + summary
+
+
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
 #: ``covert-uav`` arguments, or a script under benchmarks/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
@@ -344,6 +342,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
     "connectivity": ("connectivity.json", connectivity_table, ("benchmark", "--no-plots", "--suite", "connectivity")),
     "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table, ("benchmarks/covert_connectivity_scale.py",)),
+    "mutations": ("mutations.json", mutations_table, ("tools/mutate.py",)),
 }
 
 
