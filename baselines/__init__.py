@@ -12,7 +12,8 @@ uniform           paper P2': one power for all, ``max_n tau_n(C)`` (closed form)
 per_node          paper P2, out-links: ``P_n = tau_n(C)`` (closed form)
 two_way           P2 with >= C two-way links per node: MILP (HiGHS), min max received power
 covert_first      most satisfied nodes, undetected at the forecast with a margin: MILP
-covert_connected  the most connected network undetected at the forecast (same margins): greedy + flow MILP
+covert_connected  the most connected network undetected at the forecast (same margins), then the most
+                  nodes at C out-links with the budget left: greedy + flow MILP, then covert_first's MILP
 full_power        every node at Pmax (bound)
 silence           every node silent (bound)
 rl                learned per-node gate on the central observation, one PPO file per preset (rl_policy.py)
