@@ -214,7 +214,7 @@ class CovertConnected(Controller):
             step = tau[up] - base[up]
             load = problem.load[:, up] * step
             budget = (load, np.maximum(problem.limit - used, 0.0), max(problem.network_limit - used.sum(), 0.0),
-                      0.49 * step / step.sum())
+                      -1.0 + 0.49 * step / step.sum())  # one more node, then the least added power
             chosen, proven = most_satisfied(*budget, node_limit=None, deadline=None, milp=False)
             cheapest = np.sort(load, axis=1).cumsum(axis=1) <= budget[1][:, None]
             bound = min(int(cheapest.sum(axis=1).min()),

@@ -17,13 +17,14 @@ REDUCED = "reduced"
 ROUNDING_SLACK = 1e-5
 
 
-def most_satisfied(load: np.ndarray, limit: float | np.ndarray, network_limit: float, tie: np.ndarray, *,
+def most_satisfied(load: np.ndarray, limit: float | np.ndarray, network_limit: float, cost: np.ndarray, *,
                    node_limit: int | None, deadline: float | None, milp: bool = True) -> tuple[np.ndarray, bool]:
     """covert_first's knapsack: the most items (K,) to switch on so that no UAV's load (L, K) passes
     ``limit`` (per UAV, scalar or (L,)) and the sum over the UAVs stays within ``network_limit``;
-    among sets of one size, the least ``tie`` summed (K,; any feasible set's sum below 0.5). A mask (K,)
-    and whether it is proven optimal. The MILP (HiGHS, ``node_limit`` nodes) unless ``milp=False`` or it
-    finds nothing in time: then greedy, the item of least worst-case load first."""
+    ``cost`` (K,) is each item's objective, minimised: -1 plus a tie-break among sets of one size
+    (any feasible set's tie-breaks sum below 0.5). A mask (K,) and whether it is proven optimal.
+    The MILP (HiGHS, ``node_limit`` nodes) unless ``milp=False`` or it finds nothing in time:
+    then greedy, the item of least worst-case load first."""
     L, K = load.shape
     limit = np.broadcast_to(np.asarray(limit, float), (L,))
     total = load.sum(axis=1)
@@ -33,7 +34,7 @@ def most_satisfied(load: np.ndarray, limit: float | np.ndarray, network_limit: f
         rows = [(dict(enumerate(load[l])), -np.inf, limit[l]) for l in range(L)]
         if np.isfinite(network_limit):
             rows.append((dict(enumerate(load.sum(axis=0))), -np.inf, network_limit))
-        sol = solve(tie - 1.0, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), mip_rel_gap=0.1 / K,
+        sol = solve(cost, rows, np.zeros(K), np.ones(K), np.ones(K, dtype=bool), mip_rel_gap=0.1 / K,
                     node_limit=node_limit, deadline=deadline)
         if sol.x is not None:
             return sol.x > 0.5, sol.optimal
@@ -146,9 +147,9 @@ class CovertFirst(Controller):
             on, self.last_optimal = candidates, True
         else:
             sub = load[:, candidates]  # a covert set loads every UAV by <= limit: the tie-break sums to < 0.5
-            chosen, self.last_optimal = most_satisfied(
-                sub, limit, self._network_limit, 0.5 * sub.sum(axis=0) / (len(sub) * limit),
-                node_limit=self.node_limit, deadline=self.deadline(self.time_limit_s))
+            cost = -1.0 + 0.5 * sub.sum(axis=0) / (len(sub) * limit)
+            chosen, self.last_optimal = most_satisfied(sub, limit, self._network_limit, cost, node_limit=self.node_limit,
+                                                       deadline=self.deadline(self.time_limit_s))
             on = candidates[chosen]
         power = np.zeros(N)
         power[on] = need[on]
