@@ -22,7 +22,6 @@ aggregate_db       L      that UAV's aggregate under the closed form, dB over P_
 weaker_sum_db      L      the aggregate of the nodes no stronger than this one at that UAV
 distance_km        L      horizontal distance from the node to the forecast UAV, km
 forecast_age       1      steps since sensing / sensing_interval
-last_rx_ratio      1      log10 of last step's max_l R_l / P_det, / 6
 required_action    1      the closed form's action
 over_pmax          1      1 if tau_n(C) > Pmax (the node cannot be satisfied)
 =================  =====  =======================================================
@@ -34,8 +33,11 @@ silence, and the network learns the margin that forecast error needs.
 Node rows (:func:`node_rows`, controller ``rl_shared``), from one node's own
 PettingZoo observation only (no aggregate: a node does not know the others'
 powers), UAVs sorted the same way: contribution_db (L), distance_km (L),
-forecast_age, last_rx_ratio, last_detected, last_out_links / C,
-required_action.
+forecast_age, last_out_links / C, required_action.
+
+Neither row holds the warden's side of the channel (last step's received power
+or detection): the policies use what ``covert_first`` uses. Feature version 2
+had them; its files are refused.
 """
 
 from __future__ import annotations
@@ -48,16 +50,16 @@ from covert_env.config import ScenarioConfig
 from covert_env.observation import node_layout
 
 #: version of the row layouts and of the gate; a model trained on another is refused
-FEATURE_VERSION = 2
+FEATURE_VERSION = 3
 DB_CLIP = (-60.0, 40.0)
 
 
 def central_row_size(config: ScenarioConfig) -> int:
-    return 4 * config.uav.num_uavs + 4
+    return 4 * config.uav.num_uavs + 3
 
 
 def node_row_size(config: ScenarioConfig) -> int:
-    return 2 * config.uav.num_uavs + 5
+    return 2 * config.uav.num_uavs + 3
 
 
 def _db(x_db: np.ndarray) -> np.ndarray:
@@ -99,11 +101,9 @@ def central_rows(obs: Mapping[str, np.ndarray], config: ScenarioConfig) -> np.nd
     N = req.shape[-1]
     scalar = lambda a: np.broadcast_to(np.asarray(a, dtype=float)[..., None], req.shape + (1,))
     age = np.asarray(obs["forecast_age"], dtype=float).reshape(req.shape[:-1] + (1,))
-    last = np.asarray(obs["last_rx_ratio_log10"], dtype=float).reshape(req.shape[:-1] + (1,)) / 6.0
     parts = [
         _db(c), _db(agg), _db(weak), np.clip(dist, 0.0, 10.0),
         np.broadcast_to(age[..., None, :], req.shape + (1,)),
-        np.broadcast_to(last[..., None, :], req.shape + (1,)),
         scalar(np.asarray(obs["required_action"], dtype=float)),
         scalar((req_raw > pmax_dbm).astype(float)),
     ]
@@ -125,8 +125,8 @@ def node_rows(rows_in: np.ndarray, config: ScenarioConfig) -> np.ndarray:
     c, dist = _sorted_by(contrib, contrib, dist)
     one = lambda name: x[..., lay[name]]
     parts = [
-        _db(c), np.clip(dist, 0.0, 10.0), one("forecast_age"), one("last_rx_ratio_log10") / 6.0,
-        one("last_detected"), np.clip(one("last_out_links_over_C"), 0.0, 2.0), one("required_action"),
+        _db(c), np.clip(dist, 0.0, 10.0), one("forecast_age"),
+        np.clip(one("last_out_links_over_C"), 0.0, 2.0), one("required_action"),
     ]
     return np.concatenate(parts, axis=-1).astype(np.float32)
 

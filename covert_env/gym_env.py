@@ -19,7 +19,7 @@ from .render import RenderingMixin
 from .simulator import CovertSimulator, info_of
 from .validation import check_bool
 
-ENV_KEYWORDS = ("preset", "config", "predictor", "render_mode", "flatten_observation")
+ENV_KEYWORDS = ("preset", "config", "predictor", "render_mode", "flatten_observation", "warden_feedback")
 
 
 class CovertCommEnv(RenderingMixin, gym.Env):
@@ -50,8 +50,12 @@ class CovertCommEnv(RenderingMixin, gym.Env):
     uav_forecast          (L, 3)    forecast UAV positions relative to the centre, m
     uav_gain_db           (L, N)    air-ground gain from node n to forecast UAV l, dB
     forecast_age          (1,)      steps since sensing / sensing_interval
-    last_rx_ratio_log10   (1,)      log10 of last step's max_l R_l / P_det
     ====================  ========  =====================================================
+
+    With ``warden_feedback=True`` one more key, ``last_rx_ratio_log10`` (1,):
+    log10 of last step's true max_l R_l / P_det. That is the warden's side of
+    the channel, which a real central unit does not measure, so it is left out
+    by default; the option states the assumption that the network learns it.
 
     dBm values are clipped to [-120, 60]. With ``fading_known=False`` the
     thresholds are those of an outage target on Rayleigh links.
@@ -86,7 +90,7 @@ class CovertCommEnv(RenderingMixin, gym.Env):
     ``config`` (:class:`ScenarioConfig`), any flat configuration field (e.g.
     ``uav_altitude_m=150.0``), ``predictor`` (``"oracle"``, a name in
     ``predictors.available()`` or a Predictor), ``render_mode``,
-    ``flatten_observation``. An unknown keyword is a ``TypeError``.
+    ``flatten_observation``, ``warden_feedback``. An unknown keyword is a ``TypeError``.
 
     ## Example
 
@@ -99,7 +103,9 @@ class CovertCommEnv(RenderingMixin, gym.Env):
 
     * v0: initial release; the batch-first core, the radiometer-ready info
       contract, the sensing model and ``flatten_observation`` came later
-      without changing the default observation or dynamics.
+      without changing the default observation or dynamics. The warden-feedback key
+      ``last_rx_ratio_log10`` left the default observation (``warden_feedback=True``
+      keeps it).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -111,17 +117,21 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         predictor: Any = "constant_velocity",
         render_mode: str | None = None,
         flatten_observation: bool = False,
+        warden_feedback: bool = False,
         **overrides: Any,
     ):
         self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.flatten_observation = check_bool("flatten_observation", flatten_observation)
+        self.warden_feedback = check_bool("warden_feedback", warden_feedback)
         self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1)
         N = self.config.ground.num_nodes
         self.action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)
-        self.observation_space = central_flat_space(self.config) if self.flatten_observation else central_space(self.config)
+        wf = self.warden_feedback
+        self.observation_space = (central_flat_space(self.config, wf) if self.flatten_observation
+                                  else central_space(self.config, wf))
         self._renderer = None
-        self._observer = CentralObserver(self.config)
+        self._observer = CentralObserver(self.config, wf)
         self._ready = False
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):

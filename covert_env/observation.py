@@ -11,6 +11,14 @@ The observers read the simulator's current window row for all B sub-envs and
 return arrays with a leading B axis; the environments take row 0 for a single
 env. What does not depend on the powers is converted once per sensing window. The flat central observation is the Dict's values concatenated in
 the order of :func:`central_flat_layout`.
+
+Warden feedback. Last step's ``last_rx_ratio_log10`` (the true power received at
+the UAVs over P_det) and, per node, ``last_detected`` are the warden's side of the
+channel: a real central unit does not measure them. They are left out by default
+and kept only with ``warden_feedback=True`` (an explicit assumption that the
+network learns, after each step, how close the warden came), in the central
+observation (:data:`WARDEN_CENTRAL_KEYS`) and in each node's row
+(:data:`WARDEN_NODE_COLUMNS`).
 """
 
 from __future__ import annotations
@@ -71,11 +79,11 @@ def forecast_age(sim: CovertSimulator) -> float:
 
 # ----------------------------------------------------------------- central unit
 
-def central_space(config: ScenarioConfig) -> spaces.Dict:
+def central_space(config: ScenarioConfig, warden_feedback: bool = False) -> spaces.Dict:
     """Observation space of the central unit. See :class:`covert_env.gym_env.CovertCommEnv`."""
     N, L = config.ground.num_nodes, config.uav.num_uavs
     span = 2.0 * config.area_m
-    return spaces.Dict(
+    boxes = (
         {
             "required_power_dbm": spaces.Box(DBM_LOW, DBM_HIGH, (N,), _F32),
             "required_action": spaces.Box(-1.0, 1.0, (N,), _F32),
@@ -87,27 +95,38 @@ def central_space(config: ScenarioConfig) -> spaces.Dict:
             "last_rx_ratio_log10": spaces.Box(RATIO_LOG_LOW, RATIO_LOG_HIGH, (1,), _F32),
         }
     )
+    return spaces.Dict({key: boxes[key] for key in central_keys(warden_feedback)})
 
 
-#: the order of the central observation's keys in the flat observation (the table's order)
+#: the order of the central observation's keys in the flat observation (the table's order);
+#: the warden-feedback keys are present only with ``warden_feedback=True``
 CENTRAL_KEYS = ("required_power_dbm", "required_action", "link_threshold_dbm", "node_xy", "uav_forecast",
                 "uav_gain_db", "forecast_age", "last_rx_ratio_log10")
+#: keys of the central observation that only the warden can measure
+WARDEN_CENTRAL_KEYS = ("last_rx_ratio_log10",)
+#: columns of a node's row that only the warden can measure
+WARDEN_NODE_COLUMNS = ("last_rx_ratio_log10", "last_detected")
 
 
-def central_flat_layout(config: ScenarioConfig) -> dict[str, slice]:
+def central_keys(warden_feedback: bool = False) -> tuple[str, ...]:
+    """The central observation's keys, in :data:`CENTRAL_KEYS` order."""
+    return tuple(k for k in CENTRAL_KEYS if warden_feedback or k not in WARDEN_CENTRAL_KEYS)
+
+
+def central_flat_layout(config: ScenarioConfig, warden_feedback: bool = False) -> dict[str, slice]:
     """Where each Dict key lies in the flat observation (row-major values, :data:`CENTRAL_KEYS` order)."""
     out, k = {}, 0
-    boxes = central_space(config).spaces
-    for key in CENTRAL_KEYS:
+    boxes = central_space(config, warden_feedback).spaces
+    for key in central_keys(warden_feedback):
         width = int(np.prod(boxes[key].shape))
         out[key] = slice(k, k + width)
         k += width
     return out
 
 
-def central_flat_space(config: ScenarioConfig) -> spaces.Box:
+def central_flat_space(config: ScenarioConfig, warden_feedback: bool = False) -> spaces.Box:
     """The flat observation: one finite Box, the Dict's bounds concatenated."""
-    boxes = [central_space(config).spaces[key] for key in CENTRAL_KEYS]
+    boxes = [central_space(config, warden_feedback).spaces[key] for key in central_keys(warden_feedback)]
     low = np.concatenate([np.broadcast_to(b.low, b.shape).ravel() for b in boxes])
     high = np.concatenate([np.broadcast_to(b.high, b.shape).ravel() for b in boxes])
     return spaces.Box(low, high, dtype=_F32)
@@ -130,8 +149,9 @@ class CentralObserver:
     What does not depend on the powers is converted once per sensing window, so a step
     slices, gathers the link-threshold matrix and adds last step's outcome."""
 
-    def __init__(self, config: ScenarioConfig):
+    def __init__(self, config: ScenarioConfig, warden_feedback: bool = False):
         self.config = config
+        self.warden_feedback = bool(warden_feedback)
         self._window = None
 
     def _convert(self, sim: CovertSimulator) -> None:
@@ -168,7 +188,7 @@ class CentralObserver:
             self._convert(sim)
         j = sim.t - sim.sensed_at
         B = sim.num_envs
-        return {
+        obs = {
             "required_power_dbm": _clip(sim.required_power_dbm_next.copy(), DBM_LOW, DBM_HIGH),
             "required_action": self._required_action[:, j].copy(),
             "link_threshold_dbm": _clip(dense_thresholds(sim), DBM_LOW, DBM_HIGH),
@@ -176,20 +196,24 @@ class CentralObserver:
             "uav_forecast": self._forecast[:, j].copy(),
             "uav_gain_db": self._gain_db[:, j].copy(),
             "forecast_age": np.full((B, 1), forecast_age(sim), dtype=_F32),
-            "last_rx_ratio_log10": log_ratio(sim.rx_ratio)[:, None],
         }
+        if self.warden_feedback:
+            obs["last_rx_ratio_log10"] = log_ratio(sim.rx_ratio)[:, None]
+        return obs
 
 
 def flatten_central(obs: dict[str, np.ndarray]) -> np.ndarray:
-    """(B, D) float32: the Dict observation's values in :data:`CENTRAL_KEYS` order."""
+    """(B, D) float32: the Dict observation's values in :data:`CENTRAL_KEYS` order (the
+    warden-feedback key where the observation has it)."""
     B = obs[CENTRAL_KEYS[0]].shape[0]
-    return np.concatenate([obs[key].reshape(B, -1) for key in CENTRAL_KEYS], axis=1)
+    return np.concatenate([obs[key].reshape(B, -1) for key in CENTRAL_KEYS if key in obs], axis=1)
 
 
 # ------------------------------------------------------------------- one node
 
-def node_layout(config: ScenarioConfig) -> dict[str, slice]:
-    """Column layout of a node's observation (L UAVs, N nodes); see pettingzoo_env."""
+def node_layout(config: ScenarioConfig, warden_feedback: bool = False) -> dict[str, slice]:
+    """Column layout of a node's observation (L UAVs, N nodes); see pettingzoo_env. The
+    warden-feedback columns (:data:`WARDEN_NODE_COLUMNS`) only with ``warden_feedback=True``."""
     L, N = config.uav.num_uavs, config.ground.num_nodes
     names = [
         ("required_action", 1), ("required_power_dbm_over_10", 1), ("own_xy_over_cluster_side", 2),
@@ -198,18 +222,19 @@ def node_layout(config: ScenarioConfig) -> dict[str, slice]:
     ]
     out, k = {}, 0
     for name, width in names:
-        out[name] = slice(k, k + width)
-        k += width
+        if warden_feedback or name not in WARDEN_NODE_COLUMNS:
+            out[name] = slice(k, k + width)
+            k += width
     return out
 
 
-def node_observation_size(config: ScenarioConfig) -> int:
-    return 8 + 3 * config.uav.num_uavs + config.ground.num_nodes
+def node_observation_size(config: ScenarioConfig, warden_feedback: bool = False) -> int:
+    return (8 if warden_feedback else 6) + 3 * config.uav.num_uavs + config.ground.num_nodes
 
 
-def _node_bounds(config: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
-    layout = node_layout(config)
-    size = node_observation_size(config)
+def _node_bounds(config: ScenarioConfig, warden_feedback: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    layout = node_layout(config, warden_feedback)
+    size = node_observation_size(config, warden_feedback)
     low, high = np.zeros(size, _F32), np.zeros(size, _F32)
     offset_km = 3.0 * config.area_m / 1000.0
     bounds = {
@@ -229,21 +254,23 @@ def _node_bounds(config: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
-def node_space(config: ScenarioConfig) -> spaces.Box:
+def node_space(config: ScenarioConfig, warden_feedback: bool = False) -> spaces.Box:
     """Observation space of one node. See :mod:`covert_env.pettingzoo_env` for the layout."""
-    low, high = _node_bounds(config)
+    low, high = _node_bounds(config, warden_feedback)
     return spaces.Box(low, high, dtype=_F32)
 
 
 class NodeObserver:
-    """Builds every node's observation row for every sub-env, (B, N, 8 + 3L + N) float32;
-    the power-independent columns are converted once per sensing window."""
+    """Builds every node's observation row for every sub-env, (B, N, 6 + 3L + N) float32
+    (8 + 3L + N with ``warden_feedback``); the power-independent columns are converted once
+    per sensing window."""
 
-    def __init__(self, config: ScenarioConfig):
+    def __init__(self, config: ScenarioConfig, warden_feedback: bool = False):
         self.config = config
+        self.warden_feedback = bool(warden_feedback)
         self._window = None
         self._central = CentralObserver(config)
-        self._layout = node_layout(config)
+        self._layout = node_layout(config, self.warden_feedback)
 
     def _convert(self, sim: CovertSimulator) -> None:
         cfg, lay = self.config, self._layout
@@ -253,11 +280,13 @@ class NodeObserver:
         c._convert(sim)
         B, S, N = w.required_power_dbm.shape
         L = cfg.uav.num_uavs
-        block = np.empty((B, S, N, node_observation_size(cfg)), dtype=_F32)
-        block[..., 0] = c._required_action
-        block[..., 1] = _clip(w.required_power_dbm.astype(_F32), DBM_LOW, DBM_HIGH) / _F32(10.0)
-        block[..., 2:4] = ((sim.node_positions[:, :, :2] - sim.centre_xy) / cfg.ground.cluster_side_m)[:, None]
-        block[..., 4] = (np.arange(S, dtype=_F32) / S)[None, :, None]
+        block = np.empty((B, S, N, node_observation_size(cfg, self.warden_feedback)), dtype=_F32)
+        block[..., lay["required_action"]] = c._required_action[..., None]
+        block[..., lay["required_power_dbm_over_10"]] = (
+            _clip(w.required_power_dbm.astype(_F32), DBM_LOW, DBM_HIGH) / _F32(10.0))[..., None]
+        block[..., lay["own_xy_over_cluster_side"]] = (
+            (sim.node_positions[:, :, :2] - sim.centre_xy) / cfg.ground.cluster_side_m)[:, None]
+        block[..., lay["forecast_age"]] = (np.arange(S, dtype=_F32) / S)[None, :, None, None]
         rel = w.forecast[:, :, None, :, :2] - sim.node_positions[:, None, :, None, :2]  # (B, S, N, L, 2) m
         limit = 3.0 * cfg.area_m / 1000.0
         block[..., lay["uav_offset_km"]] = np.clip(rel / 1000.0, -limit, limit).reshape(B, S, N, 2 * L)
@@ -270,20 +299,21 @@ class NodeObserver:
     def observe(self, sim: CovertSimulator) -> np.ndarray:
         if sim.window is not self._window:
             self._convert(sim)
-        cfg = self.config
+        cfg, lay = self.config, self._layout
         rows = self._block[:, sim.t - sim.sensed_at].copy()
-        rows[..., 5] = log_ratio(sim.rx_ratio)[:, None]
-        rows[..., 6] = sim.out_links / cfg.ground.required_links
-        rows[..., 7] = sim.detected[:, None]
+        rows[..., lay["last_out_links_over_C"]] = (sim.out_links / cfg.ground.required_links)[..., None]
+        if self.warden_feedback:
+            rows[..., lay["last_rx_ratio_log10"]] = log_ratio(sim.rx_ratio)[:, None, None]
+            rows[..., lay["last_detected"]] = sim.detected[:, None, None]
         links = _clip(dense_thresholds(sim), DBM_LOW, DBM_HIGH)
         rows[..., self._layout["link_threshold_dbm_over_10"]] = links / _F32(10.0)
         return rows
 
 
-def state_space(config: ScenarioConfig) -> spaces.Box:
+def state_space(config: ScenarioConfig, warden_feedback: bool = False) -> spaces.Box:
     """The PettingZoo ``state()``: every node's row, then the true UAV positions relative to
     the cluster centre in km (clipped to +- 3 area_m)."""
-    low, high = _node_bounds(config)
+    low, high = _node_bounds(config, warden_feedback)
     N, L = config.ground.num_nodes, config.uav.num_uavs
     limit = 3.0 * config.area_m / 1000.0
     return spaces.Box(np.concatenate([np.tile(low, N), np.full(3 * L, -limit, _F32)]),

@@ -6,13 +6,13 @@ model, the sensing and the reward are those of :class:`covert_env.CovertCommEnv`
 
 Keyword arguments: every configuration field (see ``covert_env.config``),
 ``preset``, ``config``, ``predictor``, ``max_cycles`` (default 800 steps,
-then every agent is truncated) and ``render_mode``.
+then every agent is truncated), ``render_mode`` and ``warden_feedback``.
 
 Action (per agent): ``Box(-1, 1, (1,), float32)``, the node's power on the log
 scale of :mod:`covert_env.actions` (-1 is silence). Finite out-of-range values
 are clipped; NaN or inf raise ``ValueError``.
 
-Observation (per agent, ``Box(float32)`` of size 8 + 3L + N, finite bounds), about the next step:
+Observation (per agent, ``Box(float32)`` of size 6 + 3L + N, finite bounds), about the next step:
 
 =====================  ======  ================================================
 columns                width   meaning
@@ -21,15 +21,18 @@ required_action        1       the action that gives this node C out-links
 required_power_dbm/10  1       the same power, dBm / 10
 own_xy/cluster_side    2       the node's position relative to the cluster centre
 forecast_age           1       steps since sensing / sensing_interval
-last_rx_ratio_log10    1       log10 of last step's max_l R_l / P_det (shared)
 last_out_links/C       1       this node's out-links last step / C
-last_detected          1       1.0 if the network was detected last step
 uav_offset_km          2L      forecast UAV (x, y) minus the node's, km
 uav_margin_db/10       L       power at each forecast UAV if this node alone sent Pmax, dB over P_det / 10
 link_threshold_dbm/10  N       power this node needs to reach each node, dBm / 10 (itself: 6.0)
 =====================  ======  ================================================
 
-(:func:`covert_env.observation.node_layout` gives these as slices.)
+(:func:`covert_env.observation.node_layout` gives these as slices.) With
+``warden_feedback=True`` two more columns follow ``forecast_age``:
+``last_rx_ratio_log10`` (log10 of last step's true max_l R_l / P_det, shared)
+before ``last_out_links/C`` and ``last_detected`` (1.0 if the network was
+detected last step) after it, size 8 + 3L + N. They are the warden's side of
+the channel, which no node measures, so the default leaves them out.
 
 Reward: the shared reward, the same for every agent. Info: the info contract
 of the Gymnasium env, one dict per agent (equal values, separate objects).
@@ -61,8 +64,9 @@ from .env_args import build_config, check_positive_int, check_render_mode, resol
 from .observation import NodeObserver, global_state, node_space, state_space
 from .render import RenderingMixin
 from .simulator import CovertSimulator, info_of
+from .validation import check_bool
 
-ENV_KEYWORDS = ("preset", "config", "predictor", "max_cycles", "render_mode")
+ENV_KEYWORDS = ("preset", "config", "predictor", "max_cycles", "render_mode", "warden_feedback")
 
 
 class CovertParallelEnv(RenderingMixin, ParallelEnv):
@@ -77,21 +81,23 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         predictor: Any = "constant_velocity",
         max_cycles: int = 800,
         render_mode: str | None = None,
+        warden_feedback: bool = False,
         **overrides: Any,
     ):
         self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
         self.max_cycles = check_positive_int("max_cycles", max_cycles)
+        self.warden_feedback = check_bool("warden_feedback", warden_feedback)
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=1)
         N = self.config.ground.num_nodes
         self.possible_agents = [f"node_{i}" for i in range(N)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
-        self._obs_space = node_space(self.config)
+        self._obs_space = node_space(self.config, self.warden_feedback)
         self._act_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
-        self.state_space = state_space(self.config)
+        self.state_space = state_space(self.config, self.warden_feedback)
         self._renderer = None
-        self._observer = NodeObserver(self.config)
+        self._observer = NodeObserver(self.config, self.warden_feedback)
         self._np_random: np.random.Generator | None = None
         self._rows: np.ndarray | None = None
 

@@ -46,7 +46,7 @@ from .simulator import CovertSimulator
 from .validation import check_bool
 
 ENV_KEYWORDS = ("num_envs", "preset", "config", "predictor", "max_episode_steps", "render_mode",
-                "flatten_observation", "autoreset_mode")
+                "flatten_observation", "autoreset_mode", "warden_feedback")
 
 _MODE_NAMES = {"next_step": AutoresetMode.NEXT_STEP, "same_step": AutoresetMode.SAME_STEP,
                "disabled": AutoresetMode.DISABLED}
@@ -69,7 +69,7 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
     """``num_envs`` copies of ``CovertComm-v0`` stepped as one batch.
 
     Arguments as :class:`covert_env.CovertCommEnv` (``preset``, ``config``,
-    ``predictor``, ``flatten_observation``, any configuration field), plus
+    ``predictor``, ``flatten_observation``, ``warden_feedback``, any configuration field), plus
     ``num_envs``, ``max_episode_steps`` (default 800) and ``autoreset_mode``.
     Actions: (B, N) in [-1, 1]. The observation is the single env's with a
     leading B axis.
@@ -87,6 +87,7 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
         render_mode: str | None = None,
         flatten_observation: bool = False,
         autoreset_mode: Any = AutoresetMode.NEXT_STEP,
+        warden_feedback: bool = False,
         **overrides: Any,
     ):
         self.config = build_config(type(self).__name__, preset, config, overrides, ENV_KEYWORDS)
@@ -94,17 +95,19 @@ class CovertCommVectorEnv(RenderingMixin, VectorEnv):
         self.max_episode_steps = check_positive_int("max_episode_steps", max_episode_steps, allow_none=True)
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.flatten_observation = check_bool("flatten_observation", flatten_observation)
+        self.warden_feedback = check_bool("warden_feedback", warden_feedback)
         self.autoreset_mode = _autoreset_mode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
         self.sim = CovertSimulator(self.config, resolve_predictor(predictor, self.config), num_envs=self.num_envs)
         N = self.config.ground.num_nodes
         self.single_action_space = spaces.Box(-1.0, 1.0, (N,), np.float32)
-        self.single_observation_space = (central_flat_space(self.config) if self.flatten_observation
-                                         else central_space(self.config))
+        wf = self.warden_feedback
+        self.single_observation_space = (central_flat_space(self.config, wf) if self.flatten_observation
+                                         else central_space(self.config, wf))
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._renderer = None
-        self._observer = CentralObserver(self.config)
+        self._observer = CentralObserver(self.config, wf)
         self._rngs: list[np.random.Generator] | None = None
         self._state = "new"  # "new", "running", "ended" (truncated, not yet reset)
 

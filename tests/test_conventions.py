@@ -11,7 +11,7 @@ from gymnasium.envs.registration import pprint_registry
 
 import covert_env
 from covert_env import CovertCommEnv, CovertCommVectorEnv
-from covert_env.observation import CENTRAL_KEYS, central_flat_layout
+from covert_env.observation import CENTRAL_KEYS, WARDEN_CENTRAL_KEYS, WARDEN_NODE_COLUMNS, central_flat_layout, node_layout
 
 
 @pytest.mark.parametrize("make", [CovertCommEnv, covert_env.parallel_env, CovertCommVectorEnv])
@@ -71,15 +71,17 @@ def test_parallel_actions_are_strict_too():
     env.step({**good, "node_3": 0.5})  # a plain number is one action
 
 
-def test_flat_observation_is_a_finite_box_with_the_documented_layout():
-    flat = gym.make("covert_env:CovertComm-v0", flatten_observation=True)
-    plain = gym.make("covert_env:CovertComm-v0")
+@pytest.mark.parametrize("warden_feedback", [False, True])
+def test_flat_observation_is_a_finite_box_with_the_documented_layout(warden_feedback):
+    flat = gym.make("covert_env:CovertComm-v0", flatten_observation=True, warden_feedback=warden_feedback)
+    plain = gym.make("covert_env:CovertComm-v0", warden_feedback=warden_feedback)
     assert isinstance(flat.observation_space, gym.spaces.Box)
     assert np.isfinite(flat.observation_space.low).all() and np.isfinite(flat.observation_space.high).all()
     fo, _ = flat.reset(seed=3)
     po, _ = plain.reset(seed=3)
-    layout = central_flat_layout(flat.unwrapped.config)
-    assert list(layout) == list(CENTRAL_KEYS)
+    layout = central_flat_layout(flat.unwrapped.config, warden_feedback)
+    assert list(layout) == [k for k in CENTRAL_KEYS if warden_feedback or k not in WARDEN_CENTRAL_KEYS]
+    assert set(po) == set(layout) and flat.observation_space.shape == (max(s.stop for s in layout.values()),)
     for _ in range(3):
         assert flat.observation_space.contains(fo)
         for key, cols in layout.items():
@@ -87,6 +89,38 @@ def test_flat_observation_is_a_finite_box_with_the_documented_layout():
         a = po["required_action"]
         fo, *_ = flat.step(a)
         po, *_ = plain.step(a)
+
+
+def test_default_observations_hold_no_warden_side_value():
+    """last step's received power at the UAVs and the detection flag are the warden's: a central
+    unit or a node does not measure them, so they are in no default observation and change no
+    default value; warden_feedback=True adds them (the same values as the state says) and nothing else."""
+    assert set(WARDEN_CENTRAL_KEYS) == {"last_rx_ratio_log10"}
+    assert set(WARDEN_NODE_COLUMNS) == {"last_rx_ratio_log10", "last_detected"}
+    central, central_wf = CovertCommEnv(preset="hard"), CovertCommEnv(preset="hard", warden_feedback=True)
+    nodes, nodes_wf = covert_env.parallel_env(preset="hard"), covert_env.parallel_env(preset="hard", warden_feedback=True)
+    assert not set(WARDEN_CENTRAL_KEYS) & set(central.observation_space.spaces)
+    lay, lay_wf = node_layout(nodes.config), node_layout(nodes.config, warden_feedback=True)
+    assert not set(WARDEN_NODE_COLUMNS) & set(lay) and set(lay_wf) - set(lay) == set(WARDEN_NODE_COLUMNS)
+    assert nodes.observation_space("node_0").shape[0] + 2 == nodes_wf.observation_space("node_0").shape[0]
+    co, _ = central.reset(seed=2)
+    cw, _ = central_wf.reset(seed=2)
+    no, _ = nodes.reset(seed=2)
+    nw, _ = nodes_wf.reset(seed=2)
+    full = np.ones(25, np.float32)  # full power: detected, so the feedback is not all zeros
+    for _ in range(3):
+        co, *_ = central.step(full)
+        cw, _, _, _, info = central_wf.step(full)
+        no, *_ = nodes.step({a: full[:1] for a in nodes.agents})
+        nw, *_ = nodes_wf.step({a: full[:1] for a in nodes_wf.agents})
+        for key in co:
+            np.testing.assert_array_equal(co[key], cw[key])
+        assert cw["last_rx_ratio_log10"][0] == pytest.approx(np.log10(info["rx_ratio"]), abs=1e-5)
+        row, row_wf = no["node_7"], nw["node_7"]
+        for name, cols in lay.items():
+            np.testing.assert_array_equal(row[cols], row_wf[lay_wf[name]])
+        assert row_wf[lay_wf["last_detected"]][0] == float(info["detected"]) == 1.0
+        assert covert_env.parallel_env(preset="hard").state_space.shape[0] + 2 * 25 == nodes_wf.state_space.shape[0]
 
 
 def test_every_observation_space_is_finite():
