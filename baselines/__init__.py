@@ -14,14 +14,25 @@ two_way        P2 with >= C two-way links per node: MILP (HiGHS), min max receiv
 covert_first   most satisfied nodes, undetected at the forecast with a margin: MILP
 full_power     every node at Pmax (bound)
 silence        every node silent (bound)
-rl             learned per-node gate on the central observation, one PPO file per preset (rl_policy.py)
-rl_shared      the same gate learned per node on its own PettingZoo observation (rl_shared.py)
+rl_gate        learned keep-or-silence gate on the per-node closed form, central observation (rl_policy.py)
+rl_gate_shared the same gate learned per node on its own PettingZoo observation (rl_shared.py)
+rl_power       plain RL: a network sets every node's power from the central observation (rl_power.py)
+rl_power_shared plain RL, one network shared by the nodes, each on its own observation (rl_power.py)
 =============  =====================================================================
+
+What each learned controller uses at decision time: the observation only (no
+true UAV position, no warden-side value), the same information as
+``covert_first``. The gate rows also build their features from the closed
+form's terms and their action is tau_n(C) or silence; the power rows output
+the env's action directly. The old names ``rl`` and ``rl_shared`` are aliases
+of ``rl_gate`` and ``rl_gate_shared`` for one release (:data:`ALIASES`; a
+DeprecationWarning names the new one).
 """
 
 from __future__ import annotations
 
 import importlib
+import warnings
 from typing import Any
 
 from covert_env.config import ScenarioConfig, make_config
@@ -36,9 +47,22 @@ REGISTRY: dict[str, str] = {
     "covert_first": "baselines.covert_first:CovertFirst",
     "full_power": "baselines.bounds:FullPower",
     "silence": "baselines.bounds:Silence",
-    "rl": "baselines.rl_policy:RLPolicy",
-    "rl_shared": "baselines.rl_shared:SharedRLPolicy",
+    "rl_gate": "baselines.rl_policy:RLPolicy",
+    "rl_gate_shared": "baselines.rl_shared:SharedRLPolicy",
+    "rl_power": "baselines.rl_power:PowerPolicy",
+    "rl_power_shared": "baselines.rl_power:SharedPowerPolicy",
 }
+#: old name -> new name, accepted by :func:`get` (with a DeprecationWarning) for one release
+ALIASES: dict[str, str] = {"rl": "rl_gate", "rl_shared": "rl_gate_shared"}
+
+
+def canonical(name: str) -> str:
+    """The registry name for ``name`` (an alias gives its new name, with a DeprecationWarning)."""
+    if name in ALIASES:
+        warnings.warn(f"controller {name!r} is now called {ALIASES[name]!r}; the old name goes in the next release",
+                      DeprecationWarning, stacklevel=3)
+        return ALIASES[name]
+    return name
 
 
 def available() -> list[str]:
@@ -49,6 +73,7 @@ def available() -> list[str]:
 def get(name: str, config: ScenarioConfig | str | None = "paper", **options: Any) -> Controller:
     """A ready controller by registry name. ``config``: a :class:`ScenarioConfig` or a
     preset name; ``options`` go to the controller's constructor."""
+    name = canonical(name) if isinstance(name, str) else name
     if name not in REGISTRY:
         raise ValueError(f"unknown controller {name!r}; expected one of {available()}")
     if not isinstance(config, ScenarioConfig):
@@ -58,4 +83,4 @@ def get(name: str, config: ScenarioConfig | str | None = "paper", **options: Any
     return cls(config, **options)
 
 
-__all__ = ["Controller", "REGISTRY", "available", "get"]
+__all__ = ["ALIASES", "Controller", "REGISTRY", "available", "canonical", "get"]

@@ -10,7 +10,7 @@ risk, so "keep or silence" loses nothing against a continuous action; it is
 the covertness-first controller's decision space, but each node's choice is
 learned from its own row, not solved for.
 
-Central rows (:func:`central_rows`, controller ``rl``), from the central
+Central rows (:func:`central_rows`, controller ``rl_gate``), from the central
 unit's Dict observation, one row per node, UAVs sorted by the node's own
 contribution, strongest first (dB values clipped to [-60, 40], then / 10):
 
@@ -30,7 +30,7 @@ over_pmax          1      1 if tau_n(C) > Pmax (the node cannot be satisfied)
 this one were silent: the row tells a node whether it is among the nodes to
 silence, and the network learns the margin that forecast error needs.
 
-Node rows (:func:`node_rows`, controller ``rl_shared``), from one node's own
+Node rows (:func:`node_rows`, controller ``rl_gate_shared``), from one node's own
 PettingZoo observation only (no aggregate: a node does not know the others'
 powers), UAVs sorted the same way: contribution_db (L), distance_km (L),
 forecast_age, last_out_links / C, required_action.

@@ -1,4 +1,4 @@
-"""The central unit's learned policy (controller ``rl``) and the checks on policy files.
+"""The central unit's learned gate (controller ``rl_gate``, formerly ``rl``) and the checks on policy files.
 
 A per-node network with shared weights (:mod:`baselines.rl_features`) reads
 one row per node built from the central Dict observation and gates the
@@ -114,7 +114,7 @@ def load_policy(path: str | Path, kind: str) -> tuple[Any, dict[str, Any]]:
         raise ValueError(f"{where} uses feature_version={meta.get('feature_version')!r}, this code expects "
                          f"{FEATURE_VERSION}; retrain it with `covert-uav train-rl`")
     if meta.get("kind") != kind:
-        want = {"central": "rl (central unit)", "shared": "rl_shared (one policy per node)"}
+        want = {"central": "rl_gate (central unit)", "shared": "rl_gate_shared (one policy per node)"}
         raise ValueError(f"{where} is a {want.get(meta.get('kind'), repr(meta.get('kind')))} policy, "
                          f"but this controller runs {want[kind]} policies")
     from stable_baselines3 import PPO
@@ -179,7 +179,7 @@ class RLPolicy(Controller):
     policy on a scenario other than its own (same N and L).
     """
 
-    name = "rl"
+    name = "rl_gate"
     kind = "central"
 
     def __init__(self, config: ScenarioConfig, path: str | Path | None = None, preset: str | None = None,

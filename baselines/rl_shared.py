@@ -1,4 +1,4 @@
-"""Decentralised agents: one learned policy shared by every node (controller ``rl_shared``).
+"""Decentralised agents: one learned gate shared by every node (controller ``rl_gate_shared``, formerly ``rl_shared``).
 
 Each node decides from its own PettingZoo observation only (no other node's
 power, no aggregate): the per-node gate of :mod:`baselines.rl_features`
@@ -33,7 +33,7 @@ from .rl_policy import check_policy_scenario, load_policy, network_outputs, reso
 class SharedRLPolicy:
     """A parameter-shared per-node PPO policy acting on the PettingZoo env's observations."""
 
-    name = "rl_shared"
+    name = "rl_gate_shared"
     kind = "shared"
     acts_on = "parallel"
 
@@ -55,12 +55,12 @@ class SharedRLPolicy:
     def check_observations(self, observations: Any) -> np.ndarray:
         """(N, 8 + 3L + N) rows from the dict of agent observations, refusing another N or a bad row."""
         if not isinstance(observations, Mapping):
-            raise ValueError(f"rl_shared acts on the PettingZoo env: expected a dict of agent observations, "
+            raise ValueError(f"rl_gate_shared acts on the PettingZoo env: expected a dict of agent observations, "
                              f"got {type(observations).__name__}")
         trained = self.meta["num_nodes"]
         if set(observations) != set(self.agents):
             raise ValueError(
-                f"rl_shared policy {str(self.path)!r} was trained for N={trained} nodes (agents node_0..node_{trained - 1}); "
+                f"rl_gate_shared policy {str(self.path)!r} was trained for N={trained} nodes (agents node_0..node_{trained - 1}); "
                 f"got observations for {len(observations)} agent(s): {sorted(observations)[:3]}...; "
                 f"train a shared policy for this N with `covert-uav train-rl --kind shared --num-nodes ...`"
             )

@@ -4,10 +4,10 @@ Every node of every environment is one sub-environment of an SB3 ``VecEnv``
 (:class:`NodeVecEnv`), so one small network with shared weights is trained
 on K*N rows per step (:mod:`baselines.rl_features`). Two sources of rows:
 
-* ``kind="central"`` (controller ``rl``): the native Gymnasium vector env
+* ``kind="central"`` (controller ``rl_gate``): the native Gymnasium vector env
   (``gymnasium.make_vec("covert_env:CovertComm-v0", num_envs=K)``), rows from
   the central unit's Dict observation;
-* ``kind="shared"`` (controller ``rl_shared``): K PettingZoo parallel envs,
+* ``kind="shared"`` (controller ``rl_gate_shared``): K PettingZoo parallel envs,
   rows from each node's own observation (decentralised execution).
 
 Reward (per node, shaped for credit; the env's shared reward is logged):
@@ -33,7 +33,6 @@ import os
 import re
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -43,55 +42,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from covert_env.config import make_config
-from covert_env.validation import check_choice, check_integer, check_positive
 
 from .rl_features import FEATURE_VERSION, central_row_size, central_rows, gate_action, node_row_size, node_rows
-
-KINDS = ("central", "shared")
+from .rl_specs import KINDS, TrainSpec
 LOG_COLUMNS = ("env_steps", "wall_s", "reward", "detection_rate", "link_satisfaction", "mean_power_mw", "node_reward")
 _CKPT_RE = re.compile(r"^step_(\d+)\.zip$")
-
-
-@dataclass(frozen=True)
-class TrainSpec:
-    """One training run. Steps count scenario steps (all N nodes act in one)."""
-
-    preset: str = "hard_flocking"
-    predictor: str = "gkae"
-    kind: str = "central"
-    env_steps: int = 400_000
-    seed: int = 0
-    n_envs: int = 8  # K environments
-    n_steps: int = 80  # steps per environment per rollout
-    episode_steps: int = 800
-    batch_size: int = 2000  # node rows per minibatch
-    n_epochs: int = 4
-    learning_rate: float = 1e-3
-    log_std_init: float = -0.7
-    initial_bias: float = 1.0  # network output at start: every node kept (u > 0) with high probability
-    fixed_log_std: bool = True  # exploration of the gate never collapses (see train())
-    net_arch: tuple[int, ...] = (64, 64)
-    detection_weight: float = 2.0
-    checkpoint_every: int = 1  # episodes between checkpoints
-
-    def validate(self) -> "TrainSpec":
-        check_choice("kind", self.kind, KINDS)
-        for name in ("env_steps", "n_envs", "n_steps", "episode_steps", "batch_size", "n_epochs", "checkpoint_every"):
-            check_integer(name, getattr(self, name), minimum=1)
-        check_integer("seed", self.seed, minimum=0)
-        check_positive("learning_rate", self.learning_rate)
-        check_positive("detection_weight", self.detection_weight)
-        if self.episode_steps % self.n_steps:
-            raise ValueError(
-                f"episode_steps={self.episode_steps} must be a multiple of n_steps={self.n_steps}: "
-                f"checkpoints are taken at episode boundaries"
-            )
-        make_config(self.preset)  # names the preset if unknown
-        return self
-
-    @property
-    def episode_env_steps(self) -> int:
-        return self.episode_steps * self.n_envs
 
 
 # ------------------------------------------------------------------------ reward
@@ -436,7 +391,7 @@ def policy_metadata(spec: TrainSpec, command: str) -> dict[str, Any]:
     config = make_config(spec.preset)
     return {
         "algorithm": "PPO",
-        "controller": "rl" if spec.kind == "central" else "rl_shared",
+        "controller": "rl_gate" if spec.kind == "central" else "rl_gate_shared",
         "kind": spec.kind,
         "feature_version": FEATURE_VERSION,
         "preset": spec.preset,

@@ -1,8 +1,11 @@
 """An RLlib checkpoint as a controller (``covert-uav train-rl --engine rllib``).
 
-The checkpoint's shared RLModule maps each node's row
-(:func:`baselines.rl_features.node_rows`) to the mean of its Gaussian, and
-the gate of :mod:`baselines.rl_features` turns it into the node's action.
+The checkpoint's shared RLModule maps each node's row to the mean of its
+Gaussian: for a plain power policy (metadata ``action="ppo"``, controller
+``rl_power_shared``) the row is the node's own observation and the mean,
+clipped to [-1, 1], is its action; for a gate (``rl_gate_shared``) the row
+is :func:`baselines.rl_features.node_rows` and the gate of
+:mod:`baselines.rl_features` turns the mean into the node's action.
 Acts through the PettingZoo env (``acts_on = "parallel"``) as
 :class:`baselines.rl_shared.SharedRLPolicy` does, for the N it was trained
 for. Needs Ray RLlib (``pip install "covert-uav[rllib]"``).
@@ -27,7 +30,7 @@ META_FILE = "covert_rl.json"
 class RLlibPolicy(SharedRLPolicy):
     """The shared per-node policy of an RLlib checkpoint folder."""
 
-    name = "rl_shared"
+    name = "rl_gate_shared"
 
     def __init__(self, config: ScenarioConfig, path: str | Path, preset: str | None = None,
                  check_scenario: bool = True):
@@ -44,8 +47,13 @@ class RLlibPolicy(SharedRLPolicy):
         if meta.get("algorithm") != "PPO" or meta.get("engine") != "rllib":
             raise ValueError(f"{where}: expected an RLlib PPO checkpoint, its metadata says "
                              f"algorithm={meta.get('algorithm')!r}, engine={meta.get('engine')!r}")
-        if meta.get("feature_version") != FEATURE_VERSION:
-            raise ValueError(f"{where} uses feature_version={meta.get('feature_version')!r}, this code expects {FEATURE_VERSION}")
+        from .power_net import POWER_FEATURE_VERSION
+
+        self.action = meta.get("action", "gate")
+        expected = POWER_FEATURE_VERSION if self.action == "ppo" else FEATURE_VERSION
+        if meta.get("feature_version") != expected:
+            raise ValueError(f"{where} uses feature_version={meta.get('feature_version')!r}, this code expects {expected}")
+        self.name = "rl_power_shared" if self.action == "ppo" else "rl_gate_shared"
         check_policy_scenario(meta, config, self.path, preset, check_fields=False)
         if check_scenario and meta.get("preset") is not None:
             from .rl_policy import preset_of
@@ -72,10 +80,11 @@ class RLlibPolicy(SharedRLPolicy):
         import torch
 
         rows = self.check_observations(observations)
+        x = rows.astype(np.float32) if self.action == "ppo" else node_rows(rows, self.config)
         with torch.no_grad():
-            out = self.module.forward_inference({"obs": torch.as_tensor(node_rows(rows, self.config))})
+            out = self.module.forward_inference({"obs": torch.as_tensor(x)})
         u = out["action_dist_inputs"].numpy()[:, 0]  # Gaussian: (mean, log_std) per action dimension
-        actions = gate_action(u, rows[:, 0])
+        actions = np.clip(u, -1.0, 1.0).astype(np.float32) if self.action == "ppo" else gate_action(u, rows[:, 0])
         return {agent: actions[i : i + 1] for i, agent in enumerate(self.agents)}, None
 
     def __repr__(self) -> str:

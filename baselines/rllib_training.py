@@ -1,10 +1,15 @@
 """Ray RLlib as the training engine beyond one machine (``covert-uav train-rl --engine rllib``).
 
 RLlib's PPO trains one policy shared by every node on the PettingZoo env
-(:class:`GatedNodeEnv`: each node's row of :func:`baselines.rl_features.node_rows`,
-the keep-or-silence gate, the per-node reward of :mod:`baselines.rl_training`),
-so what it learns is the decentralised ``rl_shared`` policy and runs as a
-controller through :class:`baselines.rllib_policy.RLlibPolicy`.
+(:class:`NodeEnv`), so what it learns is a decentralised policy and runs as a
+controller through :class:`baselines.rllib_policy.RLlibPolicy`:
+
+* ``action="ppo"`` (``rl_power_shared``): each node's own PettingZoo
+  observation in, its power (the env's native action) out, the env's reward
+  split over the nodes (:func:`baselines.ppo_power.node_rewards`);
+* ``action="gate"`` (``rl_gate_shared``): each node's row of
+  :func:`baselines.rl_features.node_rows`, the keep-or-silence gate, the
+  per-node reward of :mod:`baselines.rl_training`.
 
 Ray runs locally by default; ``address`` joins a running cluster (``ray start
 --head`` on one machine, ``ray start --address=HEAD:6379`` on the others) and
@@ -28,7 +33,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .rl_features import FEATURE_VERSION, gate_action, node_row_size, node_rows
-from .rl_training import TrainSpec, node_rewards
+from .rl_specs import TrainSpec
 
 META_FILE = "covert_rl.json"
 POLICY_ID = "shared"
@@ -41,13 +46,17 @@ def _parallel_base():
     return ParallelEnv
 
 
-class GatedNodeEnv(_parallel_base()):
-    """The PettingZoo env as the shared policy sees it: node rows in, gate out, per-node reward."""
+ACTIONS = ("ppo", "gate")
 
-    metadata = {"name": "covert_gated_nodes_v0", "render_modes": []}
+
+class NodeEnv(_parallel_base()):
+    """The PettingZoo env as the shared policy sees it, with a per-node reward: the node's own
+    observation and power (``action="ppo"``) or its gate row and the gate (``"gate"``)."""
+
+    metadata = {"name": "covert_nodes_v0", "render_modes": []}
 
     def __init__(self, preset: str = "hard_flocking", predictor: str = "gkae", episode_steps: int = 800,
-                 detection_weight: float = 1.0, seed: int = 0):
+                 detection_weight: float = 1.0, seed: int = 0, action: str = "gate"):
         from covert_env import parallel_env
 
         self.env = parallel_env(preset=preset, predictor=predictor, max_cycles=episode_steps)
@@ -55,7 +64,9 @@ class GatedNodeEnv(_parallel_base()):
         self.possible_agents = list(self.env.possible_agents)
         self.agents: list[str] = []
         self.detection_weight = detection_weight
-        self._obs_space = spaces.Box(-10.0, 10.0, (node_row_size(self.config),), np.float32)
+        self.action = action
+        self._obs_space = (self.env.observation_space(self.possible_agents[0]) if action == "ppo"
+                           else spaces.Box(-10.0, 10.0, (node_row_size(self.config),), np.float32))
         self._act_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
         self._rng = np.random.default_rng(seed)
 
@@ -66,6 +77,8 @@ class GatedNodeEnv(_parallel_base()):
         return self._act_space
 
     def _rows(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        if self.action == "ppo":
+            return {a: np.array(obs[a]) for a in self.possible_agents}
         raw = np.stack([obs[a] for a in self.possible_agents])
         self._required = raw[:, 0].astype(float)
         rows = node_rows(raw, self.config)
@@ -80,10 +93,15 @@ class GatedNodeEnv(_parallel_base()):
 
     def step(self, actions: dict[str, np.ndarray]):
         u = np.array([float(np.asarray(actions[a]).reshape(-1)[0]) for a in self.possible_agents])
-        gate = gate_action(u, self._required)
-        obs, _, term, trunc, infos = self.env.step({a: gate[i : i + 1] for i, a in enumerate(self.possible_agents)})
+        act = np.clip(u, -1.0, 1.0) if self.action == "ppo" else gate_action(u, self._required)
+        obs, _, term, trunc, infos = self.env.step({a: act[i : i + 1] for i, a in enumerate(self.possible_agents)})
         info = infos[self.possible_agents[0]]
-        batch = {k: np.asarray(info[k])[None] for k in ("tx_power", "uav_positions", "node_positions", "out_links")}
+        batch = {k: np.asarray(info[k])[None] for k in ("tx_power", "uav_positions", "node_positions", "out_links",
+                                                        "uav_detection_probability", "detection_probability")}
+        if self.action == "ppo":
+            from .ppo_power import node_rewards
+        else:
+            from .rl_training import node_rewards
         shaped = node_rewards(self.config, batch, self.detection_weight)[0]
         rewards = {a: float(shaped[i]) for i, a in enumerate(self.possible_agents)}
         stats = {"detected": float(info["detected"]), "link_satisfaction": float(info["link_satisfaction"])}
@@ -97,12 +115,12 @@ def _make_env(env_config: dict[str, Any]):
 
     seed = int(env_config.get("seed", 0)) * 1000 + int(getattr(env_config, "worker_index", 0)) * 100 \
         + int(getattr(env_config, "vector_index", 0))
-    return ParallelPettingZooEnv(GatedNodeEnv(
+    return ParallelPettingZooEnv(NodeEnv(
         preset=env_config["preset"], predictor=env_config["predictor"], episode_steps=env_config["episode_steps"],
-        detection_weight=env_config["detection_weight"], seed=seed))
+        detection_weight=env_config["detection_weight"], seed=seed, action=env_config.get("action", "gate")))
 
 
-def algorithm_config(spec: TrainSpec, num_env_runners: int, threads: int = 1) -> Any:
+def algorithm_config(spec: TrainSpec, num_env_runners: int, threads: int = 1, action: str = "gate") -> Any:
     """RLlib PPOConfig for ``spec``: one shared policy, gamma 0, the SB3 recipe's sizes."""
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
@@ -115,7 +133,8 @@ def algorithm_config(spec: TrainSpec, num_env_runners: int, threads: int = 1) ->
         PPOConfig()
         .environment(ENV_NAME, env_config={"preset": spec.preset, "predictor": spec.predictor,
                                             "episode_steps": spec.episode_steps,
-                                            "detection_weight": spec.detection_weight, "seed": spec.seed})
+                                            "detection_weight": spec.detection_weight, "seed": spec.seed,
+                                            "action": action})
         .framework("torch", torch_compile_learner=False)
         .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=1, rollout_fragment_length=fragment,
                      num_cpus_per_env_runner=1)
@@ -152,7 +171,7 @@ def _env_steps(result: dict[str, Any]) -> int:
 
 def train_rllib(spec: TrainSpec, out: str | Path, *, resume: bool = False, address: str | None = None,
                 num_env_runners: int = 1, threads: int = 1, max_iterations: int | None = None,
-                note: Callable[[str], None] = print) -> dict[str, Any]:
+                action: str = "gate", note: Callable[[str], None] = print) -> dict[str, Any]:
     """Train with RLlib until ``spec.env_steps`` (or ``max_iterations``); returns steps, wall time, rate
     and (env steps, seconds) of each iteration (checkpoint writing excluded)."""
     try:
@@ -161,6 +180,8 @@ def train_rllib(spec: TrainSpec, out: str | Path, *, resume: bool = False, addre
         raise ImportError('--engine rllib needs Ray RLlib: pip install "covert-uav[rllib]"') from err
     if spec.kind != "shared":
         raise ValueError(f"--engine rllib trains the shared per-node policy (--kind shared), got kind={spec.kind!r}")
+    if action not in ACTIONS:
+        raise ValueError(f"action must be one of {list(ACTIONS)}, got {action!r}")
     if not (isinstance(num_env_runners, int) and num_env_runners >= 1):
         raise ValueError(f"num_env_runners must be an integer >= 1, got {num_env_runners!r}")
     import torch
@@ -170,10 +191,14 @@ def train_rllib(spec: TrainSpec, out: str | Path, *, resume: bool = False, addre
     ray.init(address=address, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False,
              **({} if address else {"num_cpus": max(num_env_runners + 1, 2)}))
     try:
-        config = algorithm_config(spec, num_env_runners, threads)
+        config = algorithm_config(spec, num_env_runners, threads, action)
         algo = config.build_algo()
-        meta = {"algorithm": "PPO", "engine": "rllib", "controller": "rl_shared", "kind": "shared",
-                "feature_version": FEATURE_VERSION, "preset": spec.preset, "predictor": spec.predictor,
+        from .power_net import POWER_FEATURE_VERSION
+
+        meta = {"algorithm": "PPO", "engine": "rllib", "kind": "shared", "action": action,
+                "controller": "rl_power_shared" if action == "ppo" else "rl_gate_shared",
+                "feature_version": POWER_FEATURE_VERSION if action == "ppo" else FEATURE_VERSION,
+                "preset": spec.preset, "predictor": spec.predictor,
                 "num_nodes": _num_nodes(spec), "num_uavs": _num_uavs(spec),
                 "seed": spec.seed, "policy_id": POLICY_ID, "ray": ray.__version__}
         done = 0

@@ -27,7 +27,7 @@ import numpy as np
 from .evaluation import METRIC_NAMES, run_episodes
 
 #: controllers that load a trained policy per preset (a row is skipped with a note where none fits)
-LEARNED_CONTROLLERS = ("rl", "rl_shared")
+LEARNED_CONTROLLERS = ("rl_gate", "rl_gate_shared", "rl_power", "rl_power_shared")
 HARD_PRESETS = ("hard", "hard_flocking", "hard_flocking_noisy")
 
 #: (controller, predictor, variant, presets) run by default; predictor None: the RL
@@ -59,10 +59,12 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...
     ("covert_first", "last_seen", "calibrated", None),
     ("full_power", "oracle", "", None),
     ("silence", "oracle", "", None),
-    ("rl", None, "", None),
-    ("rl", "last_seen", "", HARD_PRESETS),
-    ("rl", "gkae+tracker", "", ("hard_flocking_noisy",)),
-    ("rl_shared", None, "", HARD_PRESETS),
+    ("rl_gate", None, "", None),
+    ("rl_gate", "last_seen", "", HARD_PRESETS),
+    ("rl_gate", "gkae+tracker", "", ("hard_flocking_noisy",)),
+    ("rl_gate_shared", None, "", HARD_PRESETS),
+    ("rl_power", None, "", HARD_PRESETS),
+    ("rl_power_shared", None, "", HARD_PRESETS),
 )
 
 VARIANTS = ("nomargin", "speedmargin", "calibrated", "network")
@@ -142,6 +144,7 @@ def parse_pairings(text: str | None) -> list[Pairing]:
             continue
         name, _, rest = token.partition("+")
         predictor, _, variant = rest.partition(":")
+        name = baselines.canonical(name)  # an old name (rl, rl_shared) runs under its new one
         if name not in baselines.available():
             raise ValueError(f"--controllers: unknown controller {name!r} in {token!r}; expected one of {baselines.available()}")
         if predictor and predictor not in predictor_names():

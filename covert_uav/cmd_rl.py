@@ -1,16 +1,19 @@
 """``covert-uav train-rl`` and ``covert-uav eval-rl``: the learned power controllers.
 
-``train-rl`` trains a per-node PPO gate (:mod:`baselines.rl_training`):
-``--kind central`` (controller ``rl``, rows from the central unit's
-observation) or ``--kind shared`` (controller ``rl_shared``, each node on its
-own PettingZoo observation), with Stable-Baselines3 (default) or, with
-``--engine rllib``, Ray RLlib (:mod:`baselines.rllib_training`: the
-PettingZoo env with one shared policy, a local Ray instance or ``--address``,
-``--num-env-runners K``). Both write atomically and resume (``--resume``).
+``train-rl --algo ppo`` (default) trains plain PPO on the env's native action
+(:mod:`baselines.ppo_power`: a torch trainer on the native vector env, one
+network shared over node rows): ``--kind central`` (controller ``rl_power``)
+or ``--kind shared`` (``rl_power_shared``, each node on its own observation).
+``--algo gate`` trains the keep-or-silence gate on the closed form with
+Stable-Baselines3 (:mod:`baselines.rl_training`; controllers ``rl_gate``,
+``rl_gate_shared``). ``--engine rllib`` trains a shared per-node policy with
+Ray RLlib (:mod:`baselines.rllib_training`; ``--algo ppo``: the plain power,
+``--algo gate``: the gate; a local Ray instance or ``--address``,
+``--num-env-runners K``). All write atomically and resume (``--resume``).
 
-``eval-rl`` runs a policy file (SB3 zip) or an RLlib checkpoint folder and
-simple references (per-node closed form, covertness-first MILP, silence, full
-power) on the same seeds.
+``eval-rl`` runs a policy file (``.pt`` power policy, SB3 zip gate) or an
+RLlib checkpoint folder and simple references (per-node closed form,
+covertness-first MILP, silence, full power) on the same seeds.
 """
 
 from __future__ import annotations
@@ -23,73 +26,125 @@ import time
 from pathlib import Path
 from typing import Any
 
-from baselines.rl_training import TrainSpec
+from baselines.ppo_power import PowerSpec
+from baselines.rl_specs import TrainSpec
 
 _D = TrainSpec()
+_P = PowerSpec()
+ALGOS = ("ppo", "gate")
 
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "train-rl",
-        help="train a learned power controller (PPO, per-node gate on the closed form)",
+        help="train a learned power controller (plain PPO on the power, or the gate on the closed form)",
         description=(
-            "Train PPO: one network with shared weights decides for every node whether it sends its "
-            "closed-form power tau_n(C) or stays silent. Writes --out (zip + JSON metadata) atomically, "
-            "a CSV learning curve beside it, and checkpoints at episode boundaries into <out>_checkpoints/ "
-            "(--resume continues from the latest with the same generators, so the result equals an "
-            "uninterrupted run)."
+            "--algo ppo: PPO on the env's own action (one power per node), a torch trainer on the native vector "
+            "env with one network shared over node rows (controllers rl_power, rl_power_shared). --algo gate: "
+            "SB3 PPO deciding per node between its closed-form power tau_n(C) and silence (rl_gate, "
+            "rl_gate_shared). Writes --out (policy + JSON metadata) atomically, a CSV learning curve beside it, "
+            "and checkpoints at episode boundaries into <out>_checkpoints/ (--resume continues from the latest "
+            "with the same generators, so the result equals an uninterrupted run)."
         ),
     )
-    p.add_argument("--engine", choices=("sb3", "rllib"), default="sb3", help="training library (default sb3)")
+    p.add_argument("--algo", choices=ALGOS, default="ppo", help="ppo: plain PPO on the power; gate: the closed-form gate")
+    p.add_argument("--engine", choices=("torch", "sb3", "rllib"), default=None,
+                   help="training library (default: torch for --algo ppo, sb3 for --algo gate; rllib: shared only)")
     p.add_argument("--kind", choices=("central", "shared"), default="central",
-                   help="central: rows from the central unit's observation (controller rl); shared: each node on "
-                        "its own PettingZoo observation (controller rl_shared). --engine rllib trains shared only")
-    p.add_argument("--preset", default=_D.preset, help=f"scenario preset (default {_D.preset})")
-    p.add_argument("--predictor", default=_D.predictor, help=f"the env's UAV forecaster (default {_D.predictor})")
-    p.add_argument("--timesteps", type=int, default=_D.env_steps, help=f"scenario steps (default {_D.env_steps})")
-    p.add_argument("--seed", type=int, default=_D.seed, help="seed of torch, numpy and the scenarios (default 0)")
-    p.add_argument("--n-envs", type=int, default=_D.n_envs, help=f"environments stepped together (default {_D.n_envs})")
-    p.add_argument("--n-steps", type=int, default=_D.n_steps, help=f"steps per env per rollout (default {_D.n_steps})")
-    p.add_argument("--episode-steps", type=int, default=_D.episode_steps, help=f"steps per episode (default {_D.episode_steps})")
-    p.add_argument("--batch-size", type=int, default=_D.batch_size, help=f"node rows per minibatch (default {_D.batch_size})")
-    p.add_argument("--learning-rate", type=float, default=_D.learning_rate, help=f"Adam step size (default {_D.learning_rate})")
-    p.add_argument("--detection-weight", type=float, default=_D.detection_weight,
-                   help="weight of the per-node detection blame, in units of N x detection_penalty (default 2)")
-    p.add_argument("--checkpoint-every", type=int, default=_D.checkpoint_every, help="episodes between checkpoints (default 1)")
-    p.add_argument("--out", default=None, help="model .zip (default outputs/train-rl/ppo_<preset>.zip); "
-                                               "with --engine rllib a checkpoint folder")
-    p.add_argument("--log", default=None, help="learning-curve CSV (default <out without .zip>.csv)")
+                   help="central: the central unit's observation; shared: each node on its own PettingZoo "
+                        "observation, one network for all (--engine rllib trains shared only)")
+    p.add_argument("--preset", default=_P.preset, help="scenario preset")
+    p.add_argument("--predictor", default=_P.predictor, help="the env's UAV forecaster")
+    p.add_argument("--timesteps", type=int, default=None,
+                   help=f"env steps (default {_P.env_steps} for ppo, {_D.env_steps} for gate)")
+    p.add_argument("--seed", type=int, default=0, help="seed of torch, numpy and the scenarios")
+    p.add_argument("--n-envs", type=int, default=None,
+                   help=f"environments stepped together (default {_P.num_envs} for ppo, {_D.n_envs} for gate)")
+    p.add_argument("--n-steps", type=int, default=None,
+                   help=f"steps per env per rollout (default {_P.rollout_steps} for ppo, {_D.n_steps} for gate)")
+    p.add_argument("--episode-steps", type=int, default=None, help=f"steps per episode (default {_P.episode_steps})")
+    p.add_argument("--epochs", type=int, default=None, help=f"update epochs per rollout (default {_P.epochs} for ppo, "
+                                                             f"{_D.n_epochs} for gate)")
+    p.add_argument("--minibatches", type=int, default=_P.minibatches, help="--algo ppo: minibatches per epoch")
+    p.add_argument("--batch-size", type=int, default=_D.batch_size, help="--algo gate: node rows per minibatch")
+    p.add_argument("--learning-rate", type=float, default=None,
+                   help=f"Adam step size (default {_P.learning_rate} for ppo, {_D.learning_rate} for gate)")
+    p.add_argument("--gamma", type=float, default=_P.gamma, help="--algo ppo: discount (0: each step a bandit)")
+    p.add_argument("--hidden", type=int, default=_P.hidden, help="--algo ppo: hidden units per layer")
+    p.add_argument("--log-std-init", type=float, default=_P.log_std_init, help="--algo ppo: initial log std of the action")
+    p.add_argument("--ent-coef", type=float, default=_P.ent_coef, help="--algo ppo: entropy bonus")
+    p.add_argument("--detection-weight", type=float, default=None,
+                   help=f"weight of each node's detection blame (default {_P.detection_weight} for ppo: the env's "
+                        f"reward; {_D.detection_weight} x N x detection_penalty for gate)")
+    p.add_argument("--eval-every", type=int, default=_P.eval_every, help="--algo ppo: episodes between evaluations")
+    p.add_argument("--eval-envs", type=int, default=_P.eval_envs, help="--algo ppo: held-out scenarios per evaluation")
+    p.add_argument("--eval-steps", type=int, default=_P.eval_steps, help="--algo ppo: steps per evaluation")
+    p.add_argument("--checkpoint-every", type=int, default=1, help="episodes between checkpoints")
+    p.add_argument("--out", default=None, help="policy file (default outputs/train-rl/<controller>_<preset>.pt, "
+                                               ".zip for gate); with --engine rllib a checkpoint folder")
+    p.add_argument("--log", default=None, help="learning-curve CSV (default <out>.csv)")
     p.add_argument("--resume", action="store_true", help="continue from the latest checkpoint")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--address", default=None, help="--engine rllib: Ray cluster to join (default: a local Ray instance)")
-    p.add_argument("--num-env-runners", type=int, default=1, help="--engine rllib: env runner processes (default 1)")
+    p.add_argument("--num-env-runners", type=int, default=1, help="--engine rllib: env runner processes")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_train)
 
     e = subparsers.add_parser(
         "eval-rl",
         help="evaluate a learned policy against closed form, covertness-first, silence and full power",
-        description="Run a policy (SB3 zip or RLlib checkpoint folder) and references on the same seeds.",
+        description="Run a policy (.pt power policy, SB3 zip gate or RLlib checkpoint folder) and references on "
+                    "the same seeds.",
     )
-    e.add_argument("--policy", default=None, help="policy file or RLlib checkpoint (default: the shipped one for --preset)")
-    e.add_argument("--preset", default="hard_flocking", help="scenario preset (default hard_flocking)")
+    e.add_argument("--policy", default=None, help="policy file or RLlib checkpoint (default: the shipped rl_gate for --preset)")
+    e.add_argument("--preset", default="hard_flocking", help="scenario preset")
     e.add_argument("--predictor", default=None, help="the env's forecaster (default: the one the policy was trained with)")
-    e.add_argument("--seeds", type=int, default=4, help="episodes, seeds 1000 .. 1000+seeds-1 (default 4)")
-    e.add_argument("--steps", type=int, default=400, help="steps per episode (default 400)")
+    e.add_argument("--seeds", type=int, default=4, help="episodes, seeds 1000 .. 1000+seeds-1")
+    e.add_argument("--steps", type=int, default=400, help="steps per episode")
     e.add_argument("--no-references", action="store_true", help="evaluate the policy only")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
     e.set_defaults(func=cmd_eval)
 
 
-def cmd_train(args: argparse.Namespace) -> int:
-    out = Path(args.out or f"outputs/train-rl/{'rllib' if args.engine == 'rllib' else 'ppo'}_{args.preset}"
-               + ("" if args.engine == "rllib" else ".zip"))
-    spec = TrainSpec(
-        preset=args.preset, predictor=args.predictor, kind=args.kind, env_steps=args.timesteps, seed=args.seed,
-        n_envs=args.n_envs, n_steps=args.n_steps, episode_steps=args.episode_steps, batch_size=args.batch_size,
-        learning_rate=args.learning_rate, detection_weight=args.detection_weight,
-        checkpoint_every=args.checkpoint_every,
+def _pick(value: Any, default: Any) -> Any:
+    return default if value is None else value
+
+
+def _specs(args: argparse.Namespace) -> tuple[str, Any]:
+    """(engine, spec) from the arguments."""
+    engine = args.engine or ("torch" if args.algo == "ppo" else "sb3")
+    if engine == "torch" and args.algo != "ppo":
+        raise ValueError("--engine torch trains --algo ppo; the gate trains with --engine sb3 or rllib")
+    if engine == "sb3" and args.algo != "gate":
+        raise ValueError("--engine sb3 trains --algo gate; plain PPO trains with --engine torch (default) or rllib")
+    if args.algo == "gate" or engine == "rllib":
+        spec = TrainSpec(
+            preset=args.preset, predictor=args.predictor, kind=args.kind, env_steps=_pick(args.timesteps, _D.env_steps),
+            seed=args.seed, n_envs=_pick(args.n_envs, _D.n_envs), n_steps=_pick(args.n_steps, _D.n_steps),
+            episode_steps=_pick(args.episode_steps, _D.episode_steps), batch_size=args.batch_size,
+            n_epochs=_pick(args.epochs, _D.n_epochs), learning_rate=_pick(args.learning_rate, _D.learning_rate),
+            detection_weight=_pick(args.detection_weight, _D.detection_weight if args.algo == "gate" else 1.0),
+            checkpoint_every=args.checkpoint_every,
+        ).validate()
+        return engine, spec
+    spec = PowerSpec(
+        preset=args.preset, predictor=args.predictor, kind=args.kind, env_steps=_pick(args.timesteps, _P.env_steps),
+        seed=args.seed, num_envs=_pick(args.n_envs, _P.num_envs), rollout_steps=_pick(args.n_steps, _P.rollout_steps),
+        episode_steps=_pick(args.episode_steps, _P.episode_steps), epochs=_pick(args.epochs, _P.epochs),
+        minibatches=args.minibatches, learning_rate=_pick(args.learning_rate, _P.learning_rate), gamma=args.gamma,
+        hidden=args.hidden, log_std_init=args.log_std_init, ent_coef=args.ent_coef,
+        detection_weight=_pick(args.detection_weight, _P.detection_weight), eval_every=args.eval_every,
+        eval_envs=args.eval_envs, eval_steps=args.eval_steps, checkpoint_every=args.checkpoint_every,
     ).validate()
+    return engine, spec
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    engine, spec = _specs(args)
+    name = {("ppo", "central"): "rl_power", ("ppo", "shared"): "rl_power_shared",
+            ("gate", "central"): "ppo", ("gate", "shared"): "ppo_shared"}[(args.algo, args.kind)]
+    suffix = "" if engine == "rllib" else (".pt" if engine == "torch" else ".zip")
+    out = Path(args.out or f"outputs/train-rl/{'rllib_' if engine == 'rllib' else ''}{name}_{args.preset}{suffix}")
     command = "covert-uav train-rl " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else ""
     note = lambda msg: print(msg, file=sys.stderr)
     t0 = time.time()
@@ -98,19 +153,27 @@ def cmd_train(args: argparse.Namespace) -> int:
     def progress(steps: int) -> None:
         if not args.no_progress and time.time() - last[0] > 5.0:
             last[0] = time.time()
-            print(f"\rtrain-rl: {steps}/{args.timesteps} env steps, {time.time() - t0:.0f} s", end="", file=sys.stderr)
+            print(f"\rtrain-rl: {steps}/{spec.env_steps} env steps, {time.time() - t0:.0f} s", end="", file=sys.stderr)
 
-    if args.engine == "rllib":
+    if engine == "rllib":
         from baselines.rllib_training import train_rllib
 
-        result = train_rllib(spec, out, resume=args.resume, address=args.address,
-                             num_env_runners=args.num_env_runners, threads=args.threads, note=note)
+        result = train_rllib(spec, out, resume=args.resume, address=args.address, num_env_runners=args.num_env_runners,
+                             threads=args.threads, action=args.algo, note=note)
         print(f"\ntrain-rl: {result['env_steps']} env steps in {result['wall_s']:.0f} s "
               f"({result['env_steps_per_s']:.0f} env-steps/s, {args.num_env_runners} runner(s)); wrote {out}")
         return 0
+    log = Path(args.log) if args.log else out.with_suffix(".csv")
+    if engine == "torch":
+        from baselines.ppo_power import train as train_power
+
+        result = train_power(spec, out, resume=args.resume, log_path=log, command=command, threads=args.threads,
+                             progress=progress, note=note)
+        print(f"\ntrain-rl: {result['env_steps']} env steps in {result['wall_s']:.0f} s wall, {result['cpu_s']:.0f} s CPU "
+              f"({result['env_steps'] / max(result['cpu_s'], 1e-9):.0f} env-steps per CPU-second); wrote {out} and {log}")
+        return 0
     from baselines.rl_training import train
 
-    log = Path(args.log) if args.log else out.with_suffix(".csv")
     model = train(spec, out, resume=args.resume, log_path=log, command=command, threads=args.threads,
                   progress=progress, note=note)
     print(f"\ntrain-rl: {model.num_timesteps // model.env.num_envs * spec.n_envs} env steps in "
@@ -119,7 +182,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def load_controller(policy: str | None, preset: str, predictor: str | None) -> Any:
-    """A policy controller from a zip (rl or rl_shared, by its metadata) or an RLlib checkpoint folder."""
+    """A policy controller from a power policy file (.pt: rl_power or rl_power_shared, by its
+    metadata), a zip (rl_gate or rl_gate_shared) or an RLlib checkpoint folder."""
     from covert_env.config import make_config
 
     config = make_config(preset)
@@ -127,6 +191,11 @@ def load_controller(policy: str | None, preset: str, predictor: str | None) -> A
         from baselines.rllib_policy import RLlibPolicy
 
         return RLlibPolicy(config, path=policy)
+    if policy is not None and Path(policy).suffix == ".pt":
+        from baselines.rl_power import PowerPolicy, SharedPowerPolicy, read_kind
+
+        cls = SharedPowerPolicy if read_kind(policy) == "shared" else PowerPolicy
+        return cls(config, path=policy)
     from baselines.rl_policy import RLPolicy, _zip_data
 
     if policy is not None and Path(policy).is_file() and _zip_data(Path(policy)).get("covert_rl", {}).get("kind") == "shared":

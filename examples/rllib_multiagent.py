@@ -35,7 +35,7 @@ def main(args: Args) -> dict[str, float]:
     from baselines.rllib_training import train_rllib
     from covert_env.config import make_config
 
-    # 1. Train: GatedNodeEnv wraps covert_env.parallel_env (node rows in, keep-or-silence gate out,
+    # 1. Train: NodeEnv wraps covert_env.parallel_env (node rows in, keep-or-silence gate out,
     #    per-node reward); one RLlib PPO policy "shared" maps every node to the same network.
     spec = TrainSpec(preset=args.preset, predictor=args.predictor, kind="shared", n_steps=args.steps_per_iteration,
                      episode_steps=args.steps_per_iteration, env_steps=10**9, batch_size=1000)

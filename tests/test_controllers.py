@@ -18,7 +18,7 @@ from covert_env.config import make_config
 from covert_env.gym_env import CovertCommEnv
 from covert_uav import cli
 
-OFFLINE = [name for name in baselines.available() if name not in ("rl", "rl_shared")]  # the RL owner tests these
+OFFLINE = [name for name in baselines.available() if not name.startswith("rl_")]  # the RL owner tests these
 STATUSES = {OK, DETECTED_AT_FORECAST, OVER_PMAX, REDUCED}
 
 
@@ -284,7 +284,9 @@ def test_malformed_observations_raise_clear_errors():
 
 def test_registry_and_options_errors():
     assert set(OFFLINE) == {"uniform", "per_node", "two_way", "covert_first", "full_power", "silence"}
-    assert "rl" in baselines.available()
+    assert {"rl_gate", "rl_gate_shared", "rl_power", "rl_power_shared"} <= set(baselines.available())
+    with pytest.warns(DeprecationWarning, match="'rl' is now called 'rl_gate'"):
+        assert baselines.canonical("rl") == "rl_gate"
     with pytest.raises(ValueError, match="unknown controller 'greedy'"):
         baselines.get("greedy", "paper")
     with pytest.raises(ValueError, match="margin_m must be >= 0.0 m, got -5"):

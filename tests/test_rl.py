@@ -52,8 +52,7 @@ def test_central_rows_rank_nodes_at_each_uav():
     req = np.array([-10.0, -20.0, -30.0, -40.0, -50.0, -60.0])
     gain = np.full((1, 6), pdet_dbm + 10.0)  # contribution_db = req + 10: 0, -10, ..., -50 dB over P_det
     obs = {"required_power_dbm": req, "uav_gain_db": gain, "uav_forecast": np.array([[300.0, 400.0, 150.0]]),
-           "node_xy": np.zeros((6, 2)), "forecast_age": np.array([0.5]), "last_rx_ratio_log10": np.array([-1.2]),
-           "required_action": np.linspace(-0.5, 0.5, 6)}
+           "node_xy": np.zeros((6, 2)), "forecast_age": np.array([0.5]), "required_action": np.linspace(-0.5, 0.5, 6)}
     rows = central_rows(obs, config)
     assert rows.shape == (6, central_row_size(config))
     contrib = np.array([0.0, -10.0, -20.0, -30.0, -40.0, -50.0])
@@ -63,7 +62,8 @@ def test_central_rows_rank_nodes_at_each_uav():
     np.testing.assert_allclose(rows[:, 1], aggregate / 10, atol=1e-5)
     np.testing.assert_allclose(rows[:, 2], np.array(weaker) / 10, atol=1e-5)
     np.testing.assert_allclose(rows[:, 3], 0.5, atol=1e-6)  # 500 m horizontal
-    np.testing.assert_allclose(rows[:, 4:6], [[0.5, -0.2]] * 6, atol=1e-6)
+    np.testing.assert_allclose(rows[:, 4], 0.5, atol=1e-6)  # forecast age; no warden-side column
+    np.testing.assert_allclose(rows[:, 5], np.linspace(-0.5, 0.5, 6), atol=1e-6)
     # the strongest node's "weaker sum" is the aggregate; batch axes give the same rows
     assert rows[0, 2] == pytest.approx(rows[0, 1])
     batched = central_rows({k: np.stack([v, v]) for k, v in obs.items()}, config)
@@ -132,7 +132,7 @@ def test_resume_refuses_a_checkpoint_of_another_run(tmp_path):
 
 def test_train_rl_command_writes_policy_metadata_and_curve(tmp_path):
     out = tmp_path / "cmd.zip"
-    rc = cli.main(["train-rl", "--preset", "hard", "--predictor", "constant_velocity", "--timesteps", "32",
+    rc = cli.main(["train-rl", "--algo", "gate", "--preset", "hard", "--predictor", "constant_velocity", "--timesteps", "32",
                    "--n-envs", "1", "--n-steps", "16", "--episode-steps", "16", "--batch-size", "100",
                    "--no-progress", "--out", str(out)])
     assert rc == 0
@@ -187,7 +187,7 @@ def test_edited_weights_wrong_kind_and_bad_files_are_refused(tmp_path, central_f
     config = make_config("hard_flocking")
     with pytest.raises(ValueError, match=r"edited\.zip.*do not match the digest"):
         RLPolicy(config, path=tmp_path / "edited.zip")
-    with pytest.raises(ValueError, match=r"ppo\.zip.*is a rl \(central unit\) policy.*rl_shared"):
+    with pytest.raises(ValueError, match=r"ppo\.zip.*is a rl_gate \(central unit\) policy.*rl_gate_shared"):
         SharedRLPolicy(config, path=central_file)
     (tmp_path / "bad.zip").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match=r"bad\.zip.*not a Stable-Baselines3 model zip"):
@@ -258,7 +258,7 @@ def test_rllib_one_iteration_writes_a_checkpoint_that_eval_rl_loads(tmp_path, ca
     else:
         pytest.importorskip("ray.rllib", reason="Ray RLlib is an optional extra (CI installs it in a venv of its own)")
     out = tmp_path / "rllib_ckpt"
-    rc = cli.main(["train-rl", "--engine", "rllib", "--kind", "shared", "--preset", "hard_flocking",
+    rc = cli.main(["train-rl", "--engine", "rllib", "--algo", "gate", "--kind", "shared", "--preset", "hard_flocking",
                    "--predictor", "constant_velocity", "--timesteps", "20", "--n-steps", "20",
                    "--episode-steps", "20", "--batch-size", "100", "--no-progress", "--out", str(out)])
     assert rc == 0 and (out / "covert_rl.json").is_file()
@@ -266,9 +266,9 @@ def test_rllib_one_iteration_writes_a_checkpoint_that_eval_rl_loads(tmp_path, ca
     rc = cli.main(["eval-rl", "--policy", str(out), "--preset", "hard_flocking", "--seeds", "1", "--steps", "5",
                    "--no-references"])
     assert rc == 0
-    assert "rl_shared" in capsys.readouterr().out
+    assert "rl_gate_shared" in capsys.readouterr().out
     # resume: restores the algorithm from the folder and trains on to the new step count
-    rc = cli.main(["train-rl", "--engine", "rllib", "--kind", "shared", "--preset", "hard_flocking",
+    rc = cli.main(["train-rl", "--engine", "rllib", "--algo", "gate", "--kind", "shared", "--preset", "hard_flocking",
                    "--predictor", "constant_velocity", "--timesteps", "40", "--n-steps", "20",
                    "--episode-steps", "20", "--batch-size", "100", "--no-progress", "--out", str(out), "--resume"])
     assert rc == 0
@@ -293,7 +293,7 @@ def test_eval_rl_runs_a_policy_file_and_the_references(central_file, tmp_path, c
                    "constant_velocity", "--seeds", "1", "--steps", "5", "--json", str(out)])
     assert rc == 0
     results = json.loads(out.read_text())["results"]
-    assert set(results) == {"rl", "per_node", "covert_first", "silence", "full_power"}
+    assert set(results) == {"rl_gate", "per_node", "covert_first", "silence", "full_power"}
     assert results["silence"]["link_satisfaction"] == 0.0
     assert results["full_power"]["link_satisfaction"] >= results["per_node"]["link_satisfaction"]
-    assert "rl " in capsys.readouterr().out
+    assert "rl_gate " in capsys.readouterr().out

@@ -1,0 +1,383 @@
+"""PPO on the native action, on the batched core (``covert-uav train-rl --algo ppo``), one file.
+
+CleanRL's ``ppo_continuous_action.py`` reorganised for this env: B central
+units in the native vector env (``gymnasium.make_vec("covert_env:CovertComm-v0",
+num_envs=B)``, B in the hundreds), one network shared over the N node rows of
+each (:mod:`baselines.power_net`), so one rollout of T steps is T x B x N
+samples of a per-node Gaussian policy on the env's own action (each node's
+power on the log scale, clipped to [-1, 1] by the env).
+
+* ``kind="central"`` (``rl_power``): rows from the central unit's observation;
+  the actor pools over the nodes.
+* ``kind="shared"`` (``rl_power_shared``): each node's own PettingZoo row
+  (:class:`covert_env.observation.NodeObserver` on the vector env's core, the
+  very rows the parallel env gives); the actor sees its row only, the critic
+  pools (centralised training, decentralised execution).
+
+Reward: the env's reward split over the nodes, ``N * r = sum_n r_n`` with
+``r_n = satisfaction_reward * 1[n has C out-links] - w * N * detection_penalty *
+p * blame_n - power_penalty * P_n / Pmax``: p the network's detection
+probability, blame_n node n's share of the power received at the detecting
+UAVs (weighted by their detection probabilities; sum_n blame_n = 1), w =
+``detection_weight`` (1: exactly the env's reward). The blame uses the true
+UAV positions: a training signal only, never an input of the policy.
+
+Discount: with the default observation (no warden feedback) the powers change
+no later observation or reward, so every step is a contextual bandit and
+``gamma = 0`` loses nothing; ``gamma`` and GAE are there for other uses.
+
+Reproducible and resumable: the scenarios of episode e are seeded from
+(seed, e) only; at every ``checkpoint_every``-th episode boundary the weights,
+Adam's state, torch's generator and the log rows are written atomically, so a
+resumed run gives bit-identical weights to an uninterrupted one (same torch
+threads). Every ``eval_every`` episodes the deterministic policy (the mean)
+runs on fixed held-out seeds: the learning curve.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from covert_env import channel
+from covert_env.config import make_config
+from covert_env.validation import check_choice, check_integer, check_positive, check_real
+
+from .power_net import KINDS, POWER_FEATURE_VERSION, central_rows, make_net, row_size
+
+LOG_COLUMNS = ("env_steps", "wall_s", "cpu_s", "episode", "train_reward", "train_detection_rate",
+               "train_link_satisfaction", "eval_reward", "eval_detection_rate", "eval_link_satisfaction",
+               "eval_mean_power_mw", "action_std", "approx_kl", "env_s", "policy_s", "update_s")
+#: held-out evaluation seeds start here (the benchmark's seeds are small integers, training's are huge)
+EVAL_SEED = 7_000_000
+
+
+@dataclass(frozen=True)
+class PowerSpec:
+    """One training run; steps count env steps (all N nodes act in one)."""
+
+    preset: str = "hard_flocking"
+    predictor: str = "gkae"
+    kind: str = "central"
+    env_steps: int = 5_000_000
+    seed: int = 0
+    num_envs: int = 256  # B
+    rollout_steps: int = 16  # T
+    episode_steps: int = 800
+    epochs: int = 2
+    minibatches: int = 4
+    learning_rate: float = 3e-4
+    gamma: float = 0.0
+    gae_lambda: float = 0.95
+    clip_coef: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    hidden: int = 64
+    log_std_init: float = -1.5
+    detection_weight: float = 1.0
+    eval_every: int = 1  # episodes between evaluations
+    eval_envs: int = 32
+    eval_steps: int = 400
+    checkpoint_every: int = 1  # episodes between checkpoints
+
+    def validate(self) -> "PowerSpec":
+        check_choice("kind", self.kind, KINDS)
+        for name in ("env_steps", "num_envs", "rollout_steps", "episode_steps", "epochs", "minibatches", "hidden",
+                     "eval_every", "eval_envs", "eval_steps", "checkpoint_every"):
+            check_integer(name, getattr(self, name), minimum=1)
+        check_integer("seed", self.seed, minimum=0)
+        for name in ("learning_rate", "clip_coef", "max_grad_norm", "detection_weight"):
+            check_positive(name, getattr(self, name))
+        check_real("gamma", self.gamma, minimum=0.0, maximum=1.0)
+        check_real("gae_lambda", self.gae_lambda, minimum=0.0, maximum=1.0)
+        check_real("log_std_init", self.log_std_init, minimum=-10.0, maximum=2.0)
+        for name in ("ent_coef", "vf_coef"):
+            check_real(name, getattr(self, name), minimum=0.0)
+        if self.episode_steps % self.rollout_steps:
+            raise ValueError(f"episode_steps={self.episode_steps} must be a multiple of rollout_steps="
+                             f"{self.rollout_steps}: rollouts and checkpoints align with episodes")
+        if self.num_envs * self.rollout_steps < self.minibatches:
+            raise ValueError(f"minibatches={self.minibatches} exceeds the rollout's num_envs x rollout_steps="
+                             f"{self.num_envs * self.rollout_steps} env steps")
+        make_config(self.preset)  # names the preset if unknown
+        return self
+
+    @property
+    def episode_env_steps(self) -> int:
+        return self.episode_steps * self.num_envs
+
+
+# ------------------------------------------------------------------------ reward
+
+def node_rewards(config: Any, info: dict[str, np.ndarray], detection_weight: float = 1.0) -> np.ndarray:
+    """(B, N): the env's reward split over nodes (module docstring); sums to N x the env's
+    reward over the nodes when ``detection_weight`` is 1."""
+    g, r = config.ground, config.reward
+    P = np.asarray(info["tx_power"], dtype=float)  # (B, N)
+    gain = channel.air_gain(config, np.asarray(info["uav_positions"]), np.asarray(info["node_positions"]))  # (B, L, N)
+    part = gain * P[:, None, :]
+    total = part.sum(axis=-1, keepdims=True)
+    p_uav = np.asarray(info["uav_detection_probability"], dtype=float)  # (B, L)
+    weight = p_uav / np.maximum(p_uav.sum(axis=1, keepdims=True), 1e-300)
+    blame = (weight[:, :, None] * part / np.maximum(total, 1e-300)).sum(axis=1)  # (B, N), sums to 1 where p > 0
+    p = np.asarray(info["detection_probability"], dtype=float)[:, None]
+    satisfied = np.asarray(info["out_links"]) >= g.required_links
+    return (r.satisfaction_reward * satisfied - detection_weight * g.num_nodes * r.detection_penalty * p * blame
+            - r.power_penalty * P / g.max_power_w)
+
+
+# ------------------------------------------------------------------ environments
+
+class Rows:
+    """A native vector env of ``num_envs`` and the node rows (B, N, F) its policy sees."""
+
+    def __init__(self, spec: PowerSpec, num_envs: int):
+        import gymnasium as gym
+
+        from covert_env.observation import NodeObserver
+
+        self.venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=num_envs, preset=spec.preset,
+                                 predictor=spec.predictor, max_episode_steps=None, autoreset_mode="disabled")
+        self.config = self.venv.unwrapped.config
+        self.kind = spec.kind
+        self._nodes = NodeObserver(self.config) if spec.kind == "shared" else None
+
+    def _rows(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self._nodes is not None:
+            return self._nodes.observe(self.venv.unwrapped.sim)
+        return central_rows(obs, self.config)
+
+    def reset(self, seeds: list[int]) -> np.ndarray:
+        obs, _ = self.venv.reset(seed=seeds)
+        return self._rows(obs)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        obs, reward, _, _, info = self.venv.step(actions)
+        return self._rows(obs), np.asarray(reward, dtype=float), info
+
+
+def episode_seeds(spec: PowerSpec, episode: int) -> list[int]:
+    base = 1_000_000_007 * (spec.seed + 1)
+    return [base + episode * spec.num_envs + k for k in range(spec.num_envs)]
+
+
+def evaluate(net: Any, spec: PowerSpec, env: Rows | None = None) -> dict[str, float]:
+    """The deterministic policy (the mean) on ``eval_envs`` held-out seeds for ``eval_steps``."""
+    import torch
+
+    env = env or Rows(spec, spec.eval_envs)
+    rows = env.reset([EVAL_SEED + k for k in range(spec.eval_envs)])
+    det = sat = rew = power = 0.0
+    with torch.no_grad():
+        for _ in range(spec.eval_steps):
+            a = torch.clamp(net.act_mean(torch.from_numpy(rows)), -1.0, 1.0).numpy()
+            rows, reward, info = env.step(a)
+            det += float(np.mean(info["detected"]))
+            sat += float(np.mean(info["link_satisfaction"]))
+            rew += float(np.mean(reward))
+            power += float(np.mean(info["tx_power"]))
+    n = spec.eval_steps
+    return {"eval_reward": rew / n, "eval_detection_rate": det / n, "eval_link_satisfaction": sat / n,
+            "eval_mean_power_mw": 1e3 * power / n}
+
+
+# ----------------------------------------------------------------- checkpoints
+
+def checkpoint_dir(out: Path) -> Path:
+    return out.with_name(out.stem + "_checkpoints")
+
+
+def latest_checkpoint(folder: Path) -> Path | None:
+    if not folder.is_dir():
+        return None
+    found = sorted(folder.glob("episode_*.pt"))
+    return found[-1] if found else None
+
+
+def _save_checkpoint(folder: Path, state: dict[str, Any], keep: int = 2) -> None:
+    import torch
+
+    from predictors.learned.fileio import atomic_torch_save
+
+    atomic_torch_save(state, folder / f"episode_{state['episode']:06d}.pt")
+    for old in sorted(folder.glob("episode_*.pt"))[:-keep]:
+        old.unlink(missing_ok=True)
+    del torch
+
+
+def write_log(path: Path, rows: list[dict[str, float]]) -> None:
+    from predictors.learned.fileio import atomic_write
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=LOG_COLUMNS, extrasaction="ignore")
+    w.writeheader()
+    w.writerows(rows)
+    data = buf.getvalue().encode()
+    atomic_write(Path(path), lambda f: f.write(data))
+
+
+def spec_dict(spec: PowerSpec) -> dict[str, Any]:
+    return dataclasses.asdict(spec)
+
+
+# ------------------------------------------------------------------------ train
+
+def _update(net: Any, opt: Any, spec: PowerSpec, buf: dict[str, Any]) -> dict[str, float]:
+    """PPO epochs over the rollout; minibatches of env steps (all N nodes of each)."""
+    import torch
+
+    rows = buf["rows"].reshape(-1, *buf["rows"].shape[2:])  # (T*B, N, F)
+    actions, logp_old = buf["actions"].reshape(-1, rows.shape[1]), buf["logp"].reshape(-1, rows.shape[1])
+    adv_all, ret_all = buf["advantages"].reshape(-1, rows.shape[1]), buf["returns"].reshape(-1, rows.shape[1])
+    n = rows.shape[0]
+    size = n // spec.minibatches
+    kls = []
+    for _ in range(spec.epochs):
+        order = torch.randperm(n)
+        for k in range(spec.minibatches):
+            idx = order[k * size:(k + 1) * size]
+            mean, value = net(rows[idx])
+            std = torch.exp(net.log_std)
+            logp = -0.5 * ((actions[idx] - mean) / std) ** 2 - net.log_std - 0.5 * np.log(2 * np.pi)
+            ratio_log = logp - logp_old[idx]
+            ratio = ratio_log.exp()
+            adv = adv_all[idx]
+            adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+            pg = torch.max(-adv * ratio, -adv * torch.clamp(ratio, 1 - spec.clip_coef, 1 + spec.clip_coef)).mean()
+            v_loss = 0.5 * ((value - ret_all[idx]) ** 2).mean()
+            entropy = net.log_std + 0.5 * np.log(2 * np.pi * np.e)
+            loss = pg + spec.vf_coef * v_loss - spec.ent_coef * entropy
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(net.parameters(), spec.max_grad_norm)
+            opt.step()
+            with torch.no_grad():
+                kls.append(float(((ratio - 1) - ratio_log).mean()))
+    return {"approx_kl": float(np.mean(kls)), "action_std": float(torch.exp(net.log_std.detach()))}
+
+
+def _advantages(spec: PowerSpec, rewards: Any, values: Any, last_value: Any) -> tuple[Any, Any]:
+    """GAE over the rollout (T, B, N); rollouts never cross an episode end except at their
+    last step (a time limit: bootstrapped from the value of the final observation)."""
+    import torch
+
+    if spec.gamma == 0.0:
+        return rewards - values, rewards
+    adv = torch.zeros_like(rewards)
+    gae = torch.zeros_like(rewards[0])
+    for t in reversed(range(rewards.shape[0])):
+        nxt = last_value if t == rewards.shape[0] - 1 else values[t + 1]
+        delta = rewards[t] + spec.gamma * nxt - values[t]
+        gae = delta + spec.gamma * spec.gae_lambda * gae
+        adv[t] = gae
+    return adv, adv + values
+
+
+def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: str | Path | None = None,
+          command: str = "", threads: int = 1, progress: Callable[[int], None] | None = None,
+          note: Callable[[str], None] = print) -> dict[str, Any]:
+    """Train ``spec``; write the policy file ``out`` (:mod:`baselines.rl_power`), the log CSV and
+    checkpoints in ``<out>_checkpoints/``. Returns the log rows and the totals."""
+    import torch
+
+    from .rl_power import policy_metadata, save_power_policy
+
+    spec.validate()
+    out = Path(out)
+    torch.set_num_threads(threads)
+    ckpts = checkpoint_dir(out)
+    log_path = Path(log_path) if log_path else out.with_suffix(".csv")
+    env = Rows(spec, spec.num_envs)
+    eval_env = Rows(spec, spec.eval_envs)
+    config, N = env.config, env.config.ground.num_nodes
+    F = row_size(config, spec.kind)
+    torch.manual_seed(spec.seed)
+    net = make_net(F, spec.kind, spec.hidden, spec.log_std_init)
+    opt = torch.optim.Adam(net.parameters(), lr=spec.learning_rate, eps=1e-5)
+    episode, log, wall_before, cpu_before = 0, [], 0.0, 0.0
+    start = latest_checkpoint(ckpts) if resume else None
+    if resume and start is None:
+        note(f"train-rl: no checkpoint in {ckpts}; starting from scratch")
+    if start is not None:
+        state = torch.load(start, weights_only=False)
+        saved = {k: v for k, v in state["spec"].items() if k != "env_steps"}
+        asked = {k: v for k, v in spec_dict(spec).items() if k != "env_steps"}
+        if saved != asked:
+            diff = {k: (saved.get(k), v) for k, v in asked.items() if saved.get(k) != v}
+            raise ValueError(f"checkpoint {str(start)!r} was written for another run: (checkpoint, asked) {diff}")
+        net.load_state_dict(state["net"])
+        opt.load_state_dict(state["optimizer"])
+        torch.set_rng_state(state["torch_rng"])
+        episode, log, wall_before, cpu_before = state["episode"], state["log"], state["wall_s"], state["cpu_s"]
+        note(f"train-rl: resuming from {start} at {episode * spec.episode_env_steps} env steps")
+    t0, c0 = time.time(), time.process_time()
+    T, B = spec.rollout_steps, spec.num_envs
+    timers = np.zeros(3)  # env (rows and reward included), policy, update seconds since the last log row
+    totals = np.zeros(3)
+    while episode * spec.episode_env_steps < spec.env_steps:
+        rows_np = env.reset(episode_seeds(spec, episode))
+        stats = np.zeros(4)  # steps, reward, detected, satisfaction
+        upd: dict[str, float] = {}
+        for _ in range(spec.episode_steps // T):
+            buf = {k: torch.empty((T, B, N)) for k in ("actions", "logp", "values", "rewards")}
+            buf["rows"] = torch.empty((T, B, N, F))
+            for t in range(T):
+                tic = time.process_time()
+                x = torch.from_numpy(rows_np)
+                with torch.no_grad():
+                    mean, value = net(x)
+                    std = torch.exp(net.log_std)
+                    noise = torch.randn_like(mean)
+                    action = mean + std * noise
+                buf["rows"][t], buf["actions"][t], buf["values"][t] = x, action, value
+                buf["logp"][t] = -0.5 * noise ** 2 - net.log_std.detach() - 0.5 * np.log(2 * np.pi)
+                tac = time.process_time()
+                rows_np, reward, info = env.step(np.clip(action.numpy(), -1.0, 1.0))
+                buf["rewards"][t] = torch.from_numpy(node_rewards(config, info, spec.detection_weight)).float()
+                stats += [1, reward.mean(), np.mean(info["detected"]), np.mean(info["link_satisfaction"])]
+                timers += [time.process_time() - tac, tac - tic, 0.0]
+            tic = time.process_time()
+            with torch.no_grad():
+                last_value = net(torch.from_numpy(rows_np))[1] if spec.gamma > 0 else None
+            buf["advantages"], buf["returns"] = _advantages(spec, buf["rewards"], buf["values"], last_value)
+            upd = _update(net, opt, spec, buf)
+            timers[2] += time.process_time() - tic
+            if progress is not None:
+                progress(episode * spec.episode_env_steps + int(stats[0]) * B)
+        episode += 1
+        row = {"env_steps": episode * spec.episode_env_steps, "episode": episode,
+               "train_reward": stats[1] / stats[0], "train_detection_rate": stats[2] / stats[0],
+               "train_link_satisfaction": stats[3] / stats[0], **upd,
+               "env_s": timers[0], "policy_s": timers[1], "update_s": timers[2]}
+        totals += timers
+        timers[:] = 0.0
+        if episode % spec.eval_every == 0 or episode * spec.episode_env_steps >= spec.env_steps:
+            row.update(evaluate(net, spec, eval_env))
+        row.update(wall_s=wall_before + time.time() - t0, cpu_s=cpu_before + time.process_time() - c0)
+        log.append({k: (round(v, 6) if isinstance(v, float) else v) for k, v in row.items()})
+        write_log(log_path, log)
+        note(f"train-rl: episode {episode}, {row['env_steps']} env steps, eval detected "
+             f"{row.get('eval_detection_rate', float('nan')):.4f}, links {row.get('eval_link_satisfaction', float('nan')):.4f}, "
+             f"{row['wall_s']:.0f} s")
+        if episode % spec.checkpoint_every == 0:
+            _save_checkpoint(ckpts, {"spec": spec_dict(spec), "net": net.state_dict(), "optimizer": opt.state_dict(),
+                                     "torch_rng": torch.get_rng_state(), "episode": episode, "log": log,
+                                     "wall_s": row["wall_s"], "cpu_s": row["cpu_s"]})
+    wall = wall_before + time.time() - t0
+    cpu = cpu_before + time.process_time() - c0
+    meta = policy_metadata(spec, command, env_steps=episode * spec.episode_env_steps, wall_s=round(wall, 1),
+                           cpu_s=round(cpu, 1))
+    save_power_policy(out, net, meta)
+    return {"log": log, "env_steps": episode * spec.episode_env_steps, "wall_s": wall, "cpu_s": cpu,
+            "env_s": totals[0], "policy_s": totals[1], "update_s": totals[2], "net": net}
+
+
+__all__ = ["LOG_COLUMNS", "PowerSpec", "POWER_FEATURE_VERSION", "evaluate", "node_rewards", "train"]
