@@ -253,16 +253,16 @@ def test_shipped_power_policy_loads_acts_and_is_refused_elsewhere(path):
 def test_train_rl_algo_ppo_writes_policy_metadata_curve_and_eval_rl_runs_it(tmp_path, capsys):
     out = tmp_path / "cmd.pt"
     rc = cli.main(["train-rl", "--algo", "ppo", "--kind", "shared", "--preset", "hard", "--predictor",
-                   "constant_velocity", "--timesteps", "32", "--n-envs", "2", "--n-steps", "8", "--episode-steps", "16",
+                   "constant_velocity", "--timesteps", "64", "--n-envs", "2", "--n-steps", "8", "--episode-steps", "16",
                    "--minibatches", "2", "--hidden", "8", "--eval-envs", "1", "--eval-steps", "4", "--no-progress",
                    "--out", str(out)])
     assert rc == 0
     meta = json.loads(out.with_suffix(".json").read_text())
-    assert (meta["controller"], meta["preset"], meta["env_steps"], meta["kind"]) == ("rl_power_shared", "hard", 32, "shared")
+    assert (meta["controller"], meta["preset"], meta["env_steps"], meta["kind"]) == ("rl_power_shared", "hard", 64, "shared")
     assert meta["wall_s"] > 0 and meta["cpu_s"] > 0
     lines = out.with_suffix(".csv").read_text().splitlines()
     assert lines[0].startswith("env_steps,wall_s,cpu_s,episode,train_reward")
-    assert [int(line.split(",")[0]) for line in lines[1:]] == [16, 32]
+    assert [int(line.split(",")[0]) for line in lines[1:]] == [32, 64]
     capsys.readouterr()
     rc = cli.main(["eval-rl", "--policy", str(out), "--preset", "hard", "--seeds", "1", "--steps", "5",
                    "--no-references"])
