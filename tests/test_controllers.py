@@ -313,7 +313,7 @@ def test_benchmark_command_writes_json_and_csv(tmp_path, capsys):
     path = tmp_path / "bench.json"
     rc = cli.main([
         "benchmark", "--controllers",
-        "per_node+oracle,per_node+last_seen,covert_first+constant_velocity,covert_first+last_seen:speedmargin,silence,rl",
+        "per_node+oracle,per_node+last_seen,covert_first+constant_velocity,covert_first+last_seen:speedmargin,silence,rl_gate",
         "--preset", "paper", "--preset", "hard", "--episodes", "2", "--steps", "6", "--seed", "5",
         "--json", str(path), "--csv", str(tmp_path / "bench.csv"), "--out", str(tmp_path),
     ])
