@@ -93,6 +93,14 @@ def _flatten(scaled: Mapping[str, np.ndarray], keys: tuple[str, ...], batch_shap
     return np.concatenate([scaled[k].reshape(batch_shape + (-1,)) for k in keys], axis=-1)
 
 
+def scaled_flat(obs: Mapping[str, np.ndarray], config: ScenarioConfig) -> np.ndarray:
+    """The flat scaled observation (what :class:`ScaledObservation` gives) of a Dict observation,
+    leading batch axes allowed: (..., D) float32."""
+    keys = tuple(k for k in central_keys(True) if k in obs)
+    batch = np.shape(obs["forecast_age"])[:-1]
+    return _flatten(scale_central(obs, config), keys, batch)
+
+
 def scaled_space(config: ScenarioConfig, warden_feedback: bool = False) -> spaces.Box:
     """The flat scaled observation's Box: the raw bounds mapped by :func:`scaling`."""
     raw = central_space(config, warden_feedback).spaces
@@ -244,4 +252,4 @@ class ResidualVectorAction(VectorActionWrapper, RecordConstructorArgs):
 
 
 __all__ = ["GateAction", "GateVectorAction", "ResidualAction", "ResidualVectorAction", "ScaledObservation",
-           "ScaledVectorObservation", "closed_form_action", "scale_central", "scaled_space", "scaling"]
+           "ScaledVectorObservation", "closed_form_action", "scale_central", "scaled_flat", "scaled_space", "scaling"]

@@ -276,6 +276,26 @@ def test_rllib_one_iteration_writes_a_checkpoint_that_eval_rl_loads(tmp_path, ca
     assert json.loads((out / "covert_rl.json").read_text())["env_steps"] == 40
 
 
+def test_rllib_trains_the_plain_shared_power_policy_and_eval_rl_loads_it(tmp_path, capsys):
+    if "rllib" in os.environ.get("COVERT_INTEGRATIONS", ""):  # CI's RLlib venv: required there
+        import ray.rllib  # noqa: F401
+    else:
+        pytest.importorskip("ray.rllib", reason="Ray RLlib is an optional extra (CI installs it in a venv of its own)")
+    out = tmp_path / "rllib_power"
+    rc = cli.main(["train-rl", "--engine", "rllib", "--algo", "ppo", "--kind", "shared", "--preset", "hard_flocking",
+                   "--predictor", "constant_velocity", "--timesteps", "20", "--n-steps", "20",
+                   "--episode-steps", "20", "--batch-size", "100", "--no-progress", "--out", str(out)])
+    assert rc == 0
+    meta = json.loads((out / "covert_rl.json").read_text())
+    assert (meta["controller"], meta["action"]) == ("rl_power_shared", "ppo")
+    capsys.readouterr()
+    rc = cli.main(["eval-rl", "--policy", str(out), "--preset", "hard_flocking", "--seeds", "1", "--steps", "5",
+                   "--no-references", "--json", str(tmp_path / "e.json")])
+    assert rc == 0 and "rl_power_shared" in capsys.readouterr().out
+    row = json.loads((tmp_path / "e.json").read_text())["results"]["rl_power_shared"]
+    assert 0.0 <= row["link_satisfaction"] <= 1.0
+
+
 # ----------------------------------------------------------------- examples
 
 def test_learning_curve_example_plots_training_logs(tmp_path, central_file):
