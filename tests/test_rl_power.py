@@ -269,3 +269,15 @@ def test_train_rl_algo_ppo_writes_policy_metadata_curve_and_eval_rl_runs_it(tmp_
     assert rc == 0 and "rl_power_shared" in capsys.readouterr().out
     assert cli.main(["train-rl", "--algo", "ppo", "--engine", "sb3", "--out", str(tmp_path / "x.pt")]) != 0
     assert "--engine sb3 trains --algo gate" in capsys.readouterr().err
+
+
+def test_the_cli_parser_imports_no_heavy_library():
+    """`covert-uav --help` builds every parser, train-rl's included, without torch, SB3, ray or scipy."""
+    import subprocess
+    import sys
+
+    code = ("import sys, covert_uav.cli as c; c.build_parser(); "
+            "print(sorted(m for m in ('torch', 'stable_baselines3', 'ray', 'scipy', 'matplotlib') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[1])
+    assert out.stdout.strip() == "[]"
