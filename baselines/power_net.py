@@ -25,9 +25,11 @@ hidden layer, linear output); a context pooled over the nodes,
 ``[mean_n tanh(e_n), logsumexp_n(e_n) - log N]`` (a log-sum-exp pools dB-like
 features the way the channel adds powers); an actor head on
 ``[tanh(e_n), context]`` (central) or on ``tanh(e_n)`` alone (shared: each
-node acts on its own row); a critic head on ``[tanh(e_n), context]`` for both
-(in training only: centralised training, decentralised execution). A
-state-independent log standard deviation.
+node acts on its own row), plus a linear path from the row to the mean
+(``W x_n``, zero at the start: the network learns itself that the power
+should follow some of its inputs); a critic head on ``[tanh(e_n), context]``
+for both (in training only: centralised training, decentralised execution).
+A state-independent log standard deviation.
 """
 
 from __future__ import annotations
@@ -107,6 +109,8 @@ def _torch_module():
                 raise ValueError(f"kind must be one of {list(KINDS)}, got {kind!r}")
             self.kind, self.hidden = kind, hidden
             self.encoder = mlp([row_size, hidden, hidden], 1.0)
+            self.skip = nn.Linear(row_size, 1, bias=False)  # a linear path from the row to the mean, from zero
+            nn.init.zeros_(self.skip.weight)
             self.actor = Head(hidden, 2 * hidden if kind == "central" else 0, 0.01)
             self.critic = Head(hidden, 2 * hidden, 1.0)
             self.log_std = nn.Parameter(torch.full((), float(log_std_init)))
@@ -119,12 +123,12 @@ def _torch_module():
         def act_mean(self, rows: "torch.Tensor") -> "torch.Tensor":
             """The action mean only (what a decision needs)."""
             e = self.encoder(rows)
-            return self.actor(torch.tanh(e), self.pool(e) if self.kind == "central" else None)
+            return self.actor(torch.tanh(e), self.pool(e) if self.kind == "central" else None) + self.skip(rows).squeeze(-1)
 
         def forward(self, rows: "torch.Tensor") -> tuple["torch.Tensor", "torch.Tensor"]:
             e = self.encoder(rows)
             h, pooled = torch.tanh(e), self.pool(e)
-            mean = self.actor(h, pooled if self.kind == "central" else None)
+            mean = self.actor(h, pooled if self.kind == "central" else None) + self.skip(rows).squeeze(-1)
             return mean, self.critic(h, pooled)
 
     return PowerNet

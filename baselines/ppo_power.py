@@ -14,13 +14,14 @@ power on the log scale, clipped to [-1, 1] by the env).
   very rows the parallel env gives); the actor sees its row only, the critic
   pools (centralised training, decentralised execution).
 
-Reward: the env's reward split over the nodes, ``N * r = sum_n r_n`` with
-``r_n = satisfaction_reward * 1[n has C out-links] - w * N * detection_penalty *
-p * blame_n - power_penalty * P_n / Pmax``: p the network's detection
-probability, blame_n node n's share of the power received at the detecting
-UAVs (weighted by their detection probabilities; sum_n blame_n = 1), w =
-``detection_weight`` (1: exactly the env's reward). The blame uses the true
-UAV positions: a training signal only, never an input of the policy.
+Reward: node n gets the part of N x the env's reward that its own power can
+change, ``r_n = satisfaction_reward * 1[n has C out-links] - w * N *
+detection_penalty * p - power_penalty * P_n / Pmax`` (p the network's
+detection probability, w = ``detection_weight``). A node's power changes its
+own links and power and the network's detection, nothing else, so with w = 1
+the terms left out (the other nodes' links and powers) do not depend on its
+action: the gradient of r_n in node n's action is that of N x the env's reward
+(exact credit, no heuristic split; every value comes from the env's info).
 
 Discount: with the default observation (no warden feedback) the powers change
 no later observation or reward, so every step is a contextual bandit and
@@ -46,7 +47,6 @@ from typing import Any, Callable
 
 import numpy as np
 
-from covert_env import channel
 from covert_env.config import make_config
 from covert_env.validation import check_choice, check_integer, check_positive, check_real
 
@@ -118,19 +118,14 @@ class PowerSpec:
 # ------------------------------------------------------------------------ reward
 
 def node_rewards(config: Any, info: dict[str, np.ndarray], detection_weight: float = 1.0) -> np.ndarray:
-    """(B, N): the env's reward split over nodes (module docstring); sums to N x the env's
-    reward over the nodes when ``detection_weight`` is 1."""
+    """(B, N): node n's part of N x the env's reward, the terms its own power can change
+    (module docstring); with ``detection_weight`` 1 its gradient in node n's action is that of
+    the env's reward."""
     g, r = config.ground, config.reward
     P = np.asarray(info["tx_power"], dtype=float)  # (B, N)
-    gain = channel.air_gain(config, np.asarray(info["uav_positions"]), np.asarray(info["node_positions"]))  # (B, L, N)
-    part = gain * P[:, None, :]
-    total = part.sum(axis=-1, keepdims=True)
-    p_uav = np.asarray(info["uav_detection_probability"], dtype=float)  # (B, L)
-    weight = p_uav / np.maximum(p_uav.sum(axis=1, keepdims=True), 1e-300)
-    blame = (weight[:, :, None] * part / np.maximum(total, 1e-300)).sum(axis=1)  # (B, N), sums to 1 where p > 0
     p = np.asarray(info["detection_probability"], dtype=float)[:, None]
     satisfied = np.asarray(info["out_links"]) >= g.required_links
-    return (r.satisfaction_reward * satisfied - detection_weight * g.num_nodes * r.detection_penalty * p * blame
+    return (r.satisfaction_reward * satisfied - detection_weight * g.num_nodes * r.detection_penalty * p
             - r.power_penalty * P / g.max_power_w)
 
 

@@ -39,28 +39,31 @@ def _weights(net):
 
 # ------------------------------------------------------------------- by hand
 
-def test_node_rewards_split_the_envs_reward_over_the_nodes():
-    """sum_n r_n = N x the env's reward, step by step, detected or not; the detection blame
-    goes to the nodes the detecting UAV hears, in proportion to what it hears."""
+def test_node_reward_is_the_envs_reward_less_what_the_node_cannot_change():
+    """r_n = N x the env's reward minus the other nodes' link and power terms (which node n's
+    action cannot change), step by step, detected or not; by hand on a small case."""
     env = gym.make_vec("covert_env:CovertComm-v0", num_envs=3, preset="hard_flocking", predictor="oracle")
     obs, _ = env.reset(seed=4)
     config = env.unwrapped.config
+    rw, g = config.reward, config.ground
     detected = 0
     for step in range(30):
         action = obs["required_action"] if step % 3 else np.ones((3, 25), np.float32)  # full power: detected
         obs, reward, _, _, info = env.step(action)
         r = node_rewards(config, info)
-        np.testing.assert_allclose(r.sum(axis=1), 25 * reward, rtol=1e-9, atol=1e-12)
+        own = rw.satisfaction_reward * (info["out_links"] >= g.required_links) - rw.power_penalty * info["tx_power"] / g.max_power_w
+        others = own.sum(axis=1, keepdims=True) - own
+        np.testing.assert_allclose(r, 25 * reward[:, None] - others, rtol=1e-9, atol=1e-9)
         detected += int(info["detected"].sum())
     assert detected >= 10
-    # by hand: two nodes under one detecting UAV, 3:1 of what it hears; the others far away and silent
     cfg = make_config("paper", num_nodes=4, num_uavs=1, required_links=1)
-    info = {"tx_power": np.array([[3e-3, 1e-3, 0.0, 0.0]]), "uav_positions": np.array([[[0.0, 0.0, 100.0]]]),
-            "node_positions": np.zeros((1, 4, 3)), "uav_detection_probability": np.array([[1.0]]),
-            "detection_probability": np.array([1.0]), "out_links": np.array([[1, 0, 1, 0]])}
+    info = {"tx_power": np.array([[3e-3, 1e-3, 0.0, 0.0]]), "detection_probability": np.array([1.0]),
+            "out_links": np.array([[1, 0, 1, 0]])}
     mu = cfg.reward.power_penalty * info["tx_power"][0] / cfg.ground.max_power_w
-    np.testing.assert_allclose(node_rewards(cfg, info)[0], np.array([1 - 4 * 0.75, -4 * 0.25, 1, 0]) - mu, rtol=1e-12)
-    np.testing.assert_allclose(node_rewards(cfg, info, 2.0)[0], np.array([1 - 8 * 0.75, -8 * 0.25, 1, 0]) - mu)
+    np.testing.assert_allclose(node_rewards(cfg, info)[0], np.array([1 - 4, -4, 1 - 4, -4]) - mu, rtol=1e-12)
+    np.testing.assert_allclose(node_rewards(cfg, info, 2.0)[0], np.array([1 - 8, -8, 1 - 8, -8]) - mu)
+    info["detection_probability"] = np.array([0.25])  # a radiometer's graded probability
+    np.testing.assert_allclose(node_rewards(cfg, info)[0], np.array([0, -1, 0, -1]) - mu, rtol=1e-12)
 
 
 def test_central_rows_regroup_the_scaled_observation_per_node():
