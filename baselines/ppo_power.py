@@ -14,14 +14,21 @@ power on the log scale, clipped to [-1, 1] by the env).
   very rows the parallel env gives); the actor sees its row only, the critic
   pools (centralised training, decentralised execution).
 
-Reward: node n gets the part of N x the env's reward that its own power can
-change, ``r_n = satisfaction_reward * 1[n has C out-links] - w * N *
-detection_penalty * p - power_penalty * P_n / Pmax`` (p the network's
-detection probability, w = ``detection_weight``). A node's power changes its
-own links and power and the network's detection, nothing else, so with w = 1
-the terms left out (the other nodes' links and powers) do not depend on its
-action: the gradient of r_n in node n's action is that of N x the env's reward
-(exact credit, no heuristic split; every value comes from the env's info).
+Reward, per node, from the env's reward terms: ``r_n = satisfaction_reward *
+1[n has C out-links] - c_n - power_penalty * P_n / Pmax``, with the network's
+detection cost ``D = w * N * detection_penalty * p`` (p the network's
+detection probability, w = ``detection_weight``) charged as
+
+* ``credit="exact"``: ``c_n = D``. A node's power changes its own links and
+  power and the network's detection, nothing else, so with w = 1 the gradient
+  of r_n in node n's action is that of N x the env's reward. But under a
+  threshold detector p is flat (1) far above the threshold: no signal there.
+* ``credit="blame"`` (default): ``c_n = D * N * blame_n``, the same total
+  split in proportion to node n's part of the power received at the detecting
+  UAVs (weighted by their detection probabilities; sum_n blame_n = 1): a node
+  that adds more of what a warden hears pays more, and lowering its power
+  lowers its charge even where p stays 1. The blame uses the true UAV
+  positions: a training signal only, never an input of the policy.
 
 Discount: with the default observation (no warden feedback) the powers change
 no later observation or reward, so every step is a contextual bandit and
@@ -47,6 +54,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from covert_env import channel
 from covert_env.config import make_config
 from covert_env.validation import check_choice, check_integer, check_positive, check_real
 
@@ -55,6 +63,7 @@ from .power_net import KINDS, POWER_FEATURE_VERSION, central_rows, make_net, row
 LOG_COLUMNS = ("env_steps", "wall_s", "cpu_s", "episode", "train_reward", "train_detection_rate",
                "train_link_satisfaction", "eval_reward", "eval_detection_rate", "eval_link_satisfaction",
                "eval_mean_power_mw", "action_std", "approx_kl", "env_s", "policy_s", "update_s")
+CREDITS = ("blame", "exact")
 #: held-out evaluation seeds start here (the benchmark's seeds are small integers, training's are huge)
 EVAL_SEED = 7_000_000
 
@@ -83,6 +92,7 @@ class PowerSpec:
     hidden: int = 64
     log_std_init: float = -1.5
     detection_weight: float = 1.0
+    credit: str = "blame"  # how the network's detection cost is charged to the nodes (node_rewards)
     eval_every: int = 1  # episodes between evaluations
     eval_envs: int = 32
     eval_steps: int = 400
@@ -90,6 +100,7 @@ class PowerSpec:
 
     def validate(self) -> "PowerSpec":
         check_choice("kind", self.kind, KINDS)
+        check_choice("credit", self.credit, CREDITS)
         for name in ("env_steps", "num_envs", "rollout_steps", "episode_steps", "epochs", "minibatches", "hidden",
                      "eval_every", "eval_envs", "eval_steps", "checkpoint_every"):
             check_integer(name, getattr(self, name), minimum=1)
@@ -117,16 +128,32 @@ class PowerSpec:
 
 # ------------------------------------------------------------------------ reward
 
-def node_rewards(config: Any, info: dict[str, np.ndarray], detection_weight: float = 1.0) -> np.ndarray:
-    """(B, N): node n's part of N x the env's reward, the terms its own power can change
-    (module docstring); with ``detection_weight`` 1 its gradient in node n's action is that of
-    the env's reward."""
+def detection_blame(config: Any, info: dict[str, np.ndarray]) -> np.ndarray:
+    """(B, N): each node's part of the power received at the detecting UAVs (weighted by their
+    detection probabilities), summing to 1 over the nodes where some UAV detects, else 0."""
+    P = np.asarray(info["tx_power"], dtype=float)
+    gain = channel.air_gain(config, np.asarray(info["uav_positions"]), np.asarray(info["node_positions"]))
+    part = gain * P[:, None, :]  # (B, L, N) W
+    p_uav = np.asarray(info["uav_detection_probability"], dtype=float)  # (B, L)
+    weight = p_uav / np.maximum(p_uav.sum(axis=1, keepdims=True), 1e-300)
+    return (weight[:, :, None] * part / np.maximum(part.sum(axis=-1, keepdims=True), 1e-300)).sum(axis=1)
+
+
+def node_rewards(config: Any, info: dict[str, np.ndarray], detection_weight: float = 1.0,
+                 credit: str = "blame") -> np.ndarray:
+    """(B, N) per-node training rewards (module docstring): ``credit="exact"`` charges every
+    node the network's detection cost, ``"blame"`` the same total split by each node's part
+    of what the detecting UAVs receive."""
     g, r = config.ground, config.reward
     P = np.asarray(info["tx_power"], dtype=float)  # (B, N)
     p = np.asarray(info["detection_probability"], dtype=float)[:, None]
     satisfied = np.asarray(info["out_links"]) >= g.required_links
-    return (r.satisfaction_reward * satisfied - detection_weight * g.num_nodes * r.detection_penalty * p
-            - r.power_penalty * P / g.max_power_w)
+    charge = detection_weight * g.num_nodes * r.detection_penalty * p
+    if credit == "blame":
+        charge = charge * (g.num_nodes * detection_blame(config, info))
+    elif credit != "exact":
+        raise ValueError(f"credit must be one of {list(CREDITS)}, got {credit!r}")
+    return r.satisfaction_reward * satisfied - charge - r.power_penalty * P / g.max_power_w
 
 
 # ------------------------------------------------------------------ environments
@@ -336,7 +363,7 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
                 buf["logp"][t] = -0.5 * noise ** 2 - net.log_std.detach() - 0.5 * np.log(2 * np.pi)
                 tac = time.process_time()
                 rows_np, reward, info = env.step(np.clip(action.numpy(), -1.0, 1.0))
-                buf["rewards"][t] = torch.from_numpy(node_rewards(config, info, spec.detection_weight)).float()
+                buf["rewards"][t] = torch.from_numpy(node_rewards(config, info, spec.detection_weight, spec.credit)).float()
                 stats += [1, reward.mean(), np.mean(info["detected"]), np.mean(info["link_satisfaction"])]
                 timers += [time.process_time() - tac, tac - tic, 0.0]
             tic = time.process_time()

@@ -4,13 +4,19 @@ Rows, in one run on this machine (its cores and load are printed):
 
 * ``sb3 DummyVecEnv``: Stable-Baselines3 PPO on 8 single ``CovertComm-v0`` envs
   with a flattened Dict observation (the plain SB3 path, for reference);
-* ``sb3 NodeVecEnv central``: the training path of ``train-rl`` (the native
-  vector env, one row per node, :mod:`baselines.rl_training`);
-* ``sb3 NodeVecEnv shared``: the same over 8 PettingZoo envs (``--kind shared``);
-* ``rllib, K runners``: ``train-rl --engine rllib`` with K env runners (needs
-  Ray; the median over iterations after the first, Ray start-up excluded).
+* ``torch ppo_power central/shared``: ``train-rl --algo ppo`` (:mod:`baselines.ppo_power`,
+  the native vector env with B sub-envs, one network over the node rows), with
+  where its CPU time goes (env step with rows and reward, policy forward and
+  sampling, PPO update);
+* ``sb3 NodeVecEnv central/shared``: ``train-rl --algo gate`` (:mod:`baselines.rl_training`);
+* ``rllib ppo/gate, K runners``: ``train-rl --engine rllib --algo ppo|gate`` with K
+  env runners (needs Ray; the median over iterations after the first, Ray start-up
+  excluded; wall time only, its work runs in other processes).
 
-    python benchmarks/rl_throughput.py --steps 20000 --runners 1,2
+Single-process rows report env steps per CPU-second of this process (one torch
+thread: what one core gives, whatever the machine's load) and per wall second.
+
+    python benchmarks/rl_throughput.py --steps 20000 --power-steps 204800 --runners 1,2
 """
 
 from __future__ import annotations
@@ -25,7 +31,10 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class Args:
     steps: int = 20000  # env steps per SB3 row
+    power_steps: int = 204800  # env steps per torch ppo_power row
+    num_envs: int = 256  # B of the torch rows
     runners: str = "1,2"  # RLlib env runner counts; empty: no RLlib rows
+    rllib_actions: str = "ppo,gate"
     iterations: int = 6
     fragment: int = 400  # RLlib env steps per runner per iteration
     preset: str = "hard_flocking"
@@ -33,7 +42,7 @@ class Args:
     out: str = "outputs/rl_throughput"
 
 
-def _sb3_dummy(args: Args) -> float:
+def _sb3_dummy(args: Args) -> dict:
     import gymnasium as gym
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
@@ -43,29 +52,44 @@ def _sb3_dummy(args: Args) -> float:
     venv = make_vec_env("CovertComm-v0", n_envs=8, seed=0, wrapper_class=gym.wrappers.FlattenObservation,
                         env_kwargs={"preset": args.preset, "predictor": args.predictor})
     model = PPO("MlpPolicy", venv, n_steps=80, batch_size=640, n_epochs=4, gamma=0.0, seed=0, device="cpu")
-    t0 = time.time()
+    t0, c0 = time.time(), time.process_time()
     model.learn(total_timesteps=args.steps)
-    return model.num_timesteps / (time.time() - t0)
+    return {"steps": model.num_timesteps, "wall_s": time.time() - t0, "cpu_s": time.process_time() - c0}
 
 
-def _sb3_nodes(args: Args, kind: str) -> float:
+def _sb3_nodes(args: Args, kind: str) -> dict:
     from baselines.rl_training import TrainSpec, train
 
     spec = TrainSpec(preset=args.preset, predictor=args.predictor, kind=kind, env_steps=args.steps)
-    t0 = time.time()
+    t0, c0 = time.time(), time.process_time()
     model = train(spec, f"{args.out}/sb3_{kind}.zip", note=lambda m: None)
-    return model.num_timesteps / model.env.N / (time.time() - t0)
+    return {"steps": model.num_timesteps // model.env.N, "wall_s": time.time() - t0, "cpu_s": time.process_time() - c0}
 
 
-def _rllib(args: Args, k: int) -> float:
-    from baselines.rl_training import TrainSpec
+def _torch_power(args: Args, kind: str) -> dict:
+    """The trainer's own timers: env, policy and update CPU seconds (its evaluations excluded)."""
+    from baselines.ppo_power import PowerSpec, train
+
+    spec = PowerSpec(preset=args.preset, predictor=args.predictor, kind=kind, env_steps=args.power_steps,
+                     num_envs=args.num_envs, eval_every=10**6, eval_envs=1, eval_steps=1)
+    t0 = time.time()
+    run = train(spec, f"{args.out}/power_{kind}.pt", note=lambda m: None)
+    cpu = run["env_s"] + run["policy_s"] + run["update_s"]
+    return {"steps": run["env_steps"], "wall_s": time.time() - t0, "cpu_s": cpu,
+            "split": {k: run[k] / cpu for k in ("env_s", "policy_s", "update_s")}}
+
+
+def _rllib(args: Args, k: int, action: str) -> dict:
+    from baselines.rl_specs import TrainSpec
     from baselines.rllib_training import train_rllib
 
     spec = TrainSpec(preset=args.preset, predictor=args.predictor, kind="shared", n_steps=args.fragment,
-                     episode_steps=args.fragment, env_steps=10**9, batch_size=2000, n_epochs=2)
-    run = train_rllib(spec, f"{args.out}/rllib_{k}", num_env_runners=k, max_iterations=args.iterations,
-                      note=lambda m: None)
-    return statistics.median(steps / sec for steps, sec in run["per_iteration"][1:] if sec > 0)
+                     episode_steps=args.fragment, env_steps=10**9, batch_size=2000, n_epochs=2,
+                     detection_weight=1.0 if action == "ppo" else 2.0)
+    run = train_rllib(spec, f"{args.out}/rllib_{action}_{k}", num_env_runners=k, max_iterations=args.iterations,
+                      action=action, note=lambda m: None)
+    rate = statistics.median(steps / sec for steps, sec in run["per_iteration"][1:] if sec > 0)
+    return {"steps": rate, "wall_s": 1.0, "cpu_s": None}
 
 
 def main(args: Args) -> list[dict]:
@@ -73,19 +97,29 @@ def main(args: Args) -> list[dict]:
 
     torch.set_num_threads(1)
     jobs = [("sb3 DummyVecEnv (8 envs)", lambda: _sb3_dummy(args)),
-            ("sb3 NodeVecEnv central (8 envs)", lambda: _sb3_nodes(args, "central")),
-            ("sb3 NodeVecEnv shared (8 envs)", lambda: _sb3_nodes(args, "shared"))]
-    jobs += [(f"rllib, {k} env runner(s)", lambda k=k: _rllib(args, k)) for k in map(int, filter(None, args.runners.split(",")))]
+            (f"torch ppo_power central (B={args.num_envs})", lambda: _torch_power(args, "central")),
+            (f"torch ppo_power shared (B={args.num_envs})", lambda: _torch_power(args, "shared")),
+            ("sb3 NodeVecEnv gate central (8 envs)", lambda: _sb3_nodes(args, "central")),
+            ("sb3 NodeVecEnv gate shared (8 envs)", lambda: _sb3_nodes(args, "shared"))]
+    jobs += [(f"rllib {a}, {k} env runner(s)", lambda k=k, a=a: _rllib(args, k, a))
+             for a in filter(None, args.rllib_actions.split(",")) for k in map(int, filter(None, args.runners.split(",")))]
     rows = []
     for name, job in jobs:
         load = os.getloadavg()[0]
-        rows.append({"engine": name, "env_steps_per_s": job(), "load_before": load, "load_after": os.getloadavg()[0]})
-    base = rows[0]["env_steps_per_s"]
+        r = job()
+        rows.append({"engine": name, "per_wall_s": r["steps"] / r["wall_s"],
+                     "per_cpu_s": r["steps"] / r["cpu_s"] if r["cpu_s"] else None, "split": r.get("split"),
+                     "load_before": load, "load_after": os.getloadavg()[0]})
+    base = rows[0]["per_cpu_s"]
+    fmt = lambda x: "-" if x is None else f"{x:.0f}"
     print(f"cores: {os.cpu_count()}; preset {args.preset}, predictor {args.predictor}; torch threads 1\n")
-    print("| training path | env-steps/s | x first row | load avg before | after |")
-    print("|---|---|---|---|---|")
+    print("| training path | env-steps per CPU-s | x first row | env-steps per wall-s | CPU: env / policy / update | "
+          "load avg before | after |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['engine']} | {r['env_steps_per_s']:.0f} | {r['env_steps_per_s'] / base:.2f} | "
+        split = " / ".join(f"{100 * v:.0f}%" for v in r["split"].values()) if r["split"] else ""
+        ratio = f"{r['per_cpu_s'] / base:.2f}" if r["per_cpu_s"] else ""
+        print(f"| {r['engine']} | {fmt(r['per_cpu_s'])} | {ratio} | {fmt(r['per_wall_s'])} | {split} | "
               f"{r['load_before']:.1f} | {r['load_after']:.1f} |")
     return rows
 

@@ -39,9 +39,10 @@ def _weights(net):
 
 # ------------------------------------------------------------------- by hand
 
-def test_node_reward_is_the_envs_reward_less_what_the_node_cannot_change():
-    """r_n = N x the env's reward minus the other nodes' link and power terms (which node n's
-    action cannot change), step by step, detected or not; by hand on a small case."""
+def test_node_rewards_from_the_envs_reward_terms():
+    """credit="exact": r_n = N x the env's reward minus the other nodes' link and power terms
+    (which node n's action cannot change), step by step, detected or not; credit="blame": the
+    same total detection charge, split by each node's part of what the detecting UAV hears."""
     env = gym.make_vec("covert_env:CovertComm-v0", num_envs=3, preset="hard_flocking", predictor="oracle")
     obs, _ = env.reset(seed=4)
     config = env.unwrapped.config
@@ -50,20 +51,28 @@ def test_node_reward_is_the_envs_reward_less_what_the_node_cannot_change():
     for step in range(30):
         action = obs["required_action"] if step % 3 else np.ones((3, 25), np.float32)  # full power: detected
         obs, reward, _, _, info = env.step(action)
-        r = node_rewards(config, info)
+        r = node_rewards(config, info, credit="exact")
         own = rw.satisfaction_reward * (info["out_links"] >= g.required_links) - rw.power_penalty * info["tx_power"] / g.max_power_w
         others = own.sum(axis=1, keepdims=True) - own
         np.testing.assert_allclose(r, 25 * reward[:, None] - others, rtol=1e-9, atol=1e-9)
+        blamed = node_rewards(config, info)  # the same total charge, split differently
+        np.testing.assert_allclose(blamed.sum(axis=1), r.sum(axis=1), rtol=1e-9, atol=1e-6)
         detected += int(info["detected"].sum())
     assert detected >= 10
+    # by hand: two nodes under one detecting UAV, 3:1 of what it hears; the others silent
     cfg = make_config("paper", num_nodes=4, num_uavs=1, required_links=1)
     info = {"tx_power": np.array([[3e-3, 1e-3, 0.0, 0.0]]), "detection_probability": np.array([1.0]),
-            "out_links": np.array([[1, 0, 1, 0]])}
+            "out_links": np.array([[1, 0, 1, 0]]), "uav_positions": np.array([[[0.0, 0.0, 100.0]]]),
+            "node_positions": np.zeros((1, 4, 3)), "uav_detection_probability": np.array([[1.0]])}
     mu = cfg.reward.power_penalty * info["tx_power"][0] / cfg.ground.max_power_w
-    np.testing.assert_allclose(node_rewards(cfg, info)[0], np.array([1 - 4, -4, 1 - 4, -4]) - mu, rtol=1e-12)
-    np.testing.assert_allclose(node_rewards(cfg, info, 2.0)[0], np.array([1 - 8, -8, 1 - 8, -8]) - mu)
+    exact = lambda w=1.0: node_rewards(cfg, info, w, credit="exact")[0]
+    np.testing.assert_allclose(exact(), np.array([1 - 4, -4, 1 - 4, -4]) - mu, rtol=1e-12)
+    np.testing.assert_allclose(exact(2.0), np.array([1 - 8, -8, 1 - 8, -8]) - mu)
+    np.testing.assert_allclose(node_rewards(cfg, info)[0], np.array([1 - 16 * 0.75, -16 * 0.25, 1, 0]) - mu, rtol=1e-12)
     info["detection_probability"] = np.array([0.25])  # a radiometer's graded probability
-    np.testing.assert_allclose(node_rewards(cfg, info)[0], np.array([0, -1, 0, -1]) - mu, rtol=1e-12)
+    np.testing.assert_allclose(exact(), np.array([0, -1, 0, -1]) - mu, rtol=1e-12)
+    with pytest.raises(ValueError, match="credit must be one of"):
+        node_rewards(cfg, info, credit="equal")
 
 
 def test_central_rows_regroup_the_scaled_observation_per_node():
