@@ -91,6 +91,8 @@ class PowerSpec:
     max_grad_norm: float = 0.5
     hidden: int = 64
     log_std_init: float = -1.5
+    log_std_final: float | None = None  # None: the log std is learned; else fixed, linear from init to this
+    std_decay_steps: int = 2_000_000  # env steps over which a fixed log std goes from init to final
     detection_weight: float = 1.0
     credit: str = "blame"  # how the network's detection cost is charged to the nodes (node_rewards)
     eval_every: int = 1  # episodes between evaluations
@@ -110,6 +112,9 @@ class PowerSpec:
         check_real("gamma", self.gamma, minimum=0.0, maximum=1.0)
         check_real("gae_lambda", self.gae_lambda, minimum=0.0, maximum=1.0)
         check_real("log_std_init", self.log_std_init, minimum=-10.0, maximum=2.0)
+        if self.log_std_final is not None:
+            check_real("log_std_final", self.log_std_final, minimum=-10.0, maximum=2.0)
+        check_integer("std_decay_steps", self.std_decay_steps, minimum=1)
         for name in ("ent_coef", "vf_coef"):
             check_real(name, getattr(self, name), minimum=0.0)
         if self.episode_steps % self.rollout_steps:
@@ -323,7 +328,9 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
     F = row_size(config, spec.kind)
     torch.manual_seed(spec.seed)
     net = make_net(F, spec.kind, spec.hidden, spec.log_std_init)
-    opt = torch.optim.Adam(net.parameters(), lr=spec.learning_rate, eps=1e-5)
+    if spec.log_std_final is not None:
+        net.log_std.requires_grad_(False)
+    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=spec.learning_rate, eps=1e-5)
     episode, log, wall_before, cpu_before = 0, [], 0.0, 0.0
     start = latest_checkpoint(ckpts) if resume else None
     if resume and start is None:
@@ -348,7 +355,10 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
         rows_np = env.reset(episode_seeds(spec, episode))
         stats = np.zeros(4)  # steps, reward, detected, satisfaction
         upd: dict[str, float] = {}
-        for _ in range(spec.episode_steps // T):
+        for r in range(spec.episode_steps // T):
+            if spec.log_std_final is not None:
+                done = min(1.0, (episode * spec.episode_env_steps + r * T * B) / spec.std_decay_steps)
+                net.log_std.fill_(spec.log_std_init + (spec.log_std_final - spec.log_std_init) * done)
             buf = {k: torch.empty((T, B, N)) for k in ("actions", "logp", "values", "rewards")}
             buf["rows"] = torch.empty((T, B, N, F))
             for t in range(T):

@@ -1,9 +1,16 @@
 """Learning curves of the shipped RL policies from their training logs.
 
-Each ``baselines/models/ppo_*.csv`` is the log ``covert-uav train-rl`` wrote
-(one row per rollout: the env's shared reward, detection rate and link
+Each ``baselines/models/ppo_*.csv`` is the log ``covert-uav train-rl --algo gate``
+wrote (one row per rollout: the env's shared reward, detection rate and link
 satisfaction of the stochastic training policy). Plots the three against env
 steps, a running mean over ``--window`` rollouts, one line per policy.
+
+Each ``baselines/models/rl_power*.csv`` is the log of ``train-rl --algo ppo``
+(one row per episode; the deterministic policy on held-out seeds every few
+episodes): its detection rate and link satisfaction against env steps and
+against training CPU time, with the closed form's and ``covert_first``'s
+levels (``--references``, a JSON written by ``benchmarks/rl_results.py``) as
+horizontal lines, in a second figure (``--power-out``).
 
     python benchmarks/rl_learning_curves.py --out docs/figures/rl_learning_curves.png
 """
@@ -25,6 +32,8 @@ class Args:
     models: str = str(MODELS)
     out: str = "docs/figures/rl_learning_curves.png"
     window: int = 20
+    power_out: str = "docs/figures/rl_power_learning_curves.png"
+    references: str = "docs/results/rl_results.json"
 
 
 def read_log(path: Path) -> dict[str, np.ndarray]:
@@ -47,6 +56,9 @@ def main(args: Args) -> list[str]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    power = sorted(Path(args.models).glob("rl_power*.csv"))
+    if power:
+        power_curves(power, args)
     logs = sorted(Path(args.models).glob("ppo_*.csv"))
     if not logs:
         raise FileNotFoundError(f"no ppo_*.csv training logs in {args.models!r}")
@@ -71,6 +83,48 @@ def main(args: Args) -> list[str]:
     fig.savefig(args.out, dpi=110)
     print(f"wrote {args.out} from {len(logs)} logs")
     return [p.stem for p in logs]
+
+
+def power_curves(logs: list[Path], args: Args) -> None:
+    """Held-out detection rate and link satisfaction of each power policy's log against env steps
+    and against CPU time, with the references' levels per preset."""
+    import json
+
+    import matplotlib.pyplot as plt
+
+    refs = {}
+    if args.references and Path(args.references).is_file():
+        for r in json.loads(Path(args.references).read_text()).get("rows", []):
+            if r["controller"] in ("covert_first", "per_node"):
+                refs[(r["preset"], r["controller"])] = r
+    fig, axes = plt.subplots(2, 2, figsize=(12, 7.5))
+    colours = plt.get_cmap("tab10").colors
+    for i, path in enumerate(logs):
+        log = read_log(path)
+        keep = np.isfinite(log["eval_detection_rate"])
+        preset = json.loads(path.with_suffix(".json").read_text())["preset"] if path.with_suffix(".json").is_file() else ""
+        style = {"color": colours[i % 10], "lw": 1.4, "ls": "-" if "shared" not in path.stem else "--"}
+        for col, key in enumerate(("eval_detection_rate", "eval_link_satisfaction")):
+            axes[0, col].plot(log["env_steps"][keep] / 1e6, 100 * log[key][keep], label=path.stem, **style)
+            axes[1, col].plot(log["cpu_s"][keep] / 60, 100 * log[key][keep], label=path.stem, **style)
+            metric = key.replace("eval_", "")
+            for name, ls in (("covert_first", ":"), ("per_node", "-.")):
+                if (preset, name) in refs:
+                    for row in (0, 1):
+                        axes[row, col].axhline(100 * refs[(preset, name)][metric], color=style["color"], ls=ls, lw=0.8)
+    for row, xlabel in ((0, "env steps (millions)"), (1, "training CPU time (minutes, one core)")):
+        for col, title in ((0, "steps detected (%)"), (1, "node-steps at C links (%)")):
+            ax = axes[row, col]
+            ax.set_xlabel(xlabel)
+            ax.set_title(title)
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("rl_power / rl_power_shared: deterministic policy on held-out seeds during training "
+                 "(dotted: covert_first+gkae, dash-dot: per_node, on the benchmark's seeds)", fontsize=9)
+    fig.tight_layout()
+    Path(args.power_out).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(args.power_out, dpi=110)
+    print(f"wrote {args.power_out} from {len(logs)} logs")
 
 
 if __name__ == "__main__":

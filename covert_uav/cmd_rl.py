@@ -73,6 +73,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--hidden", type=int, default=_P.hidden, help="--algo ppo: hidden units per layer")
     p.add_argument("--log-std-init", type=float, default=_P.log_std_init, help="--algo ppo: initial log std of the action")
     p.add_argument("--ent-coef", type=float, default=_P.ent_coef, help="--algo ppo: entropy bonus")
+    p.add_argument("--log-std-final", type=float, default=_P.log_std_final,
+                   help="--algo ppo: a fixed log std going linearly from --log-std-init to this (default: learned)")
+    p.add_argument("--std-decay-steps", type=int, default=_P.std_decay_steps,
+                   help="--algo ppo: env steps over which the fixed log std decays")
+    p.add_argument("--credit", choices=("blame", "exact"), default=_P.credit,
+                   help="--algo ppo: how the network's detection cost is charged to the nodes")
     p.add_argument("--detection-weight", type=float, default=None,
                    help=f"weight of each node's detection blame (default {_P.detection_weight} for ppo: the env's "
                         f"reward; {_D.detection_weight} x N x detection_penalty for gate)")
@@ -132,7 +138,8 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
         seed=args.seed, num_envs=_pick(args.n_envs, _P.num_envs), rollout_steps=_pick(args.n_steps, _P.rollout_steps),
         episode_steps=_pick(args.episode_steps, _P.episode_steps), epochs=_pick(args.epochs, _P.epochs),
         minibatches=args.minibatches, learning_rate=_pick(args.learning_rate, _P.learning_rate), gamma=args.gamma,
-        hidden=args.hidden, log_std_init=args.log_std_init, ent_coef=args.ent_coef,
+        hidden=args.hidden, log_std_init=args.log_std_init, log_std_final=args.log_std_final,
+        std_decay_steps=args.std_decay_steps, credit=args.credit, ent_coef=args.ent_coef,
         detection_weight=_pick(args.detection_weight, _P.detection_weight), eval_every=args.eval_every,
         eval_envs=args.eval_envs, eval_steps=args.eval_steps, checkpoint_every=args.checkpoint_every,
     ).validate()
