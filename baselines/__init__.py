@@ -36,6 +36,7 @@ import warnings
 from typing import Any
 
 from covert_env.config import ScenarioConfig, make_config
+from covert_env.validation import unknown_name
 
 from .base import Controller
 
@@ -75,7 +76,7 @@ def get(name: str, config: ScenarioConfig | str | None = "paper", **options: Any
     preset name; ``options`` go to the controller's constructor."""
     name = canonical(name) if isinstance(name, str) else name
     if name not in REGISTRY:
-        raise ValueError(f"unknown controller {name!r}; expected one of {available()}")
+        raise unknown_name("controller", name, available())
     if not isinstance(config, ScenarioConfig):
         config = make_config(config)
     module_name, cls_name = REGISTRY[name].split(":")

@@ -42,7 +42,8 @@ from covert_env.config import make_config
 
 from .rl_policy import atomic_write, save_policy
 from .rl_features import FEATURE_VERSION, central_row_size, central_rows, gate_action, node_row_size, node_rows
-from .rl_specs import KINDS, TrainSpec
+from .rl_spec import KINDS, TrainSpec  # noqa: F401  (both part of this module's API)
+
 LOG_COLUMNS = ("env_steps", "wall_s", "reward", "detection_rate", "link_satisfaction", "mean_power_mw", "node_reward")
 _CKPT_RE = re.compile(r"^step_(\d+)\.zip$")
 

@@ -33,7 +33,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .rl_features import FEATURE_VERSION, gate_action, node_row_size, node_rows
-from .rl_specs import TrainSpec
+from .rl_spec import TrainSpec
 
 META_FILE = "covert_rl.json"
 POLICY_ID = "shared"

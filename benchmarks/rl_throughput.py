@@ -80,7 +80,7 @@ def _torch_power(args: Args, kind: str) -> dict:
 
 
 def _rllib(args: Args, k: int, action: str) -> dict:
-    from baselines.rl_specs import TrainSpec
+    from baselines.rl_spec import TrainSpec
     from baselines.rllib_training import train_rllib
 
     spec = TrainSpec(preset=args.preset, predictor=args.predictor, kind="shared", n_steps=args.fragment,

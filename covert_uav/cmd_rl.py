@@ -27,11 +27,15 @@ from pathlib import Path
 from typing import Any
 
 from baselines.ppo_power import PowerSpec
-from baselines.rl_specs import TrainSpec
+from baselines.rl_spec import TrainSpec
+
+from .settings import add_set_argument
 
 _D = TrainSpec()
 _P = PowerSpec()
 ALGOS = ("ppo", "gate")
+#: --kind when none is given: each engine's default (RLlib trains only the shared per-node policy)
+DEFAULT_KIND = {"sb3": _D.kind, "rllib": "shared"}
 
 
 def register(subparsers: Any) -> None:
@@ -49,49 +53,50 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--algo", choices=ALGOS, default="ppo", help="ppo: plain PPO on the power; gate: the closed-form gate")
     p.add_argument("--engine", choices=("torch", "sb3", "rllib"), default=None,
-                   help="training library (default: torch for --algo ppo, sb3 for --algo gate; rllib: shared only)")
-    p.add_argument("--kind", choices=("central", "shared"), default="central",
+                   help="training library; None: torch for --algo ppo, sb3 for --algo gate (rllib trains shared only)")
+    p.add_argument("--kind", choices=("central", "shared"), default=None,
                    help="central: the central unit's observation; shared: each node on its own PettingZoo "
-                        "observation, one network for all (--engine rllib trains shared only)")
+                        "observation, one network for all; None: central, shared with --engine rllib (its only kind)")
     p.add_argument("--preset", default=_P.preset, help="scenario preset")
     p.add_argument("--predictor", default=_P.predictor, help="the env's UAV forecaster")
     p.add_argument("--timesteps", type=int, default=None,
-                   help=f"env steps (default {_P.env_steps} for ppo, {_D.env_steps} for gate)")
+                   help=f"env steps; None: {_P.env_steps} for --algo ppo, {_D.env_steps} for --algo gate")
     p.add_argument("--seed", type=int, default=0, help="seed of torch, numpy and the scenarios")
     p.add_argument("--n-envs", type=int, default=None,
-                   help=f"environments stepped together (default {_P.num_envs} for ppo, {_D.n_envs} for gate)")
+                   help=f"environments stepped together; None: {_P.num_envs} for --algo ppo, {_D.n_envs} for --algo gate")
     p.add_argument("--n-steps", type=int, default=None,
-                   help=f"steps per env per rollout (default {_P.rollout_steps} for ppo, {_D.n_steps} for gate)")
-    p.add_argument("--episode-steps", type=int, default=None, help=f"steps per episode (default {_P.episode_steps})")
-    p.add_argument("--epochs", type=int, default=None, help=f"update epochs per rollout (default {_P.epochs} for ppo, "
-                                                             f"{_D.n_epochs} for gate)")
+                   help=f"steps per env per rollout; None: {_P.rollout_steps} for --algo ppo, {_D.n_steps} for --algo gate")
+    p.add_argument("--episode-steps", type=int, default=None, help=f"steps per episode; None: {_P.episode_steps}")
+    p.add_argument("--epochs", type=int, default=None,
+                   help=f"update epochs per rollout; None: {_P.epochs} for --algo ppo, {_D.n_epochs} for --algo gate")
     p.add_argument("--minibatches", type=int, default=_P.minibatches, help="--algo ppo: minibatches per epoch")
     p.add_argument("--batch-size", type=int, default=_D.batch_size, help="--algo gate: node rows per minibatch")
     p.add_argument("--learning-rate", type=float, default=None,
-                   help=f"Adam step size (default {_P.learning_rate} for ppo, {_D.learning_rate} for gate)")
+                   help=f"Adam step size; None: {_P.learning_rate} for --algo ppo, {_D.learning_rate} for --algo gate")
     p.add_argument("--gamma", type=float, default=_P.gamma, help="--algo ppo: discount (0: each step a bandit)")
     p.add_argument("--hidden", type=int, default=_P.hidden, help="--algo ppo: hidden units per layer")
     p.add_argument("--log-std-init", type=float, default=_P.log_std_init, help="--algo ppo: initial log std of the action")
     p.add_argument("--ent-coef", type=float, default=_P.ent_coef, help="--algo ppo: entropy bonus")
     p.add_argument("--log-std-final", type=float, default=_P.log_std_final,
-                   help="--algo ppo: a fixed log std going linearly from --log-std-init to this (default: learned)")
+                   help="--algo ppo: a fixed log std going linearly from --log-std-init to this; None: learned")
     p.add_argument("--std-decay-steps", type=int, default=_P.std_decay_steps,
                    help="--algo ppo: env steps over which the fixed log std decays")
     p.add_argument("--credit", choices=("blame", "exact"), default=_P.credit,
                    help="--algo ppo: how the network's detection cost is charged to the nodes")
     p.add_argument("--detection-weight", type=float, default=None,
-                   help=f"weight of each node's detection blame (default {_P.detection_weight} for ppo: the env's "
-                        f"reward; {_D.detection_weight} x N x detection_penalty for gate)")
+                   help=f"weight of each node's detection charge; None: {_P.detection_weight} for --algo ppo (the "
+                        f"env's reward), {_D.detection_weight} (x N x detection_penalty) for --algo gate")
     p.add_argument("--eval-every", type=int, default=_P.eval_every, help="--algo ppo: episodes between evaluations")
     p.add_argument("--eval-envs", type=int, default=_P.eval_envs, help="--algo ppo: held-out scenarios per evaluation")
     p.add_argument("--eval-steps", type=int, default=_P.eval_steps, help="--algo ppo: steps per evaluation")
     p.add_argument("--checkpoint-every", type=int, default=1, help="episodes between checkpoints")
-    p.add_argument("--out", default=None, help="policy file (default outputs/train-rl/<controller>_<preset>.pt, "
-                                               ".zip for gate); with --engine rllib a checkpoint folder")
-    p.add_argument("--log", default=None, help="learning-curve CSV (default <out>.csv)")
+    p.add_argument("--out", default=None, help="policy file, with --engine rllib a checkpoint folder; None: "
+                                               "outputs/train-rl/<controller>_<preset>.pt (--algo gate: "
+                                               "ppo_<preset>.zip; rllib: rllib_<controller>_<preset>)")
+    p.add_argument("--log", default=None, help="learning-curve CSV; None: <out>.csv")
     p.add_argument("--resume", action="store_true", help="continue from the latest checkpoint")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
-    p.add_argument("--address", default=None, help="--engine rllib: Ray cluster to join (default: a local Ray instance)")
+    p.add_argument("--address", default=None, help="--engine rllib: Ray cluster to join; None: a local Ray instance")
     p.add_argument("--num-env-runners", type=int, default=1, help="--engine rllib: env runner processes")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_train)
@@ -102,13 +107,14 @@ def register(subparsers: Any) -> None:
         description="Run a policy (.pt power policy, SB3 zip gate or RLlib checkpoint folder) and references on "
                     "the same seeds.",
     )
-    e.add_argument("--policy", default=None, help="policy file or RLlib checkpoint (default: the shipped rl_gate for --preset)")
+    e.add_argument("--policy", default=None, help="policy file or RLlib checkpoint; None: the shipped rl_gate for --preset")
     e.add_argument("--preset", default="hard_flocking", help="scenario preset")
-    e.add_argument("--predictor", default=None, help="the env's forecaster (default: the one the policy was trained with)")
+    e.add_argument("--predictor", default=None, help="the env's forecaster, a name or NAME:PATH for a model file; None: the one the policy was trained with")
     e.add_argument("--seeds", type=int, default=4, help="episodes, seeds 1000 .. 1000+seeds-1")
     e.add_argument("--steps", type=int, default=400, help="steps per episode")
     e.add_argument("--no-references", action="store_true", help="evaluate the policy only")
     e.add_argument("--json", default=None, help="also write the results to this JSON file")
+    add_set_argument(e)
     e.set_defaults(func=cmd_eval)
 
 
@@ -119,13 +125,16 @@ def _pick(value: Any, default: Any) -> Any:
 def _specs(args: argparse.Namespace) -> tuple[str, Any]:
     """(engine, spec) from the arguments."""
     engine = args.engine or ("torch" if args.algo == "ppo" else "sb3")
+    kind = args.kind or DEFAULT_KIND.get(engine, "central")
+    if engine == "rllib" and kind != "shared":
+        raise ValueError(f"--engine rllib trains the shared per-node policy only (--kind shared), got --kind {kind}")
     if engine == "torch" and args.algo != "ppo":
         raise ValueError("--engine torch trains --algo ppo; the gate trains with --engine sb3 or rllib")
     if engine == "sb3" and args.algo != "gate":
         raise ValueError("--engine sb3 trains --algo gate; plain PPO trains with --engine torch (default) or rllib")
     if args.algo == "gate" or engine == "rllib":
         spec = TrainSpec(
-            preset=args.preset, predictor=args.predictor, kind=args.kind, env_steps=_pick(args.timesteps, _D.env_steps),
+            preset=args.preset, predictor=args.predictor, kind=kind, env_steps=_pick(args.timesteps, _D.env_steps),
             seed=args.seed, n_envs=_pick(args.n_envs, _D.n_envs), n_steps=_pick(args.n_steps, _D.n_steps),
             episode_steps=_pick(args.episode_steps, _D.episode_steps), batch_size=args.batch_size,
             n_epochs=_pick(args.epochs, _D.n_epochs), learning_rate=_pick(args.learning_rate, _D.learning_rate),
@@ -134,7 +143,7 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
         ).validate()
         return engine, spec
     spec = PowerSpec(
-        preset=args.preset, predictor=args.predictor, kind=args.kind, env_steps=_pick(args.timesteps, _P.env_steps),
+        preset=args.preset, predictor=args.predictor, kind=kind, env_steps=_pick(args.timesteps, _P.env_steps),
         seed=args.seed, num_envs=_pick(args.n_envs, _P.num_envs), rollout_steps=_pick(args.n_steps, _P.rollout_steps),
         episode_steps=_pick(args.episode_steps, _P.episode_steps), epochs=_pick(args.epochs, _P.epochs),
         minibatches=args.minibatches, learning_rate=_pick(args.learning_rate, _P.learning_rate), gamma=args.gamma,
@@ -149,7 +158,7 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
 def cmd_train(args: argparse.Namespace) -> int:
     engine, spec = _specs(args)
     name = {("ppo", "central"): "rl_power", ("ppo", "shared"): "rl_power_shared",
-            ("gate", "central"): "ppo", ("gate", "shared"): "ppo_shared"}[(args.algo, args.kind)]
+            ("gate", "central"): "ppo", ("gate", "shared"): "ppo_shared"}[(args.algo, spec.kind)]
     suffix = "" if engine == "rllib" else (".pt" if engine == "torch" else ".zip")
     out = Path(args.out or f"outputs/train-rl/{'rllib_' if engine == 'rllib' else ''}{name}_{args.preset}{suffix}")
     command = "covert-uav train-rl " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else ""
@@ -188,12 +197,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def load_controller(policy: str | None, preset: str, predictor: str | None) -> Any:
+def load_controller(policy: str | None, preset: str, predictor: str | None, overrides: dict | None = None) -> Any:
     """A policy controller from a power policy file (.pt: rl_power or rl_power_shared, by its
-    metadata), a zip (rl_gate or rl_gate_shared) or an RLlib checkpoint folder."""
+    metadata), a zip (rl_gate or rl_gate_shared) or an RLlib checkpoint folder, on ``preset``
+    with configuration ``overrides`` (``--set``)."""
     from covert_env.config import make_config
 
-    config = make_config(preset)
+    config = make_config(preset, **(overrides or {}))
     if policy is not None and Path(policy).is_dir():
         from baselines.rllib_policy import RLlibPolicy
 
@@ -210,7 +220,7 @@ def load_controller(policy: str | None, preset: str, predictor: str | None) -> A
 
         return SharedRLPolicy(config, path=policy)
     return RLPolicy(config, path=policy, preset=preset if policy is None else None,
-                    predictor=predictor or "gkae")
+                    predictor=(predictor or "gkae").partition(":")[0])  # gkae:PATH runs the gkae policy
 
 
 EVAL_COLUMNS = (("reward", "mean_reward"), ("detected", "detection_rate"), ("links>=C", "link_satisfaction"),
@@ -229,25 +239,34 @@ def cmd_eval(args: argparse.Namespace) -> int:
     for key in ("seeds", "steps"):
         if getattr(args, key) < 1:
             raise ValueError(f"--{key} must be a positive integer, got {getattr(args, key)!r}")
+    from .settings import parse_sets
+
+    overrides = parse_sets(args.set)
+    from covert_env.config import make_config
+
+    make_config(args.preset, **overrides)  # a bad setting fails here, naming the field
     torch.set_num_threads(1)
-    policy = load_controller(args.policy, args.preset, args.predictor)
+    from .cmd_simulate import predictor_from_cli
+
+    policy = load_controller(args.policy, args.preset, args.predictor, overrides)
     predictor = args.predictor or policy.predictor_name
+    forecaster = predictor_from_cli(predictor) if ":" in predictor else predictor  # NAME:PATH, a model file
     seeds = list(range(1000, 1000 + args.seeds))
     controllers: dict[str, Any] = {policy.name: policy}
     if not args.no_references:
         for name in ("per_node", "covert_first", "silence", "full_power"):
-            controllers[name] = baselines.get(name, args.preset)
-    results = {name: run_episodes(c, policy.config, seeds, args.steps, predictor=predictor).metrics.as_dict()
+            controllers[name] = baselines.get(name, policy.config)
+    results = {name: run_episodes(c, policy.config, seeds, args.steps, predictor=forecaster).metrics.as_dict()
                for name, c in controllers.items()}
     print(f"preset={args.preset} predictor={predictor} seeds={seeds[0]}..{seeds[-1]} steps={args.steps} "
           f"policy={policy.path}")
-    print(f"{'controller':<13} " + " ".join(f"{h:>9}" for h, _ in EVAL_COLUMNS))
+    print(f"{'controller':<16} " + " ".join(f"{h:>9}" for h, _ in EVAL_COLUMNS))
     for name, row in results.items():
-        print(f"{name:<13} " + " ".join(f"{row[k]:>9.4f}" for _, k in EVAL_COLUMNS))
+        print(f"{name:<16} " + " ".join(f"{row[k]:>9.4f}" for _, k in EVAL_COLUMNS))
     print("columns: " + ", ".join(f"{h} = {k}" for h, k in EVAL_COLUMNS))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        payload = {"preset": args.preset, "predictor": predictor, "seeds": seeds, "steps": args.steps,
+        payload = {"preset": args.preset, "set": overrides, "predictor": predictor, "seeds": seeds, "steps": args.steps,
                    "policy": str(policy.path), "results": results}
         Path(args.json).write_text(json.dumps(payload, indent=2))
     return 0

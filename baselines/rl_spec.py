@@ -1,5 +1,6 @@
-"""The gate trainer's run settings (:class:`TrainSpec`), apart from the trainer so that the
-CLI can show its defaults without importing Stable-Baselines3 or torch."""
+"""What one PPO training run is (:class:`TrainSpec`), with no training library imported:
+the CLI builds its help from these defaults at start-up (:mod:`baselines.rl_training`
+trains one)."""
 
 from __future__ import annotations
 
