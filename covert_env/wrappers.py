@@ -54,7 +54,7 @@ from gymnasium.vector import VectorActionWrapper, VectorObservationWrapper
 from gymnasium.vector.utils import batch_space
 
 from .config import ScenarioConfig
-from .observation import central_keys, central_space, dbm_to_w, required_action
+from .observation import central_keys, central_space, required_action
 from .validation import check_real
 
 _F32 = np.float32
@@ -127,7 +127,7 @@ def _check_dict_observation(base: Any) -> None:
 def closed_form_action(env: Any) -> np.ndarray:
     """The observation's ``required_action`` now: (N,) for a single env, (B, N) for a vector env."""
     base = _base(env)
-    action = required_action(dbm_to_w(base.sim.required_power_dbm_next), base.config)
+    action = required_action(base.sim.required_power_dbm_next, base.config)
     return action if hasattr(base, "num_envs") else action[0]
 
 

@@ -149,9 +149,9 @@ def test_the_rl_note_names_the_missing_row_and_a_command_that_writes_the_file_it
 
     notes = []
     resources = Resources(note=notes.append, progress=False)
-    assert resources.plan(pairing("rl", "gkae+tracker"), make_config("hard"), "hard") is None
+    assert resources.plan(pairing("rl_gate", "gkae+tracker"), make_config("hard"), "hard") is None
     (note,) = notes
-    assert "row rl+gkae+tracker is not available on this task (preset 'hard')" in note
+    assert "row rl_gate+gkae+tracker is not available on this task (preset 'hard')" in note
     line = note.split("make it with `")[1].split("`")[0]
     assert line == train_command("hard", "central", "gkae+tracker")
     args = cli.build_parser().parse_args(shlex.split(line)[1:])
