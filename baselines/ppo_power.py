@@ -18,17 +18,21 @@ Reward, per node, from the env's reward terms: ``r_n = satisfaction_reward *
 1[n has C out-links] - c_n - power_penalty * P_n / Pmax``, with the network's
 detection cost ``D = w * N * detection_penalty * p`` (p the network's
 detection probability, w = ``detection_weight``) charged as
+``c_n = D * ((1 - b) + b * N * blame_n)``, b = ``blame_share``:
 
-* ``credit="exact"``: ``c_n = D``. A node's power changes its own links and
-  power and the network's detection, nothing else, so with w = 1 the gradient
-  of r_n in node n's action is that of N x the env's reward. But under a
-  threshold detector p is flat (1) far above the threshold: no signal there.
-* ``credit="blame"`` (default): ``c_n = D * N * blame_n``, the same total
-  split in proportion to node n's part of the power received at the detecting
-  UAVs (weighted by their detection probabilities; sum_n blame_n = 1): a node
-  that adds more of what a warden hears pays more, and lowering its power
-  lowers its charge even where p stays 1. The blame uses the true UAV
-  positions: a training signal only, never an input of the policy.
+* the part ``(1 - b) D`` is exact credit: a node's power changes its own
+  links and power and the network's detection, nothing else, so with b = 0
+  and w = 1 the gradient of r_n in node n's action is that of N x the env's
+  reward. But under a threshold detector p is flat (1) far above the
+  threshold, so that part gives no signal there;
+* the part ``b N blame_n D`` splits the same amount in proportion to node n's
+  part of the power received at the detecting UAVs (weighted by their
+  detection probabilities; sum_n blame_n = 1): a node that adds more of what
+  a warden hears pays more, and lowering its power lowers its charge even
+  where p stays 1 (the loudest first, as the covertness-first MILP silences).
+
+The totals are the same for every b (sum_n c_n = N D). The blame uses the
+true UAV positions: a training signal only, never an input of the policy.
 
 Discount: with the default observation (no warden feedback) the powers change
 no later observation or reward, so every step is a contextual bandit and
@@ -63,7 +67,6 @@ from .power_net import KINDS, POWER_FEATURE_VERSION, central_rows, make_net, row
 LOG_COLUMNS = ("env_steps", "wall_s", "cpu_s", "episode", "train_reward", "train_detection_rate",
                "train_link_satisfaction", "eval_reward", "eval_detection_rate", "eval_link_satisfaction",
                "eval_mean_power_mw", "action_std", "approx_kl", "env_s", "policy_s", "update_s")
-CREDITS = ("blame", "exact")
 #: held-out evaluation seeds start here (the benchmark's seeds are small integers, training's are huge)
 EVAL_SEED = 7_000_000
 
@@ -94,7 +97,7 @@ class PowerSpec:
     log_std_final: float | None = None  # None: the log std is learned; else fixed, linear from init to this
     std_decay_steps: int = 2_000_000  # env steps over which a fixed log std goes from init to final
     detection_weight: float = 1.0
-    credit: str = "blame"  # how the network's detection cost is charged to the nodes (node_rewards)
+    blame_share: float = 0.2  # how much of the detection charge follows each node's blame (node_rewards)
     eval_every: int = 1  # episodes between evaluations
     eval_envs: int = 32
     eval_steps: int = 400
@@ -102,7 +105,7 @@ class PowerSpec:
 
     def validate(self) -> "PowerSpec":
         check_choice("kind", self.kind, KINDS)
-        check_choice("credit", self.credit, CREDITS)
+        check_real("blame_share", self.blame_share, minimum=0.0, maximum=1.0)
         for name in ("env_steps", "num_envs", "rollout_steps", "episode_steps", "epochs", "minibatches", "hidden",
                      "eval_every", "eval_envs", "eval_steps", "checkpoint_every"):
             check_integer(name, getattr(self, name), minimum=1)
@@ -145,19 +148,16 @@ def detection_blame(config: Any, info: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def node_rewards(config: Any, info: dict[str, np.ndarray], detection_weight: float = 1.0,
-                 credit: str = "blame") -> np.ndarray:
-    """(B, N) per-node training rewards (module docstring): ``credit="exact"`` charges every
-    node the network's detection cost, ``"blame"`` the same total split by each node's part
-    of what the detecting UAVs receive."""
+                 blame_share: float = 0.2) -> np.ndarray:
+    """(B, N) per-node training rewards (module docstring): the network's detection cost D
+    charged to node n as ``D * ((1 - blame_share) + blame_share * N * blame_n)``."""
     g, r = config.ground, config.reward
     P = np.asarray(info["tx_power"], dtype=float)  # (B, N)
     p = np.asarray(info["detection_probability"], dtype=float)[:, None]
     satisfied = np.asarray(info["out_links"]) >= g.required_links
     charge = detection_weight * g.num_nodes * r.detection_penalty * p
-    if credit == "blame":
-        charge = charge * (g.num_nodes * detection_blame(config, info))
-    elif credit != "exact":
-        raise ValueError(f"credit must be one of {list(CREDITS)}, got {credit!r}")
+    if blame_share > 0.0:
+        charge = charge * ((1.0 - blame_share) + blame_share * g.num_nodes * detection_blame(config, info))
     return r.satisfaction_reward * satisfied - charge - r.power_penalty * P / g.max_power_w
 
 
@@ -373,7 +373,7 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
                 buf["logp"][t] = -0.5 * noise ** 2 - net.log_std.detach() - 0.5 * np.log(2 * np.pi)
                 tac = time.process_time()
                 rows_np, reward, info = env.step(np.clip(action.numpy(), -1.0, 1.0))
-                buf["rewards"][t] = torch.from_numpy(node_rewards(config, info, spec.detection_weight, spec.credit)).float()
+                buf["rewards"][t] = torch.from_numpy(node_rewards(config, info, spec.detection_weight, spec.blame_share)).float()
                 stats += [1, reward.mean(), np.mean(info["detected"]), np.mean(info["link_satisfaction"])]
                 timers += [time.process_time() - tac, tac - tic, 0.0]
             tic = time.process_time()

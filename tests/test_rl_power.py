@@ -40,8 +40,8 @@ def _weights(net):
 # ------------------------------------------------------------------- by hand
 
 def test_node_rewards_from_the_envs_reward_terms():
-    """credit="exact": r_n = N x the env's reward minus the other nodes' link and power terms
-    (which node n's action cannot change), step by step, detected or not; credit="blame": the
+    """blame_share=0: r_n = N x the env's reward minus the other nodes' link and power terms
+    (which node n's action cannot change), step by step, detected or not; blame_share=1: the
     same total detection charge, split by each node's part of what the detecting UAV hears."""
     env = gym.make_vec("covert_env:CovertComm-v0", num_envs=3, preset="hard_flocking", predictor="oracle")
     obs, _ = env.reset(seed=4)
@@ -51,11 +51,11 @@ def test_node_rewards_from_the_envs_reward_terms():
     for step in range(30):
         action = obs["required_action"] if step % 3 else np.ones((3, 25), np.float32)  # full power: detected
         obs, reward, _, _, info = env.step(action)
-        r = node_rewards(config, info, credit="exact")
+        r = node_rewards(config, info, blame_share=0.0)
         own = rw.satisfaction_reward * (info["out_links"] >= g.required_links) - rw.power_penalty * info["tx_power"] / g.max_power_w
         others = own.sum(axis=1, keepdims=True) - own
         np.testing.assert_allclose(r, 25 * reward[:, None] - others, rtol=1e-9, atol=1e-9)
-        blamed = node_rewards(config, info)  # the same total charge, split differently
+        blamed = node_rewards(config, info, blame_share=1.0)  # the same total charge, split differently
         np.testing.assert_allclose(blamed.sum(axis=1), r.sum(axis=1), rtol=1e-9, atol=1e-6)
         detected += int(info["detected"].sum())
     assert detected >= 10
@@ -65,14 +65,17 @@ def test_node_rewards_from_the_envs_reward_terms():
             "out_links": np.array([[1, 0, 1, 0]]), "uav_positions": np.array([[[0.0, 0.0, 100.0]]]),
             "node_positions": np.zeros((1, 4, 3)), "uav_detection_probability": np.array([[1.0]])}
     mu = cfg.reward.power_penalty * info["tx_power"][0] / cfg.ground.max_power_w
-    exact = lambda w=1.0: node_rewards(cfg, info, w, credit="exact")[0]
+    exact = lambda w=1.0: node_rewards(cfg, info, w, blame_share=0.0)[0]
     np.testing.assert_allclose(exact(), np.array([1 - 4, -4, 1 - 4, -4]) - mu, rtol=1e-12)
     np.testing.assert_allclose(exact(2.0), np.array([1 - 8, -8, 1 - 8, -8]) - mu)
-    np.testing.assert_allclose(node_rewards(cfg, info)[0], np.array([1 - 16 * 0.75, -16 * 0.25, 1, 0]) - mu, rtol=1e-12)
+    np.testing.assert_allclose(node_rewards(cfg, info, blame_share=1.0)[0], np.array([1 - 16 * 0.75, -16 * 0.25, 1, 0]) - mu,
+                               rtol=1e-12)
+    half = node_rewards(cfg, info, blame_share=0.5)[0]  # half exact, half by blame
+    np.testing.assert_allclose(half, np.array([1 - 2 - 8 * 0.75, -2 - 8 * 0.25, 1 - 2, -2]) - mu, rtol=1e-12)
     info["detection_probability"] = np.array([0.25])  # a radiometer's graded probability
     np.testing.assert_allclose(exact(), np.array([0, -1, 0, -1]) - mu, rtol=1e-12)
-    with pytest.raises(ValueError, match="credit must be one of"):
-        node_rewards(cfg, info, credit="equal")
+    with pytest.raises(ValueError, match="blame_share must be <= 1.0"):
+        PowerSpec(blame_share=1.5).validate()
 
 
 def test_central_rows_regroup_the_scaled_observation_per_node():
