@@ -78,14 +78,14 @@ class PowerSpec:
     preset: str = "hard_flocking"
     predictor: str = "gkae"
     kind: str = "central"
-    env_steps: int = 5_000_000
+    env_steps: int = 10_000_000
     seed: int = 0
-    num_envs: int = 256  # B
+    num_envs: int = 128  # B
     rollout_steps: int = 16  # T
-    episode_steps: int = 800
-    epochs: int = 2
-    minibatches: int = 4
-    learning_rate: float = 3e-4
+    episode_steps: int = 160  # two sensing windows: more layouts per env step
+    epochs: int = 1
+    minibatches: int = 16
+    learning_rate: float = 1e-3
     gamma: float = 0.0
     gae_lambda: float = 0.95
     clip_coef: float = 0.2
@@ -93,15 +93,16 @@ class PowerSpec:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     hidden: int = 64
-    log_std_init: float = -1.5
-    log_std_final: float | None = None  # None: the log std is learned; else fixed, linear from init to this
-    std_decay_steps: int = 2_000_000  # env steps over which a fixed log std goes from init to final
+    log_std_init: float = -2.5
+    log_std_final: float | None = -4.0  # None: the log std is learned; else fixed, linear from init to this
+    std_decay_steps: int = 8_000_000  # env steps over which a fixed log std goes from init to final
     detection_weight: float = 1.0
     blame_share: float = 0.2  # how much of the detection charge follows each node's blame (node_rewards)
-    eval_every: int = 1  # episodes between evaluations
+    eval_every: int = 10  # episodes between evaluations
     eval_envs: int = 32
     eval_steps: int = 400
-    checkpoint_every: int = 1  # episodes between checkpoints
+    checkpoint_every: int = 5  # episodes between checkpoints
+    init_from: str = ""  # a power policy file (same kind and rows) whose weights start the run; "": fresh
 
     def validate(self) -> "PowerSpec":
         check_choice("kind", self.kind, KINDS)
@@ -328,6 +329,15 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
     F = row_size(config, spec.kind)
     torch.manual_seed(spec.seed)
     net = make_net(F, spec.kind, spec.hidden, spec.log_std_init)
+    if spec.init_from:
+        from .rl_power import load_power_policy
+
+        start_net, _ = load_power_policy(spec.init_from, spec.kind)
+        if dict(start_net.named_parameters()).keys() != dict(net.named_parameters()).keys() or any(
+                a.shape != b.shape for a, b in zip(start_net.parameters(), net.parameters())):
+            raise ValueError(f"init_from={spec.init_from!r} holds a network of another size than hidden={spec.hidden}, "
+                             f"{F} columns")
+        net.load_state_dict(start_net.state_dict())
     if spec.log_std_final is not None:
         net.log_std.requires_grad_(False)
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=spec.learning_rate, eps=1e-5)

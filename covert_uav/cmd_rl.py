@@ -89,7 +89,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--eval-every", type=int, default=_P.eval_every, help="--algo ppo: episodes between evaluations")
     p.add_argument("--eval-envs", type=int, default=_P.eval_envs, help="--algo ppo: held-out scenarios per evaluation")
     p.add_argument("--eval-steps", type=int, default=_P.eval_steps, help="--algo ppo: steps per evaluation")
-    p.add_argument("--checkpoint-every", type=int, default=1, help="episodes between checkpoints")
+    p.add_argument("--checkpoint-every", type=int, default=None,
+                   help=f"episodes between checkpoints; None: {_P.checkpoint_every} for --algo ppo, "
+                        f"{_D.checkpoint_every} for --algo gate")
+    p.add_argument("--init-from", default="", help="--algo ppo: a power policy file whose weights start the run")
     p.add_argument("--out", default=None, help="policy file, with --engine rllib a checkpoint folder; None: "
                                                "outputs/train-rl/<controller>_<preset>.pt (--algo gate: "
                                                "ppo_<preset>.zip; rllib: rllib_<controller>_<preset>)")
@@ -139,7 +142,7 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
             episode_steps=_pick(args.episode_steps, _D.episode_steps), batch_size=args.batch_size,
             n_epochs=_pick(args.epochs, _D.n_epochs), learning_rate=_pick(args.learning_rate, _D.learning_rate),
             detection_weight=_pick(args.detection_weight, _D.detection_weight if args.algo == "gate" else 1.0),
-            checkpoint_every=args.checkpoint_every,
+            checkpoint_every=_pick(args.checkpoint_every, _D.checkpoint_every),
         ).validate()
         return engine, spec
     spec = PowerSpec(
@@ -150,7 +153,8 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
         hidden=args.hidden, log_std_init=args.log_std_init, log_std_final=args.log_std_final,
         std_decay_steps=args.std_decay_steps, blame_share=args.blame_share, ent_coef=args.ent_coef,
         detection_weight=_pick(args.detection_weight, _P.detection_weight), eval_every=args.eval_every,
-        eval_envs=args.eval_envs, eval_steps=args.eval_steps, checkpoint_every=args.checkpoint_every,
+        eval_envs=args.eval_envs, eval_steps=args.eval_steps,
+        checkpoint_every=_pick(args.checkpoint_every, _P.checkpoint_every), init_from=args.init_from,
     ).validate()
     return engine, spec
 

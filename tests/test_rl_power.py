@@ -23,7 +23,7 @@ from covert_uav import cli
 torch.set_num_threads(1)
 
 TINY = dict(preset="hard_flocking", predictor="constant_velocity", num_envs=2, rollout_steps=8, episode_steps=16,
-            minibatches=2, hidden=16, eval_envs=1, eval_steps=4)
+            minibatches=2, hidden=16, eval_envs=1, eval_steps=4, eval_every=1, checkpoint_every=1)
 
 
 @pytest.fixture(scope="module")
@@ -157,6 +157,20 @@ def test_resume_refuses_a_checkpoint_of_another_run(tmp_path):
     train(PowerSpec(**TINY, env_steps=32), out, note=lambda m: None)
     with pytest.raises(ValueError, match="another run.*detection_weight"):
         train(PowerSpec(**TINY, env_steps=64, detection_weight=2.0), out, resume=True, note=lambda m: None)
+
+
+def test_a_run_can_start_from_another_policys_weights(tmp_path, central_file):
+    start, _ = load_power_policy(central_file, "central")
+    out = tmp_path / "warm.pt"
+    train(PowerSpec(**TINY, env_steps=32, learning_rate=1e-12, init_from=str(central_file)), out, note=lambda m: None)
+    warm, meta = load_power_policy(out, "central")
+    for key, value in start.state_dict().items():
+        if key != "log_std":  # the exploration std follows this run's schedule
+            torch.testing.assert_close(warm.state_dict()[key], value, atol=1e-6, rtol=0)
+    assert meta["spec"]["init_from"] == str(central_file)
+    with pytest.raises(ValueError, match="init_from=.*another size than hidden=8"):
+        train(PowerSpec(**{**TINY, "hidden": 8}, env_steps=32, init_from=str(central_file)), tmp_path / "x.pt",
+              note=lambda m: None)
 
 
 def test_spec_errors_name_the_parameter():
