@@ -6,10 +6,11 @@ preset, the same seeds for all, with intervals: a markdown table and a JSON file
 Rows: each ``baselines/models/ppo_*.zip`` (the gates ``rl_gate``, ``rl_gate_shared``) and
 ``rl_power*.pt`` (the plain power policies) with the predictor it was trained with; per
 preset ``per_node`` and ``covert_first`` with GKAE forecasts. Episode e uses env seed
-``seed + e`` (the benchmark's seeds). Each metric is the mean over episodes with a 95%
-bootstrap interval over episodes (detections cluster in episodes, so the episode is the
-unit); ``vs cf`` is the paired difference to ``covert_first`` with GKAE on the same
-episodes, with its bootstrap interval. Training budget columns come from each file's metadata.
+``seed + e`` (the defaults are the benchmark's ``preset_*`` tasks: 16 episodes of 400 steps
+from seed 0). Each metric is pooled over every step with its 95% episode-bootstrap interval
+(:mod:`covert_uav.stats`; one resampling of the episodes for every row of a preset), and
+``vs cf`` is the paired difference to ``covert_first`` with GKAE on the same resampled
+episodes. Training budget columns come from each file's metadata.
 """
 
 from __future__ import annotations
@@ -32,25 +33,6 @@ class Args:
     json: str = ""
 
 
-def bootstrap(values: np.ndarray, reps: int = 4000, seed: int = 0) -> tuple[float, float]:
-    """95% percentile interval of the mean of ``values`` (one per episode)."""
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(values), (reps, len(values)))
-    means = values[idx].mean(axis=1)
-    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
-
-
-def per_episode(result) -> dict[str, np.ndarray]:
-    rec = result.records
-    ep = np.asarray(rec.episode)
-    out = {}
-    for key, values in (("detection_rate", rec.detected), ("link_satisfaction", rec.link_satisfaction),
-                        ("mean_reward", rec.reward)):
-        v = np.asarray(values, dtype=float)
-        out[key] = np.array([v[ep == e].mean() for e in np.unique(ep)])
-    return out
-
-
 def _meta(path: Path) -> dict:
     import zipfile
 
@@ -64,6 +46,7 @@ def main(args: Args) -> list[dict]:
 
     import baselines
     from baselines.rl_policy import MODELS_DIR
+    from covert_uav import stats
     from covert_uav.cmd_rl import load_controller
     from covert_uav.evaluation import run_episodes
 
@@ -87,14 +70,15 @@ def main(args: Args) -> list[dict]:
                               "train_env_steps": meta.get("env_steps", meta.get("env_steps_done")),
                               "train_wall_s": meta.get("wall_s"), "train_cpu_s": meta.get("cpu_s")},
                              run_episodes(controller, preset, seeds, args.steps, predictor=meta["predictor"])))
-        reference = per_episode(runs[0][1])
-        for info, result in runs:
-            eps = per_episode(result)
+        idx = stats.resample_indices(len(seeds), np.random.default_rng(args.seed))
+        estimates = [stats.metric_intervals(result, idx) for _, result in runs]
+        for (info, result), est in zip(runs, estimates):
             row = {"preset": preset, **info, **result.metrics.as_dict()}
-            for key, values in eps.items():
-                row[f"{key}_ci"] = bootstrap(values)
-                row[f"{key}_vs_cf"] = float((values - reference[key]).mean())
-                row[f"{key}_vs_cf_ci"] = bootstrap(values - reference[key])
+            for key in ("detection_rate", "link_satisfaction", "mean_reward"):
+                diff = stats.difference(est[key], estimates[0][key])
+                row[f"{key}_ci"] = (est[key].low, est[key].high)
+                row[f"{key}_vs_cf"] = diff.value
+                row[f"{key}_vs_cf_ci"] = (diff.low, diff.high)
             rows.append(row)
             print(f"{preset} {info['controller']} {info['file']}: detected {row['detection_rate']:.2%}, "
                   f"links {row['link_satisfaction']:.2%}", flush=True)

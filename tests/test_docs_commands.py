@@ -43,7 +43,7 @@ TINY: dict[str, dict[str, str | None]] = {
     "train-rl": {"--timesteps": "160", "--n-envs": "2", "--n-steps": "80", "--episode-steps": "80",
                  "--batch-size": "80", "--no-progress": None},
     "eval-rl": {"--seeds": "1", "--steps": "10"},
-    "benchmarks/rl_results.py": {"--seeds": "1", "--steps": "5"},
+    "benchmarks/rl_results.py": {"--episodes": "2", "--steps": "5"},
     "benchmarks/rl_learning_curves.py": {"--out": "rl_learning_curves.png"},
 }
 
