@@ -35,6 +35,7 @@ class Args:
     num_envs: int = 256  # B of the torch rows
     runners: str = "1,2"  # RLlib env runner counts; empty: no RLlib rows
     rllib_actions: str = "ppo,gate"
+    groups: str = "sb3,torch,gate,rllib"  # which rows: sb3 DummyVecEnv, torch ppo_power, sb3 gate, rllib
     iterations: int = 6
     fragment: int = 400  # RLlib env steps per runner per iteration
     preset: str = "hard_flocking"
@@ -96,13 +97,15 @@ def main(args: Args) -> list[dict]:
     import torch
 
     torch.set_num_threads(1)
-    jobs = [("sb3 DummyVecEnv (8 envs)", lambda: _sb3_dummy(args)),
-            (f"torch ppo_power central (B={args.num_envs})", lambda: _torch_power(args, "central")),
-            (f"torch ppo_power shared (B={args.num_envs})", lambda: _torch_power(args, "shared")),
-            ("sb3 NodeVecEnv gate central (8 envs)", lambda: _sb3_nodes(args, "central")),
-            ("sb3 NodeVecEnv gate shared (8 envs)", lambda: _sb3_nodes(args, "shared"))]
-    jobs += [(f"rllib {a}, {k} env runner(s)", lambda k=k, a=a: _rllib(args, k, a))
+    groups = set(args.groups.split(","))
+    jobs = [("sb3", "sb3 DummyVecEnv (8 envs)", lambda: _sb3_dummy(args)),
+            ("torch", f"torch ppo_power central (B={args.num_envs})", lambda: _torch_power(args, "central")),
+            ("torch", f"torch ppo_power shared (B={args.num_envs})", lambda: _torch_power(args, "shared")),
+            ("gate", "sb3 NodeVecEnv gate central (8 envs)", lambda: _sb3_nodes(args, "central")),
+            ("gate", "sb3 NodeVecEnv gate shared (8 envs)", lambda: _sb3_nodes(args, "shared"))]
+    jobs += [("rllib", f"rllib {a}, {k} env runner(s)", lambda k=k, a=a: _rllib(args, k, a))
              for a in filter(None, args.rllib_actions.split(",")) for k in map(int, filter(None, args.runners.split(",")))]
+    jobs = [(name, job) for group, name, job in jobs if group in groups]
     rows = []
     for name, job in jobs:
         load = os.getloadavg()[0]
@@ -110,15 +113,16 @@ def main(args: Args) -> list[dict]:
         rows.append({"engine": name, "per_wall_s": r["steps"] / r["wall_s"],
                      "per_cpu_s": r["steps"] / r["cpu_s"] if r["cpu_s"] else None, "split": r.get("split"),
                      "load_before": load, "load_after": os.getloadavg()[0]})
-    base = rows[0]["per_cpu_s"]
+    base = rows[0]["per_cpu_s"] or rows[0]["per_wall_s"]
     fmt = lambda x: "-" if x is None else f"{x:.0f}"
     print(f"cores: {os.cpu_count()}; preset {args.preset}, predictor {args.predictor}; torch threads 1\n")
-    print("| training path | env-steps per CPU-s | x first row | env-steps per wall-s | CPU: env / policy / update | "
+    print("| training path | env-steps per CPU-s | x first row (CPU-s, or wall-s where no CPU-s) | env-steps per wall-s | "
+          "CPU: env / policy / update | "
           "load avg before | after |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         split = " / ".join(f"{100 * v:.0f}%" for v in r["split"].values()) if r["split"] else ""
-        ratio = f"{r['per_cpu_s'] / base:.2f}" if r["per_cpu_s"] else ""
+        ratio = f"{(r['per_cpu_s'] or r['per_wall_s']) / base:.2f}"
         print(f"| {r['engine']} | {fmt(r['per_cpu_s'])} | {ratio} | {fmt(r['per_wall_s'])} | {split} | "
               f"{r['load_before']:.1f} | {r['load_after']:.1f} |")
     return rows
