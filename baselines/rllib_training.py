@@ -24,6 +24,7 @@ Needs ``pip install "covert-uav[rllib]"`` (Ray pins gymnasium 1.2.2).
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import time
 from pathlib import Path
@@ -188,6 +189,9 @@ def train_rllib(spec: TrainSpec, out: str | Path, *, resume: bool = False, addre
 
     torch.set_num_threads(threads)
     out = Path(out)
+    # Ray's raylet gives itself 10 s to register by default; on a loaded 2-core machine that fails
+    # ("The current node timed out during startup"). A longer wait unless the user set one.
+    os.environ.setdefault("RAY_raylet_start_wait_time_s", "180")
     ray.init(address=address, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False,
              **({} if address else {"num_cpus": max(num_env_runners + 1, 2)}))
     try:
