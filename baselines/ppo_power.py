@@ -15,7 +15,7 @@ power on the log scale, clipped to [-1, 1] by the env).
   pools (centralised training, decentralised execution).
 
 Reward, per node, from the env's reward terms: ``r_n = satisfaction_reward *
-1[n has C out-links] - c_n - power_penalty * P_n / Pmax``, with the network's
+1[n has C out-links] - c_n - w_P * power_penalty * P_n / Pmax``, with the network's
 detection cost ``D = w * N * detection_penalty * p`` (p the network's
 detection probability, w = ``detection_weight``) charged as
 ``c_n = D * ((1 - b) + b * N * blame_n)``, b = ``blame_share``:
@@ -33,6 +33,12 @@ detection probability, w = ``detection_weight``) charged as
 
 The totals are the same for every b (sum_n c_n = N D). The blame uses the
 true UAV positions: a training signal only, never an input of the policy.
+
+``w_P`` = ``power_weight`` weights the env's power term. Above tau_n(C) more
+power buys nothing, and the env's own power penalty (0.1 x P / Pmax, 0.001
+for a node at 1 mW) is the only force that pulls a policy's mean back
+towards tau_n(C) where no warden is near; with w_P = 1 the mean drifts up
+there (nothing resists it) until the extra power is detected near a UAV.
 
 Discount: with the default observation (no warden feedback) the powers change
 no later observation or reward, so every step is a contextual bandit and
@@ -78,7 +84,7 @@ class PowerSpec:
     preset: str = "hard_flocking"
     predictor: str = "gkae"
     kind: str = "central"
-    env_steps: int = 10_000_000
+    env_steps: int = 8_000_000
     seed: int = 0
     num_envs: int = 128  # B
     rollout_steps: int = 16  # T
@@ -95,9 +101,10 @@ class PowerSpec:
     hidden: int = 64
     log_std_init: float = -2.5
     log_std_final: float | None = -4.0  # None: the log std is learned; else fixed, linear from init to this
-    std_decay_steps: int = 8_000_000  # env steps over which a fixed log std goes from init to final
+    std_decay_steps: int = 6_000_000  # env steps over which a fixed log std goes from init to final
     detection_weight: float = 1.0
     blame_share: float = 0.2  # how much of the detection charge follows each node's blame (node_rewards)
+    power_weight: float = 10.0  # weight of the env's power term: the only pull on power above tau_n(C)
     eval_every: int = 10  # episodes between evaluations
     eval_envs: int = 32
     eval_steps: int = 400
@@ -107,6 +114,7 @@ class PowerSpec:
     def validate(self) -> "PowerSpec":
         check_choice("kind", self.kind, KINDS)
         check_real("blame_share", self.blame_share, minimum=0.0, maximum=1.0)
+        check_real("power_weight", self.power_weight, minimum=0.0)
         for name in ("env_steps", "num_envs", "rollout_steps", "episode_steps", "epochs", "minibatches", "hidden",
                      "eval_every", "eval_envs", "eval_steps", "checkpoint_every"):
             check_integer(name, getattr(self, name), minimum=1)
@@ -149,9 +157,10 @@ def detection_blame(config: Any, info: dict[str, np.ndarray]) -> np.ndarray:
 
 
 def node_rewards(config: Any, info: dict[str, np.ndarray], detection_weight: float = 1.0,
-                 blame_share: float = 0.2) -> np.ndarray:
+                 blame_share: float = 0.2, power_weight: float = 1.0) -> np.ndarray:
     """(B, N) per-node training rewards (module docstring): the network's detection cost D
-    charged to node n as ``D * ((1 - blame_share) + blame_share * N * blame_n)``."""
+    charged to node n as ``D * ((1 - blame_share) + blame_share * N * blame_n)``; the env's
+    power term weighted by ``power_weight``."""
     g, r = config.ground, config.reward
     P = np.asarray(info["tx_power"], dtype=float)  # (B, N)
     p = np.asarray(info["detection_probability"], dtype=float)[:, None]
@@ -159,7 +168,7 @@ def node_rewards(config: Any, info: dict[str, np.ndarray], detection_weight: flo
     charge = detection_weight * g.num_nodes * r.detection_penalty * p
     if blame_share > 0.0:
         charge = charge * ((1.0 - blame_share) + blame_share * g.num_nodes * detection_blame(config, info))
-    return r.satisfaction_reward * satisfied - charge - r.power_penalty * P / g.max_power_w
+    return r.satisfaction_reward * satisfied - charge - power_weight * r.power_penalty * P / g.max_power_w
 
 
 # ------------------------------------------------------------------ environments
@@ -383,7 +392,8 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
                 buf["logp"][t] = -0.5 * noise ** 2 - net.log_std.detach() - 0.5 * np.log(2 * np.pi)
                 tac = time.process_time()
                 rows_np, reward, info = env.step(np.clip(action.numpy(), -1.0, 1.0))
-                buf["rewards"][t] = torch.from_numpy(node_rewards(config, info, spec.detection_weight, spec.blame_share)).float()
+                r_nodes = node_rewards(config, info, spec.detection_weight, spec.blame_share, spec.power_weight)
+                buf["rewards"][t] = torch.from_numpy(r_nodes).float()
                 stats += [1, reward.mean(), np.mean(info["detected"]), np.mean(info["link_satisfaction"])]
                 timers += [time.process_time() - tac, tac - tic, 0.0]
             tic = time.process_time()

@@ -81,6 +81,8 @@ def register(subparsers: Any) -> None:
                    help="--algo ppo: a fixed log std going linearly from --log-std-init to this; None: learned")
     p.add_argument("--std-decay-steps", type=int, default=_P.std_decay_steps,
                    help="--algo ppo: env steps over which the fixed log std decays")
+    p.add_argument("--power-weight", type=float, default=_P.power_weight,
+                   help="--algo ppo: weight of the env's power penalty in the training reward")
     p.add_argument("--blame-share", type=float, default=_P.blame_share,
                    help="--algo ppo: share of the detection charge split by each node's part of what the warden hears")
     p.add_argument("--detection-weight", type=float, default=None,
@@ -151,7 +153,8 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
         episode_steps=_pick(args.episode_steps, _P.episode_steps), epochs=_pick(args.epochs, _P.epochs),
         minibatches=args.minibatches, learning_rate=_pick(args.learning_rate, _P.learning_rate), gamma=args.gamma,
         hidden=args.hidden, log_std_init=args.log_std_init, log_std_final=args.log_std_final,
-        std_decay_steps=args.std_decay_steps, blame_share=args.blame_share, ent_coef=args.ent_coef,
+        std_decay_steps=args.std_decay_steps, blame_share=args.blame_share, power_weight=args.power_weight,
+        ent_coef=args.ent_coef,
         detection_weight=_pick(args.detection_weight, _P.detection_weight), eval_every=args.eval_every,
         eval_envs=args.eval_envs, eval_steps=args.eval_steps,
         checkpoint_every=_pick(args.checkpoint_every, _P.checkpoint_every), init_from=args.init_from,
