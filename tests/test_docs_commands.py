@@ -41,7 +41,7 @@ TINY: dict[str, dict[str, str | None]] = {
     "eval-family": {"--preset-flights": "2"},
     "sweep-koopman-dim": {"--dims": "2", "--epochs": "1", "--quiet": None},
     "train-rl": {"--timesteps": "160", "--n-envs": "2", "--n-steps": "80", "--episode-steps": "80",
-                 "--batch-size": "80", "--no-progress": None},
+                 "--batch-size": "80", "--eval-envs": "2", "--eval-steps": "10", "--no-progress": None},
     "eval-rl": {"--seeds": "1", "--steps": "10"},
     "benchmarks/rl_results.py": {"--episodes": "2", "--steps": "5"},
     "benchmarks/rl_learning_curves.py": {"--out": "rl_learning_curves.png"},

@@ -240,9 +240,13 @@ def test_edited_or_damaged_files_are_refused_naming_the_file(tmp_path, central_f
 SHIPPED = sorted(MODELS_DIR.glob("rl_power*.pt"))
 
 
-def test_power_policies_ship_for_the_hard_presets():
-    assert shipped_power_presets("central") == shipped_power_presets("shared") == ["hard", "hard_flocking",
-                                                                                    "hard_flocking_noisy"]
+def test_power_policies_ship_for_the_target_preset_with_metadata_and_curve():
+    """hard_flocking (the issue's target preset) ships both kinds; every shipped file is listed by its preset."""
+    for kind in ("central", "shared"):
+        presets = shipped_power_presets(kind)
+        assert "hard_flocking" in presets
+        assert {power_policy_path(p, kind) for p in presets} == {p for p in SHIPPED if json.loads(
+            p.with_suffix(".json").read_text())["kind"] == kind}
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])

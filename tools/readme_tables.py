@@ -194,6 +194,32 @@ def eval_rl_table(payload: dict[str, Any]) -> str:
     return _markdown(header, body) + "\n\n" + note
 
 
+def rl_results_table(payload: dict[str, Any]) -> str:
+    """``python benchmarks/rl_results.py --json``: every shipped policy against ``covert_first`` and
+    ``per_node`` on its preset, with 95% episode-bootstrap intervals and paired differences."""
+    pp = lambda x: f"{100 * x:.1f}"
+    ci = lambda lo_hi: f"[{pp(lo_hi[0])}, {pp(lo_hi[1])}]"
+    body = []
+    for r in payload["rows"]:
+        budget = ""
+        if r.get("train_env_steps"):
+            cpu = r.get("train_cpu_s")
+            budget = f"{r['train_env_steps']:,}, " + (f"{cpu:.0f} CPU s" if cpu else f"{r['train_wall_s']:.0f} wall s")
+        body.append([r["preset"], r["controller"], r["predictor"],
+                     f"{pp(r['detection_rate'])} {ci(r['detection_rate_ci'])}",
+                     f"{pp(r['detection_rate_vs_cf'])} {ci(r['detection_rate_vs_cf_ci'])}",
+                     f"{pp(r['link_satisfaction'])} {ci(r['link_satisfaction_ci'])}",
+                     f"{pp(r['link_satisfaction_vs_cf'])} {ci(r['link_satisfaction_vs_cf_ci'])}",
+                     f"{r['mean_power_mw']:.3f}", f"{r['decision_ms_median']:.2f}", budget])
+    seeds = payload["seeds"]
+    note = (f"Env seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} episodes), {payload['steps']} steps each; pooled over "
+            "steps [95% episode-bootstrap interval]; vs cf: the paired difference to covert_first with GKAE on the "
+            "same resampled episodes, percentage points; links: node-steps with at least C out-links.")
+    header = ["preset", "controller", "predictor", "detected %", "vs cf", "links %", "vs cf", "power mW",
+              "decision ms", "trained (env steps, time)"]
+    return _markdown(header, body) + "\n\n" + note
+
+
 def throughput_table(payload: dict[str, Any]) -> str:
     """``python benchmarks/throughput.py --json``: env-steps/s of every env form, with the reference."""
     rows = payload["rows"]
@@ -297,6 +323,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "tracker": ("tracker_benchmark.json", tracker_table, ("benchmarks/tracker_benchmark.py",)),
     "reproduce": ("reproduce.json", reproduce_claims, ("reproduce",)),
     "eval_rl": ("eval_rl.json", eval_rl_table, ("eval-rl",)),
+    "rl_results": ("rl_results.json", rl_results_table, ("benchmarks/rl_results.py",)),
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
