@@ -314,3 +314,21 @@ def test_the_cli_parser_imports_no_heavy_library():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[1])
     assert out.stdout.strip() == "[]"
+
+
+def test_rl_results_table_renders_intervals_differences_and_budget_by_hand():
+    from tools.readme_tables import SOURCES, rl_results_table
+
+    row = {"preset": "hard_flocking", "controller": "rl_power", "predictor": "gkae", "detection_rate": 0.0125,
+           "detection_rate_ci": (0.005, 0.02), "detection_rate_vs_cf": 0.0125, "detection_rate_vs_cf_ci": (0.004, 0.021),
+           "link_satisfaction": 0.9, "link_satisfaction_ci": (0.89, 0.91), "link_satisfaction_vs_cf": -0.09,
+           "link_satisfaction_vs_cf_ci": (-0.1, -0.08), "mean_power_mw": 0.7, "decision_ms_median": 0.123,
+           "train_env_steps": 3_000_000, "train_cpu_s": 700.4, "train_wall_s": 2000.0}
+    text = rl_results_table({"seeds": [0, 1, 2], "steps": 400, "rows": [row, {**row, "controller": "per_node",
+                                                                             "train_env_steps": None}]})
+    lines = text.splitlines()
+    assert lines[2] == ("| hard_flocking | rl_power | gkae | 1.2 [0.5, 2.0] | 1.2 [0.4, 2.1] | 90.0 [89.0, 91.0] | "
+                        "-9.0 [-10.0, -8.0] | 0.700 | 0.12 | 3,000,000, 700 CPU s |")
+    assert lines[3].endswith("| 0.700 | 0.12 |  |")
+    assert "Env seeds 0..2 (3 episodes), 400 steps each" in text
+    assert SOURCES["rl_results"][0] == "rl_results.json"
