@@ -425,6 +425,7 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
                                      "wall_s": row["wall_s"], "cpu_s": row["cpu_s"]})
     wall = wall_before + time.time() - t0
     cpu = cpu_before + time.process_time() - c0
+    write_log(log_path, log)  # the curve of this policy (a run stopped past a checkpoint left later rows)
     meta = policy_metadata(spec, command, env_steps=episode * spec.episode_env_steps, wall_s=round(wall, 1),
                            cpu_s=round(cpu, 1))
     save_power_policy(out, net, meta)

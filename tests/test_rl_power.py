@@ -152,6 +152,23 @@ def test_resumed_run_gives_the_uninterrupted_weights(tmp_path, central_file):
                            first.state_dict()["encoder.0.weight"])
 
 
+def test_a_run_stopped_early_ships_the_checkpoints_policy_and_its_curve(tmp_path, central_file):
+    """A run killed past a checkpoint (its CSV has later rows), resumed with a smaller budget, writes the
+    policy of that checkpoint (the weights of an uninterrupted run of that budget) and the curve up to it."""
+    out = tmp_path / "stopped.pt"  # episodes of 2 envs x 16 steps = 32 env steps
+    train(PowerSpec(**{**TINY, "checkpoint_every": 2}, env_steps=128), out, note=lambda m: None)
+    (checkpoint_dir(out) / "episode_000004.pt").unlink()  # as if killed after episode 4's log row
+    assert len(out.with_suffix(".csv").read_text().splitlines()) == 1 + 4
+    notes = []
+    train(PowerSpec(**{**TINY, "checkpoint_every": 2}, env_steps=64), out, resume=True, note=notes.append)
+    assert "at 64 env steps" in notes[0]
+    lines = out.with_suffix(".csv").read_text().splitlines()
+    assert [int(line.split(",")[0]) for line in lines[1:]] == [32, 64]
+    for key, value in _weights(load_power_policy(central_file, "central")[0]).items():
+        assert torch.equal(load_power_policy(out, "central")[0].state_dict()[key], value), key
+    assert json.loads(out.with_suffix(".json").read_text())["env_steps"] == 64
+
+
 def test_resume_refuses_a_checkpoint_of_another_run(tmp_path):
     out = tmp_path / "r.pt"
     train(PowerSpec(**TINY, env_steps=32), out, note=lambda m: None)
