@@ -40,6 +40,8 @@ INFO_DOC: dict[str, str] = {
     "connected": "whether the two-way link graph is one component",
     "connected_pairs": "share of node pairs that reach each other over two-way links",
     "largest_component": "share of the nodes in the largest component of that graph",
+    "sink_reach": "share of the nodes in a component with one of the config's sink_nodes (none named: "
+                  "largest_component)",
     "link_satisfaction": "share of nodes with at least C out-links",
     "forecast_next": "(L, 3) m, the forecast UAV positions for the next step",
     "steps_since_sensing": "steps since the last sensing instant",

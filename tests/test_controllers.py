@@ -283,7 +283,7 @@ def test_malformed_observations_raise_clear_errors():
 
 
 def test_registry_and_options_errors():
-    assert set(OFFLINE) == {"uniform", "per_node", "two_way", "covert_first", "full_power", "silence"}
+    assert set(OFFLINE) == {"uniform", "per_node", "two_way", "covert_first", "covert_connected", "full_power", "silence"}
     assert {"rl_gate", "rl_gate_shared", "rl_power", "rl_power_shared"} <= set(baselines.available())
     with pytest.warns(DeprecationWarning, match="'rl' is now called 'rl_gate'"):
         assert baselines.canonical("rl") == "rl_gate"

@@ -4,7 +4,8 @@ Each table lives between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` in
 whichever page holds it (README.md or any ``docs/*.md``; :func:`pages` lists them) and is
 rebuilt from ``docs/results/<file>.json``, written by the command in :data:`SOURCES`::
 
-    python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores), then rewrite
+    python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores, and the mutation
+                                           # run's 30 more: --run TABLE ... for some), then rewrite
     python -m tools.readme_tables          # rewrite every page from the JSON files as they are
     python -m tools.readme_tables --check  # exit 1 if a page is out of date or a table is in no page
 
@@ -21,6 +22,8 @@ import re
 import sys
 from pathlib import Path
 from typing import Any, Callable
+
+from tools.connectivity_tables import connectivity_scale_table, connectivity_table
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
@@ -221,13 +224,20 @@ def rl_results_table(payload: dict[str, Any]) -> str:
 
 
 def throughput_table(payload: dict[str, Any]) -> str:
-    """``python benchmarks/throughput.py --json``: env-steps/s of every env form, with the reference."""
+    """``python benchmarks/throughput.py --json``: env-steps/s of every env form, with the reference
+    (the ratio is of CPU-time rates, the less load-sensitive ones)."""
     rows = payload["rows"]
-    ref = next((r["env_steps_per_s"] for r in rows if r["env"].startswith("mpe2")), float("nan"))
+    ref = next((r["cpu_env_steps_per_s"] for r in rows if r["env"].startswith("mpe2")), float("nan"))
     body = [[r["env"], r["size"], f"{r['env_steps_per_s']:.0f}", f"{r['cpu_env_steps_per_s']:.0f}",
-             f"{r['env_steps_per_s'] / ref:.1f}", f"{r['mb_per_env']:.3f}", f"{r['reset_s']:.3f}"] for r in rows]
-    note = (f"One thread; wall-clock and CPU-time env-steps/s (median of timed runs), memory per sub-env and the "
-            f"time of one reset of the batch; load average {payload['load_average']:.1f} during the run.")
+             f"{r['cpu_env_steps_per_s'] / ref:.1f}", f"{r['mb_per_env']:.3f}", f"{r['reset_s']:.3f}"] for r in rows]
+    backend = payload.get("backend", "numpy")
+    note = (f"One thread, {backend} kernels; wall-clock and CPU-time env-steps/s (median of "
+            f"{payload.get('repeats', 3)} timed runs), memory per sub-env and the time of one reset of the batch; "
+            f"load average {payload['load_average']:.1f} during the run.")
+    compiled = payload.get("compile") or {}
+    if compiled:
+        note += (f" The compiled kernels took {compiled['first_s']:.1f} CPU s to compile in a first process and "
+                 f"{compiled['cached_s']:.2f} CPU s to load from numba's cache in a second.")
     header = ["environment", "size", "env-steps/s", "cpu env-steps/s", "x simple_spread", "MB/env", "reset (s)"]
     return _markdown(header, body) + "\n\n" + note
 
@@ -311,6 +321,25 @@ def family_table(payload: dict[str, Any]) -> str:
     return _markdown(["member", "kind", *names], body) + "\n\n" + note
 
 
+def mutations_table(rows: list[dict[str, Any]]) -> str:
+    """``tools/mutate.py --json``: each mutation, what it breaks, and the test that killed it
+    (or why it is equivalent)."""
+    from tools.mutations import MUTATIONS
+
+    notes = {m.id: m.note for m in MUTATIONS}
+    body = []
+    for r in rows:
+        change = r["change"].replace("\n", " ").replace("|", "\\|")
+        by = r["detail"]
+        if r["status"] == "killed" and by.startswith(("FAILED ", "ERROR ")):
+            by = "`" + by.split(" ", 1)[1].split(" - ")[0].replace("tests/", "") + "`"
+        body.append([r["id"], f"`{r['path']}`", notes.get(r["id"], ""), f"`{change}`", r["status"], by.replace("|", "\\|")])
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("killed", "equivalent", "survived", "stale", "not run")}
+    summary = (f"{len(rows)} mutations: {counts['killed']} killed, {counts['equivalent']} equivalent, "
+               f"{counts['survived']} unexplained survivors, {counts['stale']} stale, {counts['not run']} not run.")
+    return _markdown(["id", "file", "what it breaks", "change", "result", "killed by (or why equivalent)"], body) + "\n\n" + summary
+
+
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
 #: ``covert-uav`` arguments, or a script under benchmarks/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
@@ -327,6 +356,11 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
+    "connectivity": ("connectivity.json", connectivity_table,
+                     ("benchmark", "--no-plots", "--suite", "connectivity", "--workers", "2")),
+    "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table,
+                           ("benchmarks/covert_connectivity_scale.py",)),
+    "mutations": ("mutations.json", mutations_table, ("tools/mutate.py",)),
 }
 
 
