@@ -41,7 +41,8 @@ def read_log(path: Path) -> dict[str, np.ndarray]:
         rows = list(csv.DictReader(f))
     if not rows:
         raise ValueError(f"training log {str(path)!r} has no rows")
-    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+    # a power policy's log evaluates every few episodes: the other rows leave those cells empty (NaN here)
+    return {k: np.array([float(r[k]) if r[k] not in ('', None) else np.nan for r in rows]) for k in rows[0]}
 
 
 def running_mean(x: np.ndarray, window: int) -> np.ndarray:

@@ -349,3 +349,23 @@ def test_rl_results_table_renders_intervals_differences_and_budget_by_hand():
     assert lines[3].endswith("| 0.700 | 0.12 |  |")
     assert "Env seeds 0..2 (3 episodes), 400 steps each" in text
     assert SOURCES["rl_results"][0] == "rl_results.json"
+
+
+def test_power_learning_curves_read_logs_whose_rows_are_evaluated_every_few_episodes(tmp_path, central_file):
+    """Rows between evaluations leave the eval cells empty: they read as NaN and the figure plots the rest."""
+    from scripts import load_script
+
+    module = load_script("benchmarks/rl_learning_curves.py")
+    lines = central_file.with_suffix(".csv").read_text().splitlines()
+    header = lines[0].split(",")
+    row = lines[1].split(",")
+    for col in ("eval_reward", "eval_detection_rate", "eval_link_satisfaction", "eval_mean_power_mw"):
+        row[header.index(col)] = ""
+    log_path = tmp_path / "rl_power_tiny.csv"
+    log_path.write_text("\n".join([lines[0], ",".join(row), *lines[2:]]) + "\n")
+    log = module.read_log(log_path)
+    assert np.isnan(log["eval_detection_rate"][0]) and np.isfinite(log["eval_detection_rate"][1:]).all()
+    assert log["env_steps"].tolist() == [32.0, 64.0]
+    out = tmp_path / "power.png"
+    module.power_curves([log_path], module.Args(models=str(tmp_path), power_out=str(out), references=""))
+    assert out.stat().st_size > 10_000
