@@ -137,7 +137,7 @@ def test_tables_fit_100_columns_with_no_cut_cell():
         if "+" in label and row.plan.pairing.predictor:
             assert tables.readable(label, row.role) in text, label
     for needed in ("-99.9 [-99.9,99.9]", "-123 [-1000,1000]", "(bound)", "(baseline)",
-                   "oracle, default margin", "gkae+tracker, calibrated x0.25", "rl (gkae, its own)"):
+                   "oracle, default margin", "gkae+tracker, calibrated x0.25", "rl_gate (gkae, its own)"):
         assert needed in text, needed
     assert "best covert row" in text and "value of prediction" in text
 
