@@ -270,7 +270,7 @@ def test_power_policies_ship_for_the_target_preset_with_metadata_and_curve():
 def test_shipped_power_policy_loads_acts_and_is_refused_elsewhere(path):
     assert path.stat().st_size < 500_000
     net, meta = load_power_policy(path, json.loads(path.with_suffix(".json").read_text())["kind"])
-    assert json.loads(path.with_suffix(".json").read_text()) == meta
+    assert json.loads(path.with_suffix(".json").read_text()) == json.loads(json.dumps(meta))  # tuples: JSON lists
     assert path.with_suffix(".csv").is_file()
     config = make_config(meta["preset"])
     other = "hard" if meta["preset"] != "hard" else "hard_flocking"
