@@ -334,7 +334,8 @@ def test_the_cli_parser_imports_no_heavy_library():
 
 
 def test_rl_results_table_renders_intervals_differences_and_budget_by_hand():
-    from tools.readme_tables import SOURCES, rl_results_table
+    from tools.readme_tables import SOURCES
+    from tools.rl_tables import rl_results_table
 
     row = {"preset": "hard_flocking", "controller": "rl_power", "predictor": "gkae", "detection_rate": 0.0125,
            "detection_rate_ci": (0.005, 0.02), "detection_rate_vs_cf": 0.0125, "detection_rate_vs_cf_ci": (0.004, 0.021),
