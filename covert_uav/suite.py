@@ -37,16 +37,18 @@ BOUND = "covert_first+oracle:nomargin"
 BASELINE = "covert_first+last_seen:speedmargin"
 
 #: rows of a task that names none: the bound, the baseline, the forecasters driving
-#: covertness-first with their calibrated radii, the closed form (not covert) and the
-#: learned gates (skipped with a note where no policy fits)
+#: covertness-first with their calibrated radii, the closed form (not covert), the learned
+#: gates and the plain RL power policies (skipped with a note where no policy fits)
 DEFAULT_ROWS: tuple[str, ...] = (
     BOUND,
     BASELINE,
     "covert_first+gkae+tracker:calibrated",
     "covert_first+constant_turn:calibrated",
     "per_node+gkae+tracker",
-    "rl",
-    "rl_shared",
+    "rl_gate",
+    "rl_gate_shared",
+    "rl_power",
+    "rl_power_shared",
 )
 #: forecasters whose margin frontier a task sweeps when it names none
 DEFAULT_FRONTIERS: tuple[str, ...] = ("last_seen", "constant_turn", "gkae+tracker")

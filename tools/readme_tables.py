@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from tools.connectivity_tables import connectivity_scale_table, connectivity_table
+from tools.rl_tables import eval_rl_table, rl_results_table
 from tools.suite_tables import frontier_table
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -191,18 +192,6 @@ def reproduce_claims(results: dict[str, Any]) -> str:
     return "\n".join(f"* {line}" for line in claims(results))
 
 
-def eval_rl_table(payload: dict[str, Any]) -> str:
-    """``covert-uav eval-rl --json``: the policy and the references on the same seeds."""
-    body = [[name, f"{r['mean_reward']:.4f}", _pct(r["detection_rate"]), f"{r['link_satisfaction']:.4f}",
-             _pct(r["connected_fraction"]), _g(r["rx_ratio_max"]), _g(r["mean_power_mw"])]
-            for name, r in payload["results"].items()]
-    seeds = payload["seeds"]
-    note = (f"preset {payload['preset']}, {payload['predictor']} forecasts, seeds {seeds[0]}..{seeds[-1]}, "
-            f"{payload['steps']} steps each.")
-    header = ["controller", "mean reward", "detected", "link satisfaction", "connected", "rx max", "power (mW)"]
-    return _markdown(header, body) + "\n\n" + note
-
-
 def throughput_table(payload: dict[str, Any]) -> str:
     """``python benchmarks/throughput.py --json``: env-steps/s of every env form, with the reference
     (the ratio is of CPU-time rates, the less load-sensitive ones)."""
@@ -335,6 +324,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "tracker": ("tracker_benchmark.json", tracker_table, ("benchmarks/tracker_benchmark.py",)),
     "reproduce": ("reproduce.json", reproduce_claims, ("reproduce",)),
     "eval_rl": ("eval_rl.json", eval_rl_table, ("eval-rl",)),
+    "rl_results": ("rl_results.json", rl_results_table, ("benchmarks/rl_results.py",)),
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
