@@ -4,10 +4,10 @@ Every node of every environment is one sub-environment of an SB3 ``VecEnv``
 (:class:`NodeVecEnv`), so one small network with shared weights is trained
 on K*N rows per step (:mod:`baselines.rl_features`). Two sources of rows:
 
-* ``kind="central"`` (controller ``rl``): the native Gymnasium vector env
+* ``kind="central"`` (controller ``rl_gate``): the native Gymnasium vector env
   (``gymnasium.make_vec("covert_env:CovertComm-v0", num_envs=K)``), rows from
   the central unit's Dict observation;
-* ``kind="shared"`` (controller ``rl_shared``): K PettingZoo parallel envs,
+* ``kind="shared"`` (controller ``rl_gate_shared``): K PettingZoo parallel envs,
   rows from each node's own observation (decentralised execution).
 
 Reward (per node, shaped for credit; the env's shared reward is logged):
@@ -358,7 +358,7 @@ def policy_metadata(spec: TrainSpec, command: str) -> dict[str, Any]:
     config = make_config(spec.preset)
     return {
         "algorithm": "PPO",
-        "controller": "rl" if spec.kind == "central" else "rl_shared",
+        "controller": "rl_gate" if spec.kind == "central" else "rl_gate_shared",
         "kind": spec.kind,
         "feature_version": FEATURE_VERSION,
         "preset": spec.preset,

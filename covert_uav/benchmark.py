@@ -33,7 +33,7 @@ from covert_env.validation import did_you_mean, unknown_name
 from .evaluation import METRIC_NAMES
 
 #: controllers that load a trained policy per preset (a row is skipped with a note where none fits)
-LEARNED_CONTROLLERS = ("rl", "rl_shared")
+LEARNED_CONTROLLERS = ("rl_gate", "rl_gate_shared", "rl_power", "rl_power_shared")
 HARD_PRESETS = ("hard", "hard_flocking", "hard_flocking_noisy")
 
 #: (controller, predictor, variant, presets) of the preset rows (``--preset`` and the ``paper``
@@ -58,10 +58,12 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...
     ("covert_first", "constant_turn", "calibrated", None),
     ("full_power", "oracle", "", None),
     ("silence", "oracle", "", None),
-    ("rl", None, "", None),
-    ("rl", "last_seen", "", HARD_PRESETS),
-    ("rl", "gkae+tracker", "", ("hard_flocking_noisy",)),
-    ("rl_shared", None, "", HARD_PRESETS),
+    ("rl_gate", None, "", None),
+    ("rl_gate", "last_seen", "", HARD_PRESETS),
+    ("rl_gate", "gkae+tracker", "", ("hard_flocking_noisy",)),
+    ("rl_gate_shared", None, "", HARD_PRESETS),
+    ("rl_power", None, "", HARD_PRESETS),
+    ("rl_power_shared", None, "", HARD_PRESETS),
 )
 
 VARIANTS = ("nomargin", "speedmargin", "calibrated", "network")
@@ -154,6 +156,7 @@ def parse_token(token: str) -> Pairing | str:
     body, star, scale_text = token.partition("*")
     name, _, rest = body.partition("+")
     predictor, _, variant = rest.partition(":")
+    name = baselines.canonical(name)  # an old name (rl, rl_shared) runs under its new one
     if name not in baselines.available():
         raise unknown_name("controller", name, baselines.available(), prefix=f"--controllers: in {token!r}: ")
     if predictor and predictor not in predictor_names():
@@ -279,15 +282,16 @@ class Resources:
         base = name[: -len(predictors.TRACKED_SUFFIX)] if name.endswith(predictors.TRACKED_SUFFIX) else name
         return self.model_paths.get(name, self.model_paths.get(base))
 
-    def plan(self, p: Pairing, config: Any, preset: str) -> RowPlan | None:
-        """The row's plan on ``config`` (task base preset ``preset``), or None (noted) if it cannot run."""
+    def plan(self, p: Pairing, config: Any, preset: str, policies: Mapping[str, str] | None = None) -> RowPlan | None:
+        """The row's plan on ``config`` (task base preset ``preset``), or None (noted) if it cannot run.
+        ``policies``: {learned controller: policy file} trained for this task (else the preset's)."""
         import baselines
 
         key = f"controller:{p.label}:{preset}:{hash(config)}"
         if key in self._failed:
             return None
         options = dict(BENCHMARK_OPTIONS.get(p.controller, {}))
-        learned = p.controller in LEARNED_CONTROLLERS
+        learned = baselines.ALIASES.get(p.controller, p.controller) in LEARNED_CONTROLLERS
         try:
             if p.variant == "calibrated":
                 options.update(calibrated=p.predictor, radii=self.radii(p.predictor, config))
@@ -295,8 +299,11 @@ class Resources:
                 options.update(_variant_options(p.variant, config, p.predictor))
             if p.scale != 1.0:
                 options["margin_scale"] = p.scale
-            if learned:  # the shipped policy of this preset, trained with this predictor (gkae by default)
+            if learned and p.controller in (policies or {}):  # a policy trained for this task
+                options["path"] = str(policies[p.controller])
+            elif learned:  # the shipped policy of this preset, trained with this predictor (gkae by default)
                 options["preset"] = preset
+            if learned:
                 if p.predictor is not None:
                     options["predictor"] = p.predictor
             controller = baselines.get(p.controller, config, **options)

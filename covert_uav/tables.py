@@ -162,15 +162,22 @@ def headline(result: Any) -> list[str]:
                  f"{_pts(links[best], signed=False)}% links; tied: {', '.join(ties) if ties else 'none'}")
     else:
         line1 = f"best covert row: none of the rows stays at <= {100 * COVERT_LEVEL:g}% detected"
-    if BOUND in result.rows and BASELINE in result.rows:
-        parts = [f"{f} {cell(result.value_of_prediction(f), 1.0, 2)}" for f in result.forecasters() if f != "last_seen"]
+    gap = result.difference(BOUND, "link_satisfaction", BASELINE) if BOUND in result.rows and BASELINE in result.rows else None
+    if gap is not None and not gap.excludes_zero:
+        line2 = (f"value of prediction: the bound and last_seen:speedmargin tie on links ({_pts(gap)} pts): "
+                 "forecasting cannot matter on this task")
+    elif gap is not None:
+        swept = [f for f in result.forecasters() if f != "last_seen" or len(result.curve(f).points) > 2]
+        parts = [f"{f}{' (its margin swept)' if f == 'last_seen' else ''} {cell(result.value_of_prediction(f), 1.0, 2)}"
+                 for f in swept]
         line2 = (f"value of prediction (share closed of the links gap from last_seen:speedmargin "
                  f"{_pts(links[BASELINE], signed=False)}% to the bound {_pts(links[BOUND], signed=False)}%, "
                  f"at <= 1% detected): " + ("; ".join(parts) if parts else "no forecaster row"))
     else:
         line2 = "value of prediction: needs the bound and the baseline rows"
-    gkae = next((l for l in labels if result.rows[l].plan.controller == "covert_first"
-                 and result.rows[l].plan.predictor.startswith("gkae")), None)
+    driven = [l for l in labels if result.rows[l].plan.controller == "covert_first"
+              and result.rows[l].plan.predictor.startswith("gkae")]
+    gkae = next((l for l in driven if l.endswith(":calibrated")), driven[0] if driven else None)
     rl = [l for l in labels if result.rows[l].plan.controller.startswith("rl")]
     if gkae is None:
         line3 = "GKAE-driven control: no covert_first+gkae row on this task"
@@ -179,7 +186,7 @@ def headline(result: Any) -> list[str]:
                   f"{_pts(result.difference(gkae, 'detection_rate', l), 2)} pts detected" for l in rl]
         if BOUND in result.rows:
             versus.append(f"vs bound: {_pts(result.difference(gkae, 'link_satisfaction', BOUND))} pts links")
-        line3 = f"{gkae} " + ("; ".join(versus) if versus else "(no RL row fits this task)")
+        line3 = f"{gkae} " + ("; ".join(versus) if versus else "(no bound row)")
         if not rl:
             line3 += "; no RL policy fits this task"
     return [line1, line2, line3]
@@ -187,7 +194,9 @@ def headline(result: Any) -> list[str]:
 
 def task_header(result: Any) -> str:
     task = result.task
-    settings = ", ".join(f"{k}={v}" for k, v in task.overrides.items())
+    settings = ", ".join(f"{k}={v}" for k, v in task.overrides.items() if k not in result.settings)
+    settings += (", " if settings and result.settings else "") + ", ".join(
+        f"--set {k}={v}" for k, v in result.settings.items() if k != "detector")
     return (f"task {task.name}: {task.preset}{' + ' + settings if settings else ''}, detector "
             f"{result.config.detection.detector}; {task.episodes} episodes x "
             f"{task.steps} steps, seeds {task.seed}..{task.seed + task.episodes - 1}\n"

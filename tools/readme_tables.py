@@ -23,10 +23,17 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
+from tools.rl_tables import eval_rl_table, rl_results_table
+from tools.suite_tables import frontier_table
 from tools.table_format import _ci, _g, _markdown, _pct, _tasks
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
+
+
+def _ci_plain(r: dict[str, Any], key: str) -> str:
+    low, high = r.get("ci", {}).get(key, (None, None))
+    return "-" if r[key] is None else _g(r[key]) + ("" if low is None else f" [{_g(low)}, {_g(high)}]")
 
 
 def suite_table(payload: dict[str, Any]) -> str:
@@ -45,7 +52,7 @@ def suite_table(payload: dict[str, Any]) -> str:
                 f"{100 * d['value']:+.1f} [{100 * d['low']:.1f}, {100 * d['high']:.1f}]"
             name = r["controller"] + (f" ({r['role']})" if r["role"] else "")
             body.append([name, _ci(r, "link_satisfaction"), diff, _ci(r, "detection_rate", 2),
-                         _ci(r, "connected_pairs"), _g(r["mean_power_mw"])])
+                         _ci(r, "connected_pairs"), _ci_plain(r, "mean_power_mw")])
         out.append("\n" + _markdown(["row", "node-steps at C links %", "minus the bound, pts", "steps detected %",
                                       "node pairs connected %", "power (mW)"], body) + "\n")
     return "\n".join(out) + "\ncells: value [95% interval over episodes]; differences are paired (same seeds)."
@@ -159,18 +166,6 @@ def reproduce_claims(results: dict[str, Any]) -> str:
     from covert_uav.reproduce import claims
 
     return "\n".join(f"* {line}" for line in claims(results))
-
-
-def eval_rl_table(payload: dict[str, Any]) -> str:
-    """``covert-uav eval-rl --json``: the policy and the references on the same seeds."""
-    body = [[name, f"{r['mean_reward']:.4f}", _pct(r["detection_rate"]), f"{r['link_satisfaction']:.4f}",
-             _pct(r["connected_fraction"]), _g(r["rx_ratio_max"]), _g(r["mean_power_mw"])]
-            for name, r in payload["results"].items()]
-    seeds = payload["seeds"]
-    note = (f"preset {payload['preset']}, {payload['predictor']} forecasts, seeds {seeds[0]}..{seeds[-1]}, "
-            f"{payload['steps']} steps each.")
-    header = ["controller", "mean reward", "detected", "link satisfaction", "connected", "rx max", "power (mW)"]
-    return _markdown(header, body) + "\n\n" + note
 
 
 def throughput_table(payload: dict[str, Any]) -> str:
@@ -329,6 +324,9 @@ def mutations_table(rows: list[dict[str, Any]]) -> str:
 #: ``covert-uav`` arguments, or a script under benchmarks/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "benchmark": ("benchmark.json", benchmark_table, ("benchmark", "--no-plots")),
+    "frontiers": ("benchmark_frontiers.json", frontier_table,
+                  ("benchmark", "--no-plots", "--frontiers", "last_seen,constant_turn,gkae+tracker", "--scales",
+                   "0,0.5,1,2", "--episodes", "8", "--steps", "450")),
     "radiometer": ("benchmark_radiometer.json", radiometer_table,
                    ("benchmark", "--no-plots", "--detector", "radiometer", "--preset", "hard,hard_flocking",
                     "--controllers", RADIOMETER_ROWS, "--episodes", "3", "--steps", "800")),
@@ -337,6 +335,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "tracker": ("tracker_benchmark.json", tracker_table, ("benchmarks/tracker_benchmark.py",)),
     "reproduce": ("reproduce.json", reproduce_claims, ("reproduce",)),
     "eval_rl": ("eval_rl.json", eval_rl_table, ("eval-rl",)),
+    "rl_results": ("rl_results.json", rl_results_table, ("benchmarks/rl_results.py",)),
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
