@@ -11,6 +11,14 @@ The observers read the simulator's current window row for all B sub-envs and
 return arrays with a leading B axis; the environments take row 0 for a single
 env. What does not depend on the powers is converted once per sensing window. The flat central observation is the Dict's values concatenated in
 the order of :func:`central_flat_layout`.
+
+Warden feedback. Last step's ``last_rx_ratio_log10`` (the true power received at
+the UAVs over P_det) and, per node, ``last_detected`` are the warden's side of the
+channel: a real central unit does not measure them. They are left out by default
+and kept only with ``warden_feedback=True`` (an explicit assumption that the
+network learns, after each step, how close the warden came), in the central
+observation (:data:`WARDEN_CENTRAL_KEYS`) and in each node's row
+(:data:`WARDEN_NODE_COLUMNS`).
 """
 
 from __future__ import annotations
@@ -90,11 +98,11 @@ def forecast_age(sim: CovertSimulator) -> float:
 
 # ----------------------------------------------------------------- central unit
 
-def central_space(config: ScenarioConfig) -> spaces.Dict:
+def central_space(config: ScenarioConfig, warden_feedback: bool = False) -> spaces.Dict:
     """Observation space of the central unit. See :class:`covert_env.gym_env.CovertCommEnv`."""
     N, L = config.ground.num_nodes, config.uav.num_uavs
     span = 2.0 * config.area_m
-    return spaces.Dict(
+    boxes = (
         {
             "required_power_dbm": spaces.Box(DBM_LOW, DBM_HIGH, (N,), _F32),
             "required_action": spaces.Box(-1.0, 1.0, (N,), _F32),
@@ -106,27 +114,38 @@ def central_space(config: ScenarioConfig) -> spaces.Dict:
             "last_rx_ratio_log10": spaces.Box(RATIO_LOG_LOW, RATIO_LOG_HIGH, (1,), _F32),
         }
     )
+    return spaces.Dict({key: boxes[key] for key in central_keys(warden_feedback)})
 
 
-#: the order of the central observation's keys in the flat observation (the table's order)
+#: the order of the central observation's keys in the flat observation (the table's order);
+#: the warden-feedback keys are present only with ``warden_feedback=True``
 CENTRAL_KEYS = ("required_power_dbm", "required_action", "link_threshold_dbm", "node_xy", "uav_forecast",
                 "uav_gain_db", "forecast_age", "last_rx_ratio_log10")
+#: keys of the central observation that only the warden can measure
+WARDEN_CENTRAL_KEYS = ("last_rx_ratio_log10",)
+#: columns of a node's row that only the warden can measure
+WARDEN_NODE_COLUMNS = ("last_rx_ratio_log10", "last_detected")
 
 
-def central_flat_layout(config: ScenarioConfig) -> dict[str, slice]:
+def central_keys(warden_feedback: bool = False) -> tuple[str, ...]:
+    """The central observation's keys, in :data:`CENTRAL_KEYS` order."""
+    return tuple(k for k in CENTRAL_KEYS if warden_feedback or k not in WARDEN_CENTRAL_KEYS)
+
+
+def central_flat_layout(config: ScenarioConfig, warden_feedback: bool = False) -> dict[str, slice]:
     """Where each Dict key lies in the flat observation (row-major values, :data:`CENTRAL_KEYS` order)."""
     out, k = {}, 0
-    boxes = central_space(config).spaces
-    for key in CENTRAL_KEYS:
+    boxes = central_space(config, warden_feedback).spaces
+    for key in central_keys(warden_feedback):
         width = int(np.prod(boxes[key].shape))
         out[key] = slice(k, k + width)
         k += width
     return out
 
 
-def central_flat_space(config: ScenarioConfig) -> spaces.Box:
+def central_flat_space(config: ScenarioConfig, warden_feedback: bool = False) -> spaces.Box:
     """The flat observation: one finite Box, the Dict's bounds concatenated."""
-    boxes = [central_space(config).spaces[key] for key in CENTRAL_KEYS]
+    boxes = [central_space(config, warden_feedback).spaces[key] for key in central_keys(warden_feedback)]
     low = np.concatenate([np.broadcast_to(b.low, b.shape).ravel() for b in boxes])
     high = np.concatenate([np.broadcast_to(b.high, b.shape).ravel() for b in boxes])
     return spaces.Box(low, high, dtype=_F32)
@@ -149,10 +168,10 @@ class CentralObserver:
     What does not depend on the powers is converted once per sensing window, so a step
     slices, gathers the link-threshold matrix and adds last step's outcome."""
 
-    def __init__(self, config: ScenarioConfig):
+    def __init__(self, config: ScenarioConfig, warden_feedback: bool = False):
         self.config = config
+        self.warden_feedback = bool(warden_feedback)
         self._window = None
-        self._shapes: dict[str, tuple[int, ...]] | None = None
 
     def _convert(self, sim: CovertSimulator) -> None:
         """The window's power-independent blocks, in chunks of sub-envs (small temporaries)
@@ -184,61 +203,48 @@ class CentralObserver:
         blocks = (self._required_dbm, self._required_action, self._forecast, self._gain_db, self._node_xy)
         return sum(b.nbytes for b in blocks) / len(self._node_xy) if self._window is not None else 0.0
 
-    def observe(self, sim: CovertSimulator, b: int | None = None, flat: bool = False) -> dict[str, np.ndarray] | np.ndarray:
-        """Every sub-env's observation, (B, ...) per key, or with ``b``, sub-env b's alone; with
-        ``flat``, as :func:`flatten_central` gives it ((B, D), or (D,) with ``b``), built in place.
-        One kernel call writes it all (fresh arrays every call)."""
+    def observe(self, sim: CovertSimulator, b: int | None = None) -> dict[str, np.ndarray]:
+        """Every sub-env's observation, (B, ...) per key, or with ``b``, sub-env b's alone."""
         if sim.window is not self._window:
             self._convert(sim)
-        n = sim.num_envs if b is None else 1
-        if self._shapes is None:
-            N, L = self.config.ground.num_nodes, self.config.uav.num_uavs
-            self._shapes = {"required_power_dbm": (N,), "required_action": (N,), "link_threshold_dbm": (N, N),
-                            "node_xy": (N, 2), "uav_forecast": (L, 3), "uav_gain_db": (L, N), "forecast_age": (1,),
-                            "last_rx_ratio_log10": (1,)}
-            self._layout = central_flat_layout(self.config)
-        if flat:
-            out = np.empty((n, self._layout[CENTRAL_KEYS[-1]].stop), _F32)
-            parts = [out[:, self._layout[key]].reshape((n,) + self._shapes[key]) for key in CENTRAL_KEYS]
-        else:
-            parts = [np.empty((n,) + self._shapes[key], _F32) for key in CENTRAL_KEYS]
         j = sim.t - sim.sensed_at
-        known = sim.window.known_by_step
-        rx = sim.rx_ratio if b is None else sim.rx_ratio[b : b + 1]
-        first, row = 0 if b is None else b, min(j, known.shape[0] - 1)
-        k = kernels.get(sim.backend)
-        if n == 1:  # one kernel call, no numpy call per key
-            k.central_observation(self._required_dbm, self._required_action, self._node_xy, self._forecast,
-                                  self._gain_db, j, known, row, first, forecast_age(sim),
-                                  np.log10(np.maximum(rx.astype(_F32), _TINY_0D)), *parts)
-        else:  # the same values; numpy's block copies are faster over many sub-envs
-            for part, block in zip(parts, (self._required_dbm[:, j], self._required_action[:, j], None, self._node_xy,
-                                          self._forecast[:, j], self._gain_db[:, j])):
-                if block is not None:
-                    part[...] = block
-            k.dense_pairs(known, row, first, _DBM_LOW_F32, _DBM_HIGH_F32, _F32(1.0), parts[2])
-            parts[6][...] = forecast_age(sim)
-            parts[7][...] = log_ratio(rx)[:, None]
-        if flat:
-            return out if b is None else out[0]
-        if b is None:
-            return dict(zip(CENTRAL_KEYS, parts))
-        return {key: part[0] for key, part in zip(CENTRAL_KEYS, parts)}
+        N = self.config.ground.num_nodes
+        every = b is None
+        env = slice(None) if every else b
+        age = np.empty((sim.num_envs, 1) if every else (1,), dtype=_F32)
+        age.fill(forecast_age(sim))
+        links = np.empty((sim.num_envs, N, N) if every else (N, N), dtype=_F32)
+        dense_thresholds(sim, links if every else links[None], b=b)
+        obs = {
+            "required_power_dbm": self._required_dbm[env, j].copy(),
+            "required_action": self._required_action[env, j].copy(),
+            "link_threshold_dbm": links,
+            "node_xy": self._node_xy[env].copy(),
+            "uav_forecast": self._forecast[env, j].copy(),
+            "uav_gain_db": self._gain_db[env, j].copy(),
+            "forecast_age": age,
+        }
+        if self.warden_feedback:
+            ratio = log_ratio(sim.rx_ratio if every else sim.rx_ratio[b : b + 1])
+            obs["last_rx_ratio_log10"] = ratio[:, None] if every else ratio
+        return obs
 
 
 def flatten_central(obs: dict[str, np.ndarray], batched: bool = True) -> np.ndarray:
-    """(B, D) float32: the Dict observation's values in :data:`CENTRAL_KEYS` order; (D,)
-    for one env's observation (``batched=False``)."""
+    """(B, D) float32: the Dict observation's values in :data:`CENTRAL_KEYS` order (the
+    warden-feedback key where the observation has it); (D,) for one env's observation
+    (``batched=False``)."""
     if not batched:
-        return np.concatenate([obs[key].ravel() for key in CENTRAL_KEYS])
+        return np.concatenate([obs[key].ravel() for key in CENTRAL_KEYS if key in obs])
     B = obs[CENTRAL_KEYS[0]].shape[0]
-    return np.concatenate([obs[key].reshape(B, -1) for key in CENTRAL_KEYS], axis=1)
+    return np.concatenate([obs[key].reshape(B, -1) for key in CENTRAL_KEYS if key in obs], axis=1)
 
 
 # ------------------------------------------------------------------- one node
 
-def node_layout(config: ScenarioConfig) -> dict[str, slice]:
-    """Column layout of a node's observation (L UAVs, N nodes); see pettingzoo_env."""
+def node_layout(config: ScenarioConfig, warden_feedback: bool = False) -> dict[str, slice]:
+    """Column layout of a node's observation (L UAVs, N nodes); see pettingzoo_env. The
+    warden-feedback columns (:data:`WARDEN_NODE_COLUMNS`) only with ``warden_feedback=True``."""
     L, N = config.uav.num_uavs, config.ground.num_nodes
     names = [
         ("required_action", 1), ("required_power_dbm_over_10", 1), ("own_xy_over_cluster_side", 2),
@@ -247,18 +253,19 @@ def node_layout(config: ScenarioConfig) -> dict[str, slice]:
     ]
     out, k = {}, 0
     for name, width in names:
-        out[name] = slice(k, k + width)
-        k += width
+        if warden_feedback or name not in WARDEN_NODE_COLUMNS:
+            out[name] = slice(k, k + width)
+            k += width
     return out
 
 
-def node_observation_size(config: ScenarioConfig) -> int:
-    return 8 + 3 * config.uav.num_uavs + config.ground.num_nodes
+def node_observation_size(config: ScenarioConfig, warden_feedback: bool = False) -> int:
+    return (8 if warden_feedback else 6) + 3 * config.uav.num_uavs + config.ground.num_nodes
 
 
-def _node_bounds(config: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
-    layout = node_layout(config)
-    size = node_observation_size(config)
+def _node_bounds(config: ScenarioConfig, warden_feedback: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    layout = node_layout(config, warden_feedback)
+    size = node_observation_size(config, warden_feedback)
     low, high = np.zeros(size, _F32), np.zeros(size, _F32)
     offset_km = 3.0 * config.area_m / 1000.0
     bounds = {
@@ -278,21 +285,23 @@ def _node_bounds(config: ScenarioConfig) -> tuple[np.ndarray, np.ndarray]:
     return low, high
 
 
-def node_space(config: ScenarioConfig) -> spaces.Box:
+def node_space(config: ScenarioConfig, warden_feedback: bool = False) -> spaces.Box:
     """Observation space of one node. See :mod:`covert_env.pettingzoo_env` for the layout."""
-    low, high = _node_bounds(config)
+    low, high = _node_bounds(config, warden_feedback)
     return spaces.Box(low, high, dtype=_F32)
 
 
 class NodeObserver:
-    """Builds every node's observation row for every sub-env, (B, N, 8 + 3L + N) float32;
-    the power-independent columns are converted once per sensing window."""
+    """Builds every node's observation row for every sub-env, (B, N, 6 + 3L + N) float32
+    (8 + 3L + N with ``warden_feedback``); the power-independent columns are converted once
+    per sensing window."""
 
-    def __init__(self, config: ScenarioConfig):
+    def __init__(self, config: ScenarioConfig, warden_feedback: bool = False):
         self.config = config
+        self.warden_feedback = bool(warden_feedback)
         self._window = None
         self._central = CentralObserver(config)
-        self._layout = node_layout(config)
+        self._layout = node_layout(config, self.warden_feedback)
 
     def _convert(self, sim: CovertSimulator) -> None:
         cfg, lay = self.config, self._layout
@@ -302,14 +311,15 @@ class NodeObserver:
         c._convert(sim)
         B, S, N = w.required_power_dbm.shape
         L = cfg.uav.num_uavs
-        shape = (B, S, N, node_observation_size(cfg))
+        shape = (B, S, N, node_observation_size(cfg, self.warden_feedback))
         if getattr(self, "_block", None) is None or self._block.shape != shape:  # rewritten every window
             self._block = np.empty(shape, dtype=_F32)
         block = self._block
-        block[..., 0] = c._required_action
-        block[..., 1] = c._required_dbm / _F32(10.0)
-        block[..., 2:4] = ((sim.node_positions[:, :, :2] - sim.centre_xy) / cfg.ground.cluster_side_m)[:, None]
-        block[..., 4] = (np.arange(S, dtype=_F32) / S)[None, :, None]
+        block[..., lay["required_action"]] = c._required_action[..., None]
+        block[..., lay["required_power_dbm_over_10"]] = (c._required_dbm / _F32(10.0))[..., None]
+        block[..., lay["own_xy_over_cluster_side"]] = (
+            (sim.node_positions[:, :, :2] - sim.centre_xy) / cfg.ground.cluster_side_m)[:, None]
+        block[..., lay["forecast_age"]] = (np.arange(S, dtype=_F32) / S)[None, :, None, None]
         rel = w.forecast[:, :, None, :, :2] - sim.node_positions[:, None, :, None, :2]  # (B, S, N, L, 2) m
         limit = 3.0 * cfg.area_m / 1000.0
         block[..., lay["uav_offset_km"]] = np.clip(rel / 1000.0, -limit, limit).reshape(B, S, N, 2 * L)
@@ -319,24 +329,24 @@ class NodeObserver:
         block[..., lay["uav_margin_db_over_10"]] = _clip(margin_db, GAIN_DB_LOW, -GAIN_DB_LOW) / _F32(10.0)
 
     def observe(self, sim: CovertSimulator, b: int | None = None) -> np.ndarray:
-        """Every sub-env's rows (B, N, D), or with ``b``, sub-env b's (N, D) (fresh arrays)."""
+        """Every sub-env's rows (B, N, D), or with ``b``, sub-env b's (N, D)."""
         if sim.window is not self._window:
             self._convert(sim)
-        n = sim.num_envs if b is None else 1
-        rows = np.empty((n,) + self._block.shape[2:], _F32)
-        rx = sim.rx_ratio if b is None else sim.rx_ratio[b : b + 1]
-        known = sim.window.known_by_step
-        j = sim.t - sim.sensed_at
-        kernels.get(sim.backend).node_observation(
-            self._block, j, 0 if b is None else b, np.log10(np.maximum(rx.astype(_F32), _TINY_0D)), sim.out_links,
-            self.config.ground.required_links, sim.detected, known, min(j, known.shape[0] - 1), rows)
+        cfg, lay = self.config, self._layout
+        env = slice(None) if b is None else slice(b, b + 1)
+        rows = self._block[env, sim.t - sim.sensed_at].copy()
+        rows[..., lay["last_out_links_over_C"]] = (sim.out_links[env] / cfg.ground.required_links)[..., None]
+        if self.warden_feedback:
+            rows[..., lay["last_rx_ratio_log10"]] = log_ratio(sim.rx_ratio[env])[:, None, None]
+            rows[..., lay["last_detected"]] = sim.detected[env, None, None]
+        dense_thresholds(sim, rows[..., lay["link_threshold_dbm_over_10"]], divisor=10.0, b=b)
         return rows if b is None else rows[0]
 
 
-def state_space(config: ScenarioConfig) -> spaces.Box:
+def state_space(config: ScenarioConfig, warden_feedback: bool = False) -> spaces.Box:
     """The PettingZoo ``state()``: every node's row, then the true UAV positions relative to
     the cluster centre in km (clipped to +- 3 area_m)."""
-    low, high = _node_bounds(config)
+    low, high = _node_bounds(config, warden_feedback)
     N, L = config.ground.num_nodes, config.uav.num_uavs
     limit = 3.0 * config.area_m / 1000.0
     return spaces.Box(np.concatenate([np.tile(low, N), np.full(3 * L, -limit, _F32)]),

@@ -1,7 +1,7 @@
-"""The fused per-step kernels (covert_env.kernels: power_argument, step, central_observation,
-node_observation): both backends give the same numbers bit for bit, equal to the separate
-kernels and numpy functions they replace, on hand-made edge cases; the environments' fast
-paths (checked_power, the flat observation built in place) equal the checked, general paths."""
+"""The fused per-step kernels (covert_env.kernels: power_argument, step): both backends give
+the same numbers bit for bit, equal to the separate kernels and numpy functions they replace,
+on hand-made edge cases; the environments' fast path (checked_power) equals the checked,
+general path, and the flat observation is the Dict flattened."""
 
 from __future__ import annotations
 
@@ -112,59 +112,6 @@ def test_fused_step_agrees_with_the_separate_kernels(N, detector, compute_gain):
         want = np.zeros(B)
         NUMPY.reward(satisfied, detection[4], detection[2], weights, want)
         np.testing.assert_array_equal(got[13], want)
-
-
-def _central_blocks(rng, B, S, N, L):
-    return (rng.uniform(-130, 70, (B, S, N)).astype(np.float32), rng.uniform(-1, 1, (B, S, N)).astype(np.float32),
-            rng.uniform(-900, 900, (B, N, 2)).astype(np.float32), rng.uniform(-9e3, 9e3, (B, S, L, 3)).astype(np.float32),
-            rng.uniform(-250, 0, (B, S, L, N)).astype(np.float32))
-
-
-@pytest.mark.parametrize("first,n", [(0, 4), (2, 1)])
-def test_central_observation_agrees_into_separate_arrays_and_into_a_flat_one(first, n):
-    rng = np.random.default_rng(first)
-    B, S, N, L, P = 4, 5, 9, 3, 36
-    known = np.full((S, B, P + 1), np.inf, np.float32)
-    known[..., :P] = rng.uniform(-150.0, 80.0, (S, B, P))
-    ratio = np.array([-9.0, -6.0, 0.25, 7.0][:n], np.float32)
-    shapes = [(N,), (N,), (N, N), (N, 2), (L, 3), (L, N), (1,), (1,)]
-    args = (*_central_blocks(rng, B, S, N, L), 3, known, 3, first, 0.375, ratio)
-    a, b = _both("central_observation", *args, outputs=[np.zeros((n,) + s, np.float32) for s in shapes])
-    for x, y in zip(a, b):
-        np.testing.assert_array_equal(x, y)
-    e = slice(first, first + n)
-    np.testing.assert_array_equal(a[0], args[0][e, 3])
-    np.testing.assert_array_equal(a[5], args[4][e, 3])
-    assert (a[6] == np.float32(0.375)).all() and (a[7][:, 0] == np.clip(ratio, -6, 6)).all()
-    assert (np.diagonal(a[2], axis1=1, axis2=2) == 60.0).all() and a[2].min() >= -120.0
-    widths = [int(np.prod(s)) for s in shapes]
-    for k in (NUMPY, NUMBA):  # views of one (n, D) array, as the flat observation
-        flat = np.full((n, sum(widths)), np.nan, np.float32)
-        edges = np.cumsum([0] + widths)
-        views = [flat[:, edges[i]:edges[i + 1]].reshape((n,) + s) for i, s in enumerate(shapes)]
-        k.central_observation(*args, *views)
-        np.testing.assert_array_equal(flat, np.concatenate([x.reshape(n, -1) for x in a], axis=1))
-
-
-def test_node_observation_agrees():
-    rng = np.random.default_rng(7)
-    B, S, N, L, P = 3, 4, 10, 2, 45
-    D = 8 + 3 * L + N
-    block = rng.uniform(-5, 5, (B, S, N, D)).astype(np.float32)
-    known = np.full((1, B, P + 1), np.inf, np.float32)
-    known[..., :P] = rng.uniform(-150.0, 80.0, (1, B, P))
-    out_links = rng.integers(0, N, (B, N)).astype(np.intp)
-    detected = np.array([True, False, True])
-    for first, n in ((0, 3), (1, 1)):
-        ratio = rng.uniform(-8, 8, n).astype(np.float32)
-        a, b = _both("node_observation", block, 2, first, ratio, out_links, 3, detected, known, 0,
-                     outputs=[np.zeros((n, N, D), np.float32)])
-        np.testing.assert_array_equal(a[0], b[0])
-        e = slice(first, first + n)
-        np.testing.assert_array_equal(a[0][..., :5], block[e, 2, :, :5])
-        np.testing.assert_array_equal(a[0][..., 6], (out_links[e] / 3).astype(np.float32))
-        np.testing.assert_array_equal(a[0][..., 7], np.broadcast_to(detected[e, None], (n, N)))
-        assert (a[0][..., 5] == np.clip(ratio, -6, 6)[:, None]).all()
 
 
 @pytest.mark.parametrize("backend", kernels.BACKENDS)
