@@ -1,8 +1,10 @@
 """Forecast speed of every registered predictor on one CPU thread (torch, BLAS and OpenMP all set to 1).
 
-Prints, per predictor and swarm size, the median latency of one 80-step
-forecast (10-step track) and the throughput of batched forecasts, with
-constant turn timed in the same run as the reference::
+Prints, per predictor and swarm size, the median CPU time of one 80-step
+forecast (10-step track) and the throughput of batched forecasts in forecasts
+per CPU-second (``time.process_time``: what the process itself spent, however
+loaded the machine), with constant turn timed in the same run as the
+reference (``x constant_turn``: the predictor's throughput over constant turn's)::
 
     python benchmarks/predictor_speed.py                       # all predictors, 4 and 8 UAVs
     python benchmarks/predictor_speed.py --uavs 4,8 --json speed.json gkae kae
@@ -21,24 +23,22 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
-import predictors
-from predictors.training.windows import make_windows
+REFERENCE = "constant_turn"
 
 
 @dataclass(frozen=True)
 class Args:
-    names: tuple[str, ...] = ()  # predictors to time (default: all registered)
+    names: tuple[str, ...] = ()  # predictors to time (default: all registered); constant_turn is always timed
     horizon: int = 80  # forecast steps
     repeats: int = 300  # single forecasts timed (median reported)
     batch: int = 1000  # swarms per batched call
-    batch_repeats: int = 5  # batched calls timed (median reported)
+    batch_repeats: int = 9  # batched calls timed (median reported)
     uavs: tuple[int, ...] = (4, 8)  # swarm sizes (flocking preset with num_uavs = L)
     json: str = ""  # also write the rows to this JSON file
 
 
-def parse() -> Args:
+def parse(argv: list[str] | None = None) -> Args:
     d = Args()
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("names", nargs="*", help="predictor names (default: all registered)")
@@ -48,29 +48,35 @@ def parse() -> Args:
     p.add_argument("--batch-repeats", type=int, default=d.batch_repeats)
     p.add_argument("--uavs", default="4,8", help="comma-separated swarm sizes (default 4,8)")
     p.add_argument("--json", default="", help="also write the rows to this JSON file")
-    a = p.parse_args()
+    a = p.parse_args(argv)
     uavs = tuple(int(x) for x in a.uavs.split(",") if x.strip())
     return Args(tuple(a.names), a.horizon, a.repeats, a.batch, a.batch_repeats, uavs, a.json)
 
 
-def median_seconds(fn, repeats: int) -> float:
-    fn()  # warm-up: lazy imports, cached Koopman powers
+def median_cpu_seconds(fn, repeats: int) -> float:
+    """Median CPU time (s) of ``fn()`` over ``repeats`` calls, after one warm-up call
+    (lazy imports, cached Koopman powers)."""
+    fn()
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     return float(np.median(times))
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> list[dict]:
     import json
 
-    from covert_env.config import make_config
+    import torch
 
-    args = parse()
+    import predictors
+    from covert_env.config import make_config
+    from predictors.training.windows import make_windows
+
+    args = parse(argv)
     torch.set_num_threads(1)
-    names = args.names or tuple(predictors.available())
+    names = tuple(dict.fromkeys((REFERENCE,) + (args.names or tuple(predictors.available()))))
     loaded = {}
     for name in names:
         try:
@@ -78,22 +84,30 @@ def main() -> None:
         except (ValueError, FileNotFoundError, ImportError) as err:
             print(f"{name:<20} unavailable: {err}")
     rows = []
-    print(f"{'predictor':<20} {'L':>3} {'single forecast (ms)':>21} {'batched (forecasts/s)':>22}")
+    load_before = os.getloadavg()[0]
+    print(f"{'predictor':<20} {'L':>3} {'one forecast (CPU ms)':>22} {'batched (forecasts/CPU-s)':>26} {'x ' + REFERENCE:>16}")
     for L in args.uavs:
         windows = make_windows(make_config("flocking", num_uavs=L), "test", 4, flight_steps=600)
         tracks = np.resize(windows.tracks, (args.batch,) + windows.tracks.shape[1:])
         one = tracks[0]
+        reference = None
         for name, p in loaded.items():
-            single = median_seconds(lambda: p.predict(one, args.horizon), args.repeats)
-            batched = median_seconds(lambda: p.predict_batch(tracks, args.horizon), args.batch_repeats)
-            rows.append({"predictor": name, "uavs": L, "single_ms": single * 1e3, "forecasts_per_s": args.batch / batched})
-            print(f"{name:<20} {L:>3} {single * 1e3:>21.3f} {args.batch / batched:>22,.0f}")
-    print(f"(track {one.shape[0]} steps, horizon {args.horizon}, batch {args.batch}, torch threads 1)")
+            single = median_cpu_seconds(lambda: p.predict(one, args.horizon), args.repeats)
+            batched = median_cpu_seconds(lambda: p.predict_batch(tracks, args.horizon), args.batch_repeats)
+            rate = args.batch / batched
+            reference = rate if name == REFERENCE else reference
+            rows.append({"predictor": name, "uavs": L, "single_ms": single * 1e3, "forecasts_per_s": rate,
+                         "ratio_to_constant_turn": rate / reference})
+            print(f"{name:<20} {L:>3} {single * 1e3:>22.3f} {rate:>26,.0f} {rate / reference:>16.2f}")
+    load = 0.5 * (load_before + os.getloadavg()[0])
+    print(f"(track {one.shape[0]} steps, horizon {args.horizon}, batch {args.batch}, one thread, CPU time; "
+          f"load average {load:.1f})")
     if args.json:
-        meta = {"horizon": args.horizon, "batch": args.batch, "repeats": args.repeats, "threads": 1,
-                "load_average_1min": os.getloadavg()[0]}
+        meta = {"horizon": args.horizon, "batch": args.batch, "repeats": args.repeats, "batch_repeats": args.batch_repeats,
+                "threads": 1, "clock": "CPU time (time.process_time)", "load_average_1min": load}
         with open(args.json, "w") as fh:
             json.dump({"meta": meta, "rows": rows}, fh, indent=1)
+    return rows
 
 
 if __name__ == "__main__":

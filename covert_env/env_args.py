@@ -33,8 +33,9 @@ def build_config(env_name: str, preset: Any, config: ScenarioConfig | None, over
 
 def resolve_predictor(predictor: Any, config: ScenarioConfig) -> Any:
     """The predictor an environment drives through ``reset``/``sense``: ``"oracle"`` stays a
-    string; a registry name gives a fresh :func:`predictors.get` bound to the scenario
-    (``for_scenario``: its physical bounds and tracker settings come from ``config``); a
+    string; a registry name gives a fresh :func:`predictors.for_scenario`: bound to the scenario
+    (its physical bounds and tracker settings come from ``config``), and a learned name on a
+    scenario with imperfect sensing runs through the tracker (``NAME+tracker``); a
     Predictor instance is used as it is; any other object with ``predict(track, horizon)`` is
     wrapped by :func:`predictors.as_predictor`."""
     if isinstance(predictor, str) and predictor == ORACLE:
@@ -47,7 +48,7 @@ def resolve_predictor(predictor: Any, config: ScenarioConfig) -> Any:
                 f"predictor must be 'oracle' or one of {predictors.available()} (each also as NAME+tracker), "
                 f"got {predictor!r}"
             )
-        return predictors.get(predictor).for_scenario(config)
+        return predictors.for_scenario(predictor, config)
     if callable(getattr(predictor, "sense", None)):
         return predictor
     if callable(getattr(predictor, "predict", None)):

@@ -85,7 +85,8 @@ def _variant_options(variant: str, config: Any, predictor: str | None = None) ->
       (v + v_wind) * dt * (age_steps + 1): a guaranteed bound for ``last_seen``
       forecasts (the observation describes the step after the age).
     * ``calibrated``: the row's predictor's calibrated 95% error radius at the
-      forecast's age (:mod:`predictors.evaluation.calibration`).
+      forecast's age (:mod:`predictors.evaluation.calibration`), of the form the scenario
+      runs (:func:`predictors.scenario_name`).
     * ``network``: hold the network's detection probability at epsilon instead of
       each UAV's (radiometer; the same as the default under threshold detectors).
     """
@@ -97,7 +98,9 @@ def _variant_options(variant: str, config: Any, predictor: str | None = None) ->
     if variant == "calibrated":
         if predictor in (None, "oracle"):
             raise ValueError("the calibrated variant needs the row's predictor (not the oracle)")
-        return {"calibrated": predictor}
+        import predictors
+
+        return {"calibrated": predictors.scenario_name(predictor, config)}  # the radii of what the env runs
     if variant == "network":
         return {"covertness": "network"}
     raise ValueError(f"unknown variant {variant!r}; expected one of {list(VARIANTS)}")
@@ -181,10 +184,16 @@ class Resources:
         self._predictors: dict[str, Any] = {}
         self._failed: dict[str, str] = {}
 
-    def predictor(self, name: str) -> Any | None:
-        """``"oracle"``, a loaded predictor, or None (with a printed note) if unavailable."""
+    def predictor(self, name: str, config: Any = None) -> Any | None:
+        """``"oracle"``, a loaded predictor, or None (with a printed note) if unavailable. With a
+        ``config``, a learned name resolves as the env resolves it (:func:`predictors.scenario_name`:
+        through the tracker where sensing is imperfect)."""
         if name == "oracle":
             return "oracle"
+        if config is not None and name not in self.model_paths:
+            import predictors
+
+            name = predictors.scenario_name(name, config)
         if name in self._failed:
             return None
         if name not in self._predictors:
@@ -273,7 +282,7 @@ def run_benchmark(
             continue
         predictor_name = pairing.predictor or rl_predictor(controller, resources)
         pairing = Pairing(pairing.controller, predictor_name, pairing.variant)
-        predictor = resources.predictor(predictor_name)
+        predictor = resources.predictor(predictor_name, config)
         if predictor is None:
             continue
         if predictor != "oracle":

@@ -39,6 +39,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="Gaussian std per coordinate of the sensed tracks, m")
     p.add_argument("--scale-preset", default="paper", help="preset giving speed, altitude, dt, turn-rate bound")
     p.add_argument("--seed", type=int, default=0, help="dataset seed")
+    p.add_argument("--tracked", action="store_true",
+                   help="sense each flight as the env does (noise, dropout, interval drawn per flight) and store what "
+                        "the tracker feeds a NAME+tracker forecaster (predictors.training.tracked_data)")
+    p.add_argument("--noise-range-m", default="0.1,5", help="--tracked: LOW,HIGH of the log-uniform noise std, m")
+    p.add_argument("--max-dropout", type=float, default=0.3, help="--tracked: largest dropout probability")
+    p.add_argument("--intervals", default="40,80,80,160", help="--tracked: sensing intervals, one drawn per flight")
     p.set_defaults(func=make_dataset_cmd)
 
     p = subparsers.add_parser("train-gkae", help="train a learned forecaster: gkae, kae, gru or transformer",
@@ -58,10 +64,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("eval-family", help="per-member RMSE with intervals over flights; JSON",
                               description="RMSE (m) at 10, 20, 40, 80 steps of every predictor on each family "
                                           "member's test flights and on the flocking preset, 95%% bootstrap "
-                                          "intervals over flights, ratios to constant turn.")
-    p.add_argument("--dataset", required=True, type=Path, help="a make-dataset .npz (its test split is used)")
-    p.add_argument("--predictors", default="constant_turn,gkae,gkae_nograph,kae,gru,transformer",
-                   help="comma-separated registry names, or NAME=PATH for a model file")
+                                          "intervals over flights, ratios to constant turn. With --noise-levels: "
+                                          "sensed flights through reset/sense at each noise level instead "
+                                          "(predictors.evaluation.family_sensed), paired intervals of the ratios.")
+    p.add_argument("--dataset", type=Path, default=None, help="a make-dataset .npz (its test split is used)")
+    p.add_argument("--predictors", default=None,
+                   help="comma-separated registry names, or NAME=PATH for a model file, or (with --noise-levels) "
+                        "LABEL=NAME=PATH (default: constant_turn and every learned model; with --noise-levels their "
+                        "+tracker forms)")
+    p.add_argument("--noise-levels", default=None, help="sensed mode: sensing noise std (m) per coordinate, e.g. 0,1,5")
+    p.add_argument("--swarm-sizes", default="4,8", help="sensed mode: UAVs per swarm")
+    p.add_argument("--sensed-flights", type=int, default=20, help="sensed mode: flights per behaviour and swarm size")
+    p.add_argument("--behaviours", type=Path, default=None,
+                   help="sensed mode: a Python file with MEMBERS (name -> object with coupled, constant_turn_exact) "
+                        "and simulate_flight(member, L, steps, rng), behaviours of one's own instead of the family")
     p.add_argument("--preset-flights", type=int, default=10, help="test flights of the flocking preset")
     p.add_argument("--physical-limits", action="store_true",
                    help="hold forecasts to the physical bounds as predictors.get does (default: score the raw forecasts)")
@@ -112,7 +128,19 @@ def make_dataset_cmd(args: argparse.Namespace) -> int:
                            test_flights=args.test_flights, min_uavs=args.min_uavs, max_uavs=args.max_uavs,
                            flight_steps=args.flight_steps, stride=args.stride, sensing_noise_m=args.sensing_noise_m,
                            scale_preset=args.scale_preset, seed=args.seed)
-    counts = make_dataset(args.out, config)
+    if args.tracked:
+        from predictors.training.tracked_data import SensingDraw, make_tracked_dataset
+
+        try:
+            lo, hi = (float(x) for x in args.noise_range_m.split(","))
+            intervals = tuple(int(x) for x in args.intervals.split(",") if x.strip())
+        except ValueError:
+            raise ValueError(f"--noise-range-m must be LOW,HIGH and --intervals a comma list of integers, "
+                             f"got {args.noise_range_m!r} and {args.intervals!r}") from None
+        counts = make_tracked_dataset(args.out, config, SensingDraw(noise_range_m=(lo, hi), max_dropout=args.max_dropout,
+                                                                    intervals=intervals))
+    else:
+        counts = make_dataset(args.out, config)
     print(f"wrote {args.out}: " + ", ".join(f"{k} {v} windows" for k, v in counts.items()))
     return 0
 
@@ -138,12 +166,12 @@ def train_config(args: argparse.Namespace, epochs: int, max_train_windows: int =
 
 
 def train_cmd(args: argparse.Namespace) -> int:
-    from predictors.training.datasets import load_dataset
+    from predictors.training.tracked_data import load_training_data
     from predictors.training.trainer import train
 
     command = "covert-uav " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     t0 = time.perf_counter()
-    data = load_dataset(args.dataset)
+    data = load_training_data(args.dataset)
     predictor = train(data, args.out, model_config(args), train_config(args, args.epochs), resume=args.resume,
                       log_dir=args.log_dir, progress=not args.quiet, command=command)
     if predictor.info["epochs_done"] >= args.epochs:
@@ -159,8 +187,80 @@ def load_named(spec: str):
     return name, (predictors.get(name, path=Path(path)) if path else predictors.get(name))
 
 
+SENSED_PREDICTORS = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gru+tracker,transformer+tracker"
+
+
+def _behaviours(path: Path | None):
+    """(members, fly) of the family, or of a behaviours file."""
+    from predictors.evaluation.family_sensed import family_fly, family_members
+
+    if path is None:
+        return family_members(), family_fly
+    import importlib.util
+
+    from covert_env.config import make_config
+
+    spec = importlib.util.spec_from_file_location("behaviours", path)
+    if spec is None or not path.is_file():
+        raise ValueError(f"--behaviours: {path} is not a Python file")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up by name
+    spec.loader.exec_module(module)
+    bound = getattr(module, "MAX_TURN_RATE_RADPS", make_config("paper").uav.max_turn_rate_radps)
+    members = {name: {"max_turn_rate_radps": bound, "coupled": bool(m.coupled),
+                      "constant_turn_exact": bool(m.constant_turn_exact), "drift": bool(getattr(m, "drift", False))}
+               for name, m in module.MEMBERS.items()}
+    return members, module.simulate_flight
+
+
+def eval_family_sensed(args: argparse.Namespace) -> int:
+    from predictors.evaluation.family_sensed import evaluate_behaviours
+    from predictors.learned.fileio import atomic_write
+
+    specs = [s.strip() for s in (args.predictors or SENSED_PREDICTORS).split(",") if s.strip()]
+    # NAME, NAME=PATH, or LABEL=NAME=PATH (to compare two files of one kind)
+    factories = {spec.partition("=")[0]: (lambda spec=spec: load_named(spec.partition("=")[2] if spec.count("=") > 1 else spec)[1])
+                 for spec in specs}
+    levels = [float(x) for x in args.noise_levels.split(",") if x.strip()]
+    sizes = [int(x) for x in args.swarm_sizes.split(",") if x.strip()]
+    members, fly = _behaviours(args.behaviours)
+    t0 = time.perf_counter()
+    rows = evaluate_behaviours(factories, members, fly, levels, sizes, flights=args.sensed_flights,
+                               progress=lambda r: print(f"[{time.perf_counter() - t0:6.0f}s] {r['member']} L={r['num_uavs']}", flush=True))
+    out = {"meta": {"behaviours": str(args.behaviours or "predictors.training.families"), "noise_levels_m": levels,
+                    "swarm_sizes": sizes, "flights": args.sensed_flights, "steps": 800, "sensing_interval": 80,
+                    "reference": "constant_turn (through its tracker)", "seconds": round(time.perf_counter() - t0, 1),
+                    "interval": "95% bootstrap over flights (1000 resamples); ratios: paired resampling",
+                    "rmse": "metres, 3-D, every sensing instant and UAV, flights weighted equally",
+                    "predictors": specs}, "rows": rows}
+    atomic_write(args.out, lambda fh: fh.write(json.dumps(out, indent=1).encode()))
+    print(sensed_table(rows, list(factories)))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def sensed_table(rows: list[dict], names: list[str], horizon: str = "80") -> str:
+    """Markdown: per behaviour, size and noise, RMSE at ``horizon`` and each predictor's ratio to constant turn."""
+    by = {(r["member"], r["num_uavs"], r["noise_m"], r["predictor"]): r for r in rows}
+    keys = list(dict.fromkeys((r["member"], r["num_uavs"], r["noise_m"]) for r in rows))
+    lines = ["| member | L | noise | " + " | ".join(names) + " |", "|" + "---|" * (3 + len(names))]
+    for k in keys:
+        cells = []
+        for n in names:
+            r = by.get((*k, n))
+            ratio = None if r is None else r["ratio"][horizon]
+            cells.append("-" if r is None else f"{r['rmse_m'][horizon]:.2f}" + ("" if ratio is None or n == "constant_turn" else f" ({ratio:.3f})"))
+        lines.append(f"| {k[0]} | {k[1]} | {k[2]:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def eval_family_cmd(args: argparse.Namespace) -> int:
-    from predictors.training.datasets import dataset_meta, load_dataset
+    if args.noise_levels is not None:
+        return eval_family_sensed(args)
+    if args.dataset is None:
+        raise ValueError("eval-family needs --dataset (windows of a data set) or --noise-levels (sensed flights)")
+    args.predictors = args.predictors or "constant_turn,gkae,gkae_nograph,kae,gru,transformer"
+    from predictors.training.datasets import dataset_meta
     from predictors.evaluation.family import HORIZONS, evaluate_members, evaluate_windows, preset_windows
 
     from predictors.tracking.limits import PhysicalLimits
@@ -169,7 +269,9 @@ def eval_family_cmd(args: argparse.Namespace) -> int:
     if not args.physical_limits:
         for p in loaded.values():
             p.limits = PhysicalLimits(1e9, 1e9)  # the forecasters themselves, not the bounds' projection
-    split = load_dataset(args.dataset)["test"]
+    from predictors.training.tracked_data import load_training_data
+
+    split = load_training_data(args.dataset)["test"]
     t0 = time.perf_counter()
     rows = evaluate_members(loaded, split)
     rows += evaluate_windows(loaded, "preset:flocking", preset_windows("flocking", args.preset_flights))

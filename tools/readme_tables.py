@@ -168,13 +168,17 @@ def throughput_table(payload: dict[str, Any]) -> str:
 
 
 def predictor_speed_table(payload: dict[str, Any]) -> str:
-    """``python benchmarks/predictor_speed.py --json``: latency of one forecast and batched throughput."""
-    body = [[r["predictor"], str(r["uavs"]), f"{r['single_ms']:.3g}", f"{r['forecasts_per_s']:,.0f}"]
+    """``python benchmarks/predictor_speed.py --json``: CPU time of one forecast, batched throughput
+    in forecasts per CPU-second, and that throughput over constant turn's in the same run."""
+    body = [[r["predictor"], str(r["uavs"]), f"{r['single_ms']:.3g}", f"{r['forecasts_per_s']:,.0f}",
+             f"{r['ratio_to_constant_turn']:.2f}" if "ratio_to_constant_turn" in r else "-"]
             for r in payload["rows"]]
     meta = payload["meta"]
-    note = (f"One thread; flocking swarms of L UAVs, {meta['horizon']}-step forecasts; median of {meta['repeats']} "
-            f"single forecasts and of batches of {meta['batch']}; load average {meta['load_average_1min']:.1f}.")
-    return _markdown(["predictor", "L", "one forecast (ms)", "batched (forecasts/s)"], body) + "\n\n" + note
+    note = (f"One thread, CPU time; flocking swarms of L UAVs, {meta['horizon']}-step forecasts; median of "
+            f"{meta['repeats']} single forecasts and of batches of {meta['batch']}; constant turn timed in the same "
+            f"run; load average {meta['load_average_1min']:.1f}.")
+    return _markdown(["predictor", "L", "one forecast (CPU ms)", "batched (forecasts per CPU-s)", "x constant_turn"],
+                     body) + "\n\n" + note
 
 
 def predictors_sensed_table(payload: dict[str, Any]) -> str:

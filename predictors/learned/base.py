@@ -21,12 +21,12 @@ import torch
 from torch import nn
 
 from predictors.base import Predictor
-from predictors.learned.features import add_from_heading_frame, constant_turn_base
+from predictors.learned.features import corrected_forecast, headings
 from predictors.learned.fileio import load_model, load_state, save_model
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
-#: swarms per forward pass at inference (bounds the memory of large batches)
-CHUNK = 2048
+#: swarms per forward pass at inference (the temporaries of a chunk stay in cache)
+CHUNK = 256
 
 
 class CorrectionNet(nn.Module):
@@ -105,13 +105,12 @@ class LearnedPredictor(Predictor):
         return cls(cls.new_net(config if config is not None else cls.config_class(), seed), **options)
 
     def _predict_batch(self, tracks: np.ndarray, horizon: int) -> np.ndarray:
-        out = []
+        out = np.empty((len(tracks), horizon, tracks.shape[2], 3))
         for i in range(0, len(tracks), CHUNK):
             part = tracks[i : i + CHUNK]
-            base, theta = constant_turn_base(part, horizon)
-            corr = self.net.forecast(self.net.features(part, theta), horizon)
-            out.append(add_from_heading_frame(base, corr, theta, self.config.residual_scale_m))
-        return out[0] if len(out) == 1 else np.concatenate(out)
+            corr = self.net.forecast(self.net.features(part, headings(part)), horizon)
+            corrected_forecast(part, corr, self.config.residual_scale_m, out=out[i : i + CHUNK])
+        return out
 
     # -- files ---------------------------------------------------------------
 
@@ -136,9 +135,30 @@ class LearnedPredictor(Predictor):
         return cls.kind or cls.name
 
     @classmethod
-    def load_default(cls, path: str | Path | None = None, **options: Any) -> "LearnedPredictor":
-        """The shipped model ``predictors/models/<kind>.pt``, or the file at ``path``."""
-        return cls.load(MODELS_DIR / f"{cls.file_kind()}.pt" if path is None else path, **options)
+    def default_path(cls, tracked: bool = False) -> Path:
+        """The shipped model: ``<kind>.pt`` (clean tracks) or ``<kind>_tracked.pt`` (the tracker's input)."""
+        return MODELS_DIR / f"{cls.file_kind()}{'_tracked' if tracked else ''}.pt"
+
+    @classmethod
+    def load_default(cls, path: str | Path | None = None, tracked: bool = False, **options: Any) -> "LearnedPredictor":
+        """The shipped model (:meth:`default_path`), or the file at ``path``."""
+        return cls.load(cls.default_path(tracked) if path is None else path, **options)
+
+    def for_scenario(self, config) -> "LearnedPredictor":
+        """As :meth:`Predictor.for_scenario`; warns when this model reads sensed tracks as they are
+        on a scenario with imperfect sensing, which it was not trained on."""
+        from covert_env.config import make_config
+
+        cfg = make_config(config) if isinstance(config, str) else config
+        s = cfg.sensing
+        if self.tracker_config is None and (s.sensing_noise_m > 0 or s.sensing_dropout > 0 or s.sensing_delay_steps > 0):
+            import warnings
+
+            warnings.warn(f"{self.name!r} forecasts from the sensed tracks as they are, but this scenario's sensing is "
+                          f"imperfect (noise {s.sensing_noise_m} m, dropout {s.sensing_dropout}, delay "
+                          f"{s.sensing_delay_steps} steps): use {self.name + '+tracker'!r} (predictors.for_scenario "
+                          f"picks it for a name)", UserWarning, stacklevel=2)
+        return super().for_scenario(cfg)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.config})"

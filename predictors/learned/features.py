@@ -64,6 +64,52 @@ def constant_turn_base(tracks: np.ndarray, horizon: int) -> tuple[np.ndarray, np
     return tracks[:, -1][:, None] + np.cumsum(step, axis=1), theta  # offsets float32, positions float64
 
 
+def corrected_forecast(tracks: np.ndarray, corr: np.ndarray, scale_m: float, out: np.ndarray | None = None) -> np.ndarray:
+    """The learned forecast, (B, horizon, L, 3) m float64: the constant-turn base of
+    :func:`constant_turn_base` plus ``corr`` (B, horizon, L, 2) x ``scale_m``, both in each UAV's
+    heading frame, rotated once (``add_from_heading_frame`` of the base, in fewer passes).
+
+    In the heading frame the base after k steps is v sum_{j=1..k} e^{ij w}
+    = v e^{i(k+1)w/2} sin(kw/2) / sin(w/2) (k v where w = 0): no cumulative sum. The work
+    is laid out (B, L, horizon), so every elementwise pass runs along the horizon. ``out``: a
+    (B, horizon, L, 3) float64 array to write into."""
+    B, horizon, L, _ = corr.shape
+    d1 = tracks[:, -1] - tracks[:, -2]
+    d0 = tracks[:, -2] - tracks[:, -3]
+    theta = np.arctan2(d1[..., 1], d1[..., 0])
+    omega = wrap(theta - np.arctan2(d0[..., 1], d0[..., 0])).astype(np.float32)[..., None]  # (B, L, 1)
+    speed = (0.5 * (np.hypot(d1[..., 0], d1[..., 1]) + np.hypot(d0[..., 0], d0[..., 1]))).astype(np.float32)[..., None]
+    k = np.arange(1, horizon + 1, dtype=np.float32)
+    straight = np.abs(omega) < 1e-6
+    gain = speed / np.where(straight, np.float32(1.0), np.sin(0.5 * omega))  # v / sin(w/2)
+    length = np.sin(k * (0.5 * omega))  # sin(kw/2), (B, L, horizon)
+    length *= gain
+    if straight.any():
+        length = np.where(straight, k * speed, length)
+    ang = (k + 1) * (0.5 * omega)
+    c_l = corr.transpose(0, 2, 1, 3)  # (B, L, horizon, 2)
+    scale = np.float32(scale_m)
+    fwd = np.cos(ang)
+    fwd *= length
+    fwd += scale * c_l[..., 0]
+    left = np.sin(ang, out=ang)
+    left *= length
+    left += scale * c_l[..., 1]
+    c, s = np.cos(theta).astype(np.float32)[..., None], np.sin(theta).astype(np.float32)[..., None]
+    last = tracks[:, -1][..., None]  # (B, L, 3, 1)
+    out = np.empty((B, horizon, L, 3)) if out is None else out
+    o = out.transpose(0, 2, 1, 3)  # (B, L, horizon, 3) view
+    x = fwd * c
+    x -= left * s
+    np.add(x, last[:, :, 0], out=o[..., 0])
+    fwd *= s
+    left *= c
+    fwd += left
+    np.add(fwd, last[:, :, 1], out=o[..., 1])
+    np.add(k * (0.5 * (d1[..., 2] + d0[..., 2]))[..., None], last[:, :, 2], out=o[..., 2])
+    return out
+
+
 def to_heading_frame(vec: np.ndarray, theta: np.ndarray) -> np.ndarray:
     """Planar parts of (B, K, L, >=2) vectors in each UAV's (forward, left) frame: (B, K, L, 2)."""
     c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]

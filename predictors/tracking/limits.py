@@ -120,21 +120,41 @@ def _turns(steps: np.ndarray) -> np.ndarray:
     return np.angle(planar[..., 1:] * np.conj(planar[..., :-1]))
 
 
+#: swarms checked at a time by :func:`violations` (its temporaries stay in cache)
+VIOLATIONS_CHUNK = 128
+
+
 def violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) -> np.ndarray:
     """Which UAV forecasts break the bounds: bool (B, L).
 
     ``start`` (B, L, 3) m is the position the forecast starts from (the track's
-    last one); ``forecast`` (B, T, L, 3) m."""
-    path = np.concatenate([start[:, None], forecast], axis=1)
-    steps = np.diff(path, axis=1)  # (B, T, L, 3)
-    length = np.sqrt((steps**2).sum(axis=-1))
-    too_fast = (length > limits.max_step_m * (1.0 + TOLERANCE)).any(axis=1)
-    if steps.shape[1] < 2:
+    last one); ``forecast`` (B, T, L, 3) m. A heading change beyond the bound is a
+    cosine below the bound's (no angle computed); the work runs along the horizon,
+    ``VIOLATIONS_CHUNK`` swarms at a time."""
+    n = VIOLATIONS_CHUNK
+    if len(forecast) <= n:
+        return _violations(start, forecast, limits)
+    return np.concatenate([_violations(start[i : i + n], forecast[i : i + n], limits) for i in range(0, len(forecast), n)])
+
+
+def _violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) -> np.ndarray:
+    B, T, L, _ = forecast.shape
+    path = np.empty((B, L, 3, T + 1))
+    path[..., 0] = start
+    path[..., 1:] = forecast.transpose(0, 2, 3, 1)
+    steps = np.diff(path, axis=-1)  # (B, L, 3, T)
+    planar = steps[:, :, 0] ** 2
+    planar += steps[:, :, 1] ** 2
+    full = planar + steps[:, :, 2] ** 2
+    too_fast = (full > (limits.max_step_m * (1.0 + TOLERANCE)) ** 2).any(axis=-1)
+    if T < 2:
         return too_fast
-    long_enough = length > MIN_TURN_STEP_FRACTION * limits.max_step_m
-    both = long_enough[:, 1:] & long_enough[:, :-1]
-    turn = np.abs(_turns(np.moveaxis(steps, 1, -2)))  # (B, L, T-1)
-    too_sharp = (np.moveaxis(both, 1, -1) & (turn > limits.max_turn_rad * (1.0 + TOLERANCE))).any(axis=-1)
+    long_enough = full > (MIN_TURN_STEP_FRACTION * limits.max_step_m) ** 2
+    both = long_enough[..., 1:] & long_enough[..., :-1]
+    dot = steps[:, :, 0, 1:] * steps[:, :, 0, :-1]
+    dot += steps[:, :, 1, 1:] * steps[:, :, 1, :-1]
+    bound = np.cos(min(limits.max_turn_rad * (1.0 + TOLERANCE), np.pi))
+    too_sharp = (both & (dot < bound * np.sqrt(planar[..., 1:] * planar[..., :-1]))).any(axis=-1)
     return too_fast | too_sharp
 
 

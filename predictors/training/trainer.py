@@ -43,7 +43,8 @@ import torch
 
 from covert_env.validation import check_choice, check_integer, check_nonnegative, check_positive
 
-from predictors.training.datasets import Split, load_dataset
+from predictors.training.datasets import Split
+from predictors.training.tracked_data import load_training_data
 from predictors.learned.features import constant_turn_base, to_heading_frame
 from predictors.learned.fileio import atomic_torch_save, atomic_write
 from predictors.learned.base import LearnedPredictor, tensors
@@ -225,7 +226,7 @@ def train(
     out = Path(out)
     ckpt_path = out.with_name(out.name + ".ckpt")
     csv_path = (Path(log_dir) if log_dir is not None else out.parent) / f"{out.stem}_log.csv"
-    splits = dataset if isinstance(dataset, dict) else load_dataset(dataset)
+    splits = dataset if isinstance(dataset, dict) else load_training_data(dataset)
     cls = predictor_class(model_config.kind)
     members = sorted(set(splits["train"].members) | set(splits["val"].members))
     scale = model_config.residual_scale_m

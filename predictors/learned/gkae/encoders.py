@@ -29,8 +29,13 @@ from torch import nn
 from predictors.learned.features import num_pair_features, num_uav_features
 
 
-def elu_np(x: np.ndarray) -> np.ndarray:
-    return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
+def elu_np(x: np.ndarray, inplace: bool = False) -> np.ndarray:
+    """ELU as max(x, exp(min(x, 0)) - 1), which is x above 0 and e^x - 1 below (e^x - 1 >= x):
+    a vectorised exp instead of expm1, several times faster in float32. ``inplace``: into x."""
+    y = np.minimum(x, np.float32(0.0))
+    np.exp(y, out=y)
+    y -= np.float32(1.0)
+    return np.maximum(x, y, out=x if inplace else y)
 
 
 def linear_np(layer: nn.Linear) -> tuple[np.ndarray, np.ndarray]:
@@ -53,7 +58,11 @@ class UAVEncoder(nn.Module):
 
     def numpy_forward(self, w: dict[str, tuple[np.ndarray, np.ndarray]], own: np.ndarray, geometry, adj) -> np.ndarray:
         (W1, b1), (W2, b2) = w["l1"], w["l2"]
-        return elu_np(elu_np(own @ W1 + b1) @ W2 + b2)
+        y = own @ W1
+        y += b1
+        y = elu_np(y, inplace=True) @ W2
+        y += b2
+        return elu_np(y, inplace=True)
 
     def numpy_weights(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         return {"l1": linear_np(self.l1), "l2": linear_np(self.l2)}
@@ -92,25 +101,55 @@ class GatedGraphEncoder(nn.Module):
         return x
 
     def numpy_forward(self, w: list, own: np.ndarray, geometry: np.ndarray, adj: np.ndarray) -> np.ndarray:
-        """:meth:`forward` in numpy. The message layer's first product is split by input
-        block, [geometry, x_j, x_l] @ M1 = geometry @ Mg + (x @ Mj)_j + (x @ Ml)_l, so the
-        per-UAV parts are computed once per UAV instead of once per pair."""
+        """:meth:`forward` in numpy, over the L (L - 1) pairs of distinct UAVs only (a UAV is
+        never its own neighbour), with three products split by linearity so that nothing is
+        computed per pair that can be computed per UAV (the split weights: :meth:`numpy_weights`):
+
+        * [geometry, x_j, x_l] @ M1 = geometry @ Mg + (x @ Mj)_j + (x @ Ml)_l;
+        * the message layer's output is linear in its hidden h_lj, so the gated mean of the
+          messages is (sum_j a_lj h_lj) @ M2 + (sum_j a_lj) c2: one product per UAV, and
+          per pair only the gate's column;
+        * [x, agg] @ N1 = x @ N1x + agg @ N1a (no concatenation)."""
         B, L = own.shape[:2]
-        norm = adj / np.maximum(adj.sum(-1, keepdims=True), 1.0)
-        x = own
-        for (M1, c1), (M2, c2), (N1, d1), (N2, d2) in w:
-            H = x.shape[-1]
-            Mg, Mj, Ml = M1[:5], M1[5 : 5 + H], M1[5 + H :]
-            pre = (geometry @ Mg + c1) + (x @ Mj)[:, None] + (x @ Ml)[:, :, None]  # (B, L, L, hidden)
-            e = elu_np(pre).reshape(B * L * L, -1) @ M2 + c2
-            e = e.reshape(B, L, L, -1)
-            weight = norm * (0.5 + 0.5 * np.tanh(0.5 * e[..., -1]))  # sigmoid, without exp overflow
-            agg = np.matmul(weight[:, :, None, :], e[..., :-1])[:, :, 0]  # (B, L, hidden)
-            x = elu_np(elu_np(np.concatenate([x, agg], -1) @ N1 + d1) @ N2 + d2)
-        return x
+        P = L * (L - 1)
+        rows, cols = np.nonzero(~np.eye(L, dtype=bool))  # ego l, then each j != l
+        geo = geometry[:, rows, cols].reshape(B * P, -1)
+        a = adj[:, rows, cols].reshape(B, L, L - 1)
+        norm = a / np.maximum(a.sum(-1, keepdims=True), 1.0)
+        x = own.reshape(B * L, -1)
+        for Mg, Mj, Ml, c1, M2, c2, gate_w, gate_b, N1x, N1a, d1, N2, d2 in w:
+            pre = (geo @ Mg).reshape(B, P, -1)
+            pre += np.take((x @ Mj + c1).reshape(B, L, -1), cols, axis=1)
+            pre += np.take((x @ Ml).reshape(B, L, -1), rows, axis=1)
+            h = elu_np(pre, inplace=True).reshape(B * P, -1)
+            gate = (h @ gate_w).reshape(B, L, L - 1)
+            gate += gate_b
+            gate *= 0.5
+            np.tanh(gate, out=gate)
+            weight = norm * (0.5 + 0.5 * gate)  # sigmoid, without exp overflow
+            pooled = np.matmul(weight[:, :, None, :], h.reshape(B, L, L - 1, -1))  # (B, L, 1, hidden): sum_j a_lj h_lj
+            agg = pooled.reshape(B * L, -1) @ M2
+            agg += weight.sum(-1).reshape(B * L, 1) * c2
+            y = x @ N1x
+            y += agg @ N1a
+            y += d1
+            y = elu_np(y, inplace=True) @ N2
+            y += d2
+            x = elu_np(y, inplace=True)
+        return x.reshape(B, L, -1)
 
     def numpy_weights(self) -> list:
-        return [[linear_np(m[0]), linear_np(m[2]), linear_np(n[0]), linear_np(n[2])] for m, n in zip(self.message, self.node)]
+        """Per round the contiguous blocks :meth:`numpy_forward` multiplies by: Mg, Mj, Ml, c1
+        (message layer 1 by input block), M2, c2 (message layer 2 without its gate column),
+        the gate's column and bias, N1x, N1a (node layer 1 by input block), d1, N2, d2."""
+        out = []
+        for m, n in zip(self.message, self.node):
+            (M1, c1), (M2, c2), (N1, d1), (N2, d2) = linear_np(m[0]), linear_np(m[2]), linear_np(n[0]), linear_np(n[2])
+            H = (M1.shape[0] - 5) // 2
+            blocks = (M1[:5], M1[5 : 5 + H], M1[5 + H :], c1, M2[:, :-1], c2[:-1], M2[:, -1], c2[-1],
+                      N1[:H], N1[H:], d1, N2, d2)
+            out.append([np.ascontiguousarray(b) for b in blocks])
+        return out
 
     def gates(self, own: torch.Tensor, geometry: torch.Tensor) -> torch.Tensor:
         """The first round's learned gate of every pair, (B, L, L) in (0, 1) (diagnostics)."""

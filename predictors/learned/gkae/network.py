@@ -83,7 +83,12 @@ class KoopmanNet(CorrectionNet):
         B, L = own.shape[:2]
         z = self.phi.numpy_forward(self._cache["phi"], own, feats.get("geometry"), feats.get("adj")).reshape(B * L, -1)
         (W1, b1), (W2, b2), (W3, b3) = self._cache["psi"]
-        g0 = np.tanh(np.tanh(z @ W1 + b1) @ W2 + b2) @ W3 + b3
+        y = z @ W1
+        y += b1
+        y = np.tanh(y, out=y) @ W2
+        y += b2
+        g0 = np.tanh(y, out=y) @ W3
+        g0 += b3
         corr = self.koopman.numpy_corrections(g0, self._cache["koopman"], self.decoder.weight.detach(), horizon)
         return corr.reshape(B, L, horizon, 2).transpose(0, 2, 1, 3)
 
