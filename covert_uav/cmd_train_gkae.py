@@ -58,6 +58,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--hidden", type=int, default=None,
                    help="width: gkae/kae encoder, gru state, transformer d_model (default: the model's own)")
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")
+    p.add_argument("--no-tracker-features", action="store_true",
+                   help="on a tracked data set (make-dataset --tracked), feed the model the smoothed tracks only, "
+                        "not the tracker features (predictors.learned.features.tracker_features)")
     p.add_argument("--log-dir", type=Path, default=None, help="CSV log folder (default: next to OUT)")
     p.set_defaults(func=train_cmd)
 
@@ -145,17 +148,21 @@ def make_dataset_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
-def model_config(args: argparse.Namespace, koopman_dim: int | None = None):
+def model_config(args: argparse.Namespace, koopman_dim: int | None = None, tracked: bool = False):
+    """The model's settings; ``tracked``: trained on a tracked data set, so it reads the tracker
+    features unless ``--no-tracker-features``."""
+    from predictors.learned.features import STATE_FEATURES
     from predictors.learned.gkae import GKAEConfig
     from predictors.learned.seq_gru import GRUConfig
     from predictors.learned.seq_transformer import TransformerConfig
 
     size = {} if args.hidden is None else {"hidden": args.hidden}
+    state = {"state_features": STATE_FEATURES} if tracked and not getattr(args, "no_tracker_features", False) else {}
     if args.model in ("gkae", "kae"):
-        return GKAEConfig(model=args.model, koopman=args.koopman, koopman_dim=koopman_dim or args.koopman_dim, **size)
+        return GKAEConfig(model=args.model, koopman=args.koopman, koopman_dim=koopman_dim or args.koopman_dim, **size, **state)
     if args.model == "gru":
-        return GRUConfig(**size)
-    return TransformerConfig(**({} if args.hidden is None else {"d_model": args.hidden}), horizon=args.pred_steps)
+        return GRUConfig(**size, **state)
+    return TransformerConfig(**({} if args.hidden is None else {"d_model": args.hidden}), horizon=args.pred_steps, **state)
 
 
 def train_config(args: argparse.Namespace, epochs: int, max_train_windows: int = 0):
@@ -172,7 +179,8 @@ def train_cmd(args: argparse.Namespace) -> int:
     command = "covert-uav " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     t0 = time.perf_counter()
     data = load_training_data(args.dataset)
-    predictor = train(data, args.out, model_config(args), train_config(args, args.epochs), resume=args.resume,
+    tracked = any(hasattr(g, "state_of") for g in data["train"].groups.values())
+    predictor = train(data, args.out, model_config(args, tracked=tracked), train_config(args, args.epochs), resume=args.resume,
                       log_dir=args.log_dir, progress=not args.quiet, command=command)
     if predictor.info["epochs_done"] >= args.epochs:
         print(f"wrote {args.out} ({time.perf_counter() - t0:.0f} s; {predictor.info['train_seconds']} s of training)")

@@ -102,7 +102,7 @@ class Predictor:
             self.tracker_config = dataclasses.replace(self.tracker_config, limits=self.limits, turn_range_radps=turn_range(cfg))
         inner = getattr(self, "inner", None)
         if isinstance(inner, Predictor):
-            inner.for_scenario(cfg)
+            Predictor.for_scenario(inner, cfg)  # its bounds only: the wrapper decides how it is fed
         return self
 
     # --- stateless ---------------------------------------------------------------------
@@ -118,7 +118,12 @@ class Predictor:
         """Forecast B swarms at once. ``tracks``: (B, H, L, 3) m. Returns (B, horizon, L, 3) m."""
         tracks = check_tracks(tracks, self.min_track_length)
         horizon = check_horizon(horizon)
-        out = np.array(self._predict_batch(tracks, horizon), dtype=float)
+        return self._checked_forecast(tracks, self._predict_batch(tracks, horizon), horizon)
+
+    def _checked_forecast(self, tracks: np.ndarray, raw: np.ndarray, horizon: int) -> np.ndarray:
+        """An implementation's forecast for validated ``tracks``: its shape and finiteness checked,
+        held to the bounds."""
+        out = np.array(raw, dtype=float)
         expected = (tracks.shape[0], horizon, tracks.shape[2], 3)
         if out.shape != expected:  # a bug in the implementation, not in the input
             raise RuntimeError(f"{type(self).__name__} returned shape {out.shape}, expected {expected}")
@@ -264,6 +269,22 @@ class _Adapter(Predictor):
         if callable(getattr(self.inner, "predict_batch", None)):
             return self.inner.predict_batch(tracks, horizon)
         return np.stack([np.asarray(self.inner.predict(track, horizon), dtype=float) for track in tracks])
+
+    def reset(self, batch_size: int) -> None:
+        super().reset(batch_size)
+        if callable(getattr(self.inner, "reset_tracked", None)):
+            self.inner.reset_tracked()
+
+    def _forecast_tracked(self, tracker: Tracker, track_length: int, horizon: int) -> np.ndarray:
+        """A learned model is fed what it was trained on (its ``tracker_input``: the smoothed track and,
+        for a model trained with them, the tracker features); any other forecasts from the smoothed track."""
+        source = getattr(self.inner, "tracker_input", None)
+        if not callable(source):
+            return super()._forecast_tracked(tracker, track_length, horizon)
+        tracks, state = source(tracker, max(track_length, self.min_track_length))
+        if state is None:
+            return self.predict_batch(tracks, horizon)
+        return self._checked_forecast(tracks, self.inner.predict_batch(tracks, horizon, state=state), horizon)
 
     def __repr__(self) -> str:
         kind = "tracked" if self.tracker_config is not None else "as_predictor"

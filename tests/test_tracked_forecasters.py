@@ -41,16 +41,25 @@ def test_tracked_inputs_are_the_trackers_smoothed_track_at_each_instant():
     from predictors.training.families import simulate_flight
 
     truth = simulate_flight("flock", 4, 700, np.random.default_rng(3))[None].repeat(2, axis=0)
-    inputs, steps, visible = tracked_inputs(truth, "flock", 80, 10, 2.0, 0.3, np.random.default_rng(5))
+    inputs, states, steps, visible = tracked_inputs(truth, "flock", 80, 10, 2.0, 0.3, np.random.default_rng(5))
     _, tracks, vis = sense_flight(truth, 80, 10, 2.0, 0.3, np.random.default_rng(5))
     tracker = Tracker(tracker_for("flock", 4))
     tracker.reset(2)
+    previous = None
     for i in range(len(steps)):
         tracker.update(tracks[i], vis[i], 0 if i == 0 else 80)
-        np.testing.assert_allclose(inputs[i], tracker.state.track(10), atol=1e-9)
+        st = tracker.state
+        np.testing.assert_allclose(inputs[i], st.track(10), atol=1e-9)
+        turn_change = np.zeros_like(st.turn) if previous is None else st.turn - previous
+        expected = np.stack([np.log10(np.maximum(st.turn_std, 1e-5)) + 3, np.log10(np.maximum(st.position_std, 1e-3)),
+                             np.log10(np.maximum(tracker.measurement_std_m, 1e-3))[:, None].repeat(4, 1),
+                             np.clip(100 * turn_change, -3, 3), np.full(st.turn.shape, float(previous is None))], -1)
+        np.testing.assert_allclose(states[i], expected, atol=1e-5)
+        previous = st.turn.copy()
+    assert abs(states[-1][..., 2].mean() - np.log10(2.0)) < 0.1  # the tracker's noise estimate: about 2 m
     # noise-free and all seen: the smoothed track of a constant-turn swarm is the true track
     circles = simulate_flight("circles", 3, 400, np.random.default_rng(1))[None]
-    clean, steps, _ = tracked_inputs(circles, "circles", 80, 10, 0.0, 0.0, np.random.default_rng(0))
+    clean, _, steps, _ = tracked_inputs(circles, "circles", 80, 10, 0.0, 0.0, np.random.default_rng(0))
     true = circles[0, steps[:, None] + np.arange(-9, 1)]
     assert np.abs(clean[:, 0] - true).max() < 0.05
 

@@ -8,6 +8,14 @@ rotated back into the area frame, to the constant-turn base. Where a net has
 learned that nothing can be corrected it outputs zeros and the forecast is
 constant turn. The trainer (:mod:`predictors.training.trainer`) and the file format
 (:mod:`predictors.learned.fileio`) work on any such pair.
+
+Behind the tracker (``NAME+tracker``) a model is fed, at each sensing instant,
+the smoothed track the tracker's state implies and, if it was trained with them
+(``config.state_features``), the tracker features of
+:func:`~predictors.learned.features.tracker_features` (:class:`~predictors.learned.features.TrackerInput`).
+Asked for a forecast from tracks alone, such a model treats them as the first
+sensing instant of a fresh tracker: it never forecasts from inputs it was not
+trained on.
 """
 
 from __future__ import annotations
@@ -20,8 +28,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from predictors.base import Predictor
-from predictors.learned.features import corrected_forecast, headings
+from predictors.base import Predictor, check_horizon, check_tracks
+from predictors.learned.features import TrackerInput, corrected_forecast, headings
+from predictors.tracking.tracker import Tracker, TrackerConfig
 from predictors.learned.fileio import load_model, load_state, save_model
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -40,7 +49,8 @@ class CorrectionNet(nn.Module):
 
     config: Any
 
-    def features(self, tracks: np.ndarray, theta: np.ndarray) -> dict[str, np.ndarray]:
+    def features(self, tracks: np.ndarray, theta: np.ndarray, state: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """``state``: (B, L, config.state_features) tracker features, for a model trained with them."""
         raise NotImplementedError
 
     def forward(self, feats: dict[str, torch.Tensor], horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -65,6 +75,23 @@ class CorrectionNet(nn.Module):
                     p.zero_()
                 else:
                     p.fill_(1.0)
+
+
+def checked_state(state: np.ndarray | None, width: int, tracks: np.ndarray) -> np.ndarray | None:
+    """``state`` as a model with ``state_features = width`` needs it: None for 0, else (B, L, width) float32."""
+    if width == 0:
+        return None
+    expected = tracks.shape[:1] + tracks.shape[2:3] + (width,)
+    if state is None or np.shape(state) != expected:
+        raise ValueError(f"this model reads tracker features of shape (B, L, {width}) = {expected}, got "
+                         f"{None if state is None else np.shape(state)}")
+    return np.asarray(state, dtype=np.float32)
+
+
+def with_state(own: np.ndarray, state: np.ndarray | None, width: int) -> np.ndarray:
+    """Own features (B, L, F) with the tracker features appended (a model with ``state_features = width``)."""
+    state = checked_state(state, width, np.empty(own.shape[:1] + (1,) + own.shape[1:2]))
+    return own if state is None else np.concatenate([own, state], -1)
 
 
 def tensors(feats: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -92,6 +119,7 @@ class LearnedPredictor(Predictor):
         self.config = net.config
         self.min_track_length = max(3, net.config.history + 1)
         self.info = dict(info or {})
+        self._tracker_input = TrackerInput(with_state=bool(getattr(net.config, "state_features", 0)))
 
     @classmethod
     def new_net(cls, config: Any, seed: int = 0) -> CorrectionNet:
@@ -104,11 +132,39 @@ class LearnedPredictor(Predictor):
         """A randomly initialised predictor (tests, smoke runs)."""
         return cls(cls.new_net(config if config is not None else cls.config_class(), seed), **options)
 
-    def _predict_batch(self, tracks: np.ndarray, horizon: int) -> np.ndarray:
+    def predict_batch(self, tracks: np.ndarray, horizon: int, state: np.ndarray | None = None) -> np.ndarray:
+        """As :meth:`Predictor.predict_batch`; ``state`` (B, L, STATE_FEATURES): the tracker features
+        of a model trained with them (None: the tracks are tracked as a first sensing instant)."""
+        if not getattr(self.config, "state_features", 0):
+            return super().predict_batch(tracks, horizon)
+        tracks = check_tracks(tracks, self.min_track_length)
+        if state is None:
+            tracks, state = self._first_instant(tracks)
+        state = checked_state(state, self.config.state_features, tracks)
+        horizon = check_horizon(horizon)
+        return self._checked_forecast(tracks, self._predict_batch(tracks, horizon, state), horizon)
+
+    def _first_instant(self, tracks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The smoothed track and the tracker features of a fresh tracker fed ``tracks`` as its first instant."""
+        tracker = Tracker(TrackerConfig(limits=self.bounds))
+        tracker.reset(len(tracks))
+        tracker.update(tracks)
+        return TrackerInput(with_state=True)(tracker, tracks.shape[1])
+
+    def tracker_input(self, tracker: Tracker, length: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """What this model is fed from ``tracker`` at a sensing instant (:class:`TrackerInput`)."""
+        return self._tracker_input(tracker, max(length, self.min_track_length))
+
+    def reset_tracked(self) -> None:
+        """Forget the earlier instants' estimates (a new episode)."""
+        self._tracker_input.reset()
+
+    def _predict_batch(self, tracks: np.ndarray, horizon: int, state: np.ndarray | None = None) -> np.ndarray:
         out = np.empty((len(tracks), horizon, tracks.shape[2], 3))
         for i in range(0, len(tracks), CHUNK):
             part = tracks[i : i + CHUNK]
-            corr = self.net.forecast(self.net.features(part, headings(part)), horizon)
+            extra = None if state is None else state[i : i + CHUNK]
+            corr = self.net.forecast(self.net.features(part, headings(part), extra), horizon)
             corrected_forecast(part, corr, self.config.residual_scale_m, out=out[i : i + CHUNK])
         return out
 

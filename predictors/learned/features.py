@@ -16,6 +16,12 @@ vertical axis, and permuting the UAVs permutes them.
 ``pair_geometry``
     per ordered pair (ego l, other j), in l's heading frame: j's relative
     position and distance, relative heading.
+``tracker_features``
+    per UAV, for a model fed by the tracker (``NAME+tracker``): how well the
+    tracker knows it (turn and position std, the swarm's sensing noise) and how
+    its turn estimate changed since the previous instant (what one smoothed
+    track cannot show). A model trained with them has ``state_features`` =
+    :data:`STATE_FEATURES` in its config; rotation- and translation-invariant.
 """
 
 from __future__ import annotations
@@ -126,8 +132,34 @@ def add_from_heading_frame(base: np.ndarray, corr: np.ndarray, theta: np.ndarray
     return base
 
 
-def num_uav_features(history: int) -> int:
-    return 4 * history - 2
+def num_uav_features(history: int, state_features: int = 0) -> int:
+    return 4 * history - 2 + state_features
+
+
+#: width of :func:`tracker_features`
+STATE_FEATURES = 5
+
+
+def check_state_features(n: int) -> int:
+    """A config's ``state_features``: 0 (a model fed tracks alone) or STATE_FEATURES (and the tracker's state)."""
+    if n not in (0, STATE_FEATURES):
+        raise ValueError(f"state_features must be 0 or {STATE_FEATURES}, got {n!r}")
+    return n
+
+
+def tracker_features(turn: np.ndarray, turn_std: np.ndarray, position_std: np.ndarray, noise_std_m: np.ndarray,
+                     previous_turn: np.ndarray | None) -> np.ndarray:
+    """(B, L, STATE_FEATURES) float32 from a tracker's estimates at one instant: turn (B, L)
+    rad/step and its std, position std (B, L) m, the swarm's sensing-noise std (B,) m, and the
+    turn estimated at the previous instant (None, or NaN for a UAV, where there was none):
+    log10 of the three stds (turn offset by 3), the turn change x 100 (clipped to +-3), and
+    1 where no previous instant exists."""
+    first = np.ones(turn.shape, dtype=bool) if previous_turn is None else ~np.isfinite(previous_turn)
+    change = np.zeros(turn.shape) if previous_turn is None else np.where(first, 0.0, turn - np.nan_to_num(previous_turn))
+    noise = np.broadcast_to(np.asarray(noise_std_m, dtype=float)[:, None], turn.shape)
+    return np.stack([np.log10(np.maximum(turn_std, 1e-5)) + 3.0, np.log10(np.maximum(position_std, 1e-3)),
+                     np.log10(np.maximum(noise, 1e-3)), np.clip(100.0 * change, -3.0, 3.0), first.astype(float)],
+                    axis=-1).astype(np.float32)
 
 
 def uav_features(tracks: np.ndarray, theta: np.ndarray, history: int) -> np.ndarray:
@@ -150,9 +182,9 @@ def uav_features(tracks: np.ndarray, theta: np.ndarray, history: int) -> np.ndar
     return feats.transpose(0, 2, 1).astype(np.float32)
 
 
-def num_pair_features(history: int) -> int:
+def num_pair_features(history: int, state_features: int = 0) -> int:
     """Width of a pair's input to the graph encoder: 5 geometry features and both UAVs' own features."""
-    return 5 + 2 * num_uav_features(history)
+    return 5 + 2 * num_uav_features(history, state_features)
 
 
 def pair_geometry(tracks: np.ndarray, theta: np.ndarray, position_scale_m: float) -> np.ndarray:
@@ -175,3 +207,26 @@ def adjacency(positions: np.ndarray, distance_m: float) -> np.ndarray:
     idx = np.arange(positions.shape[1])
     adj[:, idx, idx] = 0.0
     return adj
+
+
+class TrackerInput:
+    """What a learned model is fed from a tracker at each sensing instant: the smoothed track of
+    ``length`` positions its state implies and, ``with_state``, the :func:`tracker_features`
+    (None otherwise). Remembers each instant's turn estimates for the next; :meth:`reset` at
+    every episode."""
+
+    def __init__(self, with_state: bool):
+        self.with_state = bool(with_state)
+        self.previous_turn: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self.previous_turn = None
+
+    def __call__(self, tracker, length: int) -> tuple[np.ndarray, np.ndarray | None]:
+        state = tracker.state
+        previous = self.previous_turn if self.previous_turn is not None and self.previous_turn.shape == state.turn.shape else None
+        extra = None
+        if self.with_state:
+            extra = tracker_features(state.turn, state.turn_std, state.position_std, tracker.measurement_std_m, previous)
+        self.previous_turn = state.turn.copy()
+        return state.track(length), extra

@@ -23,8 +23,8 @@ from torch import nn
 
 from covert_env.validation import check_integer, check_positive
 
-from predictors.learned.features import uav_features
-from predictors.learned.base import CorrectionNet, LearnedPredictor
+from predictors.learned.features import check_state_features, uav_features
+from predictors.learned.base import CorrectionNet, LearnedPredictor, checked_state
 
 TOKEN_FEATURES = 5  # forward, left, heading increment, climb, change of heading increment
 
@@ -35,6 +35,7 @@ class GRUConfig:
     hidden: int = 64  # GRU state size
     chunk: int = 8  # forecast steps emitted per decoder tick
     residual_scale_m: float = 20.0  # the decoded correction is multiplied by this
+    state_features: int = 0  # tracker features per UAV, appended to every token: 0 or 5
 
     @property
     def kind(self) -> str:
@@ -45,16 +46,21 @@ class GRUConfig:
         check_integer("hidden", self.hidden, minimum=1, maximum=4096)
         check_integer("chunk", self.chunk, minimum=1, maximum=1000)
         check_positive("residual_scale_m", self.residual_scale_m, maximum=1e5, unit="m")
+        check_state_features(self.state_features)
 
 
-def step_tokens(own: np.ndarray, history: int) -> np.ndarray:
-    """Per-step tokens (B, L, history, 5) from :func:`predictors.learned.features.uav_features` (0 where undefined)."""
+def step_tokens(own: np.ndarray, history: int, state: np.ndarray | None = None) -> np.ndarray:
+    """Per-step tokens (B, L, history, 5) from :func:`predictors.learned.features.uav_features` (0 where undefined),
+    with the tracker features ``state`` (B, L, S) appended to every token when given."""
     h = history
     fwd, left, turns = own[..., :h], own[..., h : 2 * h], own[..., 2 * h : 3 * h - 1]
     climb, changes = own[..., 3 * h - 1 : 3 * h], own[..., 3 * h :]
     turns = np.concatenate([np.zeros_like(turns[..., :1]), turns], -1)
     changes = np.concatenate([np.zeros_like(changes[..., :2]), changes], -1)
-    return np.stack([fwd, left, turns, np.broadcast_to(climb, fwd.shape), changes], -1).astype(np.float32)
+    tokens = np.stack([fwd, left, turns, np.broadcast_to(climb, fwd.shape), changes], -1).astype(np.float32)
+    if state is None:
+        return tokens
+    return np.concatenate([tokens, np.broadcast_to(state[:, :, None], tokens.shape[:3] + state.shape[-1:])], -1)
 
 
 class GRUNet(CorrectionNet):
@@ -64,7 +70,7 @@ class GRUNet(CorrectionNet):
         super().__init__()
         config.validate()
         self.config = config
-        self.encoder = nn.GRU(TOKEN_FEATURES, config.hidden, batch_first=True)
+        self.encoder = nn.GRU(TOKEN_FEATURES + config.state_features, config.hidden, batch_first=True)
         self.decoder = nn.GRU(1, config.hidden, batch_first=True)
         self.out = nn.Linear(config.hidden, 2 * config.chunk)
 
@@ -73,8 +79,9 @@ class GRUNet(CorrectionNet):
         with torch.no_grad():
             self.out.weight.mul_(0.01)  # start near constant turn: 80 summed increments amplify the head
 
-    def features(self, tracks: np.ndarray, theta: np.ndarray) -> dict[str, np.ndarray]:
-        return {"tokens": step_tokens(uav_features(tracks, theta, self.config.history), self.config.history)}
+    def features(self, tracks: np.ndarray, theta: np.ndarray, state: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        state = checked_state(state, self.config.state_features, tracks)
+        return {"tokens": step_tokens(uav_features(tracks, theta, self.config.history), self.config.history, state)}
 
     def forward(self, feats: dict[str, torch.Tensor], horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
         tokens = feats["tokens"]

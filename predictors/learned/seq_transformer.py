@@ -19,8 +19,8 @@ from torch import nn
 
 from covert_env.validation import check_integer, check_positive
 
-from predictors.learned.features import uav_features
-from predictors.learned.base import CorrectionNet, LearnedPredictor
+from predictors.learned.features import check_state_features, uav_features
+from predictors.learned.base import CorrectionNet, LearnedPredictor, checked_state
 from predictors.learned.seq_gru import TOKEN_FEATURES, step_tokens
 
 
@@ -33,6 +33,7 @@ class TransformerConfig:
     feedforward: int = 64  # width of each layer's feed-forward block
     horizon: int = 80  # steps the head emits
     residual_scale_m: float = 20.0  # the decoded correction is multiplied by this
+    state_features: int = 0  # tracker features per UAV, appended to every token: 0 or 5
 
     @property
     def kind(self) -> str:
@@ -48,6 +49,7 @@ class TransformerConfig:
         check_integer("feedforward", self.feedforward, minimum=1, maximum=16384)
         check_integer("horizon", self.horizon, minimum=1, maximum=10_000)
         check_positive("residual_scale_m", self.residual_scale_m, maximum=1e5, unit="m")
+        check_state_features(self.state_features)
 
 
 class TransformerNet(CorrectionNet):
@@ -57,7 +59,7 @@ class TransformerNet(CorrectionNet):
         super().__init__()
         config.validate()
         self.config = config
-        self.embed = nn.Linear(TOKEN_FEATURES, config.d_model)
+        self.embed = nn.Linear(TOKEN_FEATURES + config.state_features, config.d_model)
         self.position = nn.Parameter(torch.zeros(config.history, config.d_model))
         layer = nn.TransformerEncoderLayer(config.d_model, config.heads, config.feedforward, dropout=0.0,
                                            batch_first=True, norm_first=True)
@@ -70,8 +72,9 @@ class TransformerNet(CorrectionNet):
             self.position.normal_(0.0, 0.02, generator=generator)
             self.head.weight.mul_(0.01)  # start near constant turn: summed increments amplify the head
 
-    def features(self, tracks: np.ndarray, theta: np.ndarray) -> dict[str, np.ndarray]:
-        return {"tokens": step_tokens(uav_features(tracks, theta, self.config.history), self.config.history)}
+    def features(self, tracks: np.ndarray, theta: np.ndarray, state: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        state = checked_state(state, self.config.state_features, tracks)
+        return {"tokens": step_tokens(uav_features(tracks, theta, self.config.history), self.config.history, state)}
 
     def forward(self, feats: dict[str, torch.Tensor], horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
         tokens = feats["tokens"]

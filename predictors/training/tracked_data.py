@@ -26,7 +26,11 @@ read d steps later (:mod:`covert_env.simulator`), so it changes nothing the
 forecaster sees.
 
 The file holds per split and swarm size the true flights, the windows' inputs
-(``tracks``), their flight row and start step, and per flight the drawn
+(``tracks``, and the tracker features ``state``,
+:func:`predictors.learned.features.tracker_features`), their flight row and start
+step, their loss-normaliser group (member and noise class: a clean flight's
+errors are centimetres where a noisy one's are tens of metres, so the trainer
+weighs each against constant turn on its own kind), and per flight the drawn
 settings; :func:`load_training_data` reads it, or an untracked data set, as
 :class:`~predictors.training.datasets.Split` objects the trainer and
 :mod:`predictors.evaluation.family` use unchanged.
@@ -46,6 +50,7 @@ from covert_env.config import make_config
 from covert_env.validation import check_integer, check_positive, check_real
 
 from predictors.base import Predictor, tracked
+from predictors.learned.features import TrackerInput
 from predictors.learned.fileio import atomic_write
 from predictors.tracking.limits import SPEED_FACTOR, PhysicalLimits
 from predictors.tracking.tracker import TrackerConfig
@@ -106,14 +111,25 @@ def sense_flight(truth: np.ndarray, interval: int, track_length: int, noise_m: f
 
 
 class _Recorder(Predictor):
-    """Keeps the tracks it is asked to forecast from (the tracked input) and forecasts last_seen."""
+    """Keeps what a learned model is fed from the tracker at each instant (its smoothed track and
+    the tracker features, :class:`~predictors.learned.features.TrackerInput`) and forecasts last_seen."""
 
     def __init__(self, length: int):
         self.min_track_length = length
         self.seen: list[np.ndarray] = []
+        self.states: list[np.ndarray] = []
+        self._input = TrackerInput(with_state=True)
+
+    def tracker_input(self, tracker, length: int) -> tuple[np.ndarray, None]:
+        tracks, state = self._input(tracker, length)
+        self.seen.append(tracks.copy())
+        self.states.append(state)
+        return tracks, None
+
+    def reset_tracked(self) -> None:
+        self._input.reset()
 
     def _predict_batch(self, tracks: np.ndarray, horizon: int) -> np.ndarray:
-        self.seen.append(tracks.copy())
         return np.repeat(tracks[:, -1:], horizon, axis=1)
 
 
@@ -131,9 +147,10 @@ def tracker_for(member: str, num_uavs: int, scale_preset: str = "paper") -> Trac
 
 def tracked_inputs(truth: np.ndarray, member: str, interval: int, track_length: int, noise_m: float,
                    dropout: float, rng: np.random.Generator, scale_preset: str = "paper"
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Drive a tracked recorder through every instant of flights ``truth`` (B, T, L, 3):
-    (the track it is fed at each instant (I, B, H, L, 3) m, instant steps (I,), visible (I, B, L))."""
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Drive a tracked recorder through every instant of flights ``truth`` (B, T, L, 3): (the track
+    it is fed at each instant (I, B, H, L, 3) m, the tracker features (I, B, L, STATE_FEATURES),
+    instant steps (I,), visible (I, B, L))."""
     B, _, L, _ = truth.shape
     steps, tracks, visible = sense_flight(truth, interval, track_length, noise_m, dropout, rng)
     recorder = _Recorder(track_length)
@@ -142,7 +159,7 @@ def tracked_inputs(truth: np.ndarray, member: str, interval: int, track_length: 
     p.reset(B)
     for i in range(len(steps)):
         p.sense(tracks[i], 1, visible=None if visible[i].all() else visible[i], elapsed_steps=0 if i == 0 else interval)
-    return np.stack(recorder.seen), steps, visible
+    return np.stack(recorder.seen), np.stack(recorder.states), steps, visible
 
 
 @dataclass(frozen=True)
@@ -152,10 +169,14 @@ class WindowGroup:
 
     positions: np.ndarray  # (F, T, L, 3) m, true flights
     tracks: np.ndarray  # (M, H, L, 3) m, each window's tracked input
+    state: np.ndarray  # (M, L, STATE_FEATURES) float32, each window's tracker features
     row: np.ndarray  # (M,) flight row of each window
     start: np.ndarray  # (M,) step of each window's first future position
     member: np.ndarray  # (M,) member name of each window
     flight: np.ndarray  # (M,) flight number of each window within its member and split
+    norm_group: np.ndarray  # (M,) "member/noise class": the trainer's loss normaliser groups
+
+    FIELDS = ("positions", "tracks", "state", "row", "start", "member", "flight", "norm_group")
 
     def window_index(self, track_length: int, horizon: int, stride: int) -> np.ndarray:
         """(M, 2) int: (window row, 0) of every window whose future fits in its flight."""
@@ -168,6 +189,18 @@ class WindowGroup:
         w = index[:, 0]
         futures = self.positions[self.row[w, None], self.start[w, None] + np.arange(horizon)]
         return self.tracks[w], futures
+
+    def state_of(self, index: np.ndarray) -> np.ndarray:
+        """The tracker features (M, L, STATE_FEATURES) of ``index`` rows."""
+        return self.state[index[:, 0]]
+
+
+#: upper edges (m) of the noise classes the loss is normalised within: 0, (0, 0.3], (0.3, 1], (1, 2.5], above
+NOISE_CLASSES_M = (0.0, 0.3, 1.0, 2.5)
+
+
+def noise_class(noise_m: float) -> int:
+    return int(np.searchsorted(NOISE_CLASSES_M, noise_m))
 
 
 def fly_tracked_split(config: DatasetConfig, sensing: SensingDraw, split: str) -> tuple[dict[int, WindowGroup], list[dict]]:
@@ -187,19 +220,22 @@ def fly_tracked_split(config: DatasetConfig, sensing: SensingDraw, split: str) -
             phases = np.arange(0, S, config.stride)
             span = T - int(phases[-1])
             truth = np.stack([pos[o : o + span] for o in phases])  # one episode per phase
-            inputs, steps, visible = tracked_inputs(truth, member, S, H, noise, dropout, srng, config.scale_preset)
+            inputs, states, steps, visible = tracked_inputs(truth, member, S, H, noise, dropout, srng, config.scale_preset)
             keep = steps + 1 + horizon <= span
             start = (phases[None, :] + steps[keep, None] + 1).ravel()  # (I' * P,), instant-major
-            rows.setdefault(L, []).append((pos, inputs[keep].reshape((-1,) + inputs.shape[2:]), start, member, i))
+            rows.setdefault(L, []).append((pos, inputs[keep].reshape((-1,) + inputs.shape[2:]),
+                                           states[keep].reshape((-1,) + states.shape[2:]), start, member, i,
+                                           f"{member}/{noise_class(noise)}"))
             records.append({"member": member, "flight": i, "num_uavs": L, "noise_m": noise, "dropout": dropout,
                             "interval": S, "windows": int(len(start)),
                             "missed": float(1.0 - visible[1:].mean()) if len(visible) > 1 else 0.0})
     groups = {}
     for L, rs in sorted(rows.items()):
-        counts = [len(r[2]) for r in rs]
+        counts = [len(r[3]) for r in rs]
+        per_flight = lambda k: np.repeat(np.array([r[k] for r in rs]), counts)  # noqa: E731
         groups[L] = WindowGroup(np.stack([r[0] for r in rs]), np.concatenate([r[1] for r in rs]),
-                                np.repeat(np.arange(len(rs)), counts), np.concatenate([r[2] for r in rs]),
-                                np.repeat(np.array([r[3] for r in rs]), counts), np.repeat(np.array([r[4] for r in rs]), counts))
+                                np.concatenate([r[2] for r in rs]), np.repeat(np.arange(len(rs)), counts),
+                                np.concatenate([r[3] for r in rs]), per_flight(4), per_flight(5), per_flight(6))
     return groups, records
 
 
@@ -215,9 +251,9 @@ def make_tracked_dataset(path: str | Path, config: DatasetConfig = DatasetConfig
     for split in SPLITS:
         groups, records = fly_tracked_split(config, sensing, split)
         for L, g in groups.items():
-            for field in ("positions", "tracks", "row", "start", "member", "flight"):
+            for field in WindowGroup.FIELDS:
                 value = getattr(g, field)
-                arrays[f"{split}_L{L}_{field}"] = value.astype("U16") if field == "member" else value
+                arrays[f"{split}_L{L}_{field}"] = value.astype("U24") if value.dtype.kind == "U" else value
         counts[split] = sum(len(g.tracks) for g in groups.values())
         flights[split] = records
         if progress:
@@ -247,8 +283,7 @@ def load_training_data(path: str | Path) -> dict[str, Split]:
                 for key in data.files:
                     if key.startswith(f"{split}_L") and key.endswith("_tracks"):
                         pre = key[: -len("tracks")]
-                        groups[int(pre[len(split) + 2 : -1])] = WindowGroup(*(data[pre + f] for f in
-                                                                             ("positions", "tracks", "row", "start", "member", "flight")))
+                        groups[int(pre[len(split) + 2 : -1])] = WindowGroup(*(data[pre + f] for f in WindowGroup.FIELDS))
                 out[split] = Split(dict(sorted(groups.items())), cfg["track_length"], cfg["horizon"], cfg["stride"], meta["members"])
     except (KeyError, ValueError, OSError, json.JSONDecodeError, zlib.error) as err:
         raise ValueError(f"{path}: not a readable dataset ({err})") from None

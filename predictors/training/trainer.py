@@ -6,8 +6,9 @@ Same data, same loss, same optimiser for every model, so comparisons are fair:
   units of ``residual_scale_m`` (:mod:`predictors.learned.base`).
 * **Loss**: the squared correction error at each step k = 1..``pred_steps``,
   divided by constant turn's own mean squared error at that step *for that
-  window's family member*, floored at ``floor_fraction`` times its error
-  pooled over all members (on exact members constant turn's error is 0). A
+  window's family member* (on tracked data: its member and noise class,
+  :mod:`predictors.training.tracked_data`), floored at ``floor_fraction`` times its
+  error pooled over all members (of that noise class; on exact members constant turn's error is 0). A
   model that outputs zeros scores 1 on every member and horizon above the
   floor; below 1 is better than constant turn. Without the division, members
   and horizons where constant turn errs by tens of metres would drown those
@@ -114,6 +115,12 @@ class Batches:
         return sum(len(v) for v in self.index.values())
 
 
+def norm_keys(group: Any) -> np.ndarray:
+    """The loss-normaliser group of each row: a tracked group's ``norm_group`` (member and noise
+    class, :mod:`predictors.training.tracked_data`), else its member."""
+    return getattr(group, "norm_group", group.member)
+
+
 def make_batches(split: Split, members: list[str], scale_m: float, config: TrainConfig, limit: int = 0) -> Batches:
     index = {L: g.window_index(split.track_length, split.horizon, split.stride) for L, g in split.groups.items()}
     total = sum(len(v) for v in index.values())
@@ -126,12 +133,17 @@ def make_batches(split: Split, members: list[str], scale_m: float, config: Train
         for start in range(0, len(index[L]), 512):
             idx = index[L][start : start + 512]
             target = targets(g.cut(idx, split.track_length, split.horizon), scale_m)[2]
-            m = np.searchsorted(members, g.member[idx[:, 0]])
+            m = np.searchsorted(members, norm_keys(g)[idx[:, 0]])
             np.add.at(sq, m, (target**2).sum(-1).mean(-1))
             np.add.at(n, m, 1)
-    pooled = sq.sum(0) / max(n.sum(), 1)
-    mse = sq / np.maximum(n, 1)[:, None] if config.normaliser == "member" else np.broadcast_to(pooled, sq.shape)
-    weight = 1.0 / np.maximum(mse, config.floor_fraction * pooled[None] + 1e-12)
+    # pooled within each noise class (the part of a group's name after "/"; one class for untracked data)
+    classes = np.array([m.partition("/")[2] for m in members])
+    pooled = np.empty_like(sq)
+    for c in set(classes.tolist()):
+        sel = classes == c
+        pooled[sel] = sq[sel].sum(0) / max(n[sel].sum(), 1)
+    mse = sq / np.maximum(n, 1)[:, None] if config.normaliser == "member" else pooled
+    weight = 1.0 / np.maximum(mse, config.floor_fraction * pooled + 1e-12)
     return Batches(split, index, members, weight.astype(np.float32))
 
 
@@ -158,8 +170,13 @@ def batch_loss(net: Any, batches: Batches, L: int, rows: np.ndarray, config: Tra
     g = batches.split.groups[L]
     tracks, theta, target = targets(g.cut(rows, batches.split.track_length, batches.split.horizon), net.config.residual_scale_m)
     steps = min(config.pred_steps, target.shape[1])
-    out, rec = net(tensors(net.features(tracks, theta)), steps)
-    w = torch.from_numpy(batches.weight[np.searchsorted(batches.members, g.member[rows[:, 0]]), :steps])
+    state = None
+    if getattr(net.config, "state_features", 0):
+        if not hasattr(g, "state_of"):
+            raise ValueError("a model with state_features needs a tracked data set (make-dataset --tracked)")
+        state = g.state_of(rows)
+    out, rec = net(tensors(net.features(tracks, theta, state)), steps)
+    w = torch.from_numpy(batches.weight[np.searchsorted(batches.members, norm_keys(g)[rows[:, 0]]), :steps])
     sq = ((out - torch.from_numpy(target[:, :steps])) ** 2).sum(-1)  # (M, steps, L)
     loss = (sq * w[:, :, None]).mean() + config.rec_weight * rec
     return loss, sq[:, -1].mean().detach()
@@ -228,7 +245,7 @@ def train(
     csv_path = (Path(log_dir) if log_dir is not None else out.parent) / f"{out.stem}_log.csv"
     splits = dataset if isinstance(dataset, dict) else load_training_data(dataset)
     cls = predictor_class(model_config.kind)
-    members = sorted(set(splits["train"].members) | set(splits["val"].members))
+    members = sorted({str(k) for s in ("train", "val") for g in splits[s].groups.values() for k in set(norm_keys(g).tolist())})
     scale = model_config.residual_scale_m
     train_b = make_batches(splits["train"], members, scale, config, config.max_train_windows)
     val_b = make_batches(splits["val"], members, scale, config)

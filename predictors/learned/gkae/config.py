@@ -6,6 +6,8 @@ from dataclasses import dataclass
 
 from covert_env.validation import check_choice, check_integer, check_nonnegative, check_positive
 
+from predictors.learned.features import check_state_features
+
 ENCODERS = ("gkae", "kae")
 KOOPMAN_KINDS = ("fixed", "auxiliary")
 
@@ -24,6 +26,7 @@ class GKAEConfig:
     neighbour_distance_m: float = 1000.0  # graph edges: UAVs within this distance (the gate learns which matter)
     position_scale_m: float = 500.0  # relative positions are divided by this
     residual_scale_m: float = 20.0  # the decoded correction is multiplied by this
+    state_features: int = 0  # tracker features per UAV (predictors.learned.features.tracker_features): 0 or 5
 
     @property
     def kind(self) -> str:
@@ -43,3 +46,4 @@ class GKAEConfig:
         check_nonnegative("neighbour_distance_m", self.neighbour_distance_m, maximum=1e7, unit="m")
         check_positive("position_scale_m", self.position_scale_m, maximum=1e7, unit="m")
         check_positive("residual_scale_m", self.residual_scale_m, maximum=1e5, unit="m")
+        check_state_features(self.state_features)

@@ -46,10 +46,10 @@ def linear_np(layer: nn.Linear) -> tuple[np.ndarray, np.ndarray]:
 class UAVEncoder(nn.Module):
     """z_l = MLP(own features of l): two ELU layers."""
 
-    def __init__(self, history: int, hidden: int):
+    def __init__(self, history: int, hidden: int, state_features: int = 0):
         super().__init__()
         self.hidden = hidden
-        self.l1 = nn.Linear(num_uav_features(history), hidden)
+        self.l1 = nn.Linear(num_uav_features(history, state_features), hidden)
         self.l2 = nn.Linear(hidden, hidden)
 
     def forward(self, own: torch.Tensor, geometry: torch.Tensor | None, adj: torch.Tensor | None) -> torch.Tensor:
@@ -76,14 +76,14 @@ class GatedGraphEncoder(nn.Module):
     which are rotation-invariant, so every round keeps the equivariances.
     """
 
-    def __init__(self, history: int, hidden: int, rounds: int = 2):
+    def __init__(self, history: int, hidden: int, rounds: int = 2, state_features: int = 0):
         super().__init__()
         self.hidden = hidden
-        F = num_uav_features(history)
+        F = num_uav_features(history, state_features)
         self.message = nn.ModuleList()
         self.node = nn.ModuleList()
         for r in range(rounds):
-            pair_in = num_pair_features(history) if r == 0 else 5 + 2 * hidden
+            pair_in = num_pair_features(history, state_features) if r == 0 else 5 + 2 * hidden
             self.message.append(nn.Sequential(nn.Linear(pair_in, hidden), nn.ELU(), nn.Linear(hidden, hidden + 1)))
             self.node.append(nn.Sequential(nn.Linear((F if r == 0 else hidden) + hidden, hidden), nn.ELU(),
                                            nn.Linear(hidden, hidden), nn.ELU()))

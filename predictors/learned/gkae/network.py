@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 from predictors.learned.features import adjacency, pair_geometry, uav_features
-from predictors.learned.base import CorrectionNet
+from predictors.learned.base import CorrectionNet, with_state
 from predictors.learned.gkae.config import GKAEConfig
 from predictors.learned.gkae.encoders import GatedGraphEncoder, UAVEncoder
 from predictors.learned.gkae.koopman import KOOPMAN_OPERATORS
@@ -31,9 +31,9 @@ class KoopmanNet(CorrectionNet):
         config.validate()
         self.config = config
         if config.model == "gkae":
-            self.phi = GatedGraphEncoder(config.history, config.hidden, config.graph_rounds)
+            self.phi = GatedGraphEncoder(config.history, config.hidden, config.graph_rounds, config.state_features)
         else:
-            self.phi = UAVEncoder(config.history, config.hidden)
+            self.phi = UAVEncoder(config.history, config.hidden, config.state_features)
         eh, b = config.encoder_hidden, config.koopman_dim
         self.psi = nn.Sequential(nn.Linear(config.hidden, eh), nn.Tanh(), nn.Linear(eh, eh), nn.Tanh(), nn.Linear(eh, b))
         self.koopman = KOOPMAN_OPERATORS[config.koopman](b, eh)
@@ -50,8 +50,8 @@ class KoopmanNet(CorrectionNet):
         self._cache = {}
         return super().train(mode)
 
-    def features(self, tracks: np.ndarray, theta: np.ndarray) -> dict[str, np.ndarray]:
-        own = uav_features(tracks, theta, self.config.history)
+    def features(self, tracks: np.ndarray, theta: np.ndarray, state: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        own = with_state(uav_features(tracks, theta, self.config.history), state, self.config.state_features)
         if self.config.model == "kae":
             return {"own": own}
         return {
