@@ -250,6 +250,39 @@ def family_table(payload: dict[str, Any]) -> str:
     return _markdown(["member", "kind", *names], body) + "\n\n" + note
 
 
+def _kind(r: dict[str, Any]) -> str:
+    if r.get("constant_turn_exact"):
+        return "exact"
+    if r.get("drift"):
+        return "drifting"
+    return "coupled" if r.get("coupled") else "uncoupled"
+
+
+def family_sensed_table(payload: dict[str, Any], noise_m: float, horizon: str = "80") -> str:
+    """``covert-uav eval-family --noise-levels ...``: per member and swarm size at one noise level,
+    constant turn's RMSE and each learned forecaster's ratio to it, [paired 95% interval]."""
+    rows = [r for r in payload["rows"] if abs(r["noise_m"] - noise_m) < 1e-9]
+    names = list(dict.fromkeys(r["predictor"] for r in rows))
+    by = {(r["member"], r["num_uavs"], r["predictor"]): r for r in rows}
+    body = []
+    for member, L in dict.fromkeys((r["member"], r["num_uavs"]) for r in rows):
+        ref = by[(member, L, "constant_turn")]
+        lo, hi = ref["ci95_m"][horizon]
+        line = [member, _kind(ref), str(L), f"{ref['rmse_m'][horizon]:.1f} [{lo:.1f}, {hi:.1f}]"]
+        for n in names[1:]:
+            r = by.get((member, L, n))
+            ratio, ci = (None, None) if r is None else (r["ratio"][horizon], r["ratio_ci95"][horizon])
+            line.append("-" if ratio is None else f"{ratio:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else ""))
+        body.append(line)
+    meta = payload["meta"]
+    note = (f"Sensing noise {noise_m:g} m. RMSE (m, 3-D) at {horizon} steps of constant turn through its tracker "
+            f"[95% bootstrap over {meta['flights']} flights per row], and each forecaster's RMSE over it "
+            f"[paired 95% interval]: below 1 is better. Every sensing instant (every {meta['sensing_interval']} steps "
+            f"of {meta['steps']}-step flights) through reset/sense; kind: UAVs steer each other (coupled), or not, "
+            f"turn rates drift, or constant turn is the true model (exact).")
+    return _markdown(["member", "kind", "L", "constant_turn (m)", *names[1:]], body) + "\n\n" + note
+
+
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
 #: ``covert-uav`` arguments, or a script under examples/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
@@ -265,6 +298,8 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
+    **{f"family_sensed_{level:g}": ("family_sensed.json", lambda p, level=level: family_sensed_table(p, level),
+                                    ("eval-family", "--noise-levels", "0,1,5")) for level in (0.0, 1.0, 5.0)},
 }
 
 
