@@ -164,8 +164,19 @@ class LearnedPredictor(Predictor):
         for i in range(0, len(tracks), CHUNK):
             part = tracks[i : i + CHUNK]
             extra = None if state is None else state[i : i + CHUNK]
-            corr = self.net.forecast(self.net.features(part, headings(part), extra), horizon)
-            corrected_forecast(part, corr, self.config.residual_scale_m, out=out[i : i + CHUNK])
+            with np.errstate(all="ignore"):  # non-finite features are refused below, naming the tracks
+                feats = self.net.features(part, headings(part), extra)
+                bad = [k for k, v in feats.items() if not np.isfinite(v).all()]
+                if not bad:
+                    corr = self.net.forecast(feats, horizon)
+                    corrected_forecast(part, corr, self.config.residual_scale_m, out=out[i : i + CHUNK])
+            if bad or not np.isfinite(out[i : i + CHUNK]).all():
+                raise ValueError(
+                    f"tracks: {type(self).__name__} cannot compute with tracks whose coordinates reach "
+                    f"{float(np.abs(part).max()):.3g} m and steps {float(np.abs(np.diff(part, axis=1)).max()):.3g} m "
+                    f"(its {'features ' + str(bad) if bad else 'constant-turn base'} overflow); positions are metres "
+                    f"in the area frame, steps of a few metres"
+                )
         return out
 
     # -- files ---------------------------------------------------------------
