@@ -276,11 +276,11 @@ class Resources:
 
     def run_name(self, name: str | None, config: Any) -> str | None:
         """The predictor a row runs for ``name`` on ``config``, as the env resolves a name: a learned
-        name on imperfect sensing runs through the tracker (:func:`predictors.scenario_name`),
-        unless ``name`` has a model file of one's own."""
+        name on imperfect sensing runs through the tracker (:func:`predictors.scenario_name`; a model
+        file of one's own for NAME then runs behind the tracker too)."""
         import predictors
 
-        if name is None or name == "oracle" or self.model_path(name) is not None:
+        if name is None or name == "oracle":
             return name
         return predictors.scenario_name(name, config)
 

@@ -108,6 +108,8 @@ def _training_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate, cosine-decayed")
     p.add_argument("--seed", type=int, default=0, help="seed of the run's torch.Generator")
     p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
+    p.add_argument("--normaliser", choices=("member", "member_noise", "step"), default="member",
+                   help="loss normaliser: constant turn's error per member (and noise class: member_noise) or pooled")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -169,7 +171,8 @@ def train_config(args: argparse.Namespace, epochs: int, max_train_windows: int =
     from predictors.training.trainer import TrainConfig
 
     return TrainConfig(epochs=epochs, batch_uavs=args.batch_uavs, learning_rate=args.lr, pred_steps=args.pred_steps,
-                       seed=args.seed, threads=args.threads, max_train_windows=max_train_windows)
+                       seed=args.seed, threads=args.threads, max_train_windows=max_train_windows,
+                       normaliser=getattr(args, "normaliser", "member"))
 
 
 def train_cmd(args: argparse.Namespace) -> int:

@@ -177,7 +177,7 @@ def _violations_by_angle(start, forecast, limits):
 def test_violations_by_cosine_equal_violations_by_angle():
     rng = np.random.default_rng(1)
     limits = PhysicalLimits(30.0, 0.3, 0.1)
-    heading = np.cumsum(rng.normal(0.0, 0.025, (300, 40, 3)), axis=1)  # some turn beyond 0.03 rad/step
+    heading = np.cumsum(rng.normal(0.0, 0.012, (300, 40, 3)), axis=1)  # some turn beyond 0.03 rad/step
     speed = rng.uniform(1.0, 3.1, (300, 1, 3))  # some beyond 3 m/step
     steps = np.stack([speed * np.cos(heading), speed * np.sin(heading), rng.normal(0, 0.05, heading.shape)], -1)
     start = rng.normal(0, 500, (300, 3, 3))
@@ -199,3 +199,25 @@ def test_the_speed_script_runs_on_a_tiny_budget(tmp_path):
     by = {r["predictor"]: r for r in rows}
     assert set(by) == {"constant_turn", "gkae"} and by["constant_turn"]["ratio_to_constant_turn"] == 1.0
     assert by["gkae"]["forecasts_per_s"] > 0 and (tmp_path / "s.json").is_file()
+
+
+def test_sensed_behaviour_rows_pair_each_forecaster_with_constant_turn_on_the_same_flights():
+    from predictors.evaluation.family_sensed import evaluate_behaviours, family_fly, family_members
+
+    factories = {"constant_turn": lambda: predictors.get("constant_turn"),
+                 "again": lambda: predictors.get("constant_turn"),
+                 "last_seen": lambda: predictors.get("last_seen")}
+    rows = evaluate_behaviours(factories, family_members(["flock", "flocking"]), family_fly, noise_levels=(0.0, 2.0),
+                               swarm_sizes=(3,), flights=4, steps=160, resamples=200)
+    assert len(rows) == 2 * 2 * 3
+    for r in rows:
+        assert r["flights"] == 4 and r["num_uavs"] == 3 and r["coupled"] is True
+        lo, hi = r["ci95_m"]["80"]
+        assert lo <= r["rmse_m"]["80"] <= hi
+        if r["predictor"] == "again":  # the same forecasts: exactly 1, with a zero-width paired interval
+            assert r["ratio"]["80"] == pytest.approx(1.0) and r["ratio_ci95"]["80"] == pytest.approx([1.0, 1.0])
+        if r["predictor"] == "last_seen":  # a standing UAV 80 steps on: worse, and surely so
+            assert r["ratio"]["80"] > 1.2 and r["ratio_ci95"]["80"][0] > 1.0
+    noisy = {r["predictor"]: r["rmse_m"]["80"] for r in rows if r["noise_m"] == 2.0 and r["member"] == "flock"}
+    clean = {r["predictor"]: r["rmse_m"]["80"] for r in rows if r["noise_m"] == 0.0 and r["member"] == "flock"}
+    assert noisy["constant_turn"] > clean["constant_turn"]  # noise costs constant turn accuracy

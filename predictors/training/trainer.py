@@ -6,9 +6,10 @@ Same data, same loss, same optimiser for every model, so comparisons are fair:
   units of ``residual_scale_m`` (:mod:`predictors.learned.base`).
 * **Loss**: the squared correction error at each step k = 1..``pred_steps``,
   divided by constant turn's own mean squared error at that step *for that
-  window's family member* (on tracked data: its member and noise class,
-  :mod:`predictors.training.tracked_data`), floored at ``floor_fraction`` times its
-  error pooled over all members (of that noise class; on exact members constant turn's error is 0). A
+  window's family member* (``normaliser="member_noise"``: its member and noise
+  class on tracked data, :mod:`predictors.training.tracked_data`), floored at
+  ``floor_fraction`` times its error pooled over all members (of that noise class;
+  on exact members constant turn's error is 0). A
   model that outputs zeros scores 1 on every member and horizon above the
   floor; below 1 is better than constant turn. Without the division, members
   and horizons where constant turn errs by tens of metres would drown those
@@ -80,7 +81,8 @@ class TrainConfig:
     rec_weight: float = 0.1  # Koopman reconstruction term (beta1; beta2 = 1)
     pred_steps: int = 80  # steps of the prediction loss (the paper's S_p = 20)
     floor_fraction: float = 0.25  # normaliser floor: this times constant turn's MSE at step k pooled over members
-    normaliser: str = "member"  # constant turn's MSE per (member, step), or "step": pooled over members
+    normaliser: str = "member"  # constant turn's MSE per (member, step); "member_noise": per (member, noise class,
+    # step) on tracked data; "step": pooled over members
     grad_clip: float = 1.0  # max gradient norm
     seed: int = 0  # seeds the one torch.Generator of the run
     threads: int = 1  # torch.set_num_threads
@@ -95,7 +97,7 @@ class TrainConfig:
             check_nonnegative(name, getattr(self, name), maximum=1e6)
         check_integer("seed", self.seed, minimum=0, maximum=2**63 - 1)
         check_integer("max_train_windows", self.max_train_windows, minimum=0)
-        check_choice("normaliser", self.normaliser, ("member", "step"))
+        check_choice("normaliser", self.normaliser, ("member", "member_noise", "step"))
 
 
 # ---------------------------------------------------------------------------
@@ -115,10 +117,10 @@ class Batches:
         return sum(len(v) for v in self.index.values())
 
 
-def norm_keys(group: Any) -> np.ndarray:
-    """The loss-normaliser group of each row: a tracked group's ``norm_group`` (member and noise
-    class, :mod:`predictors.training.tracked_data`), else its member."""
-    return getattr(group, "norm_group", group.member)
+def norm_keys(group: Any, config: "TrainConfig") -> np.ndarray:
+    """The loss-normaliser group of each row: its member, or with ``normaliser="member_noise"`` a
+    tracked group's ``norm_group`` (member and noise class, :mod:`predictors.training.tracked_data`)."""
+    return group.norm_group if config.normaliser == "member_noise" and hasattr(group, "norm_group") else group.member
 
 
 def make_batches(split: Split, members: list[str], scale_m: float, config: TrainConfig, limit: int = 0) -> Batches:
@@ -133,7 +135,7 @@ def make_batches(split: Split, members: list[str], scale_m: float, config: Train
         for start in range(0, len(index[L]), 512):
             idx = index[L][start : start + 512]
             target = targets(g.cut(idx, split.track_length, split.horizon), scale_m)[2]
-            m = np.searchsorted(members, norm_keys(g)[idx[:, 0]])
+            m = np.searchsorted(members, norm_keys(g, config)[idx[:, 0]])
             np.add.at(sq, m, (target**2).sum(-1).mean(-1))
             np.add.at(n, m, 1)
     # pooled within each noise class (the part of a group's name after "/"; one class for untracked data)
@@ -142,7 +144,7 @@ def make_batches(split: Split, members: list[str], scale_m: float, config: Train
     for c in set(classes.tolist()):
         sel = classes == c
         pooled[sel] = sq[sel].sum(0) / max(n[sel].sum(), 1)
-    mse = sq / np.maximum(n, 1)[:, None] if config.normaliser == "member" else pooled
+    mse = pooled if config.normaliser == "step" else sq / np.maximum(n, 1)[:, None]
     weight = 1.0 / np.maximum(mse, config.floor_fraction * pooled + 1e-12)
     return Batches(split, index, members, weight.astype(np.float32))
 
@@ -176,7 +178,7 @@ def batch_loss(net: Any, batches: Batches, L: int, rows: np.ndarray, config: Tra
             raise ValueError("a model with state_features needs a tracked data set (make-dataset --tracked)")
         state = g.state_of(rows)
     out, rec = net(tensors(net.features(tracks, theta, state)), steps)
-    w = torch.from_numpy(batches.weight[np.searchsorted(batches.members, norm_keys(g)[rows[:, 0]]), :steps])
+    w = torch.from_numpy(batches.weight[np.searchsorted(batches.members, norm_keys(g, config)[rows[:, 0]]), :steps])
     sq = ((out - torch.from_numpy(target[:, :steps])) ** 2).sum(-1)  # (M, steps, L)
     loss = (sq * w[:, :, None]).mean() + config.rec_weight * rec
     return loss, sq[:, -1].mean().detach()
@@ -245,7 +247,8 @@ def train(
     csv_path = (Path(log_dir) if log_dir is not None else out.parent) / f"{out.stem}_log.csv"
     splits = dataset if isinstance(dataset, dict) else load_training_data(dataset)
     cls = predictor_class(model_config.kind)
-    members = sorted({str(k) for s in ("train", "val") for g in splits[s].groups.values() for k in set(norm_keys(g).tolist())})
+    members = sorted({str(k) for s in ("train", "val") for g in splits[s].groups.values()
+                      for k in set(norm_keys(g, config).tolist())})
     scale = model_config.residual_scale_m
     train_b = make_batches(splits["train"], members, scale, config, config.max_train_windows)
     val_b = make_batches(splits["val"], members, scale, config)
