@@ -42,7 +42,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--tracked", action="store_true",
                    help="sense each flight as the env does (noise, dropout, interval drawn per flight) and store what "
                         "the tracker feeds a NAME+tracker forecaster (predictors.training.tracked_data)")
-    p.add_argument("--noise-range-m", default="0.1,5", help="--tracked: LOW,HIGH of the log-uniform noise std, m")
+    p.add_argument("--noise-range-m", default="0.2,8", help="--tracked: LOW,HIGH of the log-uniform noise std, m")
     p.add_argument("--max-dropout", type=float, default=0.3, help="--tracked: largest dropout probability")
     p.add_argument("--intervals", default="40,80,80,160", help="--tracked: sensing intervals, one drawn per flight")
     p.set_defaults(func=make_dataset_cmd)

@@ -66,7 +66,7 @@ SENSING_STREAM = 101
 class SensingDraw:
     """How each flight is sensed: drawn per flight (see the module docstring)."""
 
-    noise_range_m: tuple[float, float] = (0.1, 5.0)  # log-uniform std per coordinate, m
+    noise_range_m: tuple[float, float] = (0.2, 8.0)  # log-uniform std per coordinate, m
     clean_share: float = 0.2  # share of flights sensed without noise
     max_dropout: float = 0.3  # largest probability that a UAV is missed at an instant
     full_share: float = 0.5  # share of flights with no dropout
