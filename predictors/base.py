@@ -120,10 +120,11 @@ class Predictor:
         horizon = check_horizon(horizon)
         return self._checked_forecast(tracks, self._predict_batch(tracks, horizon), horizon)
 
-    def _checked_forecast(self, tracks: np.ndarray, raw: np.ndarray, horizon: int) -> np.ndarray:
+    def _checked_forecast(self, tracks: np.ndarray, raw: np.ndarray, horizon: int, fresh: bool = False) -> np.ndarray:
         """An implementation's forecast for validated ``tracks``: its shape and finiteness checked,
-        held to the bounds."""
-        out = np.array(raw, dtype=float)
+        held to the bounds. ``fresh``: ``raw`` is a new float64 array of the caller's own, corrected
+        in place (else it is copied first)."""
+        out = raw if fresh and isinstance(raw, np.ndarray) and raw.dtype == np.float64 else np.array(raw, dtype=float)
         expected = (tracks.shape[0], horizon, tracks.shape[2], 3)
         if out.shape != expected:  # a bug in the implementation, not in the input
             raise RuntimeError(f"{type(self).__name__} returned shape {out.shape}, expected {expected}")

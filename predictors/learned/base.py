@@ -135,14 +135,13 @@ class LearnedPredictor(Predictor):
     def predict_batch(self, tracks: np.ndarray, horizon: int, state: np.ndarray | None = None) -> np.ndarray:
         """As :meth:`Predictor.predict_batch`; ``state`` (B, L, STATE_FEATURES): the tracker features
         of a model trained with them (None: the tracks are tracked as a first sensing instant)."""
-        if not getattr(self.config, "state_features", 0):
-            return super().predict_batch(tracks, horizon)
         tracks = check_tracks(tracks, self.min_track_length)
-        if state is None:
-            tracks, state = self._first_instant(tracks)
-        state = checked_state(state, self.config.state_features, tracks)
+        if getattr(self.config, "state_features", 0):
+            if state is None:
+                tracks, state = self._first_instant(tracks)
+            state = checked_state(state, self.config.state_features, tracks)
         horizon = check_horizon(horizon)
-        return self._checked_forecast(tracks, self._predict_batch(tracks, horizon, state), horizon)
+        return self._checked_forecast(tracks, self._predict_batch(tracks, horizon, state), horizon, fresh=True)
 
     def _first_instant(self, tracks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The smoothed track and the tracker features of a fresh tracker fed ``tracks`` as its first instant."""

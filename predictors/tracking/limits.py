@@ -139,10 +139,10 @@ def violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) 
 
 def _violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) -> np.ndarray:
     B, T, L, _ = forecast.shape
-    path = np.empty((B, L, 3, T + 1))
-    path[..., 0] = start
-    path[..., 1:] = forecast.transpose(0, 2, 3, 1)
-    steps = np.diff(path, axis=-1)  # (B, L, 3, T)
+    f = forecast.transpose(0, 2, 3, 1)  # (B, L, 3, T) view: time last
+    steps = np.empty((B, L, 3, T))
+    np.subtract(f[..., 0], start, out=steps[..., 0])
+    np.subtract(f[..., 1:], f[..., :-1], out=steps[..., 1:])
     planar = steps[:, :, 0] ** 2
     planar += steps[:, :, 1] ** 2
     full = planar + steps[:, :, 2] ** 2
