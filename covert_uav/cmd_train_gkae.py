@@ -182,6 +182,8 @@ def train_cmd(args: argparse.Namespace) -> int:
     command = "covert-uav " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     t0 = time.perf_counter()
     data = load_training_data(args.dataset)
+    if args.pred_steps > data["train"].horizon:  # a longer loss than the data set's windows: cut longer ones
+        data = load_training_data(args.dataset, horizon=args.pred_steps)
     tracked = any(hasattr(g, "state_of") for g in data["train"].groups.values())
     predictor = train(data, args.out, model_config(args, tracked=tracked), train_config(args, args.epochs), resume=args.resume,
                       log_dir=args.log_dir, progress=not args.quiet, command=command)

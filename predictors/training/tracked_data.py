@@ -265,9 +265,19 @@ def make_tracked_dataset(path: str | Path, config: DatasetConfig = DatasetConfig
     return counts
 
 
-def load_training_data(path: str | Path) -> dict[str, Split]:
+def load_training_data(path: str | Path, horizon: int | None = None) -> dict[str, Split]:
     """A tracked data set (:func:`make_tracked_dataset`) or an untracked one
-    (:func:`predictors.training.datasets.load_dataset`), as splits."""
+    (:func:`predictors.training.datasets.load_dataset`), as splits; ``horizon``: cut windows with
+    that many future steps instead of the data set's own (windows whose future does not fit in
+    their flight are left out)."""
+    splits = _load(path)
+    if horizon is None:
+        return splits
+    horizon = check_integer("horizon", horizon, minimum=1, maximum=100_000)
+    return {k: dataclasses.replace(v, horizon=horizon) for k, v in splits.items()}
+
+
+def _load(path: str | Path) -> dict[str, Split]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"dataset {path} does not exist (make one with `covert-uav make-dataset`)")
