@@ -289,7 +289,11 @@ class _Adapter(Predictor):
         tracks, state = source(tracker, max(track_length, self.min_track_length))
         if state is None:
             return self.predict_batch(tracks, horizon)
-        return self._checked_forecast(tracks, self.inner.predict_batch(tracks, horizon, state=state), horizon)
+        before = self.inner.limited_forecasts
+        out = self.inner.predict_batch(tracks, horizon, state=state)  # checked and held to the bounds the tracked way
+        self.last_limited = self.inner.last_limited
+        self.limited_forecasts += self.inner.limited_forecasts - before
+        return out
 
     def __repr__(self) -> str:
         kind = "tracked" if self.tracker_config is not None else "as_predictor"

@@ -221,3 +221,34 @@ def test_sensed_behaviour_rows_pair_each_forecaster_with_constant_turn_on_the_sa
     noisy = {r["predictor"]: r["rmse_m"]["80"] for r in rows if r["noise_m"] == 2.0 and r["member"] == "flock"}
     clean = {r["predictor"]: r["rmse_m"]["80"] for r in rows if r["noise_m"] == 0.0 and r["member"] == "flock"}
     assert noisy["constant_turn"] > clean["constant_turn"]  # noise costs constant turn accuracy
+
+
+def test_a_tracked_forecast_may_correct_the_position_within_its_uncertainty_then_must_fly_lawfully():
+    from predictors.learned.base import SETTLE_STEPS, START_CORRECTION_STDS, tracked_violations
+
+    limits = PhysicalLimits(30.0, 0.3, 0.1)  # 3 m per step, 0.03 rad per step
+    start = np.zeros((1, 4, 3))
+    sigma = np.full((1, 4), 0.5)  # m
+    k = np.arange(1, 81, dtype=float)
+    straight = np.stack([2.0 * k, 0 * k, 0 * k], -1)[None, :, None].repeat(4, axis=2)  # 2 m per step along x
+    fc = straight.copy()
+    fc[:, :, 1, 1] += 0.9 * START_CORRECTION_STDS * 0.5  # UAV 1: the whole forecast shifted sideways within 3 sigma
+    fc[:, :, 2, 1] += 1.1 * START_CORRECTION_STDS * 0.5 + 3.0 * SETTLE_STEPS  # UAV 2: a jump no flight can make
+    turn = np.cumsum(np.full(80 - SETTLE_STEPS, 0.05))  # UAV 3: turns at 0.05 rad/step once settled
+    fc[0, SETTLE_STEPS:, 3, 0] = fc[0, SETTLE_STEPS - 1, 3, 0] + np.cumsum(2.0 * np.cos(turn))
+    fc[0, SETTLE_STEPS:, 3, 1] = np.cumsum(2.0 * np.sin(turn))
+    np.testing.assert_array_equal(tracked_violations(start, fc, sigma, limits), [[False, False, True, True]])
+    assert violations(start, fc, limits)[0, 1]  # the plain check calls the sideways shift a violation
+
+
+def test_a_tracked_model_replaces_an_unlawful_uav_forecast_by_the_trackers_constant_turn_and_counts_it():
+    p = predictors.get("gkae+tracker")
+    config = make_config("flocking", num_uavs=4, sensing_noise_m=1.0)
+    p.for_scenario(config)
+    from predictors.evaluation.sensed import run_sensed, sensed_flights
+
+    truth = sensed_flights(config, "test", 2, 400)
+    run = run_sensed(p, config, truth, 400, noise_m=1.0, seed=4)
+    assert p.limited_forecasts == p.inner.limited_forecasts  # the wrapper counts what the model held
+    assert p.last_limited.shape == (2, 4)
+    assert np.isfinite(run.forecasts).all()

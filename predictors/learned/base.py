@@ -29,7 +29,8 @@ import torch
 from torch import nn
 
 from predictors.base import Predictor, check_horizon, check_tracks
-from predictors.learned.features import TrackerInput, corrected_forecast, headings
+from predictors.learned.features import TrackerInput, constant_turn_base, corrected_forecast, headings
+from predictors.tracking.limits import project, violations
 from predictors.tracking.tracker import Tracker, TrackerConfig
 from predictors.learned.fileio import load_model, load_state, save_model
 
@@ -94,6 +95,27 @@ def with_state(own: np.ndarray, state: np.ndarray | None, width: int) -> np.ndar
     return own if state is None else np.concatenate([own, state], -1)
 
 
+#: through the tracker, a learned forecast's first SETTLE_STEPS steps may correct the tracker's estimate of
+#: where each UAV is, by up to START_CORRECTION_STDS of its position std (plus the distance it can fly)
+SETTLE_STEPS = 10
+START_CORRECTION_STDS = 3.0
+
+
+def tracked_violations(start: np.ndarray, forecast: np.ndarray, position_std_m: np.ndarray, limits) -> np.ndarray:
+    """Which UAV forecasts (B, L) of a model fed by the tracker break the bounds. After the first
+    ``SETTLE_STEPS`` steps the flight must respect ``limits`` as every forecast does; within them the
+    forecast must stay where a UAV can be: within ``START_CORRECTION_STDS`` x ``position_std_m``
+    (B, L) of the tracker's position ``start`` (B, L, 3), plus the distance it can fly by then. At
+    noise a model corrects where a UAV is as well as how it will fly, and a correction of the
+    position is a jump, not a flight."""
+    settle = min(SETTLE_STEPS, forecast.shape[1] - 1)  # forecasts of >= 2 steps
+    bad = violations(forecast[:, settle - 1], forecast[:, settle:], limits)
+    k = np.arange(1, settle + 1)[None, :, None]
+    reach = START_CORRECTION_STDS * position_std_m[:, None] + k * limits.max_step_m
+    off = np.sqrt(((forecast[:, :settle] - start[:, None]) ** 2).sum(-1))
+    return bad | (off > reach * (1.0 + 1e-9)).any(axis=1)
+
+
 def tensors(feats: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
     return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in feats.items()}
 
@@ -141,7 +163,24 @@ class LearnedPredictor(Predictor):
                 tracks, state = self._first_instant(tracks)
             state = checked_state(state, self.config.state_features, tracks)
         horizon = check_horizon(horizon)
-        return self._checked_forecast(tracks, self._predict_batch(tracks, horizon, state), horizon, fresh=True)
+        out = self._predict_batch(tracks, horizon, state)
+        if state is None or horizon < 2:
+            return self._checked_forecast(tracks, out, horizon, fresh=True)
+        return self._checked_tracked(tracks, out, 10.0 ** state[..., 1])
+
+    def _checked_tracked(self, tracks: np.ndarray, out: np.ndarray, position_std_m: np.ndarray) -> np.ndarray:
+        """A forecast from the tracker's input, held to the bounds by :func:`tracked_violations`; a UAV
+        forecast that breaks them is replaced by the tracker's constant turn (the base)."""
+        if not np.isfinite(out).all():
+            return self._checked_forecast(tracks, out, out.shape[1], fresh=True)  # its error message
+        bad = tracked_violations(tracks[:, -1], out, position_std_m, self.bounds)
+        self.last_limited = bad
+        if bad.any():
+            rows = bad.any(axis=1)
+            fixed = project(tracks[rows, -1], constant_turn_base(tracks[rows], out.shape[1])[0], self.bounds)
+            out[rows] = np.where(bad[rows][:, None, :, None], fixed, out[rows])
+            self.limited_forecasts += int(bad.sum())
+        return out
 
     def _first_instant(self, tracks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The smoothed track and the tracker features of a fresh tracker fed ``tracks`` as its first instant."""
