@@ -237,7 +237,9 @@ def test_a_tracked_forecast_may_correct_the_position_within_its_uncertainty_then
     turn = np.cumsum(np.full(80 - SETTLE_STEPS, 0.05))  # UAV 3: turns at 0.05 rad/step once settled
     fc[0, SETTLE_STEPS:, 3, 0] = fc[0, SETTLE_STEPS - 1, 3, 0] + np.cumsum(2.0 * np.cos(turn))
     fc[0, SETTLE_STEPS:, 3, 1] = np.cumsum(2.0 * np.sin(turn))
-    np.testing.assert_array_equal(tracked_violations(start, fc, sigma, limits), [[False, False, True, True]])
+    jump, flight = tracked_violations(start, fc, sigma, limits)
+    np.testing.assert_array_equal(jump, [[False, False, True, False]])
+    np.testing.assert_array_equal(flight, [[False, False, False, True]])
     assert violations(start, fc, limits)[0, 1]  # the plain check calls the sideways shift a violation
 
 
@@ -252,3 +254,24 @@ def test_a_tracked_model_replaces_an_unlawful_uav_forecast_by_the_trackers_const
     assert p.limited_forecasts == p.inner.limited_forecasts  # the wrapper counts what the model held
     assert p.last_limited.shape == (2, 4)
     assert np.isfinite(run.forecasts).all()
+
+
+def test_a_tracked_forecast_that_jumps_is_eased_in_and_one_that_cannot_be_falls_back_to_constant_turn():
+    from predictors.learned.base import SETTLE_STEPS
+    from predictors.learned.gkae import GKAEPredictor
+
+    p = GKAEPredictor.untrained()
+    p.limits = PhysicalLimits(30.0, 0.3, 0.1)
+    k = np.arange(-9, 1, dtype=float)
+    tracks = np.stack([2.0 * k, 0 * k, 300 + 0 * k], -1)[None, :, None].repeat(3, axis=2)  # straight, 2 m per step
+    base, _ = constant_turn_base(tracks, 80)
+    out = base.copy()
+    out[:, :, 0, 1] += 5.0  # UAV 0: moved 5 m sideways from the first step on: a jump, but one a UAV can ease into
+    out[:, :, 1, 1] += 500.0  # UAV 1: 500 m: nowhere a UAV can be
+    fixed = p._checked_tracked(tracks, out.copy(), np.full((1, 3), 0.3))
+    np.testing.assert_array_equal(p.last_limited, [[True, True, False]])
+    ramp = np.minimum(1.0, np.arange(1, 81) / SETTLE_STEPS)
+    np.testing.assert_allclose(fixed[0, :, 0, 1], 5.0 * ramp, atol=1e-6)  # eased in, then the learned offset
+    np.testing.assert_allclose(fixed[0, :, 1], base[0, :, 1], atol=1e-6)  # the tracker's constant turn
+    np.testing.assert_array_equal(fixed[0, :, 2], base[0, :, 2])  # lawful: as it was
+    assert not violations(fixed[:, SETTLE_STEPS - 1], fixed[:, SETTLE_STEPS:], p.limits).any()  # settled: lawful

@@ -101,19 +101,20 @@ SETTLE_STEPS = 10
 START_CORRECTION_STDS = 3.0
 
 
-def tracked_violations(start: np.ndarray, forecast: np.ndarray, position_std_m: np.ndarray, limits) -> np.ndarray:
-    """Which UAV forecasts (B, L) of a model fed by the tracker break the bounds. After the first
-    ``SETTLE_STEPS`` steps the flight must respect ``limits`` as every forecast does; within them the
-    forecast must stay where a UAV can be: within ``START_CORRECTION_STDS`` x ``position_std_m``
-    (B, L) of the tracker's position ``start`` (B, L, 3), plus the distance it can fly by then. At
-    noise a model corrects where a UAV is as well as how it will fly, and a correction of the
-    position is a jump, not a flight."""
+def tracked_violations(start: np.ndarray, forecast: np.ndarray, position_std_m: np.ndarray, limits
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """How the UAV forecasts (B, L) of a model fed by the tracker break the bounds: (``jump``: within
+    the first ``SETTLE_STEPS`` steps it leaves where a UAV can be, ``START_CORRECTION_STDS`` x
+    ``position_std_m`` (B, L) from the tracker's position ``start`` (B, L, 3) plus the distance it can
+    fly by then; ``flight``: after them its flight breaks ``limits`` as any forecast may). At noise a
+    model corrects where a UAV is as well as how it will fly, and a correction of the position is a
+    jump, not a flight."""
     settle = min(SETTLE_STEPS, forecast.shape[1] - 1)  # forecasts of >= 2 steps
-    bad = violations(forecast[:, settle - 1], forecast[:, settle:], limits)
+    flight = violations(forecast[:, settle - 1], forecast[:, settle:], limits)
     k = np.arange(1, settle + 1)[None, :, None]
     reach = START_CORRECTION_STDS * position_std_m[:, None] + k * limits.max_step_m
     off = np.sqrt(((forecast[:, :settle] - start[:, None]) ** 2).sum(-1))
-    return bad | (off > reach * (1.0 + 1e-9)).any(axis=1)
+    return (off > reach * (1.0 + 1e-9)).any(axis=1), flight
 
 
 def tensors(feats: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -169,17 +170,31 @@ class LearnedPredictor(Predictor):
         return self._checked_tracked(tracks, out, 10.0 ** state[..., 1])
 
     def _checked_tracked(self, tracks: np.ndarray, out: np.ndarray, position_std_m: np.ndarray) -> np.ndarray:
-        """A forecast from the tracker's input, held to the bounds by :func:`tracked_violations`; a UAV
-        forecast that breaks them is replaced by the tracker's constant turn (the base)."""
+        """A forecast from the tracker's input, held to the bounds as :func:`tracked_violations` says: a
+        UAV forecast whose flight breaks them after the settling steps has that flight projected onto
+        them (from its position then); one that jumps where no UAV can be is replaced by the tracker's
+        constant turn (the base), projected likewise."""
         if not np.isfinite(out).all():
             return self._checked_forecast(tracks, out, out.shape[1], fresh=True)  # its error message
-        bad = tracked_violations(tracks[:, -1], out, position_std_m, self.bounds)
-        self.last_limited = bad
-        if bad.any():
-            rows = bad.any(axis=1)
+        jump, flight = tracked_violations(tracks[:, -1], out, position_std_m, self.bounds)
+        settle = min(SETTLE_STEPS, out.shape[1] - 1)
+        self.last_limited = jump | flight
+        if jump.any():  # first ease the correction in over the settling steps: the flight then starts where the UAV is
+            rows = jump.any(axis=1)
+            base = constant_turn_base(tracks[rows], out.shape[1])[0]
+            ramp = np.minimum(1.0, np.arange(1, out.shape[1] + 1) / settle)[None, :, None, None]
+            eased = base + ramp * (out[rows] - base)
+            out[rows] = np.where(jump[rows][:, None, :, None], eased, out[rows])
+            jump, flight = tracked_violations(tracks[:, -1], out, position_std_m, self.bounds)
+        if (flight & ~jump).any():
+            rows = (flight & ~jump).any(axis=1)
+            fixed = project(out[rows, settle - 1], out[rows, settle:], self.bounds)
+            out[rows, settle:] = np.where((flight & ~jump)[rows][:, None, :, None], fixed, out[rows, settle:])
+        if jump.any():
+            rows = jump.any(axis=1)
             fixed = project(tracks[rows, -1], constant_turn_base(tracks[rows], out.shape[1])[0], self.bounds)
-            out[rows] = np.where(bad[rows][:, None, :, None], fixed, out[rows])
-            self.limited_forecasts += int(bad.sum())
+            out[rows] = np.where(jump[rows][:, None, :, None], fixed, out[rows])
+        self.limited_forecasts += int(self.last_limited.sum())
         return out
 
     def _first_instant(self, tracks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
