@@ -75,3 +75,15 @@ def test_covert_first_calibrated_margin_is_the_radius_at_the_forecast_age():
     assert "calibrated='constant_turn'" in repr(controller)
     with pytest.raises(ValueError, match="coverage must be"):
         CovertFirst(config, calibrated="constant_turn", coverage=1.0)
+
+
+def test_update_replaces_only_the_named_rows_of_a_table_calibrated_alike():
+    from predictors.evaluation.calibration import update_table
+
+    old = {"format_version": 1, "split": "val", "flights": 4, "steps": 10, "coverages": [0.9], "noise_levels_m": [0.0],
+           "motions": {"paper/4": {}}, "radii": {"a": {"paper/4": 1}, "b": {"paper/4": 2}}}
+    new = {**old, "radii": {"b": {"paper/4": 3}}}
+    assert update_table(old, new)["radii"] == {"a": {"paper/4": 1}, "b": {"paper/4": 3}}
+    assert old["radii"]["b"] == {"paper/4": 2}  # the old table is not changed
+    with pytest.raises(ValueError, match=r"calibrated differently: \['flights'\]"):
+        update_table(old, {**new, "flights": 5})

@@ -14,7 +14,8 @@ name, then by *motion* (``PRESET/L`` for L UAVs, 4 and 8): presets whose swarms 
 ``paper``, ``hard_flocking`` as ``flocking``) share one entry, found from the
 config itself, so any config with a calibrated motion gets its radii. Noise
 levels between the calibrated ones use the next larger level (conservative).
-Rebuild it with ``python -m predictors.evaluation.calibration`` (a few minutes, one core).
+Rebuild it with ``python -m predictors.evaluation.calibration`` (a few minutes, one core);
+``--predictors A,B --update`` recalibrates only those rows of the shipped table (after retraining a model).
 """
 
 from __future__ import annotations
@@ -127,7 +128,18 @@ def save_table(table: dict[str, Any], path: str | Path = DEFAULT_PATH) -> Path:
     return path
 
 
-def main() -> None:
+def update_table(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
+    """``old`` with the rows of ``new``'s predictors replaced; both must be calibrated alike (the same
+    flights, steps, coverages, noise levels and motions), else ValueError naming what differs."""
+    keys = ("format_version", "split", "flights", "steps", "coverages", "noise_levels_m", "motions")
+    differ = [k for k in keys if old.get(k) != new.get(k)]
+    if differ:
+        raise ValueError(f"the table to update was calibrated differently: {differ} differ "
+                         f"(got {[new.get(k) for k in differ]}, the table has {[old.get(k) for k in differ]})")
+    return {**old, "radii": {**old["radii"], **new["radii"]}}
+
+
+def main(argv: Sequence[str] | None = None) -> None:
     import argparse
     import time
 
@@ -135,10 +147,13 @@ def main() -> None:
     parser.add_argument("--flights", type=int, default=200, help="validation flights per motion (default 200)")
     parser.add_argument("--predictors", default=",".join(DEFAULT_PREDICTORS), help="comma-separated names")
     parser.add_argument("--out", default=str(DEFAULT_PATH), help="output JSON (default: the shipped table)")
-    args = parser.parse_args()
+    parser.add_argument("--update", action="store_true",
+                        help="replace only these predictors' rows of the table at --out, keep the others")
+    args = parser.parse_args(argv)
     t0 = time.perf_counter()
+    old = load_table(args.out) if args.update else None  # fails before any work if there is none
     table = calibrate(args.predictors.split(","), flights=args.flights, progress=lambda m: print(f"[{time.perf_counter() - t0:6.1f}s] {m}", flush=True))
-    print(f"wrote {save_table(table, args.out)}")
+    print(f"wrote {save_table(table if old is None else update_table(old, table), args.out)}")
 
 
 if __name__ == "__main__":
