@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "outputs/benchmark/<UTC time> (or --out). Tasks and their measurements: docs/benchmark.md."
         ),
     )
-    bench.add_argument("--suite", default="default", help="task suite: default, paper (the presets) or full")
+    bench.add_argument("--suite", default="default", help="task suite: default, paper (the presets), connectivity or full")
     bench.add_argument("--task", action="append", default=None,
                        help="run only these tasks (repeatable or a comma list; any suite's task, or preset_<preset>)")
     bench.add_argument("--preset", action="append", default=None,
@@ -77,6 +77,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def parse_models(values: list[str]) -> dict[str, str]:
     """``--model NAME=PATH`` options -> {name: path}."""
     import predictors
+    from covert_env.validation import unknown_name
 
     out = {}
     for value in values:
@@ -84,7 +85,7 @@ def parse_models(values: list[str]) -> dict[str, str]:
         if not sep or not path:
             raise ValueError(f"--model must be NAME=PATH, got {value!r}")
         if name not in predictors.available():
-            raise ValueError(f"--model: unknown predictor {name!r}; expected one of {predictors.available()}")
+            raise unknown_name("predictor", name, predictors.available(), prefix="--model: ")
         out[name] = path
     return out
 
