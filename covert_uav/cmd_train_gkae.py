@@ -58,14 +58,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--hidden", type=int, default=None,
                    help="width: gkae/kae encoder, gru state, transformer d_model; None: the model's own")
     p.add_argument("--resume", action="store_true", help="continue from OUT.ckpt if it exists")
-<<<<<<< HEAD
     p.add_argument("--no-tracker-features", action="store_true",
                    help="on a tracked data set (make-dataset --tracked), feed the model the smoothed tracks only, "
                         "not the tracker features (predictors.learned.features.tracker_features)")
-    p.add_argument("--log-dir", type=Path, default=None, help="CSV log folder (default: next to OUT)")
-=======
     p.add_argument("--log-dir", type=Path, default=None, help="CSV log folder; None: next to OUT")
->>>>>>> main
     p.set_defaults(func=train_cmd)
 
     p = subparsers.add_parser("eval-family", help="per-member RMSE with intervals over flights; JSON",
