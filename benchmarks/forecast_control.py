@@ -42,6 +42,7 @@ class Args:
     episodes: int = 16
     steps: int = 0  # 0: the task's own
     json: str = ""
+    workers: int = 1  # episode workers (the results do not depend on it)
 
 
 def parse(argv: list[str] | None = None) -> Args:
@@ -52,8 +53,10 @@ def parse(argv: list[str] | None = None) -> Args:
     p.add_argument("--episodes", type=int, default=16)
     p.add_argument("--steps", type=int, default=0, help="steps per episode (0: the task's own)")
     p.add_argument("--json", default="", help="write the results to this JSON file")
+    p.add_argument("--workers", type=int, default=1, help="episode workers (the results do not depend on it)")
     a = p.parse_args(argv)
-    return Args(a.task, tuple(a.set), tuple(f.strip() for f in a.forecasters.split(",") if f.strip()), a.episodes, a.steps, a.json)
+    return Args(a.task, tuple(a.set), tuple(f.strip() for f in a.forecasters.split(",") if f.strip()), a.episodes, a.steps, a.json,
+                a.workers)
 
 
 def _value(text: str):
@@ -65,7 +68,7 @@ def _value(text: str):
     return text
 
 
-def run(task_name: str, overrides: dict, forecasters, episodes: int, steps: int = 0) -> dict:
+def run(task_name: str, overrides: dict, forecasters, episodes: int, steps: int = 0, workers: int = 1) -> dict:
     """One task's frontiers and the comparisons of this script's docstring (JSON-ready)."""
     from covert_uav import frontier, suite
 
@@ -76,7 +79,7 @@ def run(task_name: str, overrides: dict, forecasters, episodes: int, steps: int 
     task = task.replace(name=task.name + suffix, overrides={**task.overrides, **overrides}, episodes=episodes,
                         **({"steps": steps} if steps else {}))
     t0 = time.perf_counter()
-    result = frontier.run_frontier(task, list(forecasters), progress=False)
+    result = frontier.run_frontier(task, list(forecasters), progress=False, workers=workers)
     bound = result.estimate(suite.BOUND, "link_satisfaction")
     links = {f: result.value_at_detection(f) for f in forecasters}
     out = {"task": task.name, "base_task": task_name, "set": overrides, "episodes": episodes, "steps": task.steps,
@@ -134,7 +137,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         runs = list(DEFAULT_RUNS)
     results = []
     for name, overrides, forecasters in runs:
-        results.append(run(name, overrides, forecasters, args.episodes, args.steps))
+        results.append(run(name, overrides, forecasters, args.episodes, args.steps, args.workers))
         print(table(results[-1:]), flush=True)
     if args.json:
         from predictors.learned.fileio import atomic_write

@@ -44,3 +44,24 @@ def family_sensed_table(payload: dict[str, Any], noise_m: float, horizon: str = 
             f"of {meta['steps']}-step flights) through reset/sense; kind: UAVs steer each other (coupled), or not, "
             f"turn rates drift, or constant turn is the true model (exact).")
     return _markdown(["member", "kind", "L", "constant_turn (m)", *names[1:]], body) + "\n\n" + note
+
+
+def forecast_control_table(payload: dict[str, Any]) -> str:
+    """``python benchmarks/forecast_control.py --json``: per task and forecaster, the node-steps at C
+    links at a detection rate of at most 1% and the shares of the gaps it closes, [paired 95% intervals]
+    (the script's own table, so the page and the run print the same)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "forecast_control.py"
+    spec = importlib.util.spec_from_file_location("forecast_control", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    first = payload["results"][0] if payload["results"] else {}
+    note = (f"{first.get('episodes', '?')} episodes x {first.get('steps', '?')} steps per task (the task's seeds, the same "
+            "episodes for every row); covert_first swept over the margin scale of each forecaster's calibrated radius "
+            "(covert_uav.frontier), links: node-steps at C links at detection of at most 1% on the frontier. Value of "
+            "prediction: the share of the last_seen-to-oracle gap closed; share of the CT-to-oracle gap: "
+            "(x_F - x_CT) / (x_oracle - x_CT); minus CT: x_F - x_CT in points. [paired 95% bootstrap over episodes]; "
+            "an interval that holds 0 is a tie.")
+    return module.table(payload["results"]) + "\n\n" + note

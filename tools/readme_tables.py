@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from tools.connectivity_tables import connectivity_scale_table, connectivity_table
-from tools.forecast_tables import family_sensed_table
+from tools.forecast_tables import family_sensed_table, forecast_control_table
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
@@ -341,6 +341,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table,
                            ("benchmarks/covert_connectivity_scale.py",)),
     "mutations": ("mutations.json", mutations_table, ("tools/mutate.py",)),
+    "forecast_control": ("forecast_control.json", forecast_control_table, ("benchmarks/forecast_control.py",)),
 }
 
 
