@@ -319,6 +319,7 @@ def mutations_table(rows: list[dict[str, Any]]) -> str:
     return _markdown(["id", "file", "what it breaks", "change", "result", "killed by (or why equivalent)"], body) + "\n\n" + summary
 
 
+FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gkae"
 #: table name -> (JSON file under docs/results, renderer, the command that writes it, before ``--json PATH``):
 #: ``covert-uav`` arguments, or a script under benchmarks/
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
@@ -335,7 +336,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
     **{f"family_sensed_{level:g}": ("family_sensed.json", lambda p, level=level: family_sensed_table(p, level),
-                                    ("eval-family", "--noise-levels", "0,1,5")) for level in (0.0, 1.0, 5.0)},
+                                    ("eval-family", "--noise-levels", "0,1,5", "--predictors", FAMILY_SENSED)) for level in (0.0, 1.0, 5.0)},
     "connectivity": ("connectivity.json", connectivity_table,
                      ("benchmark", "--no-plots", "--suite", "connectivity", "--workers", "2")),
     "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table,
