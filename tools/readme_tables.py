@@ -342,7 +342,8 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table,
                            ("benchmarks/covert_connectivity_scale.py",)),
     "mutations": ("mutations.json", mutations_table, ("tools/mutate.py",)),
-    "forecast_control": ("forecast_control.json", forecast_control_table, ("benchmarks/forecast_control.py",)),
+    "forecast_control": ("forecast_control.json", forecast_control_table,
+                         ("benchmarks/forecast_control.py", "--episodes", "8", "--workers", "2")),
 }
 
 
