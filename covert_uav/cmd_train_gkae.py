@@ -62,6 +62,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="on a tracked data set (make-dataset --tracked), feed the model the smoothed tracks only, "
                         "not the tracker features (predictors.learned.features.tracker_features)")
     p.add_argument("--log-dir", type=Path, default=None, help="CSV log folder; None: next to OUT")
+    p.add_argument("--export-unfinished", action="store_true",
+                   help="do not train: write OUT from OUT.ckpt's best epoch so far (its info says how many epochs)")
     p.set_defaults(func=train_cmd)
 
     p = subparsers.add_parser("eval-family", help="per-member RMSE with intervals over flights; JSON",
@@ -180,6 +182,12 @@ def train_cmd(args: argparse.Namespace) -> int:
     from predictors.training.trainer import train
 
     command = "covert-uav " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    if getattr(args, "export_unfinished", False):
+        from predictors.training.trainer import export_unfinished
+
+        p = export_unfinished(args.out, command=command)
+        print(f"wrote {args.out}: {p.info['unfinished']}")
+        return 0
     t0 = time.perf_counter()
     data = load_training_data(args.dataset)
     if args.pred_steps > data["train"].horizon:  # a longer loss than the data set's windows: cut longer ones

@@ -209,3 +209,20 @@ def test_env_with_eight_uavs_forecasts_with_the_shipped_gkae():
     for key, value in obs.items():
         assert np.isfinite(np.asarray(value, dtype=float)).all(), key
     assert np.asarray(info["uav_positions"]).shape == (8, 3)
+
+
+def test_an_unfinished_training_exports_its_best_epoch_and_says_so(tmp_path, tiny_data):
+    from predictors.training.trainer import export_unfinished
+
+    with pytest.raises(ValueError, match="no checkpoint"):
+        export_unfinished(tmp_path / "m.pt")
+    train(tiny_data, tmp_path / "m.pt", TINY, TINY_TRAIN, progress=False, stop_after_epochs=2)
+    p = export_unfinished(tmp_path / "m.pt", command="x")
+    assert p.info["epochs_done"] == 2 and p.info["unfinished"].startswith("2 of 3 epochs")
+    best = torch.load(tmp_path / "m.pt.ckpt", weights_only=True)["best_state"]
+    loaded = GKAEPredictor.load(tmp_path / "m.pt")
+    assert loaded.config == TINY and loaded.info["unfinished"] == p.info["unfinished"]
+    for k, v in best.items():
+        torch.testing.assert_close(loaded.net.state_dict()[k], v, rtol=0, atol=0)
+    c = train(tiny_data, tmp_path / "m.pt", TINY, TINY_TRAIN, progress=False, resume=True)  # it still resumes
+    assert c.info["epochs_done"] == 3 and "unfinished" not in GKAEPredictor.load(tmp_path / "m.pt").info

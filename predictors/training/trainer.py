@@ -303,6 +303,33 @@ def _finish(cls, net, state, settings, config, batches, out, command) -> Learned
     return predictor
 
 
+def export_unfinished(out: str | Path, command: str = "") -> LearnedPredictor:
+    """Write ``out`` from the checkpoint ``out.ckpt`` of an unfinished training: the best-validation
+    weights so far, with ``info["epochs_done"]`` and ``info["unfinished"]`` saying how far it got (a
+    model file that is not the recipe's full budget says so). ValueError if there is no checkpoint
+    or no finished epoch in it; the checkpoint is left as it is, so the training can still resume."""
+    out = Path(out)
+    ckpt_path = out.with_name(out.name + ".ckpt")
+    if not ckpt_path.is_file():
+        raise ValueError(f"out: no checkpoint {ckpt_path} to export (train with --out {out} first)")
+    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT or ckpt.get("best_state") is None:
+        raise ValueError(f"{ckpt_path}: not a {CHECKPOINT_FORMAT} file with a finished epoch")
+    settings = ckpt["settings"]
+    model = {k: v for k, v in settings["model"].items() if k != "kind"}
+    cls = predictor_class(settings["model"]["kind"])
+    net = cls.new_net(cls.config_class(**model), seed=0)
+    net.load_state_dict(ckpt["best_state"])
+    epochs = settings["train"]["epochs"]
+    info = {"command": command, "epochs_done": len(ckpt["rows"]), "best_val_loss": ckpt["best_val"],
+            "train_seconds": round(ckpt["elapsed_s"], 1), "train_windows": settings["data"]["train_windows"],
+            "settings": json.dumps(settings), "parameters": sum(p.numel() for p in net.parameters()),
+            "unfinished": f"{len(ckpt['rows'])} of {epochs} epochs (exported from {ckpt_path.name})"}
+    predictor = cls(net, info=info)
+    predictor.save(out)
+    return predictor
+
+
 def _save_checkpoint(path, settings, net, optimizer, generator, state) -> None:
     atomic_torch_save({"format": CHECKPOINT_FORMAT, "format_version": CHECKPOINT_VERSION, "settings": settings,
                        "net": net.state_dict(), "optimizer": optimizer.state_dict(),
