@@ -30,7 +30,7 @@ from dataclasses import dataclass
 #: (where the clean-track GKAE runs) and with 2 m of sensing noise (where every learned name runs tracked)
 DEFAULT_RUNS = (
     ("sparse_sensing", {}, ("constant_turn", "gkae", "gkae+tracker")),
-    ("sparse_sensing", {"sensing_noise_m": 2.0}, ("constant_turn", "gkae+tracker", "kae+tracker")),
+    ("sparse_sensing", {"sensing_noise_m": 2.0}, ("constant_turn", "gkae+tracker")),
 )
 
 

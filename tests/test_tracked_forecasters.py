@@ -275,3 +275,16 @@ def test_a_tracked_forecast_that_jumps_is_eased_in_and_one_that_cannot_be_falls_
     np.testing.assert_allclose(fixed[0, :, 1], base[0, :, 1], atol=1e-6)  # the tracker's constant turn
     np.testing.assert_array_equal(fixed[0, :, 2], base[0, :, 2])  # lawful: as it was
     assert not violations(fixed[:, SETTLE_STEPS - 1], fixed[:, SETTLE_STEPS:], p.limits).any()  # settled: lawful
+
+
+def test_the_radius_cache_keys_a_tracked_learned_name_on_the_tracked_model_file():
+    import hashlib
+
+    from predictors.evaluation import radius_cache as rc
+
+    config = make_config("flocking", sensing_interval=20, prediction_horizon=20)
+    for name in ("gkae", "kae"):
+        tracked = rc.signature(name + "+tracker", config)["model_sha256"]
+        assert tracked == hashlib.sha256(predictors.get(name + "+tracker").inner.default_path(tracked=True).read_bytes()).hexdigest()
+        assert tracked != rc.signature(name, config)["model_sha256"]  # not the clean-track model's radii
+    assert rc.model_file("gkae_nograph+tracker").name == "gkae_tracked.pt"

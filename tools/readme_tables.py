@@ -343,7 +343,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
                            ("benchmarks/covert_connectivity_scale.py",)),
     "mutations": ("mutations.json", mutations_table, ("tools/mutate.py",)),
     "forecast_control": ("forecast_control.json", forecast_control_table,
-                         ("benchmarks/forecast_control.py", "--episodes", "8", "--workers", "2")),
+                         ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
 }
 
 

@@ -68,10 +68,8 @@ def model_file(name: str, path: str | Path | None = None) -> Path | None:
     base = name[: -len(predictors.TRACKED_SUFFIX)] if name.endswith(predictors.TRACKED_SUFFIX) else name
     module_name, cls_name = predictors.REGISTRY[base].split(":")
     cls = getattr(importlib.import_module(module_name), cls_name)
-    if hasattr(cls, "file_kind"):
-        from predictors.learned.base import MODELS_DIR
-
-        return MODELS_DIR / f"{cls.file_kind()}.pt"
+    if hasattr(cls, "default_path"):  # a learned model: NAME+tracker loads the tracked model (predictors.get)
+        return cls.default_path(tracked=name.endswith(predictors.TRACKED_SUFFIX) and base in predictors.LEARNED)
     found = getattr(sys.modules[cls.__module__], "DEFAULT_PATH", None) if hasattr(cls, "load_default") else None
     return None if found is None else Path(found)
 
