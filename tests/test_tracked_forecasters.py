@@ -114,12 +114,16 @@ def test_a_learned_name_on_imperfect_sensing_runs_through_the_tracker(setting):
 
 
 def test_the_benchmark_resolves_a_learned_name_as_the_env_does():
-    from covert_uav.benchmark import Resources, _variant_options
+    from covert_uav.benchmark import Pairing, Resources
 
     r = Resources(note=lambda m: None)
-    assert r.predictor("gkae", make_config("hard_flocking_noisy")).name == "gkae+tracker"
-    assert r.predictor("gkae", make_config("hard_flocking")).name == "gkae"
-    assert _variant_options("calibrated", make_config("hard_flocking_noisy"), "gkae") == {"calibrated": "gkae+tracker"}
+    noisy, clean = make_config("hard_flocking_noisy"), make_config("hard_flocking")
+    assert r.run_name("gkae", noisy) == "gkae+tracker" and r.run_name("gkae", clean) == "gkae"
+    assert r.run_name("oracle", noisy) == "oracle" and r.run_name("constant_turn", noisy) == "constant_turn"
+    plan = r.plan(Pairing("covert_first", "gkae", "calibrated"), noisy, "hard_flocking_noisy")
+    assert plan.label == "covert_first+gkae:calibrated"  # the row keeps its label
+    assert plan.predictor == "gkae+tracker" and plan.options["calibrated"] == "gkae+tracker"  # and runs tracked
+    assert r.plan(Pairing("covert_first", "gkae", "calibrated"), clean, "hard_flocking").predictor == "gkae"
 
 
 def test_an_untracked_learned_instance_bound_to_noisy_sensing_warns_naming_the_tracked_form():
@@ -144,7 +148,12 @@ def test_the_tracked_models_load_and_forecast_two_to_twelve_uavs_from_noisy_inst
         truth = sensed_flights(config, "test", 2, 240)
         run = run_sensed(p, config, truth, 240, noise_m=2.0, dropout=0.2, seed=1)
         assert run.forecasts.shape == (2, 3, 80, L, 3) and np.isfinite(run.forecasts).all()
-        assert np.sqrt((run.errors[:, -1, :10] ** 2).mean()) < 20.0  # metres, the first ten steps
+        # accuracy without dropout (a UAV missed at an instant is forecast from an old fix: tens of
+        # metres off for constant turn too): the first ten steps within 20 m and 1.5x constant turn's
+        run = run_sensed(p, config, truth, 240, noise_m=2.0, seed=1)
+        ct = run_sensed(predictors.get("constant_turn").for_scenario(config), config, truth, 240, noise_m=2.0, seed=1)
+        first = np.sqrt((run.errors[:, :, :10] ** 2).mean())
+        assert first < 20.0 and first < 1.5 * np.sqrt((ct.errors[:, :, :10] ** 2).mean())
 
 
 # --- the fast inference paths equal their references -----------------------------------
@@ -288,3 +297,27 @@ def test_the_radius_cache_keys_a_tracked_learned_name_on_the_tracked_model_file(
         assert tracked == hashlib.sha256(predictors.get(name + "+tracker").inner.default_path(tracked=True).read_bytes()).hexdigest()
         assert tracked != rc.signature(name, config)["model_sha256"]  # not the clean-track model's radii
     assert rc.model_file("gkae_nograph+tracker").name == "gkae_tracked.pt"
+
+
+@pytest.mark.parametrize("name", ["gkae", "kae"])
+def test_a_shipped_tracked_model_is_equivariant_with_its_tracker_features(name):
+    """Permuting the UAVs (tracks and tracker features together) permutes the forecast; rotating
+    and shifting the tracks (the features are invariant) rotates and shifts it."""
+    from predictors.training.families import simulate_flight
+
+    rng = np.random.default_rng(5)
+    flights = np.stack([simulate_flight("flock", 4, 12, rng) for _ in range(3)])  # (3, 12, 4, 3): 12-position tracks
+    state = (0.4 * rng.standard_normal((3, 4, 5))).astype(np.float32)
+    state[..., 4] = 0.0
+    p = predictors.get(name + "+tracker").inner
+    fc = p.predict_batch(flights, 60, state=state)
+    perm = np.array([2, 0, 3, 1])
+    np.testing.assert_allclose(p.predict_batch(flights[:, :, perm], 60, state=state[:, perm]), fc[:, :, perm], atol=2e-3)
+    c, s, shift = np.cos(1.1), np.sin(1.1), np.array([321.0, -654.0, 0.0])
+
+    def move(x):
+        out = x.copy()
+        out[..., 0], out[..., 1] = c * x[..., 0] - s * x[..., 1], s * x[..., 0] + c * x[..., 1]
+        return out + shift
+
+    np.testing.assert_allclose(p.predict_batch(move(flights), 60, state=state), move(fc), atol=5e-3)
