@@ -75,7 +75,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--dataset", type=Path, default=None, help="a make-dataset .npz (its test split is used)")
     p.add_argument("--predictors", default=None,
                    help="comma-separated registry names, or NAME=PATH for a model file, or (with --noise-levels) "
-                        "LABEL=NAME=PATH (default: constant_turn and every learned model; with --noise-levels their "
+                        "LABEL=NAME=PATH; None: constant_turn and every learned model (with --noise-levels their "
                         "+tracker forms)")
     p.add_argument("--noise-levels", default=None, help="sensed mode: sensing noise std (m) per coordinate, e.g. 0,1,5")
     p.add_argument("--swarm-sizes", default="4,8", help="sensed mode: UAVs per swarm")
