@@ -109,7 +109,8 @@ def _fmt(e: dict | None, pct: bool = True) -> str:
         return "-"
     k = 100.0 if pct else 1.0
     lo, hi = e.get("low"), e.get("high")
-    return f"{k * e['value']:.1f} [{k * lo:.1f}, {k * hi:.1f}]" if lo is not None else f"{k * e['value']:.1f}"
+    d = 1 if pct else 2
+    return f"{k * e['value']:.{d}f} [{k * lo:.{d}f}, {k * hi:.{d}f}]" if lo is not None else f"{k * e['value']:.{d}f}"
 
 
 def table(results: list[dict]) -> str:

@@ -51,11 +51,13 @@ def forecast_control_table(payload: dict[str, Any]) -> str:
     links at a detection rate of at most 1% and the shares of the gaps it closes, [paired 95% intervals]
     (the script's own table, so the page and the run print the same)."""
     import importlib.util
+    import sys
     from pathlib import Path
 
     path = Path(__file__).resolve().parent.parent / "benchmarks" / "forecast_control.py"
     spec = importlib.util.spec_from_file_location("forecast_control", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault(spec.name, module)  # dataclasses look their module up by name
     spec.loader.exec_module(module)
     first = payload["results"][0] if payload["results"] else {}
     note = (f"{first.get('episodes', '?')} episodes x {first.get('steps', '?')} steps per task (the task's seeds, the same "
