@@ -289,8 +289,9 @@ class Resources:
             return name
         return predictors.scenario_name(name, config)
 
-    def plan(self, p: Pairing, config: Any, preset: str) -> RowPlan | None:
+    def plan(self, p: Pairing, config: Any, preset: str, policies: Mapping[str, str] | None = None) -> RowPlan | None:
         """The row's plan on ``config`` (task base preset ``preset``), or None (noted) if it cannot run.
+        ``policies``: {learned controller: policy file} trained for this task (else the preset's).
         The row keeps its label; its predictor is :meth:`run_name`'s."""
         import baselines
 
@@ -307,8 +308,11 @@ class Resources:
                 options.update(_variant_options(p.variant, config, run))
             if p.scale != 1.0:
                 options["margin_scale"] = p.scale
-            if learned:  # the shipped policy of this preset, trained with this predictor (gkae by default)
+            if learned and p.controller in (policies or {}):  # a policy trained for this task
+                options["path"] = str(policies[p.controller])
+            elif learned:  # the shipped policy of this preset, trained with this predictor (gkae by default)
                 options["preset"] = preset
+            if learned:
                 if p.predictor is not None:
                     options["predictor"] = p.predictor
             controller = baselines.get(p.controller, config, **options)

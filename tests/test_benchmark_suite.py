@@ -41,6 +41,21 @@ def test_every_suite_task_builds_and_bad_tasks_are_errors_naming_them():
     assert suite.get_task("preset_patrol").config() == make_config("patrol")
 
 
+def test_the_main_job_runs_the_default_suite_short_and_full_runs_every_task():
+    from covert_uav.cmd_benchmark import select_tasks
+
+    parser = cli.build_parser()
+    tasks, rows = select_tasks(parser.parse_args(["benchmark"]))
+    assert [t.name for t in tasks] == list(suite.DEFAULT_TASKS) and rows is None
+    for task in tasks:  # 16 episodes of 300 steps, no margin sweep; the task itself keeps its length
+        assert (task.episodes, task.steps, task.frontier_forecasters()) == (16, suite.DEFAULT_STEPS, ())
+        assert {suite.BOUND, suite.BASELINE} <= set(task.row_tokens())
+        assert suite.get_task(task.name).steps == 450 and suite.get_task(task.name).frontier_forecasters()
+    full, _ = select_tasks(parser.parse_args(["benchmark", "--full"]))
+    assert [t.name for t in full] == [t.name for t in suite.SUITES["full"]]
+    assert {t.steps for t in select_tasks(parser.parse_args(["benchmark", "--full", "--steps", "7"]))[0]} == {7}
+
+
 def test_row_tokens_with_a_margin_scale():
     assert parse_token("covert_first+gkae+tracker:calibrated*0.5").label == "covert_first+gkae+tracker:calibrated*0.5"
     assert parse_token("covert_first+last_seen:speedmargin*0").label == "covert_first+last_seen:nomargin"
@@ -64,6 +79,13 @@ def test_set_errors_exit_2_naming_the_field(command, capsys, tmp_path, monkeypat
     assert not (tmp_path / "x.json").exists()
 
 
+def test_bad_scales_and_references_exit_2_naming_them(capsys):
+    assert cli.main(["benchmark", "--quick", "--scales", "0,x"]) == 2
+    assert "--scales takes a comma list of numbers in [0, 1000], got 'x'" in capsys.readouterr().err
+    assert cli.main(["benchmark", "--quick", "--reference", "covert_frist+oracle"]) == 2
+    assert "unknown controller 'covert_frist'" in capsys.readouterr().err
+
+
 def test_set_reaches_the_config_and_the_output(tmp_path, capsys):
     path = tmp_path / "b.json"
     assert cli.main(["benchmark", "--quick", "--preset", "hard", "--controllers", "per_node+oracle",
@@ -71,6 +93,7 @@ def test_set_reaches_the_config_and_the_output(tmp_path, capsys):
     payload = json.loads(path.read_text())
     assert payload["set"] == {"num_nodes": 12, "required_links": 3}
     assert payload["tasks"][0]["config"]["num_nodes"] == 12
+    assert "task preset_hard: hard + --set num_nodes=12, --set required_links=3, detector" in capsys.readouterr().out
     sim = tmp_path / "s.json"
     assert cli.main(["simulate", "--steps", "3", "--set", "num_uavs=2", "--no-plot", "--json", str(sim)]) == 0
     assert json.loads(sim.read_text())["set"] == {"num_uavs": 2}
@@ -169,3 +192,53 @@ def test_calibration_cache_miss_hit_and_a_damaged_file(tmp_path, monkeypatch):
     assert len(calls) == 2
     learned = rc.signature("gkae+tracker", config)
     assert learned["model_sha256"] is not None and len(learned["model_sha256"]) == 64
+
+
+def test_calibrated_rows_run_on_a_scenario_no_table_covers(tmp_path, monkeypatch, capsys):
+    import functools
+
+    from predictors.evaluation import radius_cache as rc
+    from predictors.tracking.radii import error_radius
+
+    sets = ["num_uavs=12", "uav_altitude_m=80", "sensing_interval=250", "prediction_horizon=250"]
+    config = suite.get_task("sparse_sensing").config(num_uavs=12, uav_altitude_m=80.0, sensing_interval=250,
+                                                      prediction_horizon=250)
+    with pytest.raises(ValueError, match="no calibrated motion matches"):
+        error_radius("constant_turn", config)  # the shipped table does not cover it
+    monkeypatch.setenv("COVERT_UAV_CACHE", str(tmp_path))
+    monkeypatch.setattr(rc, "radius_for", functools.partial(rc.radius_for, flights=8, steps=300))  # a small calibration
+    path = tmp_path / "b.json"
+    argv = ["benchmark", "--task", "sparse_sensing", *[w for s in sets for w in ("--set", s)], "--controllers",
+            "covert_first+constant_turn:calibrated,covert_first+gkae+tracker:calibrated", "--episodes", "1",
+            "--steps", "20", "--frontiers", "none", "--workers", "1", "--no-progress", "--json", str(path)]
+    assert cli.main(argv) == 0
+    rows = json.loads(path.read_text())["rows"]
+    assert [r["controller"] for r in rows] == ["covert_first+constant_turn:calibrated",
+                                               "covert_first+gkae+tracker:calibrated"]
+    assert len(list((tmp_path / "radii").iterdir())) == 2  # one calibration per predictor, cached
+    assert cli.main(argv) == 0  # the second run reads the cache
+
+
+def test_the_suite_selection_script_measures_the_gap():
+    from scripts import load_script
+
+    module = load_script("benchmarks/suite_selection.py")
+    (row,) = module.measure([suite.get_task("preset_hard")], episodes=2, steps=5, workers=1, progress=False)
+    assert set(row) >= {"bound", "baseline", "gap", "apart", "rows"}
+    assert row["gap"]["value"] == pytest.approx(row["bound"]["value"] - row["baseline"]["value"])
+
+
+def test_run_frontier_gives_each_forecaster_its_curve():
+    from covert_uav import frontier
+
+    task = suite.get_task("sparse_sensing").replace(episodes=2, steps=12)
+    result = frontier.run_frontier(task, ["last_seen"], scales=(0, 0.5, 1), progress=False)
+    curve = result.curves["last_seen"]
+    assert [p.label for p in curve.points][-1] == "silence"
+    assert {p.label for p in curve.points[:-1]} == {"covert_first+last_seen:nomargin", "covert_first+last_seen:speedmargin*0.5",
+                                                    "covert_first+last_seen:speedmargin"}
+    reach = frontier.value_at_detection(curve, 0.01)
+    assert reach.low <= reach.value <= reach.high
+    assert reach.value >= result.estimate(suite.BASELINE, "link_satisfaction").value  # the baseline is on the curve
+    vop = result.value_of_prediction("last_seen")
+    assert vop is not None and (vop.value is None or vop.value >= 0.0)

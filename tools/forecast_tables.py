@@ -67,3 +67,14 @@ def forecast_control_table(payload: dict[str, Any]) -> str:
             "(x_F - x_CT) / (x_oracle - x_CT); minus CT: x_F - x_CT in points. [paired 95% bootstrap over episodes]; "
             "an interval that holds 0 is a tie.")
     return module.table(payload["results"]) + "\n\n" + note
+
+
+FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gkae"
+#: this module's tables in :data:`tools.readme_tables.SOURCES` form
+FORECAST_SOURCES = {
+    **{f"family_sensed_{level:g}": ("family_sensed.json", lambda p, level=level: family_sensed_table(p, level),
+                                    ("eval-family", "--noise-levels", "0,1,5", "--predictors", FAMILY_SENSED))
+       for level in (0.0, 1.0, 5.0)},
+    "forecast_control": ("forecast_control.json", forecast_control_table,
+                         ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
+}
