@@ -1,4 +1,4 @@
-"""Renderers of the forecasting results for :mod:`tools.readme_tables`: the sensed per-member
+"""Renderers of the forecasting results for :mod:`tools.readme_tables`: predictor speed, the sensed per-member
 tables (``covert-uav eval-family --noise-levels``) and the control outcome per forecaster
 (``benchmarks/forecast_control.py``)."""
 
@@ -69,9 +69,24 @@ def forecast_control_table(payload: dict[str, Any]) -> str:
     return module.table(payload["results"]) + "\n\n" + note
 
 
+
+def predictor_speed_table(payload: dict[str, Any]) -> str:
+    """``python benchmarks/predictor_speed.py --json``: CPU time of one forecast, batched throughput
+    in forecasts per CPU-second, and that throughput over constant turn's in the same run."""
+    body = [[r["predictor"], str(r["uavs"]), f"{r['single_ms']:.3g}", f"{r['forecasts_per_s']:,.0f}",
+             f"{r['ratio_to_constant_turn']:.2f}" if "ratio_to_constant_turn" in r else "-"]
+            for r in payload["rows"]]
+    meta = payload["meta"]
+    note = (f"One thread, CPU time; flocking swarms of L UAVs, {meta['horizon']}-step forecasts; median of "
+            f"{meta['repeats']} single forecasts and of batches of {meta['batch']}; constant turn timed in the same "
+            f"run; load average {meta['load_average_1min']:.1f}.")
+    return _markdown(["predictor", "L", "one forecast (CPU ms)", "batched (forecasts per CPU-s)", "x constant_turn"],
+                     body) + "\n\n" + note
+
 FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gkae"
 #: this module's tables in :data:`tools.readme_tables.SOURCES` form
 FORECAST_SOURCES = {
+    "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     **{f"family_sensed_{level:g}": ("family_sensed.json", lambda p, level=level: family_sensed_table(p, level),
                                     ("eval-family", "--noise-levels", "0,1,5", "--predictors", FAMILY_SENSED))
        for level in (0.0, 1.0, 5.0)},

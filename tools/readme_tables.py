@@ -223,20 +223,6 @@ def throughput_table(payload: dict[str, Any]) -> str:
     return _markdown(header, body) + "\n\n" + note
 
 
-def predictor_speed_table(payload: dict[str, Any]) -> str:
-    """``python benchmarks/predictor_speed.py --json``: CPU time of one forecast, batched throughput
-    in forecasts per CPU-second, and that throughput over constant turn's in the same run."""
-    body = [[r["predictor"], str(r["uavs"]), f"{r['single_ms']:.3g}", f"{r['forecasts_per_s']:,.0f}",
-             f"{r['ratio_to_constant_turn']:.2f}" if "ratio_to_constant_turn" in r else "-"]
-            for r in payload["rows"]]
-    meta = payload["meta"]
-    note = (f"One thread, CPU time; flocking swarms of L UAVs, {meta['horizon']}-step forecasts; median of "
-            f"{meta['repeats']} single forecasts and of batches of {meta['batch']}; constant turn timed in the same "
-            f"run; load average {meta['load_average_1min']:.1f}.")
-    return _markdown(["predictor", "L", "one forecast (CPU ms)", "batched (forecasts per CPU-s)", "x constant_turn"],
-                     body) + "\n\n" + note
-
-
 def predictors_sensed_table(payload: dict[str, Any]) -> str:
     """``covert-uav eval-predictors --json``, its ``sensed_rows``: next-step error ratio and radius coverage."""
     rows = payload.get("sensed_rows", [])
@@ -341,7 +327,6 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "reproduce": ("reproduce.json", reproduce_claims, ("reproduce",)),
     "eval_rl": ("eval_rl.json", eval_rl_table, ("eval-rl",)),
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
-    "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
     **FORECAST_SOURCES,
     "connectivity": ("connectivity.json", connectivity_table,
