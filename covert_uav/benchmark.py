@@ -33,7 +33,7 @@ from covert_env.validation import did_you_mean, unknown_name
 from .evaluation import METRIC_NAMES
 
 #: controllers that load a trained policy per preset (a row is skipped with a note where none fits)
-LEARNED_CONTROLLERS = ("rl", "rl_shared")
+LEARNED_CONTROLLERS = ("rl_gate", "rl_gate_shared", "rl_power", "rl_power_shared")
 HARD_PRESETS = ("hard", "hard_flocking", "hard_flocking_noisy")
 
 #: (controller, predictor, variant, presets) of the preset rows (``--preset`` and the ``paper``
@@ -58,10 +58,12 @@ DEFAULT_PAIRINGS: tuple[tuple[str, str | None, str, tuple[str, ...] | None], ...
     ("covert_first", "constant_turn", "calibrated", None),
     ("full_power", "oracle", "", None),
     ("silence", "oracle", "", None),
-    ("rl", None, "", None),
-    ("rl", "last_seen", "", HARD_PRESETS),
-    ("rl", "gkae+tracker", "", ("hard_flocking_noisy",)),
-    ("rl_shared", None, "", HARD_PRESETS),
+    ("rl_gate", None, "", None),
+    ("rl_gate", "last_seen", "", HARD_PRESETS),
+    ("rl_gate", "gkae+tracker", "", ("hard_flocking_noisy",)),
+    ("rl_gate_shared", None, "", HARD_PRESETS),
+    ("rl_power", None, "", HARD_PRESETS),
+    ("rl_power_shared", None, "", HARD_PRESETS),
 )
 
 VARIANTS = ("nomargin", "speedmargin", "calibrated", "network")
@@ -154,6 +156,7 @@ def parse_token(token: str) -> Pairing | str:
     body, star, scale_text = token.partition("*")
     name, _, rest = body.partition("+")
     predictor, _, variant = rest.partition(":")
+    name = baselines.canonical(name)  # an old name (rl, rl_shared) runs under its new one
     if name not in baselines.available():
         raise unknown_name("controller", name, baselines.available(), prefix=f"--controllers: in {token!r}: ")
     if predictor and predictor not in predictor_names():
@@ -299,7 +302,7 @@ class Resources:
         if key in self._failed:
             return None
         options = dict(BENCHMARK_OPTIONS.get(p.controller, {}))
-        learned = p.controller in LEARNED_CONTROLLERS
+        learned = baselines.ALIASES.get(p.controller, p.controller) in LEARNED_CONTROLLERS
         run = self.run_name(p.predictor, config)
         try:
             if p.variant == "calibrated":

@@ -8,7 +8,7 @@ from typing import Any
 
 
 def _markdown(header: list[str], rows: list[list[str]]) -> str:
-    from tools.readme_tables import _markdown as markdown
+    from tools.table_format import _markdown as markdown
 
     return markdown(header, rows)
 

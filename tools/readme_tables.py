@@ -23,34 +23,13 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from tools.connectivity_tables import connectivity_scale_table, connectivity_table
 from tools.forecast_tables import FORECAST_SOURCES
+from tools.rl_tables import eval_rl_table, rl_results_table
 from tools.suite_tables import frontier_table
+from tools.table_format import _ci, _g, _markdown, _pct, _tasks
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "docs" / "results"
-
-
-def _pct(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.1f}%"
-
-
-def _g(x: float | None, digits: int = 3) -> str:
-    return "-" if x is None else f"{x:.{digits}g}"
-
-
-def _markdown(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
-def _ci(r: dict[str, Any], key: str, digits: int = 1) -> str:
-    low, high = r.get("ci", {}).get(key, (None, None))
-    value = r[key]
-    if value is None:
-        return "-"
-    return f"{100 * value:.{digits}f}" + ("" if low is None else f" [{100 * low:.{digits}f}, {100 * high:.{digits}f}]")
 
 
 def _ci_plain(r: dict[str, Any], key: str) -> str:
@@ -62,9 +41,7 @@ def suite_table(payload: dict[str, Any]) -> str:
     """``covert-uav benchmark --json`` of a suite: per task its headline, then its rows with
     95% intervals and the paired difference against the bound."""
     out = []
-    for summary in payload["tasks"]:
-        task = summary["task"]
-        rows = [r for r in payload["rows"] if r["task"] == task["name"] and r["role"] != "frontier"]
+    for task, rows in _tasks(payload):
         out.append(f"**{task['name']}** ({task['preset']} + "
                    + ", ".join(f"{k}={v}" for k, v in task["overrides"].items())
                    + f"; {task['episodes']} episodes x {task['steps']} steps): {task['hard_because']}.\n")
@@ -192,18 +169,6 @@ def reproduce_claims(results: dict[str, Any]) -> str:
     return "\n".join(f"* {line}" for line in claims(results))
 
 
-def eval_rl_table(payload: dict[str, Any]) -> str:
-    """``covert-uav eval-rl --json``: the policy and the references on the same seeds."""
-    body = [[name, f"{r['mean_reward']:.4f}", _pct(r["detection_rate"]), f"{r['link_satisfaction']:.4f}",
-             _pct(r["connected_fraction"]), _g(r["rx_ratio_max"]), _g(r["mean_power_mw"])]
-            for name, r in payload["results"].items()]
-    seeds = payload["seeds"]
-    note = (f"preset {payload['preset']}, {payload['predictor']} forecasts, seeds {seeds[0]}..{seeds[-1]}, "
-            f"{payload['steps']} steps each.")
-    header = ["controller", "mean reward", "detected", "link satisfaction", "connected", "rx max", "power (mW)"]
-    return _markdown(header, body) + "\n\n" + note
-
-
 def throughput_table(payload: dict[str, Any]) -> str:
     """``python benchmarks/throughput.py --json``: env-steps/s of every env form, with the reference
     (the ratio is of CPU-time rates, the less load-sensitive ones)."""
@@ -292,6 +257,41 @@ def family_table(payload: dict[str, Any]) -> str:
     return _markdown(["member", "kind", *names], body) + "\n\n" + note
 
 
+def connectivity_table(payload: dict[str, Any]) -> str:
+    """``covert-uav benchmark --suite connectivity --json``: detection against connectivity, with intervals."""
+    out, keys = [], ("detection_rate", "connected_pairs", "largest_component", "sink_reach", "link_satisfaction")
+    for task, rows in _tasks(payload):
+        out += [f"**{task['name']}** ({task['preset']}; {task['episodes']} episodes x {task['steps']} steps, seeds "
+                f"{task['seed']}..{task['seed'] + task['episodes'] - 1}): {task['hard_because']}.\n",
+                _markdown(["row", "steps detected %", "node pairs connected %", "largest component %",
+                           "nodes reaching node 0 %", "node-steps at C links %", "mW", "ms/step"],
+                          [[r["controller"], *(_ci(r, k, 2 if k == "detection_rate" else 1) for k in keys),
+                            _g(r["mean_power_mw"]), f"{r['decision_ms_median']:.2f}"] for r in rows]), ""]
+    if payload.get("replaced"):  # tools/replace_rows.py
+        out.append(f"The {payload['replaced']['controller']} rows: a later run on the same seeds "
+                   f"(`{' '.join(payload['replaced']['command'])}`), whose shared rows agree in every metric.\n")
+    return "\n".join(out) + ("Cells: value [95% interval] over episodes (episode bootstrap); rows whose intervals "
+                             "overlap are ties. ms/step: median wall time of one decision on the machine of that run.")
+
+
+def connectivity_scale_table(payload: dict[str, Any]) -> str:
+    """``benchmarks/covert_connectivity_scale.py --json``: decision CPU time at N = 25 and 100; the heuristics' gaps."""
+    body = [[str(t["num_nodes"]), "hard_flocking" + (" + 8 UAVs at 100 m, 20 dB" if t["overrides"] else ""), label,
+             *(f"{r[k]:.1f}" for k in ("median_ms", "p90_ms", "max_ms")),
+             *(_pct(r.get(k)) for k in ("value_over_bound", "proven_optimal", "c_link_share"))]
+            for t in payload["timing"] for label, r in t["rows"].items()]
+    gaps = [[str(g["num_nodes"]), str(g["instances"]), *(_pct(g[k]) for k in ("milp_proven", "greedy_below_milp")),
+             f"{100 * g['gap_mean_share_of_nodes']:.2f}%", str(g["gap_max_nodes"]), _pct(g["c_link_share"]),
+             _pct(g["lex_c_link_share"]), f"{100 * g['c_gap_mean_share_of_nodes']:.2f}%", str(g["c_gap_max_nodes"]),
+             _pct(g["lex_proven"])] for g in payload["gap"]]
+    return (_markdown(["N", "scenario", "controller", "median ms", "p90 ms", "max ms", "value / bound", "proven optimal",
+                       "nodes at C links"], body) + "\n\nCPU time of one decision (oracle forecasts, no margin), load "
+            f"average {payload['load_average_start']:.1f} at the start, {payload['load_average_end']:.1f} at the end.\n\n"
+            + _markdown(["N", "instances", "MILP proven", "greedy below MILP", "mean gap (share of N)", "max gap (nodes)",
+                         "at C links", "lexicographic MILP", "C-link gap (share of N)", "max C-link gap",
+                         "lexicographic proven"], gaps))
+
+
 def mutations_table(rows: list[dict[str, Any]]) -> str:
     """``tools/mutate.py --json``: each mutation, what it breaks, and the test that killed it
     (or why it is equivalent)."""
@@ -326,13 +326,12 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "tracker": ("tracker_benchmark.json", tracker_table, ("benchmarks/tracker_benchmark.py",)),
     "reproduce": ("reproduce.json", reproduce_claims, ("reproduce",)),
     "eval_rl": ("eval_rl.json", eval_rl_table, ("eval-rl",)),
+    "rl_results": ("rl_results.json", rl_results_table, ("benchmarks/rl_results.py",)),
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
     **FORECAST_SOURCES,
-    "connectivity": ("connectivity.json", connectivity_table,
-                     ("benchmark", "--no-plots", "--suite", "connectivity", "--workers", "2")),
-    "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table,
-                           ("benchmarks/covert_connectivity_scale.py",)),
+    "connectivity": ("connectivity.json", connectivity_table, ("benchmark", "--no-plots", "--suite", "connectivity")),
+    "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table, ("benchmarks/covert_connectivity_scale.py",)),
     "mutations": ("mutations.json", mutations_table, ("tools/mutate.py",)),
 }
 
