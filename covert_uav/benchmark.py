@@ -282,9 +282,20 @@ class Resources:
         base = name[: -len(predictors.TRACKED_SUFFIX)] if name.endswith(predictors.TRACKED_SUFFIX) else name
         return self.model_paths.get(name, self.model_paths.get(base))
 
+    def run_name(self, name: str | None, config: Any) -> str | None:
+        """The predictor a row runs for ``name`` on ``config``, as the env resolves a name: a learned
+        name on imperfect sensing runs through the tracker (:func:`predictors.scenario_name`; a model
+        file of one's own for NAME then runs behind the tracker too)."""
+        import predictors
+
+        if name is None or name == "oracle":
+            return name
+        return predictors.scenario_name(name, config)
+
     def plan(self, p: Pairing, config: Any, preset: str, policies: Mapping[str, str] | None = None) -> RowPlan | None:
         """The row's plan on ``config`` (task base preset ``preset``), or None (noted) if it cannot run.
-        ``policies``: {learned controller: policy file} trained for this task (else the preset's)."""
+        ``policies``: {learned controller: policy file} trained for this task (else the preset's).
+        The row keeps its label; its predictor is :meth:`run_name`'s."""
         import baselines
 
         key = f"controller:{p.label}:{preset}:{hash(config)}"
@@ -292,11 +303,12 @@ class Resources:
             return None
         options = dict(BENCHMARK_OPTIONS.get(p.controller, {}))
         learned = baselines.ALIASES.get(p.controller, p.controller) in LEARNED_CONTROLLERS
+        run = self.run_name(p.predictor, config)
         try:
             if p.variant == "calibrated":
-                options.update(calibrated=p.predictor, radii=self.radii(p.predictor, config))
+                options.update(calibrated=run, radii=self.radii(run, config))
             elif p.variant:
-                options.update(_variant_options(p.variant, config, p.predictor))
+                options.update(_variant_options(p.variant, config, run))
             if p.scale != 1.0:
                 options["margin_scale"] = p.scale
             if learned and p.controller in (policies or {}):  # a policy trained for this task
@@ -313,12 +325,13 @@ class Resources:
                       "skipping it")
             return None
         name = p.predictor or rl_predictor(controller, self)
-        if self.predictor(name) is None:
+        run = self.run_name(name, config)
+        if self.predictor(run) is None:
             return None
         if learned:
             options["predictor"] = name
-        return RowPlan(Pairing(p.controller, name, p.variant, scale=p.scale).label, p, p.controller, options, name,
-                       self.model_path(name))
+        return RowPlan(Pairing(p.controller, name, p.variant, scale=p.scale).label, p, p.controller, options, run,
+                       self.model_path(run))
 
     def radii(self, name: str, config: Any) -> np.ndarray:
         """The calibrated radii of predictor ``name`` on ``config`` (shipped table, cache or a new calibration)."""

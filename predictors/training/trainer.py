@@ -6,8 +6,10 @@ Same data, same loss, same optimiser for every model, so comparisons are fair:
   units of ``residual_scale_m`` (:mod:`predictors.learned.base`).
 * **Loss**: the squared correction error at each step k = 1..``pred_steps``,
   divided by constant turn's own mean squared error at that step *for that
-  window's family member*, floored at ``floor_fraction`` times its error
-  pooled over all members (on exact members constant turn's error is 0). A
+  window's family member* (``normaliser="member_noise"``: its member and noise
+  class on tracked data, :mod:`predictors.training.tracked_data`), floored at
+  ``floor_fraction`` times its error pooled over all members (of that noise class;
+  on exact members constant turn's error is 0). A
   model that outputs zeros scores 1 on every member and horizon above the
   floor; below 1 is better than constant turn. Without the division, members
   and horizons where constant turn errs by tens of metres would drown those
@@ -43,7 +45,8 @@ import torch
 
 from covert_env.validation import check_choice, check_integer, check_nonnegative, check_positive
 
-from predictors.training.datasets import Split, load_dataset
+from predictors.training.datasets import Split
+from predictors.training.tracked_data import load_training_data
 from predictors.learned.features import constant_turn_base, to_heading_frame
 from predictors.learned.fileio import atomic_torch_save, atomic_write
 from predictors.learned.base import LearnedPredictor, tensors
@@ -78,7 +81,8 @@ class TrainConfig:
     rec_weight: float = 0.1  # Koopman reconstruction term (beta1; beta2 = 1)
     pred_steps: int = 80  # steps of the prediction loss (the paper's S_p = 20)
     floor_fraction: float = 0.25  # normaliser floor: this times constant turn's MSE at step k pooled over members
-    normaliser: str = "member"  # constant turn's MSE per (member, step), or "step": pooled over members
+    normaliser: str = "member"  # constant turn's MSE per (member, step); "member_noise": per (member, noise class,
+    # step) on tracked data; "step": pooled over members
     grad_clip: float = 1.0  # max gradient norm
     seed: int = 0  # seeds the one torch.Generator of the run
     threads: int = 1  # torch.set_num_threads
@@ -93,7 +97,7 @@ class TrainConfig:
             check_nonnegative(name, getattr(self, name), maximum=1e6)
         check_integer("seed", self.seed, minimum=0, maximum=2**63 - 1)
         check_integer("max_train_windows", self.max_train_windows, minimum=0)
-        check_choice("normaliser", self.normaliser, ("member", "step"))
+        check_choice("normaliser", self.normaliser, ("member", "member_noise", "step"))
 
 
 # ---------------------------------------------------------------------------
@@ -113,6 +117,12 @@ class Batches:
         return sum(len(v) for v in self.index.values())
 
 
+def norm_keys(group: Any, config: "TrainConfig") -> np.ndarray:
+    """The loss-normaliser group of each row: its member, or with ``normaliser="member_noise"`` a
+    tracked group's ``norm_group`` (member and noise class, :mod:`predictors.training.tracked_data`)."""
+    return group.norm_group if config.normaliser == "member_noise" and hasattr(group, "norm_group") else group.member
+
+
 def make_batches(split: Split, members: list[str], scale_m: float, config: TrainConfig, limit: int = 0) -> Batches:
     index = {L: g.window_index(split.track_length, split.horizon, split.stride) for L, g in split.groups.items()}
     total = sum(len(v) for v in index.values())
@@ -125,12 +135,17 @@ def make_batches(split: Split, members: list[str], scale_m: float, config: Train
         for start in range(0, len(index[L]), 512):
             idx = index[L][start : start + 512]
             target = targets(g.cut(idx, split.track_length, split.horizon), scale_m)[2]
-            m = np.searchsorted(members, g.member[idx[:, 0]])
+            m = np.searchsorted(members, norm_keys(g, config)[idx[:, 0]])
             np.add.at(sq, m, (target**2).sum(-1).mean(-1))
             np.add.at(n, m, 1)
-    pooled = sq.sum(0) / max(n.sum(), 1)
-    mse = sq / np.maximum(n, 1)[:, None] if config.normaliser == "member" else np.broadcast_to(pooled, sq.shape)
-    weight = 1.0 / np.maximum(mse, config.floor_fraction * pooled[None] + 1e-12)
+    # pooled within each noise class (the part of a group's name after "/"; one class for untracked data)
+    classes = np.array([m.partition("/")[2] for m in members])
+    pooled = np.empty_like(sq)
+    for c in set(classes.tolist()):
+        sel = classes == c
+        pooled[sel] = sq[sel].sum(0) / max(n[sel].sum(), 1)
+    mse = pooled if config.normaliser == "step" else sq / np.maximum(n, 1)[:, None]
+    weight = 1.0 / np.maximum(mse, config.floor_fraction * pooled + 1e-12)
     return Batches(split, index, members, weight.astype(np.float32))
 
 
@@ -157,8 +172,13 @@ def batch_loss(net: Any, batches: Batches, L: int, rows: np.ndarray, config: Tra
     g = batches.split.groups[L]
     tracks, theta, target = targets(g.cut(rows, batches.split.track_length, batches.split.horizon), net.config.residual_scale_m)
     steps = min(config.pred_steps, target.shape[1])
-    out, rec = net(tensors(net.features(tracks, theta)), steps)
-    w = torch.from_numpy(batches.weight[np.searchsorted(batches.members, g.member[rows[:, 0]]), :steps])
+    state = None
+    if getattr(net.config, "state_features", 0):
+        if not hasattr(g, "state_of"):
+            raise ValueError("a model with state_features needs a tracked data set (make-dataset --tracked)")
+        state = g.state_of(rows)
+    out, rec = net(tensors(net.features(tracks, theta, state)), steps)
+    w = torch.from_numpy(batches.weight[np.searchsorted(batches.members, norm_keys(g, config)[rows[:, 0]]), :steps])
     sq = ((out - torch.from_numpy(target[:, :steps])) ** 2).sum(-1)  # (M, steps, L)
     loss = (sq * w[:, :, None]).mean() + config.rec_weight * rec
     return loss, sq[:, -1].mean().detach()
@@ -225,9 +245,10 @@ def train(
     out = Path(out)
     ckpt_path = out.with_name(out.name + ".ckpt")
     csv_path = (Path(log_dir) if log_dir is not None else out.parent) / f"{out.stem}_log.csv"
-    splits = dataset if isinstance(dataset, dict) else load_dataset(dataset)
+    splits = dataset if isinstance(dataset, dict) else load_training_data(dataset)
     cls = predictor_class(model_config.kind)
-    members = sorted(set(splits["train"].members) | set(splits["val"].members))
+    members = sorted({str(k) for s in ("train", "val") for g in splits[s].groups.values()
+                      for k in set(norm_keys(g, config).tolist())})
     scale = model_config.residual_scale_m
     train_b = make_batches(splits["train"], members, scale, config, config.max_train_windows)
     val_b = make_batches(splits["val"], members, scale, config)
@@ -279,6 +300,33 @@ def _finish(cls, net, state, settings, config, batches, out, command) -> Learned
     predictor = cls(net, info=info)
     if len(state["rows"]) >= config.epochs:
         predictor.save(out)
+    return predictor
+
+
+def export_unfinished(out: str | Path, command: str = "") -> LearnedPredictor:
+    """Write ``out`` from the checkpoint ``out.ckpt`` of an unfinished training: the best-validation
+    weights so far, with ``info["epochs_done"]`` and ``info["unfinished"]`` saying how far it got (a
+    model file that is not the recipe's full budget says so). ValueError if there is no checkpoint
+    or no finished epoch in it; the checkpoint is left as it is, so the training can still resume."""
+    out = Path(out)
+    ckpt_path = out.with_name(out.name + ".ckpt")
+    if not ckpt_path.is_file():
+        raise ValueError(f"out: no checkpoint {ckpt_path} to export (train with --out {out} first)")
+    ckpt = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT or ckpt.get("best_state") is None:
+        raise ValueError(f"{ckpt_path}: not a {CHECKPOINT_FORMAT} file with a finished epoch")
+    settings = ckpt["settings"]
+    model = {k: v for k, v in settings["model"].items() if k != "kind"}
+    cls = predictor_class(settings["model"]["kind"])
+    net = cls.new_net(cls.config_class(**model), seed=0)
+    net.load_state_dict(ckpt["best_state"])
+    epochs = settings["train"]["epochs"]
+    info = {"command": command, "epochs_done": len(ckpt["rows"]), "best_val_loss": ckpt["best_val"],
+            "train_seconds": round(ckpt["elapsed_s"], 1), "train_windows": settings["data"]["train_windows"],
+            "settings": json.dumps(settings), "parameters": sum(p.numel() for p in net.parameters()),
+            "unfinished": f"{len(ckpt['rows'])} of {epochs} epochs (exported from {ckpt_path.name})"}
+    predictor = cls(net, info=info)
+    predictor.save(out)
     return predictor
 
 

@@ -17,7 +17,7 @@ import torch
 from torch import nn
 
 from predictors.learned.features import adjacency, pair_geometry, uav_features
-from predictors.learned.base import CorrectionNet
+from predictors.learned.base import CorrectionNet, with_state
 from predictors.learned.gkae.config import GKAEConfig
 from predictors.learned.gkae.encoders import GatedGraphEncoder, UAVEncoder
 from predictors.learned.gkae.koopman import KOOPMAN_OPERATORS
@@ -31,9 +31,9 @@ class KoopmanNet(CorrectionNet):
         config.validate()
         self.config = config
         if config.model == "gkae":
-            self.phi = GatedGraphEncoder(config.history, config.hidden, config.graph_rounds)
+            self.phi = GatedGraphEncoder(config.history, config.hidden, config.graph_rounds, config.state_features)
         else:
-            self.phi = UAVEncoder(config.history, config.hidden)
+            self.phi = UAVEncoder(config.history, config.hidden, config.state_features)
         eh, b = config.encoder_hidden, config.koopman_dim
         self.psi = nn.Sequential(nn.Linear(config.hidden, eh), nn.Tanh(), nn.Linear(eh, eh), nn.Tanh(), nn.Linear(eh, b))
         self.koopman = KOOPMAN_OPERATORS[config.koopman](b, eh)
@@ -50,8 +50,8 @@ class KoopmanNet(CorrectionNet):
         self._cache = {}
         return super().train(mode)
 
-    def features(self, tracks: np.ndarray, theta: np.ndarray) -> dict[str, np.ndarray]:
-        own = uav_features(tracks, theta, self.config.history)
+    def features(self, tracks: np.ndarray, theta: np.ndarray, state: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        own = with_state(uav_features(tracks, theta, self.config.history), state, self.config.state_features)
         if self.config.model == "kae":
             return {"own": own}
         return {
@@ -83,7 +83,12 @@ class KoopmanNet(CorrectionNet):
         B, L = own.shape[:2]
         z = self.phi.numpy_forward(self._cache["phi"], own, feats.get("geometry"), feats.get("adj")).reshape(B * L, -1)
         (W1, b1), (W2, b2), (W3, b3) = self._cache["psi"]
-        g0 = np.tanh(np.tanh(z @ W1 + b1) @ W2 + b2) @ W3 + b3
+        y = z @ W1
+        y += b1
+        y = np.tanh(y, out=y) @ W2
+        y += b2
+        g0 = np.tanh(y, out=y) @ W3
+        g0 += b3
         corr = self.koopman.numpy_corrections(g0, self._cache["koopman"], self.decoder.weight.detach(), horizon)
         return corr.reshape(B, L, horizon, 2).transpose(0, 2, 1, 3)
 

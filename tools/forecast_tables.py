@@ -1,0 +1,95 @@
+"""Renderers of the forecasting results for :mod:`tools.readme_tables`: predictor speed, the sensed per-member
+tables (``covert-uav eval-family --noise-levels``) and the control outcome per forecaster
+(``benchmarks/forecast_control.py``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _markdown(header: list[str], rows: list[list[str]]) -> str:
+    from tools.table_format import _markdown as markdown
+
+    return markdown(header, rows)
+
+
+def _kind(r: dict[str, Any]) -> str:
+    if r.get("constant_turn_exact"):
+        return "exact"
+    if r.get("drift"):
+        return "drifting"
+    return "coupled" if r.get("coupled") else "uncoupled"
+
+
+def family_sensed_table(payload: dict[str, Any], noise_m: float, horizon: str = "80") -> str:
+    """``covert-uav eval-family --noise-levels ...``: per member and swarm size at one noise level,
+    constant turn's RMSE and each learned forecaster's ratio to it, [paired 95% interval]."""
+    rows = [r for r in payload["rows"] if abs(r["noise_m"] - noise_m) < 1e-9]
+    names = list(dict.fromkeys(r["predictor"] for r in rows))
+    by = {(r["member"], r["num_uavs"], r["predictor"]): r for r in rows}
+    body = []
+    for member, L in dict.fromkeys((r["member"], r["num_uavs"]) for r in rows):
+        ref = by[(member, L, "constant_turn")]
+        lo, hi = ref["ci95_m"][horizon]
+        line = [member, _kind(ref), str(L), f"{ref['rmse_m'][horizon]:.1f} [{lo:.1f}, {hi:.1f}]"]
+        for n in names[1:]:
+            r = by.get((member, L, n))
+            ratio, ci = (None, None) if r is None else (r["ratio"][horizon], r["ratio_ci95"][horizon])
+            line.append("-" if ratio is None else f"{ratio:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else ""))
+        body.append(line)
+    meta = payload["meta"]
+    note = (f"Sensing noise {noise_m:g} m. RMSE (m, 3-D) at {horizon} steps of constant turn through its tracker "
+            f"[95% bootstrap over {meta['flights']} flights per row], and each forecaster's RMSE over it "
+            f"[paired 95% interval]: below 1 is better. Every sensing instant (every {meta['sensing_interval']} steps "
+            f"of {meta['steps']}-step flights) through reset/sense; kind: UAVs steer each other (coupled), or not, "
+            f"turn rates drift, or constant turn is the true model (exact).")
+    return _markdown(["member", "kind", "L", "constant_turn (m)", *names[1:]], body) + "\n\n" + note
+
+
+def forecast_control_table(payload: dict[str, Any]) -> str:
+    """``python benchmarks/forecast_control.py --json``: per task and forecaster, the node-steps at C
+    links at a detection rate of at most 1% and the shares of the gaps it closes, [paired 95% intervals]
+    (the script's own table, so the page and the run print the same)."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "benchmarks" / "forecast_control.py"
+    spec = importlib.util.spec_from_file_location("forecast_control", path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault(spec.name, module)  # dataclasses look their module up by name
+    spec.loader.exec_module(module)
+    first = payload["results"][0] if payload["results"] else {}
+    note = (f"{first.get('episodes', '?')} episodes x {first.get('steps', '?')} steps per task (the task's seeds, the same "
+            "episodes for every row); covert_first swept over the margin scale of each forecaster's calibrated radius "
+            "(covert_uav.frontier), links: node-steps at C links at detection of at most 1% on the frontier. Value of "
+            "prediction: the share of the last_seen-to-oracle gap closed; share of the CT-to-oracle gap: "
+            "(x_F - x_CT) / (x_oracle - x_CT); minus CT: x_F - x_CT in points. [paired 95% bootstrap over episodes]; "
+            "an interval that holds 0 is a tie.")
+    return module.table(payload["results"]) + "\n\n" + note
+
+
+
+def predictor_speed_table(payload: dict[str, Any]) -> str:
+    """``python benchmarks/predictor_speed.py --json``: CPU time of one forecast, batched throughput
+    in forecasts per CPU-second, and that throughput over constant turn's in the same run."""
+    body = [[r["predictor"], str(r["uavs"]), f"{r['single_ms']:.3g}", f"{r['forecasts_per_s']:,.0f}",
+             f"{r['ratio_to_constant_turn']:.2f}" if "ratio_to_constant_turn" in r else "-"]
+            for r in payload["rows"]]
+    meta = payload["meta"]
+    note = (f"One thread, CPU time; flocking swarms of L UAVs, {meta['horizon']}-step forecasts; median of "
+            f"{meta['repeats']} single forecasts and of batches of {meta['batch']}; constant turn timed in the same "
+            f"run; load average {meta['load_average_1min']:.1f}.")
+    return _markdown(["predictor", "L", "one forecast (CPU ms)", "batched (forecasts per CPU-s)", "x constant_turn"],
+                     body) + "\n\n" + note
+
+FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gkae"
+#: this module's tables in :data:`tools.readme_tables.SOURCES` form
+FORECAST_SOURCES = {
+    "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
+    **{f"family_sensed_{level:g}": ("family_sensed.json", lambda p, level=level: family_sensed_table(p, level),
+                                    ("eval-family", "--noise-levels", "0,1,5", "--predictors", FAMILY_SENSED))
+       for level in (0.0, 1.0, 5.0)},
+    "forecast_control": ("forecast_control.json", forecast_control_table,
+                         ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
+}
