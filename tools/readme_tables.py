@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
+from tools.forecast_tables import FORECAST_SOURCES
 from tools.rl_tables import eval_rl_table, rl_results_table
 from tools.suite_tables import frontier_table
 from tools.table_format import _ci, _g, _markdown, _pct, _tasks
@@ -198,16 +199,6 @@ def throughput_table(payload: dict[str, Any]) -> str:
     return _markdown(header, body) + "\n\n" + note
 
 
-def predictor_speed_table(payload: dict[str, Any]) -> str:
-    """``python benchmarks/predictor_speed.py --json``: latency of one forecast and batched throughput."""
-    body = [[r["predictor"], str(r["uavs"]), f"{r['single_ms']:.3g}", f"{r['forecasts_per_s']:,.0f}"]
-            for r in payload["rows"]]
-    meta = payload["meta"]
-    note = (f"One thread; flocking swarms of L UAVs, {meta['horizon']}-step forecasts; median of {meta['repeats']} "
-            f"single forecasts and of batches of {meta['batch']}; load average {meta['load_average_1min']:.1f}.")
-    return _markdown(["predictor", "L", "one forecast (ms)", "batched (forecasts/s)"], body) + "\n\n" + note
-
-
 def predictors_sensed_table(payload: dict[str, Any]) -> str:
     """``covert-uav eval-predictors --json``, its ``sensed_rows``: next-step error ratio and radius coverage."""
     rows = payload.get("sensed_rows", [])
@@ -348,8 +339,8 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "eval_rl": ("eval_rl.json", eval_rl_table, ("eval-rl",)),
     "rl_results": ("rl_results.json", rl_results_table, ("benchmarks/rl_results.py",)),
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
-    "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
+    **FORECAST_SOURCES,
     "connectivity": ("connectivity.json", connectivity_table, ("benchmark", "--no-plots", "--suite", "connectivity")),
     "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table, ("benchmarks/covert_connectivity_scale.py",)),
     "mutations": ("mutations.json", mutations_table, ("tools/mutate.py",)),

@@ -8,6 +8,14 @@ rotated back into the area frame, to the constant-turn base. Where a net has
 learned that nothing can be corrected it outputs zeros and the forecast is
 constant turn. The trainer (:mod:`predictors.training.trainer`) and the file format
 (:mod:`predictors.learned.fileio`) work on any such pair.
+
+Behind the tracker (``NAME+tracker``) a model is fed, at each sensing instant,
+the smoothed track the tracker's state implies and, if it was trained with them
+(``config.state_features``), the tracker features of
+:func:`~predictors.learned.features.tracker_features` (:class:`~predictors.learned.features.TrackerInput`).
+Asked for a forecast from tracks alone, such a model treats them as the first
+sensing instant of a fresh tracker: it never forecasts from inputs it was not
+trained on.
 """
 
 from __future__ import annotations
@@ -20,13 +28,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from predictors.base import Predictor
-from predictors.learned.features import add_from_heading_frame, constant_turn_base
+from predictors.base import Predictor, check_horizon, check_tracks
+from predictors.learned.features import TrackerInput, constant_turn_base, corrected_forecast, headings
+from predictors.tracking.limits import project, violations
+from predictors.tracking.tracker import Tracker, TrackerConfig
 from predictors.learned.fileio import load_model, load_state, save_model
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
-#: swarms per forward pass at inference (bounds the memory of large batches)
-CHUNK = 2048
+#: swarms per forward pass at inference (the temporaries of a chunk stay in cache)
+CHUNK = 256
 
 
 class CorrectionNet(nn.Module):
@@ -40,7 +50,8 @@ class CorrectionNet(nn.Module):
 
     config: Any
 
-    def features(self, tracks: np.ndarray, theta: np.ndarray) -> dict[str, np.ndarray]:
+    def features(self, tracks: np.ndarray, theta: np.ndarray, state: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """``state``: (B, L, config.state_features) tracker features, for a model trained with them."""
         raise NotImplementedError
 
     def forward(self, feats: dict[str, torch.Tensor], horizon: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -65,6 +76,45 @@ class CorrectionNet(nn.Module):
                     p.zero_()
                 else:
                     p.fill_(1.0)
+
+
+def checked_state(state: np.ndarray | None, width: int, tracks: np.ndarray) -> np.ndarray | None:
+    """``state`` as a model with ``state_features = width`` needs it: None for 0, else (B, L, width) float32."""
+    if width == 0:
+        return None
+    expected = tracks.shape[:1] + tracks.shape[2:3] + (width,)
+    if state is None or np.shape(state) != expected:
+        raise ValueError(f"this model reads tracker features of shape (B, L, {width}) = {expected}, got "
+                         f"{None if state is None else np.shape(state)}")
+    return np.asarray(state, dtype=np.float32)
+
+
+def with_state(own: np.ndarray, state: np.ndarray | None, width: int) -> np.ndarray:
+    """Own features (B, L, F) with the tracker features appended (a model with ``state_features = width``)."""
+    state = checked_state(state, width, np.empty(own.shape[:1] + (1,) + own.shape[1:2]))
+    return own if state is None else np.concatenate([own, state], -1)
+
+
+#: through the tracker, a learned forecast's first SETTLE_STEPS steps may correct the tracker's estimate of
+#: where each UAV is, by up to START_CORRECTION_STDS of its position std (plus the distance it can fly)
+SETTLE_STEPS = 10
+START_CORRECTION_STDS = 3.0
+
+
+def tracked_violations(start: np.ndarray, forecast: np.ndarray, position_std_m: np.ndarray, limits
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """How the UAV forecasts (B, L) of a model fed by the tracker break the bounds: (``jump``: within
+    the first ``SETTLE_STEPS`` steps it leaves where a UAV can be, ``START_CORRECTION_STDS`` x
+    ``position_std_m`` (B, L) from the tracker's position ``start`` (B, L, 3) plus the distance it can
+    fly by then; ``flight``: after them its flight breaks ``limits`` as any forecast may). At noise a
+    model corrects where a UAV is as well as how it will fly, and a correction of the position is a
+    jump, not a flight."""
+    settle = min(SETTLE_STEPS, forecast.shape[1] - 1)  # forecasts of >= 2 steps
+    flight = violations(forecast[:, settle - 1], forecast[:, settle:], limits)
+    k = np.arange(1, settle + 1)[None, :, None]
+    reach = START_CORRECTION_STDS * position_std_m[:, None] + k * limits.max_step_m
+    off = np.sqrt(((forecast[:, :settle] - start[:, None]) ** 2).sum(-1))
+    return (off > reach * (1.0 + 1e-9)).any(axis=1), flight
 
 
 def tensors(feats: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
@@ -92,6 +142,7 @@ class LearnedPredictor(Predictor):
         self.config = net.config
         self.min_track_length = max(3, net.config.history + 1)
         self.info = dict(info or {})
+        self._tracker_input = TrackerInput(with_state=bool(getattr(net.config, "state_features", 0)))
 
     @classmethod
     def new_net(cls, config: Any, seed: int = 0) -> CorrectionNet:
@@ -104,24 +155,82 @@ class LearnedPredictor(Predictor):
         """A randomly initialised predictor (tests, smoke runs)."""
         return cls(cls.new_net(config if config is not None else cls.config_class(), seed), **options)
 
-    def _predict_batch(self, tracks: np.ndarray, horizon: int) -> np.ndarray:
-        out = []
+    def predict_batch(self, tracks: np.ndarray, horizon: int, state: np.ndarray | None = None) -> np.ndarray:
+        """As :meth:`Predictor.predict_batch`; ``state`` (B, L, STATE_FEATURES): the tracker features
+        of a model trained with them (None: the tracks are tracked as a first sensing instant)."""
+        tracks = check_tracks(tracks, self.min_track_length)
+        if getattr(self.config, "state_features", 0):
+            if state is None:
+                tracks, state = self._first_instant(tracks)
+            state = checked_state(state, self.config.state_features, tracks)
+        horizon = check_horizon(horizon)
+        out = self._predict_batch(tracks, horizon, state)
+        if state is None or horizon < 2:
+            return self._checked_forecast(tracks, out, horizon, fresh=True)
+        return self._checked_tracked(tracks, out, 10.0 ** state[..., 1])
+
+    def _checked_tracked(self, tracks: np.ndarray, out: np.ndarray, position_std_m: np.ndarray) -> np.ndarray:
+        """A forecast from the tracker's input, held to the bounds as :func:`tracked_violations` says: a
+        UAV forecast whose flight breaks them after the settling steps has that flight projected onto
+        them (from its position then); one that jumps where no UAV can be is replaced by the tracker's
+        constant turn (the base), projected likewise."""
+        if not np.isfinite(out).all():
+            return self._checked_forecast(tracks, out, out.shape[1], fresh=True)  # its error message
+        jump, flight = tracked_violations(tracks[:, -1], out, position_std_m, self.bounds)
+        settle = min(SETTLE_STEPS, out.shape[1] - 1)
+        self.last_limited = jump | flight
+        if jump.any():  # first ease the correction in over the settling steps: the flight then starts where the UAV is
+            rows = jump.any(axis=1)
+            base = constant_turn_base(tracks[rows], out.shape[1])[0]
+            ramp = np.minimum(1.0, np.arange(1, out.shape[1] + 1) / settle)[None, :, None, None]
+            eased = base + ramp * (out[rows] - base)
+            out[rows] = np.where(jump[rows][:, None, :, None], eased, out[rows])
+            jump, flight = tracked_violations(tracks[:, -1], out, position_std_m, self.bounds)
+        if (flight & ~jump).any():
+            rows = (flight & ~jump).any(axis=1)
+            fixed = project(out[rows, settle - 1], out[rows, settle:], self.bounds)
+            out[rows, settle:] = np.where((flight & ~jump)[rows][:, None, :, None], fixed, out[rows, settle:])
+        if jump.any():
+            rows = jump.any(axis=1)
+            fixed = project(tracks[rows, -1], constant_turn_base(tracks[rows], out.shape[1])[0], self.bounds)
+            out[rows] = np.where(jump[rows][:, None, :, None], fixed, out[rows])
+        self.limited_forecasts += int(self.last_limited.sum())
+        return out
+
+    def _first_instant(self, tracks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The smoothed track and the tracker features of a fresh tracker fed ``tracks`` as its first instant."""
+        tracker = Tracker(TrackerConfig(limits=self.bounds))
+        tracker.reset(len(tracks))
+        tracker.update(tracks)
+        return TrackerInput(with_state=True)(tracker, tracks.shape[1])
+
+    def tracker_input(self, tracker: Tracker, length: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """What this model is fed from ``tracker`` at a sensing instant (:class:`TrackerInput`)."""
+        return self._tracker_input(tracker, max(length, self.min_track_length))
+
+    def reset_tracked(self) -> None:
+        """Forget the earlier instants' estimates (a new episode)."""
+        self._tracker_input.reset()
+
+    def _predict_batch(self, tracks: np.ndarray, horizon: int, state: np.ndarray | None = None) -> np.ndarray:
+        out = np.empty((len(tracks), horizon, tracks.shape[2], 3))
         for i in range(0, len(tracks), CHUNK):
             part = tracks[i : i + CHUNK]
+            extra = None if state is None else state[i : i + CHUNK]
             with np.errstate(all="ignore"):  # non-finite features are refused below, naming the tracks
-                base, theta = constant_turn_base(part, horizon)
-                feats = self.net.features(part, theta)
-            bad = [k for k, v in feats.items() if not np.isfinite(v).all()]
-            if bad or not np.isfinite(base).all():
+                feats = self.net.features(part, headings(part), extra)
+                bad = [k for k, v in feats.items() if not np.isfinite(v).all()]
+                if not bad:
+                    corr = self.net.forecast(feats, horizon)
+                    corrected_forecast(part, corr, self.config.residual_scale_m, out=out[i : i + CHUNK])
+            if bad or not np.isfinite(out[i : i + CHUNK]).all():
                 raise ValueError(
                     f"tracks: {type(self).__name__} cannot compute with tracks whose coordinates reach "
                     f"{float(np.abs(part).max()):.3g} m and steps {float(np.abs(np.diff(part, axis=1)).max()):.3g} m "
                     f"(its {'features ' + str(bad) if bad else 'constant-turn base'} overflow); positions are metres "
                     f"in the area frame, steps of a few metres"
                 )
-            corr = self.net.forecast(feats, horizon)
-            out.append(add_from_heading_frame(base, corr, theta, self.config.residual_scale_m))
-        return out[0] if len(out) == 1 else np.concatenate(out)
+        return out
 
     # -- files ---------------------------------------------------------------
 
@@ -146,9 +255,30 @@ class LearnedPredictor(Predictor):
         return cls.kind or cls.name
 
     @classmethod
-    def load_default(cls, path: str | Path | None = None, **options: Any) -> "LearnedPredictor":
-        """The shipped model ``predictors/models/<kind>.pt``, or the file at ``path``."""
-        return cls.load(MODELS_DIR / f"{cls.file_kind()}.pt" if path is None else path, **options)
+    def default_path(cls, tracked: bool = False) -> Path:
+        """The shipped model: ``<kind>.pt`` (clean tracks) or ``<kind>_tracked.pt`` (the tracker's input)."""
+        return MODELS_DIR / f"{cls.file_kind()}{'_tracked' if tracked else ''}.pt"
+
+    @classmethod
+    def load_default(cls, path: str | Path | None = None, tracked: bool = False, **options: Any) -> "LearnedPredictor":
+        """The shipped model (:meth:`default_path`), or the file at ``path``."""
+        return cls.load(cls.default_path(tracked) if path is None else path, **options)
+
+    def for_scenario(self, config) -> "LearnedPredictor":
+        """As :meth:`Predictor.for_scenario`; warns when this model reads sensed tracks as they are
+        on a scenario with imperfect sensing, which it was not trained on."""
+        from covert_env.config import make_config
+
+        cfg = make_config(config) if isinstance(config, str) else config
+        s = cfg.sensing
+        if self.tracker_config is None and (s.sensing_noise_m > 0 or s.sensing_dropout > 0 or s.sensing_delay_steps > 0):
+            import warnings
+
+            warnings.warn(f"{self.name!r} forecasts from the sensed tracks as they are, but this scenario's sensing is "
+                          f"imperfect (noise {s.sensing_noise_m} m, dropout {s.sensing_dropout}, delay "
+                          f"{s.sensing_delay_steps} steps): use {self.name + '+tracker'!r} (predictors.for_scenario "
+                          f"picks it for a name)", UserWarning, stacklevel=2)
+        return super().for_scenario(cfg)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.config})"
