@@ -271,3 +271,39 @@ def dense_pairs(pairs, row, first, low, high, divisor, out):
         for i in range(N):
             for k in range(i):
                 o[i, k] = o[k, i]
+
+
+# ------------------------------------------------ fused: one call per step (a batch of one pays no overheads)
+
+@njit(["boolean(float32[::1], float64, float64, float64[::1])", "boolean(float64[::1], float64, float64, float64[::1])"],
+      **_OPTIONS)
+def power_argument(action, half_span, offset, out):
+    for i in range(action.shape[0]):
+        a = np.float64(action[i])
+        if not np.isfinite(a):
+            return False
+        a = max(min(a, 1.0), -1.0)
+        out[i] = -np.inf if a <= -1.0 else half_span * a + offset
+    return True
+
+
+@njit("void(float32[:, :, ::1], int64, float64[:, ::1], float64[:, ::1], int64, int64[::1], float64[:, :, :, :], "
+      "float64[:, :, ::1], float64[:, :, :, ::1], boolean, int64, float64, float64[::1], int64[:, ::1], int64[::1], "
+      "float64[::1], float64[::1], float64[::1], boolean[::1], float64[:, ::1], float64[::1], float64[::1], "
+      "float64[:, ::1], float64[::1], boolean[::1], float64[::1])", **_OPTIONS)
+def step(threshold, row, log10_power, power, links_needed, sinks, uav, nodes, gain, compute_gain, detector,
+         threshold_w, weights, out_links, satisfied, connected_pairs, largest_component, sink_reach, connected,
+         received, rx_ratio, total_power, uav_probability, probability, detected, reward_out):
+    links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied, connected_pairs, largest_component,
+          sink_reach)
+    for b in range(connected.shape[0]):
+        connected[b] = largest_component[b] == 1.0
+    if compute_gain:
+        squared_distance(uav, nodes, gain)
+        g = gain.reshape(-1)
+        for i in range(g.shape[0]):
+            g[i] = 1.0 / g[i]  # IEEE division: numpy's np.divide(1.0, d2) bit for bit
+    detect(gain, 0, power, detector, threshold_w, received, rx_ratio, total_power, uav_probability, probability,
+           detected)
+    if detector != 2:
+        reward(satisfied, probability, total_power, weights, reward_out)

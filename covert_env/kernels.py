@@ -77,7 +77,8 @@ def get(backend: str | None = None) -> types.ModuleType:
 def _numpy_kernels() -> types.ModuleType:
     module = types.ModuleType("covert_env.kernels.numpy_reference")
     module.NAME = "numpy"
-    for fn in (window_thresholds, required_power, squared_distance, links, detect, reward, dense_pairs):
+    for fn in (window_thresholds, required_power, squared_distance, links, detect, reward, dense_pairs,
+               power_argument, step):
         setattr(module, fn.__name__, fn)
     return module
 
@@ -210,3 +211,39 @@ def dense_pairs(pairs: np.ndarray, row: int, first: int, low: float, high: float
     np.maximum(dense, np.float32(low), out=dense)
     np.minimum(dense, np.float32(high), out=dense)
     out[...] = dense / np.float32(divisor)
+
+
+# ------------------------------------------------ fused: one call per step (a batch of one pays no overheads)
+
+def power_argument(action: np.ndarray, half_span: float, offset: float, out: np.ndarray) -> bool:
+    """The exponent of the action mapping (:func:`covert_env.actions.action_to_power`) for flat
+    actions (float32 or float64): ``half_span * a + offset`` with a clipped to [-1, 1], -inf where
+    a <= -1 (silence: exp gives 0 W), into ``out`` (float64). False, with ``out`` unspecified,
+    when an action is not finite (the caller then raises the detailed error)."""
+    a = action.astype(np.float64)
+    if not (np.isfinite(np.maximum.reduce(a, initial=0.0)) and np.isfinite(np.minimum.reduce(a, initial=0.0))):
+        return False
+    a = np.minimum(np.maximum(a, -1.0), 1.0)
+    arg = half_span * a + offset
+    arg[a <= -1.0] = -np.inf
+    out[...] = arg
+    return True
+
+
+def step(threshold, row, log10_power, power, links_needed, sinks, uav, nodes, gain, compute_gain, detector,
+         threshold_w, weights, out_links, satisfied, connected_pairs, largest_component, sink_reach, connected,
+         received, rx_ratio, total_power, uav_probability, probability, detected, reward_out) -> None:
+    """A whole step's outcome in one call: :func:`links`, ``connected`` (largest component
+    1.0), the true air-ground gains ``1 / d^2`` (B, 1, L, N) of the UAV positions ``uav``
+    (B, 1, L, 3) when ``compute_gain`` (air path-loss exponent 2; else ``gain`` holds them),
+    :func:`detect` and, under a threshold detector, :func:`reward`."""
+    links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied, connected_pairs, largest_component,
+          sink_reach)
+    connected[...] = largest_component == 1.0
+    if compute_gain:
+        squared_distance(uav, nodes, gain)
+        np.divide(1.0, gain, out=gain)
+    detect(gain, 0, power, detector, threshold_w, received, rx_ratio, total_power, uav_probability, probability,
+           detected)
+    if detector != 2:
+        reward(satisfied, probability, total_power, weights, reward_out)

@@ -118,6 +118,7 @@ class CovertSimulator:
         self._detector_code = kernels.DETECTOR_CODES[config.detection.detector]
         self._sinks = np.array(config.ground.sink_nodes, dtype=np.int64)
         self._reward_weights = np.array(_reward_weights(config))
+        self._unit_gain = config.detection.air_path_loss_exponent == 2.0  # the gains are 1 / d^2, in the kernel
         self._buffers: tuple[np.ndarray, ...] | None = None
 
     # ------------------------------------------------------------------ reset
@@ -185,21 +186,20 @@ class CovertSimulator:
         self.uav_positions = w.uav_positions[:, j]
         self.tx_power = power = np.ascontiguousarray(power, dtype=np.float64)
         self._threshold_row = w.threshold_by_step[j]
-        # the kernels write this step's outcome over the last one (info() hands out copies)
-        k.links(w.threshold_by_step, j, np.log10(np.maximum(power, 1e-300)), cfg.ground.required_links, self._sinks,
-                self.out_links, self.num_satisfied, self.connected_pairs, self.largest_component, self.sink_reach)
-        self.connected = self.largest_component == 1.0
-        # the true air-ground gains (B, 1, L, N), so received power is exact
-        k.squared_distance(w.uav_positions[:, j : j + 1], self.node_positions, self._gain)
-        channel.gain_of_squared_distance(cfg, self._gain, out=self._gain)
-        k.detect(self._gain, 0, power, self._detector_code, cfg.detection.detection_threshold_w, self.received_power,
-                 self.rx_ratio, self._total_power, self.uav_detection_probability, self.detection_probability,
-                 self.detected)
+        uav = w.uav_positions[:, j : j + 1]  # one kernel writes the step's outcome over the last (info() copies)
+        if not self._unit_gain:  # d^-eta' with eta' != 2: numpy's power, then the kernel
+            k.squared_distance(uav, self.node_positions, self._gain)
+            channel.gain_of_squared_distance(cfg, self._gain, out=self._gain)
+        k.step(w.threshold_by_step, j, np.log10(np.maximum(power, 1e-300)), power, cfg.ground.required_links, self._sinks,
+               uav, self.node_positions, self._gain, self._unit_gain, self._detector_code, cfg.detection.detection_threshold_w,
+               self._reward_weights, self.out_links, self.num_satisfied, self.connected_pairs, self.largest_component,
+               self.sink_reach, self.connected, self.received_power, self.rx_ratio, self._total_power,
+               self.uav_detection_probability, self.detection_probability, self.detected, self.reward)
         if self._radiometer:  # detected is drawn from the network's probability
             self.uav_detection_probability = radiometer.uav_detection_probability(self.received_power, cfg.detection)
             self.detection_probability = channel.network_detection_probability(self.uav_detection_probability)
             self.detected = w.detection_draw[:, j] < self.detection_probability
-        k.reward(self.num_satisfied, self.detection_probability, self._total_power, self._reward_weights, self.reward)
+            k.reward(self.num_satisfied, self.detection_probability, self._total_power, self._reward_weights, self.reward)
         self.t += 1
         if self.t - self.sensed_at >= cfg.sensing.sensing_interval:
             self._sense()
@@ -380,7 +380,25 @@ class CovertSimulator:
         """The info contract: every value with a leading B axis (fresh arrays), or with
         ``b``, sub-env b's alone (fresh arrays, Python scalars for per-step scalars)."""
         N, j = self.config.ground.num_nodes, self.t - self.sensed_at
-        every = b is None
+        if b is not None:  # one sub-env: built directly (a single env pays this every step)
+            return {
+                "uav_positions": self.uav_positions[b].copy(),
+                "node_positions": self.node_positions[b].copy(),
+                "tx_power": self.tx_power[b].copy(),  # float64 (N,)
+                "received_power": self.received_power[b].copy(),
+                "rx_ratio": self.rx_ratio.item(b),
+                "detected": self.detected.item(b),
+                "detection_probability": self.detection_probability.item(b),
+                "uav_detection_probability": self.uav_detection_probability[b].copy(),
+                "out_links": self.out_links[b].copy(),
+                "connected": self.connected.item(b),
+                "connected_pairs": self.connected_pairs.item(b),
+                "largest_component": self.largest_component.item(b),
+                "sink_reach": self.sink_reach.item(b),
+                "link_satisfaction": self.num_satisfied.item(b) / N,
+                "forecast_next": self.window.forecast[b, j].copy(),
+                "steps_since_sensing": j,
+            }
         values = {
             "uav_positions": self.uav_positions,
             "node_positions": self.node_positions,
@@ -395,27 +413,12 @@ class CovertSimulator:
             "connected_pairs": self.connected_pairs,
             "largest_component": self.largest_component,
             "sink_reach": self.sink_reach,
-            "link_satisfaction": self.num_satisfied / N if every else int(self.num_satisfied[b]) / N,
-            "forecast_next": self.window.forecast[:, j] if every else self.window.forecast[b, j],
-            "steps_since_sensing": np.full(self.num_envs, j) if every else j,
+            "link_satisfaction": self.num_satisfied / N,
+            "forecast_next": self.window.forecast[:, j],
+            "steps_since_sensing": np.full(self.num_envs, j),
         }
-        if every:
-            return {key: np.array(value, dtype=float) if key == "tx_power" else value.copy()
-                    for key, value in values.items()}
-        out = {}
-        for key, value in values.items():
-            if key in _DERIVED:
-                out[key] = value if key != "forecast_next" else value.copy()
-            elif value.ndim == 1:
-                out[key] = _SCALAR[value.dtype.kind](value[b])
-            else:
-                out[key] = np.array(value[b], dtype=float) if key == "tx_power" else value[b].copy()
-        return out
-
-
-#: info entries computed for one sub-env by info() itself
-_DERIVED = frozenset(("link_satisfaction", "forecast_next", "steps_since_sensing"))
-_SCALAR = {"f": float, "b": bool, "i": int, "u": int}  # a sub-env's per-step scalar as a Python one
+        return {key: np.array(value, dtype=float) if key == "tx_power" else value.copy()
+                for key, value in values.items()}
 
 
 def power_to_dbm(power_w: np.ndarray) -> np.ndarray:

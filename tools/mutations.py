@@ -168,8 +168,10 @@ MUTATIONS: tuple[Mutation, ...] = (
              SENSING, "sensing delay"),
     Mutation("F19", _SIM, "forecast = out[:, d : d + S].astype(float)", "forecast = out[:, :S].astype(float)", SENSING,
              "a delayed forecast starts at the next step"),
-    Mutation("F20", _SIM, "self.connected = self.largest_component == 1.0", "self.connected = self.largest_component >= 0.5",
-             CHANNEL, "connected means one component"),
+    Mutation("F20", _KNP, "connected[...] = largest_component == 1.0", "connected[...] = largest_component >= 0.5",
+             CHANNEL, "connected means one component", backend=NP),
+    Mutation("F20c", _KNB, "connected[b] = largest_component[b] == 1.0", "connected[b] = largest_component[b] >= 0.5",
+             CHANNEL, "(compiled) connected means one component", backend=NB),
     Mutation("F20n", _KNB, "largest_component[b] = largest / N", "largest_component[b] = largest / (N + 1)", CHANNEL,
              "(compiled) the largest component's share", backend=NB),
     # --- mobility --------------------------------------------------------------------------------
@@ -199,7 +201,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("F33", _RAD, "return 1.0 - np.prod(1.0 - p, axis=axis)", "return p.max(axis=axis)", RADIOMETER,
              "radiometer network probability"),
     # --- tracker ---------------------------------------------------------------------------------
-    Mutation("F34", _TRK, "is not None or m < 5:", "is not None or m < 6:", TRACKER, "noise estimated from 5 positions on"),
+    Mutation("F34", _TRK, "is not None or (m := z.shape[1]) < 5:", "is not None or (m := z.shape[1]) < 6:", TRACKER, "noise estimated from 5 positions on"),
     Mutation("F35", _TRK, "self._qv = (self.config.accel_std_mps2 * dt * dt) ** 2", "self._qv = (self.config.accel_std_mps2 * dt) ** 2",
              TRACKER, "process noise per step"),
     Mutation("F36", _TRK, "C, R = C_all[:, n], np.exp(1j * turn * n)", "C, R = C_all[:, n], np.exp(1j * turn * (n - 1))", TRACKER,
