@@ -68,6 +68,12 @@ OVER_PMAX = "over_pmax"
 COVERTNESS = ("per_uav", "network")
 
 
+def check_scenario_config(config: Any) -> None:
+    """A controller's ``config`` must be a :class:`ScenarioConfig` (a clear error otherwise)."""
+    if not isinstance(config, ScenarioConfig):
+        raise ValueError(f"config must be a ScenarioConfig (covert_env.make_config), got {config!r}")
+
+
 def detection_limits_w(config: ScenarioConfig, covertness: str = "per_uav") -> tuple[float, float]:
     """(per-UAV limit on R_l, network limit on sum_l R_l), W, that keep the forecast covert.
 
@@ -137,8 +143,7 @@ class Controller(ABC):
     name: str = ""
 
     def __init__(self, config: ScenarioConfig, covertness: str = "per_uav"):
-        if not isinstance(config, ScenarioConfig):
-            raise ValueError(f"config must be a ScenarioConfig (covert_env.make_config), got {config!r}")
+        check_scenario_config(config)
         self.config = config
         self.covertness = covertness
         self.uav_limit_w, self.network_limit_w = detection_limits_w(config, covertness)

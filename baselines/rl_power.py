@@ -33,7 +33,7 @@ import numpy as np
 from covert_env.config import PRESETS, ScenarioConfig, make_config
 from covert_env.observation import node_observation_size
 
-from .base import Controller
+from .base import Controller, check_scenario_config
 from .power_net import KINDS, POWER_FEATURE_VERSION, central_rows, make_net, row_size
 from .rl_policy import MODELS_DIR, check_policy_scenario, preset_of
 
@@ -206,8 +206,7 @@ class SharedPowerPolicy(_PowerNetwork):
 
     def __init__(self, config: ScenarioConfig, path: str | Path | None = None, preset: str | None = None,
                  predictor: str = "gkae", check_scenario: bool = True):
-        if not isinstance(config, ScenarioConfig):
-            raise ValueError(f"config must be a ScenarioConfig (covert_env.make_config), got {config!r}")
+        check_scenario_config(config)
         self.config = config
         self._load(config, path, preset, predictor, check_scenario)
         self.agents = [f"node_{i}" for i in range(config.ground.num_nodes)]

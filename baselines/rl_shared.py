@@ -26,6 +26,7 @@ import numpy as np
 from covert_env.config import ScenarioConfig
 from covert_env.observation import node_observation_size
 
+from .base import check_scenario_config
 from .rl_features import gate_action, node_rows, node_row_size
 from .rl_policy import check_policy_scenario, load_policy, network_outputs, resolve_path
 
@@ -39,8 +40,7 @@ class SharedRLPolicy:
 
     def __init__(self, config: ScenarioConfig, path: str | Path | None = None, preset: str | None = None,
                  predictor: str = "gkae", check_scenario: bool = True):
-        if not isinstance(config, ScenarioConfig):
-            raise ValueError(f"config must be a ScenarioConfig (covert_env.make_config), got {config!r}")
+        check_scenario_config(config)
         self.config = config
         self.path = resolve_path(config, path, preset, self.kind, predictor)
         self.model, self.meta = load_policy(self.path, self.kind)

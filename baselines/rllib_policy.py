@@ -21,6 +21,7 @@ import numpy as np
 
 from covert_env.config import ScenarioConfig
 
+from .base import check_scenario_config
 from .rl_features import FEATURE_VERSION, gate_action, node_rows
 from .rl_shared import SharedRLPolicy
 
@@ -36,8 +37,7 @@ class RLlibPolicy(SharedRLPolicy):
                  check_scenario: bool = True):
         from .rl_policy import check_policy_scenario
 
-        if not isinstance(config, ScenarioConfig):
-            raise ValueError(f"config must be a ScenarioConfig (covert_env.make_config), got {config!r}")
+        check_scenario_config(config)
         self.config = config
         self.path = Path(path)
         where = f"RLlib checkpoint {str(self.path)!r}"
