@@ -35,7 +35,7 @@ A state-independent log standard deviation.
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -68,13 +68,38 @@ def _torch_module():
     import torch
     from torch import nn
 
+    class _TanhFn(torch.autograd.Function):
+        """tanh as ``2 sigmoid(2x) - 1`` (within 2e-7 of ``torch.tanh``; about twice as fast on
+        CPU, where torch's tanh is the largest single cost of a forward pass); the backward
+        ``g (1 - y^2)`` from the output."""
+
+        @staticmethod
+        def forward(ctx: Any, x: "torch.Tensor") -> "torch.Tensor":
+            y = torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+            ctx.save_for_backward(y)
+            return y
+
+        @staticmethod
+        def backward(ctx: Any, g: "torch.Tensor") -> "torch.Tensor":
+            (y,) = ctx.saved_tensors
+            return torch.ops.aten.tanh_backward(g, y)
+
+    def tanh(x: "torch.Tensor") -> "torch.Tensor":
+        if torch.is_grad_enabled() and x.requires_grad:
+            return _TanhFn.apply(x)
+        return torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)
+
+    class Tanh(nn.Module):
+        def forward(self, x: "torch.Tensor") -> "torch.Tensor":
+            return tanh(x)
+
     def mlp(sizes: list[int], last_gain: float) -> nn.Sequential:
         layers: list[nn.Module] = []
         for i, (a, b) in enumerate(zip(sizes[:-1], sizes[1:])):
             lin = nn.Linear(a, b)
             nn.init.orthogonal_(lin.weight, last_gain if i == len(sizes) - 2 else math.sqrt(2.0))
             nn.init.zeros_(lin.bias)
-            layers += [lin, nn.Tanh()]
+            layers += [lin, Tanh()]
         return nn.Sequential(*layers[:-1])
 
     class Head(nn.Module):
@@ -97,7 +122,7 @@ def _torch_module():
             z = self.own(h)
             if self.ctx is not None:
                 z = z + self.ctx(pooled).unsqueeze(-2)
-            return self.out(torch.tanh(z)).squeeze(-1)
+            return self.out(tanh(z)).squeeze(-1)
 
     class PowerNet(nn.Module):
         """Per-node actor-critic shared over node rows; ``forward(rows (..., N, F))`` ->
@@ -116,18 +141,20 @@ def _torch_module():
             self.log_std = nn.Parameter(torch.full((), float(log_std_init)))
 
         @staticmethod
-        def pool(e: "torch.Tensor") -> "torch.Tensor":
-            """(..., 2h): the mean of tanh(e_n) and the log-sum-exp of e_n over the nodes, minus log N."""
-            return torch.cat([torch.tanh(e).mean(dim=-2), torch.logsumexp(e, dim=-2) - math.log(e.shape[-2])], dim=-1)
+        def pool(e: "torch.Tensor", h: "torch.Tensor") -> "torch.Tensor":
+            """(..., 2h): the mean of h_n = tanh(e_n) and the log-sum-exp of e_n over the nodes, minus log N."""
+            return torch.cat([h.mean(dim=-2), torch.logsumexp(e, dim=-2) - math.log(e.shape[-2])], dim=-1)
 
         def act_mean(self, rows: "torch.Tensor") -> "torch.Tensor":
             """The action mean only (what a decision needs)."""
             e = self.encoder(rows)
-            return self.actor(torch.tanh(e), self.pool(e) if self.kind == "central" else None) + self.skip(rows).squeeze(-1)
+            h = tanh(e)
+            return self.actor(h, self.pool(e, h) if self.kind == "central" else None) + self.skip(rows).squeeze(-1)
 
         def forward(self, rows: "torch.Tensor") -> tuple["torch.Tensor", "torch.Tensor"]:
             e = self.encoder(rows)
-            h, pooled = torch.tanh(e), self.pool(e)
+            h = tanh(e)
+            pooled = self.pool(e, h)
             mean = self.actor(h, pooled if self.kind == "central" else None) + self.skip(rows).squeeze(-1)
             return mean, self.critic(h, pooled)
 

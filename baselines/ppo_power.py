@@ -54,6 +54,7 @@ runs on fixed held-out seeds: the learning curve.
 
 from __future__ import annotations
 
+import copy
 import csv
 import dataclasses
 import io
@@ -64,15 +65,16 @@ from typing import Any, Callable
 
 import numpy as np
 
-from covert_env import channel
 from covert_env.config import make_config
 from covert_env.validation import check_choice, check_integer, check_positive, check_real
 
 from .power_net import KINDS, POWER_FEATURE_VERSION, central_rows, make_net, row_size
+from .power_reward import detection_blame, node_rewards
 
 LOG_COLUMNS = ("env_steps", "wall_s", "cpu_s", "episode", "train_reward", "train_detection_rate",
                "train_link_satisfaction", "eval_reward", "eval_detection_rate", "eval_link_satisfaction",
                "eval_mean_power_mw", "action_std", "approx_kl", "env_s", "policy_s", "update_s")
+SELECT = ("last", "best_eval")
 #: held-out evaluation seeds start here (the benchmark's seeds are small integers, training's are huge)
 EVAL_SEED = 7_000_000
 
@@ -92,6 +94,7 @@ class PowerSpec:
     epochs: int = 1
     minibatches: int = 16
     learning_rate: float = 1e-3
+    learning_rate_final: float | None = None  # None: constant; else linear to this over std_decay_steps
     gamma: float = 0.0
     gae_lambda: float = 0.95
     clip_coef: float = 0.2
@@ -101,7 +104,7 @@ class PowerSpec:
     hidden: int = 64
     log_std_init: float = -2.5
     log_std_final: float | None = -4.0  # None: the log std is learned; else fixed, linear from init to this
-    std_decay_steps: int = 6_000_000  # env steps over which a fixed log std goes from init to final
+    std_decay_steps: int = 6_000_000  # env steps over which a fixed log std (and the learning rate) decays
     detection_weight: float = 1.0
     blame_share: float = 0.2  # how much of the detection charge follows each node's blame (node_rewards)
     power_weight: float = 10.0  # weight of the env's power term: the only pull on power above tau_n(C)
@@ -110,9 +113,11 @@ class PowerSpec:
     eval_steps: int = 400
     checkpoint_every: int = 5  # episodes between checkpoints
     init_from: str = ""  # a power policy file (same kind and rows) whose weights start the run; "": fresh
+    select: str = "last"  # the weights written: "last", or "best_eval" (highest held-out eval_reward)
 
     def validate(self) -> "PowerSpec":
         check_choice("kind", self.kind, KINDS)
+        check_choice("select", self.select, SELECT)
         check_real("blame_share", self.blame_share, minimum=0.0, maximum=1.0)
         check_real("power_weight", self.power_weight, minimum=0.0)
         for name in ("env_steps", "num_envs", "rollout_steps", "episode_steps", "epochs", "minibatches", "hidden",
@@ -121,6 +126,8 @@ class PowerSpec:
         check_integer("seed", self.seed, minimum=0)
         for name in ("learning_rate", "clip_coef", "max_grad_norm", "detection_weight"):
             check_positive(name, getattr(self, name))
+        if self.learning_rate_final is not None:
+            check_positive("learning_rate_final", self.learning_rate_final)
         check_real("gamma", self.gamma, minimum=0.0, maximum=1.0)
         check_real("gae_lambda", self.gae_lambda, minimum=0.0, maximum=1.0)
         check_real("log_std_init", self.log_std_init, minimum=-10.0, maximum=2.0)
@@ -141,34 +148,6 @@ class PowerSpec:
     @property
     def episode_env_steps(self) -> int:
         return self.episode_steps * self.num_envs
-
-
-# ------------------------------------------------------------------------ reward
-
-def detection_blame(config: Any, info: dict[str, np.ndarray]) -> np.ndarray:
-    """(B, N): each node's part of the power received at the detecting UAVs (weighted by their
-    detection probabilities), summing to 1 over the nodes where some UAV detects, else 0."""
-    P = np.asarray(info["tx_power"], dtype=float)
-    gain = channel.air_gain(config, np.asarray(info["uav_positions"]), np.asarray(info["node_positions"]))
-    part = gain * P[:, None, :]  # (B, L, N) W
-    p_uav = np.asarray(info["uav_detection_probability"], dtype=float)  # (B, L)
-    weight = p_uav / np.maximum(p_uav.sum(axis=1, keepdims=True), 1e-300)
-    return (weight[:, :, None] * part / np.maximum(part.sum(axis=-1, keepdims=True), 1e-300)).sum(axis=1)
-
-
-def node_rewards(config: Any, info: dict[str, np.ndarray], detection_weight: float = 1.0,
-                 blame_share: float = 0.2, power_weight: float = 1.0) -> np.ndarray:
-    """(B, N) per-node training rewards (module docstring): the network's detection cost D
-    charged to node n as ``D * ((1 - blame_share) + blame_share * N * blame_n)``; the env's
-    power term weighted by ``power_weight``."""
-    g, r = config.ground, config.reward
-    P = np.asarray(info["tx_power"], dtype=float)  # (B, N)
-    p = np.asarray(info["detection_probability"], dtype=float)[:, None]
-    satisfied = np.asarray(info["out_links"]) >= g.required_links
-    charge = detection_weight * g.num_nodes * r.detection_penalty * p
-    if blame_share > 0.0:
-        charge = charge * ((1.0 - blame_share) + blame_share * g.num_nodes * detection_blame(config, info))
-    return r.satisfaction_reward * satisfied - charge - power_weight * r.power_penalty * P / g.max_power_w
 
 
 # ------------------------------------------------------------------ environments
@@ -265,6 +244,11 @@ def spec_dict(spec: PowerSpec) -> dict[str, Any]:
     return dataclasses.asdict(spec)
 
 
+def _saved_spec(state: dict[str, Any]) -> dict[str, Any]:
+    """A checkpoint's spec, fields added since it was written at their defaults (which keep the old behaviour)."""
+    return {**{f.name: f.default for f in dataclasses.fields(PowerSpec)}, **state["spec"]}
+
+
 # ------------------------------------------------------------------------ train
 
 def _update(net: Any, opt: Any, spec: PowerSpec, buf: dict[str, Any]) -> dict[str, float]:
@@ -276,6 +260,7 @@ def _update(net: Any, opt: Any, spec: PowerSpec, buf: dict[str, Any]) -> dict[st
     adv_all, ret_all = buf["advantages"].reshape(-1, rows.shape[1]), buf["returns"].reshape(-1, rows.shape[1])
     n = rows.shape[0]
     size = n // spec.minibatches
+    params = [p for p in net.parameters() if p.requires_grad]
     kls = []
     for _ in range(spec.epochs):
         order = torch.randperm(n)
@@ -294,7 +279,7 @@ def _update(net: Any, opt: Any, spec: PowerSpec, buf: dict[str, Any]) -> dict[st
             loss = pg + spec.vf_coef * v_loss - spec.ent_coef * entropy
             opt.zero_grad()
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), spec.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(params, spec.max_grad_norm, foreach=True)
             opt.step()
             with torch.no_grad():
                 kls.append(float(((ratio - 1) - ratio_log).mean()))
@@ -349,14 +334,16 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
         net.load_state_dict(start_net.state_dict())
     if spec.log_std_final is not None:
         net.log_std.requires_grad_(False)
-    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=spec.learning_rate, eps=1e-5)
+    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=spec.learning_rate, eps=1e-5,
+                           fused=True)
     episode, log, wall_before, cpu_before = 0, [], 0.0, 0.0
+    best: dict[str, Any] | None = None  # the best held-out evaluation so far (select="best_eval")
     start = latest_checkpoint(ckpts) if resume else None
     if resume and start is None:
         note(f"train-rl: no checkpoint in {ckpts}; starting from scratch")
     if start is not None:
         state = torch.load(start, weights_only=False)
-        saved = {k: v for k, v in state["spec"].items() if k != "env_steps"}
+        saved = {k: v for k, v in _saved_spec(state).items() if k != "env_steps"}
         asked = {k: v for k, v in spec_dict(spec).items() if k != "env_steps"}
         if saved != asked:
             diff = {k: (saved.get(k), v) for k, v in asked.items() if saved.get(k) != v}
@@ -365,6 +352,7 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
         opt.load_state_dict(state["optimizer"])
         torch.set_rng_state(state["torch_rng"])
         episode, log, wall_before, cpu_before = state["episode"], state["log"], state["wall_s"], state["cpu_s"]
+        best = state.get("best")
         note(f"train-rl: resuming from {start} at {episode * spec.episode_env_steps} env steps")
     t0, c0 = time.time(), time.process_time()
     T, B = spec.rollout_steps, spec.num_envs
@@ -375,15 +363,18 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
         stats = np.zeros(4)  # steps, reward, detected, satisfaction
         upd: dict[str, float] = {}
         for r in range(spec.episode_steps // T):
+            done = min(1.0, (episode * spec.episode_env_steps + r * T * B) / spec.std_decay_steps)
             if spec.log_std_final is not None:
-                done = min(1.0, (episode * spec.episode_env_steps + r * T * B) / spec.std_decay_steps)
                 net.log_std.fill_(spec.log_std_init + (spec.log_std_final - spec.log_std_init) * done)
+            if spec.learning_rate_final is not None:
+                for group in opt.param_groups:
+                    group["lr"] = spec.learning_rate + (spec.learning_rate_final - spec.learning_rate) * done
             buf = {k: torch.empty((T, B, N)) for k in ("actions", "logp", "values", "rewards")}
             buf["rows"] = torch.empty((T, B, N, F))
             for t in range(T):
                 tic = time.process_time()
                 x = torch.from_numpy(rows_np)
-                with torch.no_grad():
+                with torch.inference_mode():
                     mean, value = net(x)
                     std = torch.exp(net.log_std)
                     noise = torch.randn_like(mean)
@@ -413,6 +404,9 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
         timers[:] = 0.0
         if episode % spec.eval_every == 0 or episode * spec.episode_env_steps >= spec.env_steps:
             row.update(evaluate(net, spec, eval_env))
+            if spec.select == "best_eval" and (best is None or row["eval_reward"] > best["eval_reward"]):
+                best = {"episode": episode, "env_steps": row["env_steps"], "net": copy.deepcopy(net.state_dict()),
+                        **{k: v for k, v in row.items() if k.startswith("eval_")}}
         row.update(wall_s=wall_before + time.time() - t0, cpu_s=cpu_before + time.process_time() - c0)
         log.append({k: (round(v, 6) if isinstance(v, float) else v) for k, v in row.items()})
         write_log(log_path, log)
@@ -422,15 +416,19 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
         if episode % spec.checkpoint_every == 0:
             _save_checkpoint(ckpts, {"spec": spec_dict(spec), "net": net.state_dict(), "optimizer": opt.state_dict(),
                                      "torch_rng": torch.get_rng_state(), "episode": episode, "log": log,
-                                     "wall_s": row["wall_s"], "cpu_s": row["cpu_s"]})
+                                     "wall_s": row["wall_s"], "cpu_s": row["cpu_s"], "best": best})
     wall = wall_before + time.time() - t0
     cpu = cpu_before + time.process_time() - c0
     write_log(log_path, log)  # the curve of this policy (a run stopped past a checkpoint left later rows)
+    extra = {}
+    if best is not None:  # the weights of the best held-out evaluation (never the benchmark's seeds)
+        extra["selected"] = {k: v for k, v in best.items() if k != "net"}
+        net.load_state_dict(best["net"])
     meta = policy_metadata(spec, command, env_steps=episode * spec.episode_env_steps, wall_s=round(wall, 1),
-                           cpu_s=round(cpu, 1))
+                           cpu_s=round(cpu, 1), **extra)
     save_power_policy(out, net, meta)
     return {"log": log, "env_steps": episode * spec.episode_env_steps, "wall_s": wall, "cpu_s": cpu,
             "env_s": totals[0], "policy_s": totals[1], "update_s": totals[2], "net": net}
 
 
-__all__ = ["LOG_COLUMNS", "PowerSpec", "POWER_FEATURE_VERSION", "evaluate", "node_rewards", "train"]
+__all__ = ["LOG_COLUMNS", "PowerSpec", "POWER_FEATURE_VERSION", "detection_blame", "evaluate", "node_rewards", "train"]

@@ -73,6 +73,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--batch-size", type=int, default=_D.batch_size, help="--algo gate: node rows per minibatch")
     p.add_argument("--learning-rate", type=float, default=None,
                    help=f"Adam step size; None: {_P.learning_rate} for --algo ppo, {_D.learning_rate} for --algo gate")
+    p.add_argument("--learning-rate-final", type=float, default=_P.learning_rate_final,
+                   help="--algo ppo: the learning rate falls linearly to this over --std-decay-steps; None: constant")
+    p.add_argument("--select", choices=("last", "best_eval"), default=_P.select,
+                   help="--algo ppo: weights written: the last, or those of the held-out evaluation with the "
+                        "highest reward (held-out seeds, never the benchmark's)")
     p.add_argument("--gamma", type=float, default=_P.gamma, help="--algo ppo: discount (0: each step a bandit)")
     p.add_argument("--hidden", type=int, default=_P.hidden, help="--algo ppo: hidden units per layer")
     p.add_argument("--log-std-init", type=float, default=_P.log_std_init, help="--algo ppo: initial log std of the action")
@@ -80,7 +85,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--log-std-final", type=float, default=_P.log_std_final,
                    help="--algo ppo: a fixed log std going linearly from --log-std-init to this; None: learned")
     p.add_argument("--std-decay-steps", type=int, default=_P.std_decay_steps,
-                   help="--algo ppo: env steps over which the fixed log std decays")
+                   help="--algo ppo: env steps over which the fixed log std (and --learning-rate-final) decays")
     p.add_argument("--power-weight", type=float, default=_P.power_weight,
                    help="--algo ppo: weight of the env's power penalty in the training reward")
     p.add_argument("--blame-share", type=float, default=_P.blame_share,
@@ -158,6 +163,7 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
         detection_weight=_pick(args.detection_weight, _P.detection_weight), eval_every=args.eval_every,
         eval_envs=args.eval_envs, eval_steps=args.eval_steps,
         checkpoint_every=_pick(args.checkpoint_every, _P.checkpoint_every), init_from=args.init_from,
+        learning_rate_final=args.learning_rate_final, select=args.select,
     ).validate()
     return engine, spec
 
