@@ -324,9 +324,10 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
     torch.manual_seed(spec.seed)
     net = make_net(F, spec.kind, spec.hidden, spec.log_std_init)
     if spec.init_from:
-        from .rl_power import load_power_policy
+        from .rl_power import load_power_policy, start_record
 
-        start_net, _ = load_power_policy(spec.init_from, spec.kind)
+        start_net, start_meta = load_power_policy(spec.init_from, spec.kind)
+        start_info = start_record(spec.init_from, start_meta)
         if dict(start_net.named_parameters()).keys() != dict(net.named_parameters()).keys() or any(
                 a.shape != b.shape for a, b in zip(start_net.parameters(), net.parameters())):
             raise ValueError(f"init_from={spec.init_from!r} holds a network of another size than hidden={spec.hidden}, "
@@ -420,7 +421,10 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
     wall = wall_before + time.time() - t0
     cpu = cpu_before + time.process_time() - c0
     write_log(log_path, log)  # the curve of this policy (a run stopped past a checkpoint left later rows)
-    extra = {}
+    extra: dict[str, Any] = {}
+    if spec.init_from:  # the whole chain's budget: the start's and this run's
+        extra.update(start=start_info, total_env_steps=start_info["total_env_steps"] + episode * spec.episode_env_steps,
+                     total_cpu_s=round(start_info["total_cpu_s"] + cpu, 1))
     if best is not None:  # the weights of the best held-out evaluation (never the benchmark's seeds)
         extra["selected"] = {k: v for k, v in best.items() if k != "net"}
         net.load_state_dict(best["net"])

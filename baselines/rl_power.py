@@ -66,6 +66,25 @@ def policy_metadata(spec: Any, command: str, **extra: Any) -> dict[str, Any]:
     }
 
 
+def start_record(path: str | Path, meta: Mapping[str, Any]) -> dict[str, Any]:
+    """What a run started from another policy file (``init_from``) records of it: the file's
+    digest, budget and command, the whole chain's budget, and its held-out curve (the evaluated
+    rows of the CSV beside it, if there), so the budget and curve stay stated once it is replaced."""
+    import csv
+    import hashlib
+
+    path = Path(path)
+    rows = []
+    if path.with_suffix(".csv").is_file():
+        with open(path.with_suffix(".csv")) as f:
+            rows = [{k: float(r[k]) for k in ("env_steps", "cpu_s", "wall_s", "eval_reward", "eval_detection_rate",
+                                              "eval_link_satisfaction")} for r in csv.DictReader(f) if r.get("eval_reward")]
+    return {"file": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "command": meta.get("command"),
+            "env_steps": meta.get("env_steps"), "cpu_s": meta.get("cpu_s"), "wall_s": meta.get("wall_s"),
+            "total_env_steps": meta.get("total_env_steps", meta.get("env_steps")),
+            "total_cpu_s": meta.get("total_cpu_s", meta.get("cpu_s")), "curve": rows}
+
+
 def save_power_policy(path: str | Path, net: Any, meta: dict[str, Any]) -> None:
     """The policy file (checked format, atomic) and a JSON copy of its metadata beside it."""
     import json

@@ -8,7 +8,8 @@ steps, a running mean over ``--window`` rollouts, one line per policy.
 Each ``baselines/models/rl_power*.csv`` is the log of ``train-rl --algo ppo``
 (one row per episode; the deterministic policy on held-out seeds every few
 episodes): its detection rate and link satisfaction against env steps and
-against training CPU time, with the closed form's and ``covert_first``'s
+against training CPU time (a policy trained on from another with ``--init-from``: the
+start's curve from its metadata, then this run's), with the closed form's and ``covert_first``'s
 levels (``--references``, a JSON written by ``benchmarks/rl_results.py``) as
 horizontal lines, in a second figure (``--power-out``).
 
@@ -102,8 +103,15 @@ def power_curves(logs: list[Path], args: Args) -> None:
     colours = plt.get_cmap("tab10").colors
     for i, path in enumerate(logs):
         log = read_log(path)
+        meta = json.loads(path.with_suffix(".json").read_text()) if path.with_suffix(".json").is_file() else {}
+        preset = meta.get("preset", "")
+        start = meta.get("start")
+        if start:  # trained on from another policy (--init-from): its held-out curve first, this run's after it
+            first = {k: np.array([r[k] for r in start["curve"]]) for k in ("env_steps", "cpu_s", "eval_detection_rate",
+                                                                           "eval_link_satisfaction")}
+            log = {k: np.concatenate([first[k], log[k] + (start[k] if k in ("env_steps", "cpu_s") else 0.0)])
+                   for k in first}
         keep = np.isfinite(log["eval_detection_rate"])
-        preset = json.loads(path.with_suffix(".json").read_text())["preset"] if path.with_suffix(".json").is_file() else ""
         style = {"color": colours[i % 10], "lw": 1.4, "ls": "-" if "shared" not in path.stem else "--"}
         for col, key in enumerate(("eval_detection_rate", "eval_link_satisfaction")):
             axes[0, col].plot(log["env_steps"][keep] / 1e6, 100 * log[key][keep], label=path.stem, **style)

@@ -10,7 +10,8 @@ preset ``per_node`` and ``covert_first`` with GKAE forecasts. Episode e uses env
 from seed 0). Each metric is pooled over every step with its 95% episode-bootstrap interval
 (:mod:`covert_uav.stats`; one resampling of the episodes for every row of a preset), and
 ``vs cf`` is the paired difference to ``covert_first`` with GKAE on the same resampled
-episodes. Training budget columns come from each file's metadata.
+episodes. Training budget columns come from each file's metadata (a policy trained on from another
+file: the whole chain's env steps and CPU seconds).
 """
 
 from __future__ import annotations
@@ -67,8 +68,8 @@ def main(args: Args) -> list[dict]:
             if meta["preset"] == preset:
                 controller = load_controller(str(path), preset, None)
                 runs.append(({"controller": controller.name, "predictor": meta["predictor"], "file": path.name,
-                              "train_env_steps": meta.get("env_steps", meta.get("env_steps_done")),
-                              "train_wall_s": meta.get("wall_s"), "train_cpu_s": meta.get("cpu_s")},
+                              "train_env_steps": meta.get("total_env_steps", meta.get("env_steps", meta.get("env_steps_done"))),
+                              "train_wall_s": meta.get("wall_s"), "train_cpu_s": meta.get("total_cpu_s", meta.get("cpu_s"))},
                              run_episodes(controller, preset, seeds, args.steps, predictor=meta["predictor"])))
         idx = stats.resample_indices(len(seeds), np.random.default_rng(args.seed))
         estimates = [stats.metric_intervals(result, idx) for _, result in runs]

@@ -13,10 +13,16 @@ Rows, in one run on this machine (its cores and load are printed):
   env runners (needs Ray; the median over iterations after the first, Ray start-up
   excluded; wall time only, its work runs in other processes).
 
-Single-process rows report env steps per CPU-second of this process (one torch
-thread: what one core gives, whatever the machine's load) and per wall second.
+Single-process rows report env steps per CPU-second of this process (what one
+core gives with ``--threads 1``, whatever the machine's load) and per wall second
+of the training loop (for the torch rows: the trainer's own clock, set-up excluded;
+with ``--threads 2`` on an idle 2-core machine, the "on 2 cores" figure).
 
-    python benchmarks/rl_throughput.py --steps 20000 --power-steps 204800 --runners 1,2
+The headline rows of docs/rl.md (the torch trainer, one thread, then two):
+
+    python benchmarks/rl_throughput.py --groups torch --power-steps 204800 --num-envs 128 --threads 1,2
+
+All rows: ``python benchmarks/rl_throughput.py --steps 20000 --power-steps 204800 --runners 1,2``.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ class Args:
     preset: str = "hard_flocking"
     predictor: str = "gkae"
     out: str = "outputs/rl_throughput"
+    threads: str = "1"  # torch threads of the torch ppo_power rows, a comma list: one row per value
 
 
 def _sb3_dummy(args: Args) -> dict:
@@ -67,16 +74,19 @@ def _sb3_nodes(args: Args, kind: str) -> dict:
     return {"steps": model.num_timesteps // model.env.N, "wall_s": time.time() - t0, "cpu_s": time.process_time() - c0}
 
 
-def _torch_power(args: Args, kind: str) -> dict:
-    """The trainer's own timers: env, policy and update CPU seconds (its evaluations excluded)."""
+def _torch_power(args: Args, kind: str, threads: int) -> dict:
+    """The trainer's own timers: env, policy and update CPU seconds, the loop's wall seconds
+    (set-up and its evaluations excluded; the timers sum every thread's CPU time)."""
+    import torch
+
     from baselines.ppo_power import PowerSpec, train
 
     spec = PowerSpec(preset=args.preset, predictor=args.predictor, kind=kind, env_steps=args.power_steps,
                      num_envs=args.num_envs, eval_every=10**6, eval_envs=1, eval_steps=1)
-    t0 = time.time()
-    run = train(spec, f"{args.out}/power_{kind}.pt", note=lambda m: None)
+    run = train(spec, f"{args.out}/power_{kind}_{threads}.pt", threads=threads, note=lambda m: None)
+    torch.set_num_threads(1)
     cpu = run["env_s"] + run["policy_s"] + run["update_s"]
-    return {"steps": run["env_steps"], "wall_s": time.time() - t0, "cpu_s": cpu,
+    return {"steps": run["env_steps"], "wall_s": run["wall_s"], "cpu_s": cpu,
             "split": {k: run[k] / cpu for k in ("env_s", "policy_s", "update_s")}}
 
 
@@ -98,11 +108,12 @@ def main(args: Args) -> list[dict]:
 
     torch.set_num_threads(1)
     groups = set(args.groups.split(","))
-    jobs = [("sb3", "sb3 DummyVecEnv (8 envs)", lambda: _sb3_dummy(args)),
-            ("torch", f"torch ppo_power central (B={args.num_envs})", lambda: _torch_power(args, "central")),
-            ("torch", f"torch ppo_power shared (B={args.num_envs})", lambda: _torch_power(args, "shared")),
-            ("gate", "sb3 NodeVecEnv gate central (8 envs)", lambda: _sb3_nodes(args, "central")),
-            ("gate", "sb3 NodeVecEnv gate shared (8 envs)", lambda: _sb3_nodes(args, "shared"))]
+    jobs = [("sb3", "sb3 DummyVecEnv (8 envs)", lambda: _sb3_dummy(args))]
+    jobs += [("torch", f"torch ppo_power {kind} (B={args.num_envs}), {t} thread{'s' * (t > 1)}",
+              lambda kind=kind, t=t: _torch_power(args, kind, t))
+             for t in map(int, filter(None, args.threads.split(","))) for kind in ("central", "shared")]
+    jobs += [("gate", "sb3 NodeVecEnv gate central (8 envs)", lambda: _sb3_nodes(args, "central")),
+             ("gate", "sb3 NodeVecEnv gate shared (8 envs)", lambda: _sb3_nodes(args, "shared"))]
     jobs += [("rllib", f"rllib {a}, {k} env runner(s)", lambda k=k, a=a: _rllib(args, k, a))
              for a in filter(None, args.rllib_actions.split(",")) for k in map(int, filter(None, args.runners.split(",")))]
     jobs = [(name, job) for group, name, job in jobs if group in groups]
@@ -115,7 +126,8 @@ def main(args: Args) -> list[dict]:
                      "load_before": load, "load_after": os.getloadavg()[0]})
     base = rows[0]["per_cpu_s"] or rows[0]["per_wall_s"]
     fmt = lambda x: "-" if x is None else f"{x:.0f}"
-    print(f"cores: {os.cpu_count()}; preset {args.preset}, predictor {args.predictor}; torch threads 1\n")
+    print(f"cores: {os.cpu_count()}; preset {args.preset}, predictor {args.predictor}; torch threads {args.threads} "
+          f"(SB3 rows: 1)\n")
     print("| training path | env-steps per CPU-s | x first row (CPU-s, or wall-s where no CPU-s) | env-steps per wall-s | "
           "CPU: env / policy / update | "
           "load avg before | after |")

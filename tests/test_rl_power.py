@@ -3,6 +3,7 @@ trainer's exact resume, policy-file checks, the shipped power policies, the comm
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -169,6 +170,47 @@ def test_a_run_stopped_early_ships_the_checkpoints_policy_and_its_curve(tmp_path
     assert json.loads(out.with_suffix(".json").read_text())["env_steps"] == 64
 
 
+def test_best_eval_selection_and_learning_rate_schedule_resume_exactly(tmp_path):
+    """select="best_eval" writes the weights of the held-out evaluation with the highest reward: those
+    of the same run stopped there; the learning rate falls linearly over std_decay_steps; resumed = whole."""
+    spec = dict(TINY, learning_rate=1e-2, learning_rate_final=1e-4, std_decay_steps=96, log_std_init=-1.0)
+    whole = tmp_path / "whole.pt"  # episodes of 2 envs x 16 steps = 32 env steps
+    train(PowerSpec(**spec, env_steps=128, select="best_eval"), whole, note=lambda m: None)
+    meta = json.loads(whole.with_suffix(".json").read_text())
+    rows = list(csv.DictReader(whole.with_suffix(".csv").open()))
+    rewards = [float(r["eval_reward"]) for r in rows]
+    assert meta["selected"]["episode"] == 1 + int(np.argmax(rewards)) < 4  # here not the last (so not "last")
+    assert meta["selected"]["eval_reward"] == pytest.approx(max(rewards), abs=1e-6) and meta["env_steps"] == 128
+    state = torch.load(latest_checkpoint(checkpoint_dir(whole)), weights_only=False)
+    done = min(1.0, (3 * 32 + 16) / 96)  # the last rollout of episode 4
+    assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(1e-2 + (1e-4 - 1e-2) * done)
+    stopped = tmp_path / "stopped.pt"
+    train(PowerSpec(**spec, env_steps=32 * meta["selected"]["episode"]), stopped, note=lambda m: None)
+    for key, value in _weights(load_power_policy(stopped, "central")[0]).items():
+        assert torch.equal(load_power_policy(whole, "central")[0].state_dict()[key], value), key
+    part = tmp_path / "part.pt"
+    train(PowerSpec(**spec, env_steps=64, select="best_eval"), part, note=lambda m: None)
+    train(PowerSpec(**spec, env_steps=128, select="best_eval"), part, resume=True, note=lambda m: None)
+    assert json.loads(part.with_suffix(".json").read_text())["selected"] == meta["selected"]
+    for key, value in _weights(load_power_policy(whole, "central")[0]).items():
+        assert torch.equal(load_power_policy(part, "central")[0].state_dict()[key], value), key
+
+
+def test_the_networks_tanh_is_torchs_tanh_with_its_gradient():
+    """power_net's tanh (2 sigmoid(2x) - 1, faster on CPU) against torch.tanh, values and gradients."""
+    torch.manual_seed(0)
+    net = make_net(12, "central", 16)
+    tanh = net.encoder[1]
+    x = (torch.randn(4000) * torch.logspace(-4, 1.3, 4000)).requires_grad_(True)
+    y = tanh(x)
+    torch.testing.assert_close(y, torch.tanh(x), atol=3e-7, rtol=0)
+    (g,) = torch.autograd.grad((y * torch.arange(4000.0)).sum(), x)
+    (g_ref,) = torch.autograd.grad((torch.tanh(x) * torch.arange(4000.0)).sum(), x)
+    torch.testing.assert_close(g, g_ref, atol=1e-6 * 4000, rtol=1e-5)
+    with torch.no_grad():
+        torch.testing.assert_close(tanh(x), torch.tanh(x), atol=3e-7, rtol=0)
+
+
 def test_resume_refuses_a_checkpoint_of_another_run(tmp_path):
     out = tmp_path / "r.pt"
     train(PowerSpec(**TINY, env_steps=32), out, note=lambda m: None)
@@ -185,6 +227,12 @@ def test_a_run_can_start_from_another_policys_weights(tmp_path, central_file):
         if key != "log_std":  # the exploration std follows this run's schedule
             torch.testing.assert_close(warm.state_dict()[key], value, atol=1e-6, rtol=0)
     assert meta["spec"]["init_from"] == str(central_file)
+    start = meta["start"]  # the start's budget and curve, kept once it is replaced
+    assert start["sha256"] == __import__("hashlib").sha256(central_file.read_bytes()).hexdigest()
+    assert (start["env_steps"], meta["env_steps"], meta["total_env_steps"]) == (64, 32, 96)
+    assert meta["total_cpu_s"] == pytest.approx(start["cpu_s"] + meta["cpu_s"], abs=0.11)
+    evaluated = [r for r in csv.DictReader(central_file.with_suffix(".csv").open()) if r["eval_reward"]]
+    assert [r["env_steps"] for r in start["curve"]] == [float(r["env_steps"]) for r in evaluated]
     with pytest.raises(ValueError, match="init_from=.*another size than hidden=8"):
         train(PowerSpec(**{**TINY, "hidden": 8}, env_steps=32, init_from=str(central_file)), tmp_path / "x.pt",
               note=lambda m: None)
