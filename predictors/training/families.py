@@ -72,17 +72,17 @@ PRESET_MEMBERS = ("flocking", "patrol")  # flown by covert_env.mobility with the
 
 
 @dataclass
-class _State:
+class SwarmState:
     x: np.ndarray
     y: np.ndarray
     phi: np.ndarray
     omega: np.ndarray
 
 
-Controller = Callable[[_State, int], np.ndarray]  # state, step -> commanded turn rate (rad/s)
+Controller = Callable[[SwarmState, int], np.ndarray]  # state, step -> commanded turn rate (rad/s)
 
 
-def _fly(cfg: ScenarioConfig, state: _State, steps: int, control: Controller) -> np.ndarray:
+def fly_controlled(cfg: ScenarioConfig, state: SwarmState, steps: int, control: Controller) -> np.ndarray:
     """Positions (steps, L, 3) after each step; rates clipped to the configured bound."""
     v, dt, wmax = cfg.uav.uav_speed_mps, cfg.dt_s, cfg.uav.max_turn_rate_radps
     out = np.empty((steps, len(state.x), 3))
@@ -97,14 +97,14 @@ def _fly(cfg: ScenarioConfig, state: _State, steps: int, control: Controller) ->
     return out
 
 
-def _start(cfg: ScenarioConfig, L: int, rng: np.random.Generator, spread: float = 1.0) -> _State:
+def start_state(cfg: ScenarioConfig, L: int, rng: np.random.Generator, spread: float = 1.0) -> SwarmState:
     half = spread * cfg.uav.surveillance_zone_m / 2.0
     c = cfg.area_m / 2.0
-    return _State(c + rng.uniform(-half, half, L), c + rng.uniform(-half, half, L),
+    return SwarmState(c + rng.uniform(-half, half, L), c + rng.uniform(-half, half, L),
                   rng.uniform(0.0, 2.0 * np.pi, L), np.zeros(L))
 
 
-def _angle(a: np.ndarray) -> np.ndarray:
+def wrap_angle(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
@@ -116,7 +116,7 @@ def _drift(cfg: ScenarioConfig, L: int, rng: np.random.Generator) -> Controller:
     w = rng.normal(0.0, sigma)
     a, b = np.exp(-dt / tau), sigma * np.sqrt(1.0 - np.exp(-2.0 * dt / tau))
 
-    def control(s: _State, t: int) -> np.ndarray:
+    def control(s: SwarmState, t: int) -> np.ndarray:
         nonlocal w
         w = a * w + b * rng.standard_normal(L)
         return w
@@ -186,31 +186,31 @@ def _orbit(cfg, L, rng, s):
         dist = np.hypot(d[:, 0], d[:, 1])
         bearing = np.arctan2(d[:, 1], d[:, 0])
         course = bearing + sense * (np.pi / 2 + np.arctan(1.5 * (dist - radius) / radius))
-        return sense * v / radius + gain * _angle(course - state.phi)
+        return sense * v / radius + gain * wrap_angle(course - state.phi)
 
     return control
 
 
-def _neighbours(s: _State, distance_m: float) -> np.ndarray:
+def neighbours(s: SwarmState, distance_m: float) -> np.ndarray:
     dx, dy = s.x[:, None] - s.x[None], s.y[:, None] - s.y[None]
     adj = dx * dx + dy * dy <= distance_m**2
     np.fill_diagonal(adj, False)
     return adj
 
 
-def _boids(cfg, rng, members: np.ndarray) -> Callable[[_State], np.ndarray]:
+def _boids(cfg, rng, members: np.ndarray) -> Callable[[SwarmState], np.ndarray]:
     """Alignment, cohesion and separation among ``members`` (bool mask), gains drawn per flight."""
     D = rng.uniform(250.0, 800.0)
     ka, kc, ks = rng.uniform(0.05, 0.3), rng.uniform(0.02, 0.2), rng.uniform(0.0, 0.3)
     sep = rng.uniform(40.0, 120.0)
 
-    def steer(s: _State) -> np.ndarray:
-        adj = _neighbours(s, D) & members[None] & members[:, None]
+    def steer(s: SwarmState) -> np.ndarray:
+        adj = neighbours(s, D) & members[None] & members[:, None]
         n = np.maximum(adj.sum(1), 1)
         c, si = np.cos(s.phi), np.sin(s.phi)
         align = ((adj @ si) * c - (adj @ c) * si) / n
         cohesion = np.sin(np.arctan2((adj @ s.y) / n - s.y, (adj @ s.x) / n - s.x) - s.phi)
-        close = _neighbours(s, sep) & adj
+        close = neighbours(s, sep) & adj
         away = np.sin(np.arctan2(s.y - (close @ s.y) / np.maximum(close.sum(1), 1),
                                  s.x - (close @ s.x) / np.maximum(close.sum(1), 1)) - s.phi)
         u = ka * align + kc * cohesion + ks * np.where(close.any(1), away, 0.0)
@@ -252,7 +252,7 @@ def _pursuit(cfg, L, rng, s, column: bool):
         c, si = np.cos(state.phi[target]), np.sin(state.phi[target])
         sx = state.x[target] - back * c - lateral * si + 3 * spacing * c  # slot, plus a look-ahead
         sy = state.y[target] - back * si + lateral * c + 3 * spacing * si
-        follow = gain * _angle(np.arctan2(sy - state.y, sx - state.x) - state.phi)
+        follow = gain * wrap_angle(np.arctan2(sy - state.y, sx - state.x) - state.phi)
         return np.where(target == np.arange(L), w, follow)
 
     return control
@@ -264,7 +264,7 @@ def _consensus(cfg, L, rng, s):
     w = rng.uniform(-wmax, wmax, L)
 
     def control(state, t):
-        adj = _neighbours(state, D)
+        adj = neighbours(state, D)
         n = adj.sum(1)
         w[:] += eps * np.where(n > 0, (adj @ w) / np.maximum(n, 1) - w, 0.0) + noise * rng.standard_normal(L)
         np.clip(w, -wmax, wmax, out=w)
@@ -277,7 +277,7 @@ def _avoid(cfg, L, rng, s):
     own, radius, gain = _drift(cfg, L, rng), rng.uniform(80.0, 250.0), rng.uniform(0.1, 0.3)
 
     def control(state, t):
-        close = _neighbours(state, radius)
+        close = neighbours(state, radius)
         n = np.maximum(close.sum(1), 1)
         away = np.sin(np.arctan2(state.y - (close @ state.y) / n, state.x - (close @ state.x) / n) - state.phi)
         return own(state, t) + gain * np.where(close.any(1), away, 0.0)
@@ -316,11 +316,11 @@ def simulate_flight(member: str, num_uavs: int, steps: int, rng: np.random.Gener
         preset = make_config(member, num_uavs=L, uav_speed_mps=cfg.uav.uav_speed_mps, uav_altitude_m=cfg.uav.uav_altitude_m,
                              dt_s=cfg.dt_s, area_m=cfg.area_m)
         return simulate_trajectory(preset, warmup_steps + steps, rng)[warmup_steps:]
-    state = _start(cfg, L, rng, _START_SPREAD.get(member, 1.0))
+    state = start_state(cfg, L, rng, _START_SPREAD.get(member, 1.0))
     if member in ("flock", "mixed", "leader", "column"):
         state.phi = rng.normal(rng.uniform(0, 2 * np.pi), 0.5, L)  # a swarm sets off roughly together
     control = _CONTROLLERS[member](cfg, L, rng, state)
-    return _fly(cfg, state, warmup_steps + steps, control)[warmup_steps:]
+    return fly_controlled(cfg, state, warmup_steps + steps, control)[warmup_steps:]
 
 
 def turn_rate_bound(member: str, config: ScenarioConfig | None = None) -> float:
