@@ -1,0 +1,61 @@
+"""The held-out swarm models (benchmarks/heldout_swarms.py): lawful flights, honest flags, determinism,
+and the behaviours-file interface ``eval-family --behaviours`` reads."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from covert_env.config import make_config
+from predictors.classical.constant_turn import ConstantTurn
+from predictors.evaluation.metrics import rmse_by_horizon
+from predictors.training.families import MEMBERS as FAMILY
+from predictors.training.windows import cut_windows
+from tests.scripts import ROOT, load_script
+
+heldout = load_script("benchmarks/heldout_swarms.py")
+
+
+@pytest.mark.parametrize("member", sorted(heldout.MEMBERS))
+def test_every_heldout_model_flies_at_the_paper_speed_altitude_and_turn_rate_bound(member):
+    cfg = make_config("paper")
+    for L, seed in ((1, 0), (2, 1), (8, 2)):
+        pos = heldout.simulate_flight(member, L, 400, np.random.default_rng(seed))
+        assert pos.shape == (400, L, 3) and np.isfinite(pos).all()
+        step = np.diff(pos, axis=0)
+        np.testing.assert_allclose(np.hypot(step[..., 0], step[..., 1]), cfg.uav.uav_speed_mps * cfg.dt_s, rtol=1e-9)
+        np.testing.assert_allclose(pos[..., 2], cfg.uav.uav_altitude_m)
+        heading = np.unwrap(np.arctan2(step[..., 1], step[..., 0]), axis=0)
+        assert np.abs(np.diff(heading, axis=0)).max() / cfg.dt_s <= cfg.uav.max_turn_rate_radps + 1e-9
+
+
+def test_constant_turn_is_exact_exactly_on_the_heldout_models_that_say_so_and_none_is_a_family_member():
+    ct = ConstantTurn()
+    for name, model in heldout.MEMBERS.items():
+        assert name not in FAMILY
+        pos = heldout.simulate_flight(name, 5, 400, np.random.default_rng(3))
+        tracks, futures = cut_windows(pos, 10, 80, 40)
+        err = rmse_by_horizon(ct.predict_batch(tracks, 80), futures)[-1]
+        assert (err < 1e-3) == model.constant_turn_exact, (name, err)
+
+
+def test_heldout_flights_are_deterministic_under_a_seed_and_bad_names_are_refused():
+    for name in heldout.MEMBERS:
+        a = heldout.simulate_flight(name, 4, 300, np.random.default_rng(5))
+        np.testing.assert_array_equal(a, heldout.simulate_flight(name, 4, 300, np.random.default_rng(5)))
+        assert np.abs(a - heldout.simulate_flight(name, 4, 300, np.random.default_rng(6))).max() > 1.0
+    with pytest.raises(ValueError, match="member must be one of"):
+        heldout.simulate_flight("circles", 3, 10, np.random.default_rng(0))
+
+
+def test_the_cli_reads_the_heldout_file_as_behaviours_of_ones_own():
+    from covert_uav.cmd_train_gkae import _behaviours
+
+    members, fly = _behaviours(ROOT / "benchmarks" / "heldout_swarms.py")
+    assert set(members) == set(heldout.MEMBERS)
+    for name, info in members.items():
+        assert info["coupled"] == heldout.MEMBERS[name].coupled
+        assert info["max_turn_rate_radps"] == pytest.approx(0.3)
+    assert fly("ring", 3, 20, np.random.default_rng(0)).shape == (20, 3, 3)
