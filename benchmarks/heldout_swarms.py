@@ -24,6 +24,8 @@ Run (results: ``docs/results/heldout_sensed.json``, tables in ``docs/predictors.
     covert-uav eval-family --behaviours benchmarks/heldout_swarms.py --noise-levels 0,1,5 \\
         --predictors constant_turn,gkae+tracker,kae+tracker,gkae --out docs/results/heldout_sensed.json
 
+(about 2 minutes on one idle core).
+
 Flight parameters (gains, periods, distances) are drawn per flight from the one
 ``rng``, so each model is a family of swarms.
 """

@@ -59,3 +59,20 @@ def test_the_cli_reads_the_heldout_file_as_behaviours_of_ones_own():
         assert info["coupled"] == heldout.MEMBERS[name].coupled
         assert info["max_turn_rate_radps"] == pytest.approx(0.3)
     assert fly("ring", 3, 20, np.random.default_rng(0)).shape == (20, 3, 3)
+
+
+def test_eval_family_runs_the_heldout_file_on_a_tiny_budget(tmp_path):
+    import json
+
+    from covert_uav import cli
+
+    out = tmp_path / "heldout.json"
+    assert cli.main(["eval-family", "--behaviours", str(ROOT / "benchmarks" / "heldout_swarms.py"), "--noise-levels", "1",
+                     "--swarm-sizes", "2", "--sensed-flights", "2", "--predictors", "constant_turn,gkae+tracker",
+                     "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert {r["member"] for r in rows} == set(heldout.MEMBERS) and len(rows) == 2 * len(heldout.MEMBERS)
+    for r in rows:
+        assert r["num_uavs"] == 2 and r["noise_m"] == 1.0 and r["rmse_m"]["80"] > 0
+        if r["predictor"] == "constant_turn":
+            assert r["ratio"]["80"] == 1.0

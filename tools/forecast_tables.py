@@ -84,11 +84,16 @@ def predictor_speed_table(payload: dict[str, Any]) -> str:
                      body) + "\n\n" + note
 
 FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gkae"
+HELDOUT_SENSED = "constant_turn,gkae+tracker,kae+tracker,gkae"
 #: this module's tables in :data:`tools.readme_tables.SOURCES` form
 FORECAST_SOURCES = {
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
     **{f"family_sensed_{level:g}": ("family_sensed.json", lambda p, level=level: family_sensed_table(p, level),
                                     ("eval-family", "--noise-levels", "0,1,5", "--predictors", FAMILY_SENSED))
+       for level in (0.0, 1.0, 5.0)},
+    **{f"heldout_sensed_{level:g}": ("heldout_sensed.json", lambda p, level=level: family_sensed_table(p, level),
+                                     ("eval-family", "--behaviours", "benchmarks/heldout_swarms.py", "--noise-levels",
+                                      "0,1,5", "--predictors", HELDOUT_SENSED))
        for level in (0.0, 1.0, 5.0)},
     "forecast_control": ("forecast_control.json", forecast_control_table,
                          ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
