@@ -80,6 +80,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--noise-levels", default=None, help="sensed mode: sensing noise std (m) per coordinate, e.g. 0,1,5")
     p.add_argument("--swarm-sizes", default="4,8", help="sensed mode: UAVs per swarm")
     p.add_argument("--sensed-flights", type=int, default=20, help="sensed mode: flights per behaviour and swarm size")
+    p.add_argument("--dropout", type=float, default=0.0,
+                   help="sensed mode: chance that a UAV is missed at each sensing instant after the first")
     p.add_argument("--behaviours", type=Path, default=None,
                    help="sensed mode: a Python file with MEMBERS (name -> object with coupled, constant_turn_exact) "
                         "and simulate_flight(member, L, steps, rng), behaviours of one's own instead of the family")
@@ -246,9 +248,10 @@ def eval_family_sensed(args: argparse.Namespace) -> int:
     sizes = [int(x) for x in args.swarm_sizes.split(",") if x.strip()]
     members, fly = _behaviours(args.behaviours)
     t0 = time.perf_counter()
-    rows = evaluate_behaviours(factories, members, fly, levels, sizes, flights=args.sensed_flights,
+    rows = evaluate_behaviours(factories, members, fly, levels, sizes, flights=args.sensed_flights, dropout=args.dropout,
                                progress=lambda r: print(f"[{time.perf_counter() - t0:6.0f}s] {r['member']} L={r['num_uavs']}", flush=True))
     out = {"meta": {"behaviours": str(args.behaviours or "predictors.training.families"), "noise_levels_m": levels,
+                    "dropout": args.dropout,
                     "swarm_sizes": sizes, "flights": args.sensed_flights, "steps": 800, "sensing_interval": 80,
                     "reference": "constant_turn (through its tracker)", "seconds": round(time.perf_counter() - t0, 1),
                     "interval": "95% bootstrap over flights (1000 resamples); ratios: paired resampling",

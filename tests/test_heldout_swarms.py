@@ -76,3 +76,17 @@ def test_eval_family_runs_the_heldout_file_on_a_tiny_budget(tmp_path):
         assert r["num_uavs"] == 2 and r["noise_m"] == 1.0 and r["rmse_m"]["80"] > 0
         if r["predictor"] == "constant_turn":
             assert r["ratio"]["80"] == 1.0
+
+
+def test_dropout_is_recorded_and_missed_fixes_cost_constant_turn_accuracy():
+    import predictors
+    from predictors.evaluation.family_sensed import evaluate_behaviour
+
+    factories = {"constant_turn": lambda: predictors.get("constant_turn")}
+    kw = dict(noise_levels=(1.0,), max_turn_rate_radps=0.3, flights=6, steps=480, resamples=100)
+    kept = evaluate_behaviour(factories, heldout.simulate_flight, "weave", 3, **kw)
+    missed = evaluate_behaviour(factories, heldout.simulate_flight, "weave", 3, dropout=0.6, **kw)
+    assert kept[0]["dropout"] == 0.0 and missed[0]["dropout"] == 0.6
+    assert missed[0]["rmse_m"]["80"] > 1.2 * kept[0]["rmse_m"]["80"]  # coasting through missed fixes
+    with pytest.raises(ValueError, match="dropout"):
+        evaluate_behaviour(factories, heldout.simulate_flight, "weave", 3, dropout=1.5, **kw)

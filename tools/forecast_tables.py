@@ -24,6 +24,7 @@ def _kind(r: dict[str, Any]) -> str:
 def family_sensed_table(payload: dict[str, Any], noise_m: float, horizon: str = "80") -> str:
     """``covert-uav eval-family --noise-levels ...``: per member and swarm size at one noise level,
     constant turn's RMSE and each learned forecaster's ratio to it, [paired 95% interval]."""
+    meta = payload["meta"]
     rows = [r for r in payload["rows"] if abs(r["noise_m"] - noise_m) < 1e-9]
     names = list(dict.fromkeys(r["predictor"] for r in rows))
     by = {(r["member"], r["num_uavs"], r["predictor"]): r for r in rows}
@@ -37,8 +38,8 @@ def family_sensed_table(payload: dict[str, Any], noise_m: float, horizon: str = 
             ratio, ci = (None, None) if r is None else (r["ratio"][horizon], r["ratio_ci95"][horizon])
             line.append("-" if ratio is None else f"{ratio:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else ""))
         body.append(line)
-    meta = payload["meta"]
-    note = (f"Sensing noise {noise_m:g} m. RMSE (m, 3-D) at {horizon} steps of constant turn through its tracker "
+    dropout = f", each UAV missed at {meta['dropout']:g} of the instants" if meta.get("dropout") else ""
+    note = (f"Sensing noise {noise_m:g} m{dropout}. RMSE (m, 3-D) at {horizon} steps of constant turn through its tracker "
             f"[95% bootstrap over {meta['flights']} flights per row], and each forecaster's RMSE over it "
             f"[paired 95% interval]: below 1 is better. Every sensing instant (every {meta['sensing_interval']} steps "
             f"of {meta['steps']}-step flights) through reset/sense; kind: UAVs steer each other (coupled), or not, "
@@ -95,6 +96,9 @@ FORECAST_SOURCES = {
                                      ("eval-family", "--behaviours", "benchmarks/heldout_swarms.py", "--noise-levels",
                                       "0,1,5", "--predictors", HELDOUT_SENSED))
        for level in (0.0, 1.0, 5.0)},
+    "heldout_dropout_1": ("heldout_dropout.json", lambda p: family_sensed_table(p, 1.0),
+                          ("eval-family", "--behaviours", "benchmarks/heldout_swarms.py", "--noise-levels", "1",
+                           "--dropout", "0.2", "--predictors", HELDOUT_SENSED)),
     "forecast_control": ("forecast_control.json", forecast_control_table,
                          ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
 }

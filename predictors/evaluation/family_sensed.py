@@ -78,10 +78,12 @@ def _ratio_interval(per: np.ndarray, ref: np.ndarray, picks: np.ndarray) -> list
 def evaluate_behaviour(factories: dict[str, Callable[[], Any]], fly: Fly, member: str, num_uavs: int,
                        noise_levels, max_turn_rate_radps: float, flights: int = 20, steps: int = 800,
                        horizons=HORIZONS, seed: int = 0, resamples: int = 1000, config=None,
-                       info: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+                       info: dict[str, Any] | None = None, dropout: float = 0.0) -> list[dict[str, Any]]:
     """One row per predictor and noise level on one behaviour and swarm size; ``factories[name]()``
     makes a fresh predictor (``factories`` must hold :data:`REFERENCE`). A behaviour that is a
-    covert_env preset (``info["scenario"]``) binds the predictors to that preset's scenario."""
+    covert_env preset (``info["scenario"]``) binds the predictors to that preset's scenario.
+    ``dropout``: the chance that a UAV is missed at a sensing instant after the first (the env's
+    ``sensing_dropout``); a missed UAV's forecast is scored too."""
     if REFERENCE not in factories:
         raise ValueError(f"factories must include {REFERENCE!r} (the reference of the ratios)")
     cfg = make_config(make_config("paper") if config is None else config, num_uavs=num_uavs)
@@ -94,11 +96,12 @@ def evaluate_behaviour(factories: dict[str, Callable[[], Any]], fly: Fly, member
         mse = {}
         for name, make in factories.items():
             p = make().for_scenario(make_config(scenario, num_uavs=num_uavs)) if scenario else bind(make(), max_turn_rate_radps, cfg)
-            run = run_sensed(p, cfg, truth, steps, noise_m, seed=seed + 3, scenario_aware=False)
+            run = run_sensed(p, cfg, truth, steps, noise_m, dropout, seed=seed + 3, scenario_aware=False)
             mse[name] = (run.errors ** 2).mean(axis=(1, 3))  # (F, horizon): each flight's MSE per step
         ref = mse[REFERENCE]
         for name, per in mse.items():
-            row = {"member": member, "num_uavs": num_uavs, "noise_m": float(noise_m), "predictor": name, "flights": flights,
+            row = {"member": member, "num_uavs": num_uavs, "noise_m": float(noise_m), "dropout": float(dropout),
+                   "predictor": name, "flights": flights,
                    **{k: v for k, v in (info or {}).items() if k != "scenario"},
                    "rmse_m": {}, "ci95_m": {}, "ratio": {}, "ratio_ci95": {}}
             for h in horizons:
