@@ -11,11 +11,22 @@ Two ways to bound a solve:
   stopped at the deadline; HiGHS's own limit is set a little earlier so that
   it can hand back its best point when it has one. The answer then depends on
   machine load: use it for real-time budgets, not for benchmarks.
+
+HiGHS 1.x prints a stray debug line (``HighsMipSolverData::transformNewIntegerFeasibleSolution
+tmpSolver.run();``) to the process's standard output whatever its output options
+say (an upstream bug, jump-dev/HiGHS.jl#312). A solve therefore runs with file
+descriptor 1 pointed at the null device (:func:`quiet_stdout`); set
+``baselines.milp.QUIET = False`` to see HiGHS's output. Another thread's writes to
+standard output during a solve are dropped with it.
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import multiprocessing
+import os
+import sys
 import time
 from dataclasses import dataclass
 
@@ -34,6 +45,39 @@ _HIGHS_SHARE = 0.8
 _RESERVE_SHARE = 0.05
 _RESERVE_S = 0.01
 _stopped: list = []  # killed solver processes not yet reaped
+#: run every solve with standard output (file descriptor 1) silenced, see the module's docstring
+QUIET = True
+
+
+def _flush_c_stdio() -> None:
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):  # no C library to ask (not on Linux/macOS): nothing buffered there
+        pass
+
+
+@contextlib.contextmanager
+def quiet_stdout():
+    """File descriptor 1 on the null device inside the block (C and Python writes alike), restored after."""
+    try:
+        saved = os.dup(1) if QUIET else None
+    except OSError:  # no descriptor 1 to silence
+        saved = None
+    if saved is None:
+        yield
+        return
+    if sys.stdout is not None:
+        sys.stdout.flush()
+    _flush_c_stdio()
+    null = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 1)
+        yield
+    finally:
+        _flush_c_stdio()
+        os.dup2(saved, 1)
+        os.close(null)
+        os.close(saved)
 
 
 @dataclass(frozen=True)
@@ -123,7 +167,8 @@ def solve(
 
 def _run(problem: tuple, options: dict[str, object]) -> Solution:
     cost, integrality, bounds, constraints = problem
-    result = milp(cost, integrality=integrality, bounds=bounds, constraints=constraints, options=options)
+    with quiet_stdout():
+        result = milp(cost, integrality=integrality, bounds=bounds, constraints=constraints, options=options)
     x = None if result.x is None else np.asarray(result.x, dtype=float)
     return Solution(x=x, optimal=result.status == 0, message=str(result.message), infeasible=result.status == 2)
 

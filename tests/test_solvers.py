@@ -90,3 +90,24 @@ def test_a_solver_error_in_the_forked_process_is_raised_in_the_caller():
     with pytest.raises(ValueError, match="integrality") as in_process:
         solve(cost, rows, lower, upper, integer[:2])
     assert str(forked.value) == str(in_process.value)
+
+
+def test_a_solve_silences_standard_output_at_the_descriptor_and_restores_it():
+    """HiGHS's stray debug line goes to descriptor 1 from C: the block silences C and Python writes
+    to it, and what is written after the block (and before it) still arrives."""
+    import subprocess
+    import sys
+
+    code = (
+        "import ctypes, os, sys\n"
+        "from baselines import milp\n"
+        "print('before', flush=False)\n"
+        "with milp.quiet_stdout():\n"
+        "    os.write(1, b'hidden fd\\n'); print('hidden print'); ctypes.CDLL(None).printf(b'hidden C\\n')\n"
+        "print('after')\n"
+        "milp.QUIET = False\n"
+        "with milp.quiet_stdout():\n"
+        "    print('shown when not quiet')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.splitlines() == ["before", "after", "shown when not quiet"]
