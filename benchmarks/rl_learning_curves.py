@@ -107,10 +107,11 @@ def power_curves(logs: list[Path], args: Args) -> None:
         preset = meta.get("preset", "")
         start = meta.get("start")
         if start:  # trained on from another policy (--init-from): its held-out curve first, this run's after it
-            first = {k: np.array([r[k] for r in start["curve"]]) for k in ("env_steps", "cpu_s", "eval_detection_rate",
-                                                                           "eval_link_satisfaction")}
-            log = {k: np.concatenate([first[k], log[k] + (start[k] if k in ("env_steps", "cpu_s") else 0.0)])
-                   for k in first}
+            keys = ("env_steps", "cpu_s", "eval_detection_rate", "eval_link_satisfaction")
+            first = {k: np.array([r[k] for r in start["curve"]]) for k in keys}
+            total = {"env_steps": start["total_env_steps"], "cpu_s": start["total_cpu_s"]}  # where this run began
+            log = {k: np.concatenate([first[k] + (total[k] - start[k] if k in total else 0.0),
+                                      log[k] + total.get(k, 0.0)]) for k in keys}
         keep = np.isfinite(log["eval_detection_rate"])
         style = {"color": colours[i % 10], "lw": 1.4, "ls": "-" if "shared" not in path.stem else "--"}
         for col, key in enumerate(("eval_detection_rate", "eval_link_satisfaction")):
