@@ -68,10 +68,12 @@ def _torch_module():
     import torch
     from torch import nn
 
+    SMALL = 8192  # elements below which torch.tanh is the faster
+
     class _TanhFn(torch.autograd.Function):
-        """tanh as ``2 sigmoid(2x) - 1`` (within 2e-7 of ``torch.tanh``; about twice as fast on
-        CPU, where torch's tanh is the largest single cost of a forward pass); the backward
-        ``g (1 - y^2)`` from the output."""
+        """tanh as ``2 sigmoid(2x) - 1`` (within 3e-7 of ``torch.tanh``; about twice as fast on
+        CPU for a batch's rows, where torch's tanh is the largest single cost of a forward pass);
+        the backward ``g (1 - y^2)`` from the output."""
 
         @staticmethod
         def forward(ctx: Any, x: "torch.Tensor") -> "torch.Tensor":
@@ -85,6 +87,8 @@ def _torch_module():
             return torch.ops.aten.tanh_backward(g, y)
 
     def tanh(x: "torch.Tensor") -> "torch.Tensor":
+        if x.numel() < SMALL:  # one decision's rows: torch's own tanh has less overhead
+            return torch.tanh(x)
         if torch.is_grad_enabled() and x.requires_grad:
             return _TanhFn.apply(x)
         return torch.sigmoid(x * 2.0).mul_(2.0).sub_(1.0)

@@ -201,14 +201,18 @@ def test_the_networks_tanh_is_torchs_tanh_with_its_gradient():
     torch.manual_seed(0)
     net = make_net(12, "central", 16)
     tanh = net.encoder[1]
-    x = (torch.randn(4000) * torch.logspace(-4, 1.3, 4000)).requires_grad_(True)
+    n = 20_000  # a batch's size (one decision's rows use torch.tanh itself)
+    x = (torch.randn(n) * torch.logspace(-4, 1.3, n)).requires_grad_(True)
     y = tanh(x)
+    assert not torch.equal(y, torch.tanh(x))  # the batch path is the other implementation
     torch.testing.assert_close(y, torch.tanh(x), atol=3e-7, rtol=0)
-    (g,) = torch.autograd.grad((y * torch.arange(4000.0)).sum(), x)
-    (g_ref,) = torch.autograd.grad((torch.tanh(x) * torch.arange(4000.0)).sum(), x)
-    torch.testing.assert_close(g, g_ref, atol=1e-6 * 4000, rtol=1e-5)
+    w = torch.rand(n)
+    (g,) = torch.autograd.grad((y * w).sum(), x)
+    (g_ref,) = torch.autograd.grad((torch.tanh(x) * w).sum(), x)
+    torch.testing.assert_close(g, g_ref, atol=1e-6, rtol=1e-5)
     with torch.no_grad():
         torch.testing.assert_close(tanh(x), torch.tanh(x), atol=3e-7, rtol=0)
+        assert torch.equal(tanh(x[:100]), torch.tanh(x[:100]))
 
 
 def test_resume_refuses_a_checkpoint_of_another_run(tmp_path):
