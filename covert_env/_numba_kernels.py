@@ -273,6 +273,51 @@ def dense_pairs(pairs, row, first, low, high, divisor, out):
                 o[i, k] = o[k, i]
 
 
+@njit("float32(float32, float32, float32)", inline="always", **_OPTIONS)
+def _clip32(x, low, high):
+    """numpy's ``minimum(maximum(x, low), high)`` for one float32: NaN stays NaN, a tie gives the bound."""
+    x = low if x <= low else x
+    return high if x >= high else x
+
+
+@njit("void(float32[:, :, :], float64[:, :, :, :], float32[::1], float32, float32, float32, float64, float64, float64, "
+      "float32[:, :, :], float32[:, :, :], float32[:, :, :, :])", **_OPTIONS)
+def window_observation(required_dbm, forecast, centre, span, dbm_low, dbm_high, action_offset, action_scale, lowest,
+                       out_required, out_action, out_forecast):
+    n, S, N = required_dbm.shape
+    L = forecast.shape[2]
+    for b in range(n):
+        for s in range(S):
+            for i in range(N):
+                x = required_dbm[b, s, i]
+                out_required[b, s, i] = _clip32(x, dbm_low, dbm_high)
+                a = (((np.float64(x) - 30.0) / 10.0 + action_offset) * action_scale) + 1.0
+                a = lowest if a <= lowest else a
+                out_action[b, s, i] = np.float32(1.0 if a >= 1.0 else a)
+            for l in range(L):
+                for k in range(3):
+                    v = np.float32(forecast[b, s, l, k])
+                    if k < 2:
+                        v = v - centre[k]
+                    out_forecast[b, s, l, k] = _clip32(v, -span, span)
+
+
+@njit("void(float64[:, :, :, ::1], boolean, float32[:, :, :, ::1])", **_OPTIONS)
+def gain_db_argument(values, squared, out):
+    v, o = values.reshape(-1), out.reshape(-1)
+    for i in range(v.shape[0]):
+        g = 1.0 / v[i] if squared else v[i]
+        inverse = 1.0 / g
+        o[i] = np.float32(1e20 if inverse >= 1e20 else inverse)
+
+
+@njit("void(float32[:, :, :, ::1], float32, float32, float32)", **_OPTIONS)
+def scale_clip(x, factor, low, high):
+    v = x.reshape(-1)
+    for i in range(v.shape[0]):
+        v[i] = _clip32(v[i] * factor, low, high)
+
+
 # ------------------------------------------------ fused: one call per step (a batch of one pays no overheads)
 
 @njit(["boolean(float32[::1], float64, float64, float64[::1])", "boolean(float64[::1], float64, float64, float64[::1])"],

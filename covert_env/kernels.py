@@ -78,7 +78,7 @@ def _numpy_kernels() -> types.ModuleType:
     module = types.ModuleType("covert_env.kernels.numpy_reference")
     module.NAME = "numpy"
     for fn in (window_thresholds, required_power, squared_distance, links, detect, reward, dense_pairs,
-               power_argument, step):
+               power_argument, step, window_observation, gain_db_argument, scale_clip):
         setattr(module, fn.__name__, fn)
     return module
 
@@ -211,6 +211,44 @@ def dense_pairs(pairs: np.ndarray, row: int, first: int, low: float, high: float
     np.maximum(dense, np.float32(low), out=dense)
     np.minimum(dense, np.float32(high), out=dense)
     out[...] = dense / np.float32(divisor)
+
+
+def window_observation(required_dbm: np.ndarray, forecast: np.ndarray, centre: np.ndarray, span: float,
+                       dbm_low: float, dbm_high: float, action_offset: float, action_scale: float, lowest: float,
+                       out_required: np.ndarray, out_action: np.ndarray, out_forecast: np.ndarray) -> None:
+    """The central observation's power-independent blocks of a window for n sub-envs
+    (:class:`covert_env.observation.CentralObserver`): tau_i(C) (n, S, N) float32 dBm clipped to
+    [dbm_low, dbm_high]; its action ``min(max(((x - 30) / 10 + action_offset) * action_scale + 1,
+    lowest), 1)`` in float64, then float32; the forecast positions (n, S, L, 3) as float32 with
+    ``centre`` (2,) float32 taken off x and y, clipped to [-span, span]. Clips are numpy's
+    ``maximum`` then ``minimum`` (NaN stays NaN; at a tie the bound)."""
+    out_required[...] = np.minimum(np.maximum(required_dbm, np.float32(dbm_low)), np.float32(dbm_high))
+    a = required_dbm.astype(np.float64) - 30.0
+    a /= 10.0
+    a += action_offset
+    a *= action_scale
+    a += 1.0
+    np.maximum(a, lowest, out=a)
+    out_action[...] = np.minimum(a, 1.0, out=a)
+    rel = forecast.astype(np.float32)
+    rel[..., :2] -= centre
+    out_forecast[...] = np.minimum(np.maximum(rel, np.float32(-span)), np.float32(span))
+
+
+def gain_db_argument(values: np.ndarray, squared: bool, out: np.ndarray) -> None:
+    """``min(1 / g, 1e20)`` as float32 of air-ground gains g (any shape, float64), into ``out``:
+    the argument of the observation's ``ln`` (:func:`covert_env.observation.gain_db`). With
+    ``squared`` the values are squared distances d^2 and ``g = 1 / d^2`` (exponent 2)."""
+    with np.errstate(divide="ignore"):
+        gain = np.divide(1.0, values) if squared else values
+        out[...] = np.minimum(np.divide(1.0, gain), 1e20)
+
+
+def scale_clip(x: np.ndarray, factor: float, low: float, high: float) -> None:
+    """``x <- min(max(x * factor, low), high)`` in place, float32 (numpy's maximum, minimum)."""
+    x *= np.float32(factor)
+    np.maximum(x, np.float32(low), out=x)
+    np.minimum(x, np.float32(high), out=x)
 
 
 # ------------------------------------------------ fused: one call per step (a batch of one pays no overheads)

@@ -187,15 +187,26 @@ class CentralObserver:
             self._gain_db = np.empty((B, S, L, N), _F32)
         chunk = max(1, 2**15 // (S * L * N))  # sub-envs whose temporaries fit in cache
         d2 = np.empty((min(chunk, B), S, L, N))
-        squared_distance = kernels.get(sim.backend).squared_distance
+        k = kernels.get(sim.backend)
+        cfg = self.config
+        unit_gain = cfg.detection.air_path_loss_exponent == 2.0  # 1 / d^2 in the kernel, else numpy's power first
+        centre, span = sim.centre_xy.astype(_F32), _F32(2.0 * cfg.area_m)
+        offset = math.log10((1.0 + REQUIRED_HEADROOM) / cfg.ground.max_power_w)  # as required_action
         for b0 in range(0, B, chunk):
             part = slice(b0, min(b0 + chunk, B))
             n = part.stop - b0
-            self._required_dbm[part] = _clip(w.required_power_dbm[part], DBM_LOW, DBM_HIGH)
-            self._required_action[part] = required_action(w.required_power_dbm[part], self.config)
-            self._forecast[part] = relative(sim, w.forecast[part])
-            squared_distance(w.forecast[part], sim.node_positions[part], d2[:n])
-            self._gain_db[part] = gain_db(self.config, d2[:n])
+            required = w.required_power_dbm[part]  # a broadcast (outage) target is copied: the kernel takes arrays
+            k.window_observation(required if required.flags.writeable else required.copy(), w.forecast[part], centre, span, _DBM_LOW_F32, _DBM_HIGH_F32,
+                                 offset, 2.0 / cfg.power_decades, LOWEST_ACTION, self._required_dbm[part],
+                                 self._required_action[part], self._forecast[part])
+            k.squared_distance(w.forecast[part], sim.node_positions[part], d2[:n])
+            if not unit_gain:
+                channel.gain_of_squared_distance(cfg, d2[:n], out=d2[:n])
+            db = self._gain_db[part]  # gain_db, as three calls around numpy's log
+            k.gain_db_argument(d2[:n], unit_gain, db)
+            with np.errstate(divide="ignore"):  # a UAV on a node: ln 0 = -inf, clipped to 0 dB
+                np.log(db, out=db)
+            k.scale_clip(db, kernels.DB_PER_NEPER, _F32(GAIN_DB_LOW), _F32(0.0))
         self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
 
     @property

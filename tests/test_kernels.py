@@ -153,6 +153,36 @@ def test_dense_pairs_and_squared_distance_agree():
     _assert_same(*_both("squared_distance", uav, nodes, outputs=[np.zeros((B, S, 4, N))]))
 
 
+def test_window_observation_kernels_agree_on_ties_nan_and_signed_zeros():
+    """The observation's window blocks: clips at a tie give the bound (numpy's maximum and
+    minimum), NaN stays NaN, -0.0 clipped at 0 is +0.0; gains of a zero distance and of huge ones."""
+    rng = np.random.default_rng(8)
+    n, S, N, L = 3, 5, 7, 2
+    required = rng.uniform(-150.0, 90.0, (n, S, N)).astype(np.float32)
+    required.flat[:6] = [-120.0, 60.0, np.nan, -0.0, 0.0, 30.0 + 10.0 * np.log10(0.1)]
+    forecast = rng.uniform(-5000.0, 9000.0, (n, S + 1, L, 3))[:, 1:]  # a strided view
+    forecast.flat[:3] = [np.nan, 1000.0, -0.0]
+    centre, span = np.array([1000.0, 1000.0], np.float32), np.float32(4000.0)
+    outputs = [np.zeros((n, S, N), np.float32), np.zeros((n, S, N), np.float32), np.zeros((n, S, L, 3), np.float32)]
+    args = (required, forecast, centre, span, np.float32(-120), np.float32(60), -1.0000043, 2.0 / 5.0, -1.0 + 1e-6)
+    a, b = _both("window_observation", *args, outputs=outputs)
+    _assert_same(a, b)
+    assert np.isnan(a[0].flat[2]) and np.isnan(a[1].flat[2]) and a[0].flat[0] == -120 and a[2][0, 0, 0, 1] == 0.0
+    assert np.nanmax(a[1]) == 1.0 and np.nanmin(a[1]) == np.float32(-1.0 + 1e-6)
+    d2 = rng.uniform(1e4, 1e8, (n, S, L, N))
+    d2.flat[:3] = [0.0, 1e-30, 1e300]
+    for squared in (True, False):
+        _assert_same(*_both("gain_db_argument", d2, squared, outputs=[np.zeros((n, S, L, N), np.float32)]))
+    x = rng.uniform(-50.0, 50.0, (n, S, L, N)).astype(np.float32)
+    x.flat[:4] = [0.0, np.nan, np.inf, -np.inf]  # 0 * factor (< 0) is -0.0: clipped at 0 to +0.0
+    clipped = [x.copy(), x.copy()]
+    for k, y in zip((NUMPY, NUMBA), clipped):
+        k.scale_clip(y, kernels.DB_PER_NEPER, np.float32(-200), np.float32(0.0))
+    _assert_same(*clipped)
+    y = clipped[0]
+    assert not np.signbit(y.flat[0]) and np.isnan(y.flat[1]) and y.flat[2] == -200 and y.flat[3] == 0
+
+
 # ------------------------------------------------------- through the environments
 
 def _policy(obs, flat, config, rng, step):
