@@ -34,7 +34,6 @@ numbers bit for bit; the draws stay here, in numpy.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -42,53 +41,14 @@ import numpy as np
 from . import channel, kernels, radiometer
 from .config import ScenarioConfig
 from .mobility import SwarmBatch
+from .window import Window
 
 ORACLE = "oracle"
 
 #: a window's fading draws (and the numpy kernels' dense (N, N) thresholds) are made for this
 #: many bytes of sub-envs at a time, so temporaries stay in cache
 _CHUNK_BYTES = 2**20
-
-
-@dataclass(frozen=True)
-class Window:
-    """Everything about steps ``start+1 .. start+S`` that does not depend on the powers,
-    computed at the sensing instant ``start`` for every sub-env. Row j is step start + j + 1.
-    Link thresholds (the power node i needs to reach j at the target SNR) are kept in dBm,
-    float32, per node pair i < j (P = N(N-1)/2) plus a last column of +inf for the diagonal
-    (see :func:`covert_env.channel.dense_pair_index`): the physics compares powers with
-    exactly these values, and the CU observes exactly these values. They are stored
-    step-major (:attr:`threshold_by_step`); the (B, S, P+1) fields are views."""
-
-    start: int
-    uav_positions: np.ndarray  # (B, S, L, 3) m, true
-    forecast: np.ndarray  # (B, S, L, 3) m, the CU's forecast
-    threshold_dbm: np.ndarray  # (B, S, P+1) float32, true link thresholds with that step's fading
-    known_threshold_dbm: np.ndarray  # (B, S or 1, P+1) float32, what the CU can use (true, or an outage target)
-    required_power_dbm: np.ndarray  # (B, S, N) float32, tau_i(C) from the known thresholds
-    detection_draw: np.ndarray | None  # (B, S) uniforms for the radiometer's detection flag
-
-    @property
-    def threshold_by_step(self) -> np.ndarray:
-        """``threshold_dbm`` as it is stored, step-major (S, B, P+1): a step reads one block."""
-        return self.threshold_dbm.transpose(1, 0, 2)
-
-    @property
-    def known_by_step(self) -> np.ndarray:
-        """``known_threshold_dbm`` as it is stored, step-major (S or 1, B, P+1)."""
-        return self.known_threshold_dbm.transpose(1, 0, 2)
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes held (views of one buffer count once)."""
-        arrays = [a for a in (self.uav_positions, self.forecast, self.threshold_dbm, self.known_threshold_dbm,
-                              self.required_power_dbm, self.detection_draw) if a is not None]
-        owners = {}
-        for a in arrays:
-            while a.base is not None and isinstance(a.base, np.ndarray):
-                a = a.base
-            owners[id(a)] = a.nbytes
-        return sum(owners.values())
+_TINY_W = np.array(1e-300)  # the floor of powers before log10: 0 W is about -2970 dBm
 
 
 class CovertSimulator:
@@ -104,7 +64,7 @@ class CovertSimulator:
         if predictor != ORACLE and not callable(getattr(predictor, "sense", None)):
             raise ValueError(f"predictor must be 'oracle' or have sense(tracks, horizon, ...), got {predictor!r}")
         self.backend = kernels.check_backend(backend)
-        kernels.get(self.backend)  # numba compiles (or loads its cache) now, not in the first step
+        self._kernels = kernels.get(self.backend)  # numba compiles (or loads its cache) now, not in the first step
         self.config = config
         self.predictor = predictor
         self.num_envs = int(num_envs)
@@ -141,11 +101,11 @@ class CovertSimulator:
         g = cfg.ground
         self._mean_threshold = g.target_snr_linear * g.noise_power_w * distance**g.ground_path_loss_exponent
         self._mean_threshold_dbm = np.ascontiguousarray(_dbm_f32(self._mean_threshold))
-        # What a controller sees when fading is hidden: an outage target on Rayleigh links.
-        outage = self._with_diagonal(_dbm_f32(self._mean_threshold / -np.log1p(-g.outage_probability)))[None]
-        self._outage_threshold_dbm = outage.transpose(1, 0, 2)  # (B, 1, P+1), stored step-major
-        self._outage_required_dbm = np.empty((B, 1, N), dtype=np.float32)
-        kernels.get(self.backend).required_power(outage, g.required_links, self._outage_required_dbm)
+        if not (g.fading_known or g.fading == "none"):  # what the CU sees then: an outage target on Rayleigh links
+            outage = self._with_diagonal(_dbm_f32(self._mean_threshold / -np.log1p(-g.outage_probability)))[None]
+            self._outage_threshold_dbm = outage.transpose(1, 0, 2)  # (B, 1, P+1), stored step-major
+            self._outage_required_dbm = np.empty((B, 1, N), dtype=np.float32)
+            kernels.get(self.backend).required_power(outage, g.required_links, self._outage_required_dbm)
         self._swarm = SwarmBatch(cfg, self.centre_xy, swarm_rngs)
         # The swarm starts early enough for the longest track any sensing setting asks for,
         # so its flight does not depend on the delay.
@@ -173,6 +133,7 @@ class CovertSimulator:
         self.detected = np.zeros(B, dtype=bool)
         self.reward = np.zeros(B)
         self._total_power = np.zeros(B)
+        self._log10_power = np.zeros((B, N))
         self._gain = np.zeros((B, 1, L, N))
 
     # ------------------------------------------------------------------- step
@@ -180,17 +141,18 @@ class CovertSimulator:
         """Apply transmit powers (B, N) W (checked by the env layer) at the next time step."""
         if not self._ready:
             raise RuntimeError("call reset() before step()")
-        cfg = self.config
-        k = kernels.get(self.backend)
+        cfg, k = self.config, self._kernels
         w, j = self.window, self.t - self.sensed_at
         self.uav_positions = w.uav_positions[:, j]
         self.tx_power = power = np.ascontiguousarray(power, dtype=np.float64)
-        self._threshold_row = w.threshold_by_step[j]
+        by_step = w.threshold_by_step
+        self._threshold_row = by_step[j]
         uav = w.uav_positions[:, j : j + 1]  # one kernel writes the step's outcome over the last (info() copies)
         if not self._unit_gain:  # d^-eta' with eta' != 2: numpy's power, then the kernel
             k.squared_distance(uav, self.node_positions, self._gain)
             channel.gain_of_squared_distance(cfg, self._gain, out=self._gain)
-        k.step(w.threshold_by_step, j, np.log10(np.maximum(power, 1e-300)), power, cfg.ground.required_links, self._sinks,
+        log10_power = np.log10(np.maximum(power, _TINY_W), out=self._log10_power)
+        k.step(by_step, j, log10_power, power, cfg.ground.required_links, self._sinks,
                uav, self.node_positions, self._gain, self._unit_gain, self._detector_code, cfg.detection.detection_threshold_w,
                self._reward_weights, self.out_links, self.num_satisfied, self.connected_pairs, self.largest_component,
                self.sink_reach, self.connected, self.received_power, self.rx_ratio, self._total_power,
