@@ -145,6 +145,7 @@ def links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied
     x = np.empty(N)
     counts = np.empty(N, dtype=np.int64)
     adj = np.empty((W, N), dtype=np.uint64)
+    both = np.empty(N, dtype=np.uint64)
     seen = np.empty(W, dtype=np.uint64)
     stack = np.empty(N, dtype=np.int64)
     is_sink = np.zeros(N, dtype=np.bool_)
@@ -159,23 +160,27 @@ def links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied
         adj[:] = zero
         base = 0
         for i in range(N):  # the pairs (i, k > i) lie at base .. base + N - i - 2
-            fi = x[i]
-            wi, bit_i = i >> 6, np.uint64(i & 63)
+            fi, n = x[i], N - i - 1
             count = 0
+            later, later_counts = x[i + 1 :], counts[i + 1 :]
+            for q in range(n):  # k = i + 1 + q; one loop without branches (vectorised), then the bits
+                t = np.float64(thr[base + q])
+                there = np.int64(fi >= t)
+                back = np.int64(later[q] >= t)
+                count += there
+                later_counts[q] += back
+                both[q] = np.uint64(there & back)
+            counts[i] += count
+            wi, bit_i = i >> 6, np.uint64(i & 63)
+            column = adj[wi, i + 1 :]
+            for q in range(n):
+                column[q] |= both[q] << bit_i
             for w in range((i + 1) >> 6, W):
                 mine = zero
                 for k in range(max(i + 1, 64 * w), min(N, 64 * w + 64)):
-                    t = np.float64(thr[base + k - i - 1])
-                    there = fi >= t
-                    back = x[k] >= t
-                    count += np.int64(there)
-                    counts[k] += np.int64(back)
-                    both = np.uint64(there and back)
-                    adj[wi, k] |= both << bit_i
-                    mine |= both << np.uint64(k - 64 * w)
+                    mine |= both[k - i - 1] << np.uint64(k - 64 * w)
                 adj[w, i] |= mine
-            counts[i] += count
-            base += N - i - 1
+            base += n
         count = 0
         for i in range(N):
             out_links[b, i] = counts[i]
