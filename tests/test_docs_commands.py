@@ -45,6 +45,7 @@ TINY: dict[str, dict[str, str | None]] = {
     "eval-rl": {"--seeds": "1", "--steps": "10"},
     "benchmarks/rl_results.py": {"--episodes": "2", "--steps": "5"},
     "benchmarks/rl_learning_curves.py": {"--out": "rl_learning_curves.png"},
+    "benchmarks/step_profile.py": {"--num-envs": "2"},
 }
 
 

@@ -193,7 +193,7 @@ def throughput_table(payload: dict[str, Any]) -> str:
             b = old.get((r["env"], r["size"]))
             line += ["-", "-"] if b is None else [f"{r['cpu_env_steps_per_s'] / b['cpu_env_steps_per_s']:.2f}",
                                                   "-" if r["reset_s"] != r["reset_s"] else f"{b['reset_s'] / r['reset_s']:.2f}"]
-        note += (f" Before: the same script at {before['label']}, run in the same session just after (load average "
+        note += (f" Before: the same script at {before['label']}, in the same session (load average "
                  f"{before['load_average']:.1f}); the ratios are after / before of CPU-time rates and before / after "
                  f"of reset times (above 1: faster now).")
     return _markdown(header, body) + "\n\n" + note
