@@ -183,6 +183,31 @@ def test_window_observation_kernels_agree_on_ties_nan_and_signed_zeros():
     assert not np.signbit(y.flat[0]) and np.isnan(y.flat[1]) and y.flat[2] == -200 and y.flat[3] == 0
 
 
+@pytest.mark.parametrize("exponent", [2.0, 2.5])
+def test_the_window_kernels_give_the_observation_helpers_numbers(exponent):
+    """The observer's kernels are :func:`observation.gain_db` and :func:`observation.required_action`."""
+    import math
+
+    from covert_env import channel, observation
+
+    config = CovertCommEnv(air_path_loss_exponent=exponent).config
+    d2 = np.random.default_rng(9).uniform(1e4, 4e6, (2, 3, 4, 25))
+    for k in (NUMPY, NUMBA):
+        values = channel.gain_of_squared_distance(config, d2.copy()) if exponent != 2.0 else d2.copy()
+        db = np.empty(d2.shape, np.float32)
+        k.gain_db_argument(values, exponent == 2.0, db)
+        np.log(db, out=db)
+        k.scale_clip(db, kernels.DB_PER_NEPER, np.float32(observation.GAIN_DB_LOW), np.float32(0.0))
+        np.testing.assert_array_equal(db, observation.gain_db(config, d2.copy()))
+    required = np.random.default_rng(10).uniform(-150.0, 90.0, (2, 3, 25)).astype(np.float32)
+    outputs = [np.empty((2, 3, 25), np.float32), np.empty((2, 3, 25), np.float32), np.empty((2, 3, 4, 3), np.float32)]
+    offset = math.log10((1.0 + observation.REQUIRED_HEADROOM) / config.ground.max_power_w)
+    k_args = (required, d2[..., :3].copy(), np.zeros(2, np.float32), np.float32(1e4), np.float32(-120), np.float32(60),
+              float(offset), 2.0 / config.power_decades, observation.LOWEST_ACTION)
+    for result in _both("window_observation", *k_args, outputs=outputs):
+        np.testing.assert_array_equal(result[1], observation.required_action(required, config))
+
+
 # ------------------------------------------------------- through the environments
 
 def _policy(obs, flat, config, rng, step):
