@@ -43,6 +43,7 @@ class Args:
     steps: int = 0  # 0: the task's own
     json: str = ""
     workers: int = 1  # episode workers (the results do not depend on it)
+    scales: tuple[float, ...] = ()  # margin scales of the sweep; (): covert_uav.frontier.SCALES
 
 
 def parse(argv: list[str] | None = None) -> Args:
@@ -54,9 +55,17 @@ def parse(argv: list[str] | None = None) -> Args:
     p.add_argument("--steps", type=int, default=0, help="steps per episode (0: the task's own)")
     p.add_argument("--json", default="", help="write the results to this JSON file")
     p.add_argument("--workers", type=int, default=1, help="episode workers (the results do not depend on it)")
+    p.add_argument("--scales", default="", help="comma list of margin scales of the sweep (default: covert_uav.frontier.SCALES); "
+                                                "a sweep that never reaches 1%% detection is read against silence")
     a = p.parse_args(argv)
+    try:
+        scales = tuple(float(x) for x in a.scales.split(",") if x.strip())
+    except ValueError:
+        p.error(f"--scales: expected comma-separated numbers, got {a.scales!r}")
+    if any(x < 0 for x in scales):
+        p.error(f"--scales: margin scales must be >= 0, got {a.scales!r}")
     return Args(a.task, tuple(a.set), tuple(f.strip() for f in a.forecasters.split(",") if f.strip()), a.episodes, a.steps, a.json,
-                a.workers)
+                a.workers, scales)
 
 
 def _value(text: str):
@@ -68,7 +77,8 @@ def _value(text: str):
     return text
 
 
-def run(task_name: str, overrides: dict, forecasters, episodes: int, steps: int = 0, workers: int = 1) -> dict:
+def run(task_name: str, overrides: dict, forecasters, episodes: int, steps: int = 0, workers: int = 1,
+        scales: tuple[float, ...] = ()) -> dict:
     """One task's frontiers and the comparisons of this script's docstring (JSON-ready)."""
     from covert_uav import frontier, suite
 
@@ -79,7 +89,7 @@ def run(task_name: str, overrides: dict, forecasters, episodes: int, steps: int 
     task = task.replace(name=task.name + suffix, overrides={**task.overrides, **overrides}, episodes=episodes,
                         **({"steps": steps} if steps else {}))
     t0 = time.perf_counter()
-    result = frontier.run_frontier(task, list(forecasters), progress=False, workers=workers)
+    result = frontier.run_frontier(task, list(forecasters), scales=scales or frontier.SCALES, progress=False, workers=workers)
     bound = result.estimate(suite.BOUND, "link_satisfaction")
     links = {f: result.value_at_detection(f) for f in forecasters}
     out = {"task": task.name, "base_task": task_name, "set": overrides, "episodes": episodes, "steps": task.steps,
@@ -138,7 +148,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         runs = list(DEFAULT_RUNS)
     results = []
     for name, overrides, forecasters in runs:
-        results.append(run(name, overrides, forecasters, args.episodes, args.steps, args.workers))
+        results.append(run(name, overrides, forecasters, args.episodes, args.steps, args.workers, args.scales))
         print(table(results[-1:]), flush=True)
     if args.json:
         from predictors.learned.fileio import atomic_write
