@@ -145,6 +145,7 @@ def links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied
     x = np.empty(N)
     counts = np.empty(N, dtype=np.int64)
     adj = np.empty((W, N), dtype=np.uint64)
+    both = np.empty(N, dtype=np.uint64)
     seen = np.empty(W, dtype=np.uint64)
     stack = np.empty(N, dtype=np.int64)
     is_sink = np.zeros(N, dtype=np.bool_)
@@ -159,23 +160,27 @@ def links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied
         adj[:] = zero
         base = 0
         for i in range(N):  # the pairs (i, k > i) lie at base .. base + N - i - 2
-            fi = x[i]
-            wi, bit_i = i >> 6, np.uint64(i & 63)
+            fi, n = x[i], N - i - 1
             count = 0
+            later, later_counts = x[i + 1 :], counts[i + 1 :]
+            for q in range(n):  # k = i + 1 + q; one loop without branches (vectorised), then the bits
+                t = np.float64(thr[base + q])
+                there = np.int64(fi >= t)
+                back = np.int64(later[q] >= t)
+                count += there
+                later_counts[q] += back
+                both[q] = np.uint64(there & back)
+            counts[i] += count
+            wi, bit_i = i >> 6, np.uint64(i & 63)
+            column = adj[wi, i + 1 :]
+            for q in range(n):
+                column[q] |= both[q] << bit_i
             for w in range((i + 1) >> 6, W):
                 mine = zero
                 for k in range(max(i + 1, 64 * w), min(N, 64 * w + 64)):
-                    t = np.float64(thr[base + k - i - 1])
-                    there = fi >= t
-                    back = x[k] >= t
-                    count += np.int64(there)
-                    counts[k] += np.int64(back)
-                    both = np.uint64(there and back)
-                    adj[wi, k] |= both << bit_i
-                    mine |= both << np.uint64(k - 64 * w)
+                    mine |= both[k - i - 1] << np.uint64(k - 64 * w)
                 adj[w, i] |= mine
-            counts[i] += count
-            base += N - i - 1
+            base += n
         count = 0
         for i in range(N):
             out_links[b, i] = counts[i]
@@ -271,6 +276,51 @@ def dense_pairs(pairs, row, first, low, high, divisor, out):
         for i in range(N):
             for k in range(i):
                 o[i, k] = o[k, i]
+
+
+@njit("float32(float32, float32, float32)", inline="always", **_OPTIONS)
+def _clip32(x, low, high):
+    """numpy's ``minimum(maximum(x, low), high)`` for one float32: NaN stays NaN, a tie gives the bound."""
+    x = low if x <= low else x
+    return high if x >= high else x
+
+
+@njit("void(float32[:, :, :], float64[:, :, :, :], float32[::1], float32, float32, float32, float64, float64, float64, "
+      "float32[:, :, :], float32[:, :, :], float32[:, :, :, :])", **_OPTIONS)
+def window_observation(required_dbm, forecast, centre, span, dbm_low, dbm_high, action_offset, action_scale, lowest,
+                       out_required, out_action, out_forecast):
+    n, S, N = required_dbm.shape
+    L = forecast.shape[2]
+    for b in range(n):
+        for s in range(S):
+            for i in range(N):
+                x = required_dbm[b, s, i]
+                out_required[b, s, i] = _clip32(x, dbm_low, dbm_high)
+                a = (((np.float64(x) - 30.0) / 10.0 + action_offset) * action_scale) + 1.0
+                a = lowest if a <= lowest else a
+                out_action[b, s, i] = np.float32(1.0 if a >= 1.0 else a)
+            for l in range(L):
+                for k in range(3):
+                    v = np.float32(forecast[b, s, l, k])
+                    if k < 2:
+                        v = v - centre[k]
+                    out_forecast[b, s, l, k] = _clip32(v, -span, span)
+
+
+@njit("void(float64[:, :, :, ::1], boolean, float32[:, :, :, ::1])", **_OPTIONS)
+def gain_db_argument(values, squared, out):
+    v, o = values.reshape(-1), out.reshape(-1)
+    for i in range(v.shape[0]):
+        g = 1.0 / v[i] if squared else v[i]
+        inverse = 1.0 / g
+        o[i] = np.float32(1e20 if inverse >= 1e20 else inverse)
+
+
+@njit("void(float32[:, :, :, ::1], float32, float32, float32)", **_OPTIONS)
+def scale_clip(x, factor, low, high):
+    v = x.reshape(-1)
+    for i in range(v.shape[0]):
+        v[i] = _clip32(v[i] * factor, low, high)
 
 
 # ------------------------------------------------ fused: one call per step (a batch of one pays no overheads)
