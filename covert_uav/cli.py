@@ -24,6 +24,7 @@ COMMAND_MODULES = [
     "covert_uav.cmd_reproduce",
     "covert_uav.cmd_eval_predictors",
     "covert_uav.cmd_train_gkae",
+    "covert_uav.cmd_fit_gate",
     "covert_uav.cmd_rl",
 ]
 

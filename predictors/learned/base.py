@@ -16,6 +16,10 @@ the smoothed track the tracker's state implies and, if it was trained with them
 Asked for a forecast from tracks alone, such a model treats them as the first
 sensing instant of a fresh tracker: it never forecasts from inputs it was not
 trained on.
+
+A model may carry a :class:`~predictors.learned.gate.CorrectionGate` (``gate``, stored in its
+file): each UAV's correction is multiplied by the gate's g in [0, 1], so that it vanishes
+where the UAV's turn rate holds steady and constant turn is already right.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from predictors.learned.features import TrackerInput, constant_turn_base, correc
 from predictors.tracking.limits import project, violations
 from predictors.tracking.tracker import Tracker, TrackerConfig
 from predictors.learned.fileio import load_model, load_state, save_model
+from predictors.learned.gate import CorrectionGate, check_gate_for
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
 #: swarms per forward pass at inference (the temporaries of a chunk stay in cache)
@@ -117,6 +122,10 @@ def tracked_violations(start: np.ndarray, forecast: np.ndarray, position_std_m: 
     return (off > reach * (1.0 + 1e-9)).any(axis=1), flight
 
 
+def config_state_features(config: Any) -> int:
+    return int(getattr(config, "state_features", 0))
+
+
 def tensors(feats: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
     return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in feats.items()}
 
@@ -131,6 +140,8 @@ class LearnedPredictor(Predictor):
     kind: ClassVar[str] = ""
     config_class: ClassVar[type]
     net_class: ClassVar[type]
+    #: the correction gate (None: ungated); set with :meth:`set_gate`, stored by :meth:`save`
+    gate: CorrectionGate | None = None
 
     def __init__(self, net: CorrectionNet | None = None, info: dict[str, Any] | None = None):
         """``net=None``: an untrained default network (weights from seed 0)."""
@@ -222,6 +233,8 @@ class LearnedPredictor(Predictor):
                 bad = [k for k, v in feats.items() if not np.isfinite(v).all()]
                 if not bad:
                     corr = self.net.forecast(feats, horizon)
+                    if self.gate is not None:
+                        corr = corr * self.gate(part, extra)[:, None, :, None]
                     corrected_forecast(part, corr, self.config.residual_scale_m, out=out[i : i + CHUNK])
             if bad or not np.isfinite(out[i : i + CHUNK]).all():
                 raise ValueError(
@@ -234,13 +247,19 @@ class LearnedPredictor(Predictor):
 
     # -- files ---------------------------------------------------------------
 
+    def set_gate(self, gate: CorrectionGate | None) -> "LearnedPredictor":
+        """Gate this model's corrections with ``gate`` (None: ungated); returns self."""
+        self.gate = check_gate_for(gate, getattr(self.config, "state_features", 0))
+        return self
+
     def save(self, path: str | Path) -> Path:
-        """One checked file (:mod:`predictors.learned.fileio`): settings, weights, training info; written atomically."""
-        return save_model(path, self.file_kind(), dataclasses.asdict(self.config), self.net.state_dict(), self.info)
+        """One checked file (:mod:`predictors.learned.fileio`): settings, weights, training info, the gate; written atomically."""
+        return save_model(path, self.file_kind(), dataclasses.asdict(self.config), self.net.state_dict(), self.info,
+                          None if self.gate is None else self.gate.to_dict())
 
     @classmethod
     def load(cls, path: str | Path, **options: Any) -> "LearnedPredictor":
-        settings, state, info = load_model(path, cls.file_kind())
+        settings, state, info, gate = load_model(path, cls.file_kind(), with_gate=True)
         try:
             config = cls.config_class(**settings)
             config.validate()
@@ -248,7 +267,11 @@ class LearnedPredictor(Predictor):
             raise ValueError(f"{path}: settings are not a valid {cls.config_class.__name__} ({err})") from None
         net = cls.net_class(config)
         load_state(net, state, path)
-        return cls(net, info=info, **options)
+        try:
+            gate = None if gate is None else check_gate_for(CorrectionGate.from_dict(gate), config_state_features(config))
+        except ValueError as err:
+            raise ValueError(f"{path}: {err}") from None
+        return cls(net, info=info, **options).set_gate(gate)
 
     @classmethod
     def file_kind(cls) -> str:

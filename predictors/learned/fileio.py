@@ -9,6 +9,10 @@ missing trailer or a digest that does not match (any flipped byte, a
 truncation, an edit), an unreadable payload, another format or kind,
 contents that disagree with their checksum, NaN or infinite weights, and
 (:func:`load_state`) weights that do not fit the stored settings.
+
+Version 3 adds an optional ``gate`` (a :class:`predictors.learned.gate.CorrectionGate`
+as plain lists, or None), covered by the checksum; version-2 files (no gate) still load,
+and a file without a gate has the same checksum in both versions.
 """
 
 from __future__ import annotations
@@ -23,7 +27,9 @@ from typing import Any, BinaryIO, Callable
 import torch
 
 FORMAT = "covert-uav-learned-predictor"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+#: versions load_model reads (2: before the gate)
+READABLE_VERSIONS = (2, 3)
 TRAILER = b"\ncovert-uav-sha256:"  # followed by 64 hex digits
 
 
@@ -45,10 +51,12 @@ def atomic_torch_save(obj: Any, path: str | Path) -> Path:
     return atomic_write(path, lambda fh: torch.save(obj, fh))
 
 
-def checksum(kind: str, config: dict[str, Any], state: dict[str, torch.Tensor], info: dict[str, Any]) -> str:
-    """SHA-256 over the kind, settings, info and every weight (name, dtype, shape, bytes)."""
+def checksum(kind: str, config: dict[str, Any], state: dict[str, torch.Tensor], info: dict[str, Any],
+             gate: dict[str, Any] | None = None) -> str:
+    """SHA-256 over the kind, settings, info, the gate (if any) and every weight (name, dtype, shape, bytes)."""
     h = hashlib.sha256()
-    h.update(json.dumps({"kind": kind, "config": config, "info": info}, sort_keys=True, default=str).encode())
+    head = {"kind": kind, "config": config, "info": info} | ({} if gate is None else {"gate": gate})
+    h.update(json.dumps(head, sort_keys=True, default=str).encode())
     for name in sorted(state):
         t = state[name].detach().cpu().contiguous()
         h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
@@ -56,8 +64,9 @@ def checksum(kind: str, config: dict[str, Any], state: dict[str, torch.Tensor], 
     return h.hexdigest()
 
 
-def save_model(path: str | Path, kind: str, config: dict[str, Any], state: dict[str, torch.Tensor], info: dict[str, Any]) -> Path:
-    """Write a model file atomically, with its checksum."""
+def save_model(path: str | Path, kind: str, config: dict[str, Any], state: dict[str, torch.Tensor], info: dict[str, Any],
+               gate: dict[str, Any] | None = None) -> Path:
+    """Write a model file atomically, with its checksum; ``gate``: a correction gate's stored form, or None."""
     state = {k: v.detach().cpu().clone() for k, v in state.items()}
     check_finite(state, path)
     payload = {
@@ -67,7 +76,8 @@ def save_model(path: str | Path, kind: str, config: dict[str, Any], state: dict[
         "config": config,
         "state_dict": state,
         "info": info,
-        "checksum": checksum(kind, config, state, info),
+        "gate": gate,
+        "checksum": checksum(kind, config, state, info, gate),
     }
     return write_payload(payload, path)
 
@@ -95,8 +105,9 @@ def read_payload(path: Path) -> Any:
         raise ValueError(f"{path}: not a readable model file ({type(err).__name__}: {err})") from None
 
 
-def load_model(path: str | Path, kind: str) -> tuple[dict[str, Any], dict[str, torch.Tensor], dict[str, Any]]:
-    """Read and verify a model file of ``kind``: (settings, weights, info)."""
+def load_model(path: str | Path, kind: str, with_gate: bool = False) -> tuple:
+    """Read and verify a model file of ``kind``: (settings, weights, info), and with ``with_gate`` its
+    gate's stored form (None for a file without one, and for every version-2 file)."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"model file {path} does not exist")
@@ -104,8 +115,8 @@ def load_model(path: str | Path, kind: str) -> tuple[dict[str, Any], dict[str, t
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise ValueError(f"{path}: not a {FORMAT} file")
     version = payload.get("format_version")
-    if version != FORMAT_VERSION:
-        raise ValueError(f"{path}: format_version {version!r} is not supported (expected {FORMAT_VERSION})")
+    if version not in READABLE_VERSIONS:
+        raise ValueError(f"{path}: format_version {version!r} is not supported (expected one of {READABLE_VERSIONS})")
     if payload.get("kind") != kind:
         raise ValueError(f"{path}: holds a {payload.get('kind')!r} model, expected {kind!r}")
     config, state, info = payload.get("config"), payload.get("state_dict"), payload.get("info")
@@ -113,10 +124,13 @@ def load_model(path: str | Path, kind: str) -> tuple[dict[str, Any], dict[str, t
         raise ValueError(f"{path}: malformed model file (config, state_dict and info must be dicts)")
     if not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise ValueError(f"{path}: malformed model file (state_dict holds non-tensors)")
-    if payload.get("checksum") != checksum(kind, config, state, info):
+    gate = payload.get("gate") if version >= 3 else None
+    if gate is not None and not isinstance(gate, dict):
+        raise ValueError(f"{path}: malformed model file (gate must be a dict or None)")
+    if payload.get("checksum") != checksum(kind, config, state, info, gate):
         raise ValueError(f"{path}: checksum mismatch: the contents disagree with their stored checksum")
     check_finite(state, path)
-    return config, state, info
+    return (config, state, info, gate) if with_gate else (config, state, info)
 
 
 def check_finite(state: dict[str, torch.Tensor], path: str | Path) -> None:
