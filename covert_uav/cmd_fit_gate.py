@@ -53,11 +53,13 @@ def fit_gate_cmd(args: argparse.Namespace) -> int:
     model.set_gate(gate).save(args.out)
     report_path = args.report or args.out.with_suffix(".json")
     atomic_write(report_path, lambda fh: fh.write(json.dumps({"command": command, **report}, indent=1).encode()))
-    members = list(report["ungated"]["ratios"])
-    rows = [("ungated", report["ungated"]["ratios"])] + [
-        (f"h{c['candidate']['hidden']} x{c['candidate']['exact_weight']:g}", c["ratios"]) for c in report["candidates"]]
+    members = list(report["ungated"]["rmse_m"])
+    rows = [("ungated", report["ungated"]["rmse_m"])] + [
+        (f"h{c['candidate']['hidden']} x{c['candidate']['exact_weight']:g}", c["rmse_m"]) for c in report["candidates"]]
+    print("validation, step 80: RMSE over constant turn's (where constant turn's is under 1 m: the RMSE in m)")
     print("| candidate | " + " | ".join(members) + " |")
     for name, r in rows:
-        print(f"| {name} | " + " | ".join(f"{r[m]:.3f}" for m in members) + " |")
+        print(f"| {name} | " + " | ".join(f"{r[m][0]:.2f} m" if r[m][1] < 1.0 else f"{r[m][0] / r[m][1]:.3f}"
+                                           for m in members) + " |")
     print(f"chosen: {report['chosen'] or 'ungated'}; wrote {args.out} and {report_path}")
     return 0

@@ -154,8 +154,11 @@ def test_the_fit_finds_a_known_gate_and_the_selection_rule_keeps_the_tolerance()
     assert g[feats[:, 0] > 0.5].max() < 0.1 and g[feats[:, 0] < -0.5].min() > 0.9
     r = member_ratios(terms, g)
     assert r["exact"] < member_ratios(terms, None)["exact"]
-    assert selection_key({"a": 0.9, "b": 1.01}) < selection_key({"a": 0.8, "b": 1.03})  # within the tolerance first
-    assert selection_key({"a": 0.8, "b": 1.0}) < selection_key({"a": 0.9, "b": 1.0})
+    # (RMSE, constant turn's RMSE) per member: within the tolerance first; 1 m passes where constant turn is exact
+    assert selection_key({"a": (90.0, 100.0), "b": (101.0, 100.0)}) < selection_key({"a": (80.0, 100.0), "b": (103.0, 100.0)})
+    assert selection_key({"a": (80.0, 100.0), "b": (0.9, 0.01)})[0] == 0
+    assert selection_key({"a": (80.0, 100.0), "b": (1.1, 0.01)})[0] == 1
+    assert selection_key({"a": (80.0, 100.0), "b": (0.5, 0.01)}) < selection_key({"a": (90.0, 100.0), "b": (0.5, 0.01)})
     assert fit_gate(terms, GateCandidate(hidden=0, l2=1e-6)).to_dict() == gate.to_dict()  # deterministic
     torch.manual_seed(123)  # the fit does not read torch's global generator
     assert fit_gate(terms, GateCandidate(hidden=0, l2=1e-6)).to_dict() == gate.to_dict()

@@ -28,17 +28,13 @@ from typing import Any
 
 import numpy as np
 
-from predictors.learned.features import STATE_FEATURES, wrap
+from predictors.learned.features import STATE_FEATURES
 
 #: the gate's inputs, in order: computed from the track (all models) ...
 TRACK_FEATURES = ("turn", "turn_spread", "turn_change", "speed_spread", "nearest")
 #: ... and from the tracker features (models fed by the tracker, ``state_features`` > 0)
 STATE_GATE_FEATURES = ("turn_std", "position_std", "noise_std", "turn_change_since", "first_instant")
 GATE_FORMAT = "covert-uav-correction-gate-v1"
-
-
-def _log(x: np.ndarray, floor: float) -> np.ndarray:
-    return np.log10(np.maximum(x, floor))
 
 
 def gate_features(tracks: np.ndarray, state: np.ndarray | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
@@ -48,22 +44,35 @@ def gate_features(tracks: np.ndarray, state: np.ndarray | None = None) -> tuple[
     (floored at 1e-5, + 3), log10 of the nearest other UAV's distance / 100 m (in [-1, 2]); with
     ``state`` (B, L, STATE_FEATURES), the tracker features as they are, but the turn change's
     magnitude (its sign says nothing about steadiness)."""
-    disp = np.diff(tracks, axis=1)  # (B, H-1, L, 3)
-    inc = wrap(np.diff(np.arctan2(disp[..., 1], disp[..., 0]), axis=1))  # (B, H-2, L)
-    step = np.hypot(disp[..., 0], disp[..., 1])
-    rel = tracks[:, -1, None, :, :2] - tracks[:, -1, :, None, :2]  # (B, L, L, 2)
-    dist = np.sqrt((rel**2).sum(-1))
+    d = np.diff(tracks[..., :2], axis=1).astype(np.float32)  # (B, H-1, L, 2), differences in float64 first
+    dx, dy = d[..., 0], d[..., 1]
+    a, b = slice(None, -1), slice(1, None)
+    inc = np.arctan2(dx[:, a] * dy[:, b] - dy[:, a] * dx[:, b], dx[:, a] * dx[:, b] + dy[:, a] * dy[:, b])  # (B, H-2, L)
+    step = np.sqrt(dx * dx + dy * dy)
+    n_inc, n_step = inc.shape[1], step.shape[1]
+    mean_inc = inc.sum(1) / n_inc
+    mean_step = step.sum(1) / n_step
+    dev_inc = inc - mean_inc[:, None]  # two passes: a one-pass variance cancels in float32
+    dev_step = step - mean_step[:, None]
+    raw = np.stack([np.sqrt((dev_inc * dev_inc).sum(1) / n_inc), np.abs(np.diff(inc, axis=1)).sum(1) / (n_inc - 1),
+                    np.sqrt((dev_step * dev_step).sum(1) / n_step) / np.maximum(mean_step, 1e-6)], -1)  # (B, L, 3)
+    logs = np.log10(np.maximum(raw, np.float32(1e-5))) + np.float32(3.0)
     L = tracks.shape[2]
-    dist[:, np.arange(L), np.arange(L)] = np.inf
-    nearest = np.clip(_log(dist.min(-1) / 100.0, 0.1), -1.0, 2.0) if L > 1 else np.full(tracks.shape[:1] + (1,), 2.0)
-    cols = [np.abs(inc.mean(1)) * 10.0, _log(inc.std(1), 1e-5) + 3.0, _log(np.abs(np.diff(inc, axis=1)).mean(1), 1e-5) + 3.0,
-            _log(step.std(1) / np.maximum(step.mean(1), 1e-6), 1e-5) + 3.0, nearest]
+    if L > 1:
+        last = tracks[:, -1, :, :2]
+        rel = last[:, None] - last[:, :, None]  # (B, L, L, 2)
+        dist2 = (rel * rel).sum(-1)
+        dist2[:, np.arange(L), np.arange(L)] = np.inf
+        nearest = np.clip(0.5 * np.log10(np.maximum(dist2.min(-1), 100.0)) - 2.0, -1.0, 2.0)
+    else:
+        nearest = np.full(tracks.shape[:1] + (1,), 2.0)
+    cols = [np.abs(mean_inc) * np.float32(10.0), logs[..., 0], logs[..., 1], logs[..., 2], nearest.astype(np.float32)]
     names = TRACK_FEATURES
     if state is not None:
         s = np.asarray(state, dtype=np.float32)
         cols += [s[..., 0], s[..., 1], s[..., 2], np.abs(s[..., 3]), s[..., 4]]
         names = names + STATE_GATE_FEATURES
-    return np.stack(cols, -1).astype(np.float32), names
+    return np.stack(cols, -1).astype(np.float32, copy=False), names
 
 
 @dataclass(frozen=True)

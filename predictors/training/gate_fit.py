@@ -20,8 +20,9 @@ share of the family.
 one-tanh-layer gate, exact_weight 1 to 64) on the training split and chooses on
 the validation split by :func:`selection_key`, the issue's own rule: among the
 candidates (and the ungated model) whose RMSE at step 80 is at most
-``TOLERANCE`` x constant turn's on every member, the one with the best mean log
-ratio over members; if there is none, the one whose worst member is best.
+``TOLERANCE`` x constant turn's, or at most ``ABS_TOLERANCE_M``, on every member,
+the one with the best mean log ratio over members (both RMSEs plus
+``ABS_TOLERANCE_M``); if there is none, the one whose worst member is best.
 """
 
 from __future__ import annotations
@@ -42,8 +43,13 @@ from predictors.training.trainer import TrainConfig, make_batches, norm_keys, ta
 
 #: the step the selection scores (the issue's horizon)
 SCORE_STEP = 80
-#: a member whose val RMSE ratio to constant turn at SCORE_STEP exceeds this rules a candidate out
+#: a member whose val RMSE ratio to constant turn at SCORE_STEP exceeds this, and whose RMSE there exceeds
+#: ABS_TOLERANCE_M, rules a candidate out
 TOLERANCE = 1.02
+#: metres: below this RMSE at SCORE_STEP a member passes whatever its ratio (where constant turn is exact
+#: on clean tracks its own error is centimetres, and a ratio says nothing); also the floor added to both
+#: RMSEs of the ratio the selection averages
+ABS_TOLERANCE_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -148,24 +154,31 @@ def fit_gate(terms: GateTerms, candidate: GateCandidate, exact: tuple[str, ...] 
                           {"candidate": dataclasses.asdict(candidate)})
 
 
-def member_ratios(terms: GateTerms, g: np.ndarray | None) -> dict[str, float]:
-    """Per member, the RMSE at step ``SCORE_STEP`` of the gated forecast (g None: ungated, g = 1) over constant turn's."""
+def member_rmse(terms: GateTerms, g: np.ndarray | None) -> dict[str, tuple[float, float]]:
+    """Per member, (RMSE at step ``SCORE_STEP`` of the gated forecast (g None: ungated, g = 1), constant turn's), m."""
     g = np.ones(len(terms.c2)) if g is None else np.asarray(g, dtype=np.float64)
     err = g * g * terms.c2 - 2 * g * terms.ct + terms.t2
     out = {}
     for m in sorted(set(terms.member.tolist())):
         sel = terms.member == m
-        out[m] = math.sqrt(max(err[sel].sum(), 0.0) / max(terms.t2[sel].sum(), 1e-12))
+        out[m] = (math.sqrt(max(err[sel].mean(), 0.0)), math.sqrt(terms.t2[sel].mean()))
     return out
 
 
-def selection_key(ratios: dict[str, float]) -> tuple[int, float]:
-    """Sort key (lower is better): (0, mean log ratio) if every member's ratio is at most ``TOLERANCE``,
-    else (1, the worst ratio)."""
-    r = np.array(list(ratios.values()))
-    if (r <= TOLERANCE).all():
-        return (0, float(np.log(np.maximum(r, 1e-9)).mean()))
-    return (1, float(r.max()))
+def member_ratios(terms: GateTerms, g: np.ndarray | None) -> dict[str, float]:
+    """Per member, the RMSE at step ``SCORE_STEP`` of the gated forecast (g None: ungated) over constant turn's."""
+    return {m: f / max(ct, 1e-12) for m, (f, ct) in member_rmse(terms, g).items()}
+
+
+def selection_key(rmse: dict[str, tuple[float, float]]) -> tuple[int, float]:
+    """Sort key (lower is better) of per-member (RMSE, constant turn's RMSE): (0, mean log of
+    (RMSE + ABS_TOLERANCE_M) / (constant turn's + ABS_TOLERANCE_M)) if every member is within
+    ``TOLERANCE`` x constant turn or ``ABS_TOLERANCE_M``, else (1, the worst excess ratio)."""
+    f, ct = (np.array([v[i] for v in rmse.values()]) for i in (0, 1))
+    ok = (f <= TOLERANCE * ct) | (f <= ABS_TOLERANCE_M)
+    if ok.all():
+        return (0, float(np.log((f + ABS_TOLERANCE_M) / (ct + ABS_TOLERANCE_M)).mean()))
+    return (1, float(np.max(np.where(ok, 0.0, f / np.maximum(ct, 1e-12)))))
 
 
 def gate_value(gate: CorrectionGate, terms: GateTerms) -> np.ndarray:
@@ -188,19 +201,20 @@ def fit_gate_for(predictor: LearnedPredictor, splits: dict[str, Split], train_co
     weight = make_batches(splits["train"], members, predictor.config.residual_scale_m, train_config).weight
     train = gate_terms(predictor, splits["train"], weight, members, train_config, steps)
     val = gate_terms(predictor, splits["val"], weight, members, train_config, steps)
-    ratios = member_ratios(val, None)
-    report: dict[str, Any] = {"exact_members": list(exact), "steps": steps,
-                              "ungated": {"key": list(selection_key(ratios)), "ratios": ratios}, "candidates": []}
-    progress(f"ungated: val key {selection_key(ratios)}")
-    best, best_key = None, selection_key(ratios)
+    rmse = member_rmse(val, None)
+    report: dict[str, Any] = {"exact_members": list(exact), "steps": steps, "candidates": [],
+                              "ungated": {"key": list(selection_key(rmse)), "ratios": member_ratios(val, None), "rmse_m": rmse}}
+    progress(f"ungated: val key {selection_key(rmse)}")
+    best, best_key = None, selection_key(rmse)
     for c in candidates:
         gate = fit_gate(train, c, exact)
         g = gate_value(gate, val)
-        r = member_ratios(val, g)
-        key = selection_key(r)
+        rmse = member_rmse(val, g)
+        key = selection_key(rmse)
         mean_g = {m: float(g[val.member == m].mean()) for m in sorted(set(val.member.tolist()))}
-        report["candidates"].append({"candidate": dataclasses.asdict(c), "key": list(key), "ratios": r, "mean_gate": mean_g})
-        progress(f"{c}: val key {key}, worst member {max(r.values()):.3f}")
+        report["candidates"].append({"candidate": dataclasses.asdict(c), "key": list(key), "ratios": member_ratios(val, g),
+                                     "rmse_m": rmse, "mean_gate": mean_g})
+        progress(f"{c}: val key {key}")
         if key < best_key:
             best, best_key = gate, key
     if best is not None:
