@@ -159,6 +159,8 @@ def test_the_fit_finds_a_known_gate_and_the_selection_rule_keeps_the_tolerance()
     assert selection_key({"a": (80.0, 100.0), "b": (0.9, 0.01)})[0] == 0
     assert selection_key({"a": (80.0, 100.0), "b": (1.1, 0.01)})[0] == 1
     assert selection_key({"a": (80.0, 100.0), "b": (0.5, 0.01)}) < selection_key({"a": (90.0, 100.0), "b": (0.5, 0.01)})
+    # a member no option brings within the tolerance does not decide
+    assert selection_key({"a": (80.0, 100.0), "b": (1.5, 1.0)}, decide={"a"}) < selection_key({"a": (90.0, 100.0), "b": (1.4, 1.0)}, decide={"a"})
     assert fit_gate(terms, GateCandidate(hidden=0, l2=1e-6)).to_dict() == gate.to_dict()  # deterministic
     torch.manual_seed(123)  # the fit does not read torch's global generator
     assert fit_gate(terms, GateCandidate(hidden=0, l2=1e-6)).to_dict() == gate.to_dict()

@@ -20,9 +20,10 @@ share of the family.
 one-tanh-layer gate, exact_weight 1 to 64) on the training split and chooses on
 the validation split by :func:`selection_key`, the issue's own rule: among the
 candidates (and the ungated model) whose RMSE at step 80 is at most
-``TOLERANCE`` x constant turn's, or at most ``ABS_TOLERANCE_M``, on every member,
-the one with the best mean log ratio over members (both RMSEs plus
-``ABS_TOLERANCE_M``); if there is none, the one whose worst member is best.
+``TOLERANCE`` x constant turn's, or at most ``ABS_TOLERANCE_M``, on every member
+that at least one of them brings within it, the one with the best mean log ratio
+over members (both RMSEs plus ``ABS_TOLERANCE_M``): a member no candidate brings
+within the tolerance (no gate can mend it) does not decide.
 """
 
 from __future__ import annotations
@@ -170,12 +171,18 @@ def member_ratios(terms: GateTerms, g: np.ndarray | None) -> dict[str, float]:
     return {m: f / max(ct, 1e-12) for m, (f, ct) in member_rmse(terms, g).items()}
 
 
-def selection_key(rmse: dict[str, tuple[float, float]]) -> tuple[int, float]:
+def within_tolerance(rmse: dict[str, tuple[float, float]]) -> dict[str, bool]:
+    """Per member, whether its RMSE is within ``TOLERANCE`` x constant turn's or ``ABS_TOLERANCE_M``."""
+    return {m: f <= TOLERANCE * ct or f <= ABS_TOLERANCE_M for m, (f, ct) in rmse.items()}
+
+
+def selection_key(rmse: dict[str, tuple[float, float]], decide: set[str] | None = None) -> tuple[int, float]:
     """Sort key (lower is better) of per-member (RMSE, constant turn's RMSE): (0, mean log of
-    (RMSE + ABS_TOLERANCE_M) / (constant turn's + ABS_TOLERANCE_M)) if every member is within
-    ``TOLERANCE`` x constant turn or ``ABS_TOLERANCE_M``, else (1, the worst excess ratio)."""
+    (RMSE + ABS_TOLERANCE_M) / (constant turn's + ABS_TOLERANCE_M)) if every member of ``decide``
+    (None: all) is within the tolerance (:func:`within_tolerance`), else (1, the worst excess ratio
+    among them)."""
     f, ct = (np.array([v[i] for v in rmse.values()]) for i in (0, 1))
-    ok = (f <= TOLERANCE * ct) | (f <= ABS_TOLERANCE_M)
+    ok = np.array(list(within_tolerance(rmse).values())) | ~np.isin(list(rmse), list(rmse if decide is None else decide))
     if ok.all():
         return (0, float(np.log((f + ABS_TOLERANCE_M) / (ct + ABS_TOLERANCE_M)).mean()))
     return (1, float(np.max(np.where(ok, 0.0, f / np.maximum(ct, 1e-12)))))
@@ -201,21 +208,27 @@ def fit_gate_for(predictor: LearnedPredictor, splits: dict[str, Split], train_co
     weight = make_batches(splits["train"], members, predictor.config.residual_scale_m, train_config).weight
     train = gate_terms(predictor, splits["train"], weight, members, train_config, steps)
     val = gate_terms(predictor, splits["val"], weight, members, train_config, steps)
-    rmse = member_rmse(val, None)
-    report: dict[str, Any] = {"exact_members": list(exact), "steps": steps, "candidates": [],
-                              "ungated": {"key": list(selection_key(rmse)), "ratios": member_ratios(val, None), "rmse_m": rmse}}
-    progress(f"ungated: val key {selection_key(rmse)}")
-    best, best_key = None, selection_key(rmse)
+    options: list[tuple[GateCandidate | None, CorrectionGate | None, np.ndarray | None]] = [(None, None, None)]
     for c in candidates:
         gate = fit_gate(train, c, exact)
-        g = gate_value(gate, val)
-        rmse = member_rmse(val, g)
-        key = selection_key(rmse)
-        mean_g = {m: float(g[val.member == m].mean()) for m in sorted(set(val.member.tolist()))}
-        report["candidates"].append({"candidate": dataclasses.asdict(c), "key": list(key), "ratios": member_ratios(val, g),
-                                     "rmse_m": rmse, "mean_gate": mean_g})
-        progress(f"{c}: val key {key}")
-        if key < best_key:
+        options.append((c, gate, gate_value(gate, val)))
+    rmse = {id(o): member_rmse(val, o[2]) for o in options}
+    # the members that at least one option brings within the tolerance decide
+    decide = {m for r in rmse.values() for m, ok in within_tolerance(r).items() if ok}
+    report: dict[str, Any] = {"exact_members": list(exact), "steps": steps, "deciding_members": sorted(decide), "candidates": []}
+    best, best_key = None, None
+    for o in options:
+        c, gate, g = o
+        key = selection_key(rmse[id(o)], decide)
+        row = {"key": list(key), "ratios": member_ratios(val, g), "rmse_m": rmse[id(o)]}
+        if c is None:
+            report["ungated"] = row
+        else:
+            row = {"candidate": dataclasses.asdict(c), **row,
+                   "mean_gate": {m: float(g[val.member == m].mean()) for m in sorted(set(val.member.tolist()))}}
+            report["candidates"].append(row)
+        progress(f"{c or 'ungated'}: val key {key}")
+        if best_key is None or key < best_key:
             best, best_key = gate, key
     if best is not None:
         chosen = next(x for x in report["candidates"] if x["candidate"] == best.info["candidate"])
