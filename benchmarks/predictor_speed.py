@@ -8,6 +8,7 @@ reference (``x constant_turn``: the predictor's throughput over constant turn's)
 
     python benchmarks/predictor_speed.py                       # all predictors, 4 and 8 UAVs
     python benchmarks/predictor_speed.py --uavs 4,8 --json speed.json gkae kae
+    python benchmarks/predictor_speed.py --uavs 4 --ungated gkae      # also the gated models without their gate
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ class Args:
     batch_repeats: int = 9  # batched calls timed (median reported)
     uavs: tuple[int, ...] = (4, 8)  # swarm sizes (flocking preset with num_uavs = L)
     json: str = ""  # also write the rows to this JSON file
+    ungated: bool = False  # also time each gated learned model with its gate off ("NAME (ungated)")
 
 
 def parse(argv: list[str] | None = None) -> Args:
@@ -48,9 +50,10 @@ def parse(argv: list[str] | None = None) -> Args:
     p.add_argument("--batch-repeats", type=int, default=d.batch_repeats)
     p.add_argument("--uavs", default="4,8", help="comma-separated swarm sizes (default 4,8)")
     p.add_argument("--json", default="", help="also write the rows to this JSON file")
+    p.add_argument("--ungated", action="store_true", help="also time each gated learned model with its gate off")
     a = p.parse_args(argv)
     uavs = tuple(int(x) for x in a.uavs.split(",") if x.strip())
-    return Args(tuple(a.names), a.horizon, a.repeats, a.batch, a.batch_repeats, uavs, a.json)
+    return Args(tuple(a.names), a.horizon, a.repeats, a.batch, a.batch_repeats, uavs, a.json, a.ungated)
 
 
 def median_cpu_seconds(fn, repeats: int) -> float:
@@ -83,6 +86,16 @@ def main(argv: list[str] | None = None) -> list[dict]:
             loaded[name] = predictors.get(name)
         except (ValueError, FileNotFoundError, ImportError) as err:
             print(f"{name:<20} unavailable: {err}")
+            continue
+        inner = getattr(loaded[name], "inner", loaded[name])
+        if args.ungated and getattr(inner, "gate", None) is not None:
+            import copy
+
+            off = copy.copy(inner).set_gate(None)  # shares the network; only the gate differs
+            if inner is not loaded[name]:  # NAME+tracker: the same tracker adapter around it
+                wrapper = copy.copy(loaded[name])
+                wrapper.inner, off = off, wrapper
+            loaded[f"{name} (ungated)"] = off
     rows = []
     load_before = os.getloadavg()[0]
     print(f"{'predictor':<20} {'L':>3} {'one forecast (CPU ms)':>22} {'batched (forecasts/CPU-s)':>26} {'x ' + REFERENCE:>16}")

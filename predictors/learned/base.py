@@ -225,6 +225,8 @@ class LearnedPredictor(Predictor):
 
     def _predict_batch(self, tracks: np.ndarray, horizon: int, state: np.ndarray | None = None) -> np.ndarray:
         out = np.empty((len(tracks), horizon, tracks.shape[2], 3))
+        with np.errstate(all="ignore"):  # non-finite tracks are refused below
+            gate = None if self.gate is None else self.gate(tracks, state)[:, None, :, None]  # one call per batch
         for i in range(0, len(tracks), CHUNK):
             part = tracks[i : i + CHUNK]
             extra = None if state is None else state[i : i + CHUNK]
@@ -233,8 +235,11 @@ class LearnedPredictor(Predictor):
                 bad = [k for k, v in feats.items() if not np.isfinite(v).all()]
                 if not bad:
                     corr = self.net.forecast(feats, horizon)
-                    if self.gate is not None:
-                        corr = corr * self.gate(part, extra)[:, None, :, None]
+                    if gate is not None:  # in place: the net's layout (often a transposed view) is kept
+                        corr = np.asarray(corr)
+                        if not corr.flags.writeable:
+                            corr = corr.copy()
+                        corr *= gate[i : i + CHUNK]
                     corrected_forecast(part, corr, self.config.residual_scale_m, out=out[i : i + CHUNK])
             if bad or not np.isfinite(out[i : i + CHUNK]).all():
                 raise ValueError(

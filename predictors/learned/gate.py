@@ -23,6 +23,7 @@ forecast keeps the network's equivariances.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,7 +38,45 @@ STATE_GATE_FEATURES = ("turn_std", "position_std", "noise_std", "turn_change_sin
 GATE_FORMAT = "covert-uav-correction-gate-v1"
 
 
-def gate_features(tracks: np.ndarray, state: np.ndarray | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
+#: "numba": the track features from :mod:`predictors.learned._gate_kernel` (numpy where numba is missing)
+BACKEND = "numba"
+_kernel: list = []
+
+
+def _compiled():
+    """The compiled kernel, or None where numba cannot be imported (the numpy reference runs)."""
+    if not _kernel:
+        try:
+            from predictors.learned._gate_kernel import track_features
+
+            _kernel.append(track_features)
+        except ImportError:
+            _kernel.append(None)
+    return _kernel[0]
+
+
+def gate_features(tracks: np.ndarray, state: np.ndarray | None = None, backend: str | None = None
+                  ) -> tuple[np.ndarray, tuple[str, ...]]:
+    """:func:`gate_features_numpy`, with the track part compiled (``backend`` "numba", None: :data:`BACKEND`)."""
+    kernel = _compiled() if (backend or BACKEND) == "numba" and tracks.shape[1] >= 4 else None
+    if kernel is None:
+        return gate_features_numpy(tracks, state)
+    n = len(TRACK_FEATURES) + (0 if state is None else len(STATE_GATE_FEATURES))
+    out = np.empty(tracks.shape[:1] + tracks.shape[2:3] + (n,), np.float32)
+    track_part = np.empty(tracks.shape[:1] + tracks.shape[2:3] + (len(TRACK_FEATURES),), np.float32)
+    kernel(np.ascontiguousarray(tracks, dtype=np.float64), track_part)
+    out[..., : len(TRACK_FEATURES)] = track_part
+    names = TRACK_FEATURES
+    if state is not None:
+        s = np.asarray(state, dtype=np.float32)
+        out[..., 5:8] = s[..., :3]
+        np.abs(s[..., 3], out=out[..., 8])
+        out[..., 9] = s[..., 4]
+        names = names + STATE_GATE_FEATURES
+    return out, names
+
+
+def gate_features_numpy(tracks: np.ndarray, state: np.ndarray | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
     """Per UAV, (B, L, F) float32 and their names: from ``tracks`` (B, H, L, 3) m (H >= 4), |mean
     heading increment| x 10, log10 of the spread (std) and of the mean absolute change of the heading
     increments (rad/step, floored at 1e-5, + 3), log10 of the relative spread of the step lengths
@@ -117,13 +156,32 @@ class CorrectionGate:
                 np.tanh(y, out=y)
         return y[..., 0]
 
+    @functools.cached_property
+    def _folded(self) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+        """``layers`` with the standardisation folded into the first (inference: one pass less)."""
+        (W, b), rest = self.layers[0], self.layers[1:]
+        inv = (1.0 / self.scale.astype(np.float64))[:, None]
+        W1 = (W.astype(np.float64) * inv).astype(np.float32)
+        b1 = (b.astype(np.float64) - (self.mean.astype(np.float64)[:, None] * inv * W.astype(np.float64)).sum(0)).astype(np.float32)
+        return ((W1, b1),) + tuple(rest)
+
     def __call__(self, tracks: np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
         """g (B, L) in [0, 1] for tracks (B, H, L, 3) and, for a gate that reads them, tracker features."""
         if self.reads_state and state is None:
             raise ValueError("this gate reads tracker features: state (B, L, STATE_FEATURES) is needed")
-        feats, _ = gate_features(tracks, state if self.reads_state else None)
+        y, _ = gate_features(tracks, state if self.reads_state else None)
+        layers = self._folded
+        for i, (W, b) in enumerate(layers):
+            y = y @ W
+            y += b
+            if i < len(layers) - 1:
+                np.tanh(y, out=y)
+        y = y[..., 0]
         with np.errstate(over="ignore"):
-            return (1.0 / (1.0 + np.exp(-self.logit(feats)))).astype(np.float32)
+            np.negative(y, out=y)
+            np.exp(y, out=y)
+            y += np.float32(1.0)
+            return np.reciprocal(y, out=y)
 
     # -- stored form (plain lists: covered by the model file's checksum) ------
 
