@@ -172,3 +172,37 @@ def test_the_shipped_gated_models_say_how_their_gate_was_fitted(name):
     inner = getattr(p, "inner", p)
     assert inner.gate is not None and "fit-gate" in inner.gate.info["command"]
     assert inner.gate.reads_state == name.endswith("+tracker")
+
+
+def test_fit_gate_for_runs_end_to_end_on_a_tiny_data_set_and_its_gate_round_trips(tmp_path):
+    from predictors.training.datasets import DatasetConfig, Split, fly_split
+    from predictors.training.gate_fit import CANDIDATES, fit_gate_for
+    from predictors.training.trainer import TrainConfig
+
+    cfg = DatasetConfig(members=("circles", "leader"), train_flights=2, val_flights=1, test_flights=1,
+                        flight_steps=120, min_uavs=3, max_uavs=3, stride=30)
+    splits = {s: Split(fly_split(cfg, s), 10, 20, 30, {m: {"constant_turn_exact": m == "circles"} for m in cfg.members})
+              for s in ("train", "val")}
+    p = model("gkae")
+    lines = []
+    gate, report = fit_gate_for(p, splits, TrainConfig(pred_steps=20), candidates=CANDIDATES[:3], progress=lines.append)
+    assert len(report["candidates"]) == 3 and len(lines) == 4 and report["exact_members"] == ["circles"]
+    assert set(report["ungated"]["ratios"]) == {"circles", "leader"}
+    if gate is not None:  # an untrained net's correction only costs: a gate must lower circles' error
+        assert report["ungated"]["rmse_m"]["circles"][0] > gate.info["val_ratios_80"]["circles"] * report["ungated"]["rmse_m"]["circles"][1]
+        p.set_gate(gate).save(tmp_path / "g.pt")
+        assert GKAEPredictor.load(tmp_path / "g.pt").gate.to_dict() == gate.to_dict()
+    again, _ = fit_gate_for(model("gkae"), splits, TrainConfig(pred_steps=20), candidates=CANDIDATES[:3], progress=lines.append)
+    assert (gate is None) == (again is None) and (gate is None or again.to_dict() == gate.to_dict())  # deterministic
+
+
+def test_the_compiled_gate_features_equal_the_numpy_reference(flights):
+    from predictors.learned.gate import gate_features_numpy
+
+    rng = np.random.default_rng(2)
+    noisy = flights + rng.normal(0.0, 0.5, flights.shape)
+    for tracks, state in ((flights, None), (noisy, state_for(flights)), (flights[:, :, :1], None)):
+        a, na = gate_features(tracks, state, backend="numba")
+        b, nb = gate_features_numpy(tracks, state)
+        assert na == nb
+        np.testing.assert_allclose(a, b, atol=2e-5)
