@@ -82,8 +82,27 @@ def test_update_replaces_only_the_named_rows_of_a_table_calibrated_alike():
 
     old = {"format_version": 1, "split": "val", "flights": 4, "steps": 10, "coverages": [0.9], "noise_levels_m": [0.0],
            "motions": {"paper/4": {}}, "radii": {"a": {"paper/4": 1}, "b": {"paper/4": 2}}}
-    new = {**old, "radii": {"b": {"paper/4": 3}}}
+    new = {**old, "radii": {"b": {"paper/4": 3}}, "model_sha256": {"b": "new"}}
     assert update_table(old, new)["radii"] == {"a": {"paper/4": 1}, "b": {"paper/4": 3}}
+    assert update_table({**old, "model_sha256": {"a": "x", "b": "old"}}, new)["model_sha256"] == {"a": "x", "b": "new"}
     assert old["radii"]["b"] == {"paper/4": 2}  # the old table is not changed
     with pytest.raises(ValueError, match=r"calibrated differently: \['flights'\]"):
         update_table(old, {**new, "flights": 5})
+
+
+def test_the_shipped_table_was_built_with_the_shipped_model_files():
+    """A learned model retrained or re-gated without recalibrating its rows would give radii of
+    another model: every row of a predictor with a model file records that file's SHA-256."""
+    import hashlib
+
+    from predictors.evaluation.radius_cache import model_file
+    from predictors.tracking.radii import load_table
+
+    table = load_table()
+    learned = [name for name in table["radii"] if model_file(name, None) is not None]
+    assert {"gkae", "gkae+tracker", "kae+tracker", "dmd"} <= set(learned)
+    for name in learned:
+        digest = hashlib.sha256(model_file(name, None).read_bytes()).hexdigest()
+        assert table.get("model_sha256", {}).get(name) == digest, (
+            f"{name}: the shipped radii were not calibrated with {model_file(name, None).name}; run "
+            f"python -m predictors.evaluation.calibration --predictors {name} --update")

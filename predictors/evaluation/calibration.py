@@ -16,6 +16,8 @@ config itself, so any config with a calibrated motion gets its radii. Noise
 levels between the calibrated ones use the next larger level (conservative).
 Rebuild it with ``python -m predictors.evaluation.calibration`` (a few minutes, one core);
 ``--predictors A,B --update`` recalibrates only those rows of the shipped table (after retraining a model).
+The table records the SHA-256 of each learned predictor's model file (``model_sha256``), so a
+model file changed without recalibrating is caught (``tests/test_calibration.py``).
 """
 
 from __future__ import annotations
@@ -52,6 +54,20 @@ def conformal_radius(scores: np.ndarray, coverage: float) -> np.ndarray:
     if rank > n:
         raise ValueError(f"{n} calibration scores are too few for coverage {coverage}: need at least {math.ceil(coverage / (1 - coverage))}")
     return np.sort(scores, axis=0)[rank - 1]
+
+
+def model_digests(names: Sequence[str]) -> dict[str, str]:
+    """SHA-256 of the model file each of ``names`` loads (the learned ones; the others have none)."""
+    import hashlib
+
+    from predictors.evaluation.radius_cache import model_file
+
+    out = {}
+    for name in names:
+        file = model_file(name, None)
+        if file is not None:
+            out[name] = hashlib.sha256(Path(file).read_bytes()).hexdigest()
+    return out
 
 
 def make_predictor(name: str):
@@ -111,6 +127,7 @@ def calibrate(
         "coverages": coverages,
         "noise_levels_m": levels,
         "motions": {m: info for m, info in motions.items()},
+        "model_sha256": model_digests(names),
         "radii": entries,
     }
 
@@ -136,7 +153,8 @@ def update_table(old: dict[str, Any], new: dict[str, Any]) -> dict[str, Any]:
     if differ:
         raise ValueError(f"the table to update was calibrated differently: {differ} differ "
                          f"(got {[new.get(k) for k in differ]}, the table has {[old.get(k) for k in differ]})")
-    return {**old, "radii": {**old["radii"], **new["radii"]}}
+    return {**old, "model_sha256": {**old.get("model_sha256", {}), **new.get("model_sha256", {})},
+            "radii": {**old["radii"], **new["radii"]}}
 
 
 def main(argv: Sequence[str] | None = None) -> None:
