@@ -31,7 +31,11 @@ from dataclasses import dataclass
 DEFAULT_RUNS = (
     ("sparse_sensing", {}, ("constant_turn", "gkae", "gkae+tracker")),
     ("sparse_sensing", {"sensing_noise_m": 2.0}, ("constant_turn", "gkae+tracker")),
+    ("noisy_tracks", {}, ("constant_turn", "gkae+tracker")),
 )
+#: margin scales of the sweep: up to 4x the calibrated radius, so that every forecaster's sweep
+#: reaches a detection rate of 1% (one that does not is read against silence)
+SCALES = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 
 
 @dataclass(frozen=True)
@@ -43,7 +47,7 @@ class Args:
     steps: int = 0  # 0: the task's own
     json: str = ""
     workers: int = 1  # episode workers (the results do not depend on it)
-    scales: tuple[float, ...] = ()  # margin scales of the sweep; (): covert_uav.frontier.SCALES
+    scales: tuple[float, ...] = SCALES  # margin scales of the sweep
 
 
 def parse(argv: list[str] | None = None) -> Args:
@@ -55,8 +59,8 @@ def parse(argv: list[str] | None = None) -> Args:
     p.add_argument("--steps", type=int, default=0, help="steps per episode (0: the task's own)")
     p.add_argument("--json", default="", help="write the results to this JSON file")
     p.add_argument("--workers", type=int, default=1, help="episode workers (the results do not depend on it)")
-    p.add_argument("--scales", default="", help="comma list of margin scales of the sweep (default: covert_uav.frontier.SCALES); "
-                                                "a sweep that never reaches 1%% detection is read against silence")
+    p.add_argument("--scales", default=",".join(f"{x:g}" for x in SCALES),
+                   help="comma list of margin scales of the sweep; a sweep that never reaches 1%% detection is read against silence")
     a = p.parse_args(argv)
     try:
         scales = tuple(float(x) for x in a.scales.split(",") if x.strip())
@@ -78,7 +82,7 @@ def _value(text: str):
 
 
 def run(task_name: str, overrides: dict, forecasters, episodes: int, steps: int = 0, workers: int = 1,
-        scales: tuple[float, ...] = ()) -> dict:
+        scales: tuple[float, ...] = SCALES) -> dict:
     """One task's frontiers and the comparisons of this script's docstring (JSON-ready)."""
     from covert_uav import frontier, suite
 
@@ -89,7 +93,7 @@ def run(task_name: str, overrides: dict, forecasters, episodes: int, steps: int 
     task = task.replace(name=task.name + suffix, overrides={**task.overrides, **overrides}, episodes=episodes,
                         **({"steps": steps} if steps else {}))
     t0 = time.perf_counter()
-    result = frontier.run_frontier(task, list(forecasters), scales=scales or frontier.SCALES, progress=False, workers=workers)
+    result = frontier.run_frontier(task, list(forecasters), scales=scales, progress=False, workers=workers)
     bound = result.estimate(suite.BOUND, "link_satisfaction")
     links = {f: result.value_at_detection(f) for f in forecasters}
     out = {"task": task.name, "base_task": task_name, "set": overrides, "episodes": episodes, "steps": task.steps,
