@@ -1,4 +1,4 @@
-"""What an outside user gets from Stable-Baselines3 PPO on a hard preset, and the recipe that works.
+"""What an outside user gets from Stable-Baselines3 PPO on a hard preset, and from recipes on the wrappers.
 
 Trains SB3 PPO on the central env of ``--preset`` (default hard_flocking) for
 ``--timesteps`` env steps with each recipe, then runs the deterministic policy

@@ -99,6 +99,9 @@ FORECAST_SOURCES = {
     "heldout_dropout_1": ("heldout_dropout.json", lambda p: family_sensed_table(p, 1.0),
                           ("eval-family", "--behaviours", "benchmarks/heldout_swarms.py", "--noise-levels", "1",
                            "--dropout", "0.2", "--predictors", HELDOUT_SENSED)),
+    "forecast_control_noisy16": ("forecast_control_noisy16.json", forecast_control_table,
+                                 ("benchmarks/forecast_control.py", "--task", "sparse_sensing", "--set", "sensing_noise_m=2",
+                                  "--forecasters", "constant_turn,gkae+tracker", "--episodes", "16", "--workers", "2")),
     "forecast_control": ("forecast_control.json", forecast_control_table,
                          ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
 }

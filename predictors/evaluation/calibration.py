@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any, Sequence
@@ -56,11 +57,26 @@ def conformal_radius(scores: np.ndarray, coverage: float) -> np.ndarray:
     return np.sort(scores, axis=0)[rank - 1]
 
 
+def model_file(name: str, path: str | Path | None = None) -> Path | None:
+    """The model file predictor ``name`` loads (``path`` if given), None for a predictor without one."""
+    import importlib
+
+    import predictors
+
+    if path is not None:
+        return Path(path)
+    base = name[: -len(predictors.TRACKED_SUFFIX)] if name.endswith(predictors.TRACKED_SUFFIX) else name
+    module_name, cls_name = predictors.REGISTRY[base].split(":")
+    cls = getattr(importlib.import_module(module_name), cls_name)
+    if hasattr(cls, "default_path"):  # a learned model: NAME+tracker loads the tracked model (predictors.get)
+        return cls.default_path(tracked=name.endswith(predictors.TRACKED_SUFFIX) and base in predictors.LEARNED)
+    found = getattr(sys.modules[cls.__module__], "DEFAULT_PATH", None) if hasattr(cls, "load_default") else None
+    return None if found is None else Path(found)
+
+
 def model_digests(names: Sequence[str]) -> dict[str, str]:
     """SHA-256 of the model file each of ``names`` loads (the learned ones; the others have none)."""
     import hashlib
-
-    from predictors.evaluation.radius_cache import model_file
 
     out = {}
     for name in names:

@@ -29,7 +29,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import sys
 from pathlib import Path
 from typing import Any, Callable
 
@@ -40,7 +39,7 @@ from covert_env.validation import check_integer
 
 from predictors.tracking.radii import DEFAULT_COVERAGE, _level_key, check_coverage, error_radius, motion_signature
 
-from .calibration import COVERAGES, RADIUS_SLACK_M, conformal_radius, make_predictor, save_table
+from .calibration import COVERAGES, RADIUS_SLACK_M, conformal_radius, make_predictor, model_file, save_table
 
 #: version of the cache files (a file of another version is recalibrated, not refused)
 CACHE_VERSION = 1
@@ -55,23 +54,6 @@ def cache_dir() -> Path:
         return Path(os.environ["COVERT_UAV_CACHE"])
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "covert-uav"
-
-
-def model_file(name: str, path: str | Path | None = None) -> Path | None:
-    """The model file predictor ``name`` loads (``path`` if given), None for a predictor without one."""
-    import importlib
-
-    import predictors
-
-    if path is not None:
-        return Path(path)
-    base = name[: -len(predictors.TRACKED_SUFFIX)] if name.endswith(predictors.TRACKED_SUFFIX) else name
-    module_name, cls_name = predictors.REGISTRY[base].split(":")
-    cls = getattr(importlib.import_module(module_name), cls_name)
-    if hasattr(cls, "default_path"):  # a learned model: NAME+tracker loads the tracked model (predictors.get)
-        return cls.default_path(tracked=name.endswith(predictors.TRACKED_SUFFIX) and base in predictors.LEARNED)
-    found = getattr(sys.modules[cls.__module__], "DEFAULT_PATH", None) if hasattr(cls, "load_default") else None
-    return None if found is None else Path(found)
 
 
 def signature(name: str, config: ScenarioConfig, model_path: str | Path | None = None,
