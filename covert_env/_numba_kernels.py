@@ -86,23 +86,34 @@ def _select(pairs_t, n, N, C, best, required):
             required[s, i] = best[C, s]
 
 
-@njit("void(float32[:, :, ::1], float32[:, ::1], int64, float32[:, :, ::1], int64, float32[:, :, ::1])", **_OPTIONS)
-def window_thresholds(log_nu, mean_dbm, links_needed, threshold, first, required):
-    n, S, P = log_nu.shape
+#: tau_i(C) runs on this many (sub-env, step) columns at once: long vector loops however short a block
+_SELECT_WIDTH = 64
+
+
+@njit("void(float32[:, :, ::1], float32[:, ::1], int64, float32[:, :, ::1], int64, int64, float32[:, :, ::1])",
+      **_OPTIONS)
+def window_thresholds(log_nu, mean_dbm, links_needed, threshold, first, first_step, required):
+    """As the reference; tau_i(C) of G sub-envs' m steps in one selection (columns b-major)."""
+    n, m, P = log_nu.shape
     N = required.shape[2]
-    block = S  # all steps at once: the longest vector loops (smaller blocks pay more per insertion)
-    pairs_t = np.empty((P, block), dtype=np.float32)
-    best = np.empty((links_needed + 1, block), dtype=np.float32)
-    for b in range(n):
-        for s0 in range(0, S, block):
-            m = min(block, S - s0)
-            for s in range(s0, s0 + m):
+    G = max(1, min(n, _SELECT_WIDTH // m))
+    pairs_t = np.empty((P, G * m), dtype=np.float32)
+    best = np.empty((links_needed + 1, G * m), dtype=np.float32)
+    tau = np.empty((G * m, N), dtype=np.float32)
+    for g0 in range(0, n, G):
+        g = min(G, n - g0)
+        for q in range(g):
+            b = g0 + q
+            for s in range(m):
                 for p in range(P):
                     t = log_nu[b, s, p] * _DB_PER_NEPER + mean_dbm[b, p]
-                    threshold[s, first + b, p] = t
-                    pairs_t[p, s - s0] = t
-            if links_needed > 0:
-                _select(pairs_t, m, N, links_needed, best, required[b, s0 : s0 + m])
+                    threshold[first_step + s, first + b, p] = t
+                    pairs_t[p, q * m + s] = t
+        if links_needed > 0:
+            _select(pairs_t, g * m, N, links_needed, best, tau)
+            for q in range(g):
+                for s in range(m):
+                    required[g0 + q, first_step + s, :] = tau[q * m + s]
 
 
 @njit("void(float32[:, :, ::1], int64, float32[:, :, ::1])", **_OPTIONS)

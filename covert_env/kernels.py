@@ -100,19 +100,20 @@ DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))
 
 
 def window_thresholds(log_nu: np.ndarray, mean_dbm: np.ndarray, links_needed: int, threshold: np.ndarray,
-                      first: int, required: np.ndarray) -> None:
-    """Link thresholds of a window in dBm, ``mean_dbm - 10 log10(nu)`` computed as
-    ``log_nu * DB_PER_NEPER + mean_dbm`` (float32), for the n sub-envs from ``first`` on,
-    into ``threshold[:, first : first + n, :P]`` (step-major, (S, B, P+1)), from ``log_nu``
-    = ln of their fading draws (n, S, P) float32 (overwritten) and their mean thresholds
-    (n, P); and, when ``links_needed > 0``, tau_i(C) (n, S, N) into ``required``."""
-    n, S, P = log_nu.shape
+                      first: int, first_step: int, required: np.ndarray) -> None:
+    """Link thresholds of a block of m window steps in dBm, ``mean_dbm - 10 log10(nu)`` computed
+    as ``log_nu * DB_PER_NEPER + mean_dbm`` (float32), for the n sub-envs from ``first`` on and
+    the steps from ``first_step`` on, into ``threshold[first_step : first_step + m, first : first + n, :P]``
+    (step-major, (S, B, P+1)), from ``log_nu`` = ln of their fading draws (n, m, P) float32
+    (overwritten) and their mean thresholds (n, P); and, when ``links_needed > 0``, tau_i(C)
+    into ``required[:, first_step : first_step + m]`` (``required``: (n, S, N))."""
+    n, m, P = log_nu.shape
     log_nu *= DB_PER_NEPER
     log_nu += mean_dbm[:, None, :]
-    part = threshold[:, first : first + n]
+    part = threshold[first_step : first_step + m, first : first + n]
     part[..., :P] = log_nu.transpose(1, 0, 2)
     if links_needed > 0:
-        required_power(part, links_needed, required)
+        required_power(part, links_needed, required[:, first_step : first_step + m])
 
 
 def required_power(threshold: np.ndarray, links_needed: int, required: np.ndarray) -> None:

@@ -155,7 +155,7 @@ def dense_thresholds(sim: CovertSimulator, out: np.ndarray, divisor: float = 1.0
     """The known link thresholds for step t+1 as (B, N, N) dBm float32 (with ``b``, sub-env
     b's, (1, N, N)), clipped to [DBM_LOW, DBM_HIGH] (the diagonal's +inf is DBM_HIGH) and
     divided by ``divisor``, into ``out``."""
-    known = sim.window.known_by_step
+    known = sim.window.known_buffer  # the row of step t+1 is built
     row = min(sim.t - sim.sensed_at, known.shape[0] - 1)
     kernels.get(sim.backend).dense_pairs(known, row, 0 if b is None else b, _DBM_LOW_F32, _DBM_HIGH_F32,
                                          _F32(divisor), out)
@@ -172,42 +172,57 @@ class CentralObserver:
         self.config = config
         self.warden_feedback = bool(warden_feedback)
         self._window = None
+        self._converted = 0  # rows of the window converted (the simulator builds windows in blocks of steps)
 
-    def _convert(self, sim: CovertSimulator) -> None:
-        """The window's power-independent blocks, in chunks of sub-envs (small temporaries)
-        written into arrays allocated once."""
+    def _convert(self, sim: CovertSimulator, stop: int | None = None) -> None:
+        """The window's power-independent blocks for the rows built but not yet converted (up
+        to ``stop``; None: the built rows), in chunks of sub-envs (small temporaries) written
+        into arrays allocated once."""
         w = sim.window
-        self._window = w
-        B, S, N = w.required_power_dbm.shape
+        if w is not self._window:
+            self._window, self._converted = w, 0
+        lo, hi = self._converted, w.built if stop is None else stop
+        if hi <= lo:
+            return
+        self._converted = hi
+        B, S, N = w.required_buffer.shape
         L = w.forecast.shape[2]
         if getattr(self, "_gain_db", None) is None or self._gain_db.shape != (B, S, L, N):
             self._required_dbm = np.empty((B, S, N), _F32)
             self._required_action = np.empty((B, S, N), _F32)
             self._forecast = np.empty((B, S, L, 3), _F32)
             self._gain_db = np.empty((B, S, L, N), _F32)
-        chunk = max(1, 2**15 // (S * L * N))  # sub-envs whose temporaries fit in cache
-        d2 = np.empty((min(chunk, B), S, L, N))
+        m = hi - lo
+        chunk = max(1, 2**15 // (m * L * N))  # sub-envs whose temporaries fit in cache
+        d2 = np.empty((min(chunk, B), m, L, N))
+        whole = m == S  # the gains go straight into their block, else through d2's float32 twin
+        db_all = None if whole else np.empty((min(chunk, B), m, L, N), _F32)
         k = kernels.get(sim.backend)
         cfg = self.config
         unit_gain = cfg.detection.air_path_loss_exponent == 2.0  # 1 / d^2 in the kernel, else numpy's power first
         centre, span = sim.centre_xy.astype(_F32), _F32(2.0 * cfg.area_m)
         offset = math.log10((1.0 + REQUIRED_HEADROOM) / cfg.ground.max_power_w)  # as required_action
+        rows = slice(lo, hi)
         for b0 in range(0, B, chunk):
             part = slice(b0, min(b0 + chunk, B))
             n = part.stop - b0
-            required = w.required_power_dbm[part]  # a broadcast (outage) target is copied: the kernel takes arrays
-            k.window_observation(required if required.flags.writeable else required.copy(), w.forecast[part], centre, span, _DBM_LOW_F32, _DBM_HIGH_F32,
-                                 offset, 2.0 / cfg.power_decades, LOWEST_ACTION, self._required_dbm[part],
-                                 self._required_action[part], self._forecast[part])
-            k.squared_distance(w.forecast[part], sim.node_positions[part], d2[:n])
+            required = w.required_buffer[part, rows]  # a broadcast (outage) target is copied: the kernel takes arrays
+            k.window_observation(required if required.flags.writeable else required.copy(), w.forecast[part, rows],
+                                 centre, span, _DBM_LOW_F32, _DBM_HIGH_F32, offset, 2.0 / cfg.power_decades,
+                                 LOWEST_ACTION, self._required_dbm[part, rows], self._required_action[part, rows],
+                                 self._forecast[part, rows])
+            k.squared_distance(w.forecast[part, rows], sim.node_positions[part], d2[:n])
             if not unit_gain:
                 channel.gain_of_squared_distance(cfg, d2[:n], out=d2[:n])
-            db = self._gain_db[part]  # gain_db, as three calls around numpy's log
+            db = self._gain_db[part] if whole else db_all[:n]  # gain_db, as three calls around numpy's log
             k.gain_db_argument(d2[:n], unit_gain, db)
             with np.errstate(divide="ignore"):  # a UAV on a node: ln 0 = -inf, clipped to 0 dB
                 np.log(db, out=db)
             k.scale_clip(db, kernels.DB_PER_NEPER, _F32(GAIN_DB_LOW), _F32(0.0))
-        self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
+            if not whole:
+                self._gain_db[part, rows] = db
+        if lo == 0:
+            self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
 
     @property
     def nbytes_per_env(self) -> float:
@@ -216,9 +231,9 @@ class CentralObserver:
 
     def observe(self, sim: CovertSimulator, b: int | None = None) -> dict[str, np.ndarray]:
         """Every sub-env's observation, (B, ...) per key, or with ``b``, sub-env b's alone."""
-        if sim.window is not self._window:
-            self._convert(sim)
         j = sim.t - sim.sensed_at
+        if sim.window is not self._window or j >= self._converted:
+            self._convert(sim)
         N = self.config.ground.num_nodes
         every = b is None
         env = slice(None) if every else b
@@ -316,11 +331,11 @@ class NodeObserver:
 
     def _convert(self, sim: CovertSimulator) -> None:
         cfg, lay = self.config, self._layout
-        w = sim.window
+        w = sim.window.complete()  # every row's columns at once
         self._window = w
         c = self._central
         c._convert(sim)
-        B, S, N = w.required_power_dbm.shape
+        B, S, N = w.required_buffer.shape
         L = cfg.uav.num_uavs
         shape = (B, S, N, node_observation_size(cfg, self.warden_feedback))
         if getattr(self, "_block", None) is None or self._block.shape != shape:  # rewritten every window

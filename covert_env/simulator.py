@@ -48,6 +48,12 @@ ORACLE = "oracle"
 #: a window's fading draws (and the numpy kernels' dense (N, N) thresholds) are made for this
 #: many bytes of sub-envs at a time, so temporaries stay in cache
 _CHUNK_BYTES = 2**20
+#: once a window's thresholds take more than _EAGER_BYTES, its sensing instant (a reset
+#: too) builds only its first _BLOCK_STEPS steps, and the step that enters the rest builds
+#: the rest (one long build runs the kernels faster than many short ones); a smaller
+#: window is built whole at its sensing instant
+_BLOCK_STEPS = 16
+_EAGER_BYTES = 2**22
 _TINY_W = np.array(1e-300)  # the floor of powers before log10: 0 W is about -2970 dBm
 
 
@@ -58,9 +64,12 @@ class CovertSimulator:
     ``predictor`` is ``"oracle"`` or an object with ``reset(batch_size)`` and
     ``sense(tracks, horizon, *, visible, elapsed_steps)`` (see :mod:`predictors.base`);
     the environments resolve names. ``backend``: the kernels, ``"numba"`` or ``"numpy"``
-    (None: :data:`covert_env.kernels.BACKEND`)."""
+    (None: :data:`covert_env.kernels.BACKEND`). ``block_steps``: the window is built lazily in
+    two blocks, its first ``block_steps`` steps and the rest (None: :data:`_BLOCK_STEPS` for large
+    batches, the whole window at once for small ones); every choice gives the same numbers."""
 
-    def __init__(self, config: ScenarioConfig, predictor: Any, num_envs: int = 1, backend: str | None = None):
+    def __init__(self, config: ScenarioConfig, predictor: Any, num_envs: int = 1, backend: str | None = None,
+                 block_steps: int | None = None):
         if predictor != ORACLE and not callable(getattr(predictor, "sense", None)):
             raise ValueError(f"predictor must be 'oracle' or have sense(tracks, horizon, ...), got {predictor!r}")
         self.backend = kernels.check_backend(backend)
@@ -80,6 +89,16 @@ class CovertSimulator:
         self._reward_weights = np.array(_reward_weights(config))
         self._unit_gain = config.detection.air_path_loss_exponent == 2.0  # the gains are 1 / d^2, in the kernel
         self._buffers: tuple[np.ndarray, ...] | None = None
+        P = self._num_pairs = len(self._pair_i)
+        S = config.sensing.sensing_interval
+        if block_steps is None:
+            block_steps = S if self.num_envs * S * (P + 1) * 4 <= _EAGER_BYTES else _BLOCK_STEPS
+        elif isinstance(block_steps, bool) or not isinstance(block_steps, (int, np.integer)) or block_steps < 1:
+            raise ValueError(f"block_steps must be a positive int or None, got {block_steps!r}")
+        self._block_steps = min(int(block_steps), S)
+        self._nu = np.empty(0, dtype=np.float32)  # a chunk of sub-envs' fading draws, then their ln
+        self._diagonal_rows = 0  # rows of the threshold buffer whose diagonal +inf is written
+        self._fading_known = config.ground.fading_known or config.ground.fading == "none"
 
     # ------------------------------------------------------------------ reset
     def reset(self, rngs: Sequence[np.random.Generator]) -> None:
@@ -89,6 +108,7 @@ class CovertSimulator:
             raise ValueError(f"reset needs one generator per sub-env ({self.num_envs}), got {len(rngs)}")
         B, N, L = self.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs
         s = cfg.sensing
+        self._abandon_window(rngs)
         self._rngs = list(rngs)
         self.node_positions = np.stack([channel.place_nodes(cfg, rng) for rng in self._rngs])  # (B, N, 3)
         self.centre_xy = np.full(2, cfg.area_m / 2.0)
@@ -142,10 +162,10 @@ class CovertSimulator:
         if not self._ready:
             raise RuntimeError("call reset() before step()")
         cfg, k = self.config, self._kernels
-        w, j = self.window, self.t - self.sensed_at
+        w, j = self.window, self.t - self.sensed_at  # row j is built (the last step or the reset built it)
         self.uav_positions = w.uav_positions[:, j]
         self.tx_power = power = np.ascontiguousarray(power, dtype=np.float64)
-        by_step = w.threshold_by_step
+        by_step = w.threshold_buffer
         self._threshold_row = by_step[j]
         uav = w.uav_positions[:, j : j + 1]  # one kernel writes the step's outcome over the last (info() copies)
         if not self._unit_gain:  # d^-eta' with eta' != 2: numpy's power, then the kernel
@@ -165,6 +185,8 @@ class CovertSimulator:
         self.t += 1
         if self.t - self.sensed_at >= cfg.sensing.sensing_interval:
             self._sense()
+        elif self.t - self.sensed_at >= w.built:  # the next step enters the next block
+            self._extend_window(self.t - self.sensed_at + 1)
 
     # ---------------------------------------------------------------- sensing
     def _with_diagonal(self, pairs: np.ndarray) -> np.ndarray:
@@ -223,66 +245,94 @@ class CovertSimulator:
         return forecast
 
     def _sense(self) -> None:
-        """A sensing instant for every sub-env: tracks, forecasts and the next window, built in
-        chunks of sub-envs so every temporary stays small (in cache)."""
+        """A sensing instant for every sub-env: tracks, forecasts and the next window, whose
+        thresholds are built lazily in blocks of steps (:meth:`_extend_window`); this builds
+        the first block."""
         cfg = self.config
         S = cfg.sensing.sensing_interval
-        B, N, C = self.num_envs, cfg.ground.num_nodes, cfg.ground.required_links
+        B, N = self.num_envs, cfg.ground.num_nodes
         self.sensed_at = self.t
         self._ensure_trajectory(self.t + S)
         k = self.t - self._traj_t0
         forecast = self._forecast(k)
         true_positions = self._traj[:, k + 1 : k + 1 + S]
-        fading_known = cfg.ground.fading_known or cfg.ground.fading == "none"
         if self._threshold_row is not None:  # the last step's row outlives the buffer it is in
             self._threshold_row = self._threshold_row.copy()
-        by_step, required, nu = self._window_buffers()
-        threshold = by_step.transpose(1, 0, 2)  # (B, S, P+1)
-        k = kernels.get(self.backend)
-        chunk = len(nu)
-        for b0 in range(0, B, chunk):
-            part = slice(b0, min(b0 + chunk, B))
-            n = part.stop - b0
-            log_nu = channel.draw_fading_pairs(cfg, N, S, self._rngs[part], out=nu[:n])
-            np.maximum(log_nu, np.float32(1e-30), out=log_nu)  # a float32 draw can be exactly 0
-            np.log(log_nu, out=log_nu)
-            # thr = mean / nu, in dBm: mean_dbm - 10 log10(nu); tau_i(C) when the CU knows the fading
-            k.window_thresholds(log_nu, self._mean_threshold_dbm[part], C if fading_known else 0, by_step, b0,
-                                required[part])
-        if fading_known:
-            known = threshold
+        by_step, required = self._window_buffers()
+        if self._fading_known:
+            known = by_step
         else:  # the outage thresholds do not change within an episode
-            known = self._outage_threshold_dbm
+            known = self._outage_threshold_dbm.transpose(1, 0, 2)  # (1, B, P+1)
             required = np.broadcast_to(self._outage_required_dbm, (B, S, N))
         draws = None
         if self._radiometer:
             draws = self._draws
             for b, rng in enumerate(self._detection_rngs):
                 rng.random(out=draws[b])
-        self.window = Window(
-            start=self.t,
-            uav_positions=true_positions,
-            forecast=forecast,
-            threshold_dbm=threshold,
-            known_threshold_dbm=known,
-            required_power_dbm=required,
-            detection_draw=draws,
-        )
+        self.window = Window(start=self.t, uav_positions=true_positions, forecast=forecast, threshold_buffer=by_step,
+                             known_buffer=known, required_buffer=required, detection_draw=draws,
+                             extend=self._extend_window)
+        self._extend_window(1)
 
-    def _window_buffers(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _extend_window(self, rows: int) -> None:
+        """Build the current window's rows from ``window.built`` on, block by block, until at
+        least ``rows`` are built: every sub-env's fading draws of the block (step-major, from its
+        own generator, continuing its stream), their ln, the thresholds and, when the CU knows
+        the fading, tau_i(C); in chunks of sub-envs so every temporary stays in cache."""
+        w, cfg = self.window, self.config
+        S, K = w.steps, self._block_steps
+        B, N, C = self.num_envs, cfg.ground.num_nodes, cfg.ground.required_links
+        k = self._kernels
+        while w.built < rows:
+            lo = w.built
+            m = K if lo == 0 else S - lo  # the first block, then the rest
+            chunk = min(B, max(1, _CHUNK_BYTES // (m * N * N * 4)))  # sub-envs drawn at a time
+            if self._nu.size < chunk * m * self._num_pairs:
+                self._nu = np.empty(chunk * m * self._num_pairs, dtype=np.float32)
+            nu = self._nu
+            if lo + m > self._diagonal_rows:  # the diagonal's +inf, once per row of the reused buffer
+                w.threshold_buffer[self._diagonal_rows : lo + m, :, -1] = np.inf
+                self._diagonal_rows = lo + m
+            for b0 in range(0, B, chunk):
+                part = slice(b0, min(b0 + chunk, B))
+                n = part.stop - b0
+                log_nu = channel.draw_fading_pairs(cfg, N, m, self._rngs[part],
+                                                   out=nu[: n * m * self._num_pairs].reshape(n, m, -1))
+                np.maximum(log_nu, np.float32(1e-30), out=log_nu)  # a float32 draw can be exactly 0
+                np.log(log_nu, out=log_nu)
+                # thr = mean / nu, in dBm: mean_dbm - 10 log10(nu); tau_i(C) when the CU knows the fading
+                k.window_thresholds(log_nu, self._mean_threshold_dbm[part], C if self._fading_known else 0,
+                                    w.threshold_buffer, b0, lo, self._buffers[1][part])
+            w.built = lo + m
+
+    def _abandon_window(self, rngs: Sequence[np.random.Generator]) -> None:
+        """Before a reset: a generator that goes on into the next episode first draws the fading
+        of the rows its abandoned window had not built, so its stream is the one a build of the
+        whole window would have left (a reset with new generators skips that work)."""
+        w = getattr(self, "window", None)
+        if w is None or w.extend is None:
+            return
+        w.extend = None
+        missing = w.steps - w.built
+        if missing <= 0 or self.config.ground.fading == "none":
+            return
+        scratch = np.empty((missing, self._num_pairs), dtype=np.float32)
+        for new, old in zip(rngs, self._rngs):
+            if new is old:
+                old.standard_exponential(out=scratch, dtype=np.float32)
+
+    def _window_buffers(self) -> tuple[np.ndarray, np.ndarray]:
         """The window's arrays, allocated once and rewritten at every sensing instant (a fresh
-        100 MB array per window costs more in page faults than the work written into it), and
-        the fading buffer of one chunk of sub-envs. A :class:`Window` is valid until the next."""
+        100 MB array per window costs more in page faults than the work written into it); the
+        diagonal's +inf column is written block by block with the thresholds. A :class:`Window`
+        is valid until the next."""
         if self._buffers is None:
             cfg = self.config
             S = cfg.sensing.sensing_interval
             B, N = self.num_envs, cfg.ground.num_nodes
-            P = len(self._pair_i)
+            P = self._num_pairs
             threshold = np.empty((S, B, P + 1), dtype=np.float32)  # step-major: a step reads one block
-            threshold[..., P] = np.inf
-            chunk = min(B, max(1, _CHUNK_BYTES // (S * N * N * 4)))
-            self._buffers = (threshold, np.empty((B, S, N), dtype=np.float32),
-                             np.empty((chunk, S, P), dtype=np.float32))
+            self._buffers = (threshold, np.empty((B, S, N), dtype=np.float32))
             self._draws = np.empty((B, S)) if self._radiometer else None
         return self._buffers
 
@@ -299,13 +349,13 @@ class CovertSimulator:
     @property
     def known_threshold_dbm_next(self) -> np.ndarray:
         """Link thresholds (B, P+1) dBm float32 the CU can use for step t+1 (pairs, then +inf)."""
-        known = self.window.known_by_step
+        known = self.window.known_buffer  # the row of step t+1 is built
         return known[min(self.t - self.sensed_at, known.shape[0] - 1)]
 
     @property
     def required_power_dbm_next(self) -> np.ndarray:
         """tau_i(C) (B, N) dBm float32 for step t+1 from the known thresholds."""
-        return self.window.required_power_dbm[:, self.t - self.sensed_at]
+        return self.window.required_buffer[:, self.t - self.sensed_at]
 
     @property
     def out_link_matrix(self) -> np.ndarray:

@@ -56,11 +56,18 @@ def test_window_thresholds_and_required_power_agree(N, C):
     log_nu[:, 1, 0] = np.log(np.float32(1e-30))
     mean = rng.uniform(-30.0, 10.0, (n, P)).astype(np.float32)
     results = []
-    for k in (NUMPY, NUMBA):  # sub-envs 1 .. n of n + 2, stored step-major
+    for k in (NUMPY, NUMBA):  # sub-envs 1 .. n of n + 2, stored step-major, in blocks of steps 0-3, 4-6
         threshold = np.full((S, n + 2, P + 1), np.inf, dtype=np.float32)
         required = np.zeros((n, S, N), dtype=np.float32)
-        k.window_thresholds(log_nu.copy(), mean, C, threshold, 1, required)
+        for lo, hi in ((0, 4), (4, S)):
+            k.window_thresholds(np.ascontiguousarray(log_nu[:, lo:hi]), mean, C, threshold, 1, lo, required)
         results.append((threshold, required))
+        one_block = np.full_like(threshold, np.inf)  # steps 2-4 alone: the other rows untouched
+        one_required = np.zeros_like(required)
+        k.window_thresholds(np.ascontiguousarray(log_nu[:, 2:5]), mean, C, one_block, 1, 2, one_required)
+        np.testing.assert_array_equal(one_block[2:5], threshold[2:5])
+        np.testing.assert_array_equal(one_required[:, 2:5], required[:, 2:5])
+        assert np.isinf(one_block[[0, 1, 5, 6]]).all() and not one_required[:, [0, 1, 5, 6]].any()
     _assert_same(*results)
     threshold, required = results[0]
     assert np.isinf(threshold[:, [0, n + 1]]).all()  # the other sub-envs untouched

@@ -145,7 +145,7 @@ def test_memory_per_sub_env_is_small_and_windows_are_held_once():
     assert venv.nbytes_per_env <= 0.3e6
     w = venv.sim.window
     assert w.threshold_dbm.dtype == np.float32
-    assert w.known_threshold_dbm is w.threshold_dbm  # fading known: one array, not two
+    assert w.known_buffer is w.threshold_buffer  # fading known: one array, not two
 
 
 def test_sub_env_independent_of_batch_size_and_neighbours():
