@@ -30,7 +30,8 @@ PARTS = {
     "window thresholds + tau_i(C) (kernel)": ("covert_env/_numba_kernels.py", "window_thresholds"),
     "predictor / tracker": ("predictors/base.py", "sense"),
     "UAV flight (swarm roll-out)": ("covert_env/mobility.py", "rollout"),
-    "ln of the draws (numpy), window assembly": ("covert_env/simulator.py", "_sense"),
+    "ln of the draws (numpy), window assembly": ("covert_env/simulator.py", "_extend_window"),
+    "sensing instant (tracks, window set-up)": ("covert_env/simulator.py", "_sense"),
     "observation window blocks": ("covert_env/observation.py", "_convert"),
     "per-sub-env loops at reset (rng.spawn, node layouts)": ("covert_env/simulator.py", "<listcomp>"),
     "step kernel (links, components, detection)": ("covert_env/_numba_kernels.py", "step"),
@@ -75,7 +76,7 @@ def main() -> None:
     print(f"{'part':52s} {'reset s':>8s} {'steps s':>8s} {'share':>6s} {'us/env-step':>12s}")
 
     def cumulative(table, suffix: str, name: str) -> float:
-        column = 2 if name == "_sense" else 3  # the window build's own time (its parts are listed apart)
+        column = 2 if name in ("_sense", "_extend_window") else 3  # own time (their parts are listed apart)
         return sum(v[column] for (path, _, fn), v in table.items() if fn == name and path.endswith(suffix))
 
     known = 0.0

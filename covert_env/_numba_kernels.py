@@ -12,7 +12,12 @@ import numpy as np
 from numba import njit
 from numba.cpython.unsafe.numbers import trailing_zeros
 
+from ._numba_log import FLOOR as _LOG_FLOOR
+from ._numba_log import MATCHES_NUMPY, log32
+
 NAME = "numba"
+#: window_thresholds may take the log of the draws itself: its log is numpy's here, bit for bit
+FUSED_LOG: bool = MATCHES_NUMPY
 
 _OPTIONS = dict(cache=True, nogil=True, error_model="numpy")
 _INF32 = np.float32(np.inf)
@@ -90,11 +95,13 @@ def _select(pairs_t, n, N, C, best, required):
 _SELECT_WIDTH = 64
 
 
-@njit("void(float32[:, :, ::1], float32[:, ::1], int64, float32[:, :, ::1], int64, int64, float32[:, :, ::1])",
+@njit("void(float32[:, :, ::1], float32[:, ::1], int64, float32[:, :, ::1], int64, int64, boolean, float32[:, :, ::1])",
       **_OPTIONS)
-def window_thresholds(log_nu, mean_dbm, links_needed, threshold, first, first_step, required):
-    """As the reference; tau_i(C) of G sub-envs' m steps in one selection (columns b-major)."""
-    n, m, P = log_nu.shape
+def window_thresholds(values, mean_dbm, links_needed, threshold, first, first_step, take_log, required):
+    """As the reference, with numpy's float32 log compiled (:mod:`covert_env._numba_log`; the
+    simulator asks for it only where :data:`FUSED_LOG` holds); tau_i(C) of G sub-envs' m steps
+    in one selection (columns b-major)."""
+    n, m, P = values.shape
     N = required.shape[2]
     G = max(1, min(n, _SELECT_WIDTH // m))
     pairs_t = np.empty((P, G * m), dtype=np.float32)
@@ -104,11 +111,18 @@ def window_thresholds(log_nu, mean_dbm, links_needed, threshold, first, first_st
         g = min(G, n - g0)
         for q in range(g):
             b = g0 + q
+            mean = mean_dbm[b]
             for s in range(m):
+                v, row = values[b, s], threshold[first_step + s, first + b]
+                if take_log:
+                    for p in range(P):
+                        x = v[p]
+                        row[p] = log32(_LOG_FLOOR if x < _LOG_FLOOR else x) * _DB_PER_NEPER + mean[p]
+                else:
+                    for p in range(P):
+                        row[p] = v[p] * _DB_PER_NEPER + mean[p]
                 for p in range(P):
-                    t = log_nu[b, s, p] * _DB_PER_NEPER + mean_dbm[b, p]
-                    threshold[first_step + s, first + b, p] = t
-                    pairs_t[p, q * m + s] = t
+                    pairs_t[p, q * m + s] = row[p]
         if links_needed > 0:
             _select(pairs_t, g * m, N, links_needed, best, tau)
             for q in range(g):

@@ -77,6 +77,7 @@ def get(backend: str | None = None) -> types.ModuleType:
 def _numpy_kernels() -> types.ModuleType:
     module = types.ModuleType("covert_env.kernels.numpy_reference")
     module.NAME = "numpy"
+    module.FUSED_LOG = True  # window_thresholds takes numpy's log of the draws itself
     for fn in (window_thresholds, required_power, squared_distance, links, detect, reward, dense_pairs,
                power_argument, step, window_observation, gain_db_argument, scale_clip):
         setattr(module, fn.__name__, fn)
@@ -99,15 +100,20 @@ def _dense_flat(num_nodes: int) -> np.ndarray:
 DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))
 
 
-def window_thresholds(log_nu: np.ndarray, mean_dbm: np.ndarray, links_needed: int, threshold: np.ndarray,
-                      first: int, first_step: int, required: np.ndarray) -> None:
+def window_thresholds(values: np.ndarray, mean_dbm: np.ndarray, links_needed: int, threshold: np.ndarray,
+                      first: int, first_step: int, take_log: bool, required: np.ndarray) -> None:
     """Link thresholds of a block of m window steps in dBm, ``mean_dbm - 10 log10(nu)`` computed
-    as ``log_nu * DB_PER_NEPER + mean_dbm`` (float32), for the n sub-envs from ``first`` on and
+    as ``ln(nu) * DB_PER_NEPER + mean_dbm`` (float32), for the n sub-envs from ``first`` on and
     the steps from ``first_step`` on, into ``threshold[first_step : first_step + m, first : first + n, :P]``
-    (step-major, (S, B, P+1)), from ``log_nu`` = ln of their fading draws (n, m, P) float32
-    (overwritten) and their mean thresholds (n, P); and, when ``links_needed > 0``, tau_i(C)
-    into ``required[:, first_step : first_step + m]`` (``required``: (n, S, N))."""
-    n, m, P = log_nu.shape
+    (step-major, (S, B, P+1)), from ``values`` (n, m, P) float32 (overwritten): their fading draws
+    nu with ``take_log`` (``ln(max(nu, 1e-30))`` is taken here: a float32 draw can be exactly 0),
+    else ln(nu) already; and their mean thresholds (n, P); and, when ``links_needed > 0``,
+    tau_i(C) into ``required[:, first_step : first_step + m]`` (``required``: (n, S, N))."""
+    n, m, P = values.shape
+    log_nu = values
+    if take_log:
+        np.maximum(log_nu, np.float32(1e-30), out=log_nu)
+        np.log(log_nu, out=log_nu)
     log_nu *= DB_PER_NEPER
     log_nu += mean_dbm[:, None, :]
     part = threshold[first_step : first_step + m, first : first + n]

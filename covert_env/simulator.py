@@ -52,7 +52,7 @@ _CHUNK_BYTES = 2**20
 #: too) builds only its first _BLOCK_STEPS steps, and the step that enters the rest builds
 #: the rest (one long build runs the kernels faster than many short ones); a smaller
 #: window is built whole at its sensing instant
-_BLOCK_STEPS = 16
+_BLOCK_STEPS = 8
 _EAGER_BYTES = 2**22
 _TINY_W = np.array(1e-300)  # the floor of powers before log10: 0 W is about -2970 dBm
 
@@ -283,6 +283,7 @@ class CovertSimulator:
         S, K = w.steps, self._block_steps
         B, N, C = self.num_envs, cfg.ground.num_nodes, cfg.ground.required_links
         k = self._kernels
+        fused = k.FUSED_LOG  # the kernel takes the draws' log itself
         while w.built < rows:
             lo = w.built
             m = K if lo == 0 else S - lo  # the first block, then the rest
@@ -296,13 +297,14 @@ class CovertSimulator:
             for b0 in range(0, B, chunk):
                 part = slice(b0, min(b0 + chunk, B))
                 n = part.stop - b0
-                log_nu = channel.draw_fading_pairs(cfg, N, m, self._rngs[part],
-                                                   out=nu[: n * m * self._num_pairs].reshape(n, m, -1))
-                np.maximum(log_nu, np.float32(1e-30), out=log_nu)  # a float32 draw can be exactly 0
-                np.log(log_nu, out=log_nu)
+                draws = channel.draw_fading_pairs(cfg, N, m, self._rngs[part],
+                                                  out=nu[: n * m * self._num_pairs].reshape(n, m, -1))
+                if not fused:  # numpy's log here (the compiled one is not numpy's on this machine)
+                    np.maximum(draws, np.float32(1e-30), out=draws)  # a float32 draw can be exactly 0
+                    np.log(draws, out=draws)
                 # thr = mean / nu, in dBm: mean_dbm - 10 log10(nu); tau_i(C) when the CU knows the fading
-                k.window_thresholds(log_nu, self._mean_threshold_dbm[part], C if self._fading_known else 0,
-                                    w.threshold_buffer, b0, lo, self._buffers[1][part])
+                k.window_thresholds(draws, self._mean_threshold_dbm[part], C if self._fading_known else 0,
+                                    w.threshold_buffer, b0, lo, fused, self._buffers[1][part])
             w.built = lo + m
 
     def _abandon_window(self, rngs: Sequence[np.random.Generator]) -> None:

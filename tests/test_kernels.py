@@ -60,11 +60,11 @@ def test_window_thresholds_and_required_power_agree(N, C):
         threshold = np.full((S, n + 2, P + 1), np.inf, dtype=np.float32)
         required = np.zeros((n, S, N), dtype=np.float32)
         for lo, hi in ((0, 4), (4, S)):
-            k.window_thresholds(np.ascontiguousarray(log_nu[:, lo:hi]), mean, C, threshold, 1, lo, required)
+            k.window_thresholds(np.ascontiguousarray(log_nu[:, lo:hi]), mean, C, threshold, 1, lo, False, required)
         results.append((threshold, required))
         one_block = np.full_like(threshold, np.inf)  # steps 2-4 alone: the other rows untouched
         one_required = np.zeros_like(required)
-        k.window_thresholds(np.ascontiguousarray(log_nu[:, 2:5]), mean, C, one_block, 1, 2, one_required)
+        k.window_thresholds(np.ascontiguousarray(log_nu[:, 2:5]), mean, C, one_block, 1, 2, False, one_required)
         np.testing.assert_array_equal(one_block[2:5], threshold[2:5])
         np.testing.assert_array_equal(one_required[:, 2:5], required[:, 2:5])
         assert np.isinf(one_block[[0, 1, 5, 6]]).all() and not one_required[:, [0, 1, 5, 6]].any()
@@ -76,6 +76,43 @@ def test_window_thresholds_and_required_power_agree(N, C):
     by_hand = np.sort(thr[..., dense_pair_index(N)], axis=-1)[..., C - 1]  # the C-th smallest per row
     np.testing.assert_array_equal(required, by_hand)
     _assert_same(*_both("required_power", np.ascontiguousarray(threshold[:, 1 : n + 1]), C, outputs=[required]))
+
+
+@pytest.mark.parametrize("N,C", [(2, 1), (25, 5), (100, 8)])
+def test_window_thresholds_from_the_draws_take_numpys_log(N, C):
+    """With ``take_log`` the kernels take ln(max(nu, 1e-30)) of the draws themselves: numpy's
+    log on the numpy path, the compiled one (numpy's operations) where FUSED_LOG holds."""
+    rng = np.random.default_rng(N + C)
+    n, S, P = 4, 9, N * (N - 1) // 2
+    draws = rng.standard_exponential((n, S, P), dtype=np.float32)
+    draws[0, :3, 0] = [0.0, np.float32(1e-30), np.float32(1e-31)]  # a zero draw is floored
+    draws[1, 2, : P // 2] = np.float32(1.0)
+    mean = rng.uniform(-30.0, 10.0, (n, P)).astype(np.float32)
+    logged = np.log(np.maximum(draws, np.float32(1e-30)))
+    results = []
+    for k, values, take_log in ((NUMPY, logged, False), (NUMPY, draws, True), (NUMBA, draws, NUMBA.FUSED_LOG)):
+        threshold = np.full((S, n, P + 1), np.inf, dtype=np.float32)
+        required = np.zeros((n, S, N), dtype=np.float32)
+        v = values.copy() if take_log else logged.copy()
+        k.window_thresholds(v, mean, C, threshold, 0, 0, take_log, required)
+        results.append((threshold, required))
+    _assert_same(*results[:2])
+    _assert_same(results[0], results[2])
+
+
+def test_the_compiled_log_is_numpys_on_the_float32_values_of_the_draws():
+    """Every 97th float32 from the floor 1e-30 to 64 (about 9 million): the compiled log gives
+    numpy's bits wherever the import check said so (and the check agrees with this one)."""
+    from covert_env import _numba_log
+
+    lo, hi = (int(np.array(v, np.float32).view(np.uint32)) for v in (1e-30, 64.0))
+    x = np.arange(lo, hi + 1, 97, dtype=np.uint32).view(np.float32)
+    out = np.empty_like(x)
+    _numba_log.log_array(x, out)
+    same = np.array_equal(out.view(np.uint32), np.log(x).view(np.uint32))
+    assert same == _numba_log.MATCHES_NUMPY == NUMBA.FUSED_LOG
+    assert _numba_log.matches_numpy(x[:1000]) == same
+    assert np.isclose(out, np.log(x.astype(np.float64)), rtol=3e-7, atol=0).all()  # a log in any case
 
 
 def _log10_power_at(dbm: float, below: bool) -> float:
