@@ -12,8 +12,11 @@ time); the step and the window build that call them live in
 Both give the same numbers bit for bit: the compiled loops do the same IEEE operations
 in the same order (sums over nodes follow numpy's pairwise summation), and every
 transcendental function (exp, log, log10, log1p, powers) stays in numpy, outside the
-kernels, on both paths. Random numbers are drawn by each sub-env's own
-``np.random.Generator`` into arrays, then handed to the kernels.
+kernels, on both paths, with one exception: the float32 log of the fading draws in
+:func:`window_thresholds`, which the compiled kernel computes with numpy's own SIMD
+algorithm (:mod:`covert_env._numba_log`) where an import check finds it gives numpy's
+bits (else numpy's log runs first, and ``FUSED_LOG`` is False). Random numbers are drawn
+by each sub-env's own ``np.random.Generator`` into arrays, then handed to the kernels.
 
 Choosing: ``CovertSimulator(..., backend="numpy")`` (and the ``backend`` keyword of
 every environment), else :data:`BACKEND`, which starts as the ``COVERT_BACKEND``

@@ -29,7 +29,13 @@ with the same generator.
 
 Kernels. The loops over nodes and node pairs run in :mod:`covert_env.kernels`
 (``backend="numba"``: compiled; ``"numpy"``: the reference), which give the same
-numbers bit for bit; the draws stay here, in numpy.
+numbers bit for bit; the draws stay here, in numpy. A window's thresholds are built lazily
+(:mod:`covert_env.window`): a sensing instant of a large batch builds its first
+``window.BLOCK_STEPS`` steps, the step that enters the rest builds the rest, and a reset that
+continues a sub-env's generator first draws what its abandoned window had not, so every
+stream, and every episode, is the one a build of the whole window at once gives. Nothing
+else may draw from ``rngs[b]`` during an episode (it never could without changing the
+next window; now it would change the current one from its next block on).
 """
 
 from __future__ import annotations
@@ -41,19 +47,10 @@ import numpy as np
 from . import channel, kernels, radiometer
 from .config import ScenarioConfig
 from .mobility import SwarmBatch
-from .window import Window
+from .window import Window, WindowBuilder
 
 ORACLE = "oracle"
 
-#: a window's fading draws (and the numpy kernels' dense (N, N) thresholds) are made for this
-#: many bytes of sub-envs at a time, so temporaries stay in cache
-_CHUNK_BYTES = 2**20
-#: once a window's thresholds take more than _EAGER_BYTES, its sensing instant (a reset
-#: too) builds only its first _BLOCK_STEPS steps, and the step that enters the rest builds
-#: the rest (one long build runs the kernels faster than many short ones); a smaller
-#: window is built whole at its sensing instant
-_BLOCK_STEPS = 8
-_EAGER_BYTES = 2**22
 _TINY_W = np.array(1e-300)  # the floor of powers before log10: 0 W is about -2970 dBm
 
 
@@ -65,8 +62,8 @@ class CovertSimulator:
     ``sense(tracks, horizon, *, visible, elapsed_steps)`` (see :mod:`predictors.base`);
     the environments resolve names. ``backend``: the kernels, ``"numba"`` or ``"numpy"``
     (None: :data:`covert_env.kernels.BACKEND`). ``block_steps``: the window is built lazily in
-    two blocks, its first ``block_steps`` steps and the rest (None: :data:`_BLOCK_STEPS` for large
-    batches, the whole window at once for small ones); every choice gives the same numbers."""
+    two blocks, its first ``block_steps`` steps and the rest (:class:`covert_env.window.WindowBuilder`);
+    every choice gives the same numbers."""
 
     def __init__(self, config: ScenarioConfig, predictor: Any, num_envs: int = 1, backend: str | None = None,
                  block_steps: int | None = None):
@@ -88,17 +85,9 @@ class CovertSimulator:
         self._sinks = np.array(config.ground.sink_nodes, dtype=np.int64)
         self._reward_weights = np.array(_reward_weights(config))
         self._unit_gain = config.detection.air_path_loss_exponent == 2.0  # the gains are 1 / d^2, in the kernel
-        self._buffers: tuple[np.ndarray, ...] | None = None
-        P = self._num_pairs = len(self._pair_i)
-        S = config.sensing.sensing_interval
-        if block_steps is None:
-            block_steps = S if self.num_envs * S * (P + 1) * 4 <= _EAGER_BYTES else _BLOCK_STEPS
-        elif isinstance(block_steps, bool) or not isinstance(block_steps, (int, np.integer)) or block_steps < 1:
-            raise ValueError(f"block_steps must be a positive int or None, got {block_steps!r}")
-        self._block_steps = min(int(block_steps), S)
-        self._nu = np.empty(0, dtype=np.float32)  # a chunk of sub-envs' fading draws, then their ln
-        self._diagonal_rows = 0  # rows of the threshold buffer whose diagonal +inf is written
-        self._fading_known = config.ground.fading_known or config.ground.fading == "none"
+        self._draws: np.ndarray | None = None
+        self._windows = WindowBuilder(config, self.num_envs, self._kernels, block_steps)
+        self.window: Window | None = None
 
     # ------------------------------------------------------------------ reset
     def reset(self, rngs: Sequence[np.random.Generator]) -> None:
@@ -108,7 +97,7 @@ class CovertSimulator:
             raise ValueError(f"reset needs one generator per sub-env ({self.num_envs}), got {len(rngs)}")
         B, N, L = self.num_envs, cfg.ground.num_nodes, cfg.uav.num_uavs
         s = cfg.sensing
-        self._abandon_window(rngs)
+        self._windows.abandon(self.window, rngs)
         self._rngs = list(rngs)
         self.node_positions = np.stack([channel.place_nodes(cfg, rng) for rng in self._rngs])  # (B, N, 3)
         self.centre_xy = np.full(2, cfg.area_m / 2.0)
@@ -120,7 +109,7 @@ class CovertSimulator:
         distance = np.sqrt((diff * diff).sum(axis=-1))  # (B, P)
         g = cfg.ground
         self._mean_threshold = g.target_snr_linear * g.noise_power_w * distance**g.ground_path_loss_exponent
-        self._mean_threshold_dbm = np.ascontiguousarray(_dbm_f32(self._mean_threshold))
+        self._windows.start(self._rngs, np.ascontiguousarray(_dbm_f32(self._mean_threshold)))
         if not (g.fading_known or g.fading == "none"):  # what the CU sees then: an outage target on Rayleigh links
             outage = self._with_diagonal(_dbm_f32(self._mean_threshold / -np.log1p(-g.outage_probability)))[None]
             self._outage_threshold_dbm = outage.transpose(1, 0, 2)  # (B, 1, P+1), stored step-major
@@ -186,7 +175,7 @@ class CovertSimulator:
         if self.t - self.sensed_at >= cfg.sensing.sensing_interval:
             self._sense()
         elif self.t - self.sensed_at >= w.built:  # the next step enters the next block
-            self._extend_window(self.t - self.sensed_at + 1)
+            w.ensure(self.t - self.sensed_at + 1)
 
     # ---------------------------------------------------------------- sensing
     def _with_diagonal(self, pairs: np.ndarray) -> np.ndarray:
@@ -246,11 +235,9 @@ class CovertSimulator:
 
     def _sense(self) -> None:
         """A sensing instant for every sub-env: tracks, forecasts and the next window, whose
-        thresholds are built lazily in blocks of steps (:meth:`_extend_window`); this builds
+        thresholds are built lazily (:class:`covert_env.window.WindowBuilder`); this builds
         the first block."""
-        cfg = self.config
-        S = cfg.sensing.sensing_interval
-        B, N = self.num_envs, cfg.ground.num_nodes
+        S = self.config.sensing.sensing_interval
         self.sensed_at = self.t
         self._ensure_trajectory(self.t + S)
         k = self.t - self._traj_t0
@@ -258,85 +245,20 @@ class CovertSimulator:
         true_positions = self._traj[:, k + 1 : k + 1 + S]
         if self._threshold_row is not None:  # the last step's row outlives the buffer it is in
             self._threshold_row = self._threshold_row.copy()
-        by_step, required = self._window_buffers()
-        if self._fading_known:
-            known = by_step
-        else:  # the outage thresholds do not change within an episode
-            known = self._outage_threshold_dbm.transpose(1, 0, 2)  # (1, B, P+1)
-            required = np.broadcast_to(self._outage_required_dbm, (B, S, N))
+        outage = None if self._windows.fading_known else \
+            (self._outage_threshold_dbm.transpose(1, 0, 2), self._outage_required_dbm)
         draws = None
         if self._radiometer:
-            draws = self._draws
+            draws = self._draw_buffer()
             for b, rng in enumerate(self._detection_rngs):
                 rng.random(out=draws[b])
-        self.window = Window(start=self.t, uav_positions=true_positions, forecast=forecast, threshold_buffer=by_step,
-                             known_buffer=known, required_buffer=required, detection_draw=draws,
-                             extend=self._extend_window)
-        self._extend_window(1)
+        self.window = self._windows.open(self.t, true_positions, forecast, draws, outage)
 
-    def _extend_window(self, rows: int) -> None:
-        """Build the current window's rows from ``window.built`` on, block by block, until at
-        least ``rows`` are built: every sub-env's fading draws of the block (step-major, from its
-        own generator, continuing its stream), their ln, the thresholds and, when the CU knows
-        the fading, tau_i(C); in chunks of sub-envs so every temporary stays in cache."""
-        w, cfg = self.window, self.config
-        S, K = w.steps, self._block_steps
-        B, N, C = self.num_envs, cfg.ground.num_nodes, cfg.ground.required_links
-        k = self._kernels
-        fused = k.FUSED_LOG  # the kernel takes the draws' log itself
-        while w.built < rows:
-            lo = w.built
-            m = K if lo == 0 else S - lo  # the first block, then the rest
-            chunk = min(B, max(1, _CHUNK_BYTES // (m * N * N * 4)))  # sub-envs drawn at a time
-            if self._nu.size < chunk * m * self._num_pairs:
-                self._nu = np.empty(chunk * m * self._num_pairs, dtype=np.float32)
-            nu = self._nu
-            if lo + m > self._diagonal_rows:  # the diagonal's +inf, once per row of the reused buffer
-                w.threshold_buffer[self._diagonal_rows : lo + m, :, -1] = np.inf
-                self._diagonal_rows = lo + m
-            for b0 in range(0, B, chunk):
-                part = slice(b0, min(b0 + chunk, B))
-                n = part.stop - b0
-                draws = channel.draw_fading_pairs(cfg, N, m, self._rngs[part],
-                                                  out=nu[: n * m * self._num_pairs].reshape(n, m, -1))
-                if not fused:  # numpy's log here (the compiled one is not numpy's on this machine)
-                    np.maximum(draws, np.float32(1e-30), out=draws)  # a float32 draw can be exactly 0
-                    np.log(draws, out=draws)
-                # thr = mean / nu, in dBm: mean_dbm - 10 log10(nu); tau_i(C) when the CU knows the fading
-                k.window_thresholds(draws, self._mean_threshold_dbm[part], C if self._fading_known else 0,
-                                    w.threshold_buffer, b0, lo, fused, self._buffers[1][part])
-            w.built = lo + m
-
-    def _abandon_window(self, rngs: Sequence[np.random.Generator]) -> None:
-        """Before a reset: a generator that goes on into the next episode first draws the fading
-        of the rows its abandoned window had not built, so its stream is the one a build of the
-        whole window would have left (a reset with new generators skips that work)."""
-        w = getattr(self, "window", None)
-        if w is None or w.extend is None:
-            return
-        w.extend = None
-        missing = w.steps - w.built
-        if missing <= 0 or self.config.ground.fading == "none":
-            return
-        scratch = np.empty((missing, self._num_pairs), dtype=np.float32)
-        for new, old in zip(rngs, self._rngs):
-            if new is old:
-                old.standard_exponential(out=scratch, dtype=np.float32)
-
-    def _window_buffers(self) -> tuple[np.ndarray, np.ndarray]:
-        """The window's arrays, allocated once and rewritten at every sensing instant (a fresh
-        100 MB array per window costs more in page faults than the work written into it); the
-        diagonal's +inf column is written block by block with the thresholds. A :class:`Window`
-        is valid until the next."""
-        if self._buffers is None:
-            cfg = self.config
-            S = cfg.sensing.sensing_interval
-            B, N = self.num_envs, cfg.ground.num_nodes
-            P = self._num_pairs
-            threshold = np.empty((S, B, P + 1), dtype=np.float32)  # step-major: a step reads one block
-            self._buffers = (threshold, np.empty((B, S, N), dtype=np.float32))
-            self._draws = np.empty((B, S)) if self._radiometer else None
-        return self._buffers
+    def _draw_buffer(self) -> np.ndarray:
+        """The radiometer's detection draws (B, S), allocated once."""
+        if self._draws is None:
+            self._draws = np.empty((self.num_envs, self.config.sensing.sensing_interval))
+        return self._draws
 
     # ------------------------------------------------- what the CU knows now
     @property
