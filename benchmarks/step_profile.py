@@ -27,10 +27,10 @@ import numpy as np  # noqa: E402
 #: part -> (file suffix, function name) of the calls whose cumulative time it is
 PARTS = {
     "fading draws (numpy Generator)": ("covert_env/channel.py", "draw_fading_pairs"),
-    "window thresholds + tau_i(C) (kernel)": ("covert_env/_numba_kernels.py", "window_thresholds"),
+    "ln of the draws, thresholds, tau_i(C) (kernel)": ("covert_env/_numba_kernels.py", "window_thresholds"),
     "predictor / tracker": ("predictors/base.py", "sense"),
     "UAV flight (swarm roll-out)": ("covert_env/mobility.py", "rollout"),
-    "ln of the draws (numpy), window assembly": ("covert_env/simulator.py", "_extend_window"),
+    "window assembly (blocks, chunks; ln only without FUSED_LOG)": ("covert_env/window.py", "extend"),
     "sensing instant (tracks, window set-up)": ("covert_env/simulator.py", "_sense"),
     "observation window blocks": ("covert_env/observation.py", "_convert"),
     "per-sub-env loops at reset (rng.spawn, node layouts)": ("covert_env/simulator.py", "<listcomp>"),
@@ -76,7 +76,7 @@ def main() -> None:
     print(f"{'part':52s} {'reset s':>8s} {'steps s':>8s} {'share':>6s} {'us/env-step':>12s}")
 
     def cumulative(table, suffix: str, name: str) -> float:
-        column = 2 if name in ("_sense", "_extend_window") else 3  # own time (their parts are listed apart)
+        column = 2 if name in ("_sense", "extend") else 3  # own time (their parts are listed apart)
         return sum(v[column] for (path, _, fn), v in table.items() if fn == name and path.endswith(suffix))
 
     known = 0.0
