@@ -54,6 +54,7 @@ import numpy as np
 from covert_env.validation import MAX_HORIZON_STEPS, check_horizon as _check_horizon, check_integer, check_real_array
 
 from predictors.tracking.limits import PhysicalLimits, project, turn_range, violations
+from predictors.tracking.compiled import new_tracker
 from predictors.tracking.tracker import Tracker, TrackerConfig
 
 
@@ -180,7 +181,7 @@ class Predictor:
             config = self.tracker_config
             if config.limits is None:
                 config = dataclasses.replace(config, limits=self.bounds)
-            self._tracker = Tracker(config)
+            self._tracker = new_tracker(config)  # compiled where numba is (the same numbers as Tracker)
             self._tracker.reset(self._batch_size)
 
     def sense(
