@@ -14,7 +14,7 @@ from gymnasium import spaces
 from .actions import checked_power
 from .config import ScenarioConfig
 from .env_args import build_config, check_render_mode, document, resolve_predictor
-from .observation import CentralObserver, central_flat_space, central_space, flatten_central
+from .observation import CentralObserver, central_flat_space, central_space
 from .render import RenderingMixin
 from .simulator import CovertSimulator
 from .validation import check_bool
@@ -161,8 +161,7 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         return self._observe(), float(self.sim.reward[0]), False, False, self.sim.info(0)
 
     def _observe(self):
-        obs = self._observer.observe(self.sim, 0)
-        return flatten_central(obs, batched=False) if self.flatten_observation else obs
+        return self._observer.observe_one(self.sim, 0, flat=self.flatten_observation)
 
 
 CovertCommEnv.__doc__ = document(CovertCommEnv.__doc__)  # the presets and the info contract

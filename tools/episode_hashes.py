@@ -2,7 +2,7 @@
 line per (env, case, backend): every observation, reward and info value of every step, in
 order, as raw bytes. Two checkouts that print the same lines give the same episodes bit for bit.
 
-    PYTHONPATH=$PWD python -m tools.episode_hashes                  # every case, both backends
+    PYTHONPATH=$PWD python -m tools.episode_hashes                  # every case, both backends, 3 env kinds
     PYTHONPATH=$PWD python -m tools.episode_hashes --steps 200 --cases paper,noisy_dropout
 
 Run it in two checkouts (e.g. a detached worktree of main) and ``diff`` the outputs. The
@@ -49,11 +49,14 @@ def _feed(h: "hashlib._Hash", value: Any) -> None:
         h.update(repr(value).encode())
 
 
-def gym_hash(case: str, backend: str, steps: int, seed: int = 3) -> str:
+def gym_hash(case: str, backend: str, steps: int, seed: int = 3, flat: bool = False) -> str:
+    """The single env's episodes: Dict observations with the warden-feedback key, or (``flat``)
+    the default keys flattened."""
     from covert_env import CovertCommEnv
 
     preset, predictor, overrides = CASES[case]
-    env = CovertCommEnv(preset=preset, predictor=predictor, backend=backend, warden_feedback=True, **overrides)
+    env = CovertCommEnv(preset=preset, predictor=predictor, backend=backend, warden_feedback=not flat,
+                        flatten_observation=flat, **overrides)
     h = hashlib.sha256()
     obs, info = env.reset(seed=seed)
     _feed(h, obs)
@@ -97,7 +100,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=400)
     parser.add_argument("--cases", default=",".join(CASES))
     parser.add_argument("--backends", default="numpy,numba")
-    parser.add_argument("--envs", default="gym,parallel")
+    parser.add_argument("--envs", default="gym,flat,parallel")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")
     from covert_env import kernels
@@ -106,7 +109,10 @@ def main() -> None:
         kernels.BACKEND = backend  # the default of everything that follows a backend (the tracker too)
         for case in args.cases.split(","):
             for kind in args.envs.split(","):
-                digest = (gym_hash if kind == "gym" else parallel_hash)(case, backend, args.steps)
+                if kind == "parallel":
+                    digest = parallel_hash(case, backend, args.steps)
+                else:
+                    digest = gym_hash(case, backend, args.steps, flat=kind == "flat")
                 print(f"{kind:8s} {case:20s} {backend:6s} {digest}", flush=True)
 
 
