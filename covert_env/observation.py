@@ -355,6 +355,17 @@ class NodeObserver:
         if getattr(self, "_block", None) is None or self._block.shape != shape:  # rewritten every window
             self._block = np.empty(shape, dtype=_F32)
         block = self._block
+        if sim.backend == "numba":  # the same numbers in one compiled pass (covert_env._node_kernels)
+            from ._node_kernels import node_block
+
+            cols = np.array([lay[key].start for key in ("required_action", "required_power_dbm_over_10",
+                             "own_xy_over_cluster_side", "forecast_age", "uav_offset_km", "uav_margin_db_over_10")])
+            node_block(c._required_action, c._required_dbm, (sim.node_positions[:, :, :2] - sim.centre_xy)
+                       / cfg.ground.cluster_side_m, w.forecast, sim.node_positions, c._gain_db,
+                       3.0 * cfg.area_m / 1000.0, _F32(10.0 * math.log10(cfg.ground.max_power_w
+                                                                         / cfg.detection.detection_threshold_w)),
+                       _F32(GAIN_DB_LOW), _F32(-GAIN_DB_LOW), cols, block)
+            return
         block[..., lay["required_action"]] = c._required_action[..., None]
         block[..., lay["required_power_dbm_over_10"]] = (c._required_dbm / _F32(10.0))[..., None]
         block[..., lay["own_xy_over_cluster_side"]] = (
