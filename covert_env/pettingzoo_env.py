@@ -120,6 +120,7 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         self._observer = NodeObserver(self.config, self.warden_feedback)
         self._np_random: np.random.Generator | None = None
         self._rows: np.ndarray | None = None
+        self._array_keys: list[str] | None = None  # the info's array values (the same keys every step)
 
     @property
     def np_random(self) -> np.random.Generator:
@@ -178,10 +179,12 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         if (type(actions) is dict and len(self.agents) == len(self.possible_agents)
                 and actions.keys() == self._index.keys()):
             values = [actions[agent] for agent in self.agents]
-            if _one_number_arrays(values):
+            if set(map(type, values)) == _PLAIN:  # plain arrays: one (N, 1) array says every shape is (1,)
                 try:
-                    return checked_power(np.concatenate(values), (len(values),), self.config, name="actions",
-                                         backend=self.sim.backend)
+                    stacked = np.array(values)
+                    if stacked.shape == (len(values), 1) and stacked.dtype.kind in "iuf":
+                        return checked_power(stacked.reshape(-1), (len(values),), self.config, name="actions",
+                                             backend=self.sim.backend)
                 except ValueError:  # a bad entry is named by the checks below
                     pass
         return action_to_power(self._check(actions), self.config)
@@ -230,10 +233,12 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         info = self.sim.info(0)
-        for value in info.values():  # the agents' dicts share these arrays: none may change them
-            if isinstance(value, np.ndarray):
-                value.setflags(write=False)
-        return {a: dict(info) for a in self.agents}
+        if self._array_keys is None:
+            self._array_keys = [key for key, value in info.items() if isinstance(value, np.ndarray)]
+        for key in self._array_keys:  # the agents' dicts share these arrays: none may change them
+            info[key].setflags(write=False)
+        copy = info.copy
+        return {a: copy() for a in self.agents}
 
     def state(self) -> np.ndarray:
         if self._rows is None:
@@ -242,6 +247,9 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
 
 
 CovertParallelEnv.__doc__ = document(CovertParallelEnv.__doc__)  # the presets and the info contract
+
+
+_PLAIN = {np.ndarray}
 
 
 def _one_number_arrays(values: list[Any]) -> bool:
