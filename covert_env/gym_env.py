@@ -161,7 +161,9 @@ class CovertCommEnv(RenderingMixin, gym.Env):
         return self._observe(), float(self.sim.reward[0]), False, False, self.sim.info(0)
 
     def _observe(self):
-        return self._observer.observe_one(self.sim, 0, flat=self.flatten_observation)
+        if self.flatten_observation:
+            return self._observer.observe_flat(self.sim, 0)
+        return self._observer.observe(self.sim, 0)
 
 
 CovertCommEnv.__doc__ = document(CovertCommEnv.__doc__)  # the presets and the info contract

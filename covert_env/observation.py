@@ -214,22 +214,19 @@ class CentralObserver:
         blocks = (self._required_dbm, self._required_action, self._forecast, self._gain_db, self._node_xy)
         return sum(b.nbytes for b in blocks) / len(self._node_xy) if self._window is not None else 0.0
 
-    def observe_one(self, sim: CovertSimulator, b: int = 0, flat: bool = False) -> dict[str, np.ndarray] | np.ndarray:
-        """Sub-env b's observation written into one fresh float32 array: with ``flat``, that
-        array (:func:`flatten_central` of the Dict, the same values); else the Dict, each value
-        a view of its own slice of it (the values of :meth:`observe` with ``b``)."""
+    def observe_flat(self, sim: CovertSimulator, b: int = 0) -> np.ndarray:
+        """Sub-env b's flat observation, (D,) float32: :func:`flatten_central` of :meth:`observe`
+        with ``b`` (the same values), written into one fresh array without the Dict."""
         if sim.window is not self._window:
             self._convert(sim)
         if getattr(self, "_slices", None) is None:
             layout = central_flat_layout(self.config, self.warden_feedback)
-            shapes = central_space(self.config, self.warden_feedback).spaces
-            self._slices = [(key, layout[key], shapes[key].shape) for key in layout]
-            self._size = sum(sl.stop - sl.start for _, sl, _ in self._slices)
+            self._slices = [layout[key] for key in layout]
+            self._size = self._slices[-1].stop
         j = sim.t - sim.sensed_at
         N = self.config.ground.num_nodes
+        s_req, s_act, s_links, s_xy, s_fc, s_gain, s_age = self._slices[:7]
         out = np.empty(self._size, _F32)
-        (_, s_req, _), (_, s_act, _), (_, s_links, _), (_, s_xy, _), (_, s_fc, _), (_, s_gain, _), \
-            (_, s_age, _) = self._slices[:7]
         out[s_req] = self._required_dbm[b, j]
         out[s_act] = self._required_action[b, j]
         dense_thresholds(sim, out[s_links].reshape(1, N, N), b=b)
@@ -238,10 +235,8 @@ class CentralObserver:
         out[s_gain] = self._gain_db[b, j].reshape(-1)
         out[s_age] = forecast_age(sim)
         if self.warden_feedback:
-            out[self._slices[7][1]] = log_ratio(sim.rx_ratio[b : b + 1])
-        if flat:
-            return out
-        return {key: out[sl].reshape(shape) for key, sl, shape in self._slices}
+            out[self._slices[7]] = log_ratio(sim.rx_ratio[b : b + 1])
+        return out
 
     def observe(self, sim: CovertSimulator, b: int | None = None) -> dict[str, np.ndarray]:
         """Every sub-env's observation, (B, ...) per key, or with ``b``, sub-env b's alone."""

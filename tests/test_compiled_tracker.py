@@ -115,7 +115,7 @@ def test_both_backends_give_the_same_episodes(case, monkeypatch):
     assert digests["numpy"] == digests["numba"]
 
 
-def test_single_env_one_buffer_observation_equals_the_observer():
+def test_single_env_flat_observation_is_the_dict_flattened():
     for flat in (False, True):
         env = CovertCommEnv(preset="hard_flocking_noisy", warden_feedback=True, flatten_observation=flat)
         obs, _ = env.reset(seed=1)
