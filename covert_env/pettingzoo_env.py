@@ -179,12 +179,10 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         if (type(actions) is dict and len(self.agents) == len(self.possible_agents)
                 and actions.keys() == self._index.keys()):
             values = [actions[agent] for agent in self.agents]
-            if set(map(type, values)) == _PLAIN:  # plain arrays: one (N, 1) array says every shape is (1,)
+            if _one_number_arrays(values):
                 try:
-                    stacked = np.array(values)
-                    if stacked.shape == (len(values), 1) and stacked.dtype.kind in "iuf":
-                        return checked_power(stacked.reshape(-1), (len(values),), self.config, name="actions",
-                                             backend=self.sim.backend)
+                    return checked_power(np.concatenate(values), (len(values),), self.config, name="actions",
+                                         backend=self.sim.backend)
                 except ValueError:  # a bad entry is named by the checks below
                     pass
         return action_to_power(self._check(actions), self.config)
@@ -247,9 +245,6 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
 
 
 CovertParallelEnv.__doc__ = document(CovertParallelEnv.__doc__)  # the presets and the info contract
-
-
-_PLAIN = {np.ndarray}
 
 
 def _one_number_arrays(values: list[Any]) -> bool:

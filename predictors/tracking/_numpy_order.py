@@ -11,6 +11,8 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
+from covert_env._numba_kernels import _pairwise_sum as _psum  # noqa: F401  numpy's pairwise sum of a[start:start+n]
+
 _OPTIONS = dict(cache=True, nogil=True, error_model="numpy")
 
 
@@ -51,57 +53,24 @@ def _cdiv(nr, ni, dr, di):
 
 
 @njit(inline="always", **_OPTIONS)
-def _maximum(x, y):
-    """np.maximum for two float64 (NaN propagates)."""
+def _extreme(x, y, larger):
+    """np.maximum (``larger``) or np.minimum of two float64: NaN propagates, a tie gives x."""
     if x != x:
         return x
     if y != y:
         return y
-    return x if x >= y else y
+    keep = x >= y if larger else x <= y
+    return x if keep else y
+
+
+@njit(inline="always", **_OPTIONS)
+def _maximum(x, y):
+    return _extreme(x, y, True)
 
 
 @njit(inline="always", **_OPTIONS)
 def _minimum(x, y):
-    """np.minimum for two float64 (NaN propagates)."""
-    if x != x:
-        return x
-    if y != y:
-        return y
-    return x if x <= y else y
-
-
-@njit("float64(float64[::1], int64, int64)", **_OPTIONS)
-def _psum(a, start, n):
-    """numpy's pairwise sum of a[start:start+n] (without the reduction's initial 0.0)."""
-    if n < 8:
-        res = -0.0
-        for i in range(start, start + n):
-            res += a[i]
-        return res
-    if n <= 128:
-        r0, r1, r2, r3 = a[start], a[start + 1], a[start + 2], a[start + 3]
-        r4, r5, r6, r7 = a[start + 4], a[start + 5], a[start + 6], a[start + 7]
-        m = n - n % 8
-        i = 8
-        while i < m:
-            k = start + i
-            r0 += a[k]
-            r1 += a[k + 1]
-            r2 += a[k + 2]
-            r3 += a[k + 3]
-            r4 += a[k + 4]
-            r5 += a[k + 5]
-            r6 += a[k + 6]
-            r7 += a[k + 7]
-            i += 8
-        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            res += a[start + i]
-            i += 1
-        return res
-    n2 = n // 2
-    n2 -= n2 % 8
-    return _psum(a, start, n2) + _psum(a, start + n2, n - n2)
+    return _extreme(x, y, False)
 
 
 @njit("UniTuple(float64, 2)(float64[::1], float64[::1], int64, int64)", **_OPTIONS)
@@ -114,24 +83,18 @@ def _cpsum(re, im, start, count):
             rr += re[i]
             ri += im[i]
         return rr, ri
-    if n <= 128:
-        r0, r1, r2, r3 = re[start], im[start], re[start + 1], im[start + 1]
-        r4, r5, r6, r7 = re[start + 2], im[start + 2], re[start + 3], im[start + 3]
+    if n <= 128:  # 4 accumulators per part, one for each of 4 consecutive values
+        acc_r, acc_i = re[start : start + 4].copy(), im[start : start + 4].copy()
         m = n - n % 8
         i = 8
         while i < m:
             k = start + i // 2
-            r0 += re[k]
-            r1 += im[k]
-            r2 += re[k + 1]
-            r3 += im[k + 1]
-            r4 += re[k + 2]
-            r5 += im[k + 2]
-            r6 += re[k + 3]
-            r7 += im[k + 3]
+            for q in range(4):
+                acc_r[q] += re[k + q]
+                acc_i[q] += im[k + q]
             i += 8
-        rr = (r0 + r2) + (r4 + r6)
-        ri = (r1 + r3) + (r5 + r7)
+        rr = (acc_r[0] + acc_r[1]) + (acc_r[2] + acc_r[3])
+        ri = (acc_i[0] + acc_i[1]) + (acc_i[2] + acc_i[3])
         while i < n:
             rr += re[start + i // 2]
             ri += im[start + i // 2]

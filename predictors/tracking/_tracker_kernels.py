@@ -108,6 +108,26 @@ def correct_prior(z, fresh, p, v, a, b, c, logw, prior_a, prior_b, uniform, fuse
                     c0[i, j, k], logw0[i, j, k] = c[i, j, k], logw[i, j, k]
 
 
+@njit(inline="always", **_OPTIONS)
+def _two_products(ar, ai, br, bi, cr, ci, dr, di, fused):
+    """numpy's ``a * b + c * d`` for complex a, b, c, d (a real operand has imaginary part 0)."""
+    xr, xi = _cmul(ar, ai, br, bi, fused)
+    yr, yi = _cmul(cr, ci, dr, di, fused)
+    return xr + yr, xi + yi
+
+
+@njit(inline="always", **_OPTIONS)
+def _inverse_times(a, b, cr, ci, xr, xi, yr, yi, fused):
+    """The inverse of the Hermitian [[a, c], [c*, b]] (det, a', b', c' = b/det, a/det, -c/det, as
+    ``update`` writes them) and its product with (x, y): ``a' x + c' y``, ``conj(c') x + b' y``."""
+    det = a * b - (cr * cr + ci * ci)
+    ia, ib = b / det, a / det
+    icr, ici = _cdiv(-cr, -ci, det, 0.0)
+    ur, ui = _two_products(ia, 0.0, xr, xi, icr, ici, yr, yi, fused)
+    wr, wi = _two_products(icr, -ici, xr, xi, ib, 0.0, yr, yi, fused)
+    return det, ia, ib, icr, ici, ur, ui, wr, wi
+
+
 @njit(**_OPTIONS)
 def information_update(p0, v0, a0, b0, c0, ysum, ey, yy, m, S1, S2, std, fused,
                        p, v, a2, b2, c2, quad, detprod, pis2):
@@ -123,15 +143,7 @@ def information_update(p0, v0, a0, b0, c0, ysum, ey, yy, m, S1, S2, std, fused,
                 pr, pi_, vr, vi = p0[i, j, k].real, p0[i, j, k].imag, v0[i, j, k].real, v0[i, j, k].imag
                 a, b = a0[i, j, k], b0[i, j, k]
                 cr, ci = c0[i, j, k].real, c0[i, j, k].imag
-                det0 = a * b - (cr * cr + ci * ci)
-                L00, L11 = b / det0, a / det0
-                L01r, L01i = _cdiv(-cr, -ci, det0, 0.0)
-                xr, xi = _cmul(L00, 0.0, pr, pi_, fused)
-                yr, yi = _cmul(L01r, L01i, vr, vi, fused)
-                e0r, e0i = xr + yr, xi + yi
-                xr, xi = _cmul(L01r, -L01i, pr, pi_, fused)
-                yr, yi = _cmul(L11, 0.0, vr, vi, fused)
-                e1r, e1i = xr + yr, xi + yi
+                det0, L00, L11, L01r, L01i, e0r, e0i, e1r, e1i = _inverse_times(a, b, cr, ci, pr, pi_, vr, vi, fused)
                 prior_quad = (pr * e0r + pi_ * e0i) + (vr * e1r + vi * e1i)
                 M00, M11 = L00 + m * inv_s2, L11 + S2[k] * inv_s2
                 xr, xi = _cmul(S1[k].real, S1[k].imag, inv_s2, 0.0, fused)
@@ -140,15 +152,7 @@ def information_update(p0, v0, a0, b0, c0, ysum, ey, yy, m, S1, S2, std, fused,
                 e0r, e0i = e0r + xr, e0i + xi
                 xr, xi = _cmul(ey[i, j, k].real, ey[i, j, k].imag, inv_s2, 0.0, fused)
                 e1r, e1i = e1r - xr, e1i - xi
-                det = M00 * M11 - (M01r * M01r + M01i * M01i)
-                A2, B2 = M11 / det, M00 / det
-                C2r, C2i = _cdiv(-M01r, -M01i, det, 0.0)
-                xr, xi = _cmul(A2, 0.0, e0r, e0i, fused)
-                yr, yi = _cmul(C2r, C2i, e1r, e1i, fused)
-                Pr, Pi = xr + yr, xi + yi
-                xr, xi = _cmul(C2r, -C2i, e0r, e0i, fused)
-                yr, yi = _cmul(B2, 0.0, e1r, e1i, fused)
-                Vr, Vi = xr + yr, xi + yi
+                det, A2, B2, C2r, C2i, Pr, Pi, Vr, Vi = _inverse_times(M00, M11, M01r, M01i, e0r, e0i, e1r, e1i, fused)
                 post_quad = (e0r * Pr + e0i * Pi) + (e1r * Vr + e1i * Vi)
                 p[i, j, k], v[i, j, k] = complex(Pr, Pi), complex(Vr, Vi)
                 a2[i, j, k], b2[i, j, k], c2[i, j, k] = A2, B2, complex(C2r, C2i)
