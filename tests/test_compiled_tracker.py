@@ -137,3 +137,21 @@ def test_compiled_node_columns_equal_the_numpy_code():
                      lay["forecast_age"], lay["uav_offset_km"], lay["uav_margin_db_over_10"]]
         blocks[backend] = env._observer._block[..., cols]
     assert _same(blocks["numpy"], blocks["numba"])
+
+
+def test_small_env_speed_script_runs_on_a_tiny_budget(tmp_path):
+    """benchmarks/small_env_speed.py with another checkout (here this one again): every row, both columns."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    out = tmp_path / "speed.json"
+    run = subprocess.run([sys.executable, str(root / "benchmarks/small_env_speed.py"), "--repeats", "1", "--steps", "20",
+                          "--base", str(root), "--label", "again", "--json", str(out)],
+                         capture_output=True, text=True, check=True)
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["env"] for r in rows] == ["gym.make, Dict obs", "gym.make, flat obs", "parallel_env"]
+    assert all(r["cpu_steps_per_s_again"] > 0 and r["cpu_steps_per_s_this"] > 0 and r["ratio"] > 0 for r in rows)
+    assert "parallel_env" in run.stdout and "ratio" in run.stdout
