@@ -126,17 +126,25 @@ def test_single_env_flat_observation_is_the_dict_flattened():
             obs = env.step(env.action_space.sample())[0]
 
 
-def test_compiled_node_columns_equal_the_numpy_code():
-    blocks = {}
+@pytest.mark.parametrize("overrides", [{}, {"fading_known": False, "num_uavs": 6}])
+def test_compiled_node_columns_and_rows_equal_the_numpy_code(overrides):
+    blocks, rows = {}, {}
     for backend in kernels.BACKENDS:
-        env = parallel_env(preset="patrol", num_uavs=6, warden_feedback=True, backend=backend)
+        env = parallel_env(preset="patrol", warden_feedback=True, backend=backend, **overrides)
         env.reset(seed=4)
         env._observer._convert(env.sim)
         lay = env._observer._layout
         cols = np.r_[lay["required_action"], lay["required_power_dbm_over_10"], lay["own_xy_over_cluster_side"],
                      lay["forecast_age"], lay["uav_offset_km"], lay["uav_margin_db_over_10"]]
         blocks[backend] = env._observer._block[..., cols]
+        actions = np.random.default_rng(1).uniform(-1, 1, (100, 25, 1)).astype(np.float32)
+        seen = []
+        for k in range(100):
+            env.step(dict(zip(env.agents, actions[k])))
+            seen += [env._observer.observe(env.sim), env._observer.observe(env.sim, 0)]
+        rows[backend] = seen
     assert _same(blocks["numpy"], blocks["numba"])
+    assert all(_same(x, y) for x, y in zip(rows["numpy"], rows["numba"]))
 
 
 def test_small_env_speed_script_runs_on_a_tiny_budget(tmp_path):
