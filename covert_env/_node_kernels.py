@@ -8,8 +8,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._numba_kernels import dense_pairs
-
 _OPTIONS = dict(cache=True, nogil=True, error_model="numpy")
 
 
@@ -48,15 +46,3 @@ def node_block(required_action, required_dbm, own_xy, forecast, nodes, gain_db, 
                     margin = gain_db[b, s, l, n] + margin_offset
                     row[c_margin + l] = _clip(margin, margin_low, margin_high) / ten
 
-
-@njit(**_OPTIONS)
-def node_rows(block, j, first, out_links, links_needed, known, known_row, low, high, c_out, c_links, out):
-    """Every node's row of sub-envs first .. first + n - 1 at window step j into ``out`` (n, N, D):
-    the window's columns, last step's out-links / C and the link thresholds / 10 (the dense
-    kernel of :mod:`covert_env._numba_kernels`); the warden's columns are the caller's."""
-    n, N, _ = out.shape
-    for e in range(n):
-        out[e] = block[first + e, j]
-        for i in range(N):
-            out[e, i, c_out] = np.float32(out_links[first + e, i] / links_needed)
-    dense_pairs(known, known_row, first, low, high, np.float32(10.0), out[:, :, c_links : c_links + N])

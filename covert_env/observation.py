@@ -380,20 +380,7 @@ class NodeObserver:
             self._convert(sim)
         cfg, lay = self.config, self._layout
         env = slice(None) if b is None else slice(b, b + 1)
-        j = sim.t - sim.sensed_at
-        if sim.backend == "numba":  # one compiled pass, the same numbers (covert_env._node_kernels)
-            from ._node_kernels import node_rows
-
-            known = sim.window.known_by_step
-            rows = np.empty((sim.num_envs if b is None else 1,) + self._block.shape[2:], _F32)
-            node_rows(self._block, j, 0 if b is None else b, sim.out_links, cfg.ground.required_links, known,
-                      min(j, known.shape[0] - 1), _DBM_LOW_F32, _DBM_HIGH_F32, lay["last_out_links_over_C"].start,
-                      lay["link_threshold_dbm_over_10"].start, rows)
-            if self.warden_feedback:
-                rows[..., lay["last_rx_ratio_log10"]] = log_ratio(sim.rx_ratio[env])[:, None, None]
-                rows[..., lay["last_detected"]] = sim.detected[env, None, None]
-            return rows if b is None else rows[0]
-        rows = self._block[env, j].copy()
+        rows = self._block[env, sim.t - sim.sensed_at].copy()
         rows[..., lay["last_out_links_over_C"]] = (sim.out_links[env] / cfg.ground.required_links)[..., None]
         if self.warden_feedback:
             rows[..., lay["last_rx_ratio_log10"]] = log_ratio(sim.rx_ratio[env])[:, None, None]
