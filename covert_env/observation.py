@@ -229,6 +229,30 @@ class CentralObserver:
         blocks = (self._required_dbm, self._required_action, self._forecast, self._gain_db, self._node_xy)
         return sum(b.nbytes for b in blocks) / len(self._node_xy) if self._window is not None else 0.0
 
+    def observe_flat(self, sim: CovertSimulator, b: int = 0) -> np.ndarray:
+        """Sub-env b's flat observation, (D,) float32: :func:`flatten_central` of :meth:`observe`
+        with ``b`` (the same values), written into one fresh array without the Dict."""
+        if sim.window is not self._window:
+            self._convert(sim)
+        if getattr(self, "_slices", None) is None:
+            layout = central_flat_layout(self.config, self.warden_feedback)
+            self._slices = [layout[key] for key in layout]
+            self._size = self._slices[-1].stop
+        j = sim.t - sim.sensed_at
+        N = self.config.ground.num_nodes
+        s_req, s_act, s_links, s_xy, s_fc, s_gain, s_age = self._slices[:7]
+        out = np.empty(self._size, _F32)
+        out[s_req] = self._required_dbm[b, j]
+        out[s_act] = self._required_action[b, j]
+        dense_thresholds(sim, out[s_links].reshape(1, N, N), b=b)
+        out[s_xy] = self._node_xy[b].reshape(-1)
+        out[s_fc] = self._forecast[b, j].reshape(-1)
+        out[s_gain] = self._gain_db[b, j].reshape(-1)
+        out[s_age] = forecast_age(sim)
+        if self.warden_feedback:
+            out[self._slices[7]] = log_ratio(sim.rx_ratio[b : b + 1])
+        return out
+
     def observe(self, sim: CovertSimulator, b: int | None = None) -> dict[str, np.ndarray]:
         """Every sub-env's observation, (B, ...) per key, or with ``b``, sub-env b's alone."""
         j = sim.t - sim.sensed_at
@@ -341,6 +365,17 @@ class NodeObserver:
         if getattr(self, "_block", None) is None or self._block.shape != shape:  # rewritten every window
             self._block = np.empty(shape, dtype=_F32)
         block = self._block
+        if sim.backend == "numba":  # the same numbers in one compiled pass (covert_env._node_kernels)
+            from ._node_kernels import node_block
+
+            cols = np.array([lay[key].start for key in ("required_action", "required_power_dbm_over_10",
+                             "own_xy_over_cluster_side", "forecast_age", "uav_offset_km", "uav_margin_db_over_10")])
+            node_block(c._required_action, c._required_dbm, (sim.node_positions[:, :, :2] - sim.centre_xy)
+                       / cfg.ground.cluster_side_m, w.forecast, sim.node_positions, c._gain_db,
+                       3.0 * cfg.area_m / 1000.0, _F32(10.0 * math.log10(cfg.ground.max_power_w
+                                                                         / cfg.detection.detection_threshold_w)),
+                       _F32(GAIN_DB_LOW), _F32(-GAIN_DB_LOW), cols, block)
+            return
         block[..., lay["required_action"]] = c._required_action[..., None]
         block[..., lay["required_power_dbm_over_10"]] = (c._required_dbm / _F32(10.0))[..., None]
         block[..., lay["own_xy_over_cluster_side"]] = (

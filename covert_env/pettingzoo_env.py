@@ -120,6 +120,7 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
         self._observer = NodeObserver(self.config, self.warden_feedback)
         self._np_random: np.random.Generator | None = None
         self._rows: np.ndarray | None = None
+        self._array_keys: list[str] | None = None  # the info's array values (the same keys every step)
 
     @property
     def np_random(self) -> np.random.Generator:
@@ -230,10 +231,12 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
 
     def _infos(self) -> dict[str, dict[str, Any]]:
         info = self.sim.info(0)
-        for value in info.values():  # the agents' dicts share these arrays: none may change them
-            if isinstance(value, np.ndarray):
-                value.setflags(write=False)
-        return {a: dict(info) for a in self.agents}
+        if self._array_keys is None:
+            self._array_keys = [key for key, value in info.items() if isinstance(value, np.ndarray)]
+        for key in self._array_keys:  # the agents' dicts share these arrays: none may change them
+            info[key].setflags(write=False)
+        copy = info.copy
+        return {a: copy() for a in self.agents}
 
     def state(self) -> np.ndarray:
         if self._rows is None:
