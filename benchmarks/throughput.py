@@ -19,7 +19,8 @@ a user sees; the CPU-time rate (``time.process_time``) is less sensitive to othe
 on a shared machine, so the ratio to simple_spread is taken of CPU-time rates; the load
 average is printed with the table. The compiled kernels' first-call compile time (an
 empty numba cache) and the load time of a second process (the cache filled) are
-measured in fresh interpreters.
+measured in fresh interpreters, and every row is measured in a fresh interpreter of its own (a
+row measured after the large batches in the same process ran about half as fast).
 """
 
 from __future__ import annotations
@@ -167,29 +168,53 @@ def compile_seconds() -> dict[str, float]:
     return {"first_s": times[0], "cached_s": times[1]}
 
 
-def main(args: Args) -> list[Row]:
+def measure_row(spec: list, args: Args) -> Row | str:
+    """One row of the table, named by ``spec``: ["spread"], ["vector", B, N, L], ["gym"] or
+    ["parallel"] (a str when mpe2's reference is missing)."""
     import covert_env
 
     warnings.filterwarnings("ignore")
-    windows = 1 if args.quick else 2
-    steps = 200 if args.quick else 2000
+    windows, steps = (1, 200) if args.quick else (2, 2000)
+    kind = spec[0]
+    if kind == "spread":
+        spread = simple_spread()
+        if isinstance(spread, str):
+            return spread
+        return parallel_row(lambda: spread.parallel_env(max_cycles=10**9), f"mpe2 {spread.__name__[5:]}",
+                            "N=3 agents", steps, args.repeats, discrete=True)
+    if kind == "vector":
+        return vector_row(*spec[1:], windows, args.repeats, args.backend)
+    if kind == "gym":
+        return gym_row(steps, args.repeats, args.backend)
+    return parallel_row(lambda: covert_env.parallel_env(max_cycles=10**9, backend=args.backend), "parallel_env",
+                        "N=25, L=4", steps, args.repeats)
+
+
+def _row_in_fresh_process(spec: list, args: Args) -> Row | str:
+    """measure_row in a new interpreter: a row measured after the large batches in the same
+    process ran about half as fast (the single and parallel env rows), so every row starts clean."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)}
+    cmd = [sys.executable, os.path.abspath(__file__), "--row", json.dumps(spec), "--repeats", str(args.repeats),
+           "--backend", args.backend] + ["--quick"] * args.quick
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout.strip().splitlines()[-1]
+    value = json.loads(out)
+    return value if isinstance(value, str) else Row(**value)
+
+
+def main(args: Args) -> list[Row]:
     sizes = [(1, 25, 4), (32, 25, 4), (256, 25, 4), (1024, 25, 4), (4096, 25, 4), (1, 100, 8), (256, 100, 8),
              (1, 400, 8), (8, 400, 8)]
     if args.quick:
         sizes = [(1, 25, 4), (32, 25, 4), (1, 100, 8)]
     compile_s = compile_seconds() if args.backend == "numba" else {}
     rows: list[Row] = []
-    spread = simple_spread()
-    if isinstance(spread, str):
-        print(spread)
-    else:
-        rows.append(parallel_row(lambda: spread.parallel_env(max_cycles=10**9), f"mpe2 {spread.__name__[5:]}",
-                                 "N=3 agents", steps, args.repeats, discrete=True))
-    for B, N, L in sizes:
-        rows.append(vector_row(B, N, L, windows, args.repeats, args.backend))
-    rows.append(gym_row(steps, args.repeats, args.backend))
-    rows.append(parallel_row(lambda: covert_env.parallel_env(max_cycles=10**9, backend=args.backend), "parallel_env",
-                             "N=25, L=4", steps, args.repeats))
+    for spec in [["spread"]] + [["vector", *size] for size in sizes] + [["gym"], ["parallel"]]:
+        row = _row_in_fresh_process(spec, args)
+        if isinstance(row, str):
+            print(row)
+        else:
+            rows.append(row)
     ref = rows[0].cpu_env_steps_per_s if rows and rows[0].env.startswith("mpe2") else math.nan
     load = os.getloadavg()[0]
     print(f"\nenv-steps/s, one thread, {args.backend} kernels, median of {args.repeats} runs; load average {load:.1f}")
@@ -223,6 +248,11 @@ if __name__ == "__main__":
     parser.add_argument("--before", default="", help="with --json: embed this earlier run's JSON (another commit, "
                         "same session) for a before/after ratio")
     parser.add_argument("--before-label", default="", help="what --before measured (e.g. a commit)")
+    parser.add_argument("--row", default="", help=argparse.SUPPRESS)  # internal: measure one row, print it as JSON
     ns = parser.parse_args()
+    if ns.row:
+        one = measure_row(json.loads(ns.row), Args(repeats=ns.repeats, quick=ns.quick, backend=ns.backend))
+        print(json.dumps(one if isinstance(one, str) else asdict(one)))
+        sys.exit(0)
     main(Args(repeats=ns.repeats, quick=ns.quick, backend=ns.backend, json=ns.json, before=ns.before,
               before_label=ns.before_label))
