@@ -29,6 +29,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="the trainer's loss normaliser the model was trained with")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--report", type=Path, default=None, help="JSON report of every candidate (None: OUT with .json)")
+    p.add_argument("--skip-broad", action="store_true",
+                   help="fit on the settled instants only: leave out the rows where the tracker's turn weights were broad "
+                        "(there the tracked forecast is the tracker's own; needs a tracked data set made since round 4)")
+    p.add_argument("--history", action="store_true",
+                   help="add candidates that also read the turn history over the last sensing instants (tracked models; "
+                        "a tracked data set made since round 4)")
     p.set_defaults(func=fit_gate_cmd)
 
 
@@ -46,7 +52,7 @@ def fit_gate_cmd(args: argparse.Namespace) -> int:
     if args.pred_steps > data["train"].horizon:
         data = load_training_data(args.dataset, horizon=args.pred_steps)
     config = TrainConfig(pred_steps=args.pred_steps, normaliser=args.normaliser, threads=args.threads)
-    gate, report = fit_gate_for(model, data, config)
+    gate, report = fit_gate_for(model, data, config, skip_broad=args.skip_broad, history=args.history)
     command = "covert-uav " + shlex.join(sys.argv[1:])
     if gate is not None:
         gate = type(gate)(gate.features, gate.mean, gate.scale, gate.layers, {**gate.info, "command": command})
@@ -55,7 +61,7 @@ def fit_gate_cmd(args: argparse.Namespace) -> int:
     atomic_write(report_path, lambda fh: fh.write(json.dumps({"command": command, **report}, indent=1).encode()))
     members = list(report["ungated"]["rmse_m"])
     rows = [("ungated", report["ungated"]["rmse_m"])] + [
-        (f"h{c['candidate']['hidden']} x{c['candidate']['exact_weight']:g}", c["rmse_m"]) for c in report["candidates"]]
+        (f"h{c['candidate']['hidden']} x{c['candidate']['exact_weight']:g}{' +history' if c['candidate'].get('history') else ''}", c["rmse_m"]) for c in report["candidates"]]
     print("validation, step 80: RMSE over constant turn's (where constant turn's is under 1 m: the RMSE in m)")
     print("| candidate | " + " | ".join(members) + " |")
     for name, r in rows:

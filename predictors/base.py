@@ -288,11 +288,32 @@ class _Adapter(Predictor):
             return super()._forecast_tracked(tracker, track_length, horizon)
         tracks, state = source(tracker, max(track_length, self.min_track_length))
         if state is None:
-            return self.predict_batch(tracks, horizon)
-        before = self.inner.limited_forecasts
-        out = self.inner.predict_batch(tracks, horizon, state=state)  # checked and held to the bounds the tracked way
-        self.last_limited = self.inner.last_limited
-        self.limited_forecasts += self.inner.limited_forecasts - before
+            out = self.predict_batch(tracks, horizon)
+        else:
+            before = self.inner.limited_forecasts
+            out = self.inner.predict_batch(tracks, horizon, state=state)  # checked and held to the bounds the tracked way
+            self.last_limited = self.inner.last_limited
+            self.limited_forecasts += self.inner.limited_forecasts - before
+        if getattr(self.inner, "mixture_where_broad", False):
+            out = self._mixture_where_broad(tracker, out, horizon)
+        return out
+
+    def _mixture_where_broad(self, tracker: Tracker, out: np.ndarray, horizon: int) -> np.ndarray:
+        """Where the tracker's turn weights are broad (no one turn rate yet: a UAV's first noisy
+        instant), the tracker's own forecast, the mixture's mean over its turn grid, as
+        ``constant_turn`` gives it; a single smoothed track and a correction to it cannot
+        stand for a mixture (docs/predictors.md, "Broad instants")."""
+        broad = tracker.broad
+        if not broad.any():
+            return out
+        rows = broad.any(axis=1)
+        keep, count = self.last_limited, self.limited_forecasts
+        mixture = self._limit(tracker.state.position[rows][:, None], tracker.forecast(horizon)[rows])
+        limited = np.zeros(broad.shape, dtype=bool)
+        limited[rows] = self.last_limited & broad[rows]
+        self.limited_forecasts = count + int(limited.sum())  # only the mixture forecasts that are used
+        out[rows] = np.where(broad[rows][:, None, :, None], mixture, out[rows])
+        self.last_limited = np.where(broad, limited, False if keep is None else keep)
         return out
 
     def __repr__(self) -> str:

@@ -33,7 +33,8 @@ import torch
 from torch import nn
 
 from predictors.base import Predictor, check_horizon, check_tracks
-from predictors.learned.features import TrackerInput, constant_turn_base, corrected_forecast, headings
+from predictors.learned.features import (HISTORY_FEATURES, STATE_FEATURES, TrackerInput, constant_turn_base,
+                                        corrected_forecast, headings, turn_history_features)
 from predictors.tracking.limits import project, violations
 from predictors.tracking.tracker import Tracker, TrackerConfig
 from predictors.learned.fileio import load_model, load_state, save_model
@@ -142,6 +143,10 @@ class LearnedPredictor(Predictor):
     net_class: ClassVar[type]
     #: the correction gate (None: ungated); set with :meth:`set_gate`, stored by :meth:`save`
     gate: CorrectionGate | None = None
+    #: through the tracker, forecast the tracker's own mixture forecast for a UAV whose turn
+    #: weights are broad (:meth:`predictors.base._Adapter._mixture_where_broad`); False: the learned
+    #: forecast everywhere (the behaviour before round 4, for ablations)
+    mixture_where_broad: bool = True
 
     def __init__(self, net: CorrectionNet | None = None, info: dict[str, Any] | None = None):
         """``net=None``: an untrained default network (weights from seed 0)."""
@@ -153,7 +158,7 @@ class LearnedPredictor(Predictor):
         self.config = net.config
         self.min_track_length = max(3, net.config.history + 1)
         self.info = dict(info or {})
-        self._tracker_input = TrackerInput(with_state=bool(getattr(net.config, "state_features", 0)))
+        self._tracker_input = TrackerInput(with_state=bool(getattr(net.config, "state_features", 0)), with_history=True)
 
     @classmethod
     def new_net(cls, config: Any, seed: int = 0) -> CorrectionNet:
@@ -168,14 +173,21 @@ class LearnedPredictor(Predictor):
 
     def predict_batch(self, tracks: np.ndarray, horizon: int, state: np.ndarray | None = None) -> np.ndarray:
         """As :meth:`Predictor.predict_batch`; ``state`` (B, L, STATE_FEATURES): the tracker features
-        of a model trained with them (None: the tracks are tracked as a first sensing instant)."""
+        of a model trained with them (None: the tracks are tracked as a first sensing instant), or
+        (B, L, STATE_FEATURES + HISTORY_FEATURES) with the turn-history features appended (what
+        :meth:`tracker_input` gives; without them a gate that reads them sees a first instant)."""
         tracks = check_tracks(tracks, self.min_track_length)
+        history = None
         if getattr(self.config, "state_features", 0):
             if state is None:
                 tracks, state = self._first_instant(tracks)
+            if np.ndim(state) == 3 and np.shape(state)[-1] == STATE_FEATURES + HISTORY_FEATURES:
+                state, history = np.asarray(state)[..., :STATE_FEATURES], np.asarray(state)[..., STATE_FEATURES:]
             state = checked_state(state, self.config.state_features, tracks)
+            if history is None:
+                history = turn_history_features(np.full(state.shape[:2] + (2,), np.nan))  # no earlier instant
         horizon = check_horizon(horizon)
-        out = self._predict_batch(tracks, horizon, state)
+        out = self._predict_batch(tracks, horizon, state, history)
         if state is None or horizon < 2:
             return self._checked_forecast(tracks, out, horizon, fresh=True)
         return self._checked_tracked(tracks, out, 10.0 ** state[..., 1])
@@ -213,7 +225,7 @@ class LearnedPredictor(Predictor):
         tracker = Tracker(TrackerConfig(limits=self.bounds))
         tracker.reset(len(tracks))
         tracker.update(tracks)
-        return TrackerInput(with_state=True)(tracker, tracks.shape[1])
+        return TrackerInput(with_state=True, with_history=True)(tracker, tracks.shape[1])
 
     def tracker_input(self, tracker: Tracker, length: int) -> tuple[np.ndarray, np.ndarray | None]:
         """What this model is fed from ``tracker`` at a sensing instant (:class:`TrackerInput`)."""
@@ -223,10 +235,11 @@ class LearnedPredictor(Predictor):
         """Forget the earlier instants' estimates (a new episode)."""
         self._tracker_input.reset()
 
-    def _predict_batch(self, tracks: np.ndarray, horizon: int, state: np.ndarray | None = None) -> np.ndarray:
+    def _predict_batch(self, tracks: np.ndarray, horizon: int, state: np.ndarray | None = None,
+                       history: np.ndarray | None = None) -> np.ndarray:
         out = np.empty((len(tracks), horizon, tracks.shape[2], 3))
         with np.errstate(all="ignore"):  # non-finite tracks are refused below
-            gate = None if self.gate is None else self.gate(tracks, state)[:, None, :, None]  # one call per batch
+            gate = None if self.gate is None else self.gate(tracks, state, history)[:, None, :, None]  # one call per batch
         for i in range(0, len(tracks), CHUNK):
             part = tracks[i : i + CHUNK]
             extra = None if state is None else state[i : i + CHUNK]

@@ -209,24 +209,60 @@ def adjacency(positions: np.ndarray, distance_m: float) -> np.ndarray:
     return adj
 
 
+#: sensing instants of turn estimates that :func:`turn_history_features` reads (this one included)
+TURN_HISTORY = 6
+#: width of :func:`turn_history_features`
+HISTORY_FEATURES = 2
+
+
+def turn_history_features(turns: np.ndarray) -> np.ndarray:
+    """(B, L, HISTORY_FEATURES) float32 from the tracker's turn estimates (B, L, K) rad/step at the
+    last K sensing instants, oldest first, NaN before a UAV's first: does its turn hold over many
+    instants, which one instant's noisy change cannot tell. log10 of the median |change| between
+    successive instants (rad/step, floored at 1e-5, + 3; 0 where no change exists yet: a first
+    instant), and the number of changes / (K - 1). The median, not the mean: the tracker's first
+    settling (one large change after a UAV's first instant) is not a manoeuvre."""
+    d = np.abs(np.diff(np.asarray(turns, dtype=np.float64), axis=-1))  # (B, L, K-1), NaN where an end is missing
+    n = np.isfinite(d).sum(-1)
+    with np.errstate(all="ignore"):
+        med = np.nanmedian(np.where(n[..., None] > 0, d, 0.0), axis=-1)
+    drift = np.where(n > 0, np.log10(np.maximum(med, 1e-5)) + 3.0, 0.0)
+    return np.stack([drift, n / max(d.shape[-1], 1)], -1).astype(np.float32)
+
+
 class TrackerInput:
     """What a learned model is fed from a tracker at each sensing instant: the smoothed track of
     ``length`` positions its state implies and, ``with_state``, the :func:`tracker_features`
-    (None otherwise). Remembers each instant's turn estimates for the next; :meth:`reset` at
-    every episode."""
+    (None otherwise), with ``with_history`` the :func:`turn_history_features` appended (read by a
+    correction gate, never by a network). Remembers the last instants' turn estimates; :meth:`reset`
+    at every episode."""
 
-    def __init__(self, with_state: bool):
+    def __init__(self, with_state: bool, with_history: bool = False):
         self.with_state = bool(with_state)
+        self.with_history = bool(with_history) and self.with_state
         self.previous_turn: np.ndarray | None = None
+        self.turns: list[np.ndarray] = []
 
     def reset(self) -> None:
         self.previous_turn = None
+        self.turns = []
 
     def __call__(self, tracker, length: int) -> tuple[np.ndarray, np.ndarray | None]:
         state = tracker.state
         previous = self.previous_turn if self.previous_turn is not None and self.previous_turn.shape == state.turn.shape else None
+        if previous is None:
+            self.turns = []
         extra = None
         if self.with_state:
             extra = tracker_features(state.turn, state.turn_std, state.position_std, tracker.measurement_std_m, previous)
         self.previous_turn = state.turn.copy()
+        self.turns = (self.turns + [state.turn.astype(np.float32)])[-TURN_HISTORY:]
+        if self.with_history:
+            extra = np.concatenate([extra, turn_history_features(history_window(self.turns))], -1)
         return state.track(length), extra
+
+
+def history_window(turns: list[np.ndarray]) -> np.ndarray:
+    """The last :data:`TURN_HISTORY` turn estimates (each (B, L)) as (B, L, TURN_HISTORY), NaN-padded in front."""
+    pad = [np.full(turns[-1].shape, np.nan, np.float32)] * (TURN_HISTORY - len(turns))
+    return np.stack(pad + list(turns[-TURN_HISTORY:]), -1)

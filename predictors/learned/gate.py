@@ -29,12 +29,17 @@ from typing import Any
 
 import numpy as np
 
-from predictors.learned.features import STATE_FEATURES
+from predictors.learned.features import HISTORY_FEATURES, STATE_FEATURES
 
 #: the gate's inputs, in order: computed from the track (all models) ...
 TRACK_FEATURES = ("turn", "turn_spread", "turn_change", "speed_spread", "nearest")
 #: ... and from the tracker features (models fed by the tracker, ``state_features`` > 0)
 STATE_GATE_FEATURES = ("turn_std", "position_std", "noise_std", "turn_change_since", "first_instant")
+#: ... and, for a gate fitted with them, the turn history over the last sensing instants
+#: (:func:`predictors.learned.features.turn_history_features`)
+HISTORY_GATE_FEATURES = ("turn_drift", "history_instants")
+#: the feature sets a gate may read
+FEATURE_SETS = (TRACK_FEATURES, TRACK_FEATURES + STATE_GATE_FEATURES, TRACK_FEATURES + STATE_GATE_FEATURES + HISTORY_GATE_FEATURES)
 GATE_FORMAT = "covert-uav-correction-gate-v1"
 
 
@@ -55,9 +60,15 @@ def _compiled():
     return _kernel[0]
 
 
-def gate_features(tracks: np.ndarray, state: np.ndarray | None = None, backend: str | None = None
-                  ) -> tuple[np.ndarray, tuple[str, ...]]:
-    """:func:`gate_features_numpy`, with the track part compiled (``backend`` "numba", None: :data:`BACKEND`)."""
+def gate_features(tracks: np.ndarray, state: np.ndarray | None = None, backend: str | None = None,
+                  history: np.ndarray | None = None) -> tuple[np.ndarray, tuple[str, ...]]:
+    """:func:`gate_features_numpy`, with the track part compiled (``backend`` "numba", None: :data:`BACKEND`);
+    ``history`` (B, L, HISTORY_FEATURES): turn-history features appended as they are."""
+    if history is not None:
+        if state is None:
+            raise ValueError("history features come with the tracker features: state is None")
+        feats, names = gate_features(tracks, state, backend)
+        return np.concatenate([feats, np.asarray(history, np.float32)], -1), names + HISTORY_GATE_FEATURES
     kernel = _compiled() if (backend or BACKEND) == "numba" and tracks.shape[1] >= 4 else None
     if kernel is None:
         return gate_features_numpy(tracks, state)
@@ -128,8 +139,9 @@ class CorrectionGate:
 
     def __post_init__(self) -> None:
         n = len(self.features)
-        if self.features not in (TRACK_FEATURES, TRACK_FEATURES + STATE_GATE_FEATURES):
-            raise ValueError(f"gate features must be {TRACK_FEATURES} (+ {STATE_GATE_FEATURES}), got {self.features}")
+        if self.features not in FEATURE_SETS:
+            raise ValueError(f"gate features must be {TRACK_FEATURES} (+ {STATE_GATE_FEATURES} (+ {HISTORY_GATE_FEATURES})), "
+                             f"got {self.features}")
         if np.shape(self.mean) != (n,) or np.shape(self.scale) != (n,) or not (np.asarray(self.scale) > 0).all():
             raise ValueError(f"gate mean and scale must be ({n},) with scale > 0, got {np.shape(self.mean)}, {np.shape(self.scale)}")
         width = n
@@ -146,6 +158,10 @@ class CorrectionGate:
     @property
     def reads_state(self) -> bool:
         return len(self.features) > len(TRACK_FEATURES)
+
+    @property
+    def reads_history(self) -> bool:
+        return len(self.features) == len(FEATURE_SETS[2])
 
     def logit(self, feats: np.ndarray) -> np.ndarray:
         """a(z) for features (..., F): (...)."""
@@ -165,11 +181,15 @@ class CorrectionGate:
         b1 = (b.astype(np.float64) - (self.mean.astype(np.float64)[:, None] * inv * W.astype(np.float64)).sum(0)).astype(np.float32)
         return ((W1, b1),) + tuple(rest)
 
-    def __call__(self, tracks: np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
-        """g (B, L) in [0, 1] for tracks (B, H, L, 3) and, for a gate that reads them, tracker features."""
+    def __call__(self, tracks: np.ndarray, state: np.ndarray | None = None, history: np.ndarray | None = None) -> np.ndarray:
+        """g (B, L) in [0, 1] for tracks (B, H, L, 3) and, for a gate that reads them, tracker features
+        (B, L, STATE_FEATURES) and turn-history features (B, L, HISTORY_FEATURES)."""
         if self.reads_state and state is None:
             raise ValueError("this gate reads tracker features: state (B, L, STATE_FEATURES) is needed")
-        y, _ = gate_features(tracks, state if self.reads_state else None)
+        if self.reads_history and (history is None or np.shape(history)[-1] != HISTORY_FEATURES):
+            raise ValueError(f"this gate reads turn-history features: history (B, L, {HISTORY_FEATURES}) is needed, got "
+                             f"{None if history is None else np.shape(history)}")
+        y, _ = gate_features(tracks, state if self.reads_state else None, history=history if self.reads_history else None)
         layers = self._folded
         for i, (W, b) in enumerate(layers):
             y = y @ W

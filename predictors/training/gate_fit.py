@@ -37,8 +37,8 @@ import numpy as np
 import torch
 
 from predictors.learned.base import LearnedPredictor
-from predictors.learned.features import headings
-from predictors.learned.gate import CorrectionGate, gate_features
+from predictors.learned.features import headings, turn_history_features
+from predictors.learned.gate import HISTORY_GATE_FEATURES, CorrectionGate, gate_features
 from predictors.training.datasets import Split
 from predictors.training.trainer import TrainConfig, make_batches, norm_keys, targets
 
@@ -58,6 +58,7 @@ class GateCandidate:
     hidden: int = 0  # 0: linear logit; else one tanh layer of this width
     exact_weight: float = 1.0  # weight of the rows of members where constant turn is exact
     l2: float = 1e-3  # penalty on the gate's weights (not its bias)
+    history: bool = False  # also read the turn history over the last instants (HISTORY_GATE_FEATURES)
 
 
 CANDIDATES = tuple(GateCandidate(h, w) for w in (1.0, 4.0, 16.0, 64.0) for h in (0, 8))
@@ -79,11 +80,15 @@ class GateTerms:
 
 
 def gate_terms(predictor: LearnedPredictor, split: Split, weight: np.ndarray, members: list[str],
-               train_config: TrainConfig, steps: int) -> GateTerms:
+               train_config: TrainConfig, steps: int, skip_broad: bool = False, history: bool = False) -> GateTerms:
     """One pass of the frozen network over ``split``'s windows (see the module docstring); ``weight``:
-    the trainer's normaliser (num groups, horizon) of the training split."""
+    the trainer's normaliser (num groups, horizon) of the training split. ``skip_broad``: leave out
+    the rows where the tracker's turn weights were broad (a tracked data set's ``broad``): there the
+    forecast through the tracker is the tracker's own mixture forecast, whatever the gate says
+    (:meth:`predictors.base._Adapter._mixture_where_broad`). ``history``: append the turn-history
+    features (from the data set's ``turns``) to the features."""
     net, scale = predictor.net, predictor.config.residual_scale_m
-    out: dict[str, list] = {k: [] for k in ("feats", "c2", "ct", "t2", "member", "A", "B")}
+    out: dict[str, list] = {k: [] for k in ("feats", "c2", "ct", "t2", "member", "A", "B", "keep")}
     names: tuple[str, ...] = ()
     ks = min(SCORE_STEP, steps) - 1
     for L, g in sorted(split.groups.items()):
@@ -100,14 +105,24 @@ def gate_terms(predictor: LearnedPredictor, split: Split, weight: np.ndarray, me
             wk = weight[keys, :steps][:, :, None]
             out["A"].append((wk * cc).sum(1).ravel())
             out["B"].append((wk * ctt).sum(1).ravel())
-            feats, names = gate_features(tracks, state)
+            if history and getattr(g, "turns", None) is None:
+                raise ValueError("history needs a tracked data set that records the tracker's turn estimates "
+                                 "(made by make-dataset --tracked since round 4)")
+            feats, names = gate_features(tracks, state, history=turn_history_features(g.turns[idx[:, 0]]) if history else None)
             out["feats"].append(feats.reshape(-1, feats.shape[-1]))
             s2 = scale**2
             out["c2"].append(cc[:, ks].ravel() * s2)
             out["ct"].append(ctt[:, ks].ravel() * s2)
             out["t2"].append((t[:, ks] ** 2).sum(-1).ravel() * s2)
             out["member"].append(np.repeat(g.member[idx[:, 0]], L))
+            broad = getattr(g, "broad", None)
+            if skip_broad and broad is None:
+                raise ValueError("skip_broad needs a tracked data set that records the tracker's broad instants "
+                                 "(made by make-dataset --tracked since round 4)")
+            out["keep"].append(np.ones(len(idx) * L, bool) if not skip_broad else ~broad[idx[:, 0]].ravel())
     cat = {k: np.concatenate(v) for k, v in out.items()}
+    keep = cat.pop("keep")
+    cat = {k: v[keep] for k, v in cat.items()}
     return GateTerms(cat["feats"], names, cat["A"], cat["B"], cat["c2"], cat["ct"], cat["t2"], cat["member"])
 
 
@@ -115,9 +130,13 @@ def fit_gate(terms: GateTerms, candidate: GateCandidate, exact: tuple[str, ...] 
              iterations: int = 200) -> CorrectionGate:
     """The gate minimising mean(v (g^2 A - 2 g B)) / mean(v A) + l2 |W|^2 on ``terms`` (L-BFGS, float64);
     v = ``candidate.exact_weight`` on rows of the members named in ``exact``, else 1."""
-    mean = terms.feats.mean(0).astype(np.float64)
-    scale = np.maximum(terms.feats.std(0).astype(np.float64), 1e-3)
-    z = torch.from_numpy((terms.feats - mean) / scale)
+    names = terms.names if candidate.history else tuple(n for n in terms.names if n not in HISTORY_GATE_FEATURES)
+    if candidate.history and not set(HISTORY_GATE_FEATURES) <= set(names):
+        raise ValueError("a history candidate needs terms with the turn-history features (gate_terms(history=True))")
+    feats = terms.feats[:, : len(names)]
+    mean = feats.mean(0).astype(np.float64)
+    scale = np.maximum(feats.std(0).astype(np.float64), 1e-3)
+    z = torch.from_numpy((feats - mean) / scale)
     v = np.where(np.isin(terms.member, list(exact)), candidate.exact_weight, 1.0)
     A = torch.from_numpy(terms.A * v)
     B = torch.from_numpy(terms.B * v)
@@ -151,7 +170,7 @@ def fit_gate(terms: GateTerms, candidate: GateCandidate, exact: tuple[str, ...] 
     opt.step(closure)
     layers = tuple((params[j].detach().numpy().astype(np.float32), params[j + 1].detach().numpy().astype(np.float32))
                    for j in range(0, len(params), 2))
-    return CorrectionGate(terms.names, mean.astype(np.float32), scale.astype(np.float32), layers,
+    return CorrectionGate(names, mean.astype(np.float32), scale.astype(np.float32), layers,
                           {"candidate": dataclasses.asdict(candidate)})
 
 
@@ -190,14 +209,17 @@ def selection_key(rmse: dict[str, tuple[float, float]], decide: set[str] | None 
 
 def gate_value(gate: CorrectionGate, terms: GateTerms) -> np.ndarray:
     with np.errstate(over="ignore"):
-        return 1.0 / (1.0 + np.exp(-gate.logit(terms.feats).astype(np.float64)))
+        return 1.0 / (1.0 + np.exp(-gate.logit(terms.feats[:, : len(gate.features)]).astype(np.float64)))
 
 
 def fit_gate_for(predictor: LearnedPredictor, splits: dict[str, Split], train_config: TrainConfig,
-                 candidates: tuple[GateCandidate, ...] = CANDIDATES, progress: Any = print) -> tuple[CorrectionGate | None, dict]:
+                 candidates: tuple[GateCandidate, ...] = CANDIDATES, progress: Any = print,
+                 skip_broad: bool = False, history: bool = False) -> tuple[CorrectionGate | None, dict]:
     """Fit each candidate on ``splits["train"]``, score it and the ungated model on ``splits["val"]``
     (:func:`selection_key`); (the chosen gate, or None if the ungated model is chosen; a report: per
-    candidate its key, member ratios and mean gate per member)."""
+    candidate its key, member ratios and mean gate per member). ``skip_broad``: see :func:`gate_terms`
+    (the shipped gates were fitted on every row); ``history``: add each candidate once more, reading
+    the turn history too (needs a tracked model and a data set that records it)."""
     torch.set_num_threads(max(1, train_config.threads))
     if predictor.gate is not None:
         raise ValueError("predictor already has a gate: fit on the ungated model (predictor.set_gate(None))")
@@ -206,8 +228,12 @@ def fit_gate_for(predictor: LearnedPredictor, splits: dict[str, Split], train_co
                       for k in set(norm_keys(g, train_config).tolist())})
     exact = tuple(sorted(m for m, info in splits["train"].member_info.items() if info.get("constant_turn_exact")))
     weight = make_batches(splits["train"], members, predictor.config.residual_scale_m, train_config).weight
-    train = gate_terms(predictor, splits["train"], weight, members, train_config, steps)
-    val = gate_terms(predictor, splits["val"], weight, members, train_config, steps)
+    if history and not getattr(predictor.config, "state_features", 0):
+        raise ValueError("history: turn-history gates are for models fed by the tracker (state_features > 0)")
+    if history:
+        candidates = tuple(candidates) + tuple(dataclasses.replace(c, history=True) for c in candidates if not c.history)
+    train = gate_terms(predictor, splits["train"], weight, members, train_config, steps, skip_broad, history)
+    val = gate_terms(predictor, splits["val"], weight, members, train_config, steps, skip_broad, history)
     options: list[tuple[GateCandidate | None, CorrectionGate | None, np.ndarray | None]] = [(None, None, None)]
     for c in candidates:
         gate = fit_gate(train, c, exact)
@@ -215,7 +241,8 @@ def fit_gate_for(predictor: LearnedPredictor, splits: dict[str, Split], train_co
     rmse = {id(o): member_rmse(val, o[2]) for o in options}
     # the members that at least one option brings within the tolerance decide
     decide = {m for r in rmse.values() for m, ok in within_tolerance(r).items() if ok}
-    report: dict[str, Any] = {"exact_members": list(exact), "steps": steps, "deciding_members": sorted(decide), "candidates": []}
+    report: dict[str, Any] = {"exact_members": list(exact), "steps": steps, "deciding_members": sorted(decide),
+                              "skip_broad": bool(skip_broad), "rows": {"train": len(train.A), "val": len(val.A)}, "candidates": []}
     best, best_key = None, None
     for o in options:
         c, gate, g = o
@@ -234,6 +261,7 @@ def fit_gate_for(predictor: LearnedPredictor, splits: dict[str, Split], train_co
         chosen = next(x for x in report["candidates"] if x["candidate"] == best.info["candidate"])
         best = dataclasses.replace(best, info={**best.info, "val_key": list(best_key), "ungated_val_key": report["ungated"]["key"],
                                                "val_ratios_80": chosen["ratios"], "steps": steps,
-                                               "normaliser": train_config.normaliser, "exact_members": list(exact)})
+                                               "normaliser": train_config.normaliser, "exact_members": list(exact),
+                                               "skip_broad": bool(skip_broad)})
     report["chosen"] = None if best is None else best.info["candidate"]
     return best, report

@@ -50,7 +50,7 @@ from covert_env.config import make_config
 from covert_env.validation import check_integer, check_positive, check_real
 
 from predictors.base import Predictor, tracked
-from predictors.learned.features import TrackerInput
+from predictors.learned.features import TURN_HISTORY, TrackerInput
 from predictors.learned.fileio import atomic_write
 from predictors.tracking.limits import SPEED_FACTOR, PhysicalLimits
 from predictors.tracking.tracker import TrackerConfig
@@ -118,12 +118,16 @@ class _Recorder(Predictor):
         self.min_track_length = length
         self.seen: list[np.ndarray] = []
         self.states: list[np.ndarray] = []
+        self.broad: list[np.ndarray] = []
+        self.turns: list[np.ndarray] = []
         self._input = TrackerInput(with_state=True)
 
     def tracker_input(self, tracker, length: int) -> tuple[np.ndarray, None]:
         tracks, state = self._input(tracker, length)
         self.seen.append(tracks.copy())
         self.states.append(state)
+        self.broad.append(tracker.broad.copy())  # set by the state TrackerInput just read
+        self.turns.append(tracker.state.turn.astype(np.float32))
         return tracks, None
 
     def reset_tracked(self) -> None:
@@ -146,11 +150,13 @@ def tracker_for(member: str, num_uavs: int, scale_preset: str = "paper") -> Trac
 
 
 def tracked_inputs(truth: np.ndarray, member: str, interval: int, track_length: int, noise_m: float,
-                   dropout: float, rng: np.random.Generator, scale_preset: str = "paper"
-                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+                   dropout: float, rng: np.random.Generator, scale_preset: str = "paper", with_history: bool = False
+                   ) -> tuple[np.ndarray, ...]:
     """Drive a tracked recorder through every instant of flights ``truth`` (B, T, L, 3): (the track
     it is fed at each instant (I, B, H, L, 3) m, the tracker features (I, B, L, STATE_FEATURES),
-    instant steps (I,), visible (I, B, L))."""
+    instant steps (I,), visible (I, B, L)); ``with_history``: also whether the tracker's turn
+    weights were broad (I, B, L) and its turn estimates (rad/step) at this and the
+    :data:`TURN_HISTORY` - 1 earlier instants, oldest first, NaN before the first (I, B, L, TURN_HISTORY)."""
     B, _, L, _ = truth.shape
     steps, tracks, visible = sense_flight(truth, interval, track_length, noise_m, dropout, rng)
     recorder = _Recorder(track_length)
@@ -159,7 +165,13 @@ def tracked_inputs(truth: np.ndarray, member: str, interval: int, track_length: 
     p.reset(B)
     for i in range(len(steps)):
         p.sense(tracks[i], 1, visible=None if visible[i].all() else visible[i], elapsed_steps=0 if i == 0 else interval)
-    return np.stack(recorder.seen), np.stack(recorder.states), steps, visible
+    out = (np.stack(recorder.seen), np.stack(recorder.states), steps, visible)
+    if not with_history:
+        return out
+    turns = np.stack(recorder.turns)  # (I, B, L)
+    padded = np.concatenate([np.full((TURN_HISTORY - 1,) + turns.shape[1:], np.nan, np.float32), turns])
+    history = np.stack([padded[k : k + len(turns)] for k in range(TURN_HISTORY)], -1)  # (I, B, L, K)
+    return out + (np.stack(recorder.broad), history)
 
 
 @dataclass(frozen=True)
@@ -175,8 +187,11 @@ class WindowGroup:
     member: np.ndarray  # (M,) member name of each window
     flight: np.ndarray  # (M,) flight number of each window within its member and split
     norm_group: np.ndarray  # (M,) "member/noise class": the trainer's loss normaliser groups
+    broad: np.ndarray | None = None  # (M, L) bool: the tracker's turn weights were broad (None: not recorded)
+    turns: np.ndarray | None = None  # (M, L, TURN_HISTORY) float32: its turn estimates, this instant last
 
     FIELDS = ("positions", "tracks", "state", "row", "start", "member", "flight", "norm_group")
+    OPTIONAL = ("broad", "turns")  # data sets made before round 4 lack them
 
     def window_index(self, track_length: int, horizon: int, stride: int) -> np.ndarray:
         """(M, 2) int: (window row, 0) of every window whose future fits in its flight."""
@@ -220,12 +235,13 @@ def fly_tracked_split(config: DatasetConfig, sensing: SensingDraw, split: str) -
             phases = np.arange(0, S, config.stride)
             span = T - int(phases[-1])
             truth = np.stack([pos[o : o + span] for o in phases])  # one episode per phase
-            inputs, states, steps, visible = tracked_inputs(truth, member, S, H, noise, dropout, srng, config.scale_preset)
+            inputs, states, steps, visible, broad, turns = tracked_inputs(truth, member, S, H, noise, dropout, srng,
+                                                                          config.scale_preset, with_history=True)
             keep = steps + 1 + horizon <= span
             start = (phases[None, :] + steps[keep, None] + 1).ravel()  # (I' * P,), instant-major
-            rows.setdefault(L, []).append((pos, inputs[keep].reshape((-1,) + inputs.shape[2:]),
-                                           states[keep].reshape((-1,) + states.shape[2:]), start, member, i,
-                                           f"{member}/{noise_class(noise)}"))
+            flat = lambda a: a[keep].reshape((-1,) + a.shape[2:])  # noqa: E731
+            rows.setdefault(L, []).append((pos, flat(inputs), flat(states), start, member, i,
+                                           f"{member}/{noise_class(noise)}", flat(broad), flat(turns)))
             records.append({"member": member, "flight": i, "num_uavs": L, "noise_m": noise, "dropout": dropout,
                             "interval": S, "windows": int(len(start)),
                             "missed": float(1.0 - visible[1:].mean()) if len(visible) > 1 else 0.0})
@@ -235,7 +251,8 @@ def fly_tracked_split(config: DatasetConfig, sensing: SensingDraw, split: str) -
         per_flight = lambda k: np.repeat(np.array([r[k] for r in rs]), counts)  # noqa: E731
         groups[L] = WindowGroup(np.stack([r[0] for r in rs]), np.concatenate([r[1] for r in rs]),
                                 np.concatenate([r[2] for r in rs]), np.repeat(np.arange(len(rs)), counts),
-                                np.concatenate([r[3] for r in rs]), per_flight(4), per_flight(5), per_flight(6))
+                                np.concatenate([r[3] for r in rs]), per_flight(4), per_flight(5), per_flight(6),
+                                np.concatenate([r[7] for r in rs]), np.concatenate([r[8] for r in rs]))
     return groups, records
 
 
@@ -251,7 +268,7 @@ def make_tracked_dataset(path: str | Path, config: DatasetConfig = DatasetConfig
     for split in SPLITS:
         groups, records = fly_tracked_split(config, sensing, split)
         for L, g in groups.items():
-            for field in WindowGroup.FIELDS:
+            for field in WindowGroup.FIELDS + WindowGroup.OPTIONAL:
                 value = getattr(g, field)
                 arrays[f"{split}_L{L}_{field}"] = value.astype("U24") if value.dtype.kind == "U" else value
         counts[split] = sum(len(g.tracks) for g in groups.values())
@@ -293,7 +310,8 @@ def _load(path: str | Path) -> dict[str, Split]:
                 for key in data.files:
                     if key.startswith(f"{split}_L") and key.endswith("_tracks"):
                         pre = key[: -len("tracks")]
-                        groups[int(pre[len(split) + 2 : -1])] = WindowGroup(*(data[pre + f] for f in WindowGroup.FIELDS))
+                        optional = {f: data[pre + f] for f in WindowGroup.OPTIONAL if pre + f in data.files}
+                        groups[int(pre[len(split) + 2 : -1])] = WindowGroup(*(data[pre + f] for f in WindowGroup.FIELDS), **optional)
                 out[split] = Split(dict(sorted(groups.items())), cfg["track_length"], cfg["horizon"], cfg["stride"], meta["members"])
     except (KeyError, ValueError, OSError, json.JSONDecodeError, zlib.error) as err:
         raise ValueError(f"{path}: not a readable dataset ({err})") from None
