@@ -29,12 +29,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="the trainer's loss normaliser the model was trained with")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--report", type=Path, default=None, help="JSON report of every candidate (None: OUT with .json)")
-    p.add_argument("--skip-broad", action="store_true",
-                   help="fit on the settled instants only: leave out the rows where the tracker's turn weights were broad "
-                        "(there the tracked forecast is the tracker's own; needs a tracked data set made since round 4)")
-    p.add_argument("--history", action="store_true",
-                   help="add candidates that also read the turn history over the last sensing instants (tracked models; "
-                        "a tracked data set made since round 4)")
+    since = "a tracked data set made since round 4"
+    for flag, text in (("--skip-broad", "fit on the settled instants only: leave out the rows where the tracker's turn "
+                                        f"weights were broad (the tracked forecast there is the tracker's own; {since})"),
+                       ("--history", f"add candidates that also read the turn history of the last instants ({since})")):
+        p.add_argument(flag, action="store_true", help=text)
     p.set_defaults(func=fit_gate_cmd)
 
 
