@@ -101,7 +101,7 @@ FORECAST_SOURCES = {
                            "--dropout", "0.2", "--predictors", HELDOUT_SENSED)),
     "forecast_control_noisy16": ("forecast_control_noisy16.json", forecast_control_table,
                                  ("benchmarks/forecast_control.py", "--task", "sparse_sensing", "--set", "sensing_noise_m=2",
-                                  "--forecasters", "constant_turn,gkae+tracker", "--episodes", "16", "--workers", "2")),
+                                  "--forecasters", "constant_turn,gkae+tracker", "--episodes", "16", "--workers", "1")),
     "forecast_control": ("forecast_control.json", forecast_control_table,
                          ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
 }
