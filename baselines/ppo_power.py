@@ -55,9 +55,6 @@ runs on fixed held-out seeds: the learning curve.
 from __future__ import annotations
 
 import copy
-import csv
-import dataclasses
-import io
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,10 +67,8 @@ from covert_env.validation import check_choice, check_integer, check_positive, c
 
 from .power_net import KINDS, POWER_FEATURE_VERSION, central_rows, make_net, row_size
 from .power_reward import detection_blame, node_rewards
-
-LOG_COLUMNS = ("env_steps", "wall_s", "cpu_s", "episode", "train_reward", "train_detection_rate",
-               "train_link_satisfaction", "eval_reward", "eval_detection_rate", "eval_link_satisfaction",
-               "eval_mean_power_mw", "action_std", "approx_kl", "env_s", "policy_s", "update_s")
+from .ppo_power_io import (LOG_COLUMNS, check_resumable, checkpoint_dir, latest_checkpoint, save_checkpoint,
+                           spec_dict, write_log)
 SELECT = ("last", "best_eval")
 #: held-out evaluation seeds start here (the benchmark's seeds are small integers, training's are huge)
 EVAL_SEED = 7_000_000
@@ -114,6 +109,7 @@ class PowerSpec:
     checkpoint_every: int = 5  # episodes between checkpoints
     init_from: str = ""  # a power policy file (same kind and rows) whose weights start the run; "": fresh
     select: str = "last"  # the weights written: "last", or "best_eval" (highest held-out eval_reward)
+    workers: int = 1  # processes, each stepping num_envs / workers sub-envs (baselines.ppo_power_parallel)
 
     def validate(self) -> "PowerSpec":
         check_choice("kind", self.kind, KINDS)
@@ -121,7 +117,7 @@ class PowerSpec:
         check_real("blame_share", self.blame_share, minimum=0.0, maximum=1.0)
         check_real("power_weight", self.power_weight, minimum=0.0)
         for name in ("env_steps", "num_envs", "rollout_steps", "episode_steps", "epochs", "minibatches", "hidden",
-                     "eval_every", "eval_envs", "eval_steps", "checkpoint_every"):
+                     "eval_every", "eval_envs", "eval_steps", "checkpoint_every", "workers"):
             check_integer(name, getattr(self, name), minimum=1)
         check_integer("seed", self.seed, minimum=0)
         for name in ("learning_rate", "clip_coef", "max_grad_norm", "detection_weight"):
@@ -139,9 +135,13 @@ class PowerSpec:
         if self.episode_steps % self.rollout_steps:
             raise ValueError(f"episode_steps={self.episode_steps} must be a multiple of rollout_steps="
                              f"{self.rollout_steps}: rollouts and checkpoints align with episodes")
-        if self.num_envs * self.rollout_steps < self.minibatches:
-            raise ValueError(f"minibatches={self.minibatches} exceeds the rollout's num_envs x rollout_steps="
-                             f"{self.num_envs * self.rollout_steps} env steps")
+        for name in ("num_envs", "eval_envs"):
+            if getattr(self, name) % self.workers:
+                raise ValueError(f"{name}={getattr(self, name)} must be a multiple of workers={self.workers}: "
+                                 f"each worker steps the same number of sub-envs")
+        if self.num_envs // self.workers * self.rollout_steps < self.minibatches:
+            raise ValueError(f"minibatches={self.minibatches} exceeds the rollout's num_envs / workers x rollout_steps="
+                             f"{self.num_envs // self.workers * self.rollout_steps} env steps")
         make_config(self.preset)  # names the preset if unknown
         return self
 
@@ -185,12 +185,13 @@ def episode_seeds(spec: PowerSpec, episode: int) -> list[int]:
     return [base + episode * spec.num_envs + k for k in range(spec.num_envs)]
 
 
-def evaluate(net: Any, spec: PowerSpec, env: Rows | None = None) -> dict[str, float]:
-    """The deterministic policy (the mean) on ``eval_envs`` held-out seeds for ``eval_steps``."""
+def evaluate(net: Any, spec: PowerSpec, env: Rows | None = None, first: int = 0) -> dict[str, float]:
+    """The deterministic policy (the mean) on ``eval_envs`` held-out seeds for ``eval_steps``
+    (given ``env``, on its sub-envs: the held-out seeds from the ``first``-th on)."""
     import torch
 
     env = env or Rows(spec, spec.eval_envs)
-    rows = env.reset([EVAL_SEED + k for k in range(spec.eval_envs)])
+    rows = env.reset([EVAL_SEED + first + k for k in range(env.venv.num_envs)])
     det = sat = rew = power = 0.0
     with torch.no_grad():
         for _ in range(spec.eval_steps):
@@ -205,54 +206,11 @@ def evaluate(net: Any, spec: PowerSpec, env: Rows | None = None) -> dict[str, fl
             "eval_mean_power_mw": 1e3 * power / n}
 
 
-# ----------------------------------------------------------------- checkpoints
-
-def checkpoint_dir(out: Path) -> Path:
-    return out.with_name(out.stem + "_checkpoints")
-
-
-def latest_checkpoint(folder: Path) -> Path | None:
-    if not folder.is_dir():
-        return None
-    found = sorted(folder.glob("episode_*.pt"))
-    return found[-1] if found else None
-
-
-def _save_checkpoint(folder: Path, state: dict[str, Any], keep: int = 2) -> None:
-    import torch
-
-    from predictors.learned.fileio import atomic_torch_save
-
-    atomic_torch_save(state, folder / f"episode_{state['episode']:06d}.pt")
-    for old in sorted(folder.glob("episode_*.pt"))[:-keep]:
-        old.unlink(missing_ok=True)
-    del torch
-
-
-def write_log(path: Path, rows: list[dict[str, float]]) -> None:
-    from predictors.learned.fileio import atomic_write
-
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=LOG_COLUMNS, extrasaction="ignore")
-    w.writeheader()
-    w.writerows(rows)
-    data = buf.getvalue().encode()
-    atomic_write(Path(path), lambda f: f.write(data))
-
-
-def spec_dict(spec: PowerSpec) -> dict[str, Any]:
-    return dataclasses.asdict(spec)
-
-
-def _saved_spec(state: dict[str, Any]) -> dict[str, Any]:
-    """A checkpoint's spec, fields added since it was written at their defaults (which keep the old behaviour)."""
-    return {**{f.name: f.default for f in dataclasses.fields(PowerSpec)}, **state["spec"]}
-
-
 # ------------------------------------------------------------------------ train
 
-def _update(net: Any, opt: Any, spec: PowerSpec, buf: dict[str, Any]) -> dict[str, float]:
-    """PPO epochs over the rollout; minibatches of env steps (all N nodes of each)."""
+def _update(net: Any, opt: Any, spec: PowerSpec, buf: dict[str, Any], comm: Any) -> dict[str, float]:
+    """PPO epochs over the rollout; minibatches of env steps (all N nodes of each); with several
+    workers each takes its minibatch from its own rollout and the gradients are averaged."""
     import torch
 
     rows = buf["rows"].reshape(-1, *buf["rows"].shape[2:])  # (T*B, N, F)
@@ -279,6 +237,7 @@ def _update(net: Any, opt: Any, spec: PowerSpec, buf: dict[str, Any]) -> dict[st
             loss = pg + spec.vf_coef * v_loss - spec.ent_coef * entropy
             opt.zero_grad()
             loss.backward()
+            comm.average_grads(params)
             torch.nn.utils.clip_grad_norm_(params, spec.max_grad_norm, foreach=True)
             opt.step()
             with torch.no_grad():
@@ -307,18 +266,38 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
           command: str = "", threads: int = 1, progress: Callable[[int], None] | None = None,
           note: Callable[[str], None] = print) -> dict[str, Any]:
     """Train ``spec``; write the policy file ``out`` (:mod:`baselines.rl_power`), the log CSV and
-    checkpoints in ``<out>_checkpoints/``. Returns the log rows and the totals."""
+    checkpoints in ``<out>_checkpoints/``. Returns the log rows and the totals. ``spec.workers`` > 1:
+    in that many processes (:mod:`baselines.ppo_power_parallel`), ``threads`` torch threads each."""
     import torch
 
-    from .rl_power import policy_metadata, save_power_policy
+    from .ppo_power_parallel import Solo, train_parallel
 
     spec.validate()
-    out = Path(out)
+    if spec.workers > 1:
+        return train_parallel(spec, out, resume=resume, log_path=log_path, command=command, threads=threads,
+                              progress=progress, note=note)
     torch.set_num_threads(threads)
+    return train_rank(spec, out, Solo(), resume=resume, log_path=log_path, command=command, progress=progress,
+                      note=note)
+
+
+def train_rank(spec: PowerSpec, out: str | Path, comm: Any, *, resume: bool = False,
+               log_path: str | Path | None = None, command: str = "",
+               progress: Callable[[int], None] | None = None, note: Callable[[str], None] = print) -> dict[str, Any]:
+    """Worker ``comm.rank`` of ``comm.world`` (:mod:`baselines.ppo_power_parallel`; one process: ``Solo``):
+    its share of the sub-envs and of the held-out evaluation; worker 0 writes the files."""
+    import torch
+
+    from .ppo_power_parallel import rank_seed
+    from .rl_power import policy_metadata, save_power_policy
+
+    out, W, rank = Path(out), comm.world, comm.rank
+    lead = rank == 0
     ckpts = checkpoint_dir(out)
     log_path = Path(log_path) if log_path else out.with_suffix(".csv")
-    env = Rows(spec, spec.num_envs)
-    eval_env = Rows(spec, spec.eval_envs)
+    T, B = spec.rollout_steps, spec.num_envs // W
+    env = Rows(spec, B)
+    eval_env = Rows(spec, spec.eval_envs // W)
     config, N = env.config, env.config.ground.num_nodes
     F = row_size(config, spec.kind)
     torch.manual_seed(spec.seed)
@@ -335,36 +314,36 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
         net.load_state_dict(start_net.state_dict())
     if spec.log_std_final is not None:
         net.log_std.requires_grad_(False)
-    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=spec.learning_rate, eps=1e-5,
-                           fused=True)
+    params = [p for p in net.parameters() if p.requires_grad]
+    opt = torch.optim.Adam(params, lr=spec.learning_rate, eps=1e-5, fused=True)
+    if W > 1:  # the same weights in every worker; its own noise and minibatch order
+        torch.manual_seed(rank_seed(spec.seed, W, rank))
     episode, log, wall_before, cpu_before = 0, [], 0.0, 0.0
     best: dict[str, Any] | None = None  # the best held-out evaluation so far (select="best_eval")
     start = latest_checkpoint(ckpts) if resume else None
-    if resume and start is None:
+    if resume and start is None and lead:
         note(f"train-rl: no checkpoint in {ckpts}; starting from scratch")
     if start is not None:
         state = torch.load(start, weights_only=False)
-        saved = {k: v for k, v in _saved_spec(state).items() if k != "env_steps"}
-        asked = {k: v for k, v in spec_dict(spec).items() if k != "env_steps"}
-        if saved != asked:
-            diff = {k: (saved.get(k), v) for k, v in asked.items() if saved.get(k) != v}
-            raise ValueError(f"checkpoint {str(start)!r} was written for another run: (checkpoint, asked) {diff}")
+        check_resumable(start, state, spec)
         net.load_state_dict(state["net"])
         opt.load_state_dict(state["optimizer"])
-        torch.set_rng_state(state["torch_rng"])
+        torch.set_rng_state(state["torch_rngs"][rank] if W > 1 else state["torch_rng"])
         episode, log, wall_before, cpu_before = state["episode"], state["log"], state["wall_s"], state["cpu_s"]
         best = state.get("best")
-        note(f"train-rl: resuming from {start} at {episode * spec.episode_env_steps} env steps")
+        if lead:
+            note(f"train-rl: resuming from {start} at {episode * spec.episode_env_steps} env steps")
     t0, c0 = time.time(), time.process_time()
-    T, B = spec.rollout_steps, spec.num_envs
     timers = np.zeros(3)  # env (rows and reward included), policy, update seconds since the last log row
     totals = np.zeros(3)
+    seeds_from = rank * B  # sub-env i has the seed it has in one process, whichever worker runs it
     while episode * spec.episode_env_steps < spec.env_steps:
-        rows_np = env.reset(episode_seeds(spec, episode))
+        rows_np = env.reset(episode_seeds(spec, episode)[seeds_from:seeds_from + B])
         stats = np.zeros(4)  # steps, reward, detected, satisfaction
         upd: dict[str, float] = {}
         for r in range(spec.episode_steps // T):
-            done = min(1.0, (episode * spec.episode_env_steps + r * T * B) / spec.std_decay_steps)
+            comm.heartbeat()
+            done = min(1.0, (episode * spec.episode_env_steps + r * T * spec.num_envs) / spec.std_decay_steps)
             if spec.log_std_final is not None:
                 net.log_std.fill_(spec.log_std_init + (spec.log_std_final - spec.log_std_init) * done)
             if spec.learning_rate_final is not None:
@@ -392,34 +371,51 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
             with torch.no_grad():
                 last_value = net(torch.from_numpy(rows_np))[1] if spec.gamma > 0 else None
             buf["advantages"], buf["returns"] = _advantages(spec, buf["rewards"], buf["values"], last_value)
-            upd = _update(net, opt, spec, buf)
+            upd = _update(net, opt, spec, buf, comm)
             timers[2] += time.process_time() - tic
-            if progress is not None:
-                progress(episode * spec.episode_env_steps + int(stats[0]) * B)
+            if progress is not None and lead:
+                progress(episode * spec.episode_env_steps + int(stats[0]) * spec.num_envs)
         episode += 1
+        stats = comm.total(stats)  # every worker's steps (each counts its own), rewards, ...
+        upd["approx_kl"] = float(comm.total(np.array([upd["approx_kl"]]))[0]) / W
         row = {"env_steps": episode * spec.episode_env_steps, "episode": episode,
                "train_reward": stats[1] / stats[0], "train_detection_rate": stats[2] / stats[0],
-               "train_link_satisfaction": stats[3] / stats[0], **upd,
-               "env_s": timers[0], "policy_s": timers[1], "update_s": timers[2]}
-        totals += timers
-        timers[:] = 0.0
+               "train_link_satisfaction": stats[3] / stats[0], **upd}
         if episode % spec.eval_every == 0 or episode * spec.episode_env_steps >= spec.env_steps:
-            row.update(evaluate(net, spec, eval_env))
+            ev = evaluate(net, spec, eval_env, first=rank * (spec.eval_envs // W))
+            if W > 1:  # every worker's mean over its equal share of the held-out scenarios
+                ev = dict(zip(ev, (float(v) / W for v in comm.total(np.array(list(ev.values()))))))
+            row.update(ev)
             if spec.select == "best_eval" and (best is None or row["eval_reward"] > best["eval_reward"]):
                 best = {"episode": episode, "env_steps": row["env_steps"], "net": copy.deepcopy(net.state_dict()),
                         **{k: v for k, v in row.items() if k.startswith("eval_")}}
-        row.update(wall_s=wall_before + time.time() - t0, cpu_s=cpu_before + time.process_time() - c0)
+        timers = comm.total(timers)  # CPU seconds of all workers
+        cpu_all = float(comm.total(np.array([time.process_time() - c0]))[0])
+        row.update(env_s=timers[0], policy_s=timers[1], update_s=timers[2],
+                   wall_s=wall_before + time.time() - t0, cpu_s=cpu_before + cpu_all)
+        totals += timers
+        timers = np.zeros(3)
         log.append({k: (round(v, 6) if isinstance(v, float) else v) for k, v in row.items()})
-        write_log(log_path, log)
-        note(f"train-rl: episode {episode}, {row['env_steps']} env steps, eval detected "
-             f"{row.get('eval_detection_rate', float('nan')):.4f}, links {row.get('eval_link_satisfaction', float('nan')):.4f}, "
-             f"{row['wall_s']:.0f} s")
+        if lead:
+            write_log(log_path, log)
+            note(f"train-rl: episode {episode}, {row['env_steps']} env steps, eval detected "
+                 f"{row.get('eval_detection_rate', float('nan')):.4f}, links "
+                 f"{row.get('eval_link_satisfaction', float('nan')):.4f}, {row['wall_s']:.0f} s")
         if episode % spec.checkpoint_every == 0:
-            _save_checkpoint(ckpts, {"spec": spec_dict(spec), "net": net.state_dict(), "optimizer": opt.state_dict(),
-                                     "torch_rng": torch.get_rng_state(), "episode": episode, "log": log,
-                                     "wall_s": row["wall_s"], "cpu_s": row["cpu_s"], "best": best})
+            comm.check_same(list(net.parameters()))
+            rngs = comm.gather_bytes(torch.get_rng_state().numpy().tobytes())
+            if lead:
+                save_checkpoint(ckpts, {"spec": spec_dict(spec), "net": net.state_dict(), "optimizer": opt.state_dict(),
+                                        "torch_rng": torch.get_rng_state(), "episode": episode, "log": log,
+                                        "wall_s": row["wall_s"], "cpu_s": row["cpu_s"], "best": best,
+                                        **({"torch_rngs": [torch.frombuffer(bytearray(b), dtype=torch.uint8)
+                                                           for b in rngs]} if W > 1 else {})})
     wall = wall_before + time.time() - t0
-    cpu = cpu_before + time.process_time() - c0
+    cpu = cpu_before + float(comm.total(np.array([time.process_time() - c0]))[0])
+    result = {"log": log, "env_steps": episode * spec.episode_env_steps, "wall_s": wall, "cpu_s": cpu,
+              "env_s": totals[0], "policy_s": totals[1], "update_s": totals[2], "net": net}
+    if not lead:
+        return result
     write_log(log_path, log)  # the curve of this policy (a run stopped past a checkpoint left later rows)
     extra: dict[str, Any] = {}
     if spec.init_from:  # the whole chain's budget: the start's and this run's
@@ -431,8 +427,8 @@ def train(spec: PowerSpec, out: str | Path, *, resume: bool = False, log_path: s
     meta = policy_metadata(spec, command, env_steps=episode * spec.episode_env_steps, wall_s=round(wall, 1),
                            cpu_s=round(cpu, 1), **extra)
     save_power_policy(out, net, meta)
-    return {"log": log, "env_steps": episode * spec.episode_env_steps, "wall_s": wall, "cpu_s": cpu,
-            "env_s": totals[0], "policy_s": totals[1], "update_s": totals[2], "net": net}
+    return result
 
 
-__all__ = ["LOG_COLUMNS", "PowerSpec", "POWER_FEATURE_VERSION", "detection_blame", "evaluate", "node_rewards", "train"]
+__all__ = ["LOG_COLUMNS", "PowerSpec", "POWER_FEATURE_VERSION", "checkpoint_dir", "detection_blame", "evaluate",
+           "latest_checkpoint", "node_rewards", "train", "train_rank"]

@@ -48,6 +48,7 @@ class Args:
     predictor: str = "gkae"
     out: str = "outputs/rl_throughput"
     threads: str = "1"  # torch threads of the torch ppo_power rows, a comma list: one row per value
+    workers: str = "1"  # worker processes of the torch ppo_power rows, a comma list (rows: threads x workers)
 
 
 def _sb3_dummy(args: Args) -> dict:
@@ -74,19 +75,22 @@ def _sb3_nodes(args: Args, kind: str) -> dict:
     return {"steps": model.num_timesteps // model.env.N, "wall_s": time.time() - t0, "cpu_s": time.process_time() - c0}
 
 
-def _torch_power(args: Args, kind: str, threads: int) -> dict:
-    """The trainer's own timers: env, policy and update CPU seconds, the loop's wall seconds
-    (set-up and its evaluations excluded; the timers sum every thread's CPU time)."""
+def _torch_power(args: Args, kind: str, threads: int, workers: int) -> dict:
+    """The trainer's own timers: env, policy and update CPU seconds (every thread's, summed over
+    the workers), the loop's wall seconds (worker 0's clock: set-up, process start and the
+    evaluations excluded); ``whole_s``: the whole call, process start and set-up included."""
     import torch
 
     from baselines.ppo_power import PowerSpec, train
 
     spec = PowerSpec(preset=args.preset, predictor=args.predictor, kind=kind, env_steps=args.power_steps,
-                     num_envs=args.num_envs, eval_every=10**6, eval_envs=1, eval_steps=1)
-    run = train(spec, f"{args.out}/power_{kind}_{threads}.pt", threads=threads, note=lambda m: None)
+                     num_envs=args.num_envs, eval_every=10**6, eval_envs=workers, eval_steps=1, workers=workers)
+    t0 = time.time()
+    run = train(spec, f"{args.out}/power_{kind}_{threads}_{workers}.pt", threads=threads, note=lambda m: None)
+    whole = time.time() - t0
     torch.set_num_threads(1)
     cpu = run["env_s"] + run["policy_s"] + run["update_s"]
-    return {"steps": run["env_steps"], "wall_s": run["wall_s"], "cpu_s": cpu,
+    return {"steps": run["env_steps"], "wall_s": run["wall_s"], "cpu_s": cpu, "whole_s": whole,
             "split": {k: run[k] / cpu for k in ("env_s", "policy_s", "update_s")}}
 
 
@@ -109,9 +113,11 @@ def main(args: Args) -> list[dict]:
     torch.set_num_threads(1)
     groups = set(args.groups.split(","))
     jobs = [("sb3", "sb3 DummyVecEnv (8 envs)", lambda: _sb3_dummy(args))]
-    jobs += [("torch", f"torch ppo_power {kind} (B={args.num_envs}), {t} thread{'s' * (t > 1)}",
-              lambda kind=kind, t=t: _torch_power(args, kind, t))
-             for t in map(int, filter(None, args.threads.split(","))) for kind in ("central", "shared")]
+    jobs += [("torch", f"torch ppo_power {kind} (B={args.num_envs}), {t} thread{'s' * (t > 1)}, "
+                       f"{w} process{'es' * (w > 1)}",
+              lambda kind=kind, t=t, w=w: _torch_power(args, kind, t, w))
+             for t in map(int, filter(None, args.threads.split(",")))
+             for w in map(int, filter(None, args.workers.split(","))) for kind in ("central", "shared")]
     jobs += [("gate", "sb3 NodeVecEnv gate central (8 envs)", lambda: _sb3_nodes(args, "central")),
              ("gate", "sb3 NodeVecEnv gate shared (8 envs)", lambda: _sb3_nodes(args, "shared"))]
     jobs += [("rllib", f"rllib {a}, {k} env runner(s)", lambda k=k, a=a: _rllib(args, k, a))
@@ -122,20 +128,22 @@ def main(args: Args) -> list[dict]:
         load = os.getloadavg()[0]
         r = job()
         rows.append({"engine": name, "per_wall_s": r["steps"] / r["wall_s"],
+                     "per_whole_s": r["steps"] / r["whole_s"] if r.get("whole_s") else None,
                      "per_cpu_s": r["steps"] / r["cpu_s"] if r["cpu_s"] else None, "split": r.get("split"),
                      "load_before": load, "load_after": os.getloadavg()[0]})
     base = rows[0]["per_cpu_s"] or rows[0]["per_wall_s"]
     fmt = lambda x: "-" if x is None else f"{x:.0f}"
     print(f"cores: {os.cpu_count()}; preset {args.preset}, predictor {args.predictor}; torch threads {args.threads} "
-          f"(SB3 rows: 1)\n")
+          f"per process, worker processes {args.workers} (SB3 rows: 1)\n")
     print("| training path | env-steps per CPU-s | x first row (CPU-s, or wall-s where no CPU-s) | env-steps per wall-s | "
-          "CPU: env / policy / update | "
+          "per wall-s with start-up | CPU: env / policy / update | "
           "load avg before | after |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         split = " / ".join(f"{100 * v:.0f}%" for v in r["split"].values()) if r["split"] else ""
         ratio = f"{(r['per_cpu_s'] or r['per_wall_s']) / base:.2f}"
-        print(f"| {r['engine']} | {fmt(r['per_cpu_s'])} | {ratio} | {fmt(r['per_wall_s'])} | {split} | "
+        print(f"| {r['engine']} | {fmt(r['per_cpu_s'])} | {ratio} | {fmt(r['per_wall_s'])} | {fmt(r['per_whole_s'])} | "
+              f"{split} | "
               f"{r['load_before']:.1f} | {r['load_after']:.1f} |")
     return rows
 

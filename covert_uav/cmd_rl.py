@@ -105,7 +105,10 @@ def register(subparsers: Any) -> None:
                                                "ppo_<preset>.zip; rllib: rllib_<controller>_<preset>)")
     p.add_argument("--log", default=None, help="learning-curve CSV; None: <out>.csv")
     p.add_argument("--resume", action="store_true", help="continue from the latest checkpoint")
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (per worker process)")
+    p.add_argument("--workers", type=int, default=_P.workers,
+                   help="--algo ppo: processes, each stepping --n-envs / WORKERS sub-envs with its own copy of the "
+                        "policy, gradients averaged (the same seed and WORKERS give the same weights)")
     p.add_argument("--address", default=None, help="--engine rllib: Ray cluster to join; None: a local Ray instance")
     p.add_argument("--num-env-runners", type=int, default=1, help="--engine rllib: env runner processes")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
@@ -143,6 +146,9 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
     if engine == "sb3" and args.algo != "gate":
         raise ValueError("--engine sb3 trains --algo gate; plain PPO trains with --engine torch (default) or rllib")
     if args.algo == "gate" or engine == "rllib":
+        if args.workers != 1:
+            raise ValueError(f"--workers {args.workers}: worker processes are for --algo ppo on the torch engine "
+                             "(--engine rllib: --num-env-runners)")
         spec = TrainSpec(
             preset=args.preset, predictor=args.predictor, kind=kind, env_steps=_pick(args.timesteps, _D.env_steps),
             seed=args.seed, n_envs=_pick(args.n_envs, _D.n_envs), n_steps=_pick(args.n_steps, _D.n_steps),
@@ -163,7 +169,7 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
         detection_weight=_pick(args.detection_weight, _P.detection_weight), eval_every=args.eval_every,
         eval_envs=args.eval_envs, eval_steps=args.eval_steps,
         checkpoint_every=_pick(args.checkpoint_every, _P.checkpoint_every), init_from=args.init_from,
-        learning_rate_final=args.learning_rate_final, select=args.select,
+        learning_rate_final=args.learning_rate_final, select=args.select, workers=args.workers,
     ).validate()
     return engine, spec
 
