@@ -413,7 +413,8 @@ def train_rank(spec: PowerSpec, out: str | Path, comm: Any, *, resume: bool = Fa
     wall = wall_before + time.time() - t0
     cpu = cpu_before + float(comm.total(np.array([time.process_time() - c0]))[0])
     result = {"log": log, "env_steps": episode * spec.episode_env_steps, "wall_s": wall, "cpu_s": cpu,
-              "env_s": totals[0], "policy_s": totals[1], "update_s": totals[2], "net": net}
+              "env_s": totals[0], "policy_s": totals[1], "update_s": totals[2],
+              "sync_s": float(comm.total(np.array([comm.wait_s]))[0]), "net": net}
     if not lead:
         return result
     write_log(log_path, log)  # the curve of this policy (a run stopped past a checkpoint left later rows)

@@ -36,6 +36,7 @@ import os
 import pickle
 import sys
 import threading
+import time
 import traceback
 from pathlib import Path
 from typing import Any, Callable
@@ -49,7 +50,7 @@ MISC_SIZE = 8192
 class Solo:
     """One process: every exchange is the identity."""
 
-    rank, world = 0, 1
+    rank, world, wait_s = 0, 1, 0.0
 
     def average_grads(self, params: list[Any]) -> None:
         pass
@@ -77,6 +78,7 @@ class SharedComm:
         self.rank, self.world = rank, world
         self._barrier, self._grads, self._misc, self._parent = barrier, grads, misc, parent_pid
         self._turn = {"grads": 0, "misc": 0}
+        self.wait_s = 0.0  # wall seconds in the barrier: the others' lead, scheduling delays
 
     def _exchange(self, name: str, flat: Any) -> Any:
         buf = self._grads if name == "grads" else self._misc
@@ -86,7 +88,9 @@ class SharedComm:
         if n > buf.shape[-1]:
             raise ValueError(f"{n} values exceed the {name} buffer of {buf.shape[-1]}")
         buf[slot, self.rank, :n].copy_(flat)
+        tic = time.perf_counter()
         self._barrier.wait()
+        self.wait_s += time.perf_counter() - tic
         return buf[slot, :, :n]
 
     @staticmethod

@@ -38,7 +38,8 @@ from dataclasses import dataclass
 class Args:
     steps: int = 20000  # env steps per SB3 row
     power_steps: int = 204800  # env steps per torch ppo_power row
-    num_envs: int = 256  # B of the torch rows
+    num_envs: int = 256  # B of the torch rows (all workers together)
+    rollout_steps: int = 16  # T of the torch rows
     runners: str = "1,2"  # RLlib env runner counts; empty: no RLlib rows
     rllib_actions: str = "ppo,gate"
     groups: str = "sb3,torch,gate,rllib"  # which rows: sb3 DummyVecEnv, torch ppo_power, sb3 gate, rllib
@@ -84,14 +85,15 @@ def _torch_power(args: Args, kind: str, threads: int, workers: int) -> dict:
     from baselines.ppo_power import PowerSpec, train
 
     spec = PowerSpec(preset=args.preset, predictor=args.predictor, kind=kind, env_steps=args.power_steps,
-                     num_envs=args.num_envs, eval_every=10**6, eval_envs=workers, eval_steps=1, workers=workers)
+                     num_envs=args.num_envs, rollout_steps=args.rollout_steps, eval_every=10**6, eval_envs=workers, eval_steps=1, workers=workers)
     t0 = time.time()
     run = train(spec, f"{args.out}/power_{kind}_{threads}_{workers}.pt", threads=threads, note=lambda m: None)
     whole = time.time() - t0
     torch.set_num_threads(1)
     cpu = run["env_s"] + run["policy_s"] + run["update_s"]
     return {"steps": run["env_steps"], "wall_s": run["wall_s"], "cpu_s": cpu, "whole_s": whole,
-            "split": {k: run[k] / cpu for k in ("env_s", "policy_s", "update_s")}}
+            "split": {k: run[k] / cpu for k in ("env_s", "policy_s", "update_s")},
+            "sync": run["sync_s"] / (workers * run["wall_s"])}
 
 
 def _rllib(args: Args, k: int, action: str) -> dict:
@@ -113,7 +115,7 @@ def main(args: Args) -> list[dict]:
     torch.set_num_threads(1)
     groups = set(args.groups.split(","))
     jobs = [("sb3", "sb3 DummyVecEnv (8 envs)", lambda: _sb3_dummy(args))]
-    jobs += [("torch", f"torch ppo_power {kind} (B={args.num_envs}), {t} thread{'s' * (t > 1)}, "
+    jobs += [("torch", f"torch ppo_power {kind} (B={args.num_envs}, T={args.rollout_steps}), {t} thread{'s' * (t > 1)}, "
                        f"{w} process{'es' * (w > 1)}",
               lambda kind=kind, t=t, w=w: _torch_power(args, kind, t, w))
              for t in map(int, filter(None, args.threads.split(",")))
@@ -130,20 +132,22 @@ def main(args: Args) -> list[dict]:
         rows.append({"engine": name, "per_wall_s": r["steps"] / r["wall_s"],
                      "per_whole_s": r["steps"] / r["whole_s"] if r.get("whole_s") else None,
                      "per_cpu_s": r["steps"] / r["cpu_s"] if r["cpu_s"] else None, "split": r.get("split"),
+                     "sync": r.get("sync"),
                      "load_before": load, "load_after": os.getloadavg()[0]})
     base = rows[0]["per_cpu_s"] or rows[0]["per_wall_s"]
     fmt = lambda x: "-" if x is None else f"{x:.0f}"
     print(f"cores: {os.cpu_count()}; preset {args.preset}, predictor {args.predictor}; torch threads {args.threads} "
           f"per process, worker processes {args.workers} (SB3 rows: 1)\n")
     print("| training path | env-steps per CPU-s | x first row (CPU-s, or wall-s where no CPU-s) | env-steps per wall-s | "
-          "per wall-s with start-up | CPU: env / policy / update | "
+          "per wall-s with start-up | CPU: env / policy / update | waiting for the other workers | "
           "load avg before | after |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         split = " / ".join(f"{100 * v:.0f}%" for v in r["split"].values()) if r["split"] else ""
         ratio = f"{(r['per_cpu_s'] or r['per_wall_s']) / base:.2f}"
+        sync = "" if r["sync"] is None else f"{100 * r['sync']:.0f}%"
         print(f"| {r['engine']} | {fmt(r['per_cpu_s'])} | {ratio} | {fmt(r['per_wall_s'])} | {fmt(r['per_whole_s'])} | "
-              f"{split} | "
+              f"{split} | {sync} | "
               f"{r['load_before']:.1f} | {r['load_after']:.1f} |")
     return rows
 
