@@ -202,8 +202,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     if engine == "torch":
         from baselines.ppo_power import train as train_power
 
-        result = train_power(spec, out, resume=args.resume, log_path=log, command=command, threads=args.threads,
-                             progress=progress, note=note)
+        try:
+            result = train_power(spec, out, resume=args.resume, log_path=log, command=command, threads=args.threads,
+                                 progress=progress, note=note)
+        except KeyboardInterrupt:
+            print(f"\ntrain-rl: interrupted; the same command with --resume continues from the last checkpoint "
+                  f"in {out.with_name(out.stem + '_checkpoints')}", file=sys.stderr)
+            return 130
         print(f"\ntrain-rl: {result['env_steps']} env steps in {result['wall_s']:.0f} s wall, {result['cpu_s']:.0f} s CPU "
               f"({result['env_steps'] / max(result['cpu_s'], 1e-9):.0f} env-steps per CPU-second); wrote {out} and {log}")
         return 0

@@ -161,7 +161,7 @@ def _start(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
     cmd = [sys.executable, "-m", "covert_uav.cli", "train-rl", "--algo", "ppo", *TINY_ARGS, "--workers", "2",
            "--timesteps", "100000000", "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+                            env={**os.environ, "PYTHONPATH": str(ROOT)}, start_new_session=True)
     for line in proc.stderr:
         if "episode 1," in line:
             break
@@ -182,11 +182,11 @@ def _gone(pids: list[int], within: float = 30.0) -> bool:
 
 
 def test_ctrl_c_or_a_killed_parent_leaves_no_worker(tmp_path):
-    """SIGINT to the command alone (not its process group): it ends both workers and exits non-zero;
-    SIGKILL to the command: its workers end themselves (PR_SET_PDEATHSIG, the parent-pid check)."""
+    """Ctrl-C (SIGINT to the command's process group): the command ends both workers and exits with
+    130, naming --resume; SIGKILL to the command: its workers end themselves (PR_SET_PDEATHSIG)."""
     proc, workers = _start(tmp_path / "int")
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(60) != 0
+    os.killpg(proc.pid, signal.SIGINT)
+    assert proc.wait(60) == 130
     assert _gone(workers)
     proc, workers = _start(tmp_path / "kill")
     proc.kill()
