@@ -50,6 +50,11 @@ Adam's state, torch's generator and the log rows are written atomically, so a
 resumed run gives bit-identical weights to an uninterrupted one (same torch
 threads). Every ``eval_every`` episodes the deterministic policy (the mean)
 runs on fixed held-out seeds: the learning curve.
+
+``workers`` > 1 (``--workers``): data-parallel in that many processes, each
+stepping ``num_envs / workers`` of the sub-envs, gradients averaged after
+every backward pass (:mod:`baselines.ppo_power_parallel`); deterministic and
+resumable for a given ``workers``, but not the one-process run's weights.
 """
 
 from __future__ import annotations

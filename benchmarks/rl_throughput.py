@@ -18,9 +18,15 @@ core gives with ``--threads 1``, whatever the machine's load) and per wall secon
 of the training loop (for the torch rows: the trainer's own clock, set-up excluded;
 with ``--threads 2`` on an idle 2-core machine, the "on 2 cores" figure).
 
-The headline rows of docs/rl.md (the torch trainer, one thread, then two):
+With ``--workers 1,2`` each torch row runs with one process, then with two data-parallel
+worker processes (``train-rl --workers 2``, :mod:`baselines.ppo_power_parallel`): CPU seconds
+are both workers', wall seconds worker 0's loop (process start and set-up excluded; the
+column "with start-up" includes them), and "waiting" is each worker's share of wall time in
+the gradient exchange's barrier.
 
-    python benchmarks/rl_throughput.py --groups torch --power-steps 204800 --num-envs 128 --threads 1,2
+The headline rows of docs/rl.md (the torch trainer, one thread; one process, then two):
+
+    python benchmarks/rl_throughput.py --groups torch --power-steps 204800 --num-envs 128 --threads 1 --workers 1,2
 
 All rows: ``python benchmarks/rl_throughput.py --steps 20000 --power-steps 204800 --runners 1,2``.
 """
