@@ -173,15 +173,16 @@ def _worker(rank: int, spec: Any, out: str, resume: bool, log_path: str | None, 
                             note=lambda msg: queue.put(("note", msg)))
         if rank == 0:
             queue.put(("result", {k: v for k, v in result.items() if k != "net"}))
+        code = 0
     except BaseException as exc:
         barrier.abort()  # the other workers leave their wait with BrokenBarrierError
         queue.put(("error", rank, _picklable(exc), traceback.format_exc()))
-        raise
+        code = 1
     queue.close()
     queue.join_thread()  # every message is in the pipe; every file was written atomically and closed
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(0)  # skip the interpreter's teardown of torch and numba (about 2 s)
+    os._exit(code)  # skip the interpreter's teardown of torch and numba (about 2 CPU-s)
 
 
 def train_parallel(spec: Any, out: str | Path, *, resume: bool = False, log_path: str | Path | None = None,

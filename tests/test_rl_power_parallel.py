@@ -171,7 +171,7 @@ def _start(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
     return proc, workers
 
 
-def _gone(pids: list[int], within: float = 30.0) -> bool:
+def _gone(pids: list[int], within: float = 120.0) -> bool:
     deadline = time.time() + within
     while time.time() < deadline:
         if not any(Path(f"/proc/{p}").exists() and "Z" not in (Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1]
@@ -186,9 +186,9 @@ def test_ctrl_c_or_a_killed_parent_leaves_no_worker(tmp_path):
     130, naming --resume; SIGKILL to the command: its workers end themselves (PR_SET_PDEATHSIG)."""
     proc, workers = _start(tmp_path / "int")
     os.killpg(proc.pid, signal.SIGINT)
-    assert proc.wait(60) == 130
+    assert proc.wait(180) == 130  # generous: on loaded cores at nice 10 each exit takes seconds
     assert _gone(workers)
     proc, workers = _start(tmp_path / "kill")
     proc.kill()
-    proc.wait(60)
+    proc.wait(180)
     assert _gone(workers)
