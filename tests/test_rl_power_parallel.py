@@ -154,6 +154,11 @@ def _workers(pid: int) -> list[int]:
     return found
 
 
+def _default_sigint() -> None:
+    """Ctrl-C's default in the command even where this suite runs with SIGINT ignored (a background job)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
     """A long two-worker run through the command, once it has finished its first episode; its workers."""
     tmp_path.mkdir()
@@ -161,7 +166,8 @@ def _start(tmp_path: Path) -> tuple[subprocess.Popen, list[int]]:
     cmd = [sys.executable, "-m", "covert_uav.cli", "train-rl", "--algo", "ppo", *TINY_ARGS, "--workers", "2",
            "--timesteps", "100000000", "--out", str(out)]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(ROOT)}, start_new_session=True)
+                            env={**os.environ, "PYTHONPATH": str(ROOT)}, start_new_session=True,
+                            preexec_fn=_default_sigint)
     for line in proc.stderr:
         if "episode 1," in line:
             break
