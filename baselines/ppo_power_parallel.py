@@ -174,6 +174,9 @@ def _worker(rank: int, spec: Any, out: str, resume: bool, log_path: str | None, 
         if rank == 0:
             queue.put(("result", {k: v for k, v in result.items() if k != "net"}))
         code = 0
+    except KeyboardInterrupt:  # Ctrl-C reached the whole process group: the parent knows; leave at once
+        barrier.abort()  # (the queue's lock may be held by the interrupted put: do not touch it)
+        os._exit(1)
     except BaseException as exc:
         barrier.abort()  # the other workers leave their wait with BrokenBarrierError
         queue.put(("error", rank, _picklable(exc), traceback.format_exc()))
@@ -232,7 +235,8 @@ def train_parallel(spec: Any, out: str | Path, *, resume: bool = False, log_path
 
     context = mp.start_processes(_worker, args=(spec, str(out), resume, None if log_path is None else str(log_path),
                                                 command, threads, barrier, grads, misc, messages, os.getpid()),
-                                 nprocs=W, join=False, start_method="spawn")
+                                 nprocs=W, join=False, daemon=True, start_method="spawn")  # daemon: ended,
+    # not awaited, at this process's exit
     finished = False
     try:
         while not finished:

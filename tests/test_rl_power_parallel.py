@@ -190,11 +190,17 @@ def _gone(pids: list[int], within: float = 120.0) -> bool:
 def test_ctrl_c_or_a_killed_parent_leaves_no_worker(tmp_path):
     """Ctrl-C (SIGINT to the command's process group): the command ends both workers and exits with
     130, naming --resume; SIGKILL to the command: its workers end themselves (PR_SET_PDEATHSIG)."""
-    proc, workers = _start(tmp_path / "int")
-    os.killpg(proc.pid, signal.SIGINT)
-    assert proc.wait(180) == 130  # generous: on loaded cores at nice 10 each exit takes seconds
-    assert _gone(workers)
-    proc, workers = _start(tmp_path / "kill")
-    proc.kill()
-    proc.wait(180)
-    assert _gone(workers)
+    for case in ("int", "kill"):
+        proc, workers = _start(tmp_path / case)
+        try:
+            if case == "int":
+                os.killpg(proc.pid, signal.SIGINT)
+                assert proc.wait(180) == 130  # generous: on loaded cores at nice 10 each exit takes seconds
+            else:
+                proc.kill()
+                proc.wait(180)
+            assert _gone(workers)
+        finally:  # a failed check leaves nothing running either
+            for pid in (proc.pid, *workers):
+                if Path(f"/proc/{pid}").exists():
+                    os.kill(pid, signal.SIGKILL)
