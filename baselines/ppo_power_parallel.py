@@ -233,10 +233,10 @@ def train_parallel(spec: Any, out: str | Path, *, resume: bool = False, log_path
         real = [e for e in errors if not isinstance(e[1], threading.BrokenBarrierError)] or errors
         return real[0][1] if real else None
 
+    # daemonic: at this process's exit multiprocessing ends them instead of waiting for them
     context = mp.start_processes(_worker, args=(spec, str(out), resume, None if log_path is None else str(log_path),
                                                 command, threads, barrier, grads, misc, messages, os.getpid()),
-                                 nprocs=W, join=False, daemon=True, start_method="spawn")  # daemon: ended,
-    # not awaited, at this process's exit
+                                 nprocs=W, join=False, daemon=True, start_method="spawn")
     finished = False
     try:
         while not finished:
