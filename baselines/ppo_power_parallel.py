@@ -10,10 +10,10 @@ Adam step; the copies stay identical (checked at every checkpoint). The
 held-out evaluation is split the same way. Worker 0 writes the log, the
 checkpoints (which hold every worker's torch generator) and the policy.
 
-Why shared memory and a barrier rather than ``torch.distributed``: on two
-loaded cores a gloo all-gather of the ~20k gradient floats took 0.7-1 ms,
-the shared-memory exchange 0.16 ms, 16 times per rollout; no port or
-rendezvous file, and the supervising process can break the barrier.
+Why shared memory and a barrier rather than ``torch.distributed``: the
+exchange is several times cheaper than a gloo all-gather of the same floats
+(measured in docs/rl.md), it needs no port or rendezvous file, and the
+supervising process can break the barrier.
 
 Same seed and W: the same weights (and a resumed run equals an uninterrupted
 one). Another W gives other weights than one process: each worker draws its

@@ -11,8 +11,8 @@ normal float32 values, the only ones the window build passes it (draws floored a
 Other builds of numpy (other CPUs, a scalar libm loop) compute other last bits; so
 :data:`MATCHES_NUMPY` is measured at import on a spread of the float32 values that occur,
 and the simulator uses the compiled log only where it holds (else numpy's own log runs
-first, as before). On the development machine (numpy 2.4, AVX2) every float32 in
-[1e-30, 64] gives numpy's result: 886,947,233 values, none differs.
+first, as before). The exhaustive check over every float32 the draws can take is in
+docs/performance.md ("Lazy windows").
 """
 
 from __future__ import annotations
