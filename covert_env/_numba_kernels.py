@@ -14,10 +14,18 @@ from numba.cpython.unsafe.numbers import trailing_zeros
 
 from ._numba_log import FLOOR as _LOG_FLOOR
 from ._numba_log import MATCHES_NUMPY, log32
+from ._numba_random import MATCHES_NUMPY as _DRAWS_MATCH
+from ._numba_random import exponential, load_state, store_state
+from ._numba_random import fill as fill_draws  # noqa: F401 (the window builder's)
+from ._numba_random import skip as skip_draws  # noqa: F401
+from ._numba_random import state_addresses as draw_addresses  # noqa: F401
 
 NAME = "numba"
 #: window_thresholds may take the log of the draws itself: its log is numpy's here, bit for bit
 FUSED_LOG: bool = MATCHES_NUMPY
+#: the window builder may draw the fading of PCG64 generators here (fill_draws, skip_draws,
+#: window_thresholds_drawn): the draws are numpy's here, bit for bit, and leave numpy's state
+COMPILED_DRAWS: bool = _DRAWS_MATCH
 
 _OPTIONS = dict(cache=True, nogil=True, error_model="numpy")
 _INF32 = np.float32(np.inf)
@@ -95,25 +103,37 @@ def _select(pairs_t, n, N, C, best, required):
 _SELECT_WIDTH = 64
 
 
-@njit("void(float32[:, :, ::1], float32[:, ::1], int64, float32[:, :, ::1], int64, int64, boolean, float32[:, :, ::1])",
-      **_OPTIONS)
-def window_thresholds(values, mean_dbm, links_needed, threshold, first, first_step, take_log, required):
-    """As the reference, with numpy's float32 log compiled (:mod:`covert_env._numba_log`; the
-    simulator asks for it only where :data:`FUSED_LOG` holds); tau_i(C) of G sub-envs' m steps
-    in one selection (columns b-major)."""
-    n, m, P = values.shape
+@njit(inline="always", **_OPTIONS)
+def _window_rows(values, addresses, mean_dbm, links_needed, threshold, first, first_step, m, take_log, required):
+    """:func:`window_thresholds` of n sub-envs' m steps from their draws ``values`` (n, m, P),
+    or, when ``addresses`` is not empty, drawn here (numpy's float32 exponential draws of
+    generator b, step-major, :mod:`covert_env._numba_random`) into one row at a time, so
+    the draws never leave the cache; tau_i(C) of G sub-envs' m steps in one selection
+    (columns b-major)."""
+    drawing = addresses.shape[0] > 0
+    n = addresses.shape[0] if drawing else values.shape[0]
+    P = mean_dbm.shape[1]
     N = required.shape[2]
     G = max(1, min(n, _SELECT_WIDTH // m))
     pairs_t = np.empty((P, G * m), dtype=np.float32)
     best = np.empty((links_needed + 1, G * m), dtype=np.float32)
     tau = np.empty((G * m, N), dtype=np.float32)
+    v = np.empty(P, dtype=np.float32)
+    lo, hi, inc_lo, inc_hi, has, word = np.uint64(0), np.uint64(0), np.uint64(0), np.uint64(0), False, np.uint32(0)
     for g0 in range(0, n, G):
         g = min(G, n - g0)
         for q in range(g):
             b = g0 + q
             mean = mean_dbm[b]
+            if drawing:
+                lo, hi, inc_lo, inc_hi, has, word = load_state(addresses[b])
             for s in range(m):
-                v, row = values[b, s], threshold[first_step + s, first + b]
+                row = threshold[first_step + s, first + b]
+                if drawing:
+                    for p in range(P):
+                        v[p], lo, hi, has, word, _ = exponential(lo, hi, inc_lo, inc_hi, has, word)
+                else:
+                    v = values[b, s]
                 if take_log:
                     for p in range(P):
                         x = v[p]
@@ -123,11 +143,33 @@ def window_thresholds(values, mean_dbm, links_needed, threshold, first, first_st
                         row[p] = v[p] * _DB_PER_NEPER + mean[p]
                 for p in range(P):
                     pairs_t[p, q * m + s] = row[p]
+            if drawing:
+                store_state(addresses[b], lo, hi, has, word)
         if links_needed > 0:
             _select(pairs_t, g * m, N, links_needed, best, tau)
             for q in range(g):
                 for s in range(m):
                     required[g0 + q, first_step + s, :] = tau[q * m + s]
+
+
+@njit("void(float32[:, :, ::1], float32[:, ::1], int64, float32[:, :, ::1], int64, int64, boolean, float32[:, :, ::1])",
+      **_OPTIONS)
+def window_thresholds(values, mean_dbm, links_needed, threshold, first, first_step, take_log, required):
+    """As the reference, with numpy's float32 log compiled (:mod:`covert_env._numba_log`; the
+    simulator asks for it only where :data:`FUSED_LOG` holds)."""
+    _window_rows(values, np.empty(0, dtype=np.int64), mean_dbm, links_needed, threshold, first, first_step,
+                 values.shape[1], take_log, required)
+
+
+@njit("void(int64[::1], float32[:, ::1], int64, float32[:, :, ::1], int64, int64, int64, float32[:, :, ::1])",
+      **_OPTIONS)
+def window_thresholds_drawn(addresses, mean_dbm, links_needed, threshold, first, first_step, m, required):
+    """:func:`window_thresholds` of m steps with the fading drawn inside (``take_log``), from the
+    ``PCG64`` generators whose states lie at ``addresses`` (:func:`draw_addresses`; one per
+    sub-env, advanced as ``standard_exponential(out=(m, P), dtype=np.float32)`` would).
+    Only where :data:`COMPILED_DRAWS` and :data:`FUSED_LOG` hold."""
+    _window_rows(np.empty((0, 0, 0), dtype=np.float32), addresses, mean_dbm, links_needed, threshold, first,
+                 first_step, m, True, required)
 
 
 @njit("void(float32[:, :, ::1], int64, float32[:, :, ::1])", **_OPTIONS)

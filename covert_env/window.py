@@ -131,8 +131,19 @@ class WindowBuilder:
         self._nu = np.empty(0, dtype=np.float32)  # a chunk of sub-envs' fading draws, then their ln
 
     def start(self, rngs: Sequence[np.random.Generator], mean_threshold_dbm: np.ndarray) -> None:
-        """A new episode's generators (one per sub-env) and mean link thresholds (B, P) dBm float32."""
+        """A new episode's generators (one per sub-env) and mean link thresholds (B, P) dBm float32.
+        On the compiled backend, where its draws are numpy's (``COMPILED_DRAWS``) and every
+        generator is a ``PCG64`` one, the kernels draw the fading from the generators' states
+        in place (the same numbers, the generators left where numpy's draws leave them)."""
         self._rngs, self._mean_dbm = list(rngs), mean_threshold_dbm
+        self._addresses = self._state_addresses(self._rngs)
+
+    def _state_addresses(self, rngs: Sequence[np.random.Generator]) -> np.ndarray | None:
+        """Where the compiled kernels draw from ``rngs`` (None: numpy draws)."""
+        k = self.kernels
+        if not getattr(k, "COMPILED_DRAWS", False) or self.config.ground.fading == "none":
+            return None
+        return k.draw_addresses(rngs)
 
     def open(self, start: int, uav_positions: np.ndarray, forecast: np.ndarray, detection_draw: np.ndarray | None,
              outage: tuple[np.ndarray, np.ndarray] | None = None) -> Window:
@@ -155,19 +166,29 @@ class WindowBuilder:
         B, S, N, P = self.num_envs, w.steps, self.num_nodes, self.num_pairs
         C = cfg.ground.required_links if self.fading_known else 0
         fused = k.FUSED_LOG  # the kernel takes the draws' log itself
+        addresses = self._addresses
         while w.built < rows:
             lo = w.built
             m = self.block_steps if lo == 0 else S - lo  # the first block, then the rest
-            chunk = min(B, max(1, CHUNK_BYTES // (m * N * N * 4)))  # sub-envs drawn at a time
-            if self._nu.size < chunk * m * P:
-                self._nu = np.empty(chunk * m * P, dtype=np.float32)
             if lo + m > self._diagonal_rows:  # the diagonal's +inf, once per row of the reused buffer
                 self._threshold[self._diagonal_rows : lo + m, :, -1] = np.inf
                 self._diagonal_rows = lo + m
+            if addresses is not None and fused:  # drawn inside the kernel, a row at a time: no chunks
+                k.window_thresholds_drawn(addresses, self._mean_dbm, C, self._threshold, 0, lo, m, self._required)
+                w.built = lo + m
+                continue
+            chunk = min(B, max(1, CHUNK_BYTES // (m * N * N * 4)))  # sub-envs drawn at a time
+            if self._nu.size < chunk * m * P:
+                self._nu = np.empty(chunk * m * P, dtype=np.float32)
             for b0 in range(0, B, chunk):
                 part = slice(b0, min(b0 + chunk, B))
                 n = part.stop - b0
-                draws = channel.draw_fading_pairs(cfg, N, m, self._rngs[part], out=self._nu[: n * m * P].reshape(n, m, P))
+                out = self._nu[: n * m * P].reshape(n, m, P)
+                if addresses is None:
+                    draws = channel.draw_fading_pairs(cfg, N, m, self._rngs[part], out=out)
+                else:  # numpy's draws, compiled; numpy's log below (the compiled one is not numpy's here)
+                    draws = out
+                    k.fill_draws(addresses[part], out.reshape(n, m * P))
                 if not fused:  # numpy's log here (the compiled one is not numpy's on this machine)
                     np.maximum(draws, np.float32(1e-30), out=draws)  # a float32 draw can be exactly 0
                     np.log(draws, out=draws)
@@ -188,7 +209,11 @@ class WindowBuilder:
         missing = w.steps - w.built
         if missing <= 0 or self.config.ground.fading == "none":
             return
+        going_on = [old for new, old in zip(rngs, self._rngs) if new is old]
+        addresses = self._state_addresses(going_on) if going_on else None
+        if addresses is not None:  # the same draws, compiled
+            self.kernels.skip_draws(addresses, missing * self.num_pairs)
+            return
         scratch = np.empty((missing, self.num_pairs), dtype=np.float32)
-        for new, old in zip(rngs, self._rngs):
-            if new is old:
-                old.standard_exponential(out=scratch, dtype=np.float32)
+        for old in going_on:
+            old.standard_exponential(out=scratch, dtype=np.float32)
