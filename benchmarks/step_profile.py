@@ -28,6 +28,9 @@ import numpy as np  # noqa: E402
 PARTS = {
     "fading draws (numpy Generator)": ("covert_env/channel.py", "draw_fading_pairs"),
     "ln of the draws, thresholds, tau_i(C) (kernel)": ("covert_env/_numba_kernels.py", "window_thresholds"),
+    "fading draws + ln, thresholds, tau_i(C) (one kernel)": ("covert_env/_numba_kernels.py",
+                                                             "window_thresholds_drawn"),
+    "fading draws skipped at a reset (compiled)": ("covert_env/_numba_random.py", "skip"),
     "predictor / tracker": ("predictors/base.py", "sense"),
     "UAV flight (swarm roll-out)": ("covert_env/mobility.py", "rollout"),
     "window assembly (blocks, chunks; ln only without FUSED_LOG)": ("covert_env/window.py", "extend"),
