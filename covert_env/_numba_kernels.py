@@ -141,8 +141,9 @@ def _window_rows(values, addresses, mean_dbm, links_needed, threshold, first, fi
                 else:
                     for p in range(P):
                         row[p] = v[p] * _DB_PER_NEPER + mean[p]
-                for p in range(P):
-                    pairs_t[p, q * m + s] = row[p]
+                if links_needed > 0:  # the selection's columns
+                    for p in range(P):
+                        pairs_t[p, q * m + s] = row[p]
             if drawing:
                 store_state(addresses[b], lo, hi, has, word)
         if links_needed > 0:
