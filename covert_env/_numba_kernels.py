@@ -15,7 +15,7 @@ from numba.cpython.unsafe.numbers import trailing_zeros
 from ._numba_log import FLOOR as _LOG_FLOOR
 from ._numba_log import MATCHES_NUMPY, log32
 from ._numba_random import MATCHES_NUMPY as _DRAWS_MATCH
-from ._numba_random import exponential, load_state, store_state
+from . import _numba_random as _random  # its inline draw helpers (not names here: no cache stats of their own)
 from ._numba_random import fill as fill_draws  # noqa: F401 (the window builder's)
 from ._numba_random import skip as skip_draws  # noqa: F401
 from ._numba_random import state_addresses as draw_addresses  # noqa: F401
@@ -103,7 +103,8 @@ def _select(pairs_t, n, N, C, best, required):
 _SELECT_WIDTH = 64
 
 
-@njit(inline="always", **_OPTIONS)
+@njit("void(float32[:, :, ::1], int64[::1], float32[:, ::1], int64, float32[:, :, ::1], int64, int64, int64, boolean, "
+      "float32[:, :, ::1])", **_OPTIONS)
 def _window_rows(values, addresses, mean_dbm, links_needed, threshold, first, first_step, m, take_log, required):
     """:func:`window_thresholds` of n sub-envs' m steps from their draws ``values`` (n, m, P),
     or, when ``addresses`` is not empty, drawn here (numpy's float32 exponential draws of
@@ -126,12 +127,12 @@ def _window_rows(values, addresses, mean_dbm, links_needed, threshold, first, fi
             b = g0 + q
             mean = mean_dbm[b]
             if drawing:
-                lo, hi, inc_lo, inc_hi, has, word = load_state(addresses[b])
+                lo, hi, inc_lo, inc_hi, has, word = _random.load_state(addresses[b])
             for s in range(m):
                 row = threshold[first_step + s, first + b]
                 if drawing:
                     for p in range(P):
-                        v[p], lo, hi, has, word, _ = exponential(lo, hi, inc_lo, inc_hi, has, word)
+                        v[p], lo, hi, has, word, _ = _random.exponential(lo, hi, inc_lo, inc_hi, has, word)
                 else:
                     v = values[b, s]
                 if take_log:
@@ -145,7 +146,7 @@ def _window_rows(values, addresses, mean_dbm, links_needed, threshold, first, fi
                     for p in range(P):
                         pairs_t[p, q * m + s] = row[p]
             if drawing:
-                store_state(addresses[b], lo, hi, has, word)
+                _random.store_state(addresses[b], lo, hi, has, word)
         if links_needed > 0:
             _select(pairs_t, g * m, N, links_needed, best, tau)
             for q in range(g):
