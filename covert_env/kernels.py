@@ -16,7 +16,9 @@ kernels, on both paths, with one exception: the float32 log of the fading draws 
 :func:`window_thresholds`, which the compiled kernel computes with numpy's own SIMD
 algorithm (:mod:`covert_env._numba_log`) where an import check finds it gives numpy's
 bits (else numpy's log runs first, and ``FUSED_LOG`` is False). Random numbers are drawn
-by each sub-env's own ``np.random.Generator`` into arrays, then handed to the kernels.
+by each sub-env's own ``np.random.Generator`` into arrays, then handed to the kernels; on the
+numba backend the window kernel draws the fading itself, numpy's numbers from the generators'
+own states (:mod:`covert_env._numba_random`, where its import check holds).
 
 Choosing: ``CovertSimulator(..., backend="numpy")`` (and the ``backend`` keyword of
 every environment), else :data:`BACKEND`, which starts as the ``COVERT_BACKEND``
