@@ -217,3 +217,11 @@ def test_the_single_env_episode_is_the_numpy_backends():
         traces.append(_flat(trace))
     for x, y in zip(*traces, strict=True):
         np.testing.assert_array_equal(x, y)
+
+
+def test_the_tables_are_numpys_by_their_hash_and_an_edit_is_refused(monkeypatch):
+    assert _numba_random.KE.shape == _numba_random.WE.shape == _numba_random.FE.shape == (256,)
+    assert _numba_random.KE[1] == 0 and _numba_random.FE[0] == 1.0  # ke_float[1] and fe_float[0] as in numpy's header
+    monkeypatch.setattr(_numba_random, "_TABLES_SHA256", "0" * 64)
+    with pytest.raises(RuntimeError, match="SHA-256"):
+        _numba_random._tables()
