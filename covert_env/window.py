@@ -24,7 +24,8 @@ from .config import ScenarioConfig
 BLOCK_STEPS = 8
 EAGER_BYTES = 2**22
 #: a window's fading draws (and the numpy kernels' dense (N, N) thresholds) are made for this
-#: many bytes of sub-envs at a time, so temporaries stay in cache
+#: many bytes of sub-envs at a time, so temporaries stay in cache (where the compiled kernel
+#: draws them itself, a row at a time, a block is one call for every sub-env)
 CHUNK_BYTES = 2**20
 
 
@@ -136,10 +137,10 @@ class WindowBuilder:
         generator is a ``PCG64`` one, the kernels draw the fading from the generators' states
         in place (the same numbers, the generators left where numpy's draws leave them)."""
         self._rngs, self._mean_dbm = list(rngs), mean_threshold_dbm
-        self._addresses = self._state_addresses(self._rngs)
 
     def _state_addresses(self, rngs: Sequence[np.random.Generator]) -> np.ndarray | None:
-        """Where the compiled kernels draw from ``rngs`` (None: numpy draws)."""
+        """Where the compiled kernels draw from ``rngs`` (None: numpy draws). Asked at every
+        build (a few hundred ns a generator), never kept: an address belongs to one object."""
         k = self.kernels
         if not getattr(k, "COMPILED_DRAWS", False) or self.config.ground.fading == "none":
             return None
@@ -166,7 +167,7 @@ class WindowBuilder:
         B, S, N, P = self.num_envs, w.steps, self.num_nodes, self.num_pairs
         C = cfg.ground.required_links if self.fading_known else 0
         fused = k.FUSED_LOG  # the kernel takes the draws' log itself
-        addresses = self._addresses
+        addresses = self._state_addresses(self._rngs)
         while w.built < rows:
             lo = w.built
             m = self.block_steps if lo == 0 else S - lo  # the first block, then the rest

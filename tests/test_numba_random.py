@@ -193,16 +193,16 @@ def test_the_window_builder_draws_compiled_only_where_it_can(monkeypatch):
     config = make_config("paper")
     sim = CovertSimulator(config, "oracle", num_envs=2, backend="numba")
     sim.reset([np.random.default_rng(1), np.random.default_rng(2)])
-    assert sim._windows._addresses is not None
+    assert sim._windows._state_addresses(sim._rngs) is not None
     sim.reset([np.random.default_rng(1), np.random.Generator(np.random.Philox(2))])
-    assert sim._windows._addresses is None
+    assert sim._windows._state_addresses(sim._rngs) is None
     ref = CovertSimulator(config, "oracle", num_envs=2, backend="numpy")
     ref.reset([np.random.default_rng(1), np.random.Generator(np.random.Philox(2))])
-    assert ref._windows._addresses is None
+    assert ref._windows._state_addresses(ref._rngs) is None
     np.testing.assert_array_equal(sim.window.threshold_dbm, ref.window.threshold_dbm)
     none = CovertSimulator(make_config("paper", fading="none"), "oracle", num_envs=1, backend="numba")
     none.reset([np.random.default_rng(1)])
-    assert none._windows._addresses is None
+    assert none._windows._state_addresses(none._rngs) is None
 
 
 def test_the_single_env_episode_is_the_numpy_backends():
