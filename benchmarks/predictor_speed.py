@@ -9,6 +9,12 @@ reference (``x constant_turn``: the predictor's throughput over constant turn's)
     python benchmarks/predictor_speed.py                       # all predictors, 4 and 8 UAVs
     python benchmarks/predictor_speed.py --uavs 4,8 --json speed.json gkae kae
     python benchmarks/predictor_speed.py --uavs 4 --ungated gkae      # also the gated models without their gate
+    python benchmarks/predictor_speed.py --uavs 4 --sense 16 gkae+tracker  # also the CPU time per sensing instant
+
+``--sense B`` also times ``sense`` through the tracker, as the env drives it: B swarms
+sensed every 80 steps with 1 m of noise, the median CPU time of one sensing instant
+(the tracker's update and the forecast) of each ``NAME+tracker`` given and of
+``constant_turn`` (whose ``sense`` runs the same tracker).
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ class Args:
     uavs: tuple[int, ...] = (4, 8)  # swarm sizes (flocking preset with num_uavs = L)
     json: str = ""  # also write the rows to this JSON file
     ungated: bool = False  # also time each gated learned model with its gate off ("NAME (ungated)")
+    sense: int = 0  # > 0: also time one sensing instant through sense for this many swarms
 
 
 def parse(argv: list[str] | None = None) -> Args:
@@ -51,9 +58,25 @@ def parse(argv: list[str] | None = None) -> Args:
     p.add_argument("--uavs", default="4,8", help="comma-separated swarm sizes (default 4,8)")
     p.add_argument("--json", default="", help="also write the rows to this JSON file")
     p.add_argument("--ungated", action="store_true", help="also time each gated learned model with its gate off")
+    p.add_argument("--sense", type=int, default=0, metavar="B", help="also time one sensing instant through sense for B swarms")
     a = p.parse_args(argv)
     uavs = tuple(int(x) for x in a.uavs.split(",") if x.strip())
-    return Args(tuple(a.names), a.horizon, a.repeats, a.batch, a.batch_repeats, uavs, a.json, a.ungated)
+    if a.sense < 0:
+        p.error(f"--sense: expected a number of swarms >= 0, got {a.sense}")
+    return Args(tuple(a.names), a.horizon, a.repeats, a.batch, a.batch_repeats, uavs, a.json, a.ungated, a.sense)
+
+
+def sense_cpu_seconds(p, tracks: np.ndarray, horizon: int, interval: int = 80) -> float:
+    """Median CPU time (s) of one sensing instant of ``sense`` over the instants of ``tracks``
+    (I, B, H, L, 3) after the first (the first is timed again as a warm-up episode)."""
+    p.reset(tracks.shape[1])
+    p.sense(tracks[0], horizon)
+    times = []
+    for i in range(1, len(tracks)):
+        t0 = time.process_time()
+        p.sense(tracks[i], horizon, elapsed_steps=interval)
+        times.append(time.process_time() - t0)
+    return float(np.median(times))
 
 
 def median_cpu_seconds(fn, repeats: int) -> float:
@@ -112,6 +135,26 @@ def main(argv: list[str] | None = None) -> list[dict]:
             rows.append({"predictor": name, "uavs": L, "single_ms": single * 1e3, "forecasts_per_s": rate,
                          "ratio_to_constant_turn": rate / reference})
             print(f"{name:<20} {L:>3} {single * 1e3:>22.3f} {rate:>26,.0f} {rate / reference:>16.2f}")
+    if args.sense:
+        from predictors.training.families import simulate_flight
+        from predictors.training.tracked_data import sense_flight
+
+        print(f"{'through sense':<20} {'L':>3} {'one instant, B = ' + str(args.sense) + ' (CPU ms)':>30} {'x ' + REFERENCE:>16}")
+        for L in args.uavs:
+            truth = np.stack([simulate_flight("flocking", L, 2000, np.random.default_rng([5, b])) for b in range(args.sense)])
+            tracks = sense_flight(truth, 80, 10, 1.0, 0.0, np.random.default_rng(6))[1]
+            config = make_config("flocking", num_uavs=L, sensing_noise_m=1.0)
+            reference = None
+            for name, p in loaded.items():
+                if name != REFERENCE and getattr(p, "tracker_config", None) is None:
+                    continue
+                p.for_scenario(config)
+                sense_cpu_seconds(p, tracks[:4], args.horizon)  # warm-up: compiled kernels, lazy imports
+                cost = sense_cpu_seconds(p, tracks, args.horizon)
+                reference = cost if name == REFERENCE else reference
+                rows.append({"predictor": name, "uavs": L, "sense_batch": args.sense, "sense_ms": cost * 1e3,
+                             "sense_ratio_to_constant_turn": cost / reference})
+                print(f"{name:<20} {L:>3} {cost * 1e3:>30.3f} {cost / reference:>16.2f}")
     load = 0.5 * (load_before + os.getloadavg()[0])
     print(f"(track {one.shape[0]} steps, horizon {args.horizon}, batch {args.batch}, one thread, CPU time; "
           f"load average {load:.1f})")

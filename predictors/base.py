@@ -296,20 +296,28 @@ class _Adapter(Predictor):
             self.last_limited = self.inner.last_limited
             self.limited_forecasts += self.inner.limited_forecasts - before
         if getattr(self.inner, "mixture_where_broad", False):
-            out = self._mixture_where_broad(tracker, out, horizon)
+            out = self._mixture_where_broad(tracker, out, horizon, tracks, state)
         return out
 
-    def _mixture_where_broad(self, tracker: Tracker, out: np.ndarray, horizon: int) -> np.ndarray:
+    def _mixture_where_broad(self, tracker: Tracker, out: np.ndarray, horizon: int, tracks: np.ndarray,
+                             state: np.ndarray | None) -> np.ndarray:
         """Where the tracker's turn weights are broad (no one turn rate yet: a UAV's first noisy
         instant), the tracker's own forecast, the mixture's mean over its turn grid, as
         ``constant_turn`` gives it; a single smoothed track and a correction to it cannot
-        stand for a mixture (docs/predictors.md, "Broad instants")."""
+        stand for a mixture (docs/predictors.md, "Broad instants"). A model with a fitted
+        ``broad_blend`` g (per horizon step, :mod:`predictors.training.broad_blend`) forecasts
+        mixture + g (learned - mixture) there instead, held to the bounds as its learned
+        forecasts are (``tracks``, ``state``: what it was fed)."""
         broad = tracker.broad
         if not broad.any():
             return out
         rows = broad.any(axis=1)
         keep, count = self.last_limited, self.limited_forecasts
         mixture = self._limit(tracker.state.position[rows][:, None], tracker.forecast(horizon)[rows])
+        gain = blend_gain(getattr(self.inner, "broad_blend", None), horizon)
+        if gain is not None and horizon >= 2:
+            mixture = self._held_blend(mixture + gain[None, :, None, None] * (out[rows] - mixture), tracks[rows],
+                                       None if state is None else state[rows], tracker.state.position[rows][:, None])
         limited = np.zeros(broad.shape, dtype=bool)
         limited[rows] = self.last_limited & broad[rows]
         self.limited_forecasts = count + int(limited.sum())  # only the mixture forecasts that are used
@@ -317,9 +325,32 @@ class _Adapter(Predictor):
         self.last_limited = np.where(broad, limited, False if keep is None else keep)
         return out
 
+    def _held_blend(self, blend: np.ndarray, tracks: np.ndarray, state: np.ndarray | None, start: np.ndarray) -> np.ndarray:
+        """A blend held to the bounds: the tracked way (a start within the tracker's position std,
+        ``LearnedPredictor._checked_tracked``) for a model fed tracker features, else as any forecast;
+        sets ``last_limited`` for its rows."""
+        check = getattr(self.inner, "_checked_tracked", None)
+        if state is None or not callable(check):
+            return self._limit(start, blend)
+        count = self.inner.limited_forecasts
+        held = check(tracks, blend, 10.0 ** np.asarray(state, dtype=np.float32)[..., 1])
+        self.inner.limited_forecasts, self.last_limited = count, self.inner.last_limited
+        return held
+
     def __repr__(self) -> str:
         kind = "tracked" if self.tracker_config is not None else "as_predictor"
         return f"{kind}({self.inner!r})"
+
+
+def blend_gain(gains: Any, horizon: int) -> np.ndarray | None:
+    """The broad-instant blend gains (horizon,) of a model's ``broad_blend`` (None: none, the mixture
+    alone); past the fitted steps the last gain holds."""
+    if gains is None:
+        return None
+    g = np.asarray(gains, dtype=float)
+    if g.ndim != 1 or g.size == 0 or not np.isfinite(g).all() or (g < 0).any() or (g > 1).any():
+        raise ValueError(f"broad_blend must be a non-empty 1-D array of gains in [0, 1], got {gains!r}")
+    return g[np.minimum(np.arange(horizon), g.size - 1)]
 
 
 def as_predictor(obj: Any) -> Predictor:

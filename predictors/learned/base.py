@@ -147,6 +147,10 @@ class LearnedPredictor(Predictor):
     #: weights are broad (:meth:`predictors.base._Adapter._mixture_where_broad`); False: the learned
     #: forecast everywhere (the behaviour before round 4, for ablations)
     mixture_where_broad: bool = True
+    #: at those broad instants, the share g (per horizon step) of the learned correction to the mixture
+    #: that is kept, mixture + g (learned - mixture), fitted on the family
+    #: (:mod:`predictors.training.broad_blend`; stored in the model file's info); None: the mixture alone
+    broad_blend: np.ndarray | None = None
 
     def __init__(self, net: CorrectionNet | None = None, info: dict[str, Any] | None = None):
         """``net=None``: an untrained default network (weights from seed 0)."""
@@ -158,7 +162,9 @@ class LearnedPredictor(Predictor):
         self.config = net.config
         self.min_track_length = max(3, net.config.history + 1)
         self.info = dict(info or {})
-        self._tracker_input = TrackerInput(with_state=bool(getattr(net.config, "state_features", 0)), with_history=True)
+        if self.info.get("broad_blend") is not None:
+            self.broad_blend = np.asarray(self.info["broad_blend"]["gain"], dtype=float)
+        self._tracker_input = TrackerInput(with_state=bool(getattr(net.config, "state_features", 0)))
 
     @classmethod
     def new_net(cls, config: Any, seed: int = 0) -> CorrectionNet:
@@ -184,7 +190,7 @@ class LearnedPredictor(Predictor):
             if np.ndim(state) == 3 and np.shape(state)[-1] == STATE_FEATURES + HISTORY_FEATURES:
                 state, history = np.asarray(state)[..., :STATE_FEATURES], np.asarray(state)[..., STATE_FEATURES:]
             state = checked_state(state, self.config.state_features, tracks)
-            if history is None:
+            if history is None and self.reads_history:
                 history = turn_history_features(np.full(state.shape[:2] + (2,), np.nan))  # no earlier instant
         horizon = check_horizon(horizon)
         out = self._predict_batch(tracks, horizon, state, history)
@@ -225,10 +231,17 @@ class LearnedPredictor(Predictor):
         tracker = Tracker(TrackerConfig(limits=self.bounds))
         tracker.reset(len(tracks))
         tracker.update(tracks)
-        return TrackerInput(with_state=True, with_history=True)(tracker, tracks.shape[1])
+        return TrackerInput(with_state=True, with_history=self.reads_history)(tracker, tracks.shape[1])
+
+    @property
+    def reads_history(self) -> bool:
+        """Whether this model's gate reads the turn-history features (only then are they computed)."""
+        return self.gate is not None and self.gate.reads_history
 
     def tracker_input(self, tracker: Tracker, length: int) -> tuple[np.ndarray, np.ndarray | None]:
-        """What this model is fed from ``tracker`` at a sensing instant (:class:`TrackerInput`)."""
+        """What this model is fed from ``tracker`` at a sensing instant (:class:`TrackerInput`); the
+        turn-history features only for a gate that reads them (the turns are remembered either way)."""
+        self._tracker_input.with_history = self._tracker_input.with_state and self.reads_history
         return self._tracker_input(tracker, max(length, self.min_track_length))
 
     def reset_tracked(self) -> None:
