@@ -66,6 +66,22 @@ def parse(argv: list[str] | None = None) -> Args:
     return Args(tuple(a.names), a.horizon, a.repeats, a.batch, a.batch_repeats, uavs, a.json, a.ungated, a.sense)
 
 
+def tracked_forms(loaded: dict) -> dict:
+    """The predictors timed through ``sense``: those with a tracker, and ``NAME+tracker`` of each learned ``NAME``."""
+    import predictors
+
+    out = {}
+    for name, p in loaded.items():
+        if getattr(p, "tracker_config", None) is not None:
+            out[name] = p
+        elif name in predictors.LEARNED and name + predictors.TRACKED_SUFFIX not in loaded:
+            try:
+                out[name + predictors.TRACKED_SUFFIX] = predictors.get(name + predictors.TRACKED_SUFFIX)
+            except (ValueError, FileNotFoundError, ImportError) as err:
+                print(f"{name + predictors.TRACKED_SUFFIX:<20} unavailable: {err}")
+    return out
+
+
 def sense_cpu_seconds(p, tracks: np.ndarray, horizon: int, interval: int = 80) -> float:
     """Median CPU time (s) of one sensing instant of ``sense`` over the instants of ``tracks``
     (I, B, H, L, 3) after the first (the first is timed again as a warm-up episode)."""
@@ -145,9 +161,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
             tracks = sense_flight(truth, 80, 10, 1.0, 0.0, np.random.default_rng(6))[1]
             config = make_config("flocking", num_uavs=L, sensing_noise_m=1.0)
             reference = None
-            for name, p in loaded.items():
-                if name != REFERENCE and getattr(p, "tracker_config", None) is None:
-                    continue
+            for name, p in tracked_forms(loaded).items():
                 p.for_scenario(config)
                 sense_cpu_seconds(p, tracks[:4], args.horizon)  # warm-up: compiled kernels, lazy imports
                 cost = sense_cpu_seconds(p, tracks, args.horizon)

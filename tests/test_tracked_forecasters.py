@@ -210,6 +210,22 @@ def test_the_speed_script_runs_on_a_tiny_budget(tmp_path):
     assert by["gkae"]["forecasts_per_s"] > 0 and (tmp_path / "s.json").is_file()
 
 
+def test_the_speed_script_times_sense_through_the_tracker_and_its_table_renders(tmp_path):
+    import json
+
+    from scripts import load_script
+    from tools.forecast_tables import predictor_speed_table
+
+    rows = load_script("benchmarks/predictor_speed.py").main(
+        ["gkae", "--uavs", "4", "--repeats", "2", "--batch", "8", "--batch-repeats", "1", "--sense", "2",
+         "--json", str(tmp_path / "s.json")])
+    sense = {r["predictor"]: r for r in rows if "sense_ms" in r}
+    assert set(sense) == {"constant_turn", "gkae+tracker"}  # the learned name's tracked form, beside the reference
+    assert sense["constant_turn"]["sense_ratio_to_constant_turn"] == 1.0 and sense["gkae+tracker"]["sense_ms"] > 0
+    table = predictor_speed_table(json.loads((tmp_path / "s.json").read_text()))
+    assert "| gkae+tracker | 4 |" in table and "B = 2" in table and table.count("| constant_turn | 4 |") == 2
+
+
 def test_sensed_behaviour_rows_pair_each_forecaster_with_constant_turn_on_the_same_flights():
     from predictors.evaluation.family_sensed import evaluate_behaviours, family_fly, family_members
 

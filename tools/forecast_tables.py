@@ -76,13 +76,21 @@ def predictor_speed_table(payload: dict[str, Any]) -> str:
     in forecasts per CPU-second, and that throughput over constant turn's in the same run."""
     body = [[r["predictor"], str(r["uavs"]), f"{r['single_ms']:.3g}", f"{r['forecasts_per_s']:,.0f}",
              f"{r['ratio_to_constant_turn']:.2f}" if "ratio_to_constant_turn" in r else "-"]
-            for r in payload["rows"]]
+            for r in payload["rows"] if "single_ms" in r]
     meta = payload["meta"]
     note = (f"One thread, CPU time; flocking swarms of L UAVs, {meta['horizon']}-step forecasts; median of "
             f"{meta['repeats']} single forecasts and of batches of {meta['batch']}; constant turn timed in the same "
             f"run; load average {meta['load_average_1min']:.1f}.")
-    return _markdown(["predictor", "L", "one forecast (CPU ms)", "batched (forecasts per CPU-s)", "x constant_turn"],
-                     body) + "\n\n" + note
+    out = _markdown(["predictor", "L", "one forecast (CPU ms)", "batched (forecasts per CPU-s)", "x constant_turn"],
+                    body) + "\n\n" + note
+    sense = [r for r in payload["rows"] if "sense_ms" in r]
+    if sense:  # --sense B: one sensing instant through the tracker
+        rows = [[r["predictor"], str(r["uavs"]), f"{r['sense_ms']:.3g}", f"{r['sense_ratio_to_constant_turn']:.2f}"] for r in sense]
+        out += ("\n\n" + _markdown(["through sense", "L", f"one sensing instant, B = {sense[0]['sense_batch']} (CPU ms)",
+                                     "x constant_turn"], rows)
+                + "\n\nOne sensing instant of `sense` (the tracker's update and the forecast) for B flocking swarms sensed "
+                  "every 80 steps with 1 m of noise, median over the instants of a 2,000-step flight.")
+    return out
 
 FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gkae"
 HELDOUT_SENSED = "constant_turn,gkae+tracker,kae+tracker,gkae"
