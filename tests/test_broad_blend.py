@@ -110,3 +110,18 @@ def test_the_turn_history_is_computed_only_for_a_gate_that_reads_it_and_forecast
     assert len(calls) >= 4  # computed at every instant, as before round 5
     for a, b in zip(lean, full):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_blend_fit_runs_on_a_tiny_budget_and_its_file_carries_the_gains(tmp_path):
+    from predictors.training.broad_blend import main
+
+    out = tmp_path / "blend.pt"
+    assert main(["--model", "gkae", "--members", "flock,circles", "--flights", "1", "--noise-levels", "2",
+                 "--out", str(out), "--report", str(tmp_path / "fit.json")]) == 0
+    loaded = predictors.get("gkae", path=out)
+    assert loaded.broad_blend is not None and loaded.broad_blend.shape == (160,)
+    assert ((loaded.broad_blend >= 0) & (loaded.broad_blend <= 1)).all()
+    assert list(loaded.info["broad_blend"]["fit"]["noise_levels_m"]) == [2.0]
+    again = tmp_path / "again.pt"
+    main(["--model", "gkae", "--members", "flock,circles", "--flights", "1", "--noise-levels", "2", "--out", str(again)])
+    np.testing.assert_array_equal(predictors.get("gkae", path=again).broad_blend, loaded.broad_blend)  # deterministic

@@ -96,7 +96,7 @@ FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gka
 HELDOUT_SENSED = "constant_turn,gkae+tracker,kae+tracker,gkae"
 #: this module's tables in :data:`tools.readme_tables.SOURCES` form
 FORECAST_SOURCES = {
-    "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
+    "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py", "--sense", "16")),
     **{f"family_sensed_{level:g}": ("family_sensed.json", lambda p, level=level: family_sensed_table(p, level),
                                     ("eval-family", "--noise-levels", "0,1,5", "--predictors", FAMILY_SENSED))
        for level in (0.0, 1.0, 5.0)},
