@@ -110,6 +110,9 @@ FORECAST_SOURCES = {
     "forecast_control_noisy16": ("forecast_control_noisy16.json", forecast_control_table,
                                  ("benchmarks/forecast_control.py", "--task", "sparse_sensing", "--set", "sensing_noise_m=2",
                                   "--forecasters", "constant_turn,gkae+tracker", "--episodes", "16", "--workers", "1")),
+    "forecast_control_clean16": ("forecast_control_clean16.json", forecast_control_table,
+                                 ("benchmarks/forecast_control.py", "--task", "sparse_sensing", "--forecasters",
+                                  "constant_turn,gkae,gkae+tracker", "--episodes", "16", "--workers", "1")),
     "forecast_control": ("forecast_control.json", forecast_control_table,
                          ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
 }
