@@ -125,3 +125,14 @@ def test_the_blend_fit_runs_on_a_tiny_budget_and_its_file_carries_the_gains(tmp_
     again = tmp_path / "again.pt"
     main(["--model", "gkae", "--members", "flock,circles", "--flights", "1", "--noise-levels", "2", "--out", str(again)])
     np.testing.assert_array_equal(predictors.get("gkae", path=again).broad_blend, loaded.broad_blend)  # deterministic
+
+
+def test_bad_fit_settings_are_refused_naming_the_field():
+    from predictors.training.broad_blend import BlendFit
+
+    with pytest.raises(ValueError, match="noise_levels_m"):
+        BlendFit(noise_levels_m=()).validate()
+    with pytest.raises(ValueError, match="flights"):
+        BlendFit(flights=0).validate()
+    with pytest.raises(ValueError, match="exact_weight"):
+        BlendFit(exact_weight=-1.0).validate()

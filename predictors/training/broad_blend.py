@@ -57,6 +57,9 @@ class BlendFit:
     seed: int = 1
 
     def validate(self) -> None:
+        for field in ("noise_levels_m", "intervals", "swarm_sizes"):
+            if not getattr(self, field):
+                raise ValueError(f"{field} must name at least one value, got {getattr(self, field)!r}")
         for x in self.noise_levels_m:
             check_real("noise_levels_m", x, minimum=0.0, maximum=100.0)
         for s in self.intervals:
@@ -144,6 +147,14 @@ def fit(model, fit: BlendFit = BlendFit(), members=None, progress=print) -> dict
     return {"gain": [round(float(x), 6) for x in g], "fit": dataclasses.asdict(fit), "relative_mse_at_80": table}
 
 
+def _metres(text: str) -> tuple[float, ...]:
+    """``--noise-levels``: comma-separated numbers."""
+    try:
+        return tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers (m), got {text!r}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     import torch
 
@@ -158,20 +169,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--flights", type=int, default=BlendFit.flights)
     p.add_argument("--exact-weight", type=float, default=BlendFit.exact_weight)
     p.add_argument("--members", default="", help="comma list of family members (default: all)")
-    p.add_argument("--noise-levels", default=",".join(f"{x:g}" for x in BlendFit.noise_levels_m),
-                   help="comma list of sensing noise levels (m)")
+    p.add_argument("--noise-levels", type=_metres, default=BlendFit.noise_levels_m, help="comma list of sensing noise levels (m)")
     a = p.parse_args(argv)
-    try:
-        levels = tuple(float(x) for x in a.noise_levels.split(",") if x.strip())
-    except ValueError:
-        p.error(f"--noise-levels: expected comma-separated numbers, got {a.noise_levels!r}")
     torch.set_num_threads(1)
     torch.manual_seed(0)
     name = a.model
     if name not in predictors.LEARNED:
         raise ValueError(f"--model must be a learned predictor ({sorted(predictors.LEARNED)}), got {name!r}")
     model = predictors.get(name, **({"path": a.model_file} if a.model_file else {"tracked": True}))
-    settings = BlendFit(noise_levels_m=levels, flights=a.flights, exact_weight=a.exact_weight)
+    settings = BlendFit(noise_levels_m=a.noise_levels, flights=a.flights, exact_weight=a.exact_weight)
     info = fit(model, settings, [m.strip() for m in a.members.split(",") if m.strip()] or None)
     g = np.asarray(info["gain"])
     print(f"gains: step 1 {g[0]:.3f}, 20 {g[19]:.3f}, 80 {g[79]:.3f}, 160 {g[-1]:.3f}; mean {g.mean():.3f}")
