@@ -116,6 +116,9 @@ FORECAST_SOURCES = {
     "forecast_control_dense16": ("forecast_control_dense16.json", forecast_control_table,
                                  ("benchmarks/forecast_control.py", "--task", "low_dense_swarm", "--forecasters",
                                   "constant_turn,gkae", "--episodes", "16", "--workers", "1")),
+    "forecast_control_large16": ("forecast_control_large16.json", forecast_control_table,
+                                 ("benchmarks/forecast_control.py", "--task", "large_network", "--forecasters",
+                                  "constant_turn,gkae", "--episodes", "16", "--workers", "1")),
     "forecast_control": ("forecast_control.json", forecast_control_table,
                          ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
 }
