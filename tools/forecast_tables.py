@@ -76,19 +76,27 @@ def predictor_speed_table(payload: dict[str, Any]) -> str:
     in forecasts per CPU-second, and that throughput over constant turn's in the same run."""
     body = [[r["predictor"], str(r["uavs"]), f"{r['single_ms']:.3g}", f"{r['forecasts_per_s']:,.0f}",
              f"{r['ratio_to_constant_turn']:.2f}" if "ratio_to_constant_turn" in r else "-"]
-            for r in payload["rows"]]
+            for r in payload["rows"] if "single_ms" in r]
     meta = payload["meta"]
     note = (f"One thread, CPU time; flocking swarms of L UAVs, {meta['horizon']}-step forecasts; median of "
             f"{meta['repeats']} single forecasts and of batches of {meta['batch']}; constant turn timed in the same "
             f"run; load average {meta['load_average_1min']:.1f}.")
-    return _markdown(["predictor", "L", "one forecast (CPU ms)", "batched (forecasts per CPU-s)", "x constant_turn"],
-                     body) + "\n\n" + note
+    out = _markdown(["predictor", "L", "one forecast (CPU ms)", "batched (forecasts per CPU-s)", "x constant_turn"],
+                    body) + "\n\n" + note
+    sense = [r for r in payload["rows"] if "sense_ms" in r]
+    if sense:  # --sense B: one sensing instant through the tracker
+        rows = [[r["predictor"], str(r["uavs"]), f"{r['sense_ms']:.3g}", f"{r['sense_ratio_to_constant_turn']:.2f}"] for r in sense]
+        out += ("\n\n" + _markdown(["through sense", "L", f"one sensing instant, B = {sense[0]['sense_batch']} (CPU ms)",
+                                     "x constant_turn"], rows)
+                + "\n\nOne sensing instant of `sense` (the tracker's update and the forecast) for B flocking swarms sensed "
+                  "every 80 steps with 1 m of noise, median over the instants of a 2,000-step flight.")
+    return out
 
 FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gkae"
 HELDOUT_SENSED = "constant_turn,gkae+tracker,kae+tracker,gkae"
 #: this module's tables in :data:`tools.readme_tables.SOURCES` form
 FORECAST_SOURCES = {
-    "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py",)),
+    "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py", "--sense", "16")),
     **{f"family_sensed_{level:g}": ("family_sensed.json", lambda p, level=level: family_sensed_table(p, level),
                                     ("eval-family", "--noise-levels", "0,1,5", "--predictors", FAMILY_SENSED))
        for level in (0.0, 1.0, 5.0)},
@@ -102,6 +110,15 @@ FORECAST_SOURCES = {
     "forecast_control_noisy16": ("forecast_control_noisy16.json", forecast_control_table,
                                  ("benchmarks/forecast_control.py", "--task", "sparse_sensing", "--set", "sensing_noise_m=2",
                                   "--forecasters", "constant_turn,gkae+tracker", "--episodes", "16", "--workers", "1")),
+    "forecast_control_clean16": ("forecast_control_clean16.json", forecast_control_table,
+                                 ("benchmarks/forecast_control.py", "--task", "sparse_sensing", "--forecasters",
+                                  "constant_turn,gkae,gkae+tracker", "--episodes", "16", "--workers", "1")),
+    "forecast_control_dense16": ("forecast_control_dense16.json", forecast_control_table,
+                                 ("benchmarks/forecast_control.py", "--task", "low_dense_swarm", "--forecasters",
+                                  "constant_turn,gkae", "--episodes", "16", "--workers", "1")),
+    "forecast_control_large16": ("forecast_control_large16.json", forecast_control_table,
+                                 ("benchmarks/forecast_control.py", "--task", "large_network", "--forecasters",
+                                  "constant_turn,gkae", "--episodes", "16", "--workers", "1")),
     "forecast_control": ("forecast_control.json", forecast_control_table,
                          ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
 }
