@@ -157,82 +157,91 @@ def squared_distance(uav, nodes, out):
                     out[b, s, l, i] = d2 + dz * dz
 
 
+@njit("float32(float64)", inline="always", **_OPTIONS)
+def _floor_f32(x):
+    """The largest float32 <= x (:func:`covert_env.kernels.floor_f32`)."""
+    y = np.float32(x)
+    return np.nextafter(y, -_INF32) if y > x else y
+
+
 @njit("void(float32[:, :, ::1], int64, float64[:, ::1], int64, int64[::1], int64[:, ::1], int64[::1], float64[::1], "
       "float64[::1], float64[::1])", **_OPTIONS)
 def links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied, connected_pairs, largest_component,
           sink_reach):
-    """As the reference. A power x (float64) reaches a float32 threshold t exactly when
-    ``x >= float64(t)``, which is what the reference's float32 floor of x computes. Two-way
-    links are bit sets, words of 64 nodes: ``adj[w, u]`` holds u's neighbours 64w .. 64w+63;
-    components are found by a depth-first sweep that takes every node once."""
+    """As the reference, which compares the float32 floor of each power in dBm with the float32
+    thresholds, as this does (eight lanes). Two-way links are bit sets of the lower
+    neighbours, ``low[w, k]`` holding k's neighbours 64w .. 64w+63 below k, written by one
+    loop over each node's pairs; components come from them by a union-find of bit sets:
+    node k joins every component among its lower neighbours, each merged in one sweep
+    of its bit set, so the work is per component, not per link."""
     B, N = log10_power.shape
     W = (N + 63) // 64
-    x = np.empty(N)
-    counts = np.empty(N, dtype=np.int64)
-    adj = np.empty((W, N), dtype=np.uint64)
-    both = np.empty(N, dtype=np.uint64)
-    seen = np.empty(W, dtype=np.uint64)
-    stack = np.empty(N, dtype=np.int64)
-    is_sink = np.zeros(N, dtype=np.bool_)
-    for k in sinks:
-        is_sink[k] = True
+    x = np.empty(N, dtype=np.float32)
+    counts = np.empty(N, dtype=np.int32)
+    low = np.empty((W, N), dtype=np.uint64)
+    members = np.empty((N, W), dtype=np.uint64)  # a root's component, as a bit set
+    rest = np.empty(W, dtype=np.uint64)
+    parent = np.empty(N, dtype=np.int64)
+    size = np.empty(N, dtype=np.int64)
+    sink_bits = np.zeros(W, dtype=np.uint64)
     one, zero = np.uint64(1), np.uint64(0)
+    for k in sinks:
+        sink_bits[k >> 6] |= one << np.uint64(k & 63)
     for b in range(B):
         for i in range(N):
-            x[i] = log10_power[b, i] * 10.0 + 30.0  # dBm, as the reference: multiply, then add
+            x[i] = _floor_f32(log10_power[b, i] * 10.0 + 30.0)  # dBm, as the reference: multiply, then add
         thr = threshold[row, b]
         counts[:] = 0
-        adj[:] = zero
+        low[:] = zero
         base = 0
-        for i in range(N):  # the pairs (i, k > i) lie at base .. base + N - i - 2
+        for i in range(N):  # the pairs (i, k > i) lie at base .. base + N - i - 1; one loop without branches
             fi, n = x[i], N - i - 1
-            count = 0
-            later, later_counts = x[i + 1 :], counts[i + 1 :]
-            for q in range(n):  # k = i + 1 + q; one loop without branches (vectorised), then the bits
-                t = np.float64(thr[base + q])
-                there = np.int64(fi >= t)
-                back = np.int64(later[q] >= t)
-                count += there
-                later_counts[q] += back
-                both[q] = np.uint64(there & back)
+            count = np.int32(0)
+            later, later_counts, pairs = x[i + 1 :], counts[i + 1 :], thr[base : base + n]
+            column, bit_i = low[i >> 6, i + 1 :], np.uint64(i & 63)
+            for q in range(n):  # k = i + 1 + q
+                t = pairs[q]
+                there = fi >= t
+                back = later[q] >= t
+                count += np.int32(there)
+                later_counts[q] += np.int32(back)
+                column[q] |= np.uint64(there & back) << bit_i
             counts[i] += count
-            wi, bit_i = i >> 6, np.uint64(i & 63)
-            column = adj[wi, i + 1 :]
-            for q in range(n):
-                column[q] |= both[q] << bit_i
-            for w in range((i + 1) >> 6, W):
-                mine = zero
-                for k in range(max(i + 1, 64 * w), min(N, 64 * w + 64)):
-                    mine |= both[k - i - 1] << np.uint64(k - 64 * w)
-                adj[w, i] |= mine
             base += n
         count = 0
         for i in range(N):
             out_links[b, i] = counts[i]
             count += counts[i] >= links_needed
         satisfied[b] = count
-        seen[:] = zero
+        for k in range(N):  # k joins the components of its lower neighbours (their roots become k)
+            for w in range(W):
+                members[k, w] = zero
+                rest[w] = low[w, k]
+            members[k, k >> 6] = one << np.uint64(k & 63)
+            total = 1
+            for w in range((k >> 6) + 1):
+                while rest[w]:
+                    r = 64 * w + trailing_zeros(rest[w])
+                    while parent[r] != r:  # the root, halving the path
+                        parent[r] = parent[parent[r]]
+                        r = parent[r]
+                    for v in range(W):
+                        members[k, v] |= members[r, v]
+                        rest[v] &= ~members[r, v]
+                    total += size[r]
+                    parent[r] = k
+            parent[k] = k
+            size[k] = total
         joined, largest, reached = 0, 0, 0
-        for start in range(N):
-            if seen[start >> 6] & (one << np.uint64(start & 63)):
-                continue
-            seen[start >> 6] |= one << np.uint64(start & 63)
-            stack[0], top, size, has_sink = start, 1, 0, False
-            while top > 0:
-                top -= 1
-                u = stack[top]
-                size += 1
-                has_sink |= is_sink[u]
-                for w in range(W):
-                    new = adj[w, u] & ~seen[w]
-                    seen[w] |= new
-                    while new:
-                        stack[top] = 64 * w + trailing_zeros(new)
-                        top += 1
-                        new &= new - one
-            joined += size * (size - 1)
-            largest = max(largest, size)
-            reached += size if has_sink else 0
+        for k in range(N):
+            if parent[k] == k:
+                n = size[k]
+                joined += n * (n - 1)
+                largest = max(largest, n)
+                hit = zero
+                for v in range(W):
+                    hit |= members[k, v] & sink_bits[v]
+                reached += n if hit != zero else 0
         connected_pairs[b] = joined / (N * (N - 1))
         largest_component[b] = largest / N
         sink_reach[b] = reached / N if len(sinks) else largest / N
