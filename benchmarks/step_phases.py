@@ -45,9 +45,10 @@ PHASES = {
     "predictor / tracker": [("predictor", "sense")],
     "UAV flight (swarm roll-out)": [("covert_env.mobility", "SwarmBatch.rollout")],
     "sensing instant (tracks, set-up)": [("covert_env.simulator", "CovertSimulator._sense")],
-    "observation window blocks": [("covert_env.observation", "CentralObserver._convert"),
-                                  ("kernels", "window_observation"), ("kernels", "squared_distance"),
-                                  ("kernels", "gain_db_argument"), ("kernels", "scale_clip")],
+    "observation window: glue, numpy's log of gains": [("covert_env.observation", "CentralObserver._convert")],
+    "observation window: tau, action, forecast": [("kernels", "window_observation")],
+    "observation window: squared distances": [("kernels", "squared_distance")],
+    "observation window: gain argument, scale": [("kernels", "gain_db_argument"), ("kernels", "scale_clip")],
 }
 
 

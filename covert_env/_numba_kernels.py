@@ -213,10 +213,21 @@ def links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied
             out_links[b, i] = counts[i]
             count += counts[i] >= links_needed
         satisfied[b] = count
-        for k in range(N):  # k joins the components of its lower neighbours (their roots become k)
+        cur = -1  # a root whose component a node often joins whole (the dense case's one test)
+        for k in range(N):  # k joins the components of its lower neighbours
+            inside, outside = zero, zero
             for w in range(W):
-                members[k, w] = zero
                 rest[w] = low[w, k]
+                inside |= rest[w]
+                if cur >= 0:
+                    outside |= rest[w] & ~members[cur, w]
+            if cur >= 0 and inside != zero and outside == zero:  # all in cur's component
+                parent[k] = cur
+                members[cur, k >> 6] |= one << np.uint64(k & 63)
+                size[cur] += 1
+                continue
+            for w in range(W):  # else k becomes the root of every component it touches
+                members[k, w] = zero
             members[k, k >> 6] = one << np.uint64(k & 63)
             total = 1
             for w in range((k >> 6) + 1):
@@ -232,6 +243,8 @@ def links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied
                     parent[r] = k
             parent[k] = k
             size[k] = total
+            if cur < 0 or parent[cur] != cur or total >= size[cur]:
+                cur = k
         joined, largest, reached = 0, 0, 0
         for k in range(N):
             if parent[k] == k:
