@@ -162,6 +162,16 @@ def dense_thresholds(sim: CovertSimulator, out: np.ndarray, divisor: float = 1.0
     return out
 
 
+def _fused_gains(backend: str, config: ScenarioConfig):
+    """The compiled one-pass gain block (:mod:`covert_env._numba_gain`) where it gives numpy's
+    numbers (the numba backend, air path-loss exponent 2, numpy's log matched), else None."""
+    if backend != "numba" or config.detection.air_path_loss_exponent != 2.0:
+        return None
+    from . import _numba_gain
+
+    return _numba_gain.gain_db_block if _numba_gain.USABLE else None
+
+
 class CentralObserver:
     """Builds the central unit's Dict observation for every sub-env, (B, ...) float32 per key.
 
@@ -176,8 +186,7 @@ class CentralObserver:
 
     def _convert(self, sim: CovertSimulator, stop: int | None = None) -> None:
         """The window's power-independent blocks for the rows built but not yet converted (up
-        to ``stop``; None: the built rows), in chunks of sub-envs (small temporaries) written
-        into arrays allocated once."""
+        to ``stop``; None: the built rows), written into arrays allocated once."""
         w = sim.window
         if w is not self._window:
             self._window, self._converted = w, 0
@@ -192,37 +201,46 @@ class CentralObserver:
             self._required_action = np.empty((B, S, N), _F32)
             self._forecast = np.empty((B, S, L, 3), _F32)
             self._gain_db = np.empty((B, S, L, N), _F32)
-        m = hi - lo
-        chunk = max(1, 2**15 // (m * L * N))  # sub-envs whose temporaries fit in cache
-        d2 = np.empty((min(chunk, B), m, L, N))
-        whole = m == S  # the gains go straight into their block, else through d2's float32 twin
-        db_all = None if whole else np.empty((min(chunk, B), m, L, N), _F32)
         k = kernels.get(sim.backend)
         cfg = self.config
-        unit_gain = cfg.detection.air_path_loss_exponent == 2.0  # 1 / d^2 in the kernel, else numpy's power first
         centre, span = sim.centre_xy.astype(_F32), _F32(2.0 * cfg.area_m)
         offset = math.log10((1.0 + REQUIRED_HEADROOM) / cfg.ground.max_power_w)  # as required_action
         rows = slice(lo, hi)
+        required = w.required_buffer[:, rows]  # a broadcast (outage) target is copied: the kernel takes arrays
+        k.window_observation(required if required.flags.writeable else required.copy(), w.forecast[:, rows], centre,
+                             span, _DBM_LOW_F32, _DBM_HIGH_F32, offset, 2.0 / cfg.power_decades, LOWEST_ACTION,
+                             self._required_dbm[:, rows], self._required_action[:, rows], self._forecast[:, rows])
+        fused = _fused_gains(k.NAME, cfg)  # one compiled pass, or the three calls around numpy's log
+        if fused is None or not fused(w.forecast[:, rows], sim.node_positions, _F32(GAIN_DB_LOW), _F32(0.0),
+                                      self._gain_db[:, rows]):
+            self._gains(sim, k, lo, hi)
+        if lo == 0:
+            self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
+
+    def _gains(self, sim: CovertSimulator, k, lo: int, hi: int) -> None:
+        """:func:`gain_db` of the forecast's rows lo .. hi-1 into their block, in chunks of
+        sub-envs whose temporaries fit in cache, as three kernels around numpy's log."""
+        w, cfg = sim.window, self.config
+        B, S, L, N = self._gain_db.shape
+        m, rows = hi - lo, slice(lo, hi)
+        chunk = max(1, 2**15 // (m * L * N))
+        d2 = np.empty((min(chunk, B), m, L, N))
+        whole = m == S  # the gains go straight into their block, else through d2's float32 twin
+        db_all = None if whole else np.empty((min(chunk, B), m, L, N), _F32)
+        unit_gain = cfg.detection.air_path_loss_exponent == 2.0  # 1 / d^2 in the kernel, else numpy's power first
         for b0 in range(0, B, chunk):
             part = slice(b0, min(b0 + chunk, B))
             n = part.stop - b0
-            required = w.required_buffer[part, rows]  # a broadcast (outage) target is copied: the kernel takes arrays
-            k.window_observation(required if required.flags.writeable else required.copy(), w.forecast[part, rows],
-                                 centre, span, _DBM_LOW_F32, _DBM_HIGH_F32, offset, 2.0 / cfg.power_decades,
-                                 LOWEST_ACTION, self._required_dbm[part, rows], self._required_action[part, rows],
-                                 self._forecast[part, rows])
             k.squared_distance(w.forecast[part, rows], sim.node_positions[part], d2[:n])
             if not unit_gain:
                 channel.gain_of_squared_distance(cfg, d2[:n], out=d2[:n])
-            db = self._gain_db[part] if whole else db_all[:n]  # gain_db, as three calls around numpy's log
+            db = self._gain_db[part] if whole else db_all[:n]
             k.gain_db_argument(d2[:n], unit_gain, db)
             with np.errstate(divide="ignore"):  # a UAV on a node: ln 0 = -inf, clipped to 0 dB
                 np.log(db, out=db)
             k.scale_clip(db, kernels.DB_PER_NEPER, _F32(GAIN_DB_LOW), _F32(0.0))
             if not whole:
                 self._gain_db[part, rows] = db
-        if lo == 0:
-            self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
 
     @property
     def nbytes_per_env(self) -> float:
