@@ -26,33 +26,40 @@ _TINY = _F(np.finfo(np.float32).tiny)  # the smallest normal float32
 _DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))  # covert_env.kernels.DB_PER_NEPER
 
 
-@njit("boolean(float64[:, :, :, :], float64[:, :, ::1], float32, float32, float32[:, :, :, :])", **_OPTIONS)
-def gain_db_block(forecast, nodes, low, high, out):
-    """Gains in dB of forecast UAV positions (n, m, L, 3) to the nodes (n, N, 3), clipped to
-    [low, high], into ``out`` (n, m, L, N) float32; False (``out`` partly written) when a
-    value is outside ``log32``'s domain."""
-    n, m, L, N = out.shape
-    for b in range(n):
-        for s in range(m):
+@njit("boolean(float64[:, :, :, ::1], float64[:, :, ::1], int64, int64, float32, float32, float32[:, :, :, ::1])",
+      **_OPTIONS)
+def gain_db_block(forecast, nodes, lo, hi, low, high, out):
+    """Gains in dB of the forecast UAV positions ``forecast[:, lo:hi]`` (B, S, L, 3) to the
+    nodes (B, N, 3), clipped to [low, high], into ``out[:, lo:hi]`` (B, S, L, N) float32;
+    False (``out`` partly written) when a value is outside ``log32``'s domain. Two loops
+    per row without branches, so both vectorise."""
+    B, S, L, N = out.shape
+    xyz = np.empty((3, N))
+    normal = True
+    for b in range(B):
+        for i in range(N):
+            xyz[0, i], xyz[1, i], xyz[2, i] = nodes[b, i, 0], nodes[b, i, 1], nodes[b, i, 2]
+        nx, ny, nz = xyz[0], xyz[1], xyz[2]
+        for s in range(lo, hi):
             for l in range(L):
                 ux, uy, uz = forecast[b, s, l, 0], forecast[b, s, l, 1], forecast[b, s, l, 2]
                 o = out[b, s, l]
                 for i in range(N):
-                    dx, dy, dz = ux - nodes[b, i, 0], uy - nodes[b, i, 1], uz - nodes[b, i, 2]
+                    dx, dy, dz = ux - nx[i], uy - ny[i], uz - nz[i]
                     d2 = 0.0 + dx * dx  # covert_env.kernels.squared_distance
                     d2 = d2 + dy * dy
                     d2 = d2 + dz * dz
                     inverse = 1.0 / (1.0 / d2)  # gain_db_argument: g = 1 / d^2, then 1 / g
                     a = _F(1e20 if inverse >= 1e20 else inverse)
-                    if a == _F(0.0):  # ln 0 = -inf, scaled to +inf: the high end
-                        o[i] = high
-                        continue
-                    if not (a >= _TINY):  # a subnormal: numpy's log takes another path
-                        return False
-                    x = log32(a) * _DB_PER_NEPER  # scale_clip: numpy's maximum, then minimum
+                    normal &= (a >= _TINY) | (a == _F(0.0))  # a subnormal: numpy's log takes another path
+                    o[i] = a
+                for i in range(N):
+                    a = o[i]
+                    x = log32(a if a > _F(0.0) else _TINY) * _DB_PER_NEPER  # scale_clip: maximum, then minimum
                     x = low if x <= low else x
-                    o[i] = high if x >= high else x
-    return True
+                    x = high if x >= high else x
+                    o[i] = high if a == _F(0.0) else x  # ln 0 = -inf, scaled to +inf: the high end
+    return normal
 
 
 def check_values() -> np.ndarray:
