@@ -45,10 +45,11 @@ PHASES = {
     "predictor / tracker": [("predictor", "sense")],
     "UAV flight (swarm roll-out)": [("covert_env.mobility", "SwarmBatch.rollout")],
     "sensing instant (tracks, set-up)": [("covert_env.simulator", "CovertSimulator._sense")],
-    "observation window: glue, numpy's log of gains": [("covert_env.observation", "CentralObserver._convert")],
+    "observation window: glue (numpy's log of gains)": [("covert_env.observation", "CentralObserver._convert")],
     "observation window: tau, action, forecast": [("kernels", "window_observation")],
     "observation window: squared distances": [("kernels", "squared_distance")],
     "observation window: gain argument, scale": [("kernels", "gain_db_argument"), ("kernels", "scale_clip")],
+    "observation window: gains in one pass": [("covert_env._numba_gain", "gain_db_block")],
 }
 
 
@@ -88,7 +89,10 @@ def _install(timers: Timers, sim) -> None:
                     continue
                 owner = sim.predictor
             else:
-                owner = importlib.import_module(module_name)
+                try:
+                    owner = importlib.import_module(module_name)
+                except ImportError:  # a checkout without this module
+                    continue
             *path, name = attr.split(".")
             for part in path:
                 owner = getattr(owner, part)

@@ -7,7 +7,10 @@
 
 Each part is the cumulative time of the functions that do it (a profiler adds some
 overhead to Python-level calls, little to the numpy and compiled calls that dominate);
-``other`` is the rest (the environment layers, bookkeeping). Per env-step numbers count
+``other`` is the rest (the environment layers, bookkeeping). A whole window of steps runs
+before the profile: the first window after construction writes its threshold buffer for
+the first time (about 400 MB at N = 100, B = 256), and the page faults of that first touch
+are a one-off, not a per-step cost. ``benchmarks/step_phases.py`` times the parts directly. Per env-step numbers count
 the reset's window as well as the steps' (the reset is the first window build)."""
 
 from __future__ import annotations
@@ -53,9 +56,11 @@ def main() -> None:
     B, N = args.num_envs, args.num_nodes
     venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=B, num_nodes=N, num_uavs=args.num_uavs,
                         max_episode_steps=None)
-    venv.reset(seed=0)  # warm: compiled kernels loaded, buffers allocated
+    venv.reset(seed=0)  # warm: compiled kernels loaded, buffers allocated and touched
     S = venv.unwrapped.config.sensing.sensing_interval
     actions = np.random.default_rng(0).uniform(-1, 1, (8, B, N)).astype(np.float32)
+    for k in range(S):  # a whole window: the first build of rows 9-80 pays the page faults of their buffer
+        venv.step(actions[k % 8])
     profiles = {"reset": cProfile.Profile(time.process_time), "steps": cProfile.Profile(time.process_time)}
     cpu = {}
     c0 = time.process_time()
