@@ -5,6 +5,7 @@ MPE's simple_spread measured in the same run for reference. One thread.
     python benchmarks/throughput.py --quick           # seconds: a smoke run
     python benchmarks/throughput.py --backend numpy   # the numpy reference kernels
     python benchmarks/throughput.py --json out.json   # also write the rows as JSON
+    python benchmarks/throughput.py --sizes 1024x25x4,4096x25x4,256x100x8   # these make_vec rows only
     python benchmarks/throughput.py --json out.json --before old.json --before-label 4680934
         # ... with the rows of an earlier commit's run (this script, same session) for the ratio
 
@@ -54,6 +55,7 @@ class Args:
     json: str = ""
     before: str = ""  # a JSON file this script wrote for an earlier commit, in the same session
     before_label: str = ""
+    sizes: str = ""  # "BxNxL,...": only these make_vec rows (and the reference), no compile or small-env rows
 
 
 @dataclass
@@ -207,9 +209,12 @@ def main(args: Args) -> list[Row]:
              (1, 400, 8), (8, 400, 8)]
     if args.quick:
         sizes = [(1, 25, 4), (32, 25, 4), (1, 100, 8)]
-    compile_s = compile_seconds() if args.backend == "numba" else {}
+    small = [["gym"], ["parallel"]]
+    if args.sizes:
+        sizes, small = [tuple(int(v) for v in size.split("x")) for size in args.sizes.split(",")], []
+    compile_s = compile_seconds() if args.backend == "numba" and not args.sizes else {}
     rows: list[Row] = []
-    for spec in [["spread"]] + [["vector", *size] for size in sizes] + [["gym"], ["parallel"]]:
+    for spec in [["spread"]] + [["vector", *size] for size in sizes] + small:
         row = _row_in_fresh_process(spec, args)
         if isinstance(row, str):
             print(row)
@@ -248,6 +253,8 @@ if __name__ == "__main__":
     parser.add_argument("--before", default="", help="with --json: embed this earlier run's JSON (another commit, "
                         "same session) for a before/after ratio")
     parser.add_argument("--before-label", default="", help="what --before measured (e.g. a commit)")
+    parser.add_argument("--sizes", default="", help="only these make_vec rows, BxNxL comma-separated (e.g. "
+                        "1024x25x4,256x100x8), with the reference row; no compile or single/parallel rows")
     parser.add_argument("--row", default="", help=argparse.SUPPRESS)  # internal: measure one row, print it as JSON
     ns = parser.parse_args()
     if ns.row:
@@ -255,4 +262,4 @@ if __name__ == "__main__":
         print(json.dumps(one if isinstance(one, str) else asdict(one)))
         sys.exit(0)
     main(Args(repeats=ns.repeats, quick=ns.quick, backend=ns.backend, json=ns.json, before=ns.before,
-              before_label=ns.before_label))
+              before_label=ns.before_label, sizes=ns.sizes))

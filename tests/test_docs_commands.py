@@ -46,6 +46,8 @@ TINY: dict[str, dict[str, str | None]] = {
     "benchmarks/rl_results.py": {"--episodes": "2", "--steps": "5"},
     "benchmarks/rl_learning_curves.py": {"--out": "rl_learning_curves.png"},
     "benchmarks/step_profile.py": {"--num-envs": "2"},
+    "benchmarks/step_phases.py": {"--num-envs": "2", "--num-nodes": "6", "--num-uavs": "2", "--repeats": "1",
+                                  "--rounds": "1"},
 }
 
 

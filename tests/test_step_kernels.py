@@ -57,7 +57,8 @@ def test_links_count_a_power_exactly_at_a_threshold_on_both_sides_of_float32():
     by_step[0, :, :P] = 1000.0  # no link but the pair (0, 1)
     t = np.float32(-17.3)
     by_step[0, :, dense_pair_index(N)[0, 1]] = t
-    dbm = np.array([float(t), float(np.nextafter(t, np.float32(-np.inf))), float(t) - 1e-12])  # at, a float32 below, just below
+    # at the threshold, a float32 below it, and a hair below it (rounds to it in float32)
+    dbm = np.array([float(t), float(np.nextafter(t, np.float32(-np.inf))), float(t) - 1e-12])
     log10_power = np.full((3, N), -300.0)
     log10_power[:, 0] = log10_power[:, 1] = (dbm - 30.0) / 10.0
     x = log10_power[:, 0] * 10.0 + 30.0
