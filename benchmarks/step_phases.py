@@ -30,27 +30,30 @@ import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-#: row -> the (module, attribute) whose own time it is; an attribute a checkout lacks is skipped
-PHASES = {
-    "action check and power map": [("covert_env.vector_env", "checked_power")],
-    "step kernel (links, components, detection)": [("kernels", "step")],
-    "simulator step (log10 of powers, glue)": [("covert_env.simulator", "CovertSimulator.step")],
-    "observation: dense thresholds (kernel)": [("kernels", "dense_pairs")],
-    "observation: per-step copies, glue": [("covert_env.observation", "CentralObserver.observe")],
-    "info (fresh arrays)": [("covert_env.simulator", "CovertSimulator.info")],
-    "fading draws (numpy Generator) [draws]": [("covert_env.channel", "draw_fading_pairs")],
-    "ln, thresholds, tau_i(C) (kernel) [draws]": [("kernels", "window_thresholds")],
-    "window assembly (extend, chunks)": [("covert_env.window", "WindowBuilder.extend"),
-                                         ("covert_env.window", "WindowBuilder.open")],
-    "predictor / tracker": [("predictor", "sense")],
-    "UAV flight (swarm roll-out)": [("covert_env.mobility", "SwarmBatch.rollout")],
-    "sensing instant (tracks, set-up)": [("covert_env.simulator", "CovertSimulator._sense")],
-    "observation window: glue (numpy's log of gains)": [("covert_env.observation", "CentralObserver._convert")],
-    "observation window: tau, action, forecast": [("kernels", "window_observation")],
-    "observation window: squared distances": [("kernels", "squared_distance")],
-    "observation window: gain argument, scale": [("kernels", "gain_db_argument"), ("kernels", "scale_clip")],
-    "observation window: gains in one pass": [("covert_env._numba_gain", "gain_db_block")],
-}
+#: row | the functions whose own time it is, as module:attribute ("kernels": the simulator's
+#: kernel module, "predictor": its predictor); one a checkout lacks is skipped; [draws]: the
+#: window's fading draws and thresholds
+_PHASE_TABLE = """
+action check and power map | covert_env.vector_env:checked_power
+step kernel (links, components, detection) | kernels:step
+simulator step (log10 of powers, glue) | covert_env.simulator:CovertSimulator.step
+observation: dense thresholds (kernel) | kernels:dense_pairs
+observation: per-step copies, glue | covert_env.observation:CentralObserver.observe
+info (fresh arrays) | covert_env.simulator:CovertSimulator.info
+fading draws (numpy Generator) [draws] | covert_env.channel:draw_fading_pairs
+ln, thresholds, tau_i(C) (kernel) [draws] | kernels:window_thresholds
+window assembly (extend, chunks) | covert_env.window:WindowBuilder.extend covert_env.window:WindowBuilder.open
+predictor / tracker | predictor:sense
+UAV flight (swarm roll-out) | covert_env.mobility:SwarmBatch.rollout
+sensing instant (tracks, set-up) | covert_env.simulator:CovertSimulator._sense
+observation window: glue (numpy's log of gains) | covert_env.observation:CentralObserver._convert
+observation window: tau, action, forecast | kernels:window_observation
+observation window: squared distances | kernels:squared_distance
+observation window: gain argument, scale | kernels:gain_db_argument kernels:scale_clip
+observation window: gains in one pass | covert_env._numba_gain:gain_db_block
+"""
+PHASES = {label.strip(): [tuple(t.split(":")) for t in targets.split()]
+          for label, targets in (line.split("|") for line in _PHASE_TABLE.strip().splitlines())}
 
 
 class Timers:
