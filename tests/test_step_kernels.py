@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from covert_env import CovertCommVectorEnv, _numba_gain, _numba_kernels, kernels, observation
+from covert_env import CovertCommVectorEnv, _numba_dense, _numba_gain, kernels, observation
 from covert_env.channel import components, dense_pair_index
 from covert_env.config import ScenarioConfig
 from tests.test_kernels import _assert_traces_equal, _episodes
@@ -71,7 +71,7 @@ def test_links_count_a_power_exactly_at_a_threshold_on_both_sides_of_float32():
 @pytest.mark.parametrize("N", [2, 25, 80, 81, 100])
 @pytest.mark.parametrize("divisor", [1.0, 10.0])
 def test_dense_pairs_agree_on_both_sides_of_the_scatter_bound(N, divisor):
-    assert _numba_kernels._SCATTER_NODES == 80
+    assert _numba_dense._SCATTER_NODES == 80
     rng = np.random.default_rng(N)
     B, P = 5, N * (N - 1) // 2
     pairs = rng.uniform(-200.0, 100.0, (2, B + 1, P + 1)).astype(np.float32)

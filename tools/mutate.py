@@ -106,8 +106,9 @@ def mutate_one(m: Mutation, copy: Path, timeout_s: float) -> Result:
     path = copy / m.path
     original = path.read_text()
     start = time.perf_counter()
-    # a mutated compiled kernel gets a numba cache of its own, so no compiled code outlives it
-    cache = copy / f".numba_cache_{m.id}" if m.path.endswith("_numba_kernels.py") else None
+    # a mutated compiled module gets a numba cache of its own, so no compiled code outlives it (numba
+    # checks only a cached kernel's own file, not the files of the kernels it calls or inlines)
+    cache = copy / f".numba_cache_{m.id}" if "/_numba" in m.path else None
     try:
         _write(path, original.replace(m.find, m.replace))
         rc, detail = run_tests(copy, m.tests, timeout_s, m.backend, cache)

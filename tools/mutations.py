@@ -38,7 +38,7 @@ SOLVERS = ("tests/test_pin_solvers.py", "tests/test_solvers.py", "tests/test_con
 
 _CH, _SIM, _MOB, _RAD = "covert_env/channel.py", "covert_env/simulator.py", "covert_env/mobility.py", "covert_env/radiometer.py"
 _KNP, _KNB = "covert_env/kernels.py", "covert_env/_numba_kernels.py"  # the numpy reference kernels, the compiled ones
-_LNB = "covert_env/_numba_links.py"  # the compiled links and components
+_DNB = "covert_env/_numba_dense.py"  # the compiled dense threshold matrices
 NP, NB = "numpy", "numba"
 _TRK = "predictors/tracking/tracker.py"
 _CF, _TW, _MILP = "baselines/covert_first.py", "baselines/two_way.py", "baselines/milp.py"
@@ -49,14 +49,14 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("M01", _CH, "d2 ** (-eta / 2.0)", "d2 ** (-eta / 2.02)", CHANNEL, "air gain exponent for eta' != 2"),
     Mutation("M02", _KNP, "reach = floor_f32(power_dbm)[:, :, None] >= thr", "reach = floor_f32(power_dbm)[:, :, None] > thr",
              CHANNEL, "a node at exactly its threshold keeps its link", backend=NP),
-    Mutation("M02n", _LNB, "there = fi >= t", "there = fi > t", CHANNEL, "(compiled) a node at its threshold keeps its link",
+    Mutation("M02n", _KNB, "there = fi >= t", "there = fi > t", CHANNEL, "(compiled) a node at its threshold keeps its link",
              backend=NB),
     Mutation("M02s", _SIM, "return kernels.floor_f32(power_to_dbm(self.tx_power))[:, :, None] >= thr",
              "return kernels.floor_f32(power_to_dbm(self.tx_power))[:, :, None] > thr", CHANNEL,
              "(on-demand link matrix) a node at its threshold keeps its link"),
     Mutation("M03", _KNP, "two_way = reach & reach.transpose(0, 2, 1)", "two_way = reach | reach.transpose(0, 2, 1)", CHANNEL,
              "two-way links need both directions", backend=NP),
-    Mutation("M03n", _LNB, "column[q] |= np.uint64(there & back) << bit_i", "column[q] |= np.uint64(there | back) << bit_i", CHANNEL,
+    Mutation("M03n", _KNB, "column[q] |= np.uint64(there & back) << bit_i", "column[q] |= np.uint64(there | back) << bit_i", CHANNEL,
              "(compiled) two-way links need both directions", backend=NB),
     Mutation("M03s", _SIM, "return reach & reach.transpose(0, 2, 1)", "return reach | reach.transpose(0, 2, 1)", CHANNEL,
              "(on-demand two-way matrix) both directions"),
@@ -111,7 +111,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              RADIOMETER, "network probability compounds the wardens"),
     Mutation("F05", _CH, "pairs = (sizes - 1).sum(axis=1) / (n * (n - 1))", "pairs = (sizes - 1).sum(axis=1) / (n * n)", CHANNEL,
              "connected pairs share", backend=NP),
-    Mutation("F05n", _LNB, "connected_pairs[b] = joined / (N * (N - 1))", "connected_pairs[b] = joined / (N * N)", CHANNEL,
+    Mutation("F05n", _KNB, "connected_pairs[b] = joined / (N * (N - 1))", "connected_pairs[b] = joined / (N * N)", CHANNEL,
              "(compiled) connected pairs share", backend=NB),
     Mutation("F06", _CH, "((gain * power[..., None, :]).max(axis=-1) > det", "((gain * power[..., None, :]).sum(axis=-1) > det",
              CHANNEL, "per_node detector: the strongest node (channel function)"),
@@ -130,7 +130,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              "(compiled) tau_i(C) is the C-th smallest threshold", backend=NB),
     Mutation("F09", _KNP, "satisfied[...] = (out_links >= links_needed).sum(axis=1)", "satisfied[...] = (out_links > links_needed).sum(axis=1)",
              CHANNEL, "a node with exactly C links is satisfied", backend=NP),
-    Mutation("F09n", _LNB, "count += counts[i] >= links_needed", "count += counts[i] > links_needed", CHANNEL,
+    Mutation("F09n", _KNB, "count += counts[i] >= links_needed", "count += counts[i] > links_needed", CHANNEL,
              "(compiled) a node with exactly C links is satisfied", backend=NB),
     Mutation("F10", _KNP, "- detection * probability -", "+ detection * probability -", CHANNEL,
              "reward: detection penalised", backend=NP),
@@ -151,7 +151,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("F14", _KNP, "y[above] = np.nextafter(y[above], np.float32(-np.inf))",
              "y[above] = np.nextafter(y[above], np.float32(np.inf))", CHANNEL, "a power just below a threshold makes no link",
              backend=NP),
-    Mutation("F14n", _LNB, "return np.nextafter(y, -_INF32) if y > x else y", "return y", CHANNEL,
+    Mutation("F14n", _KNB, "return np.nextafter(y, -_INF32) if y > x else y", "return y", CHANNEL,
              "(compiled) a power just below a threshold makes no link (no rounding of the power)", backend=NB),
     Mutation("F15", _KNP, "DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))", "DB_PER_NEPER = np.float32(-11.0 / np.log(10.0))",
              CHANNEL, "fading applied in dB with factor 10", backend=NP),
@@ -159,7 +159,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              CHANNEL, "(compiled) fading applied in dB with factor 10", backend=NB),
     Mutation("F55", _KNP, "out[...] = dense / np.float32(divisor)", "out[...] = dense / np.float32(divisor * 1.001)", CHANNEL,
              "the observation's link thresholds", backend=NP),
-    Mutation("F55n", _KNB, "y = _clip_pair(src[q], low, high)\n", "y = _clip_pair(src[q], low, high) * np.float32(1.001)\n",
+    Mutation("F55n", _DNB, "y = _clip_pair(src[q], low, high)\n", "y = _clip_pair(src[q], low, high) * np.float32(1.001)\n",
              CHANNEL, "(compiled) the observation's link thresholds", backend=NB),
     Mutation("F16", _SIM, "tracks += s.sensing_noise_m * noise", "tracks += 0.9 * s.sensing_noise_m * noise", SENSING,
              "sensing noise standard deviation"),
@@ -173,7 +173,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              CHANNEL, "connected means one component", backend=NP),
     Mutation("F20c", _KNB, "connected[b] = largest_component[b] == 1.0", "connected[b] = largest_component[b] >= 0.5",
              CHANNEL, "(compiled) connected means one component", backend=NB),
-    Mutation("F20n", _LNB, "largest_component[b] = largest / N", "largest_component[b] = largest / (N + 1)", CHANNEL,
+    Mutation("F20n", _KNB, "largest_component[b] = largest / N", "largest_component[b] = largest / (N + 1)", CHANNEL,
              "(compiled) the largest component's share", backend=NB),
     # --- mobility --------------------------------------------------------------------------------
     Mutation("F21", _MOB, "return (dx * dx + dy * dy <= self._d2) & self._not_self", "return (dx * dx + dy * dy < self._d2) & self._not_self",
