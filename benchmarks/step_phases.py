@@ -42,6 +42,8 @@ observation: per-step copies, glue | covert_env.observation:CentralObserver.obse
 info (fresh arrays) | covert_env.simulator:CovertSimulator.info
 fading draws (numpy Generator) [draws] | covert_env.channel:draw_fading_pairs
 ln, thresholds, tau_i(C) (kernel) [draws] | kernels:window_thresholds
+fading draws + ln, thresholds, tau_i(C) (one kernel) [draws] | kernels:window_thresholds_drawn
+fading draws, compiled, and their state addresses [draws] | kernels:fill_draws kernels:skip_draws kernels:draw_addresses
 window assembly (extend, chunks) | covert_env.window:WindowBuilder.extend covert_env.window:WindowBuilder.open
 predictor / tracker | predictor:sense
 UAV flight (swarm roll-out) | covert_env.mobility:SwarmBatch.rollout
