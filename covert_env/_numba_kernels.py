@@ -214,7 +214,7 @@ def _floor_f32(x):
 def links(threshold, row, log10_power, links_needed, sinks, out_links, satisfied, connected_pairs, largest_component,
           sink_reach):
     """As the reference, which compares the float32 floor of each power in dBm with the float32
-    thresholds, as this does (eight lanes). Two-way links are bit sets of the lower
+    thresholds, as this does (in float32). Two-way links are bit sets of the lower
     neighbours, ``low[w, k]`` holding k's neighbours 64w .. 64w+63 below k, written by one
     loop over each node's pairs; components come from them by a union-find of bit sets:
     node k joins every component among its lower neighbours, each merged in one sweep
