@@ -38,6 +38,7 @@ SOLVERS = ("tests/test_pin_solvers.py", "tests/test_solvers.py", "tests/test_con
 
 _CH, _SIM, _MOB, _RAD = "covert_env/channel.py", "covert_env/simulator.py", "covert_env/mobility.py", "covert_env/radiometer.py"
 _KNP, _KNB = "covert_env/kernels.py", "covert_env/_numba_kernels.py"  # the numpy reference kernels, the compiled ones
+_DNB = "covert_env/_numba_dense.py"  # the compiled dense threshold matrices
 NP, NB = "numpy", "numba"
 _TRK = "predictors/tracking/tracker.py"
 _CF, _TW, _MILP = "baselines/covert_first.py", "baselines/two_way.py", "baselines/milp.py"
@@ -48,14 +49,14 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("M01", _CH, "d2 ** (-eta / 2.0)", "d2 ** (-eta / 2.02)", CHANNEL, "air gain exponent for eta' != 2"),
     Mutation("M02", _KNP, "reach = floor_f32(power_dbm)[:, :, None] >= thr", "reach = floor_f32(power_dbm)[:, :, None] > thr",
              CHANNEL, "a node at exactly its threshold keeps its link", backend=NP),
-    Mutation("M02n", _KNB, "there = np.int64(fi >= t)", "there = np.int64(fi > t)", CHANNEL, "(compiled) a node at its threshold keeps its link",
+    Mutation("M02n", _KNB, "there = fi >= t", "there = fi > t", CHANNEL, "(compiled) a node at its threshold keeps its link",
              backend=NB),
     Mutation("M02s", _SIM, "return kernels.floor_f32(power_to_dbm(self.tx_power))[:, :, None] >= thr",
              "return kernels.floor_f32(power_to_dbm(self.tx_power))[:, :, None] > thr", CHANNEL,
              "(on-demand link matrix) a node at its threshold keeps its link"),
     Mutation("M03", _KNP, "two_way = reach & reach.transpose(0, 2, 1)", "two_way = reach | reach.transpose(0, 2, 1)", CHANNEL,
              "two-way links need both directions", backend=NP),
-    Mutation("M03n", _KNB, "both[q] = np.uint64(there & back)", "both[q] = np.uint64(there | back)", CHANNEL,
+    Mutation("M03n", _KNB, "column[q] |= np.uint64(there & back) << bit_i", "column[q] |= np.uint64(there | back) << bit_i", CHANNEL,
              "(compiled) two-way links need both directions", backend=NB),
     Mutation("M03s", _SIM, "return reach & reach.transpose(0, 2, 1)", "return reach | reach.transpose(0, 2, 1)", CHANNEL,
              "(on-demand two-way matrix) both directions"),
@@ -150,7 +151,7 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("F14", _KNP, "y[above] = np.nextafter(y[above], np.float32(-np.inf))",
              "y[above] = np.nextafter(y[above], np.float32(np.inf))", CHANNEL, "a power just below a threshold makes no link",
              backend=NP),
-    Mutation("F14n", _KNB, "there = np.int64(fi >= t)", "there = np.int64(np.float32(fi) >= t)", CHANNEL,
+    Mutation("F14n", _KNB, "return np.nextafter(y, -_INF32) if y > x else y", "return y", CHANNEL,
              "(compiled) a power just below a threshold makes no link (no rounding of the power)", backend=NB),
     Mutation("F15", _KNP, "DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))", "DB_PER_NEPER = np.float32(-11.0 / np.log(10.0))",
              CHANNEL, "fading applied in dB with factor 10", backend=NP),
@@ -158,7 +159,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              CHANNEL, "(compiled) fading applied in dB with factor 10", backend=NB),
     Mutation("F55", _KNP, "out[...] = dense / np.float32(divisor)", "out[...] = dense / np.float32(divisor * 1.001)", CHANNEL,
              "the observation's link thresholds", backend=NP),
-    Mutation("F55n", _KNB, "o[i, k] = x / divisor if scale else x", "o[i, k] = x / divisor if scale else x * np.float32(1.001)",
+    Mutation("F55n", _DNB, "y = _clip_pair(src[q], low, high)\n", "y = _clip_pair(src[q], low, high) * np.float32(1.001)\n",
              CHANNEL, "(compiled) the observation's link thresholds", backend=NB),
     Mutation("F16", _SIM, "tracks += s.sensing_noise_m * noise", "tracks += 0.9 * s.sensing_noise_m * noise", SENSING,
              "sensing noise standard deviation"),
