@@ -100,8 +100,12 @@ def _select(pairs_t, n, N, C, best, required):
             required[s, i] = best[C, s]
 
 
-#: tau_i(C) runs on this many (sub-env, step) columns at once: long vector loops however short a block
-_SELECT_WIDTH = 64
+#: tau_i(C) runs on up to this many (sub-env, step) columns at once: long vector loops however short a
+#: block (two sub-envs of a window's 72-step block; wider paid less per insertion at N = 25 and 100 alike)
+_SELECT_WIDTH = 144
+#: ... and on no more columns than keep the transposed thresholds within this size (one sub-env's block
+#: at the least), so large networks do not allocate a larger temporary than before
+_SELECT_BYTES = 2**23
 
 
 @njit("void(float32[:, :, ::1], int64[::1], float32[:, ::1], int64, float32[:, :, ::1], int64, int64, int64, boolean, "
@@ -116,7 +120,7 @@ def _window_rows(values, addresses, mean_dbm, links_needed, threshold, first, fi
     n = addresses.shape[0] if drawing else values.shape[0]
     P = mean_dbm.shape[1]
     N = required.shape[2]
-    G = max(1, min(n, _SELECT_WIDTH // m))
+    G = max(1, min(n, _SELECT_WIDTH // m, _SELECT_BYTES // (4 * P * m)))
     pairs_t = np.empty((P, G * m), dtype=np.float32)
     best = np.empty((links_needed + 1, G * m), dtype=np.float32)
     tau = np.empty((G * m, N), dtype=np.float32)
