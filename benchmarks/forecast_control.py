@@ -48,6 +48,7 @@ class Args:
     json: str = ""
     workers: int = 1  # episode workers (the results do not depend on it)
     scales: tuple[float, ...] = SCALES  # margin scales of the sweep
+    progress: bool = True  # a progress bar of the episodes' steps on stderr
 
 
 def parse(argv: list[str] | None = None) -> Args:
@@ -61,6 +62,7 @@ def parse(argv: list[str] | None = None) -> Args:
     p.add_argument("--workers", type=int, default=1, help="episode workers (the results do not depend on it)")
     p.add_argument("--scales", default=",".join(f"{x:g}" for x in SCALES),
                    help="comma list of margin scales of the sweep; a sweep that never reaches 1%% detection is read against silence")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar (it goes to stderr)")
     a = p.parse_args(argv)
     try:
         scales = tuple(float(x) for x in a.scales.split(",") if x.strip())
@@ -69,7 +71,7 @@ def parse(argv: list[str] | None = None) -> Args:
     if any(x < 0 for x in scales):
         p.error(f"--scales: margin scales must be >= 0, got {a.scales!r}")
     return Args(a.task, tuple(a.set), tuple(f.strip() for f in a.forecasters.split(",") if f.strip()), a.episodes, a.steps, a.json,
-                a.workers, scales)
+                a.workers, scales, not a.no_progress)
 
 
 def _value(text: str):
@@ -82,7 +84,7 @@ def _value(text: str):
 
 
 def run(task_name: str, overrides: dict, forecasters, episodes: int, steps: int = 0, workers: int = 1,
-        scales: tuple[float, ...] = SCALES) -> dict:
+        scales: tuple[float, ...] = SCALES, progress: bool = False) -> dict:
     """One task's frontiers and the comparisons of this script's docstring (JSON-ready)."""
     from covert_uav import frontier, suite
 
@@ -93,7 +95,7 @@ def run(task_name: str, overrides: dict, forecasters, episodes: int, steps: int 
     task = task.replace(name=task.name + suffix, overrides={**task.overrides, **overrides}, episodes=episodes,
                         **({"steps": steps} if steps else {}))
     t0 = time.perf_counter()
-    result = frontier.run_frontier(task, list(forecasters), scales=scales, progress=False, workers=workers)
+    result = frontier.run_frontier(task, list(forecasters), scales=scales, progress=progress, workers=workers)
     bound = result.estimate(suite.BOUND, "link_satisfaction")
     links = {f: result.value_at_detection(f) for f in forecasters}
     out = {"task": task.name, "base_task": task_name, "set": overrides, "episodes": episodes, "steps": task.steps,
@@ -152,7 +154,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         runs = list(DEFAULT_RUNS)
     results = []
     for name, overrides, forecasters in runs:
-        results.append(run(name, overrides, forecasters, args.episodes, args.steps, args.workers, args.scales))
+        results.append(run(name, overrides, forecasters, args.episodes, args.steps, args.workers, args.scales, args.progress))
         print(table(results[-1:]), flush=True)
     if args.json:
         from predictors.learned.fileio import atomic_write

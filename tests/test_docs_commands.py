@@ -48,6 +48,8 @@ TINY: dict[str, dict[str, str | None]] = {
     "benchmarks/step_profile.py": {"--num-envs": "2"},
     "benchmarks/step_phases.py": {"--num-envs": "2", "--num-nodes": "6", "--num-uavs": "2", "--repeats": "1",
                                   "--rounds": "1"},
+    "benchmarks/batch_scaling.py": {"--sizes": "2,4", "--pairs": "1", "--windows": "1", "--repeats": "1",
+                                    "--num-nodes": "6", "--num-uavs": "2"},
 }
 
 

@@ -24,3 +24,13 @@ def test_bad_scales_are_refused_naming_the_option(scales, capsys):
     with pytest.raises(SystemExit):
         fc.parse(["--scales", scales])
     assert "--scales" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag, shown", [([], True), (["--no-progress"], False)])
+def test_progress_bar_goes_to_stderr_unless_turned_off(flag, shown, capsys):
+    assert fc.parse(flag).progress is shown
+    fc.main(["--task", "sparse_sensing", "--forecasters", "constant_turn", "--episodes", "1", "--steps", "3",
+             "--scales", "1", *flag])
+    captured = capsys.readouterr()
+    assert ("step" in captured.err) is shown  # tqdm's unit
+    assert "| sparse_sensing | constant_turn |" in captured.out  # the table is printed either way
