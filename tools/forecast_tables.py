@@ -120,5 +120,5 @@ FORECAST_SOURCES = {
                                  ("benchmarks/forecast_control.py", "--task", "large_network", "--forecasters",
                                   "constant_turn,gkae", "--episodes", "16", "--workers", "1")),
     "forecast_control": ("forecast_control.json", forecast_control_table,
-                         ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "4")),
+                         ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "1")),
 }
