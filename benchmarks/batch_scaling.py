@@ -137,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{variant:14s} {row['us_small']:10.3f} {row['us_large']:10.3f} {row['ratio']:7.3f}  "
               + " ".join(f"{r:.3f}" for r in ratios))
     if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
         tmp = args.json + ".tmp"
         with open(tmp, "w") as f:
             json.dump({"command": ["python", "benchmarks/batch_scaling.py", *(argv or sys.argv[1:])],
