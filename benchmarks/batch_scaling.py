@@ -45,6 +45,7 @@ def measure(B: int, variant: str, windows: int, repeats: int, num_nodes: int, nu
 
     import covert_env  # noqa: F401  (registers the id)
     from covert_env import observation
+    from covert_env.config import make_config
 
     warnings.filterwarnings("ignore")
     extra = {}
@@ -58,9 +59,10 @@ def measure(B: int, variant: str, windows: int, repeats: int, num_nodes: int, nu
                         max_episode_steps=None, **extra)
     venv.reset(seed=0)
     S = venv.unwrapped.config.sensing.sensing_interval
-    steps = max(windows * S, 160)  # at least two default windows of steps
+    default_window = make_config("paper").sensing.sensing_interval  # the env's default preset
+    steps = windows * max(S, default_window)  # a short window times as many steps as the default one
     actions = np.random.default_rng(0).uniform(-1, 1, (8, B, num_nodes)).astype(np.float32)
-    for k in range(max(S, 80)):
+    for k in range(max(S, default_window)):
         venv.step(actions[k % 8])
     times = []
     for _ in range(repeats):
@@ -137,12 +139,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{variant:14s} {row['us_small']:10.3f} {row['us_large']:10.3f} {row['ratio']:7.3f}  "
               + " ".join(f"{r:.3f}" for r in ratios))
     if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        tmp = args.json + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump({"command": ["python", "benchmarks/batch_scaling.py", *(argv or sys.argv[1:])],
-                       "load_average_1min": load, "rows": rows}, f, indent=1)
-        os.replace(tmp, args.json)
+        from predictors.learned.fileio import atomic_write
+
+        payload = {"command": ["python", "benchmarks/batch_scaling.py", *(argv or sys.argv[1:])],
+                   "load_average_1min": load, "rows": rows}
+        atomic_write(args.json, lambda fh: fh.write(json.dumps(payload, indent=1).encode()))
     return 0
 
 
