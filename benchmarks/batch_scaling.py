@@ -12,6 +12,11 @@ Variants (diagnostics only: ``no_dense`` returns a wrong observation):
 * ``short_window``: sensing every 20 steps instead of 80, so the window's thresholds and the
   observation's window blocks are a quarter the size (B = 4096 then holds what B = 1024 holds
   with the default window); more sensing instants per step, so compare it across B only.
+* ``no_outputs``: neither the observation nor the info is built (the step returns empty
+  dicts): the simulator's step and window builds alone.
+* ``host_writes``: no simulator: a step allocates fresh arrays of the shapes and dtypes of one
+  step's observation and info and fills them from a cache-resident source: what handing back
+  a step's bytes costs on this host, at each B.
 
 Every measurement runs in a fresh interpreter (rows measured after a large batch in the
 same process run slower); the sizes and variants alternate within each pair, and a row is the
@@ -33,7 +38,7 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
-VARIANTS = ("shipped", "no_dense", "short_window")
+VARIANTS = ("shipped", "no_dense", "short_window", "no_outputs", "host_writes")
 
 
 def measure(B: int, variant: str, windows: int, repeats: int, num_nodes: int, num_uavs: int) -> float:
@@ -44,7 +49,7 @@ def measure(B: int, variant: str, windows: int, repeats: int, num_nodes: int, nu
     import numpy as np
 
     import covert_env  # noqa: F401  (registers the id)
-    from covert_env import observation
+    from covert_env import observation, simulator, vector_env
     from covert_env.config import make_config
 
     warnings.filterwarnings("ignore")
@@ -53,6 +58,11 @@ def measure(B: int, variant: str, windows: int, repeats: int, num_nodes: int, nu
         observation.dense_thresholds = lambda sim, out, divisor=1.0, b=None: out
     elif variant == "short_window":
         extra = {"sensing_interval": 20}
+    elif variant == "no_outputs":
+        vector_env.CovertCommVectorEnv._observe = lambda self: {}
+        simulator.CovertSimulator.info = lambda self, b=None: {}
+    elif variant == "host_writes":
+        return _host_writes(B, windows, repeats, num_nodes, num_uavs)
     elif variant != "shipped":
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=B, num_nodes=num_nodes, num_uavs=num_uavs,
@@ -69,6 +79,36 @@ def measure(B: int, variant: str, windows: int, repeats: int, num_nodes: int, nu
         c0 = time.process_time()
         for k in range(steps):
             venv.step(actions[k % 8])
+        times.append((time.process_time() - c0) / (steps * B) * 1e6)
+    return statistics.median(times)
+
+
+def _host_writes(B: int, windows: int, repeats: int, num_nodes: int, num_uavs: int) -> float:
+    """Median CPU microseconds per sub-env of writing one step's observation and info, as fresh
+    arrays of their shapes and dtypes, from a source that stays in cache (no simulator)."""
+    import gymnasium as gym
+    import numpy as np
+
+    import covert_env  # noqa: F401
+    from covert_env.config import make_config
+
+    venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=2, num_nodes=num_nodes, num_uavs=num_uavs,
+                        max_episode_steps=None)
+    venv.reset(seed=0)
+    obs, *_, info = venv.step(np.zeros((2, num_nodes), np.float32))
+    templates = [np.ascontiguousarray(v[:1]) for v in (*obs.values(), *info.values()) if isinstance(v, np.ndarray)]
+    steps = windows * make_config("paper").sensing.sensing_interval
+    for t in templates:  # warm-up: the allocator's free lists at this size
+        np.empty((B,) + t.shape[1:], t.dtype)[...] = t
+    times = []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        for _ in range(steps):
+            handed = []
+            for t in templates:
+                out = np.empty((B,) + t.shape[1:], t.dtype)
+                out[...] = t
+                handed.append(out)
         times.append((time.process_time() - c0) / (steps * B) * 1e6)
     return statistics.median(times)
 

@@ -29,11 +29,11 @@ _DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))  # covert_env.kernels.DB_PER_NE
 @njit("boolean(float64[:, :, :, ::1], float64[:, :, ::1], int64, int64, float32, float32, float32[:, :, :, ::1])",
       **_OPTIONS)
 def gain_db_block(forecast, nodes, lo, hi, low, high, out):
-    """Gains in dB of the forecast UAV positions ``forecast[:, lo:hi]`` (B, S, L, 3) to the
-    nodes (B, N, 3), clipped to [low, high], into ``out[:, lo:hi]`` (B, S, L, N) float32;
-    False (``out`` partly written) when a value is outside ``log32``'s domain. Two loops
-    per row without branches, so both vectorise."""
-    B, S, L, N = out.shape
+    """Gains in dB of the forecast UAV positions ``forecast[lo:hi]`` (S, B, L, 3) to the
+    nodes (B, N, 3), clipped to [low, high], into ``out[lo:hi]`` (S, B, L, N) float32 (both
+    step-major, as the window and the observation's block store them); False (``out`` partly written) when a value is
+    outside ``log32``'s domain. Two loops per row without branches, so both vectorise."""
+    S, B, L, N = out.shape
     xyz = np.empty((3, N))
     normal = True
     for b in range(B):
@@ -42,8 +42,8 @@ def gain_db_block(forecast, nodes, lo, hi, low, high, out):
         nx, ny, nz = xyz[0], xyz[1], xyz[2]
         for s in range(lo, hi):
             for l in range(L):
-                ux, uy, uz = forecast[b, s, l, 0], forecast[b, s, l, 1], forecast[b, s, l, 2]
-                o = out[b, s, l]
+                ux, uy, uz = forecast[s, b, l, 0], forecast[s, b, l, 1], forecast[s, b, l, 2]
+                o = out[s, b, l]
                 for i in range(N):
                     dx, dy, dz = ux - nx[i], uy - ny[i], uz - nz[i]
                     d2 = 0.0 + dx * dx  # covert_env.kernels.squared_distance

@@ -197,10 +197,13 @@ class CentralObserver:
         B, S, N = w.required_buffer.shape
         L = w.forecast.shape[2]
         if getattr(self, "_gain_db", None) is None or self._gain_db.shape != (B, S, L, N):
-            self._required_dbm = np.empty((B, S, N), _F32)
-            self._required_action = np.empty((B, S, N), _F32)
-            self._forecast = np.empty((B, S, L, 3), _F32)
-            self._gain_db = np.empty((B, S, L, N), _F32)
+            # Stored step-major, (S, B, ...), and read through (B, S, ...) views: a step copies
+            # one contiguous block per key instead of B short rows a window apart.
+            self._gain_steps = np.empty((S, B, L, N), _F32)
+            self._required_dbm = np.empty((S, B, N), _F32).transpose(1, 0, 2)
+            self._required_action = np.empty((S, B, N), _F32).transpose(1, 0, 2)
+            self._forecast = np.empty((S, B, L, 3), _F32).transpose(1, 0, 2, 3)
+            self._gain_db = self._gain_steps.transpose(1, 0, 2, 3)
         k = kernels.get(sim.backend)
         cfg = self.config
         centre, span = sim.centre_xy.astype(_F32), _F32(2.0 * cfg.area_m)
@@ -211,8 +214,8 @@ class CentralObserver:
                              span, _DBM_LOW_F32, _DBM_HIGH_F32, offset, 2.0 / cfg.power_decades, LOWEST_ACTION,
                              self._required_dbm[:, rows], self._required_action[:, rows], self._forecast[:, rows])
         fused = _fused_gains(k.NAME, cfg)  # one compiled pass, or the three calls around numpy's log
-        if fused is None or not fused(np.ascontiguousarray(w.forecast), sim.node_positions, lo, hi, _F32(GAIN_DB_LOW),
-                                      _F32(0.0), self._gain_db):
+        if fused is None or not fused(np.ascontiguousarray(w.forecast.swapaxes(0, 1)), sim.node_positions, lo, hi, _F32(GAIN_DB_LOW),
+                                      _F32(0.0), self._gain_steps):
             self._gains(sim, k, lo, hi)
         if lo == 0:
             self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
@@ -225,8 +228,7 @@ class CentralObserver:
         m, rows = hi - lo, slice(lo, hi)
         chunk = max(1, 2**15 // (m * L * N))
         d2 = np.empty((min(chunk, B), m, L, N))
-        whole = m == S  # the gains go straight into their block, else through d2's float32 twin
-        db_all = None if whole else np.empty((min(chunk, B), m, L, N), _F32)
+        db_all = np.empty((min(chunk, B), m, L, N), _F32)  # then into the (step-major) block
         unit_gain = cfg.detection.air_path_loss_exponent == 2.0  # 1 / d^2 in the kernel, else numpy's power first
         for b0 in range(0, B, chunk):
             part = slice(b0, min(b0 + chunk, B))
@@ -234,13 +236,12 @@ class CentralObserver:
             k.squared_distance(w.forecast[part, rows], sim.node_positions[part], d2[:n])
             if not unit_gain:
                 channel.gain_of_squared_distance(cfg, d2[:n], out=d2[:n])
-            db = self._gain_db[part] if whole else db_all[:n]
+            db = db_all[:n]
             k.gain_db_argument(d2[:n], unit_gain, db)
             with np.errstate(divide="ignore"):  # a UAV on a node: ln 0 = -inf, clipped to 0 dB
                 np.log(db, out=db)
             k.scale_clip(db, kernels.DB_PER_NEPER, _F32(GAIN_DB_LOW), _F32(0.0))
-            if not whole:
-                self._gain_db[part, rows] = db
+            self._gain_db[part, rows] = db
 
     @property
     def nbytes_per_env(self) -> float:

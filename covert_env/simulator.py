@@ -215,11 +215,11 @@ class CovertSimulator:
         return np.where(visible[:, None, :, None], tracks, np.nan), visible
 
     def _forecast(self, k: int) -> np.ndarray:
-        """The CU's forecast for steps t+1 .. t+S, (B, S, L, 3) m."""
+        """The CU's forecast for steps t+1 .. t+S, (B, S, L, 3) m (a view: the caller copies)."""
         s = self.config.sensing
         S, H, d = s.sensing_interval, s.track_length, s.sensing_delay_steps
         if self.predictor == ORACLE:
-            return self._traj[:, k + 1 : k + 1 + S].copy()
+            return self._traj[:, k + 1 : k + 1 + S]
         true_tracks = self._traj[:, k - d - H + 1 : k - d + 1]
         tracks, visible = self._sensed_tracks(true_tracks)
         elapsed = 0 if self.t == 0 else S
@@ -228,7 +228,7 @@ class CovertSimulator:
         expected = (B, s.prediction_horizon + d, L, 3)
         if out.shape != expected:
             raise RuntimeError(f"predictor {self.predictor!r} returned shape {out.shape}, expected {expected}")
-        forecast = out[:, d : d + S].astype(float)
+        forecast = out[:, d : d + S]
         if not np.isfinite(forecast).all():
             raise RuntimeError(f"predictor {self.predictor!r} returned non-finite positions")
         return forecast
@@ -241,8 +241,8 @@ class CovertSimulator:
         self.sensed_at = self.t
         self._ensure_trajectory(self.t + S)
         k = self.t - self._traj_t0
-        forecast = self._forecast(k)
-        true_positions = self._traj[:, k + 1 : k + 1 + S]
+        forecast = _step_major(self._forecast(k))
+        true_positions = _step_major(self._traj[:, k + 1 : k + 1 + S])
         if self._threshold_row is not None:  # the last step's row outlives the buffer it is in
             self._threshold_row = self._threshold_row.copy()
         outage = None if self._windows.fading_known else \
@@ -355,6 +355,12 @@ class CovertSimulator:
         }
         return {key: np.array(value, dtype=float) if key == "tx_power" else value.copy()
                 for key, value in values.items()}
+
+
+def _step_major(values: np.ndarray) -> np.ndarray:
+    """(B, S, ...) values as a view of a step-major copy (S, B, ...), so a step reads one
+    contiguous block of B rows instead of B rows a window apart (the same values)."""
+    return np.ascontiguousarray(np.swapaxes(values, 0, 1), dtype=np.float64).swapaxes(0, 1)
 
 
 def power_to_dbm(power_w: np.ndarray) -> np.ndarray:

@@ -44,7 +44,7 @@ class Window:
     window is valid until the next sensing instant or reset (the buffers are reused)."""
 
     start: int
-    uav_positions: np.ndarray  # (B, S, L, 3) m, true
+    uav_positions: np.ndarray  # (B, S, L, 3) m, true (a view of step-major storage, as the next)
     forecast: np.ndarray  # (B, S, L, 3) m, the CU's forecast
     threshold_buffer: np.ndarray  # (S, B, P+1) float32, true link thresholds with that step's fading
     known_buffer: np.ndarray  # (S or 1, B, P+1) float32, what the CU can use (true, or an outage target)

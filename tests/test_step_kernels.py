@@ -98,9 +98,12 @@ def test_the_gain_block_is_the_numpy_ordered_gain_db():
     forecast[0, 1, 2] = nodes[0, 7]  # a UAV on a node: 0 dB
     forecast[1, 2, 0] = nodes[1, 3] + np.array([0.0, 0.0, 1e-3])  # 1 mm above a node
     forecast[2, 3, 1] = [1e11, -1e11, 500.0]  # beyond 1e10 m: the argument's 1e20 cap
-    out = np.full((B, S, L, N), 7.0, np.float32)
+    steps = np.full((S, B, L, N), 7.0, np.float32)  # the block is stored step-major
+    out = steps.transpose(1, 0, 2, 3)  # (B, S, L, N), as the observation reads it
     assert _numba_gain.USABLE  # this machine's numpy log is matched on the gains' range
-    assert _numba_gain.gain_db_block(forecast, nodes, 1, 5, np.float32(observation.GAIN_DB_LOW), np.float32(0.0), out)
+    forecast_steps = np.ascontiguousarray(forecast.swapaxes(0, 1))
+    assert _numba_gain.gain_db_block(forecast_steps, nodes, 1, 5, np.float32(observation.GAIN_DB_LOW), np.float32(0.0),
+                                     steps)
     d2 = np.empty((B, S, L, N))
     NUMPY.squared_distance(forecast, nodes, d2)
     expected = observation.gain_db(config, d2)
@@ -108,8 +111,8 @@ def test_the_gain_block_is_the_numpy_ordered_gain_db():
     assert (out[:, [0, 5]] == 7.0).all()  # the other rows untouched
     capped = out[2, 3, 1]  # every node at the cap: ln(float32(1e20)) in dB, about -200
     assert out[0, 1, 2, 7] == 0.0 and (capped == capped[0]).all() and abs(capped[0] + 200.0) < 1e-4
-    nodes[1, 3], forecast[1, 2, 0] = 0.0, [0.0, 0.0, 1e-20]  # d^2 = 1e-40, a subnormal argument: left to numpy
-    assert not _numba_gain.gain_db_block(forecast, nodes, 0, S, np.float32(-200.0), np.float32(0.0), out)
+    nodes[1, 3], forecast_steps[2, 1, 0] = 0.0, [0.0, 0.0, 1e-20]  # d^2 = 1e-40, a subnormal argument: left to numpy
+    assert not _numba_gain.gain_db_block(forecast_steps, nodes, 0, S, np.float32(-200.0), np.float32(0.0), steps)
 
 
 @pytest.mark.parametrize("kwargs", [

@@ -167,7 +167,7 @@ MUTATIONS: tuple[Mutation, ...] = (
              "dropout probability"),
     Mutation("F18", _SIM, "true_tracks = self._traj[:, k - d - H + 1 : k - d + 1]", "true_tracks = self._traj[:, k - H + 1 : k + 1]",
              SENSING, "sensing delay"),
-    Mutation("F19", _SIM, "forecast = out[:, d : d + S].astype(float)", "forecast = out[:, :S].astype(float)", SENSING,
+    Mutation("F19", _SIM, "forecast = out[:, d : d + S]", "forecast = out[:, :S]", SENSING,
              "a delayed forecast starts at the next step"),
     Mutation("F20", _KNP, "connected[...] = largest_component == 1.0", "connected[...] = largest_component >= 0.5",
              CHANNEL, "connected means one component", backend=NP),
