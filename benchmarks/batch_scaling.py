@@ -22,7 +22,8 @@ Every measurement runs in a fresh interpreter (rows measured after a large batch
 same process run slower); the sizes and variants alternate within each pair, and a row is the
 median over pairs of the median of ``--repeats`` timed runs of ``--windows`` windows of steps
 after a warm-up window. The ratio is B_small's time per env-step over B_large's: at least 1
-means the large batch is no slower per env-step.
+means the large batch is no slower per env-step; its interval is the 95% bootstrap interval
+of the median over pairs (:func:`ratio_interval`).
 """
 
 from __future__ import annotations
@@ -113,6 +114,19 @@ def _host_writes(B: int, windows: int, repeats: int, num_nodes: int, num_uavs: i
     return statistics.median(times)
 
 
+def ratio_interval(ratios: list[float], seed: int = 0) -> tuple[float, float, float]:
+    """The median of per-pair ratios and its 95% bootstrap interval over pairs (a fixed seed,
+    so one set of runs always prints one interval)."""
+    import numpy as np
+
+    from covert_uav.stats import bootstrap_statistic
+
+    if not ratios:
+        raise ValueError("ratio_interval needs at least one ratio, got none")
+    est = bootstrap_statistic([np.array([r]) for r in ratios], np.median, np.random.default_rng(seed))
+    return est.value, est.low, est.high
+
+
 def _child(spec: list, args: argparse.Namespace) -> float:
     cmd = [sys.executable, os.path.abspath(__file__), "--child", json.dumps(spec), "--windows", str(args.windows),
            "--repeats", str(args.repeats), "--num-nodes", str(args.num_nodes), "--num-uavs", str(args.num_uavs)]
@@ -167,17 +181,19 @@ def main(argv: list[str] | None = None) -> int:
     load = os.getloadavg()[0]
     print(f"us per env-step (CPU), N = {args.num_nodes}, L = {args.num_uavs}, median of {args.pairs} "
           f"fresh-interpreter runs, load {load:.1f}")
-    print(f"{'variant':14s} {'B=' + str(small):>10s} {'B=' + str(large):>10s} {'ratio':>7s}  per-run ratios")
+    print(f"{'variant':14s} {'B=' + str(small):>10s} {'B=' + str(large):>10s} {'ratio':>7s} {'95% interval':>16s}  "
+          "per-run ratios")
     rows = []
     for variant in args.variants:
         a, b = runs[variant][small], runs[variant][large]
         ratios = [x / y for x, y in zip(a, b)]
+        ratio, low, high = ratio_interval(ratios)
         row = {"variant": variant, "small": small, "large": large, "us_small": statistics.median(a),
-               "us_large": statistics.median(b), "ratio": statistics.median(ratios), "ratios": ratios,
-               "runs_small": a, "runs_large": b}
+               "us_large": statistics.median(b), "ratio": ratio, "ratio_low": low, "ratio_high": high,
+               "ratios": ratios, "runs_small": a, "runs_large": b}
         rows.append(row)
-        print(f"{variant:14s} {row['us_small']:10.3f} {row['us_large']:10.3f} {row['ratio']:7.3f}  "
-              + " ".join(f"{r:.3f}" for r in ratios))
+        print(f"{variant:14s} {row['us_small']:10.3f} {row['us_large']:10.3f} {ratio:7.3f} "
+              f"{f'[{low:.3f}, {high:.3f}]':>16s}  " + " ".join(f"{r:.3f}" for r in ratios))
     if args.json:
         from predictors.learned.fileio import atomic_write
 
