@@ -31,8 +31,9 @@ _DB_PER_NEPER = np.float32(-10.0 / np.log(10.0))  # covert_env.kernels.DB_PER_NE
 def gain_db_block(forecast, nodes, lo, hi, low, high, out):
     """Gains in dB of the forecast UAV positions ``forecast[lo:hi]`` (S, B, L, 3) to the
     nodes (B, N, 3), clipped to [low, high], into ``out[lo:hi]`` (S, B, L, N) float32 (both
-    step-major, as the window and the observation's block store them); False (``out`` partly written) when a value is
-    outside ``log32``'s domain. Two loops per row without branches, so both vectorise."""
+    step-major, as the window and the observation's block store them); False (``out``
+    partly written) when a value is outside ``log32``'s domain. Two loops per row without
+    branches, so both vectorise."""
     S, B, L, N = out.shape
     xyz = np.empty((3, N))
     normal = True

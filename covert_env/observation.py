@@ -214,8 +214,9 @@ class CentralObserver:
                              span, _DBM_LOW_F32, _DBM_HIGH_F32, offset, 2.0 / cfg.power_decades, LOWEST_ACTION,
                              self._required_dbm[:, rows], self._required_action[:, rows], self._forecast[:, rows])
         fused = _fused_gains(k.NAME, cfg)  # one compiled pass, or the three calls around numpy's log
-        if fused is None or not fused(np.ascontiguousarray(w.forecast.swapaxes(0, 1)), sim.node_positions, lo, hi, _F32(GAIN_DB_LOW),
-                                      _F32(0.0), self._gain_steps):
+        forecast_steps = np.ascontiguousarray(w.forecast.swapaxes(0, 1))  # the window's own storage, no copy
+        if fused is None or not fused(forecast_steps, sim.node_positions, lo, hi, _F32(GAIN_DB_LOW), _F32(0.0),
+                                      self._gain_steps):
             self._gains(sim, k, lo, hi)
         if lo == 0:
             self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
