@@ -199,11 +199,10 @@ class CentralObserver:
         if getattr(self, "_gain_db", None) is None or self._gain_db.shape != (B, S, L, N):
             # Stored step-major, (S, B, ...), and read through (B, S, ...) views: a step copies
             # one contiguous block per key instead of B short rows a window apart.
-            self._gain_steps = np.empty((S, B, L, N), _F32)
             self._required_dbm = np.empty((S, B, N), _F32).transpose(1, 0, 2)
             self._required_action = np.empty((S, B, N), _F32).transpose(1, 0, 2)
             self._forecast = np.empty((S, B, L, 3), _F32).transpose(1, 0, 2, 3)
-            self._gain_db = self._gain_steps.transpose(1, 0, 2, 3)
+            self._gain_db = np.empty((S, B, L, N), _F32).transpose(1, 0, 2, 3)
         k = kernels.get(sim.backend)
         cfg = self.config
         centre, span = sim.centre_xy.astype(_F32), _F32(2.0 * cfg.area_m)
@@ -216,7 +215,7 @@ class CentralObserver:
         fused = _fused_gains(k.NAME, cfg)  # one compiled pass, or the three calls around numpy's log
         forecast_steps = np.ascontiguousarray(w.forecast.swapaxes(0, 1))  # the window's own storage, no copy
         if fused is None or not fused(forecast_steps, sim.node_positions, lo, hi, _F32(GAIN_DB_LOW), _F32(0.0),
-                                      self._gain_steps):
+                                      self._gain_db.swapaxes(0, 1)):  # the step-major storage itself
             self._gains(sim, k, lo, hi)
         if lo == 0:
             self._node_xy = (sim.node_positions[:, :, :2] - sim.centre_xy).astype(_F32)
