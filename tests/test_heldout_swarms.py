@@ -1,5 +1,6 @@
-"""The held-out swarm models (benchmarks/heldout_swarms.py): lawful flights, honest flags, determinism,
-and the behaviours-file interface ``eval-family --behaviours`` reads."""
+"""The held-out swarm models (benchmarks/heldout_swarms.py and the second set, heldout_swarms_2.py):
+lawful flights, honest flags, determinism, and the behaviours-file interface ``eval-family
+--behaviours`` reads."""
 
 from __future__ import annotations
 
@@ -15,12 +16,21 @@ from predictors.training.families import MEMBERS as FAMILY
 from predictors.training.windows import cut_windows
 from tests.scripts import ROOT, load_script
 
-heldout = load_script("benchmarks/heldout_swarms.py")
+FILES = ("benchmarks/heldout_swarms.py", "benchmarks/heldout_swarms_2.py")
+heldout = load_script(FILES[0])
+second = load_script(FILES[1])
+SETS = {FILES[0]: heldout, FILES[1]: second}
+EVERY_MEMBER = [(file, member) for file, module in SETS.items() for member in sorted(module.MEMBERS)]
 
 
-@pytest.mark.parametrize("member", sorted(heldout.MEMBERS))
-def test_every_heldout_model_flies_at_the_paper_speed_altitude_and_turn_rate_bound(member):
+def test_the_two_sets_share_no_model():
+    assert not set(heldout.MEMBERS) & set(second.MEMBERS)
+
+
+@pytest.mark.parametrize("file, member", EVERY_MEMBER)
+def test_every_heldout_model_flies_at_the_paper_speed_altitude_and_turn_rate_bound(file, member):
     cfg = make_config("paper")
+    heldout = SETS[file]
     for L, seed in ((1, 0), (2, 1), (8, 2)):
         pos = heldout.simulate_flight(member, L, 400, np.random.default_rng(seed))
         assert pos.shape == (400, L, 3) and np.isfinite(pos).all()
@@ -31,8 +41,10 @@ def test_every_heldout_model_flies_at_the_paper_speed_altitude_and_turn_rate_bou
         assert np.abs(np.diff(heading, axis=0)).max() / cfg.dt_s <= cfg.uav.max_turn_rate_radps + 1e-9
 
 
-def test_constant_turn_is_exact_exactly_on_the_heldout_models_that_say_so_and_none_is_a_family_member():
+@pytest.mark.parametrize("file", FILES)
+def test_constant_turn_is_exact_exactly_on_the_heldout_models_that_say_so_and_none_is_a_family_member(file):
     ct = ConstantTurn()
+    heldout = SETS[file]
     for name, model in heldout.MEMBERS.items():
         assert name not in FAMILY
         pos = heldout.simulate_flight(name, 5, 400, np.random.default_rng(3))
@@ -41,7 +53,9 @@ def test_constant_turn_is_exact_exactly_on_the_heldout_models_that_say_so_and_no
         assert (err < 1e-3) == model.constant_turn_exact, (name, err)
 
 
-def test_heldout_flights_are_deterministic_under_a_seed_and_bad_names_are_refused():
+@pytest.mark.parametrize("file", FILES)
+def test_heldout_flights_are_deterministic_under_a_seed_and_bad_names_are_refused(file):
+    heldout = SETS[file]
     for name in heldout.MEMBERS:
         a = heldout.simulate_flight(name, 4, 300, np.random.default_rng(5))
         np.testing.assert_array_equal(a, heldout.simulate_flight(name, 4, 300, np.random.default_rng(5)))
@@ -50,24 +64,28 @@ def test_heldout_flights_are_deterministic_under_a_seed_and_bad_names_are_refuse
         heldout.simulate_flight("circles", 3, 10, np.random.default_rng(0))
 
 
-def test_the_cli_reads_the_heldout_file_as_behaviours_of_ones_own():
+@pytest.mark.parametrize("file", FILES)
+def test_the_cli_reads_the_heldout_file_as_behaviours_of_ones_own(file):
     from covert_uav.cmd_train_gkae import _behaviours
 
-    members, fly = _behaviours(ROOT / "benchmarks" / "heldout_swarms.py")
+    heldout = SETS[file]
+    members, fly = _behaviours(ROOT / file)
     assert set(members) == set(heldout.MEMBERS)
     for name, info in members.items():
         assert info["coupled"] == heldout.MEMBERS[name].coupled
         assert info["max_turn_rate_radps"] == pytest.approx(0.3)
-    assert fly("ring", 3, 20, np.random.default_rng(0)).shape == (20, 3, 3)
+    assert fly(sorted(members)[0], 3, 20, np.random.default_rng(0)).shape == (20, 3, 3)
 
 
-def test_eval_family_runs_the_heldout_file_on_a_tiny_budget(tmp_path):
+@pytest.mark.parametrize("file", FILES)
+def test_eval_family_runs_the_heldout_file_on_a_tiny_budget(tmp_path, file):
     import json
 
     from covert_uav import cli
 
+    heldout = SETS[file]
     out = tmp_path / "heldout.json"
-    assert cli.main(["eval-family", "--behaviours", str(ROOT / "benchmarks" / "heldout_swarms.py"), "--noise-levels", "1",
+    assert cli.main(["eval-family", "--behaviours", str(ROOT / file), "--noise-levels", "1",
                      "--swarm-sizes", "2", "--sensed-flights", "2", "--predictors", "constant_turn,gkae+tracker",
                      "--out", str(out)]) == 0
     rows = json.loads(out.read_text())["rows"]
