@@ -94,7 +94,8 @@ def predictor_speed_table(payload: dict[str, Any]) -> str:
 
 FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gkae"
 HELDOUT_SENSED = "constant_turn,gkae+tracker,kae+tracker,gkae"
-HELDOUT2_SENSED = HELDOUT_SENSED + ",constant_velocity+tracker"
+#: the held-out tables also show the tracker's own constant-velocity forecast
+HELDOUT_SENSED_CV = HELDOUT_SENSED + ",constant_velocity+tracker"
 #: this module's tables in :data:`tools.readme_tables.SOURCES` form
 FORECAST_SOURCES = {
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py", "--sense", "16")),
@@ -103,11 +104,11 @@ FORECAST_SOURCES = {
        for level in (0.0, 1.0, 5.0)},
     **{f"heldout_sensed_{level:g}": ("heldout_sensed.json", lambda p, level=level: family_sensed_table(p, level),
                                      ("eval-family", "--behaviours", "benchmarks/heldout_swarms.py", "--noise-levels",
-                                      "0,1,5", "--predictors", HELDOUT_SENSED))
+                                      "0,1,5", "--predictors", HELDOUT_SENSED_CV))
        for level in (0.0, 1.0, 5.0)},
     **{f"heldout2_sensed_{level:g}": ("heldout2_sensed.json", lambda p, level=level: family_sensed_table(p, level),
                                       ("eval-family", "--behaviours", "benchmarks/heldout_swarms_2.py", "--noise-levels",
-                                       "0,1,5", "--predictors", HELDOUT2_SENSED))
+                                       "0,1,5", "--predictors", HELDOUT_SENSED_CV))
        for level in (0.0, 1.0, 5.0)},
     "heldout_dropout_1": ("heldout_dropout.json", lambda p: family_sensed_table(p, 1.0),
                           ("eval-family", "--behaviours", "benchmarks/heldout_swarms.py", "--noise-levels", "1",
