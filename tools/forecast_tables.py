@@ -92,7 +92,7 @@ def predictor_speed_table(payload: dict[str, Any]) -> str:
                   "every 80 steps with 1 m of noise, median over the instants of a 2,000-step flight.")
     return out
 
-FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gkae"
+FAMILY_SENSED = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker,gkae,constant_velocity+tracker"
 HELDOUT_SENSED = "constant_turn,gkae+tracker,kae+tracker,gkae"
 #: the held-out tables also show the tracker's own constant-velocity forecast
 HELDOUT_SENSED_CV = HELDOUT_SENSED + ",constant_velocity+tracker"
