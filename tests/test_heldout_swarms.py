@@ -30,9 +30,9 @@ def test_the_two_sets_share_no_model():
 @pytest.mark.parametrize("file, member", EVERY_MEMBER)
 def test_every_heldout_model_flies_at_the_paper_speed_altitude_and_turn_rate_bound(file, member):
     cfg = make_config("paper")
-    heldout = SETS[file]
+    models = SETS[file]
     for L, seed in ((1, 0), (2, 1), (8, 2)):
-        pos = heldout.simulate_flight(member, L, 400, np.random.default_rng(seed))
+        pos = models.simulate_flight(member, L, 400, np.random.default_rng(seed))
         assert pos.shape == (400, L, 3) and np.isfinite(pos).all()
         step = np.diff(pos, axis=0)
         np.testing.assert_allclose(np.hypot(step[..., 0], step[..., 1]), cfg.uav.uav_speed_mps * cfg.dt_s, rtol=1e-9)
@@ -44,10 +44,10 @@ def test_every_heldout_model_flies_at_the_paper_speed_altitude_and_turn_rate_bou
 @pytest.mark.parametrize("file", FILES)
 def test_constant_turn_is_exact_exactly_on_the_heldout_models_that_say_so_and_none_is_a_family_member(file):
     ct = ConstantTurn()
-    heldout = SETS[file]
-    for name, model in heldout.MEMBERS.items():
+    models = SETS[file]
+    for name, model in models.MEMBERS.items():
         assert name not in FAMILY
-        pos = heldout.simulate_flight(name, 5, 400, np.random.default_rng(3))
+        pos = models.simulate_flight(name, 5, 400, np.random.default_rng(3))
         tracks, futures = cut_windows(pos, 10, 80, 40)
         err = rmse_by_horizon(ct.predict_batch(tracks, 80), futures)[-1]
         assert (err < 1e-3) == model.constant_turn_exact, (name, err)
@@ -55,24 +55,24 @@ def test_constant_turn_is_exact_exactly_on_the_heldout_models_that_say_so_and_no
 
 @pytest.mark.parametrize("file", FILES)
 def test_heldout_flights_are_deterministic_under_a_seed_and_bad_names_are_refused(file):
-    heldout = SETS[file]
-    for name in heldout.MEMBERS:
-        a = heldout.simulate_flight(name, 4, 300, np.random.default_rng(5))
-        np.testing.assert_array_equal(a, heldout.simulate_flight(name, 4, 300, np.random.default_rng(5)))
-        assert np.abs(a - heldout.simulate_flight(name, 4, 300, np.random.default_rng(6))).max() > 1.0
+    models = SETS[file]
+    for name in models.MEMBERS:
+        a = models.simulate_flight(name, 4, 300, np.random.default_rng(5))
+        np.testing.assert_array_equal(a, models.simulate_flight(name, 4, 300, np.random.default_rng(5)))
+        assert np.abs(a - models.simulate_flight(name, 4, 300, np.random.default_rng(6))).max() > 1.0
     with pytest.raises(ValueError, match="member must be one of"):
-        heldout.simulate_flight("circles", 3, 10, np.random.default_rng(0))
+        models.simulate_flight("circles", 3, 10, np.random.default_rng(0))
 
 
 @pytest.mark.parametrize("file", FILES)
 def test_the_cli_reads_the_heldout_file_as_behaviours_of_ones_own(file):
     from covert_uav.cmd_train_gkae import _behaviours
 
-    heldout = SETS[file]
+    models = SETS[file]
     members, fly = _behaviours(ROOT / file)
-    assert set(members) == set(heldout.MEMBERS)
+    assert set(members) == set(models.MEMBERS)
     for name, info in members.items():
-        assert info["coupled"] == heldout.MEMBERS[name].coupled
+        assert info["coupled"] == models.MEMBERS[name].coupled
         assert info["max_turn_rate_radps"] == pytest.approx(0.3)
     assert fly(sorted(members)[0], 3, 20, np.random.default_rng(0)).shape == (20, 3, 3)
 
@@ -83,13 +83,13 @@ def test_eval_family_runs_the_heldout_file_on_a_tiny_budget(tmp_path, file):
 
     from covert_uav import cli
 
-    heldout = SETS[file]
+    models = SETS[file]
     out = tmp_path / "heldout.json"
     assert cli.main(["eval-family", "--behaviours", str(ROOT / file), "--noise-levels", "1",
                      "--swarm-sizes", "2", "--sensed-flights", "2", "--predictors", "constant_turn,gkae+tracker",
                      "--out", str(out)]) == 0
     rows = json.loads(out.read_text())["rows"]
-    assert {r["member"] for r in rows} == set(heldout.MEMBERS) and len(rows) == 2 * len(heldout.MEMBERS)
+    assert {r["member"] for r in rows} == set(models.MEMBERS) and len(rows) == 2 * len(models.MEMBERS)
     for r in rows:
         assert r["num_uavs"] == 2 and r["noise_m"] == 1.0 and r["rmse_m"]["80"] > 0
         if r["predictor"] == "constant_turn":
