@@ -306,8 +306,10 @@ class _Adapter(Predictor):
         ``constant_turn`` gives it; a single smoothed track and a correction to it cannot
         stand for a mixture (docs/predictors.md, "Broad instants"). A model with a fitted
         ``broad_blend`` g (per horizon step, :mod:`predictors.training.broad_blend`) forecasts
-        mixture + g (learned - mixture) there instead, held to the bounds as its learned
-        forecasts are (``tracks``, ``state``: what it was fed)."""
+        mixture + g (learned - mixture) there instead, with its ``broad_blend_aligned`` gains for
+        a UAV flying with its swarm (``last_alignment``, :func:`swarm_alignment`, at least
+        ``broad_alignment``), held to the bounds as its learned forecasts are (``tracks``,
+        ``state``: what it was fed)."""
         broad = tracker.broad
         if not broad.any():
             return out
@@ -315,8 +317,14 @@ class _Adapter(Predictor):
         keep, count = self.last_limited, self.limited_forecasts
         mixture = self._limit(tracker.state.position[rows][:, None], tracker.forecast(horizon)[rows])
         gain = blend_gain(getattr(self.inner, "broad_blend", None), horizon)
-        if gain is not None and horizon >= 2:
-            mixture = self._held_blend(mixture + gain[None, :, None, None] * (out[rows] - mixture), tracks[rows],
+        aligned_gain = blend_gain(getattr(self.inner, "broad_blend_aligned", None), horizon)
+        self.last_alignment = swarm_alignment(tracker.state.velocity)
+        if (gain is not None or aligned_gain is not None) and horizon >= 2:
+            g = np.zeros((1, horizon, 1)) if gain is None else gain[None, :, None]
+            if aligned_gain is not None:
+                aligned = self.last_alignment[rows] >= self.inner.broad_alignment  # (rows, L)
+                g = np.where(aligned[:, None, :], aligned_gain[None, :, None], g)
+            mixture = self._held_blend(mixture + g[..., None] * (out[rows] - mixture), tracks[rows],
                                        None if state is None else state[rows], tracker.state.position[rows][:, None])
         limited = np.zeros(broad.shape, dtype=bool)
         limited[rows] = self.last_limited & broad[rows]
@@ -340,6 +348,19 @@ class _Adapter(Predictor):
     def __repr__(self) -> str:
         kind = "tracked" if self.tracker_config is not None else "as_predictor"
         return f"{kind}({self.inner!r})"
+
+
+def swarm_alignment(velocity: np.ndarray) -> np.ndarray:
+    """Per UAV (B, L): its horizontal unit heading's dot product with the mean of the other UAVs'
+    unit headings, from velocities (B, L, 3); 1 for a swarm on one heading, near 0 for headings
+    at random, 0 for a UAV alone."""
+    v = np.asarray(velocity, dtype=float)[..., :2]
+    u = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+    L = u.shape[-2]
+    if L < 2:
+        return np.zeros(u.shape[:-1])
+    others = (u.sum(-2, keepdims=True) - u) / (L - 1)
+    return (u * others).sum(-1)
 
 
 def blend_gain(gains: Any, horizon: int) -> np.ndarray | None:

@@ -14,7 +14,7 @@ import pytest
 
 import predictors
 from covert_env.config import make_config
-from predictors.base import blend_gain
+from predictors.base import blend_gain, swarm_alignment
 from predictors.learned import features
 from predictors.learned.base import LearnedPredictor
 from predictors.training.broad_blend import fit_gains, relative_error
@@ -40,8 +40,10 @@ def model():
 
 
 def with_blend(model, gains):
+    """The model with ``gains`` for every broad UAV (the shipped aligned gains taken off)."""
     p = copy.deepcopy(model).for_scenario(CONFIG)
     p.inner.broad_blend = None if gains is None else np.asarray(gains, dtype=float)
+    p.inner.broad_blend_aligned = None
     return p
 
 
@@ -73,6 +75,36 @@ def test_at_broad_instants_the_blend_is_mixture_plus_g_times_the_correction(mode
         assert free.mean() > 0.75
         expected = mixture[0] + gains[None, :, None, None] * (learned[0] - mixture[0])
         np.testing.assert_allclose(np.moveaxis(blend, 2, 1)[free], np.moveaxis(expected, 2, 1)[free], atol=1e-9)
+
+
+
+def test_swarm_alignment_known_answers():
+    one_heading = np.tile([[3.0, 0.0, 0.0]], (1, 4, 1))
+    np.testing.assert_allclose(swarm_alignment(one_heading), 1.0)
+    np.testing.assert_allclose(swarm_alignment(np.array([[[1.0, 0, 0], [-2.0, 0, 5.0]]])), -1.0)  # vertical ignored
+    a = np.radians([0.0, 120.0, 240.0])
+    np.testing.assert_allclose(swarm_alignment(np.stack([np.cos(a), np.sin(a), 0 * a], -1)[None]), -0.5)  # others' mean: -u/2
+    np.testing.assert_array_equal(swarm_alignment(np.ones((2, 1, 3))), 0.0)  # a UAV alone
+    right = np.array([[[1.0, 0, 0], [1.0, 0, 0], [0.0, 1.0, 0]]])
+    np.testing.assert_allclose(swarm_alignment(right)[0], [0.5, 0.5, 0.0])
+
+
+def test_a_broad_uav_flying_with_its_swarm_takes_the_aligned_gains(model):
+    tracks = sensed()
+    tracks[:, :, :, 0] = tracks[:, :, ::-1, 0].copy()  # UAV 0 of every swarm flown backwards: against the others
+    mixture = drive(with_blend(model, None), tracks, 1)[0]
+    off = with_blend(model, None)
+    off.inner.mixture_where_broad = False
+    learned = drive(off, tracks, 1)[0]
+    p = with_blend(model, np.zeros(80))
+    p.inner.broad_blend_aligned, p.inner.broad_alignment = np.ones(80), 0.2
+    blend = drive(p, tracks, 1)[0]
+    aligned = p.last_alignment >= 0.2  # (B, L)
+    assert not aligned[:, 0].any() and aligned[:, 1:].mean() > 0.5
+    free = ~p.last_limited
+    for b, l in zip(*np.nonzero(free)):
+        np.testing.assert_allclose(blend[b, :, l], (learned if aligned[b, l] else mixture)[b, :, l], atol=1e-9)
+    assert np.abs(learned - mixture)[:, :, 1:].max() > 0.5  # the aligned UAVs' gains changed their forecast
 
 
 def test_the_fitted_gain_is_the_least_squares_share_on_hand_made_sums():
@@ -122,6 +154,12 @@ def test_the_blend_fit_runs_on_a_tiny_budget_and_its_file_carries_the_gains(tmp_
     assert loaded.broad_blend is not None and loaded.broad_blend.shape == (160,)
     assert ((loaded.broad_blend >= 0) & (loaded.broad_blend <= 1)).all()
     assert list(loaded.info["broad_blend"]["fit"]["noise_levels_m"]) == [2.0]
+    split = tmp_path / "split.pt"
+    main(["--model", "gkae", "--members", "flock,circles", "--flights", "1", "--noise-levels", "2", "--alignment", "0.8",
+          "--out", str(split)])
+    aligned = predictors.get("gkae", path=split)
+    assert aligned.broad_alignment == 0.8 and aligned.broad_blend_aligned.shape == (160,)
+    assert ((aligned.broad_blend_aligned >= 0) & (aligned.broad_blend_aligned <= 1)).all()
     again = tmp_path / "again.pt"
     main(["--model", "gkae", "--members", "flock,circles", "--flights", "1", "--noise-levels", "2", "--out", str(again)])
     np.testing.assert_array_equal(predictors.get("gkae", path=again).broad_blend, loaded.broad_blend)  # deterministic
@@ -136,3 +174,5 @@ def test_bad_fit_settings_are_refused_naming_the_field():
         BlendFit(flights=0).validate()
     with pytest.raises(ValueError, match="exact_weight"):
         BlendFit(exact_weight=-1.0).validate()
+    with pytest.raises(ValueError, match="alignment"):
+        BlendFit(alignment=1.5).validate()

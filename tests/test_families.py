@@ -9,7 +9,8 @@ from covert_env.config import make_config
 from predictors.classical.constant_turn import ConstantTurn
 from predictors.training.windows import cut_windows
 from predictors.training.datasets import DatasetConfig, dataset_meta, load_dataset, make_dataset
-from predictors.training.families import MEMBERS, simulate_flight, turn_rate_bound
+from predictors.training.families import (_CONTROLLERS, MEMBERS, PRESET_MEMBERS, fly_controlled, simulate_flight,
+                                          start_state, turn_rate_bound)
 from predictors.evaluation.metrics import rmse_by_horizon
 
 
@@ -35,6 +36,26 @@ def test_constant_turn_is_exact_exactly_on_the_members_that_say_so():
         tracks, futures = cut_windows(pos, 10, 80, 40)
         err = rmse_by_horizon(ct.predict_batch(tracks, 80), futures)[-1]
         assert (err < 1e-3) == member.constant_turn_exact, (name, err)
+
+
+
+@pytest.mark.parametrize("member", sorted(set(MEMBERS) - set(PRESET_MEMBERS) - {"mixed"}))
+def test_the_coupled_flag_says_whether_moving_one_uav_moves_the_others(member):
+    """Fly the same controller (same draws) twice, the second time with UAV 0 started 300 m
+    away: the other UAVs' paths change exactly on the coupled members ("mixed" is partly
+    coupled: its UAV 0 may fly alone)."""
+    cfg = make_config("paper")
+    others_moved = []
+    for seed in range(3):
+        paths = []
+        for shift in (0.0, 300.0):
+            rng = np.random.default_rng(seed)
+            state = start_state(cfg, 5, rng, 0.4)
+            control = _CONTROLLERS[member](cfg, 5, rng, state)
+            state.x = state.x + np.array([shift, 0, 0, 0, 0])
+            paths.append(fly_controlled(cfg, state, 300, control))
+        others_moved.append(np.abs(paths[0][:, 1:] - paths[1][:, 1:]).max() > 1e-6)
+    assert any(others_moved) == MEMBERS[member].coupled, (member, others_moved)
 
 
 def test_flights_are_deterministic_under_a_seed_and_differ_across_seeds():

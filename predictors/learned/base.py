@@ -151,6 +151,12 @@ class LearnedPredictor(Predictor):
     #: that is kept, mixture + g (learned - mixture), fitted on the family
     #: (:mod:`predictors.training.broad_blend`; stored in the model file's info); None: the mixture alone
     broad_blend: np.ndarray | None = None
+    #: the same share for a broad UAV flying with its swarm (its heading's dot product with the
+    #: mean heading of the others at least ``broad_alignment``, :func:`predictors.base.swarm_alignment`):
+    #: a swarm that holds one heading has not shown turns yet that the family's prior expects;
+    #: None: ``broad_blend`` for every broad UAV
+    broad_blend_aligned: np.ndarray | None = None
+    broad_alignment: float = 0.8
 
     def __init__(self, net: CorrectionNet | None = None, info: dict[str, Any] | None = None):
         """``net=None``: an untrained default network (weights from seed 0)."""
@@ -162,8 +168,12 @@ class LearnedPredictor(Predictor):
         self.config = net.config
         self.min_track_length = max(3, net.config.history + 1)
         self.info = dict(info or {})
-        if self.info.get("broad_blend") is not None:
-            self.broad_blend = np.asarray(self.info["broad_blend"]["gain"], dtype=float)
+        blend = self.info.get("broad_blend")
+        if blend is not None:
+            self.broad_blend = np.asarray(blend["gain"], dtype=float)
+            if blend.get("aligned_gain") is not None:
+                self.broad_blend_aligned = np.asarray(blend["aligned_gain"], dtype=float)
+                self.broad_alignment = float(blend["alignment"])
         self._tracker_input = TrackerInput(with_state=bool(getattr(net.config, "state_features", 0)))
 
     @classmethod

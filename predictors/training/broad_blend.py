@@ -16,6 +16,13 @@ mixture + g_k (l - m), on the family's flights sensed as the env senses them:
   turn is exact weighted ``exact_weight`` times, so every group counts by its relative error, not
   by its metres: g_k = sum_g w_g <d, y - m>_g / sum_g w_g |d|^2_g, with w_g = weight_g / MSE_g(m),
   clipped to [0, 1] (the learned correction is never extrapolated nor reversed);
+* with ``alignment`` set, the broad UAV-instants are split in two by how well the UAV flies with
+  its swarm at that instant (:func:`predictors.base.swarm_alignment` of the tracker's velocities,
+  at least ``alignment`` or not), and each part gets gains of its own (``aligned_gain`` and
+  ``gain``): one gain per step cannot tell a swarm holding one heading, where the network's prior
+  beats the mixture's uniform one, from UAVs circling independently, where it does not;
+  ``aligned_only`` keeps the mixture (gains 0) for the rest, where the members on which constant
+  turn is exact lose most;
 * the gains are smoothed over ``smooth`` steps (a running mean) and stored in the model file's
   info (``broad_blend``: the gains and the fit's settings), which :class:`LearnedPredictor` reads.
 
@@ -55,6 +62,8 @@ class BlendFit:
     exact_weight: float = 4.0
     smooth: int = 9
     seed: int = 1
+    alignment: float | None = None  # None: one set of gains for every broad UAV
+    aligned_only: bool = False  # with alignment: gains 0 (the mixture) for the UAVs not aligned
 
     def validate(self) -> None:
         for field in ("noise_levels_m", "intervals", "swarm_sizes"):
@@ -72,11 +81,18 @@ class BlendFit:
         check_integer("horizon", self.horizon, minimum=1, maximum=2000)
         check_real("exact_weight", self.exact_weight, minimum=0.0)
         check_integer("smooth", self.smooth, minimum=1)
+        if self.alignment is not None:
+            check_real("alignment", self.alignment, minimum=-1.0, maximum=1.0)
+        elif self.aligned_only:
+            raise ValueError("aligned_only needs an alignment threshold, got alignment=None")
 
 
-def group_sums(model, member: str, num_uavs: int, noise_m: float, interval: int, fit: BlendFit) -> dict[str, np.ndarray]:
+def group_sums(model, member: str, num_uavs: int, noise_m: float, interval: int,
+               fit: BlendFit) -> dict[str, dict[str, np.ndarray]]:
     """Per horizon step, over the broad UAV-instants of one group: sum <d, y - m>, sum |d|^2,
-    sum |y - m|^2 and sum |y - l|^2 (m the mixture, l the learned forecast, y the truth), and the count."""
+    sum |y - m|^2 and sum |y - l|^2 (m the mixture, l the learned forecast, y the truth), and the
+    count; under ``"all"``, and with ``fit.alignment`` also under ``"aligned"`` and ``"apart"``
+    (the UAV-instants whose :func:`~predictors.base.swarm_alignment` is at least it, and the rest)."""
     from predictors.base import tracked
     from predictors.evaluation.family_sensed import bind, family_fly, fly_flights
     from predictors.evaluation.sensed import run_sensed
@@ -85,20 +101,37 @@ def group_sums(model, member: str, num_uavs: int, noise_m: float, interval: int,
     cfg = make_config("paper", num_uavs=num_uavs, sensing_interval=interval, prediction_horizon=fit.horizon)
     steps = interval * fit.instants
     truth = fly_flights(family_fly, member, num_uavs, fit.flights, cfg.sensing.track_length - 1 + steps + fit.horizon, fit.seed)
-    runs = []
+    runs, alignment = [], []
     for keep_learned in (False, True):
         inner = copy.deepcopy(model)
-        inner.mixture_where_broad, inner.broad_blend = not keep_learned, None
+        inner.mixture_where_broad, inner.broad_blend, inner.broad_blend_aligned = not keep_learned, None, None
         p = tracked(inner)
         p = p.for_scenario(make_config(member, num_uavs=num_uavs)) if member in PRESET_MEMBERS else bind(p, turn_rate_bound(member), cfg)
+        if not keep_learned:  # record each instant's alignment (the mixture run computes it where any UAV is broad)
+            sense = p.sense
+
+            def recorded(*args, _sense=sense, _p=p, **kwargs):
+                _p.last_alignment = np.zeros((fit.flights, num_uavs))
+                out = _sense(*args, **kwargs)
+                alignment.append(_p.last_alignment)
+                return out
+
+            p.sense = recorded
         runs.append(run_sensed(p, cfg, truth, steps, noise_m, fit.dropout, seed=fit.seed + 3, scenario_aware=False))
     m, l, y = runs[0].forecasts, runs[1].forecasts, runs[0].futures  # (F, I, horizon, L, 3)
     d, r = l - m, y - m
     broad = (d != 0).any(axis=(2, 4))  # (F, I, L)
-    sel = lambda a: np.moveaxis(a, 2, -2)[broad]  # noqa: E731  (n, horizon, 3)
-    d, r, e = sel(d), sel(r), sel(y - l)
-    return {"num": (d * r).sum((0, 2)), "den": (d * d).sum((0, 2)), "mix": (r * r).sum((0, 2)),
-            "learned": (e * e).sum((0, 2)), "count": np.array(len(d))}
+    parts = {"all": broad}
+    if fit.alignment is not None:
+        aligned = np.stack(alignment, axis=1) >= fit.alignment  # (F, I, L)
+        parts.update(aligned=broad & aligned, apart=broad & ~aligned)
+    out = {}
+    for name, mask in parts.items():
+        sel = lambda a: np.moveaxis(a, 2, -2)[mask]  # noqa: E731  (n, horizon, 3)
+        dd, rr, ee = sel(d), sel(r), sel(y - l)
+        out[name] = {"num": (dd * rr).sum((0, 2)), "den": (dd * dd).sum((0, 2)), "mix": (rr * rr).sum((0, 2)),
+                     "learned": (ee * ee).sum((0, 2)), "count": np.array(len(dd))}
+    return out
 
 
 def fit_gains(groups: dict[tuple, dict[str, np.ndarray]], weights: dict[tuple, float], smooth: int = 1) -> np.ndarray:
@@ -124,27 +157,38 @@ def relative_error(s: dict[str, np.ndarray], g: np.ndarray) -> np.ndarray:
 
 def fit(model, fit: BlendFit = BlendFit(), members=None, progress=print) -> dict:
     """Fit the gains for ``model`` (a tracked learned predictor's inner model); returns the
-    ``broad_blend`` info: the gains, the fit's settings and per group the relative errors at step 80."""
+    ``broad_blend`` info: the gains (with ``fit.alignment``, also ``aligned_gain`` and
+    ``alignment``), the fit's settings and per group the relative errors at step 80."""
     from predictors.training.families import MEMBERS
 
     fit.validate()
-    groups, weights = {}, {}
+    sums, weights = {}, {}
     for member in members or MEMBERS:
         for L in fit.swarm_sizes:
             for noise in fit.noise_levels_m:
                 for S in fit.intervals:
                     key = (member, L, float(noise), S)
-                    groups[key] = group_sums(model, member, L, noise, S, fit)
+                    sums[key] = group_sums(model, member, L, noise, S, fit)
                     weights[key] = fit.exact_weight if MEMBERS[member].constant_turn_exact else 1.0
             if progress:
-                progress(f"{member} L={L}: {sum(int(groups[k]['count']) for k in groups if k[:2] == (member, L))} broad UAV-instants")
-    g = fit_gains(groups, weights, fit.smooth)
+                progress(f"{member} L={L}: {sum(int(sums[k]['all']['count']) for k in sums if k[:2] == (member, L))} broad UAV-instants")
     k = min(80, fit.horizon) - 1
-    table = {"/".join(map(str, key)): {"count": int(s["count"]),
-                                       "g0": 1.0, "fitted": float(relative_error(s, g)[k]) if s["count"] else None,
-                                       "g1": float(s["learned"][k] / max(s["mix"][k], 1e-12)) if s["count"] else None}
-             for key, s in groups.items()}
-    return {"gain": [round(float(x), 6) for x in g], "fit": dataclasses.asdict(fit), "relative_mse_at_80": table}
+    parts = {"gain": "all"} if fit.alignment is None else {"gain": "apart", "aligned_gain": "aligned"}
+    info, table = {}, {}
+    for field, part in parts.items():
+        groups = {key: s[part] for key, s in sums.items()}
+        g = fit_gains(groups, weights, fit.smooth)
+        if fit.aligned_only and part == "apart":
+            g = np.zeros_like(g)
+        info[field] = [round(float(x), 6) for x in g]
+        for key, s in groups.items():
+            table["/".join(map(str, key)) + ("" if part == "all" else f"/{part}")] = {
+                "count": int(s["count"]), "g0": 1.0,
+                "fitted": float(relative_error(s, g)[k]) if s["count"] else None,
+                "g1": float(s["learned"][k] / max(s["mix"][k], 1e-12)) if s["count"] else None}
+    if fit.alignment is not None:
+        info["alignment"] = fit.alignment
+    return {**info, "fit": dataclasses.asdict(fit), "relative_mse_at_80": table}
 
 
 def _metres(text: str) -> tuple[float, ...]:
@@ -170,6 +214,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--exact-weight", type=float, default=BlendFit.exact_weight)
     p.add_argument("--members", default="", help="comma list of family members (default: all)")
     p.add_argument("--noise-levels", type=_metres, default=BlendFit.noise_levels_m, help="comma list of sensing noise levels (m)")
+    p.add_argument("--alignment", type=float, default=None,
+                   help="fit separate gains for broad UAVs whose swarm alignment is at least this (default: one set)")
+    p.add_argument("--aligned-only", action="store_true", help="with --alignment: the mixture (gains 0) for the others")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -177,15 +224,20 @@ def main(argv: list[str] | None = None) -> int:
     if name not in predictors.LEARNED:
         raise ValueError(f"--model must be a learned predictor ({sorted(predictors.LEARNED)}), got {name!r}")
     model = predictors.get(name, **({"path": a.model_file} if a.model_file else {"tracked": True}))
-    settings = BlendFit(noise_levels_m=a.noise_levels, flights=a.flights, exact_weight=a.exact_weight)
+    settings = BlendFit(noise_levels_m=a.noise_levels, flights=a.flights, exact_weight=a.exact_weight, alignment=a.alignment,
+                        aligned_only=a.aligned_only)
     info = fit(model, settings, [m.strip() for m in a.members.split(",") if m.strip()] or None)
-    g = np.asarray(info["gain"])
-    print(f"gains: step 1 {g[0]:.3f}, 20 {g[19]:.3f}, 80 {g[79]:.3f}, 160 {g[-1]:.3f}; mean {g.mean():.3f}")
+    for field in ("gain", "aligned_gain"):
+        if field in info:
+            g = np.asarray(info[field])
+            print(f"{field}: step 1 {g[0]:.3f}, 20 {g[19]:.3f}, 80 {g[79]:.3f}, 160 {g[-1]:.3f}; mean {g.mean():.3f}")
     for key, row in info["relative_mse_at_80"].items():
         if row["count"]:
-            print(f"{key:28s} n={row['count']:4d}  MSE/mixture at 80: g=1 {row['g1']:.3f}  fitted {row['fitted']:.3f}")
-    model.info = {**model.info, "broad_blend": {"gain": info["gain"], "fit": info["fit"]}}
-    model.broad_blend = g
+            print(f"{key:36s} n={row['count']:4d}  MSE/mixture at 80: g=1 {row['g1']:.3f}  fitted {row['fitted']:.3f}")
+    model.info = {**model.info, "broad_blend": {k: v for k, v in info.items() if k != "relative_mse_at_80"}}
+    model.broad_blend = np.asarray(info["gain"])
+    if "aligned_gain" in info:
+        model.broad_blend_aligned, model.broad_alignment = np.asarray(info["aligned_gain"]), info["alignment"]
     model.save(a.out)
     if a.report:
         atomic_write(a.report, lambda fh: fh.write(json.dumps(info, indent=1).encode()))

@@ -23,6 +23,8 @@ mixed         partly   no     a flocking subgroup among independent drifters
 avoid         yes      no     independent drifters that turn away when close
 flocking      yes      no     covert_env's ``flocking`` preset (its own rate bound)
 patrol        yes      no     covert_env's ``patrol`` preset (waypoints, alignment)
+transit       no       no     straight legs held with short-lived jitter, rare course changes
+convoy        yes      no     stations about the swarm's centroid on a shared transit course
 ============  =======  =====  =====================================================
 
 "coupled": some UAV's command depends on another UAV's state; "exact":
@@ -67,6 +69,8 @@ MEMBERS: dict[str, Member] = {m.name: m for m in (
     Member("avoid", True, False, "independent drifters that turn away from close UAVs"),
     Member("flocking", True, False, "covert_env flocking preset"),
     Member("patrol", True, False, "covert_env patrol preset"),
+    Member("transit", False, False, "independent straight legs with short-lived jitter and rare course changes"),
+    Member("convoy", True, False, "stations about the swarm's centroid on a shared transit course"),
 )}
 PRESET_MEMBERS = ("flocking", "patrol")  # flown by covert_env.mobility with the preset's own settings
 
@@ -285,6 +289,70 @@ def _avoid(cfg, L, rng, s):
     return control
 
 
+class _Course:
+    """Courses (one per UAV, or one shared) each held for 30-120 s on average (drawn per
+    flight), then changed by 20-120 degrees either way."""
+
+    def __init__(self, cfg, rng, start: np.ndarray):
+        self.rng, self.dt, self.c = rng, cfg.dt_s, np.array(start, float)
+        self.mean_hold = rng.uniform(30.0, 120.0)
+
+    def step(self) -> np.ndarray:
+        change = self.rng.random(self.c.shape) < self.dt / self.mean_hold
+        turn = self.rng.choice([-1.0, 1.0], self.c.shape) * np.radians(self.rng.uniform(20.0, 120.0, self.c.shape))
+        self.c = np.where(change, wrap_angle(self.c + turn), self.c)
+        return self.c
+
+
+def _jitter(cfg, L, rng) -> Callable[[], np.ndarray]:
+    """Short-lived turn-rate noise (Ornstein-Uhlenbeck, time constant 1-4 s, std 5-25% of the
+    bound): steering corrections that do not persist."""
+    wmax, dt = cfg.uav.max_turn_rate_radps, cfg.dt_s
+    tau, sigma = rng.uniform(1.0, 4.0), rng.uniform(0.05, 0.25) * wmax
+    a, b = np.exp(-dt / tau), sigma * np.sqrt(1.0 - np.exp(-2.0 * dt / tau))
+    w = rng.normal(0.0, sigma, L)
+
+    def draw() -> np.ndarray:
+        nonlocal w
+        w = a * w + b * rng.standard_normal(L)
+        return w
+
+    return draw
+
+
+def _transit(cfg, L, rng, s):
+    """Each UAV holds its own course (heading gain 0.2-0.6 1/s) with short-lived jitter."""
+    course, jitter, gain = _Course(cfg, rng, s.phi), _jitter(cfg, L, rng), rng.uniform(0.2, 0.6)
+    return lambda state, t: gain * wrap_angle(course.step() - state.phi) + jitter()
+
+
+def _convoy(cfg, L, rng, s):
+    """A shared course; each UAV steers to its station (its start offset from the centroid, in
+    the course's frame) plus a look-ahead along the course, or away from UAVs within 80 m,
+    with short-lived jitter."""
+    course = _Course(cfg, rng, np.array(np.arctan2(np.sin(s.phi).mean(), np.cos(s.phi).mean())))
+    jitter, gain, ahead = _jitter(cfg, L, rng), rng.uniform(0.3, 1.0), rng.uniform(200.0, 600.0)
+    c0, s0 = np.cos(course.c), np.sin(course.c)
+    dx, dy = s.x - s.x.mean(), s.y - s.y.mean()
+    if L > 1:  # stations at least 50 m apart
+        gap = np.hypot(dx[:, None] - dx[None], dy[:, None] - dy[None])[np.triu_indices(L, 1)].min()
+        dx, dy = dx * max(1.0, 50.0 / max(gap, 1e-9)), dy * max(1.0, 50.0 / max(gap, 1e-9))
+    along, across = c0 * dx + s0 * dy, -s0 * dx + c0 * dy  # stations in the course frame
+
+    def control(state, t):
+        c = course.step()
+        cc, sc = np.cos(c), np.sin(c)
+        tx = state.x.mean() + cc * (along + ahead) - sc * across
+        ty = state.y.mean() + sc * (along + ahead) + cc * across
+        close = neighbours(state, 80.0)  # and turn away from UAVs within 80 m
+        n = np.maximum(close.sum(1), 1)
+        away = np.sin(np.arctan2(state.y - (close @ state.y) / n, state.x - (close @ state.x) / n) - state.phi)
+        station = gain * wrap_angle(np.arctan2(ty - state.y, tx - state.x) - state.phi)
+        return np.where(close.any(1), 0.3 * away, station) + jitter()
+
+    return control
+
+
 _CONTROLLERS = {
     "circles": _circles,
     "drift": lambda cfg, L, rng, s: _drift(cfg, L, rng),
@@ -298,8 +366,10 @@ _CONTROLLERS = {
     "consensus": _consensus,
     "mixed": _mixed,
     "avoid": _avoid,
+    "transit": _transit,
+    "convoy": _convoy,
 }
-_START_SPREAD = {"flock": 0.5, "leader": 0.3, "column": 0.3, "mixed": 0.5, "avoid": 0.4}
+_START_SPREAD = {"flock": 0.5, "leader": 0.3, "column": 0.3, "mixed": 0.5, "avoid": 0.4, "convoy": 0.4}
 
 
 def simulate_flight(member: str, num_uavs: int, steps: int, rng: np.random.Generator,
@@ -317,7 +387,7 @@ def simulate_flight(member: str, num_uavs: int, steps: int, rng: np.random.Gener
                              dt_s=cfg.dt_s, area_m=cfg.area_m)
         return simulate_trajectory(preset, warmup_steps + steps, rng)[warmup_steps:]
     state = start_state(cfg, L, rng, _START_SPREAD.get(member, 1.0))
-    if member in ("flock", "mixed", "leader", "column"):
+    if member in ("flock", "mixed", "leader", "column", "convoy"):
         state.phi = rng.normal(rng.uniform(0, 2 * np.pi), 0.5, L)  # a swarm sets off roughly together
     control = _CONTROLLERS[member](cfg, L, rng, state)
     return fly_controlled(cfg, state, warmup_steps + steps, control)[warmup_steps:]
