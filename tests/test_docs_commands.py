@@ -50,6 +50,7 @@ TINY: dict[str, dict[str, str | None]] = {
                                   "--rounds": "1"},
     "benchmarks/batch_scaling.py": {"--sizes": "2,4", "--pairs": "1", "--windows": "1", "--repeats": "1",
                                     "--num-nodes": "6", "--num-uavs": "2"},
+    "benchmarks/instant_errors.py": {"--flights": "1", "--uavs": "2", "--forecasters": "constant_turn,gkae+tracker:round8"},
 }
 
 

@@ -1,4 +1,4 @@
-"""The held-out swarm models (benchmarks/heldout_swarms.py and the second set, heldout_swarms_2.py):
+"""The held-out swarm models (benchmarks/heldout_swarms.py, heldout_swarms_2.py and heldout_swarms_3.py):
 lawful flights, honest flags, determinism, and the behaviours-file interface ``eval-family
 --behaviours`` reads."""
 
@@ -16,15 +16,15 @@ from predictors.training.families import MEMBERS as FAMILY
 from predictors.training.windows import cut_windows
 from tests.scripts import ROOT, load_script
 
-FILES = ("benchmarks/heldout_swarms.py", "benchmarks/heldout_swarms_2.py")
-heldout = load_script(FILES[0])
-second = load_script(FILES[1])
-SETS = {FILES[0]: heldout, FILES[1]: second}
+FILES = ("benchmarks/heldout_swarms.py", "benchmarks/heldout_swarms_2.py", "benchmarks/heldout_swarms_3.py")
+SETS = {file: load_script(file) for file in FILES}
+heldout = SETS[FILES[0]]
 EVERY_MEMBER = [(file, member) for file, module in SETS.items() for member in sorted(module.MEMBERS)]
 
 
-def test_the_two_sets_share_no_model():
-    assert not set(heldout.MEMBERS) & set(second.MEMBERS)
+def test_the_sets_share_no_model():
+    names = [name for module in SETS.values() for name in module.MEMBERS]
+    assert len(names) == len(set(names))
 
 
 @pytest.mark.parametrize("file, member", EVERY_MEMBER)
