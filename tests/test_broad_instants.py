@@ -31,6 +31,7 @@ def test_at_a_broad_instant_a_tracked_model_forecasts_constant_turn_bit_for_bit_
     config = make_config("flocking", num_uavs=4, sensing_noise_m=2.0)
     _, tracks, _ = sensed(2.0)
     learned = predictors.get("gkae+tracker").for_scenario(config)
+    learned.inner.broad_blend_aligned = None  # round 4's rule alone (the shipped aligned gains: the next test)
     ct = predictors.get("constant_turn").for_scenario(config)
     out, ref = drive(learned, tracks, 4), drive(ct, tracks, 4)
     broad = learned._tracker.broad  # noqa: SLF001 - the tracker's own flag at the last instant
@@ -41,6 +42,19 @@ def test_at_a_broad_instant_a_tracked_model_forecasts_constant_turn_bit_for_bit_
     own = drive(learned, tracks, 1)[0]
     assert np.abs(own - ref[0]).max() > 0.5  # the rule, not chance, made them equal
     np.testing.assert_array_equal(drive(learned, tracks, 4)[3], out[3])  # settled instants do not depend on it
+
+
+def test_with_the_shipped_aligned_gains_only_uavs_flying_with_their_swarm_leave_the_mixture():
+    config = make_config("flocking", num_uavs=4, sensing_noise_m=2.0)
+    _, tracks, _ = sensed(2.0)
+    shipped = predictors.get("gkae+tracker").for_scenario(config)
+    assert shipped.inner.broad_blend_aligned is not None and not shipped.inner.broad_blend.any()
+    first = np.moveaxis(drive(shipped, tracks, 1)[0], 2, 1)  # (B, L, horizon, 3)
+    ref = np.moveaxis(drive(predictors.get("constant_turn").for_scenario(config), tracks, 1)[0], 2, 1)
+    aligned = shipped.last_alignment >= shipped.inner.broad_alignment  # every UAV is broad at the first instant
+    assert aligned.any() and (~aligned).any()
+    np.testing.assert_array_equal(first[~aligned], ref[~aligned])  # the mixture, bit for bit
+    assert np.abs(first[aligned] - ref[aligned]).max() > 0.5  # a share of the network's forecast
 
 
 def test_clean_first_instants_are_sharp_and_keep_the_learned_forecast():
