@@ -264,6 +264,9 @@ class Predictor:
 class _Adapter(Predictor):
     """Any object with ``predict(track, horizon)`` (and optionally ``predict_batch``) as a Predictor."""
 
+    #: (B, L) :func:`swarm_alignment` at the last instant where some UAV was broad (None: none yet)
+    last_alignment: np.ndarray | None = None
+
     def __init__(self, inner: Any, tracker_config: TrackerConfig | None = None):
         self.inner = inner
         self.name = str(getattr(inner, "name", "") or type(inner).__name__) + ("+tracker" if tracker_config else "")
