@@ -55,9 +55,8 @@ def instant_rmse(names: list[str], fly, member: str, num_uavs: int, noise_m: flo
     truth = fly_flights(fly, member, num_uavs, flights, s.track_length - 1 + steps + s.prediction_horizon)
     out = {}
     for name in names:
-        p = make(name)
-        p = p.for_scenario(make_config(scenario, num_uavs=num_uavs)) if scenario else bind(p, max_turn_rate_radps, cfg)
-        run = run_sensed(p, cfg, truth, steps, noise_m, 0.0, seed=3, scenario_aware=False)
+        run = run_sensed(bind(make(name), max_turn_rate_radps, cfg, scenario), cfg, truth, steps, noise_m, 0.0, seed=3,
+                         scenario_aware=False)
         sq = run.errors[:, :, horizon - 1] ** 2  # (F, I, L)
         out[name] = np.append(np.sqrt(sq.mean(axis=(0, 2))), np.sqrt(sq.mean()))
     return out

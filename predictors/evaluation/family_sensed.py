@@ -37,11 +37,14 @@ REFERENCE = "constant_turn"
 Fly = Callable[[str, int, int, np.random.Generator], np.ndarray]
 
 
-def bind(predictor: Any, max_turn_rate_radps: float, config=None) -> Any:
+def bind(predictor: Any, max_turn_rate_radps: float, config=None, scenario: str | None = None) -> Any:
     """Bind a predictor to a behaviour flown at ``config``'s scale (default: the paper preset) with
     turn rates within +-``max_turn_rate_radps``: its bounds and its tracker's turn range, as
-    :meth:`~predictors.base.Predictor.for_scenario` sets them from a scenario."""
+    :meth:`~predictors.base.Predictor.for_scenario` sets them from a scenario. A behaviour that is a
+    covert_env preset (``scenario``) binds it to that preset's scenario instead, ``config``'s UAVs."""
     cfg = make_config("paper") if config is None else config
+    if scenario:
+        return predictor.for_scenario(make_config(scenario, num_uavs=cfg.uav.num_uavs))
     limits = PhysicalLimits(SPEED_FACTOR * cfg.uav.uav_speed_mps, float(max_turn_rate_radps), cfg.dt_s)
     for p in (predictor, getattr(predictor, "inner", None)):
         if p is None or not hasattr(p, "tracker_config"):
@@ -95,7 +98,7 @@ def evaluate_behaviour(factories: dict[str, Callable[[], Any]], fly: Fly, member
     for noise_m in noise_levels:
         mse = {}
         for name, make in factories.items():
-            p = make().for_scenario(make_config(scenario, num_uavs=num_uavs)) if scenario else bind(make(), max_turn_rate_radps, cfg)
+            p = bind(make(), max_turn_rate_radps, cfg, scenario)
             run = run_sensed(p, cfg, truth, steps, noise_m, dropout, seed=seed + 3, scenario_aware=False)
             mse[name] = (run.errors ** 2).mean(axis=(1, 3))  # (F, horizon): each flight's MSE per step
         ref = mse[REFERENCE]

@@ -106,7 +106,7 @@ def group_sums(model, member: str, num_uavs: int, noise_m: float, interval: int,
         inner = copy.deepcopy(model)
         inner.mixture_where_broad, inner.broad_blend, inner.broad_blend_aligned = not keep_learned, None, None
         p = tracked(inner)
-        p = p.for_scenario(make_config(member, num_uavs=num_uavs)) if member in PRESET_MEMBERS else bind(p, turn_rate_bound(member), cfg)
+        p = bind(p, turn_rate_bound(member), cfg, member if member in PRESET_MEMBERS else None)
         if not keep_learned:  # record each instant's alignment (the mixture run computes it where any UAV is broad)
             sense = p.sense
 

@@ -112,20 +112,26 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def _drift(cfg: ScenarioConfig, L: int, rng: np.random.Generator) -> Controller:
-    """Ornstein-Uhlenbeck turn rate: time constant 10-60 s, stationary std 0.3-0.6 of the bound."""
-    wmax, dt = cfg.uav.max_turn_rate_radps, cfg.dt_s
-    tau = rng.uniform(10.0, 60.0, L)
-    sigma = rng.uniform(0.3, 0.6, L) * wmax
-    w = rng.normal(0.0, sigma)
+def _ornstein_uhlenbeck(rng: np.random.Generator, L: int, dt: float, tau, sigma) -> Callable[[], np.ndarray]:
+    """L turn rates, each an Ornstein-Uhlenbeck process (time constant ``tau`` s, stationary std
+    ``sigma`` rad/s) started from its stationary law: each call is one step of ``dt`` s."""
+    w = rng.normal(0.0, sigma, L)
     a, b = np.exp(-dt / tau), sigma * np.sqrt(1.0 - np.exp(-2.0 * dt / tau))
 
-    def control(s: SwarmState, t: int) -> np.ndarray:
+    def draw() -> np.ndarray:
         nonlocal w
         w = a * w + b * rng.standard_normal(L)
         return w
 
-    return control
+    return draw
+
+
+def _drift(cfg: ScenarioConfig, L: int, rng: np.random.Generator) -> Controller:
+    """Ornstein-Uhlenbeck turn rate: time constant 10-60 s, stationary std 0.3-0.6 of the bound."""
+    tau = rng.uniform(10.0, 60.0, L)
+    sigma = rng.uniform(0.3, 0.6, L) * cfg.uav.max_turn_rate_radps
+    draw = _ornstein_uhlenbeck(rng, L, cfg.dt_s, tau, sigma)
+    return lambda s, t: draw()
 
 
 def _circles(cfg, L, rng, s):
@@ -277,14 +283,21 @@ def _consensus(cfg, L, rng, s):
     return control
 
 
+def _turn_away(state: SwarmState, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per UAV, the sine of the bearing away from the centroid of the UAVs within ``radius_m``
+    off its heading (a turn command toward it), and whether any UAV is that close."""
+    close = neighbours(state, radius_m)
+    n = np.maximum(close.sum(1), 1)
+    away = np.sin(np.arctan2(state.y - (close @ state.y) / n, state.x - (close @ state.x) / n) - state.phi)
+    return away, close.any(1)
+
+
 def _avoid(cfg, L, rng, s):
     own, radius, gain = _drift(cfg, L, rng), rng.uniform(80.0, 250.0), rng.uniform(0.1, 0.3)
 
     def control(state, t):
-        close = neighbours(state, radius)
-        n = np.maximum(close.sum(1), 1)
-        away = np.sin(np.arctan2(state.y - (close @ state.y) / n, state.x - (close @ state.x) / n) - state.phi)
-        return own(state, t) + gain * np.where(close.any(1), away, 0.0)
+        away, near = _turn_away(state, radius)
+        return own(state, t) + gain * np.where(near, away, 0.0)
 
     return control
 
@@ -307,17 +320,8 @@ class _Course:
 def _jitter(cfg, L, rng) -> Callable[[], np.ndarray]:
     """Short-lived turn-rate noise (Ornstein-Uhlenbeck, time constant 1-4 s, std 5-25% of the
     bound): steering corrections that do not persist."""
-    wmax, dt = cfg.uav.max_turn_rate_radps, cfg.dt_s
-    tau, sigma = rng.uniform(1.0, 4.0), rng.uniform(0.05, 0.25) * wmax
-    a, b = np.exp(-dt / tau), sigma * np.sqrt(1.0 - np.exp(-2.0 * dt / tau))
-    w = rng.normal(0.0, sigma, L)
-
-    def draw() -> np.ndarray:
-        nonlocal w
-        w = a * w + b * rng.standard_normal(L)
-        return w
-
-    return draw
+    tau, sigma = rng.uniform(1.0, 4.0), rng.uniform(0.05, 0.25) * cfg.uav.max_turn_rate_radps
+    return _ornstein_uhlenbeck(rng, L, cfg.dt_s, tau, sigma)
 
 
 def _transit(cfg, L, rng, s):
@@ -336,7 +340,8 @@ def _convoy(cfg, L, rng, s):
     dx, dy = s.x - s.x.mean(), s.y - s.y.mean()
     if L > 1:  # stations at least 50 m apart
         gap = np.hypot(dx[:, None] - dx[None], dy[:, None] - dy[None])[np.triu_indices(L, 1)].min()
-        dx, dy = dx * max(1.0, 50.0 / max(gap, 1e-9)), dy * max(1.0, 50.0 / max(gap, 1e-9))
+        spread = max(1.0, 50.0 / max(gap, 1e-9))
+        dx, dy = dx * spread, dy * spread
     along, across = c0 * dx + s0 * dy, -s0 * dx + c0 * dy  # stations in the course frame
 
     def control(state, t):
@@ -344,11 +349,9 @@ def _convoy(cfg, L, rng, s):
         cc, sc = np.cos(c), np.sin(c)
         tx = state.x.mean() + cc * (along + ahead) - sc * across
         ty = state.y.mean() + sc * (along + ahead) + cc * across
-        close = neighbours(state, 80.0)  # and turn away from UAVs within 80 m
-        n = np.maximum(close.sum(1), 1)
-        away = np.sin(np.arctan2(state.y - (close @ state.y) / n, state.x - (close @ state.x) / n) - state.phi)
+        away, near = _turn_away(state, 80.0)  # and turn away from UAVs within 80 m
         station = gain * wrap_angle(np.arctan2(ty - state.y, tx - state.x) - state.phi)
-        return np.where(close.any(1), 0.3 * away, station) + jitter()
+        return np.where(near, 0.3 * away, station) + jitter()
 
     return control
 
