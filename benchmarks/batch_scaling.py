@@ -17,6 +17,10 @@ Variants (diagnostics only: ``no_dense`` returns a wrong observation):
 * ``host_writes``: no simulator: a step allocates fresh arrays of the shapes and dtypes of one
   step's observation and info and fills them from a cache-resident source: what handing back
   a step's bytes costs on this host, at each B.
+* ``chunked``: ``make_vec`` envs of at most 1024 sub-envs (:data:`CHUNK_ENVS`), stepped in turn
+  (B = 4096: four of 1024; B = 1024: one, the shipped env): a step pipeline cut by sub-env, so
+  the large batch's window rows, state and outputs are touched a small batch at a time, and the
+  ratio compares B = 4096 so cut with the shipped B = 1024.
 
 Every measurement runs in a fresh interpreter (rows measured after a large batch in the
 same process run slower); the sizes and variants alternate within each pair, and a row is the
@@ -39,7 +43,8 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
-VARIANTS = ("shipped", "no_dense", "short_window", "no_outputs", "host_writes")
+VARIANTS = ("shipped", "no_dense", "short_window", "no_outputs", "host_writes", "chunked")
+CHUNK_ENVS = 1024  # the ``chunked`` variant's envs, sub-envs each
 
 
 def measure(B: int, variant: str, windows: int, repeats: int, num_nodes: int, num_uavs: int) -> float:
@@ -64,6 +69,8 @@ def measure(B: int, variant: str, windows: int, repeats: int, num_nodes: int, nu
         simulator.CovertSimulator.info = lambda self, b=None: {}
     elif variant == "host_writes":
         return _host_writes(B, windows, repeats, num_nodes, num_uavs)
+    elif variant == "chunked":
+        return _chunked(B, windows, repeats, num_nodes, num_uavs)
     elif variant != "shipped":
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     venv = gym.make_vec("covert_env:CovertComm-v0", num_envs=B, num_nodes=num_nodes, num_uavs=num_uavs,
@@ -81,6 +88,39 @@ def measure(B: int, variant: str, windows: int, repeats: int, num_nodes: int, nu
         for k in range(steps):
             venv.step(actions[k % 8])
         times.append((time.process_time() - c0) / (steps * B) * 1e6)
+    return statistics.median(times)
+
+
+def _chunked(B: int, windows: int, repeats: int, num_nodes: int, num_uavs: int) -> float:
+    """Median CPU microseconds per env-step of B sub-envs as vector envs of at most
+    :data:`CHUNK_ENVS` each, stepped in turn (sub-env i of env k seeded as sub-env
+    k * CHUNK_ENVS + i of one env of B)."""
+    import gymnasium as gym
+    import numpy as np
+
+    import covert_env  # noqa: F401
+    from covert_env.config import make_config
+
+    b = min(B, CHUNK_ENVS)
+    if B % b:
+        raise ValueError(f"variant chunked needs B at most {CHUNK_ENVS} or a multiple of it, got B = {B}")
+    parts = B // b
+    venvs = [gym.make_vec("covert_env:CovertComm-v0", num_envs=b, num_nodes=num_nodes, num_uavs=num_uavs,
+                          max_episode_steps=None) for _ in range(parts)]
+    for k, venv in enumerate(venvs):
+        venv.reset(seed=k * b)
+    S = make_config("paper").sensing.sensing_interval
+    actions = np.random.default_rng(0).uniform(-1, 1, (8, b, num_nodes)).astype(np.float32)
+    for k in range(S):
+        for venv in venvs:
+            venv.step(actions[k % 8])
+    times = []
+    for _ in range(repeats):
+        c0 = time.process_time()
+        for k in range(windows * S):
+            for venv in venvs:
+                venv.step(actions[k % 8])
+        times.append((time.process_time() - c0) / (windows * S * B) * 1e6)
     return statistics.median(times)
 
 

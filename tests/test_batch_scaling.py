@@ -32,3 +32,8 @@ def test_one_seed_gives_one_interval_and_the_median_does_not_depend_on_it():
 def test_no_ratios_is_a_clear_error():
     with pytest.raises(ValueError, match="at least one ratio"):
         batch_scaling.ratio_interval([])
+
+
+def test_the_chunked_variant_refuses_a_batch_it_cannot_cut_into_equal_envs():
+    with pytest.raises(ValueError, match="at most 1024 or a multiple of it, got B = 1500"):
+        batch_scaling.measure(1500, "chunked", 1, 1, 6, 2)

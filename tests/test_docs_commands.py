@@ -51,6 +51,7 @@ TINY: dict[str, dict[str, str | None]] = {
     "benchmarks/batch_scaling.py": {"--sizes": "2,4", "--pairs": "1", "--windows": "1", "--repeats": "1",
                                     "--num-nodes": "6", "--num-uavs": "2"},
     "benchmarks/instant_errors.py": {"--flights": "1", "--uavs": "2", "--forecasters": "constant_turn,gkae+tracker:round8"},
+    "benchmarks/first_instant_tradeoff.py": {"--flights": "1", "--uavs": "2", "--steps": "240", "--members": "scatter"},
 }
 
 
