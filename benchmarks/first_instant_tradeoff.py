@@ -37,20 +37,15 @@ def first_fix_runs(fly, member: str, info: dict, num_uavs: int, noise_m: float, 
     the true positions they forecast (``"future"``), for one member and swarm size."""
     import predictors
     from covert_env.config import make_config
-    from predictors.evaluation.family_sensed import bind, fly_flights
-    from predictors.evaluation.sensed import run_sensed
+    from predictors.evaluation.family_sensed import sensed_runs
 
     cfg = make_config(make_config("paper"), num_uavs=num_uavs)
-    s = cfg.sensing
-    if not 1 <= horizon <= s.prediction_horizon:
-        raise ValueError(f"horizon must be in 1..{s.prediction_horizon}, got {horizon}")
-    truth = fly_flights(fly, member, num_uavs, flights, s.track_length - 1 + steps + s.prediction_horizon)
-    out = {}
-    for name in FORECASTERS:
-        p = bind(predictors.get(name), info["max_turn_rate_radps"], cfg, info.get("scenario"))
-        run = run_sensed(p, cfg, truth, steps, noise_m, 0.0, seed=3, scenario_aware=False)
-        out[name] = run.forecasts[:, :, horizon - 1]
-    out["future"] = run.futures[:, :, horizon - 1]
+    if not 1 <= horizon <= cfg.sensing.prediction_horizon:
+        raise ValueError(f"horizon must be in 1..{cfg.sensing.prediction_horizon}, got {horizon}")
+    runs = sensed_runs({name: predictors.get(name) for name in FORECASTERS}, fly, member, num_uavs, noise_m,
+                       info["max_turn_rate_radps"], flights, steps, config=cfg, scenario=info.get("scenario"))
+    out = {name: run.forecasts[:, :, horizon - 1] for name, run in runs.items()}
+    out["future"] = runs["constant_turn"].futures[:, :, horizon - 1]
     return out
 
 

@@ -45,18 +45,15 @@ def instant_rmse(names: list[str], fly, member: str, num_uavs: int, noise_m: flo
     """Per forecaster, the RMSE (m) at ``horizon`` of each instant's forecasts, then of all of them
     (``scenario``: a covert_env preset the forecasters are bound to, as for the family's presets)."""
     from covert_env.config import make_config
-    from predictors.evaluation.family_sensed import bind, fly_flights
-    from predictors.evaluation.sensed import run_sensed
+    from predictors.evaluation.family_sensed import sensed_runs
 
     cfg = make_config(make_config("paper"), num_uavs=num_uavs)
-    s = cfg.sensing
-    if not 1 <= horizon <= s.prediction_horizon:
-        raise ValueError(f"horizon must be in 1..{s.prediction_horizon}, got {horizon}")
-    truth = fly_flights(fly, member, num_uavs, flights, s.track_length - 1 + steps + s.prediction_horizon)
+    if not 1 <= horizon <= cfg.sensing.prediction_horizon:
+        raise ValueError(f"horizon must be in 1..{cfg.sensing.prediction_horizon}, got {horizon}")
+    runs = sensed_runs({name: make(name) for name in names}, fly, member, num_uavs, noise_m, max_turn_rate_radps,
+                       flights, steps, config=cfg, scenario=scenario)
     out = {}
-    for name in names:
-        run = run_sensed(bind(make(name), max_turn_rate_radps, cfg, scenario), cfg, truth, steps, noise_m, 0.0, seed=3,
-                         scenario_aware=False)
+    for name, run in runs.items():
         sq = run.errors[:, :, horizon - 1] ** 2  # (F, I, L)
         out[name] = np.append(np.sqrt(sq.mean(axis=(0, 2))), np.sqrt(sq.mean()))
     return out

@@ -78,6 +78,20 @@ def _ratio_interval(per: np.ndarray, ref: np.ndarray, picks: np.ndarray) -> list
     return [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]
 
 
+def sensed_runs(predictors_by_name: dict[str, Any], fly: Fly, member: str, num_uavs: int, noise_m: float,
+                max_turn_rate_radps: float, flights: int = 20, steps: int = 800, seed: int = 0, config=None,
+                scenario: str | None = None, dropout: float = 0.0) -> dict[str, Any]:
+    """Each predictor, bound as :func:`bind` binds it, through reset/sense over the same ``flights``
+    flights of one behaviour: the :class:`~predictors.evaluation.sensed.SensedRun` per name that
+    :func:`evaluate_behaviour` scores at one noise level (for scripts that need the forecasts)."""
+    cfg = make_config(make_config("paper") if config is None else config, num_uavs=num_uavs)
+    s = cfg.sensing
+    truth = fly_flights(fly, member, num_uavs, flights, s.track_length - 1 + steps + s.prediction_horizon, seed)
+    return {name: run_sensed(bind(p, max_turn_rate_radps, cfg, scenario), cfg, truth, steps, noise_m, dropout,
+                             seed=seed + 3, scenario_aware=False)
+            for name, p in predictors_by_name.items()}
+
+
 def evaluate_behaviour(factories: dict[str, Callable[[], Any]], fly: Fly, member: str, num_uavs: int,
                        noise_levels, max_turn_rate_radps: float, flights: int = 20, steps: int = 800,
                        horizons=HORIZONS, seed: int = 0, resamples: int = 1000, config=None,
