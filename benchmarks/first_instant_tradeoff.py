@@ -123,17 +123,17 @@ def main(argv: list[str] | None = None) -> int:
     known = {m for _, members, _ in sources for m in members}
     if wanted - known:
         p.error(f"--members: unknown {sorted(wanted - known)}; known: {sorted(known)}")
+    from tqdm import tqdm
+
+    jobs = [(source, fly, member, info, L) for source, members, fly in sources for member, info in members.items()
+            if source == "family" or not wanted or member in wanted for L in sizes]
     rows, family_runs = [], []
-    for source, members, fly in sources:
-        for member, info in members.items():
-            if source != "family" and wanted and member not in wanted:
-                continue
-            for L in sizes:
-                run = first_fix_runs(fly, member, info, L, a.noise, a.flights, a.steps, a.horizon)
-                if source == "family":
-                    family_runs.append(run)
-                if not wanted or member in wanted:
-                    rows.append((source, member, _kind(info), L, run))
+    for source, fly, member, info, L in tqdm(jobs, desc="member x size", unit="run", leave=False):
+        run = first_fix_runs(fly, member, info, L, a.noise, a.flights, a.steps, a.horizon)
+        if source == "family":
+            family_runs.append(run)
+        if not wanted or member in wanted:
+            rows.append((source, member, _kind(info), L, run))
     fitted = fit_weight(family_runs)
     weights = [*a.weights, fitted]
     print(f"{a.noise:g} m, RMSE at {a.horizon} steps over constant turn's, the mixture UAVs' first forecasts moved "
