@@ -80,13 +80,15 @@ def _ratio_interval(per: np.ndarray, ref: np.ndarray, picks: np.ndarray) -> list
 
 def sensed_runs(predictors_by_name: dict[str, Any], fly: Fly, member: str, num_uavs: int, noise_m: float,
                 max_turn_rate_radps: float, flights: int = 20, steps: int = 800, seed: int = 0, config=None,
-                scenario: str | None = None, dropout: float = 0.0) -> dict[str, Any]:
+                scenario: str | None = None, dropout: float = 0.0, truth: np.ndarray | None = None) -> dict[str, Any]:
     """Each predictor, bound as :func:`bind` binds it, through reset/sense over the same ``flights``
-    flights of one behaviour: the :class:`~predictors.evaluation.sensed.SensedRun` per name that
-    :func:`evaluate_behaviour` scores at one noise level (for scripts that need the forecasts)."""
+    flights of one behaviour (``truth``: those flights, already flown): the
+    :class:`~predictors.evaluation.sensed.SensedRun` per name that :func:`evaluate_behaviour` scores
+    at one noise level."""
     cfg = make_config(make_config("paper") if config is None else config, num_uavs=num_uavs)
-    s = cfg.sensing
-    truth = fly_flights(fly, member, num_uavs, flights, s.track_length - 1 + steps + s.prediction_horizon, seed)
+    if truth is None:
+        s = cfg.sensing
+        truth = fly_flights(fly, member, num_uavs, flights, s.track_length - 1 + steps + s.prediction_horizon, seed)
     return {name: run_sensed(bind(p, max_turn_rate_radps, cfg, scenario), cfg, truth, steps, noise_m, dropout,
                              seed=seed + 3, scenario_aware=False)
             for name, p in predictors_by_name.items()}
@@ -110,11 +112,9 @@ def evaluate_behaviour(factories: dict[str, Callable[[], Any]], fly: Fly, member
     picks = np.random.default_rng([seed, 17]).integers(0, flights, size=(resamples, flights))
     rows = []
     for noise_m in noise_levels:
-        mse = {}
-        for name, make in factories.items():
-            p = bind(make(), max_turn_rate_radps, cfg, scenario)
-            run = run_sensed(p, cfg, truth, steps, noise_m, dropout, seed=seed + 3, scenario_aware=False)
-            mse[name] = (run.errors ** 2).mean(axis=(1, 3))  # (F, horizon): each flight's MSE per step
+        runs = sensed_runs({name: make() for name, make in factories.items()}, fly, member, num_uavs, noise_m,
+                           max_turn_rate_radps, flights, steps, seed, cfg, scenario, dropout, truth)
+        mse = {name: (run.errors ** 2).mean(axis=(1, 3)) for name, run in runs.items()}  # (F, horizon) per flight
         ref = mse[REFERENCE]
         for name, per in mse.items():
             row = {"member": member, "num_uavs": num_uavs, "noise_m": float(noise_m), "dropout": float(dropout),
