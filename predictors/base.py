@@ -53,6 +53,7 @@ import numpy as np
 
 from covert_env.validation import MAX_HORIZON_STEPS, check_horizon as _check_horizon, check_integer, check_real_array
 
+from predictors.learned.consistency_blend import blend_tracked
 from predictors.tracking.limits import PhysicalLimits, project, turn_range, violations
 from predictors.tracking.compiled import new_tracker
 from predictors.tracking.tracker import Tracker, TrackerConfig
@@ -283,6 +284,8 @@ class _Adapter(Predictor):
         super().reset(batch_size)
         if callable(getattr(self.inner, "reset_tracked", None)):
             self.inner.reset_tracked()
+        if self._tracker is not None and getattr(self.inner, "consistency_blend", None) is not None:
+            self._tracker.record_consistency = True
 
     def _forecast_tracked(self, tracker: Tracker, track_length: int, horizon: int) -> np.ndarray:
         """A learned model is fed what it was trained on (its ``tracker_input``: the smoothed track and,
@@ -300,6 +303,8 @@ class _Adapter(Predictor):
             self.limited_forecasts += self.inner.limited_forecasts - before
         if getattr(self.inner, "mixture_where_broad", False):
             out = self._mixture_where_broad(tracker, out, horizon, tracks, state)
+        if getattr(self.inner, "consistency_blend", None) is not None:  # predictors.learned.consistency_blend
+            out = blend_tracked(self, tracker, out, horizon, tracks, state, self.inner.consistency_blend)
         return out
 
     def _mixture_where_broad(self, tracker: Tracker, out: np.ndarray, horizon: int, tracks: np.ndarray,

@@ -38,6 +38,7 @@ from predictors.learned.features import (HISTORY_FEATURES, STATE_FEATURES, Track
 from predictors.tracking.limits import project, violations
 from predictors.tracking.tracker import Tracker, TrackerConfig
 from predictors.learned.fileio import load_model, load_state, save_model
+from predictors.learned.consistency_blend import ConsistencyBlend
 from predictors.learned.gate import CorrectionGate, check_gate_for
 
 MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
@@ -157,6 +158,10 @@ class LearnedPredictor(Predictor):
     #: None: ``broad_blend`` for every broad UAV
     broad_blend_aligned: np.ndarray | None = None
     broad_alignment: float = 0.8
+    #: from a UAV's second instant on, the learned forecast moved toward constant turn or the straight
+    #: line by the tracker's track consistency (:mod:`predictors.learned.consistency_blend`; stored in
+    #: the model file's info); None: the learned forecast
+    consistency_blend: ConsistencyBlend | None = None
 
     def __init__(self, net: CorrectionNet | None = None, info: dict[str, Any] | None = None):
         """``net=None``: an untrained default network (weights from seed 0)."""
@@ -174,6 +179,7 @@ class LearnedPredictor(Predictor):
             if blend.get("aligned_gain") is not None:
                 self.broad_blend_aligned = np.asarray(blend["aligned_gain"], dtype=float)
                 self.broad_alignment = float(blend["alignment"])
+        self.consistency_blend = ConsistencyBlend.from_info(self.info.get("consistency_blend"))
         self._tracker_input = TrackerInput(with_state=bool(getattr(net.config, "state_features", 0)))
 
     @classmethod

@@ -242,6 +242,8 @@ class Tracker:
         self._cache: dict = {}
         self.batch_size = 0
         self.num_uavs: int | None = None
+        #: compute :attr:`consistency` at each update (:mod:`predictors.tracking.consistency`)
+        self.record_consistency = False
 
     def reset(self, batch_size: int) -> None:
         """Forget everything (the UAV count is taken from the next tracks)."""
@@ -301,9 +303,14 @@ class Tracker:
         if not first and elapsed > 0:
             self._propagate(elapsed)
         m = H if first else min(H, elapsed)
+        self.consistency = np.full((B, L), np.nan)  # (predictors.tracking.consistency; only if recorded)
         if m > 0:
             z = np.where(vis[:, None, :, None], tracks[:, H - m:], 0.0)  # (B, m, L, 3), oldest first
             self._estimate_noise(z, vis)
+            if self.record_consistency and not first:
+                from predictors.tracking.consistency import track_consistency
+
+                self.consistency = track_consistency(self, np.moveaxis(z, 1, 2), vis)
             self._correct(np.moveaxis(z, 1, 2), vis)
             self.seen |= vis
         return self.state

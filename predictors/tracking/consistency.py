@@ -1,0 +1,57 @@
+"""How well the earlier instants explain a new track: the tracker's track consistency.
+
+At a UAV's second and later sensing instants the tracker predicts the new track from the
+earlier ones (its bank of constant-turn filters, each flown over the interval). Where the UAV
+held one turn since the last instant, one of them explains the new track to within the noise;
+where its turn changed (steering, a new course), none does. The consistency is the log Bayes
+factor of the new track under that prediction against a fresh start (the vague prior of a
+first sight, uniform turn weights):
+
+    c = log sum_k w_k p_k(track | earlier instants) - log sum_k p_k(track | fresh start) / K
+
+in nats, per UAV: large where the turn held, small or negative where it did not (a few
+tens of nats apart at 1 m of noise over an 80-step interval). Its scale falls as the noise
+grows (a noisier track is explained by more predictions, and a fresh start explains it almost
+as well), so it is read against the sensing noise: :mod:`predictors.learned.consistency_blend`
+keys its gains by the tracker's noise estimate. NaN where the UAV is seen for the first time
+or not sensed at the instant.
+
+This is the innovation likelihood a Kalman filter reports (filterpy's ``log_likelihood``),
+made relative to a fresh start so that it does not depend on where the track lies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from predictors.tracking.tracker import PRIOR_POSITION_VAR, PRIOR_VELOCITY_VAR, lag_sums, update
+
+
+def _log_sum(logw: np.ndarray) -> np.ndarray:
+    top = logw.max(axis=-1)
+    return top + np.log(np.exp(logw - top[..., None]).sum(axis=-1))
+
+
+def track_consistency(tracker, z: np.ndarray, vis: np.ndarray) -> np.ndarray:
+    """The consistency c (B, L) nats of the module docstring, for the m positions z (B, L, m, 3)
+    about to be fused by ``tracker`` (its bank holds the prediction to their time); NaN where a
+    UAV is fresh or not visible. Reads the tracker's state and changes nothing."""
+    m = z.shape[2]
+    turns = tracker.turns
+    E = lag_sums(turns, np.arange(m - 1, -1, -1))  # (K, m), oldest position first
+    S1, S2 = E.sum(axis=1), (np.abs(E) ** 2).sum(axis=1)
+    s2 = (2.0 * tracker.measurement_std_m**2)[:, None, None]
+    xy = z[..., 0] + 1j * z[..., 1]
+    ref = xy[..., -1:]
+    y = xy - ref
+    ey = y @ np.conj(E).T
+    yy = (y.real**2 + y.imag**2).sum(-1, keepdims=True)
+    ysum = y.sum(-1, keepdims=True)
+    with np.errstate(all="ignore"):  # fresh or unseen UAVs hold placeholder priors; they are NaN below
+        *_, ll = update(tracker.p - ref, tracker.v, tracker.a, tracker.b, tracker.c, ysum, ey, yy, m, S1, S2, s2)
+        shape = tracker.p.shape
+        v0 = np.broadcast_to((xy[..., -1:] - xy[..., :1]) / max(m - 1, 1), shape)
+        *_, ll0 = update(np.zeros(shape, complex), v0, np.full(shape, 2.0 * PRIOR_POSITION_VAR),
+                         np.full(shape, 2.0 * PRIOR_VELOCITY_VAR), np.zeros(shape, complex), ysum, ey, yy, m, S1, S2, s2)
+        c = _log_sum(tracker.logw + ll) - _log_sum(ll0 - np.log(len(turns)))
+    return np.where(vis & tracker.seen & np.isfinite(c), c, np.nan)
