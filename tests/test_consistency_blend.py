@@ -233,6 +233,14 @@ def test_the_fit_writes_a_model_file_that_loads_with_its_blend(tmp_path, capsys)
     kept = predictors.get("gkae", path=str(apart)).consistency_blend
     assert not kept.ct_gain[:, 1].any() and not kept.cv_gain[:, 1].any()  # aligned UAVs: the learned forecast
     assert kept.ct_gain[:, 0].any()
+    far = tmp_path / "far.pt"
+    assert main(["--model", "gkae", "--out", str(far), "--members", "circles,flock", "--flights", "1", "--instants", "3",
+                 "--noise-levels", "1", "--intervals", "80", "--sizes", "4", "--apart-only", "--near", "200",
+                 "--far-only"]) == 0
+    shipped_kind = predictors.get("gkae", path=str(far)).consistency_blend
+    assert shipped_kind.num_groups == 4 and shipped_kind.near_m == 200.0
+    assert not shipped_kind.ct_gain[:, 1:].any() and not shipped_kind.cv_gain[:, 1:].any()  # only apart and far
+    assert shipped_kind.ct_gain[:, 0].any()
     assert "MSE / constant turn at 80" in capsys.readouterr().out
 
 
@@ -243,6 +251,8 @@ def test_the_fit_writes_a_model_file_that_loads_with_its_blend(tmp_path, capsys)
     (dict(noise_levels_m=(0.0,)), "noise_levels_m"),
     (dict(alignment=2.0), "alignment"),
     (dict(alignment=None, apart_only=True), "apart_only"),
+    (dict(far_only=True), "far_only"),
+    (dict(near_m=-5.0), "near_m"),
 ])
 def test_bad_fit_settings_are_refused_by_name(settings, match):
     with pytest.raises(ValueError, match=match):

@@ -13,7 +13,9 @@ per noise level of the fit:
   or not), each part with gains of its own; ``apart_only`` sets the aligned part's gains to 0 (the
   learned forecast for a UAV flying with its swarm, where the network's coupling is what a plain
   forecast lacks); with ``near_m`` set, each part is split again by whether another UAV is within
-  that distance (:func:`predictors.learned.consistency_blend.nearest_distance`);
+  that distance (:func:`predictors.learned.consistency_blend.nearest_distance`), and ``far_only``
+  sets the near parts' gains to 0 as well: with both, only a UAV that is off its swarm's heading
+  and has no other UAV within ``near_m`` (one flying on its own) is blended;
 * per part, bin and horizon step k, the gains (a_k, b_k) minimise the sum over groups (member, size,
   interval) of each group's squared error of l + a (m - l) + b (s - l) relative to constant
   turn's own mean squared error, a member where constant turn is exact weighted
@@ -64,6 +66,7 @@ class ConsistencyFit:
     alignment: float | None = 0.8  # None: one set of gains for every UAV
     apart_only: bool = False  # with alignment: gains 0 (the learned forecast) for the aligned UAVs
     near_m: float | None = None  # also split by another UAV within this distance (m)
+    far_only: bool = False  # with near_m: gains 0 (the learned forecast) for the near UAVs
 
     def validate(self) -> None:
         for field in ("noise_levels_m", "intervals", "swarm_sizes", "quantiles"):
@@ -91,6 +94,8 @@ class ConsistencyFit:
             raise ValueError("apart_only needs an alignment threshold, got alignment=None")
         if self.near_m is not None:
             check_real("near_m", self.near_m, minimum=0.0, min_inclusive=False)
+        elif self.far_only:
+            raise ValueError("far_only needs a nearness distance, got near_m=None")
 
 
 def group_stats(model, member: str, num_uavs: int, noise_m: float, interval: int, fit: ConsistencyFit) -> dict:
@@ -222,6 +227,9 @@ def fit(model, fit: ConsistencyFit = ConsistencyFit(), members=None, progress=pr
         if fit.apart_only:
             aligned = np.arange(G) >= G // 2  # the aligned parts come after the apart ones
             a[aligned], b[aligned] = 0.0, 0.0
+        if fit.far_only:
+            near = np.arange(G) % 2 == 1  # near is the low bit of the group
+            a[near], b[near] = 0.0, 0.0
         edges_all.append(edges), ct_all.append(a), cv_all.append(b)
         for key, g, p in zip(keys, groups, part):
             if len(g["c"]):
@@ -263,6 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-alignment", action="store_true", help="one set of gains for every UAV")
     p.add_argument("--apart-only", action="store_true", help="gains 0 (the learned forecast) for the aligned UAVs")
     p.add_argument("--near", type=float, default=None, help="also fit apart the UAVs with another within this distance (m)")
+    p.add_argument("--far-only", action="store_true", help="with --near: gains 0 (the learned forecast) for the near UAVs")
     a = p.parse_args(argv)
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -273,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     settings = ConsistencyFit(noise_levels_m=a.noise_levels, intervals=as_int(a.intervals, "--intervals"),
                               swarm_sizes=as_int(a.sizes, "--sizes"), flights=a.flights, instants=a.instants, exact_weight=a.exact_weight,
                               alignment=None if a.no_alignment else a.alignment, apart_only=a.apart_only,
-                              near_m=a.near)
+                              near_m=a.near, far_only=a.far_only)
     blend, report = fit(model, settings, [m.strip() for m in a.members.split(",") if m.strip()] or None)
     for i, level in enumerate(blend.noise_levels_m):
         k = min(79, blend.ct_gain.shape[3] - 1)
