@@ -191,39 +191,49 @@ def fit(model, fit: BlendFit = BlendFit(), members=None, progress=print) -> dict
     return {**info, "fit": dataclasses.asdict(fit), "relative_mse_at_80": table}
 
 
-def _metres(text: str) -> tuple[float, ...]:
-    """``--noise-levels``: comma-separated numbers."""
+def comma_numbers(text: str) -> tuple[float, ...]:
+    """An option of comma-separated numbers (``--noise-levels``)."""
     try:
         return tuple(float(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers (m), got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
-def main(argv: list[str] | None = None) -> int:
-    import torch
-
-    import predictors
-    from predictors.learned.fileio import atomic_write
-
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def model_arguments(p: argparse.ArgumentParser, what: str) -> None:
+    """The options every fit on a shipped tracked model takes: --model, --model-file, --out, --report."""
     p.add_argument("--model", default="gkae", help="a learned registry name; its shipped tracked model is fitted")
     p.add_argument("--model-file", default=None, help="fit this tracked model file instead of the shipped one")
     p.add_argument("--out", required=True, help="the model file with the fitted gains")
-    p.add_argument("--report", default="", help="also write the fit (gains, per-group errors) to this JSON file")
+    p.add_argument("--report", default="", help=f"also write the fit ({what}) to this JSON file")
+
+
+def tracked_model(a: argparse.Namespace):
+    """The tracked model the options name (one torch thread, seeded), refusing a name that is not learned."""
+    import torch
+
+    import predictors
+
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    if a.model not in predictors.LEARNED:
+        raise ValueError(f"--model must be a learned predictor ({sorted(predictors.LEARNED)}), got {a.model!r}")
+    return predictors.get(a.model, **({"path": a.model_file} if a.model_file else {"tracked": True}))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from predictors.learned.fileio import atomic_write
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    model_arguments(p, "gains, per-group errors")
     p.add_argument("--flights", type=int, default=BlendFit.flights)
     p.add_argument("--exact-weight", type=float, default=BlendFit.exact_weight)
     p.add_argument("--members", default="", help="comma list of family members (default: all)")
-    p.add_argument("--noise-levels", type=_metres, default=BlendFit.noise_levels_m, help="comma list of sensing noise levels (m)")
+    p.add_argument("--noise-levels", type=comma_numbers, default=BlendFit.noise_levels_m, help="comma list of sensing noise levels (m)")
     p.add_argument("--alignment", type=float, default=None,
                    help="fit separate gains for broad UAVs whose swarm alignment is at least this (default: one set)")
     p.add_argument("--aligned-only", action="store_true", help="with --alignment: the mixture (gains 0) for the others")
     a = p.parse_args(argv)
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    name = a.model
-    if name not in predictors.LEARNED:
-        raise ValueError(f"--model must be a learned predictor ({sorted(predictors.LEARNED)}), got {name!r}")
-    model = predictors.get(name, **({"path": a.model_file} if a.model_file else {"tracked": True}))
+    model = tracked_model(a)
     settings = BlendFit(noise_levels_m=a.noise_levels, flights=a.flights, exact_weight=a.exact_weight, alignment=a.alignment,
                         aligned_only=a.aligned_only)
     info = fit(model, settings, [m.strip() for m in a.members.split(",") if m.strip()] or None)

@@ -240,32 +240,20 @@ def fit(model, fit: ConsistencyFit = ConsistencyFit(), members=None, progress=pr
     return blend, {"fit": dataclasses.asdict(fit), "relative_mse_at_80": table}
 
 
-def _numbers(text: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(x) for x in text.split(",") if x.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-
-
 def main(argv: list[str] | None = None) -> int:
-    import torch
-
-    import predictors
     from predictors.learned.fileio import atomic_write
+    from predictors.training.broad_blend import comma_numbers, model_arguments, tracked_model
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", default="gkae", help="a learned registry name; its shipped tracked model is fitted")
-    p.add_argument("--model-file", default=None, help="fit this tracked model file instead of the shipped one")
-    p.add_argument("--out", required=True, help="the model file with the fitted gains")
-    p.add_argument("--report", default="", help="also write the fit (settings, per-group errors) to this JSON file")
+    model_arguments(p, "settings, per-group errors")
     p.add_argument("--flights", type=int, default=ConsistencyFit.flights)
     p.add_argument("--instants", type=int, default=ConsistencyFit.instants)
     p.add_argument("--exact-weight", type=float, default=ConsistencyFit.exact_weight,
                    help="weight of a member where constant turn is exact, against 1 for the others")
     p.add_argument("--members", default="", help="comma list of family members (default: all)")
-    p.add_argument("--noise-levels", type=_numbers, default=ConsistencyFit.noise_levels_m, help="comma list (m)")
-    p.add_argument("--intervals", type=_numbers, default=ConsistencyFit.intervals, help="comma list of sensing intervals (steps)")
-    p.add_argument("--sizes", type=_numbers, default=ConsistencyFit.swarm_sizes, help="comma list of swarm sizes")
+    p.add_argument("--noise-levels", type=comma_numbers, default=ConsistencyFit.noise_levels_m, help="comma list (m)")
+    p.add_argument("--intervals", type=comma_numbers, default=ConsistencyFit.intervals, help="comma list of sensing intervals (steps)")
+    p.add_argument("--sizes", type=comma_numbers, default=ConsistencyFit.swarm_sizes, help="comma list of swarm sizes")
     p.add_argument("--alignment", type=float, default=ConsistencyFit.alignment,
                    help="fit apart the UAVs whose swarm alignment is at least this and the rest")
     p.add_argument("--no-alignment", action="store_true", help="one set of gains for every UAV")
@@ -273,11 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--near", type=float, default=None, help="also fit apart the UAVs with another within this distance (m)")
     p.add_argument("--far-only", action="store_true", help="with --near: gains 0 (the learned forecast) for the near UAVs")
     a = p.parse_args(argv)
-    torch.set_num_threads(1)
-    torch.manual_seed(0)
-    if a.model not in predictors.LEARNED:
-        raise ValueError(f"--model must be a learned predictor ({sorted(predictors.LEARNED)}), got {a.model!r}")
-    model = predictors.get(a.model, **({"path": a.model_file} if a.model_file else {"tracked": True}))
+    model = tracked_model(a)
     as_int = lambda xs, name: tuple(int(x) if float(x).is_integer() else check_integer(name, x) for x in xs)  # noqa: E731
     settings = ConsistencyFit(noise_levels_m=a.noise_levels, intervals=as_int(a.intervals, "--intervals"),
                               swarm_sizes=as_int(a.sizes, "--sizes"), flights=a.flights, instants=a.instants, exact_weight=a.exact_weight,
