@@ -54,6 +54,7 @@ import numpy as np
 from covert_env.validation import MAX_HORIZON_STEPS, check_horizon as _check_horizon, check_integer, check_real_array
 
 from predictors.learned.consistency_blend import blend_tracked
+from predictors.swarm_geometry import swarm_alignment  # noqa: F401  (re-exported)
 from predictors.tracking.limits import PhysicalLimits, project, turn_range, violations
 from predictors.tracking.compiled import new_tracker
 from predictors.tracking.tracker import Tracker, TrackerConfig
@@ -356,19 +357,6 @@ class _Adapter(Predictor):
     def __repr__(self) -> str:
         kind = "tracked" if self.tracker_config is not None else "as_predictor"
         return f"{kind}({self.inner!r})"
-
-
-def swarm_alignment(velocity: np.ndarray) -> np.ndarray:
-    """Per UAV (B, L): its horizontal unit heading's dot product with the mean of the other UAVs'
-    unit headings, from velocities (B, L, 3); 1 for a swarm on one heading, near 0 for headings
-    at random, 0 for a UAV alone."""
-    v = np.asarray(velocity, dtype=float)[..., :2]
-    u = v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-    L = u.shape[-2]
-    if L < 2:
-        return np.zeros(u.shape[:-1])
-    others = (u.sum(-2, keepdims=True) - u) / (L - 1)
-    return (u * others).sum(-1)
 
 
 def blend_gain(gains: Any, horizon: int) -> np.ndarray | None:

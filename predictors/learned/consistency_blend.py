@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from predictors.swarm_geometry import nearest_distance, swarm_alignment  # noqa: F401  (nearest_distance re-exported)
+
 #: the bounds the fitted gains are clipped to: a on constant turn, b on the straight line
 CT_GAIN_RANGE = (-2.0, 1.0)
 CV_GAIN_RANGE = (0.0, 1.0)
@@ -145,8 +147,6 @@ def blend_tracked(adapter, tracker, out: np.ndarray, horizon: int, tracks: np.nd
     est = tracker.state
     turn = tracker.forecast(horizon)[rows]
     straight = est.forecast(horizon, turning=False)[rows]
-    from predictors.base import swarm_alignment
-
     mixed = blend.apply(out[rows], turn, straight, tracker.consistency[rows], tracker.measurement_std_m[rows],
                         swarm_alignment(est.velocity[rows]), nearest_distance(est.position[rows]))
     held = adapter._held_blend(mixed, tracks[rows], None if state is None else state[rows], est.position[rows][:, None])
@@ -157,15 +157,3 @@ def blend_tracked(adapter, tracker, out: np.ndarray, horizon: int, tracks: np.nd
     out[rows] = np.where(use[rows][:, None, :, None], held, out[rows])
     adapter.last_limited = np.where(use, limited, before)
     return out
-
-
-def nearest_distance(position: np.ndarray) -> np.ndarray:
-    """Per UAV (B, L): the horizontal distance (m) to its nearest other UAV, from positions (B, L, 3);
-    inf for a UAV alone."""
-    p = np.asarray(position, dtype=float)[..., :2]
-    L = p.shape[1]
-    if L < 2:
-        return np.full(p.shape[:2], np.inf)
-    d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
-    d[:, np.arange(L), np.arange(L)] = np.inf
-    return d.min(axis=-1)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from predictors.tracking.tracker import PRIOR_POSITION_VAR, PRIOR_VELOCITY_VAR, lag_sums, update
+from predictors.tracking.kalman import PRIOR_POSITION_VAR, PRIOR_VELOCITY_VAR, lag_sums, update
 
 
 def _log_sum(logw: np.ndarray) -> np.ndarray:

@@ -103,7 +103,8 @@ def group_stats(model, member: str, num_uavs: int, noise_m: float, interval: int
     alignment ``alignment`` (n,), and per
     horizon step the normal equations' terms ``A`` (n, K, 2, 2) and ``b`` (n, K, 2) of the gains,
     and the squared errors of constant turn ``ct`` and of the learned forecast ``learned`` (n, K)."""
-    from predictors.base import swarm_alignment, tracked
+    from predictors.base import tracked
+    from predictors.swarm_geometry import swarm_alignment
     from predictors.evaluation.family_sensed import bind, family_fly, fly_flights
     from predictors.evaluation.sensed import run_sensed
     from predictors.training.families import PRESET_MEMBERS, turn_rate_bound
