@@ -430,8 +430,8 @@ def train_rank(spec: PowerSpec, out: str | Path, comm: Any, *, resume: bool = Fa
     if best is not None:  # the weights of the best held-out evaluation (never the benchmark's seeds)
         extra["selected"] = {k: v for k, v in best.items() if k != "net"}
         net.load_state_dict(best["net"])
-    meta = policy_metadata(spec, command, env_steps=episode * spec.episode_env_steps, wall_s=round(wall, 1),
-                           cpu_s=round(cpu, 1), **extra)
+    meta = policy_metadata(spec, command, env_steps=episode * spec.episode_env_steps, wall_s=round(wall, 3),
+                           cpu_s=round(cpu, 3), **extra)  # ms: a tiny run's CPU time must not round to 0
     save_power_policy(out, net, meta)
     return result
 

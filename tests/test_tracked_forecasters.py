@@ -276,6 +276,7 @@ def test_a_tracked_model_replaces_an_unlawful_uav_forecast_by_the_trackers_const
 
     truth = sensed_flights(config, "test", 2, 400)
     p.inner.mixture_where_broad = False  # the model's own forecast everywhere
+    p.inner.consistency_blend = None  # (the blend replaces some of them at later instants)
     run = run_sensed(p, config, truth, 400, noise_m=1.0, seed=4)
     assert p.limited_forecasts == p.inner.limited_forecasts  # the wrapper counts what the model held
     assert p.last_limited.shape == (2, 4)

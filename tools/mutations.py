@@ -41,6 +41,7 @@ _KNP, _KNB = "covert_env/kernels.py", "covert_env/_numba_kernels.py"  # the nump
 _DNB = "covert_env/_numba_dense.py"  # the compiled dense threshold matrices
 NP, NB = "numpy", "numba"
 _TRK = "predictors/tracking/tracker.py"
+_KAL = "predictors/tracking/kalman.py"
 _CF, _TW, _MILP = "baselines/covert_first.py", "baselines/two_way.py", "baselines/milp.py"
 _BASE = "baselines/base.py"  # covert_first's forecast margin (ForecastMargin)
 
@@ -205,10 +206,10 @@ MUTATIONS: tuple[Mutation, ...] = (
     Mutation("F34", _TRK, "is not None or (m := z.shape[1]) < 5:", "is not None or (m := z.shape[1]) < 6:", TRACKER, "noise estimated from 5 positions on"),
     Mutation("F35", _TRK, "self._qv = (self.config.accel_std_mps2 * dt * dt) ** 2", "self._qv = (self.config.accel_std_mps2 * dt) ** 2",
              TRACKER, "process noise per step"),
-    Mutation("F36", _TRK, "C, R = C_all[:, n], np.exp(1j * turn * n)", "C, R = C_all[:, n], np.exp(1j * turn * (n - 1))", TRACKER,
+    Mutation("F36", _KAL, "C, R = C_all[:, n], np.exp(1j * turn * n)", "C, R = C_all[:, n], np.exp(1j * turn * (n - 1))", TRACKER,
              "n-step turn of the velocity"),
-    Mutation("F37", _TRK, "    b2 = b + Qvv\n", "    b2 = b\n", TRACKER, "velocity variance grows"),
-    Mutation("F38", _TRK, "loglik = -m * np.log(np.pi * s2)", "loglik = -m * np.log(s2)", TRACKER,
+    Mutation("F37", _KAL, "    b2 = b + Qvv\n", "    b2 = b\n", TRACKER, "velocity variance grows"),
+    Mutation("F38", _KAL, "loglik = -m * np.log(np.pi * s2)", "loglik = -m * np.log(s2)", TRACKER,
              "the Kalman update's log-likelihood (the bank's weights do not see the constant; update() returns it)"),
     Mutation("F39", _TRK, "powers[..., 1:] = np.exp(1j * self.turn)[..., None]", "powers[..., 1:] = np.exp(-1j * self.turn)[..., None]",
              TRACKER, "forecast turns the right way"),

@@ -3,8 +3,8 @@ line by how well the UAV's last interval kept one turn.
 
 From a UAV's second sensing instant on, the tracker knows how well its earlier instants
 explain the new track (:mod:`predictors.tracking.consistency`, c in nats). Where the turn held
-(c high), constant turn is the better forecast and the network's correction mostly adds error
-(it is 1.5-2x constant turn's error on circling UAVs); where the turn did not hold (c low),
+(c high), constant turn is the better forecast and the network's correction mostly adds error;
+where the turn did not hold (c low),
 constant turn extrapolates a turn that is gone and the network's correction is too timid. The
 blend forecasts, per horizon step k,
 

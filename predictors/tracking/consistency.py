@@ -9,8 +9,8 @@ first sight, uniform turn weights):
 
     c = log sum_k w_k p_k(track | earlier instants) - log sum_k p_k(track | fresh start) / K
 
-in nats, per UAV: large where the turn held, small or negative where it did not (a few
-tens of nats apart at 1 m of noise over an 80-step interval). Its scale falls as the noise
+in nats, per UAV: large where the turn held, small or negative where it did not (docs/predictors.md,
+"Later fixes", has its values). Its scale falls as the noise
 grows (a noisier track is explained by more predictions, and a fresh start explains it almost
 as well), so it is read against the sensing noise: :mod:`predictors.learned.consistency_blend`
 keys its gains by the tracker's noise estimate. NaN where the UAV is seen for the first time

@@ -26,11 +26,12 @@ per noise level of the fit:
 
 Run (one process, some minutes)::
 
-    python -m predictors.training.consistency_blend --model gkae --out outputs/models/consistency/gkae_tracked.pt
+    python -m predictors.training.consistency_blend --model gkae --apart-only --near 200 --far-only \
+        --out outputs/models/consistency/gkae_tracked.pt
 
-prints per member and size, at step 80 and the fit's 1 m level, the MSE relative to constant
-turn of the learned forecast and of the blend, and writes the model file with the gains
-(``--report``: a JSON of the fit).
+(the shipped files' settings) prints the gains at step 80 and, per group (member, size, noise
+level, interval), the MSE at step 80 relative to constant turn of the learned forecast and of
+the blend, and writes the model file with the gains (``--report``: a JSON of the fit).
 """
 
 from __future__ import annotations
