@@ -90,7 +90,7 @@ class ConsistencyBlend:
 
     @property
     def num_groups(self) -> int:
-        return (1 if self.alignment is None else 2) * (1 if self.near_m is None else 2)
+        return num_groups(self.alignment, self.near_m)
 
     def level(self, noise_std_m: np.ndarray) -> np.ndarray:
         """The fitted noise level nearest in log to each swarm's noise estimate: (B,) indices."""
@@ -98,18 +98,8 @@ class ConsistencyBlend:
         return np.abs(s[:, None] - np.log(self.noise_levels_m)[None, :]).argmin(axis=1)
 
     def group(self, alignment: np.ndarray | None, shape: tuple[int, int], nearest_m: np.ndarray | None = None) -> np.ndarray:
-        """Each UAV's gain group (B, L) (class docstring) from its swarm alignment (B, L) and the
-        distance to its nearest other UAV (B, L) m, each needed only if the blend is fitted by it."""
-        out = np.zeros(shape, dtype=int)
-        if self.alignment is not None:
-            if alignment is None:
-                raise ValueError("this consistency blend is fitted by swarm alignment: pass alignment (B, L)")
-            out += (np.asarray(alignment) >= self.alignment).astype(int) * (1 if self.near_m is None else 2)
-        if self.near_m is not None:
-            if nearest_m is None:
-                raise ValueError("this consistency blend is fitted by distance to the nearest UAV: pass nearest_m (B, L)")
-            out += (np.asarray(nearest_m) <= self.near_m).astype(int)
-        return out
+        """Each UAV's gain group (B, L) (:func:`gain_group`), each cue needed only if the blend is fitted by it."""
+        return gain_group(alignment, nearest_m, shape, self.alignment, self.near_m)
 
     def gains(self, consistency: np.ndarray, noise_std_m: np.ndarray, horizon: int,
               alignment: np.ndarray | None = None, nearest_m: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -132,6 +122,28 @@ class ConsistencyBlend:
         """The blended forecast (B, horizon, L, 3) from the learned, constant-turn and straight forecasts."""
         a, b = self.gains(consistency, noise_std_m, learned.shape[1], alignment, nearest_m)
         return learned + a[..., None] * (turn - learned) + b[..., None] * (straight - learned)
+
+
+def num_groups(alignment: float | None, near_m: float | None) -> int:
+    """How many gain groups a blend split by these thresholds has: 1, 2 or 4."""
+    return (1 if alignment is None else 2) * (1 if near_m is None else 2)
+
+
+def gain_group(alignment: np.ndarray | None, nearest_m: np.ndarray | None, shape: tuple[int, ...],
+               alignment_threshold: float | None, near_m: float | None) -> np.ndarray:
+    """Each UAV's gain group (``shape``): aligned (its swarm alignment at least
+    ``alignment_threshold``) * (2 if ``near_m`` else 1) + near (its nearest other UAV within
+    ``near_m`` m); a split whose threshold is None is not made."""
+    out = np.zeros(shape, dtype=int)
+    if alignment_threshold is not None:
+        if alignment is None:
+            raise ValueError("this consistency blend is fitted by swarm alignment: pass alignment (B, L)")
+        out += (np.asarray(alignment) >= alignment_threshold).astype(int) * (1 if near_m is None else 2)
+    if near_m is not None:
+        if nearest_m is None:
+            raise ValueError("this consistency blend is fitted by distance to the nearest UAV: pass nearest_m (B, L)")
+        out += (np.asarray(nearest_m) <= near_m).astype(int)
+    return out
 
 
 def blend_tracked(adapter, tracker, out: np.ndarray, horizon: int, tracks: np.ndarray, state: np.ndarray | None,

@@ -24,7 +24,7 @@ import functools
 import numpy as np
 
 from predictors.tracking.tracker import (PRIOR_POSITION_VAR, PRIOR_VELOCITY_VAR, SHARP_SPACINGS, Tracker,
-                                         TrackerConfig, TrackState, lag_sums, transition)
+                                         TrackerConfig, TrackState, transition)
 
 
 @functools.lru_cache(maxsize=1)
@@ -110,16 +110,11 @@ class CompiledTracker(Tracker):
 
     def _correct(self, z: np.ndarray, vis: np.ndarray) -> None:
         m = z.shape[2]
-        key = ("lags", m)
-        if key not in self._cache:
-            E = lag_sums(self.turns, np.arange(m - 1, -1, -1))
-            self._cache[key] = (E, E.sum(axis=1), (np.abs(E) ** 2).sum(axis=1))
+        E, S1, S2 = self.lag_terms(m)
         if ("compiled", "lags", m) not in self._cache:
-            E = self._cache[key][0]
             lags = np.arange(m - 1, -1, -1, dtype=float)
             Hm = np.stack([np.ones(m), -lags], axis=-1)
             self._cache[("compiled", "lags", m)] = (np.conj(E).T, Hm, Hm.T @ Hm)
-        E, S1, S2 = self._cache[key]
         conj_E_T, Hm, HtH = self._cache[("compiled", "lags", m)]
         k, fused = self._k, self._fused
         B, L, K = self.p.shape

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from predictors.tracking.kalman import PRIOR_POSITION_VAR, PRIOR_VELOCITY_VAR, lag_sums, update
+from predictors.tracking.kalman import PRIOR_POSITION_VAR, PRIOR_VELOCITY_VAR, update
 
 
 def _log_sum(logw: np.ndarray) -> np.ndarray:
@@ -37,9 +37,7 @@ def track_consistency(tracker, z: np.ndarray, vis: np.ndarray) -> np.ndarray:
     about to be fused by ``tracker`` (its bank holds the prediction to their time); NaN where a
     UAV is fresh or not visible. Reads the tracker's state and changes nothing."""
     m = z.shape[2]
-    turns = tracker.turns
-    E = lag_sums(turns, np.arange(m - 1, -1, -1))  # (K, m), oldest position first
-    S1, S2 = E.sum(axis=1), (np.abs(E) ** 2).sum(axis=1)
+    E, S1, S2 = tracker.lag_terms(m)
     s2 = (2.0 * tracker.measurement_std_m**2)[:, None, None]
     xy = z[..., 0] + 1j * z[..., 1]
     ref = xy[..., -1:]
@@ -53,5 +51,5 @@ def track_consistency(tracker, z: np.ndarray, vis: np.ndarray) -> np.ndarray:
         v0 = np.broadcast_to((xy[..., -1:] - xy[..., :1]) / max(m - 1, 1), shape)
         *_, ll0 = update(np.zeros(shape, complex), v0, np.full(shape, 2.0 * PRIOR_POSITION_VAR),
                          np.full(shape, 2.0 * PRIOR_VELOCITY_VAR), np.zeros(shape, complex), ysum, ey, yy, m, S1, S2, s2)
-        c = _log_sum(tracker.logw + ll) - _log_sum(ll0 - np.log(len(turns)))
+        c = _log_sum(tracker.logw + ll) - _log_sum(ll0 - np.log(len(tracker.turns)))
     return np.where(vis & tracker.seen & np.isfinite(c), c, np.nan)

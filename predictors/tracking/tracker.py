@@ -272,14 +272,19 @@ class Tracker:
         self._rss += ((r**2).sum(axis=(1, 3)) * vis).sum(axis=1)
         self._dof += 3.0 * (m - 4) * vis.sum(axis=1)
 
+    def lag_terms(self, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The bank's lag sums for a track of m positions, E (K, m) oldest position first, and
+        their sums S1 = sum E_j and S2 = sum |E_j|^2 (K,): computed once per length."""
+        key = ("lags", m)
+        if key not in self._cache:
+            E = lag_sums(self.turns, np.arange(m - 1, -1, -1))
+            self._cache[key] = (E, E.sum(axis=1), (np.abs(E) ** 2).sum(axis=1))
+        return self._cache[key]
+
     def _correct(self, z: np.ndarray, vis: np.ndarray) -> None:
         """Update every filter of the bank on the m positions z (B, L, m, 3) ending at the state's time."""
         m = z.shape[2]
-        key = ("lags", m)
-        if key not in self._cache:
-            E = lag_sums(self.turns, np.arange(m - 1, -1, -1))  # (K, m), oldest position first
-            self._cache[key] = (E, E.sum(axis=1), (np.abs(E) ** 2).sum(axis=1))
-        E, S1, S2 = self._cache[key]
+        E, S1, S2 = self.lag_terms(m)
         s2 = (2.0 * self.measurement_std_m**2)[:, None, None]  # complex variance, (B, 1, 1)
         xy = z[..., 0] + 1j * z[..., 1]  # (B, L, m)
         ref = xy[..., -1:]  # reference point: the newest position

@@ -46,7 +46,8 @@ import numpy as np
 
 from covert_env.config import make_config
 from covert_env.validation import check_integer, check_real
-from predictors.learned.consistency_blend import CT_GAIN_RANGE, CV_GAIN_RANGE, ConsistencyBlend, nearest_distance
+from predictors.learned.consistency_blend import (CT_GAIN_RANGE, CV_GAIN_RANGE, ConsistencyBlend, gain_group,
+                                                  nearest_distance, num_groups)
 
 
 @dataclass(frozen=True)
@@ -145,11 +146,8 @@ def group_stats(model, member: str, num_uavs: int, noise_m: float, interval: int
 
 
 def blend_groups(group: dict, fit: ConsistencyFit) -> np.ndarray:
-    """Each UAV-instant's gain group (n,), as :meth:`ConsistencyBlend.group` assigns it."""
-    G = (1 if fit.alignment is None else 2) * (1 if fit.near_m is None else 2)
-    probe = ConsistencyBlend(np.ones(1), np.zeros((1, 1)), np.zeros((1, G, 2, 1)), np.zeros((1, G, 2, 1)),
-                             alignment=fit.alignment, near_m=fit.near_m)
-    return probe.group(group["alignment"][None], (1, len(group["c"])), group["nearest"][None])[0]
+    """Each UAV-instant's gain group (n,), as the blend assigns it at run time (:func:`gain_group`)."""
+    return gain_group(group["alignment"], group["nearest"], (len(group["c"]),), fit.alignment, fit.near_m)
 
 
 def subset(group: dict, mask: np.ndarray) -> dict:
@@ -222,7 +220,7 @@ def fit(model, fit: ConsistencyFit = ConsistencyFit(), members=None, progress=pr
             raise ValueError(f"no UAV-instant past its first sight at {noise:g} m: raise instants or flights")
         edges = np.percentile(pooled, fit.quantiles)
         part = [blend_groups(g, fit) for g in groups]
-        G = (1 if fit.alignment is None else 2) * (1 if fit.near_m is None else 2)
+        G = num_groups(fit.alignment, fit.near_m)
         solved = [solve_gains([{**subset(g, p == j), "ct_mean": g["ct"].mean(0)} for g, p in zip(groups, part)], weights,
                               edges, fit.smooth) for j in range(G)]
         a, b = np.stack([x[0] for x in solved]), np.stack([x[1] for x in solved])  # (parts, bins, K)
