@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import time
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -51,9 +52,13 @@ def _plain(value: Any) -> Any:
 
 
 def write_json(payload: Any, path: str | Path) -> Path:
+    """``payload`` as indented JSON, written atomically (a temporary file beside it, then renamed)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(payload, indent=2, default=_plain) + "\n")
+    text = json.dumps(payload, indent=2, default=_plain) + "\n"
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
     return path
 
 

@@ -47,6 +47,43 @@ def family_sensed_table(payload: dict[str, Any], noise_m: float, horizon: str = 
     return _markdown(["member", "kind", "L", "constant_turn (m)", *names[1:]], body) + "\n\n" + note
 
 
+def forecast_floor_table(payload: dict[str, Any], horizon: str = "80") -> str:
+    """``python benchmarks/forecast_floor.py --json``: per member and swarm size, the floor's RMSE at
+    ``horizon`` steps, and per noise level constant turn's RMSE, the floor's ratio to it [paired 95%
+    interval] and, from a ``--compare`` file, the GKAE's ratio (clean model at 0 m, tracked above)."""
+    rows = payload["rows"]
+    levels = list(dict.fromkeys(r["noise_m"] for r in rows))
+    by = {(r["member"], r["num_uavs"], r["noise_m"]): r for r in rows}
+    compared = any("compared" in r for r in rows)
+    header = ["member", "kind", "L", "floor (m)"]
+    for level in levels:
+        header += [f"CT {level:g} m (m)", f"floor / CT {level:g} m"] + ([f"GKAE / CT {level:g} m"] if compared else [])
+    body = []
+    for member, L in dict.fromkeys((r["member"], r["num_uavs"]) for r in rows):
+        first = by[(member, L, levels[0])]
+        lo, hi = first["floor_ci95_m"][horizon]
+        line = [member, _kind(first), str(L), f"{first['floor_m'][horizon]:.1f} [{lo:.1f}, {hi:.1f}]"]
+        for level in levels:
+            r = by[(member, L, level)]
+            ratio, ci = r["floor_ratio"][horizon], r["floor_ratio_ci95"][horizon]
+            line += [f"{r['reference_m'][horizon]:.1f}",
+                     "-" if ratio is None else f"{ratio:.2f}" + (f" [{ci[0]:.2f}, {ci[1]:.2f}]" if ci else "")]
+            if compared:
+                got = r.get("compared", {}).get("gkae" if level == 0 else "gkae+tracker")
+                line.append("-" if got is None or got["ratio"] is None else f"{got['ratio']:.3f}")
+        body.append(line)
+    first = rows[0] if rows else {"flights": 0, "branches": 0}
+    note = (f"RMSE (m, 3-D) at {horizon} steps over every sensing instant and UAV of {first['flights']} flights per row "
+            f"(eval-family's flights). Floor: the error of the mean over {first['branches']} futures branched at each "
+            f"instant from the flight's exact state (with the truth, {first['branches'] + 1} draws; sample variance), "
+            f"[95% bootstrap over flights]: no forecaster of the sensed past can do better on average, at any noise "
+            f"level. CT: constant turn through its tracker at that sensing noise. floor / CT: the smallest ratio to "
+            f"constant turn any forecaster could reach [paired 95% interval]"
+            + ("; GKAE / CT: the shipped GKAE's ratio on the same flights (the clean model at 0 m, gkae+tracker "
+               "above), from the eval-family tables." if compared else "."))
+    return _markdown(header, body) + "\n\n" + note
+
+
 def forecast_control_table(payload: dict[str, Any]) -> str:
     """``python benchmarks/forecast_control.py --json``: per task and forecaster, the node-steps at C
     links at a detection rate of at most 1% and the shares of the gaps it closes, [paired 95% intervals]
@@ -126,6 +163,14 @@ FORECAST_SOURCES = {
     "forecast_control_large64": ("forecast_control_large64.json", forecast_control_table,
                                  ("benchmarks/forecast_control.py", "--task", "large_network", "--forecasters",
                                   "constant_turn,gkae", "--episodes", "64", "--workers", "1")),
+    "forecast_floor_heldout": ("forecast_floor_heldout.json", forecast_floor_table,
+                               ("benchmarks/forecast_floor.py",
+                                *(x for n, f in (("", "heldout_swarms.py"), ("2", "heldout_swarms_2.py"), ("3", "heldout_swarms_3.py"))
+                                  for x in ("--behaviours", f"benchmarks/{f}", "--compare", f"docs/results/heldout{n}_sensed.json")),
+                                "--workers", "2", "--no-progress")),
+    "forecast_floor_family": ("forecast_floor_family.json", forecast_floor_table,
+                              ("benchmarks/forecast_floor.py", "--compare", "docs/results/family_sensed.json", "--workers", "2",
+                               "--no-progress")),
     "forecast_control": ("forecast_control.json", forecast_control_table,
                          ("benchmarks/forecast_control.py", "--episodes", "6", "--workers", "1")),
 }

@@ -1,0 +1,182 @@
+"""The forecast floor per swarm behaviour: how much of the error at 80 steps no forecaster can remove.
+
+For each behaviour (the family, or a behaviours file as ``covert-uav eval-family
+--behaviours`` reads it) and swarm size, :func:`predictors.evaluation.forecast_floor.floor_rows`
+flies the flights ``eval-family`` scores, branches each at every sensing instant into
+fresh futures, and reports the floor's RMSE (what even a forecaster that knew each UAV's
+exact state and the behaviour's hidden parameters would miss by, since the future draws
+are not in the past), constant turn's RMSE through its tracker at each noise level, and
+the floor's ratio to it: the smallest ratio to constant turn any forecaster could reach,
+on average. ``--compare`` adds the ratios of an ``eval-family`` JSON of the same flights
+(checked: its constant-turn errors must be these)::
+
+    python benchmarks/forecast_floor.py --behaviours benchmarks/heldout_swarms_3.py \\
+        --compare docs/results/heldout3_sensed.json --json /tmp/forecast_floor3.json
+    python benchmarks/forecast_floor.py --members circles,flock --sizes 4 --flights 4   # a quick look
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse
+import json
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+#: ratios of these predictors are taken from a --compare file, where it has them
+COMPARED = ("gkae", "gkae+tracker")
+
+
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--behaviours", type=Path, action="append", default=None,
+                   help="a behaviours file (MEMBERS and simulate_flight, as eval-family --behaviours), repeatable; "
+                        "default: the family")
+    p.add_argument("--members", default="", help="comma list of members (default: every one that can be branched)")
+    p.add_argument("--sizes", default="4,8", help="swarm sizes, comma list")
+    p.add_argument("--noise-levels", default="0,1,5", help="sensing noise (m) of constant turn's rows, comma list")
+    p.add_argument("--flights", type=int, default=20, help="flights per member and size (eval-family's 20 by default)")
+    p.add_argument("--branches", type=int, default=8, help="fresh futures per sensing instant")
+    p.add_argument("--compare", type=Path, action="append", default=None,
+                   help="an eval-family JSON of the same flights: its ratios beside the floor's (repeatable, any order)")
+    p.add_argument("--workers", type=int, default=1, help="processes over members and sizes (the results do not depend on it)")
+    p.add_argument("--json", type=Path, default=None, help="write the rows to this JSON file")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar (it goes to stderr)")
+    args = p.parse_args(argv)
+    for name in ("flights", "branches", "workers"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name} must be at least 1, got {getattr(args, name)}")
+    try:
+        args.sizes = [int(x) for x in args.sizes.split(",") if x.strip()]
+        args.noise_levels = [float(x) for x in args.noise_levels.split(",") if x.strip()]
+    except ValueError as err:
+        p.error(f"--sizes and --noise-levels must be comma lists of numbers ({err})")
+    if not args.sizes or min(args.sizes) < 1 or not args.noise_levels or min(args.noise_levels) < 0:
+        p.error(f"--sizes must be positive and --noise-levels non-negative, got {args.sizes} and {args.noise_levels}")
+    return args
+
+
+def _one(behaviours: Path | None, member: str, L: int, args: argparse.Namespace) -> tuple[list[dict], str]:
+    """The rows of one member and size, or none and why (a behaviour that cannot be branched)."""
+    from covert_uav.cmd_train_gkae import _behaviours
+    from predictors.evaluation.forecast_floor import floor_rows
+
+    members, fly = _behaviours(behaviours)
+    info = dict(members[member])
+    wmax = info.pop("max_turn_rate_radps")
+    try:
+        return floor_rows(fly, member, L, args.noise_levels, wmax, args.flights, branches=args.branches, info=info), ""
+    except ValueError as err:
+        if "cannot be branched" not in str(err):
+            raise
+        return [], str(err)
+
+
+def attach(rows: list[dict], compare: dict[str, Any]) -> None:
+    """Add to each row the 80-step ratios of :data:`COMPARED` from an eval-family JSON of the same flights."""
+    theirs = compare.get("meta", {}).get("flights")
+    if rows and theirs is not None and theirs != rows[0]["flights"]:
+        raise ValueError(f"--compare: that file scored {theirs} flights per row, these rows {rows[0]['flights']}: "
+                         f"give --flights {theirs}")
+    by = {(r["member"], r["num_uavs"], r["noise_m"], r["predictor"]): r for r in compare["rows"]}
+    for row in rows:
+        key = (row["member"], row["num_uavs"], row["noise_m"])
+        ref = by.get((*key, "constant_turn"))
+        if ref is None:  # not a member of that file
+            continue
+        if abs(ref["rmse_m"]["80"] - row["reference_m"]["80"]) > 1e-6 * max(1.0, ref["rmse_m"]["80"]):
+            raise ValueError(f"--compare: constant turn's RMSE for {key} is {ref['rmse_m']['80']:.6f} m there and "
+                             f"{row['reference_m']['80']:.6f} m here: not the same flights")
+        row.setdefault("compared", {}).update({name: {"ratio": by[(*key, name)]["ratio"]["80"], "ratio_ci95": by[(*key, name)]["ratio_ci95"]["80"]}
+                                               for name in COMPARED if (*key, name) in by})
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    from covert_uav.cmd_train_gkae import _behaviours
+
+    files = args.behaviours or [None]
+    members = {m: file for file in files for m in _behaviours(file)[0]}  # member -> the file that flies it
+    chosen = [m.strip() for m in args.members.split(",") if m.strip()] or list(members)
+    unknown = [m for m in chosen if m not in members]
+    if unknown:
+        raise SystemExit(f"--members: unknown {unknown}; the behaviours are {sorted(members)}")
+    jobs = [(members[m], m, L) for m in chosen for L in args.sizes]
+    t0 = time.perf_counter()
+    rows: list[dict] = []
+    skipped: dict[str, str] = {}
+    bar = None
+    if args.progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(jobs), desc="members x sizes", file=sys.stderr)
+    with ProcessPoolExecutor(args.workers) if args.workers > 1 else _Serial() as pool:
+        for (_, member, L), (got, why) in zip(jobs, pool.map(_one, *zip(*[(f, m, L, args) for f, m, L in jobs]))):
+            rows += got
+            if why:
+                skipped[member] = why
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    failed = ""
+    if args.compare is not None:
+        try:
+            for path in args.compare:
+                attach(rows, json.loads(path.read_text()))
+        except ValueError as err:  # the floors are still written: they took long to compute
+            failed = str(err)
+    print(table(rows))
+    for member, why in skipped.items():
+        print(f"skipped {member}: {why}")
+    if args.json is not None:
+        from covert_uav.outputs import write_json
+
+        payload = {"meta": {"behaviours": [str(f or "predictors.training.families") for f in files], "flights": args.flights,
+                            "branches": args.branches, "steps": 800, "sensing_interval": 80, "noise_levels_m": args.noise_levels,
+                            "swarm_sizes": args.sizes, "compare": [str(c) for c in args.compare or []],
+                            "seconds": round(time.perf_counter() - t0, 1),
+                            "floor": "3-D RMSE (m) of the mean over the futures branched at each sensing instant",
+                            "interval": "95% bootstrap over flights (1000 resamples); ratios: paired resampling"},
+                   "rows": rows, "skipped": skipped}
+        write_json(payload, args.json)
+        print(f"wrote {args.json}")
+    if failed:
+        print(f"error: {failed}", file=sys.stderr)
+        return 1
+    return 0
+
+
+class _Serial:
+    """The pool's map in this process."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    @staticmethod
+    def map(fn, *iterables):
+        return map(fn, *iterables)
+
+
+def table(rows: list[dict]) -> str:
+    from tools.forecast_tables import forecast_floor_table
+
+    return forecast_floor_table({"rows": rows})
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
