@@ -24,7 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "Run the rows of each task of a suite (row names 'controller+predictor[:variant]'; 'oracle' is the "
             "true future; covert_first+oracle:nomargin is the bound) on the task's seed block, every row on the "
             "same seeds, and each forecaster's margin frontier. Per task: a three-line headline (best covert "
-            "row and its ties, each forecaster's value of prediction, GKAE-driven control against the RL rows "
+            "row and its ties, each forecaster's value of prediction, GKAE-driven control against constant turn, the RL rows "
             "and the bound), then a table of value [95% interval] cells (episode bootstrap; paired differences "
             "against the bound). Writes results.json, results.csv and plots to a new folder "
             "outputs/benchmark/<UTC time> (or --out). Tasks and their measurements: docs/benchmark.md."

@@ -9,9 +9,9 @@ return one :class:`TaskResult` per task::
     from covert_uav import results, suite
 
     r = results.run_task(suite.get_task("sparse_sensing"), workers=2)
-    r.estimate("covert_first+gkae+tracker:calibrated", "link_satisfaction")   # Estimate
-    r.difference("covert_first+gkae+tracker:calibrated", "link_satisfaction")  # vs the bound, paired
-    r.value_of_prediction("gkae+tracker")                                      # frontier.value_of_prediction
+    r.estimate("covert_first+gkae:calibrated", "link_satisfaction")   # Estimate
+    r.difference("covert_first+gkae:calibrated", "link_satisfaction")  # vs the bound, paired
+    r.value_of_prediction("gkae")                                      # frontier.value_of_prediction
     r.json_rows()                                                              # what --json writes
 
 Every row of a task uses one matrix of resampled episodes, drawn from a generator seeded

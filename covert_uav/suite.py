@@ -38,20 +38,22 @@ BASELINE = "covert_first+last_seen:speedmargin"
 
 #: rows of a task that names none: the bound, the baseline, the forecasters driving
 #: covertness-first with their calibrated radii, the closed form (not covert), the learned
-#: gates and the plain RL power policies (skipped with a note where no policy fits)
+#: gates and the plain RL power policies (skipped with a note where no policy fits). ``gkae``
+#: is resolved per task as the env resolves it (:func:`predictors.scenario_name`): the clean-track
+#: model where sensing is perfect, the tracked one (``gkae+tracker``) where it is not
 DEFAULT_ROWS: tuple[str, ...] = (
     BOUND,
     BASELINE,
-    "covert_first+gkae+tracker:calibrated",
+    "covert_first+gkae:calibrated",
     "covert_first+constant_turn:calibrated",
-    "per_node+gkae+tracker",
+    "per_node+gkae",
     "rl_gate",
     "rl_gate_shared",
     "rl_power",
     "rl_power_shared",
 )
-#: forecasters whose margin frontier a task sweeps when it names none
-DEFAULT_FRONTIERS: tuple[str, ...] = ("last_seen", "constant_turn", "gkae+tracker")
+#: forecasters whose margin frontier a task sweeps when it names none (``gkae`` resolved per task, as above)
+DEFAULT_FRONTIERS: tuple[str, ...] = ("last_seen", "constant_turn", "gkae")
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
 """The benchmark's printed output: per task a headline, then tables within 100 columns.
 
 Each task opens with three lines (:func:`headline`): the best covert row and the rows
-tied with it; each forecaster's value of prediction; the GKAE-driven row against the
-learned (RL) rows and against the bound; all with 95% intervals. Then one compact
+tied with it; each forecaster's value of prediction; the GKAE-driven row against constant
+turn's calibrated row, the learned (RL) rows and the bound; all with 95% intervals. Then one compact
 table (:data:`COMPACT`), or with ``wide=True`` one table per metric group
 (:data:`GROUPS`), every cell ``value [low, high]``. Row labels are the row's own words
 (controller, then the forecaster and its margin), the bound and the baseline named.
@@ -17,6 +17,8 @@ from .suite import BASELINE, BOUND
 
 #: detection level of "covert" in the headline (the frontier's)
 COVERT_LEVEL = 0.01
+#: the classical forecaster's row the GKAE-driven row is compared with in a task's headline
+CONSTANT_TURN_ROW = "covert_first+constant_turn:calibrated"
 #: the widest cell and the line width the tables are laid out for
 CELL_WIDTH = 19
 WIDTH = 100
@@ -183,7 +185,8 @@ def headline(result: Any) -> list[str]:
         line3 = "GKAE-driven control: no covert_first+gkae row on this task"
     else:
         versus = [f"vs {l}: {_pts(result.difference(gkae, 'link_satisfaction', l))} pts links, "
-                  f"{_pts(result.difference(gkae, 'detection_rate', l), 2)} pts detected" for l in rl]
+                  f"{_pts(result.difference(gkae, 'detection_rate', l), 2)} pts detected"
+                  for l in [*(l for l in labels if l == CONSTANT_TURN_ROW), *rl]]
         if BOUND in result.rows:
             versus.append(f"vs bound: {_pts(result.difference(gkae, 'link_satisfaction', BOUND))} pts links")
         line3 = f"{gkae} " + ("; ".join(versus) if versus else "(no bound row)")

@@ -165,6 +165,19 @@ def test_tables_fit_100_columns_with_no_cut_cell():
     assert "best covert row" in text and "value of prediction" in text
 
 
+def test_the_headline_sets_the_gkae_row_against_constant_turn_then_the_bound():
+    rows = [suite.BOUND, suite.BASELINE, "covert_first+gkae:calibrated", "covert_first+constant_turn:calibrated"]
+    task = suite.get_task("preset_hard").replace(episodes=2, steps=5)
+    result = results.run_task(task, rows=rows, frontiers=(), progress=False, note=lambda s: None)
+    line = tables.headline(result)[2]
+    versus_ct = result.difference("covert_first+gkae:calibrated", "link_satisfaction", tables.CONSTANT_TURN_ROW)
+    versus_bound = result.difference("covert_first+gkae:calibrated", "link_satisfaction", suite.BOUND)
+    assert line.startswith(f"covert_first+gkae:calibrated vs {tables.CONSTANT_TURN_ROW}: {tables._pts(versus_ct)} pts links, ")
+    assert line.index(tables.CONSTANT_TURN_ROW) < line.index(f"vs bound: {tables._pts(versus_bound)} pts links")
+    without = results.run_task(task, rows=rows[:3], frontiers=(), progress=False, note=lambda s: None)
+    assert tables.CONSTANT_TURN_ROW not in tables.headline(without)[2]  # only a row the task has
+
+
 def test_calibration_cache_miss_hit_and_a_damaged_file(tmp_path, monkeypatch):
     from predictors.evaluation import radius_cache as rc
     from predictors.tracking.radii import error_radius

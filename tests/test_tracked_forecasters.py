@@ -126,6 +126,19 @@ def test_the_benchmark_resolves_a_learned_name_as_the_env_does():
     assert r.plan(Pairing("covert_first", "gkae", "calibrated"), clean, "hard_flocking").predictor == "gkae"
 
 
+def test_the_suites_default_gkae_rows_run_the_model_trained_for_each_tasks_sensing():
+    from covert_uav import suite
+    from covert_uav.benchmark import Resources
+
+    r = Resources(note=lambda m: None)
+    assert {"covert_first+gkae:calibrated", "per_node+gkae"} <= set(suite.DEFAULT_ROWS) and "gkae" in suite.DEFAULT_FRONTIERS
+    for task in suite.TASKS.values():
+        config = task.config()
+        assert r.run_name("gkae", config) == ("gkae" if predictors.perfect_sensing(config) else "gkae+tracker"), task.name
+    assert r.run_name("gkae", suite.get_task("sparse_sensing").config()) == "gkae"  # the main job's tasks: clean
+    assert r.run_name("gkae", suite.get_task("noisy_tracks").config()) == "gkae+tracker"
+
+
 def test_an_untracked_learned_instance_bound_to_noisy_sensing_warns_naming_the_tracked_form():
     p = predictors.get("gkae")
     with pytest.warns(UserWarning, match=r"'gkae\+tracker'"):

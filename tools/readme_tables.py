@@ -327,7 +327,7 @@ def mutations_table(rows: list[dict[str, Any]]) -> str:
 SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "benchmark": ("benchmark.json", benchmark_table, ("benchmark", "--no-plots")),
     "frontiers": ("benchmark_frontiers.json", frontier_table,
-                  ("benchmark", "--no-plots", "--frontiers", "last_seen,constant_turn,gkae+tracker", "--scales",
+                  ("benchmark", "--no-plots", "--frontiers", "last_seen,constant_turn,gkae", "--scales",
                    "0,0.5,1,2", "--episodes", "8", "--steps", "450")),
     "radiometer": ("benchmark_radiometer.json", radiometer_table,
                    ("benchmark", "--no-plots", "--detector", "radiometer", "--preset", "hard,hard_flocking",
