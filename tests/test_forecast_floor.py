@@ -86,6 +86,8 @@ def test_behaviours_that_cannot_be_branched_are_refused_by_name():
         floor_mse(white_turns, "white", 2, flights=1, steps=80, branches=0)
     with pytest.raises(ValueError, match="row must be"):
         branch_futures(white_turns, "white", 2, 100, [0], 90, 20, 1, [0])
+    with pytest.raises(ValueError, match="horizon"):
+        branch_futures(white_turns, "white", 2, 100, [0], 10, 0, 1, [0])
 
 
 def test_floor_rows_pair_the_floor_with_constant_turn_on_the_same_flights():
@@ -120,3 +122,15 @@ def test_the_script_writes_rows_that_render_and_checks_its_comparison(tmp_path):
     assert out.is_file()
     with pytest.raises(ValueError, match="scored 20 flights"):
         script.attach(payload["rows"], {**other, "meta": {"flights": 20}})
+
+
+@pytest.mark.parametrize("preset, fixed", [("hard", True), ("hard_flocking", True), ("patrol", False)])
+def test_the_env_swarms_draw_after_their_start_only_on_patrol(preset, fixed):
+    # docs/predictors.md: the flocking and circling presets' floor is zero by construction
+    from covert_env.mobility import UAVSwarm
+
+    config = make_config(preset)
+    centre = np.full(2, config.area_m / 2.0)
+    a, b = UAVSwarm(config, centre, np.random.default_rng(3)), UAVSwarm(config, centre, np.random.default_rng(3))
+    b._batch._rngs = [np.random.default_rng(99)]  # a fresh stream from here on
+    assert np.array_equal(a.rollout(2000), b.rollout(2000)) == fixed

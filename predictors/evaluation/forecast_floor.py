@@ -101,6 +101,8 @@ def branch_futures(fly: Fly, member: str, num_uavs: int, length: int, flight_see
     re-flights of one flight of ``length`` rows (drawn from ``default_rng(flight_seed)``), each
     with the flight's own stream up to ``row`` and ``default_rng([*branch_seed, b])`` after it.
     ``truth`` (length, L, 3): the flight itself, to check the branches share its past."""
+    branches = check_integer("branches", branches, minimum=1)
+    horizon = check_integer("horizon", horizon, minimum=1)
     if not 1 <= row or row + horizon >= length:
         raise ValueError(f"row must be in 1 .. length - horizon - 1 = {length - horizon - 1}, got row={row}")
     out = np.empty((branches, horizon + 1, num_uavs, 3))
