@@ -8,7 +8,9 @@ exact state and the behaviour's hidden parameters would miss by, since the futur
 are not in the past), constant turn's RMSE through its tracker at each noise level, and
 the floor's ratio to it: the smallest ratio to constant turn any forecaster could reach,
 on average. ``--compare`` adds the ratios of an ``eval-family`` JSON of the same flights
-(checked: its constant-turn errors must be these)::
+(checked: its constant-turn errors must be these). With ``--json`` every member and size is
+saved as it finishes (``.NAME.partial`` beside the file, rewritten atomically), so an interrupted
+run given the same command resumes where it stopped::
 
     python benchmarks/forecast_floor.py --behaviours benchmarks/heldout_swarms_3.py \\
         --compare docs/results/heldout3_sensed.json --json /tmp/forecast_floor3.json
@@ -114,22 +116,29 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"--members: unknown {unknown}; the behaviours are {sorted(members)}")
     jobs = [(members[m], m, L) for m in chosen for L in args.sizes]
     t0 = time.perf_counter()
-    rows: list[dict] = []
-    skipped: dict[str, str] = {}
+    partial = Partial(args)
+    todo = [job for job in jobs if partial.key(job) not in partial.done]
+    if len(todo) < len(jobs):
+        print(f"resuming {partial.path}: {len(jobs) - len(todo)} of {len(jobs)} members x sizes already done", file=sys.stderr)
     bar = None
     if args.progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(jobs), desc="members x sizes", file=sys.stderr)
+        bar = tqdm(total=len(jobs), initial=len(jobs) - len(todo), desc="members x sizes", file=sys.stderr)
     with ProcessPoolExecutor(args.workers) if args.workers > 1 else _Serial() as pool:
-        for (_, member, L), (got, why) in zip(jobs, pool.map(_one, *zip(*[(f, m, L, args) for f, m, L in jobs]))):
-            rows += got
-            if why:
-                skipped[member] = why
+        for job, result in zip(todo, pool.map(_one, *zip(*[(f, m, L, args) for f, m, L in todo])) if todo else ()):
+            partial.add(job, result)  # written at once: an interrupted run resumes from here
             if bar is not None:
                 bar.update(1)
     if bar is not None:
         bar.close()
+    rows: list[dict] = []
+    skipped: dict[str, str] = {}
+    for job in jobs:
+        got, why = partial.done[partial.key(job)]
+        rows += got
+        if why:
+            skipped[job[1]] = why
     failed = ""
     if args.compare is not None:
         try:
@@ -151,11 +160,45 @@ def main(argv: list[str] | None = None) -> int:
                             "interval": "95% bootstrap over flights (1000 resamples); ratios: paired resampling"},
                    "rows": rows, "skipped": skipped}
         write_json(payload, args.json)
+        partial.remove()
         print(f"wrote {args.json}")
     if failed:
         print(f"error: {failed}", file=sys.stderr)
         return 1
     return 0
+
+
+class Partial:
+    """The members x sizes done so far, beside ``--json`` (``.NAME.partial``), rewritten atomically
+    after each: a rerun with the same settings skips them; other settings start afresh."""
+
+    def __init__(self, args: argparse.Namespace):
+        self.path = None if args.json is None else args.json.with_name(f".{args.json.name}.partial")
+        self.settings = {"flights": args.flights, "branches": args.branches, "noise_levels_m": args.noise_levels}
+        self.done: dict[str, tuple[list[dict], str]] = {}
+        if self.path is not None and self.path.is_file():
+            saved = json.loads(self.path.read_text())
+            if saved.get("settings") == self.settings:
+                self.done = {k: (v["rows"], v["why"]) for k, v in saved["done"].items()}
+            else:
+                print(f"note: {self.path} holds other settings ({saved.get('settings')}): starting afresh", file=sys.stderr)
+
+    @staticmethod
+    def key(job: tuple) -> str:
+        file, member, L = job
+        return f"{file or 'family'}|{member}|{L}"
+
+    def add(self, job: tuple, result: tuple[list[dict], str]) -> None:
+        self.done[self.key(job)] = result
+        if self.path is not None:
+            from covert_uav.outputs import write_json
+
+            write_json({"settings": self.settings,
+                        "done": {k: {"rows": rows, "why": why} for k, (rows, why) in self.done.items()}}, self.path)
+
+    def remove(self) -> None:
+        if self.path is not None and self.path.is_file():
+            self.path.unlink()
 
 
 class _Serial:

@@ -134,3 +134,36 @@ def test_the_env_swarms_draw_after_their_start_only_on_patrol(preset, fixed):
     a, b = UAVSwarm(config, centre, np.random.default_rng(3)), UAVSwarm(config, centre, np.random.default_rng(3))
     b._batch._rngs = [np.random.default_rng(99)]  # a fresh stream from here on
     assert np.array_equal(a.rollout(2000), b.rollout(2000)) == fixed
+
+
+def test_an_interrupted_run_resumes_from_its_partial_file_and_gives_the_same_rows(tmp_path, monkeypatch):
+    script = load_script("benchmarks/forecast_floor.py")
+    args = ["--members", "drift,transit", "--sizes", "2", "--flights", "2", "--branches", "2", "--noise-levels", "0",
+            "--no-progress"]
+    whole = tmp_path / "whole.json"
+    assert script.main([*args, "--json", str(whole)]) == 0
+    assert not (tmp_path / ".whole.json.partial").exists()  # removed once the file is written
+    out = tmp_path / "floor.json"
+    real, calls = script._one, []
+
+    def interrupted(behaviours, member, L, a):
+        calls.append(member)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(behaviours, member, L, a)
+
+    monkeypatch.setattr(script, "_one", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        script.main([*args, "--json", str(out)])
+    partial = tmp_path / ".floor.json.partial"
+    assert partial.is_file() and not out.exists()
+    assert list(json.loads(partial.read_text())["done"]) == ["family|drift|2"]
+    calls.clear()
+    assert script.main([*args, "--json", str(out)]) == 0
+    assert calls == ["transit"]  # drift was not flown again
+    assert json.loads(out.read_text())["rows"] == json.loads(whole.read_text())["rows"]
+    assert not partial.exists()
+    # other settings do not reuse a partial file
+    script.Partial(script.parse([*args, "--json", str(out)])).add(("x", "drift", 2), ([], ""))
+    fresh = script.Partial(script.parse([*args, "--branches", "3", "--json", str(out)]))
+    assert fresh.done == {}
