@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from covert_env.config import make_config
-from predictors.evaluation.family_sensed import family_fly, fly_flights
+import predictors
+from predictors.evaluation.family_sensed import evaluate_behaviour, family_fly, family_members, fly_flights
 from predictors.evaluation.forecast_floor import branch_futures, floor_mse, floor_rows
 from predictors.training.families import fly_controlled, start_state
 from tests.scripts import load_script
@@ -75,9 +76,15 @@ def test_a_random_family_member_has_a_floor_that_grows_with_the_horizon():
     assert per[0] >= 0 and per[79] > per[39] > per[19] > 0
 
 
+def test_the_env_presets_branch_through_their_own_steps():
+    # flocking draws nothing after its start: a zero floor; patrol draws waypoints: a floor, and a past
+    # shared bit for bit (branch_futures checks it against the flight on every branch)
+    assert (floor_mse(family_fly, "flocking", 3, flights=2, steps=160, branches=2, horizon=80) == 0).all()
+    per = floor_mse(family_fly, "patrol", 3, flights=2, steps=400, branches=3, horizon=80).mean(axis=0)
+    assert per[79] > per[19] >= 0 and per[79] > 0
+
+
 def test_behaviours_that_cannot_be_branched_are_refused_by_name():
-    with pytest.raises(ValueError, match="'flocking' is not flown through .*fly_controlled"):
-        floor_mse(family_fly, "flocking", 4, flights=1, steps=80, branches=1)
     with pytest.raises(ValueError, match="'own' is not flown"):
         floor_mse(not_controlled, "own", 2, flights=1, steps=80, branches=1)
     with pytest.raises(ValueError, match="'own_generator': a branch's row .* differs"):
@@ -105,12 +112,19 @@ def test_floor_rows_pair_the_floor_with_constant_turn_on_the_same_flights():
 def test_the_script_writes_rows_that_render_and_checks_its_comparison(tmp_path):
     script = load_script("benchmarks/forecast_floor.py")
     out = tmp_path / "floor.json"
-    args = ["--members", "drift,flocking", "--sizes", "2", "--flights", "2", "--branches", "2", "--noise-levels", "0,1",
+    args = ["--members", "drift", "--sizes", "2", "--flights", "2", "--branches", "2", "--noise-levels", "0,1",
             "--no-progress", "--json", str(out)]
     assert script.main(args) == 0
     payload = json.loads(out.read_text())
     assert [(r["member"], r["noise_m"]) for r in payload["rows"]] == [("drift", 0.0), ("drift", 1.0)]
-    assert "flocking" in payload["skipped"]
+    assert payload["skipped"] == {}
+    own = tmp_path / "own.py"  # a behaviours file whose flights cannot be branched: skipped, named
+    own.write_text("import numpy as np\nfrom types import SimpleNamespace\n"
+                   "MEMBERS = {'still': SimpleNamespace(coupled=False, constant_turn_exact=False)}\n"
+                   "def simulate_flight(member, L, steps, rng):\n"
+                   "    return np.zeros((steps, L, 3)) + rng.uniform(0.0, 1.0, (1, L, 3))\n")
+    assert script.main(["--behaviours", str(own), *args[2:-2], "--json", str(tmp_path / "own.json")]) == 0
+    assert "cannot be branched" in json.loads((tmp_path / "own.json").read_text())["skipped"]["still"]
     table = script.table(payload["rows"])
     assert "| drift | uncoupled | 2 |" in table and "floor / CT 1 m" in table
     # a comparison file of other flights is refused by name, the floors still written
@@ -167,3 +181,13 @@ def test_an_interrupted_run_resumes_from_its_partial_file_and_gives_the_same_row
     script.Partial(script.parse([*args, "--json", str(out)])).add(("x", "drift", 2), ([], ""))
     fresh = script.Partial(script.parse([*args, "--branches", "3", "--json", str(out)]))
     assert fresh.done == {}
+
+
+def test_a_preset_members_reference_is_bound_to_its_scenario_as_eval_family_binds_it():
+    info = dict(family_members(["flocking"])["flocking"])
+    wmax = info.pop("max_turn_rate_radps")
+    assert info["scenario"] == "flocking"
+    rows = floor_rows(family_fly, "flocking", 2, (0.0,), wmax, flights=2, steps=160, branches=1, info=info)
+    scored = evaluate_behaviour({"constant_turn": lambda: predictors.get("constant_turn")}, family_fly, "flocking", 2,
+                                (0.0,), wmax, flights=2, steps=160, info=info)
+    assert rows[0]["reference_m"] == scored[0]["rmse_m"] and "scenario" not in rows[0]

@@ -29,9 +29,11 @@ much; where it is far below, the gap is what the past does not tell, or what a f
 has not learned from it, and the floor alone cannot say which.
 
 A behaviour can be branched when it draws every random number from the ``rng`` it is
-given and flies through :func:`predictors.training.families.fly_controlled`: every
-family member but the two covert_env presets (``flocking``, ``patrol``), and every
-held-out model in ``benchmarks/heldout_swarms*.py``. Anything else is refused by name.
+given and flies once through :func:`predictors.training.families.fly_controlled` or
+:func:`covert_env.mobility.simulate_trajectory` (a swarm of the env's own, stepped one step
+at a time): every family member (the two covert_env presets, ``flocking`` and ``patrol``,
+included) and every held-out model in ``benchmarks/heldout_swarms*.py``. Anything else is
+refused by name.
 """
 
 from __future__ import annotations
@@ -70,29 +72,31 @@ class _Done(Exception):
 
 
 @contextmanager
-def _branching(fly: Fly, on_fly: Callable) -> Iterator[list[int]]:
-    """While open, ``fly_controlled`` (in the families module and in ``fly``'s own module) runs
-    ``on_fly(fly_controlled, cfg, state, steps, control)`` instead; yields the list of the calls' step counts."""
+def _branching(fly: Fly, hooks: dict[str, Callable]) -> Iterator[dict[str, int]]:
+    """While open, each flight function named in ``hooks`` (``fly_controlled`` and
+    ``simulate_trajectory``, in the families module and in ``fly``'s own module) runs
+    ``hooks[name](original, *args)`` instead; yields the number of calls of each."""
     from predictors.training import families
 
-    original = families.fly_controlled
-    calls: list[int] = []
-
-    def patched(cfg, state, steps, control):
-        calls.append(steps)
-        return on_fly(original, cfg, state, steps, control)
-
-    spaces = [families.__dict__]
+    calls = {name: 0 for name in hooks}
+    saved: list[tuple[dict, str, Any]] = []
     own = getattr(fly, "__globals__", None)
-    if own is not None and own is not families.__dict__ and own.get("fly_controlled") is original:
-        spaces.append(own)
-    for space in spaces:
-        space["fly_controlled"] = patched
+    for name, hook in hooks.items():
+        original = families.__dict__[name]
+
+        def patched(*args, name=name, hook=hook, original=original):
+            calls[name] += 1
+            return hook(original, *args)
+
+        for space in [families.__dict__] + ([own] if own is not None and own is not families.__dict__ else []):
+            if space.get(name) is original:
+                saved.append((space, name, original))
+                space[name] = patched
     try:
         yield calls
     finally:
-        for space in spaces:
-            space["fly_controlled"] = original
+        for space, name, original in saved:
+            space[name] = original
 
 
 def branch_futures(fly: Fly, member: str, num_uavs: int, length: int, flight_seed: Any, row: int, horizon: int,
@@ -110,30 +114,53 @@ def branch_futures(fly: Fly, member: str, num_uavs: int, length: int, flight_see
     for b in range(branches):
         rng = _SwitchingGenerator(np.random.default_rng(flight_seed), np.random.default_rng([*branch_seed, b]))
 
-        def on_fly(original, cfg, state, steps, control, b=b, rng=rng):
+        def at(j: int, x: np.ndarray, y: np.ndarray, b=b, rng=rng) -> None:
+            """The flight's row ``row + j`` is (x, y) as the next turn is computed."""
+            if j == -1:  # this call's turn first moves row + 1
+                rng.switch()
+            if 0 <= j <= horizon:
+                out[b, j, :, 0], out[b, j, :, 1] = x, y
+                if j == horizon:
+                    raise _Done
+
+        def on_fly(original, cfg, state, steps, control, b=b):
             first = steps - length  # the iteration of row 0 (after the behaviour's warm-up)
             out[b, :, :, 2] = cfg.uav.uav_altitude_m
 
             def switching(state, t):
-                j = t - first - row
-                if j == -1:  # this call's turn first moves row + 1
-                    rng.switch()
-                if 0 <= j <= horizon:  # fly_controlled's row t is the state as this call sees it
-                    out[b, j, :, 0], out[b, j, :, 1] = state.x, state.y
-                    if j == horizon:
-                        raise _Done
+                at(t - first - row, state.x, state.y)  # fly_controlled's row t is the state this call sees
                 return control(state, t)
 
             return original(cfg, state, steps, switching)
 
-        with _branching(fly, on_fly) as calls:
+        def on_trajectory(original, config, num_steps, generator, centre_xy=None, b=b):
+            from covert_env import mobility
+
+            first, done, step = num_steps - length, [0], mobility.SwarmBatch.step
+            out[b, :, :, 2] = config.uav.uav_altitude_m
+
+            def stepping(batch, idx=slice(None)):
+                if batch._closed_form:
+                    raise ValueError(f"behaviour {member!r} is flown in closed form between steps: its futures cannot be branched")
+                done[0] += 1
+                at(done[0] - 1 - first - row, batch.x[0], batch.y[0])  # the state before step c is row c
+                return step(batch, idx)
+
+            mobility.SwarmBatch.step = stepping
+            try:
+                return original(config, num_steps, generator, centre_xy)
+            finally:
+                mobility.SwarmBatch.step = step
+
+        finished = False
+        with _branching(fly, {"fly_controlled": on_fly, "simulate_trajectory": on_trajectory}) as calls:
             try:
                 fly(member, num_uavs, length, rng)
             except _Done:
-                pass
-        if len(calls) != 1:
-            raise ValueError(f"behaviour {member!r} is not flown through predictors.training.families.fly_controlled "
-                             f"(called {len(calls)} times, once needed): its futures cannot be branched")
+                finished = True
+        if sum(calls.values()) != 1 or not finished:
+            raise ValueError(f"behaviour {member!r} is not flown once through predictors.training.families.fly_controlled "
+                             f"or covert_env.mobility.simulate_trajectory (calls: {calls}): its futures cannot be branched")
         if truth is not None and not np.array_equal(out[b, 0], truth[row]):
             raise ValueError(f"behaviour {member!r}: a branch's row {row} differs from the flight's: its draws do not "
                              f"all come from the rng it is given, so its futures cannot be branched")
@@ -161,6 +188,7 @@ def floor_mse(fly: Fly, member: str, num_uavs: int, flights: int = 20, steps: in
             futures = branch_futures(fly, member, num_uavs, length, [seed, code, num_uavs, f], k, horizon, branches,
                                      [BRANCH_SEED, seed, code, num_uavs, f, i], truth[f])
             draws = np.concatenate([truth[f, None, k + 1 : k + 1 + horizon], futures[:, 1:]])  # (branches + 1, horizon, L, 3)
+            draws = draws - draws[0]  # the same variance, exactly zero where every future is the truth's
             per[f] += draws.var(axis=0, ddof=1).sum(axis=-1).mean(axis=-1)
     return per / len(instants)
 
@@ -179,13 +207,15 @@ def floor_rows(fly: Fly, member: str, num_uavs: int, noise_levels, max_turn_rate
     truth = fly_flights(fly, member, num_uavs, flights, s.track_length - 1 + steps + s.prediction_horizon, seed)
     floor = floor_mse(fly, member, num_uavs, flights, steps, branches, seed, cfg, max(horizons), truth)
     picks = np.random.default_rng([seed, 17]).integers(0, flights, size=(resamples, flights))  # as evaluate_behaviour
+    scenario = (info or {}).get("scenario")  # a covert_env preset's member: its scenario binds the reference
     rows = []
     for noise_m in noise_levels:
         run = sensed_runs({REFERENCE: predictors.get(REFERENCE)}, fly, member, num_uavs, noise_m, max_turn_rate_radps,
-                          flights, steps, seed, cfg, None, 0.0, truth)[REFERENCE]
+                          flights, steps, seed, cfg, scenario, 0.0, truth)[REFERENCE]
         ref = (run.errors ** 2).mean(axis=(1, 3))  # (F, horizon)
         row = {"member": member, "num_uavs": num_uavs, "noise_m": float(noise_m), "flights": flights,
-               "branches": branches, **(info or {}), "floor_m": {}, "floor_ci95_m": {}, "reference_m": {},
+               "branches": branches, **{k: v for k, v in (info or {}).items() if k != "scenario"},
+               "floor_m": {}, "floor_ci95_m": {}, "reference_m": {},
                "floor_ratio": {}, "floor_ratio_ci95": {}}
         for h in horizons:
             col, rc = floor[:, h - 1], ref[:, h - 1]
