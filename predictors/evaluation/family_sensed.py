@@ -78,6 +78,20 @@ def _ratio_interval(per: np.ndarray, ref: np.ndarray, picks: np.ndarray) -> list
     return [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]
 
 
+def flight_picks(seed: int, flights: int, resamples: int) -> np.ndarray:
+    """The (resamples, flights) resampled flights every row of one behaviour and size is bootstrapped over."""
+    return np.random.default_rng([seed, 17]).integers(0, flights, size=(resamples, flights))
+
+
+def horizon_summary(per: np.ndarray, ref: np.ndarray, picks: np.ndarray) -> tuple[float, list[float], float | None, list[float] | None]:
+    """Per-flight mean squares ``per`` and the reference's ``ref`` (F,) at one horizon: the RMSE, its
+    bootstrap 95% interval over ``picks``, the ratio to the reference's RMSE and its paired interval."""
+    boot = np.sqrt(per[picks].mean(1))
+    ratio = float(np.sqrt(per.mean() / ref.mean())) if ref.mean() > 1e-12 else None
+    return (float(np.sqrt(per.mean())), [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))],
+            ratio, _ratio_interval(per, ref, picks))
+
+
 def sensed_runs(predictors_by_name: dict[str, Any], fly: Fly, member: str, num_uavs: int, noise_m: float,
                 max_turn_rate_radps: float, flights: int = 20, steps: int = 800, seed: int = 0, config=None,
                 scenario: str | None = None, dropout: float = 0.0, truth: np.ndarray | None = None) -> dict[str, Any]:
@@ -109,7 +123,7 @@ def evaluate_behaviour(factories: dict[str, Callable[[], Any]], fly: Fly, member
     s = cfg.sensing
     truth = fly_flights(fly, member, num_uavs, flights, s.track_length - 1 + steps + s.prediction_horizon, seed)
     scenario = (info or {}).get("scenario")
-    picks = np.random.default_rng([seed, 17]).integers(0, flights, size=(resamples, flights))
+    picks = flight_picks(seed, flights, resamples)
     rows = []
     for noise_m in noise_levels:
         runs = sensed_runs({name: make() for name, make in factories.items()}, fly, member, num_uavs, noise_m,
@@ -122,12 +136,9 @@ def evaluate_behaviour(factories: dict[str, Callable[[], Any]], fly: Fly, member
                    **{k: v for k, v in (info or {}).items() if k != "scenario"},
                    "rmse_m": {}, "ci95_m": {}, "ratio": {}, "ratio_ci95": {}}
             for h in horizons:
-                col, rc = per[:, h - 1], ref[:, h - 1]
-                boot = np.sqrt(col[picks].mean(1))
-                row["rmse_m"][str(h)] = float(np.sqrt(col.mean()))
-                row["ci95_m"][str(h)] = [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]
-                row["ratio"][str(h)] = float(np.sqrt(col.mean() / rc.mean())) if rc.mean() > 1e-12 else None
-                row["ratio_ci95"][str(h)] = _ratio_interval(col, rc, picks)
+                k = str(h)
+                row["rmse_m"][k], row["ci95_m"][k], row["ratio"][k], row["ratio_ci95"][k] = horizon_summary(
+                    per[:, h - 1], ref[:, h - 1], picks)
             rows.append(row)
     return rows
 

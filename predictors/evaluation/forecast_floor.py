@@ -47,7 +47,7 @@ import numpy as np
 from covert_env.config import make_config
 from covert_env.validation import check_integer
 
-from predictors.evaluation.family_sensed import HORIZONS, REFERENCE, Fly, _ratio_interval, fly_flights, sensed_runs
+from predictors.evaluation.family_sensed import HORIZONS, REFERENCE, Fly, flight_picks, fly_flights, horizon_summary, sensed_runs
 
 #: first word of the branches' seeds, so no branch shares a stream with a flight or with the sensing noise
 BRANCH_SEED = 70_417
@@ -206,7 +206,7 @@ def floor_rows(fly: Fly, member: str, num_uavs: int, noise_levels, max_turn_rate
     s = cfg.sensing
     truth = fly_flights(fly, member, num_uavs, flights, s.track_length - 1 + steps + s.prediction_horizon, seed)
     floor = floor_mse(fly, member, num_uavs, flights, steps, branches, seed, cfg, max(horizons), truth)
-    picks = np.random.default_rng([seed, 17]).integers(0, flights, size=(resamples, flights))  # as evaluate_behaviour
+    picks = flight_picks(seed, flights, resamples)  # the flights' resamples of eval-family's rows
     scenario = (info or {}).get("scenario")  # a covert_env preset's member: its scenario binds the reference
     rows = []
     for noise_m in noise_levels:
@@ -218,12 +218,9 @@ def floor_rows(fly: Fly, member: str, num_uavs: int, noise_levels, max_turn_rate
                "floor_m": {}, "floor_ci95_m": {}, "reference_m": {},
                "floor_ratio": {}, "floor_ratio_ci95": {}}
         for h in horizons:
-            col, rc = floor[:, h - 1], ref[:, h - 1]
-            boot = np.sqrt(col[picks].mean(1))
-            row["floor_m"][str(h)] = float(np.sqrt(col.mean()))
-            row["floor_ci95_m"][str(h)] = [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]
-            row["reference_m"][str(h)] = float(np.sqrt(rc.mean()))
-            row["floor_ratio"][str(h)] = float(np.sqrt(col.mean() / rc.mean())) if rc.mean() > 1e-12 else None
-            row["floor_ratio_ci95"][str(h)] = _ratio_interval(col, rc, picks)
+            k = str(h)
+            row["floor_m"][k], row["floor_ci95_m"][k], row["floor_ratio"][k], row["floor_ratio_ci95"][k] = horizon_summary(
+                floor[:, h - 1], ref[:, h - 1], picks)
+            row["reference_m"][k] = float(np.sqrt(ref[:, h - 1].mean()))
         rows.append(row)
     return rows
