@@ -10,11 +10,15 @@ the floor's ratio to it: the smallest ratio to constant turn any forecaster coul
 on average. ``--compare`` adds the ratios of an ``eval-family`` JSON of the same flights
 (checked: its constant-turn errors must be these). With ``--json`` every member and size is
 saved as it finishes (``.NAME.partial`` beside the file, rewritten atomically), so an interrupted
-run given the same command resumes where it stopped::
+run given the same command resumes where it stopped. The floors depend on the flights only, so
+after a forecaster changes, ``--refresh FLOOR.json --compare NEW.json ...`` puts the new ratios
+beside a stored floor table without branching a flight again (the same checks, the file rewritten)::
 
     python benchmarks/forecast_floor.py --behaviours benchmarks/heldout_swarms_3.py \\
         --compare docs/results/heldout3_sensed.json --json /tmp/forecast_floor3.json
     python benchmarks/forecast_floor.py --members circles,flock --sizes 4 --flights 4   # a quick look
+    python benchmarks/forecast_floor.py --refresh docs/results/forecast_floor_family.json \
+        --compare docs/results/family_sensed.json
 """
 
 from __future__ import annotations
@@ -52,6 +56,9 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--branches", type=int, default=8, help="fresh futures per sensing instant")
     p.add_argument("--compare", type=Path, action="append", default=None,
                    help="an eval-family JSON of the same flights: its ratios beside the floor's (repeatable, any order)")
+    p.add_argument("--refresh", type=Path, default=None,
+                   help="a floor JSON this script wrote: replace its rows' compared ratios by those of --compare "
+                        "and rewrite it (or write --json), branching nothing")
     p.add_argument("--workers", type=int, default=1, help="processes over members and sizes (the results do not depend on it)")
     p.add_argument("--json", type=Path, default=None, help="write the rows to this JSON file")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar (it goes to stderr)")
@@ -66,7 +73,35 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--sizes and --noise-levels must be comma lists of numbers ({err})")
     if not args.sizes or min(args.sizes) < 1 or not args.noise_levels or min(args.noise_levels) < 0:
         p.error(f"--sizes must be positive and --noise-levels non-negative, got {args.sizes} and {args.noise_levels}")
+    if args.refresh is not None and not args.compare:
+        p.error("--refresh needs at least one --compare file (the ratios to put beside the stored floors)")
+    if args.refresh is not None and not args.refresh.is_file():
+        p.error(f"--refresh: no such file {str(args.refresh)!r}")
     return args
+
+
+def refresh(args: argparse.Namespace) -> int:
+    """Replace the compared ratios of a stored floor JSON by those of the --compare files."""
+    from covert_uav.outputs import write_json
+
+    payload = json.loads(args.refresh.read_text())
+    if not isinstance(payload, dict) or "rows" not in payload or "meta" not in payload:
+        raise SystemExit(f"--refresh: {args.refresh} is not a floor table this script wrote (no meta and rows)")
+    rows = payload["rows"]
+    for row in rows:
+        row.pop("compared", None)
+    try:
+        for path in args.compare:
+            attach(rows, json.loads(path.read_text()))
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 1
+    payload["meta"]["compare"] = [str(c) for c in args.compare]
+    print(table(rows))
+    out = args.json or args.refresh
+    write_json(payload, out)
+    print(f"wrote {out}")
+    return 0
 
 
 def _one(behaviours: Path | None, member: str, L: int, args: argparse.Namespace) -> tuple[list[dict], str]:
@@ -106,6 +141,8 @@ def attach(rows: list[dict], compare: dict[str, Any]) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
+    if args.refresh is not None:
+        return refresh(args)
     from covert_uav.cmd_train_gkae import _behaviours
 
     files = args.behaviours or [None]

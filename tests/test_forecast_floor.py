@@ -136,6 +136,29 @@ def test_the_script_writes_rows_that_render_and_checks_its_comparison(tmp_path):
     assert out.is_file()
     with pytest.raises(ValueError, match="scored 20 flights"):
         script.attach(payload["rows"], {**other, "meta": {"flights": 20}})
+    # --refresh: new ratios beside the stored floors, nothing branched again, the old ratios gone
+    stored = json.loads(out.read_text())
+
+    def compare_file(name: str, ratio: float) -> str:
+        rows = []
+        for r in stored["rows"]:
+            key = {"member": r["member"], "num_uavs": r["num_uavs"], "noise_m": r["noise_m"]}
+            rows += [{**key, "predictor": "constant_turn", "rmse_m": {"80": r["reference_m"]["80"]}},
+                     {**key, "predictor": "gkae", "ratio": {"80": ratio}, "ratio_ci95": {"80": [ratio - 0.1, ratio + 0.1]}}]
+        (tmp_path / name).write_text(json.dumps({"meta": {"flights": 2}, "rows": rows}))
+        return str(tmp_path / name)
+
+    assert script.main(["--refresh", str(out), "--compare", compare_file("a.json", 0.5), "--no-progress"]) == 0
+    first = json.loads(out.read_text())
+    assert [r["compared"] for r in first["rows"]] == [{"gkae": {"ratio": 0.5, "ratio_ci95": [0.4, 0.6]}}] * 2
+    assert [r["floor_m"] for r in first["rows"]] == [r["floor_m"] for r in stored["rows"]]
+    assert script.main(["--refresh", str(out), "--compare", compare_file("b.json", 0.7), "--no-progress"]) == 0
+    assert {r["compared"]["gkae"]["ratio"] for r in json.loads(out.read_text())["rows"]} == {0.7}
+    before = out.read_bytes()
+    assert script.main(["--refresh", str(out), "--compare", str(tmp_path / "other.json"), "--no-progress"]) == 1
+    assert out.read_bytes() == before  # a refused comparison leaves the stored table as it was
+    with pytest.raises(SystemExit):
+        script.main(["--refresh", str(out)])  # nothing to compare with
 
 
 @pytest.mark.parametrize("preset, fixed", [("hard", True), ("hard_flocking", True), ("patrol", False)])

@@ -108,6 +108,28 @@ def forecast_control_table(payload: dict[str, Any]) -> str:
 
 
 
+def horizon_gain_table(payload: dict[str, Any]) -> str:
+    """``python -m predictors.training.horizon_gain --json``: the fitted gains at a few steps, and per
+    family member and swarm size of the validation flights the RMSE at 80 steps without and with them."""
+    gain = payload["gain"]
+    steps = [k for k in (1, 10, 20, 40, 80, 120, 160, 200) if k <= len(gain)]
+    key = next(k for k in payload if k.startswith("validation_at_"))
+    at = key.removeprefix("validation_at_")
+    body = []
+    for name, r in payload[key].items():
+        member, L = name.split("/")
+        ratio = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
+        body.append([member, _kind(r), L, ratio(r["ratio"]), ratio(r["ratio_with_gain"]), f"{r['rmse_m']:.2f}",
+                     f"{r['rmse_m_with_gain']:.2f}"])
+    fit = payload["fit"]
+    line = "Gain h_k at step " + ", ".join(f"{k}: {gain[k - 1]:.2f}" for k in steps) + f" (the last held past step {len(gain)})."
+    note = (f"{line} Validation: {fit['validation_flights']} flights of {fit['flight_steps']} steps per member and swarm size "
+            f"(seeds of their own, not the fit's), windows of {fit['track_length']} positions every {fit['stride']} steps, "
+            f"clean tracks; RMSE (m, 3-D) at step {at} of the model without the gains and with them, and over constant "
+            f"turn's on the same windows (-: constant turn exact there, metres only).")
+    return _markdown(["member", "kind", "L", f"/ CT at {at}, without", "with", "RMSE (m), without", "with"], body) + "\n\n" + note
+
+
 def predictor_speed_table(payload: dict[str, Any]) -> str:
     """``python benchmarks/predictor_speed.py --json``: CPU time of one forecast, batched throughput
     in forecasts per CPU-second, and that throughput over constant turn's in the same run."""
@@ -135,6 +157,8 @@ HELDOUT_SENSED = "constant_turn,gkae+tracker,kae+tracker,gkae"
 HELDOUT_SENSED_CV = HELDOUT_SENSED + ",constant_velocity+tracker"
 #: this module's tables in :data:`tools.readme_tables.SOURCES` form
 FORECAST_SOURCES = {
+    "horizon_gain": ("horizon_gain_fit.json", horizon_gain_table,
+                     ("predictors/training/horizon_gain.py", "--model", "gkae", "--out", "outputs/models/horizon/gkae.pt", "--quiet")),
     "predictor_speed": ("predictor_speed.json", predictor_speed_table, ("benchmarks/predictor_speed.py", "--sense", "16")),
     **{f"family_sensed_{level:g}": ("family_sensed.json", lambda p, level=level: family_sensed_table(p, level),
                                     ("eval-family", "--noise-levels", "0,1,5", "--predictors", FAMILY_SENSED))

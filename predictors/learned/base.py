@@ -124,6 +124,25 @@ def tracked_violations(start: np.ndarray, forecast: np.ndarray, position_std_m: 
     return (off > reach * (1.0 + 1e-9)).any(axis=1), flight
 
 
+def checked_horizon_gain(gain: Any) -> np.ndarray:
+    """A model's per-step correction multipliers (:attr:`LearnedPredictor.horizon_gain`): a 1-D array
+    of finite values in [0, 10], at least one step."""
+    arr = np.asarray(gain, dtype=float)
+    if arr.ndim != 1 or not len(arr) or not np.isfinite(arr).all() or (arr < 0).any() or (arr > 10).any():
+        raise ValueError(f"horizon_gain must be a 1-D list of finite values in [0, 10], one per horizon step, "
+                         f"got shape {arr.shape} with values in [{np.nanmin(arr) if arr.size else 'none'}, "
+                         f"{np.nanmax(arr) if arr.size else 'none'}]")
+    return arr
+
+
+def horizon_gains(gain: np.ndarray, horizon: int) -> np.ndarray:
+    """The multipliers of steps 1..horizon, float32: ``gain``'s, the last one held past its end."""
+    out = np.full(horizon, gain[-1], dtype=np.float32)
+    k = min(horizon, len(gain))
+    out[:k] = gain[:k]
+    return out
+
+
 def config_state_features(config: Any) -> int:
     return int(getattr(config, "state_features", 0))
 
@@ -162,6 +181,11 @@ class LearnedPredictor(Predictor):
     #: line by the tracker's track consistency (:mod:`predictors.learned.consistency_blend`; stored in
     #: the model file's info); None: the learned forecast
     consistency_blend: ConsistencyBlend | None = None
+    #: per horizon step k, a multiplier h_k on the (gated) correction: the forecast is constant turn
+    #: + h_k g correction, so that a network that shrinks its long-horizon corrections is scaled back
+    #: (:mod:`predictors.training.horizon_gain`, fitted on the family's clean flights for a clean-track
+    #: model; stored in the model file's info; past its last step the last gain holds); None: h = 1
+    horizon_gain: np.ndarray | None = None
 
     def __init__(self, net: CorrectionNet | None = None, info: dict[str, Any] | None = None):
         """``net=None``: an untrained default network (weights from seed 0)."""
@@ -180,6 +204,8 @@ class LearnedPredictor(Predictor):
                 self.broad_blend_aligned = np.asarray(blend["aligned_gain"], dtype=float)
                 self.broad_alignment = float(blend["alignment"])
         self.consistency_blend = ConsistencyBlend.from_info(self.info.get("consistency_blend"))
+        if self.info.get("horizon_gain") is not None:
+            self.horizon_gain = checked_horizon_gain(self.info["horizon_gain"]["gain"])
         self._tracker_input = TrackerInput(with_state=bool(getattr(net.config, "state_features", 0)))
 
     @classmethod
@@ -269,6 +295,7 @@ class LearnedPredictor(Predictor):
         out = np.empty((len(tracks), horizon, tracks.shape[2], 3))
         with np.errstate(all="ignore"):  # non-finite tracks are refused below
             gate = None if self.gate is None else self.gate(tracks, state, history)[:, None, :, None]  # one call per batch
+        steps = None if self.horizon_gain is None else horizon_gains(self.horizon_gain, horizon)[None, :, None, None]
         for i in range(0, len(tracks), CHUNK):
             part = tracks[i : i + CHUNK]
             extra = None if state is None else state[i : i + CHUNK]
@@ -282,6 +309,11 @@ class LearnedPredictor(Predictor):
                         if not corr.flags.writeable:
                             corr = corr.copy()
                         corr *= gate[i : i + CHUNK]
+                    if steps is not None:
+                        corr = np.asarray(corr)
+                        if not corr.flags.writeable:
+                            corr = corr.copy()
+                        corr *= steps
                     corrected_forecast(part, corr, self.config.residual_scale_m, out=out[i : i + CHUNK])
             if bad or not np.isfinite(out[i : i + CHUNK]).all():
                 raise ValueError(
