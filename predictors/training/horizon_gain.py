@@ -2,8 +2,8 @@
 
 A network trained with a squared loss over its whole horizon, and gated by a gate fitted on
 that loss, keeps one compromise scale for its correction: on the family's clean flights the
-shipped GKAE's correction turns out too strong over the first steps and too timid at the long
-ones. The horizon gain is one multiplier per horizon step on the (gated) correction, so the
+shipped GKAE's correction turns out too strong over the first steps, too timid towards the end of
+its training horizon and less useful past it, where its roll-out drifts. The horizon gain is one multiplier per horizon step on the (gated) correction, so the
 forecast is
 
     m + h_k (l - m)
@@ -20,7 +20,7 @@ smoothed over ``smooth`` steps and clipped to ``GAIN_RANGE``. The same is comput
 set of flights (``validation_flights``, the seed ``seed + 1``) to report, per group, the RMSE at
 step 80 over constant turn's with and without the gains.
 
-Run (one process, about a minute for 80 steps)::
+Run (one process, some minutes)::
 
     python -m predictors.training.horizon_gain --model gkae --out outputs/models/horizon/gkae.pt
 
