@@ -304,16 +304,14 @@ class LearnedPredictor(Predictor):
                 bad = [k for k, v in feats.items() if not np.isfinite(v).all()]
                 if not bad:
                     corr = self.net.forecast(feats, horizon)
-                    if gate is not None:  # in place: the net's layout (often a transposed view) is kept
+                    if gate is not None or steps is not None:  # in place: the net's layout (often a transposed view) is kept
                         corr = np.asarray(corr)
                         if not corr.flags.writeable:
                             corr = corr.copy()
-                        corr *= gate[i : i + CHUNK]
-                    if steps is not None:
-                        corr = np.asarray(corr)
-                        if not corr.flags.writeable:
-                            corr = corr.copy()
-                        corr *= steps
+                        if gate is not None:
+                            corr *= gate[i : i + CHUNK]
+                        if steps is not None:
+                            corr *= steps
                     corrected_forecast(part, corr, self.config.residual_scale_m, out=out[i : i + CHUNK])
             if bad or not np.isfinite(out[i : i + CHUNK]).all():
                 raise ValueError(

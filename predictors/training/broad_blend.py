@@ -144,9 +144,16 @@ def fit_gains(groups: dict[tuple, dict[str, np.ndarray]], weights: dict[tuple, f
         num, den = num + w * s["num"], den + w * s["den"]
     g = np.where(np.asarray(den) > 0, np.asarray(num) / np.maximum(den, 1e-300), 0.0)
     if smooth > 1 and np.ndim(g):
-        pad = np.pad(g, (smooth // 2, smooth - 1 - smooth // 2), mode="edge")
-        g = np.convolve(pad, np.ones(smooth) / smooth, mode="valid")
+        g = smoothed(g, smooth)
     return np.clip(g, 0.0, 1.0)
+
+
+def smoothed(x: np.ndarray, width: int) -> np.ndarray:
+    """A centred moving mean of a 1-D ``x`` over ``width`` steps, the ends padded with their own values."""
+    if width <= 1:
+        return x.copy()
+    pad = np.pad(x, (width // 2, width - 1 - width // 2), mode="edge")
+    return np.convolve(pad, np.ones(width) / width, mode="valid")
 
 
 def relative_error(s: dict[str, np.ndarray], g: np.ndarray) -> np.ndarray:

@@ -48,6 +48,7 @@ from covert_env.config import make_config
 from covert_env.validation import check_integer, check_real
 from predictors.learned.consistency_blend import (CT_GAIN_RANGE, CV_GAIN_RANGE, ConsistencyBlend, gain_group,
                                                   nearest_distance, num_groups)
+from predictors.training.broad_blend import smoothed
 
 
 @dataclass(frozen=True)
@@ -172,10 +173,7 @@ def solve_gains(groups: list[dict], weights: list[float], edges: np.ndarray, smo
     A += 1e-9 * np.eye(2) * np.maximum(np.trace(A, axis1=-2, axis2=-1), 1.0)[..., None, None]
     x = np.linalg.solve(A, b[..., None])[..., 0]  # (bins, K, 2)
     if smooth > 1:
-        pad = np.pad(x, ((0, 0), (smooth // 2, smooth - 1 - smooth // 2), (0, 0)), mode="edge")
-        kernel = np.ones(smooth) / smooth
-        x = np.stack([[np.convolve(pad[i, :, j], kernel, mode="valid") for j in range(2)] for i in range(len(pad))], 1)
-        x = np.moveaxis(x, 0, -1)
+        x = np.apply_along_axis(smoothed, 1, x, smooth)  # along the horizon, per bin and gain
     return np.clip(x[..., 0], *CT_GAIN_RANGE), np.clip(x[..., 1], *CV_GAIN_RANGE)
 
 

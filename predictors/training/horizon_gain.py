@@ -41,6 +41,7 @@ from typing import Any, Callable
 import numpy as np
 
 from covert_env.validation import check_integer, check_real
+from predictors.training.broad_blend import smoothed
 from predictors.training.families import MEMBERS, simulate_flight
 from predictors.training.windows import cut_windows
 
@@ -85,12 +86,12 @@ def group_sums(model, member: str, L: int, fit: HorizonGainFit, seed: int, fligh
                gain: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Per horizon step, means over one group's windows and UAVs of <d, e>, <d, d> and <e, e>, with
     d = l - b the model's correction without gains (l its forecast, b its base: the forecast with every
-    gain 0) and e = y - b (y the truth); and the squared errors of the model with ``gain`` (``ll``)
-    and of constant turn (``cc``)."""
+    gain 0) and e = y - b (y the truth); and the squared errors of the model without gains (``l0``),
+    with ``gain`` (``ll``, the same without one) and of constant turn (``cc``)."""
     from predictors.classical.constant_turn import ConstantTurn
 
     reference = ConstantTurn()
-    sums = {key: np.zeros(fit.horizon) for key in ("de", "dd", "ee", "ll", "cc")}
+    sums = {key: np.zeros(fit.horizon) for key in ("de", "dd", "ee", "l0", "ll", "cc")}
     count = 0
     index = sorted(MEMBERS).index(member)
     kept = model.horizon_gain
@@ -108,20 +109,13 @@ def group_sums(model, member: str, L: int, fit: HorizonGainFit, seed: int, fligh
             sums["de"] += (d * e).sum(-1).sum((0, 2))
             sums["dd"] += (d * d).sum(-1).sum((0, 2))
             sums["ee"] += (e * e).sum(-1).sum((0, 2))
+            sums["l0"] += ((learned - futures) ** 2).sum(-1).sum((0, 2))
             sums["ll"] += ((gained - futures) ** 2).sum(-1).sum((0, 2))
             sums["cc"] += ((reference.predict_batch(tracks, fit.horizon) - futures) ** 2).sum(-1).sum((0, 2))
             count += tracks.shape[0] * tracks.shape[2]
     finally:
         model.horizon_gain = kept
     return {key: v / count for key, v in sums.items()}
-
-
-def smoothed(x: np.ndarray, width: int) -> np.ndarray:
-    """A centred moving mean over ``width`` steps, the ends padded with their own values."""
-    if width <= 1:
-        return x.copy()
-    pad = np.pad(x, (width // 2, width - 1 - width // 2), mode="edge")
-    return np.convolve(pad, np.ones(width) / width, mode="valid")
 
 
 def solve(groups: list[dict[str, np.ndarray]], weights: list[float], fit: HorizonGainFit) -> np.ndarray:
@@ -135,9 +129,10 @@ def solve(groups: list[dict[str, np.ndarray]], weights: list[float], fit: Horizo
     return np.clip(smoothed(raw, fit.smooth), *GAIN_RANGE)
 
 
-def rmse_ratio(g: dict[str, np.ndarray], k: int) -> float | None:
-    """The model's RMSE at step k + 1 over constant turn's (None where constant turn is exact)."""
-    return None if g["cc"][k] <= 1e-12 else float(np.sqrt(g["ll"][k] / g["cc"][k]))
+def rmse_ratio(g: dict[str, np.ndarray], k: int, key: str = "ll") -> float | None:
+    """The model's RMSE at step k + 1 (``key``: ``l0`` without gains, ``ll`` with them) over constant
+    turn's (None where constant turn is exact)."""
+    return None if g["cc"][k] <= 1e-12 else float(np.sqrt(g[key][k] / g["cc"][k]))
 
 
 def fit_gain(model, fit: HorizonGainFit = HorizonGainFit(), members: list[str] | None = None,
@@ -163,11 +158,10 @@ def fit_gain(model, fit: HorizonGainFit = HorizonGainFit(), members: list[str] |
     k = min(80, fit.horizon) - 1
     table = {}
     for member, L in keys if fit.validation_flights else []:
-        before = group_sums(model, member, L, fit, fit.seed + 1, fit.validation_flights)
-        after = group_sums(model, member, L, fit, fit.seed + 1, fit.validation_flights, gain)
+        g = group_sums(model, member, L, fit, fit.seed + 1, fit.validation_flights, gain)
         table[f"{member}/{L}"] = {"coupled": MEMBERS[member].coupled, "constant_turn_exact": MEMBERS[member].constant_turn_exact,
-                                  "ratio": rmse_ratio(before, k), "ratio_with_gain": rmse_ratio(after, k),
-                                  "rmse_m": float(np.sqrt(before["ll"][k])), "rmse_m_with_gain": float(np.sqrt(after["ll"][k]))}
+                                  "ratio": rmse_ratio(g, k, "l0"), "ratio_with_gain": rmse_ratio(g, k),
+                                  "rmse_m": float(np.sqrt(g["l0"][k])), "rmse_m_with_gain": float(np.sqrt(g["ll"][k]))}
         if progress:
             progress(f"validation {member}/{L}")
     return gain, {"fit": dataclasses.asdict(fit), "members": names, f"validation_at_{k + 1}": table}
