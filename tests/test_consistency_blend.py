@@ -19,7 +19,8 @@ from covert_env.config import make_config
 from predictors.learned.consistency_blend import ConsistencyBlend, nearest_distance
 from predictors.tracking.compiled import available, new_tracker
 from predictors.tracking.tracker import Tracker, TrackerConfig
-from predictors.training.consistency_blend import ConsistencyFit, main, relative_mse, solve_gains
+from predictors.training.consistency_blend import (ConsistencyFit, kept_parts, main, relative_mse, solve_gains,
+                                                  solve_kept_gain)
 from predictors.training.families import simulate_flight
 from predictors.training.tracked_data import sense_flight
 
@@ -244,7 +245,44 @@ def test_the_fit_writes_a_model_file_that_loads_with_its_blend(tmp_path, capsys)
     assert "MSE / constant turn at 80" in capsys.readouterr().out
 
 
+def test_the_kept_horizon_gain_recovers_a_planted_gain_per_step_and_is_clipped():
+    rng = np.random.default_rng(1)
+    planted = np.array([-0.6, 0.2, 0.7])  # one gain per step k, the same in every bin
+    groups = []
+    for _ in range(3):
+        D = rng.normal(0, 5, (200, 3, 3, 2))
+        D[..., 1] = 0.0  # no straight-line term: the truth is l + a_k (m - l)
+        r = D[..., 0] * planted[None, :, None]
+        groups.append({"c": rng.uniform(-20, 40, 200), "A": np.einsum("nkxi,nkxj->nkij", D, D),
+                       "b": np.einsum("nkxi,nkx->nki", D, r), "ct": ((r - D[..., 0]) ** 2).sum(-1), "learned": (r**2).sum(-1)})
+    np.testing.assert_allclose(solve_kept_gain(groups, [1.0, 4.0, 1.0]), planted, atol=1e-9)
+    far = solve_kept_gain([{**groups[0], "b": groups[0]["b"] * 10}], [1.0])  # gains -6, 2, 7
+    np.testing.assert_array_equal(far, [-2.0, 1.0, 1.0])  # clipped to CT_GAIN_RANGE
+
+
+def test_kept_parts_are_every_kept_part_or_only_the_formation():
+    kept = np.array([False, True, True, True])  # apart and far blended; the other three kept
+    assert kept_parts(kept, None) == []
+    assert kept_parts(kept, "parts") == [1, 2, 3]
+    assert kept_parts(kept, "formation") == [3]
+    assert kept_parts(np.array([False, True]), "formation") == [1]
+
+
+def test_a_formation_horizon_fit_gains_only_the_aligned_and_near_uavs(tmp_path):
+    out = tmp_path / "formation.pt"
+    assert main(["--model", "gkae", "--out", str(out), "--members", "circles,flock", "--flights", "1", "--instants", "3",
+                 "--noise-levels", "1", "--intervals", "80", "--sizes", "4", "--apart-only", "--near", "200",
+                 "--far-only", "--kept-horizon", "formation"]) == 0
+    blend = predictors.get("gkae", path=str(out)).consistency_blend
+    assert not blend.ct_gain[:, 1:3].any() and not blend.cv_gain[:, 1:].any()  # kept parts 1, 2 and every b
+    formation = blend.ct_gain[:, 3]  # (levels, bins, K): one gain per step, the same in every bin
+    assert formation.any() and (formation == formation[:, :1]).all()
+
+
 @pytest.mark.parametrize("settings, match", [
+    (dict(kept_horizon="all"), "kept_horizon"),
+    (dict(kept_horizon="parts"), "kept_horizon"),
+    (dict(apart_only=True, kept_horizon="formation"), "kept_horizon"),
     (dict(noise_levels_m=(5.0, 1.0)), "noise_levels_m"),
     (dict(quantiles=(50.0, 10.0)), "quantiles"),
     (dict(instants=1), "instants"),

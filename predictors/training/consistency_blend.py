@@ -22,7 +22,12 @@ per noise level of the fit:
   ``exact_weight`` times: every group counts by its relative error, not by its metres (a 2x2
   least-squares system per bin and step);
 * the gains are smoothed over ``smooth`` steps and clipped to ``CT_GAIN_RANGE`` and
-  ``CV_GAIN_RANGE``.
+  ``CV_GAIN_RANGE``;
+* with ``kept_horizon``, the parts that ``apart_only`` / ``far_only`` keep at the learned forecast
+  take instead one gain a_k per step, the same in every bin, with b = 0 (a horizon gain 1 - a_k
+  on the learned correction, as the clean GKAE's): ``"parts"`` fits one for each kept part,
+  ``"formation"`` only for the UAVs both aligned with their swarm and near another (the last part).
+  Neither is shipped: docs/predictors.md says what they did.
 
 Run (one process, some minutes)::
 
@@ -51,6 +56,10 @@ from predictors.learned.consistency_blend import (CT_GAIN_RANGE, CV_GAIN_RANGE, 
 from predictors.training.broad_blend import smoothed
 
 
+#: the values of ``ConsistencyFit.kept_horizon``
+KEPT_HORIZON = (None, "parts", "formation")
+
+
 @dataclass(frozen=True)
 class ConsistencyFit:
     """Settings of the fit (see the module docstring)."""
@@ -70,6 +79,7 @@ class ConsistencyFit:
     apart_only: bool = False  # with alignment: gains 0 (the learned forecast) for the aligned UAVs
     near_m: float | None = None  # also split by another UAV within this distance (m)
     far_only: bool = False  # with near_m: gains 0 (the learned forecast) for the near UAVs
+    kept_horizon: str | None = None  # "parts" / "formation": horizon gains for the kept UAVs (module docstring)
 
     def validate(self) -> None:
         for field in ("noise_levels_m", "intervals", "swarm_sizes", "quantiles"):
@@ -99,6 +109,12 @@ class ConsistencyFit:
             check_real("near_m", self.near_m, minimum=0.0, min_inclusive=False)
         elif self.far_only:
             raise ValueError("far_only needs a nearness distance, got near_m=None")
+        if self.kept_horizon not in KEPT_HORIZON:
+            raise ValueError(f"kept_horizon must be one of {KEPT_HORIZON}, got {self.kept_horizon!r}")
+        if self.kept_horizon == "parts" and not (self.apart_only or self.far_only):
+            raise ValueError("kept_horizon='parts' fits the UAVs apart_only or far_only keep: set one of them")
+        if self.kept_horizon == "formation" and not (self.apart_only and self.far_only):
+            raise ValueError("kept_horizon='formation' fits the aligned and near UAVs: set apart_only and far_only")
 
 
 def group_stats(model, member: str, num_uavs: int, noise_m: float, interval: int, fit: ConsistencyFit) -> dict:
@@ -177,6 +193,34 @@ def solve_gains(groups: list[dict], weights: list[float], edges: np.ndarray, smo
     return np.clip(x[..., 0], *CT_GAIN_RANGE), np.clip(x[..., 1], *CV_GAIN_RANGE)
 
 
+def solve_kept_gain(groups: list[dict], weights: list[float], smooth: int = 1) -> np.ndarray:
+    """One gain a_k on constant turn per horizon step (K,), the same for every consistency bin, with
+    b = 0: the least-squares multiplier of m - l over the UAV-instants given, each group weighted as
+    in :func:`solve_gains`. a < 0 amplifies the learned correction; 1 - a is a horizon gain on it."""
+    K = groups[0]["A"].shape[1]
+    num, den = np.zeros(K), np.zeros(K)
+    for g, weight in zip(groups, weights):
+        if not len(g["c"]):
+            continue
+        w = weight / np.maximum(g["ct_mean"] if "ct_mean" in g else g["ct"].mean(0), 1e-12)
+        num += w * g["b"][..., 0].sum(0)
+        den += w * g["A"][..., 0, 0].sum(0)
+    a = num / np.maximum(den, 1e-12)
+    if smooth > 1:
+        a = smoothed(a, smooth)
+    return np.clip(a, *CT_GAIN_RANGE)
+
+
+def kept_parts(kept: np.ndarray, mode: str | None) -> list[int]:
+    """The parts (indices into ``kept``, (G,) bool) that take horizon gains under ``kept_horizon=mode``:
+    none, every kept part, or only the last (aligned and near)."""
+    if mode is None:
+        return []
+    if mode == "formation":
+        return [len(kept) - 1] if kept[-1] else []
+    return [int(j) for j in np.flatnonzero(kept)]
+
+
 def relative_mse(g: dict, a: np.ndarray, b: np.ndarray, edges: np.ndarray, k: int, parts: np.ndarray | None = None) -> float:
     """A group's MSE at step k with gains (a, b) ((bins, K), or (parts, bins, K) with each
     UAV-instant's part ``parts`` (n,)), relative to constant turn's."""
@@ -222,12 +266,15 @@ def fit(model, fit: ConsistencyFit = ConsistencyFit(), members=None, progress=pr
         solved = [solve_gains([{**subset(g, p == j), "ct_mean": g["ct"].mean(0)} for g, p in zip(groups, part)], weights,
                               edges, fit.smooth) for j in range(G)]
         a, b = np.stack([x[0] for x in solved]), np.stack([x[1] for x in solved])  # (parts, bins, K)
+        kept = np.zeros(G, dtype=bool)
         if fit.apart_only:
-            aligned = np.arange(G) >= G // 2  # the aligned parts come after the apart ones
-            a[aligned], b[aligned] = 0.0, 0.0
+            kept |= np.arange(G) >= G // 2  # the aligned parts come after the apart ones
         if fit.far_only:
-            near = np.arange(G) % 2 == 1  # near is the low bit of the group
-            a[near], b[near] = 0.0, 0.0
+            kept |= np.arange(G) % 2 == 1  # near is the low bit of the group
+        a[kept], b[kept] = 0.0, 0.0
+        for j in kept_parts(kept, fit.kept_horizon):
+            a[j] = solve_kept_gain([{**subset(g, p == j), "ct_mean": g["ct"].mean(0)} for g, p in zip(groups, part)],
+                                   weights, fit.smooth)
         edges_all.append(edges), ct_all.append(a), cv_all.append(b)
         for key, g, p in zip(keys, groups, part):
             if len(g["c"]):
@@ -258,13 +305,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--apart-only", action="store_true", help="gains 0 (the learned forecast) for the aligned UAVs")
     p.add_argument("--near", type=float, default=None, help="also fit apart the UAVs with another within this distance (m)")
     p.add_argument("--far-only", action="store_true", help="with --near: gains 0 (the learned forecast) for the near UAVs")
+    p.add_argument("--kept-horizon", choices=KEPT_HORIZON[1:], default=None,
+                   help="horizon gains instead of 0 for the UAVs --apart-only / --far-only keep: each kept part "
+                        "('parts') or only the aligned and near one ('formation')")
     a = p.parse_args(argv)
     model = tracked_model(a)
     as_int = lambda xs, name: tuple(int(x) if float(x).is_integer() else check_integer(name, x) for x in xs)  # noqa: E731
     settings = ConsistencyFit(noise_levels_m=a.noise_levels, intervals=as_int(a.intervals, "--intervals"),
                               swarm_sizes=as_int(a.sizes, "--sizes"), flights=a.flights, instants=a.instants, exact_weight=a.exact_weight,
                               alignment=None if a.no_alignment else a.alignment, apart_only=a.apart_only,
-                              near_m=a.near, far_only=a.far_only)
+                              near_m=a.near, far_only=a.far_only, kept_horizon=a.kept_horizon)
     blend, report = fit(model, settings, [m.strip() for m in a.members.split(",") if m.strip()] or None)
     for i, level in enumerate(blend.noise_levels_m):
         k = min(79, blend.ct_gain.shape[3] - 1)
