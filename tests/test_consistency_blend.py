@@ -181,9 +181,14 @@ def test_zero_gains_forecast_as_without_the_blend_and_a_one_gives_constant_turn(
     plain = copy.deepcopy(model)
     plain.inner.consistency_blend = None
     want = drive(plain, tracks)
-    got = drive(with_gains(model, 0.0, 0.0), tracks)
+    zero = with_gains(model, 0.0, 0.0)
+    got = drive(zero, tracks)
     for w, g in zip(want, got):
         np.testing.assert_array_equal(w, g)
+    # a UAV the blend leaves alone keeps the limit flag of its learned forecast (it used to be
+    # cleared when the held forecast was checked a second time, which undercounted the limits)
+    assert zero.limited_forecasts == plain.limited_forecasts
+    np.testing.assert_array_equal(zero.last_limited, plain.last_limited)
     turned = with_gains(model, 1.0, 0.0)
     out = drive(turned, tracks)
     np.testing.assert_array_equal(out[0], want[0])  # the first instant: first sights, no consistency

@@ -149,23 +149,35 @@ def gain_group(alignment: np.ndarray | None, nearest_m: np.ndarray | None, shape
 def blend_tracked(adapter, tracker, out: np.ndarray, horizon: int, tracks: np.ndarray, state: np.ndarray | None,
                   blend: ConsistencyBlend) -> np.ndarray:
     """``out`` of a tracked learned forecaster (``adapter``, :class:`predictors.base._Adapter`) with
-    ``blend`` applied at the UAVs that are neither broad nor first seen and have a consistency,
-    held to the bounds as its learned forecasts are; the adapter's limit counts follow."""
+    ``blend`` applied at the UAVs that are neither broad nor first seen, have a consistency and
+    take a gain that is not 0 at some step, held to the bounds as its learned forecasts are; the
+    adapter's limit counts follow. A UAV whose gains are all 0 (a group the blend leaves alone)
+    keeps its learned forecast and its limit flag untouched, with no blend computed for it."""
     use = np.isfinite(tracker.consistency) & ~tracker.broad
     if horizon < 2 or not use.any():
         return out
+    est = tracker.state
+    a, b = blend.gains(tracker.consistency, tracker.measurement_std_m, horizon,
+                       swarm_alignment(est.velocity), nearest_distance(est.position))  # (B, horizon, L)
+    use &= (a != 0).any(axis=1) | (b != 0).any(axis=1)
+    if not use.any():
+        return out
     rows = use.any(axis=1)
     keep, count = adapter.last_limited, adapter.limited_forecasts
-    est = tracker.state
-    turn = tracker.forecast(horizon)[rows]
+    learned = out[rows]
+    mixed = tracker.forecast(horizon)[rows]  # l + a (m - l) + b (s - l), in place
+    mixed -= learned
+    mixed *= a[rows][..., None]
+    mixed += learned
     straight = est.forecast(horizon, turning=False)[rows]
-    mixed = blend.apply(out[rows], turn, straight, tracker.consistency[rows], tracker.measurement_std_m[rows],
-                        swarm_alignment(est.velocity[rows]), nearest_distance(est.position[rows]))
+    straight -= learned
+    straight *= b[rows][..., None]
+    mixed += straight
     held = adapter._held_blend(mixed, tracks[rows], None if state is None else state[rows], est.position[rows][:, None])
     limited = np.zeros(use.shape, dtype=bool)
     limited[rows] = adapter.last_limited & use[rows]
     before = keep if keep is not None else np.zeros(use.shape, dtype=bool)
     adapter.limited_forecasts = count - int((before & use).sum()) + int(limited.sum())
-    out[rows] = np.where(use[rows][:, None, :, None], held, out[rows])
+    out[rows] = np.where(use[rows][:, None, :, None], held, learned)
     adapter.last_limited = np.where(use, limited, before)
     return out
