@@ -16,7 +16,7 @@ import pytest
 
 import predictors
 from covert_env.config import make_config
-from predictors.learned.consistency_blend import ConsistencyBlend, nearest_distance
+from predictors.learned.consistency_blend import ConsistencyBlend, nearest_distance, swarm_alignment
 from predictors.tracking.compiled import available, new_tracker
 from predictors.tracking.tracker import Tracker, TrackerConfig
 from predictors.training.consistency_blend import (ConsistencyFit, kept_parts, main, relative_mse, solve_gains,
@@ -200,6 +200,54 @@ def test_zero_gains_forecast_as_without_the_blend_and_a_one_gives_constant_turn(
     straight = drive(with_gains(model, 0.0, 1.0), tracks)[-1]
     cv = t.state.forecast(80, turning=False)  # the same tracks: the same tracker state
     np.testing.assert_allclose(np.moveaxis(straight, 1, 2)[use], np.moveaxis(cv, 1, 2)[use], atol=1e-6)
+
+
+def whole_swarm_blend(adapter, tracker, out, horizon, tracks, state, blend):
+    """The blend over whole swarms, as before round 14's per-UAV gathering (zero-gain UAVs kept)."""
+    use = np.isfinite(tracker.consistency) & ~tracker.broad
+    if horizon < 2 or not use.any():
+        return out
+    est = tracker.state
+    a, b = blend.gains(tracker.consistency, tracker.measurement_std_m, horizon,
+                       swarm_alignment(est.velocity), nearest_distance(est.position))
+    use &= (a != 0).any(axis=1) | (b != 0).any(axis=1)
+    if not use.any():
+        return out
+    rows = use.any(axis=1)
+    keep, count = adapter.last_limited, adapter.limited_forecasts
+    learned = out[rows]
+    mixed = (learned + a[rows][..., None] * (tracker.forecast(horizon)[rows] - learned)
+             + b[rows][..., None] * (est.forecast(horizon, turning=False)[rows] - learned))
+    held = adapter._held_blend(mixed, tracks[rows], None if state is None else state[rows], est.position[rows][:, None])
+    limited = np.zeros(use.shape, dtype=bool)
+    limited[rows] = adapter.last_limited & use[rows]
+    before = keep if keep is not None else np.zeros(use.shape, dtype=bool)
+    adapter.limited_forecasts = count - int((before & use).sum()) + int(limited.sum())
+    out[rows] = np.where(use[rows][:, None, :, None], held, learned)
+    adapter.last_limited = np.where(use, limited, before)
+    return out
+
+
+@pytest.mark.parametrize("noise_m", [1.0, 5.0])
+def test_the_per_uav_blend_equals_the_blend_over_whole_swarms(model, noise_m, monkeypatch):
+    import predictors.base
+
+    tracks = sensed(noise_m, steps=660, seed=5)
+    shipped = copy.deepcopy(model)
+    got = drive(shipped, tracks, instants=7)
+    t = shipped._tracker
+    est = t.state
+    a, b = shipped.inner.consistency_blend.gains(t.consistency, t.measurement_std_m, 80, swarm_alignment(est.velocity),
+                                                 nearest_distance(est.position))
+    blended = np.isfinite(t.consistency) & ~t.broad & ((a != 0).any(axis=1) | (b != 0).any(axis=1))
+    assert 0 < blended.sum() < blended.size  # some UAVs blended, some left alone: both paths are exercised
+    monkeypatch.setattr(predictors.base, "blend_tracked", whole_swarm_blend)
+    reference = copy.deepcopy(model)
+    want = drive(reference, tracks, instants=7)
+    for w, g in zip(want, got):
+        np.testing.assert_array_equal(g, w)
+    assert shipped.limited_forecasts == reference.limited_forecasts
+    np.testing.assert_array_equal(shipped.last_limited, reference.last_limited)
 
 
 def planted_group(rng, n: int, a, b, edges, K: int = 3) -> dict:

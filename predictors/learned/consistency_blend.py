@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from predictors.swarm_geometry import nearest_distance, swarm_alignment  # noqa: F401  (nearest_distance re-exported)
+from predictors.tracking.tracker import TrackState
 
 #: the bounds the fitted gains are clipped to: a on constant turn, b on the straight line
 CT_GAIN_RANGE = (-2.0, 1.0)
@@ -152,7 +153,9 @@ def blend_tracked(adapter, tracker, out: np.ndarray, horizon: int, tracks: np.nd
     ``blend`` applied at the UAVs that are neither broad nor first seen, have a consistency and
     take a gain that is not 0 at some step, held to the bounds as its learned forecasts are; the
     adapter's limit counts follow. A UAV whose gains are all 0 (a group the blend leaves alone)
-    keeps its learned forecast and its limit flag untouched, with no blend computed for it."""
+    keeps its learned forecast and its limit flag untouched. The blended UAVs are gathered and
+    treated as swarms of one (every step of the blend and of its bound check is per UAV), so the
+    work grows with them, not with the swarms they are in."""
     use = np.isfinite(tracker.consistency) & ~tracker.broad
     if horizon < 2 or not use.any():
         return out
@@ -162,22 +165,25 @@ def blend_tracked(adapter, tracker, out: np.ndarray, horizon: int, tracks: np.nd
     use &= (a != 0).any(axis=1) | (b != 0).any(axis=1)
     if not use.any():
         return out
-    rows = use.any(axis=1)
+    b_idx, l_idx = np.nonzero(use)  # each blended UAV as a swarm of one: (n, 1, ...) arrays
     keep, count = adapter.last_limited, adapter.limited_forecasts
-    learned = out[rows]
-    mixed = tracker.forecast(horizon)[rows]  # l + a (m - l) + b (s - l), in place
+    one = TrackState(*(x[b_idx, l_idx][:, None] for x in (est.position, est.velocity, est.turn, est.position_std,
+                                                           est.turn_std)), dt_s=est.dt_s)
+    learned = out[b_idx, :, l_idx][:, :, None]  # (n, horizon, 1, 3)
+    mixed = one.forecast(horizon)  # the tracker's constant turn (no blended UAV is broad); l + a (m - l) + b (s - l)
     mixed -= learned
-    mixed *= a[rows][..., None]
+    mixed *= a[b_idx, :, l_idx][:, :, None, None]
     mixed += learned
-    straight = est.forecast(horizon, turning=False)[rows]
+    straight = one.forecast(horizon, turning=False)
     straight -= learned
-    straight *= b[rows][..., None]
+    straight *= b[b_idx, :, l_idx][:, :, None, None]
     mixed += straight
-    held = adapter._held_blend(mixed, tracks[rows], None if state is None else state[rows], est.position[rows][:, None])
+    held = adapter._held_blend(mixed, tracks[b_idx, :, l_idx][:, :, None],
+                               None if state is None else state[b_idx, l_idx][:, None], one.position[:, None])
     limited = np.zeros(use.shape, dtype=bool)
-    limited[rows] = adapter.last_limited & use[rows]
+    limited[b_idx, l_idx] = adapter.last_limited[:, 0]
     before = keep if keep is not None else np.zeros(use.shape, dtype=bool)
     adapter.limited_forecasts = count - int((before & use).sum()) + int(limited.sum())
-    out[rows] = np.where(use[rows][:, None, :, None], held, learned)
+    out[b_idx, :, l_idx] = held[:, :, 0]
     adapter.last_limited = np.where(use, limited, before)
     return out
