@@ -172,6 +172,12 @@ def subset(group: dict, mask: np.ndarray) -> dict:
     return {k: v[mask] for k, v in group.items()}
 
 
+def step_weights(g: dict, weight: float) -> np.ndarray:
+    """A group's weight per horizon step (K,): ``weight`` over constant turn's MSE of all its
+    UAV-instants (``ct_mean``, else of those given), so every group counts by its relative error."""
+    return weight / np.maximum(g["ct_mean"] if "ct_mean" in g else g["ct"].mean(0), 1e-12)
+
+
 def solve_gains(groups: list[dict], weights: list[float], edges: np.ndarray, smooth: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """The gains (a, b), each (len(edges) + 1, K), from :func:`group_stats` of groups at one noise
     level and each group's weight (module docstring); a group's constant-turn MSE, which scales
@@ -181,7 +187,7 @@ def solve_gains(groups: list[dict], weights: list[float], edges: np.ndarray, smo
     for g, weight in zip(groups, weights):
         if not len(g["c"]):
             continue
-        w = weight / np.maximum(g["ct_mean"] if "ct_mean" in g else g["ct"].mean(0), 1e-12)  # (K,)
+        w = step_weights(g, weight)
         bins = np.digitize(g["c"], edges)
         for k in np.unique(bins):
             A[k] += w[:, None, None] * g["A"][bins == k].sum(0)
@@ -202,13 +208,10 @@ def solve_kept_gain(groups: list[dict], weights: list[float], smooth: int = 1) -
     for g, weight in zip(groups, weights):
         if not len(g["c"]):
             continue
-        w = weight / np.maximum(g["ct_mean"] if "ct_mean" in g else g["ct"].mean(0), 1e-12)
+        w = step_weights(g, weight)
         num += w * g["b"][..., 0].sum(0)
         den += w * g["A"][..., 0, 0].sum(0)
-    a = num / np.maximum(den, 1e-12)
-    if smooth > 1:
-        a = smoothed(a, smooth)
-    return np.clip(a, *CT_GAIN_RANGE)
+    return np.clip(smoothed(num / np.maximum(den, 1e-12), smooth), *CT_GAIN_RANGE)
 
 
 def kept_parts(kept: np.ndarray, mode: str | None) -> list[int]:
@@ -263,8 +266,8 @@ def fit(model, fit: ConsistencyFit = ConsistencyFit(), members=None, progress=pr
         edges = np.percentile(pooled, fit.quantiles)
         part = [blend_groups(g, fit) for g in groups]
         G = num_groups(fit.alignment, fit.near_m)
-        solved = [solve_gains([{**subset(g, p == j), "ct_mean": g["ct"].mean(0)} for g, p in zip(groups, part)], weights,
-                              edges, fit.smooth) for j in range(G)]
+        in_part = lambda j: [{**subset(g, p == j), "ct_mean": g["ct"].mean(0)} for g, p in zip(groups, part)]  # noqa: E731
+        solved = [solve_gains(in_part(j), weights, edges, fit.smooth) for j in range(G)]
         a, b = np.stack([x[0] for x in solved]), np.stack([x[1] for x in solved])  # (parts, bins, K)
         kept = np.zeros(G, dtype=bool)
         if fit.apart_only:
@@ -273,8 +276,7 @@ def fit(model, fit: ConsistencyFit = ConsistencyFit(), members=None, progress=pr
             kept |= np.arange(G) % 2 == 1  # near is the low bit of the group
         a[kept], b[kept] = 0.0, 0.0
         for j in kept_parts(kept, fit.kept_horizon):
-            a[j] = solve_kept_gain([{**subset(g, p == j), "ct_mean": g["ct"].mean(0)} for g, p in zip(groups, part)],
-                                   weights, fit.smooth)
+            a[j] = solve_kept_gain(in_part(j), weights, fit.smooth)
         edges_all.append(edges), ct_all.append(a), cv_all.append(b)
         for key, g, p in zip(keys, groups, part):
             if len(g["c"]):
