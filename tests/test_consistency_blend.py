@@ -244,8 +244,8 @@ def test_the_per_uav_blend_equals_the_blend_over_whole_swarms(model, noise_m, mo
     monkeypatch.setattr(predictors.base, "blend_tracked", whole_swarm_blend)
     reference = copy.deepcopy(model)
     want = drive(reference, tracks, instants=7)
-    for w, g in zip(want, got):
-        np.testing.assert_array_equal(g, w)
+    for w, g in zip(want, got):  # the bound check's vectorised math on other array shapes may change a last bit
+        np.testing.assert_allclose(g, w, rtol=0, atol=1e-9)
     assert shipped.limited_forecasts == reference.limited_forecasts
     np.testing.assert_array_equal(shipped.last_limited, reference.last_limited)
 

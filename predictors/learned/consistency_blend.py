@@ -122,7 +122,19 @@ class ConsistencyBlend:
               noise_std_m: np.ndarray, alignment: np.ndarray | None = None, nearest_m: np.ndarray | None = None) -> np.ndarray:
         """The blended forecast (B, horizon, L, 3) from the learned, constant-turn and straight forecasts."""
         a, b = self.gains(consistency, noise_std_m, learned.shape[1], alignment, nearest_m)
-        return learned + a[..., None] * (turn - learned) + b[..., None] * (straight - learned)
+        return mixed_forecast(learned, np.array(turn, dtype=float), np.array(straight, dtype=float), a[..., None], b[..., None])
+
+
+def mixed_forecast(learned: np.ndarray, turn: np.ndarray, straight: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """l + a (m - l) + b (s - l) for the learned, constant-turn and straight forecasts (..., 3) and gains
+    broadcast to them; computed in place in ``turn`` and ``straight`` (both overwritten), ``turn`` returned."""
+    turn -= learned
+    turn *= a
+    turn += learned
+    straight -= learned
+    straight *= b
+    turn += straight
+    return turn
 
 
 def num_groups(alignment: float | None, near_m: float | None) -> int:
@@ -155,7 +167,8 @@ def blend_tracked(adapter, tracker, out: np.ndarray, horizon: int, tracks: np.nd
     adapter's limit counts follow. A UAV whose gains are all 0 (a group the blend leaves alone)
     keeps its learned forecast and its limit flag untouched. The blended UAVs are gathered and
     treated as swarms of one (every step of the blend and of its bound check is per UAV), so the
-    work grows with them, not with the swarms they are in."""
+    work grows with them, not with the swarms they are in. Against the same blend over whole
+    swarms, only last bits can differ (vectorised math on arrays of another shape)."""
     use = np.isfinite(tracker.consistency) & ~tracker.broad
     if horizon < 2 or not use.any():
         return out
@@ -170,14 +183,8 @@ def blend_tracked(adapter, tracker, out: np.ndarray, horizon: int, tracks: np.nd
     one = TrackState(*(x[b_idx, l_idx][:, None] for x in (est.position, est.velocity, est.turn, est.position_std,
                                                            est.turn_std)), dt_s=est.dt_s)
     learned = out[b_idx, :, l_idx][:, :, None]  # (n, horizon, 1, 3)
-    mixed = one.forecast(horizon)  # the tracker's constant turn (no blended UAV is broad); l + a (m - l) + b (s - l)
-    mixed -= learned
-    mixed *= a[b_idx, :, l_idx][:, :, None, None]
-    mixed += learned
-    straight = one.forecast(horizon, turning=False)
-    straight -= learned
-    straight *= b[b_idx, :, l_idx][:, :, None, None]
-    mixed += straight
+    mixed = mixed_forecast(learned, one.forecast(horizon), one.forecast(horizon, turning=False),  # no blended UAV is broad
+                           a[b_idx, :, l_idx][:, :, None, None], b[b_idx, :, l_idx][:, :, None, None])
     held = adapter._held_blend(mixed, tracks[b_idx, :, l_idx][:, :, None],
                                None if state is None else state[b_idx, l_idx][:, None], one.position[:, None])
     limited = np.zeros(use.shape, dtype=bool)
