@@ -3,6 +3,7 @@ training family asks for there, and what it costs where constant turn is exact.
 
     python benchmarks/first_instant_tradeoff.py
     python benchmarks/first_instant_tradeoff.py --uavs 4 --weights 0,0.05,0.1 --members scatter,tight_orbits
+    python benchmarks/first_instant_tradeoff.py --near 150   # move only UAVs within 150 m of another
 
 At a UAV's first fix under noise its turn weights are broad, and the shipped ``gkae+tracker``
 forecasts the tracker's mixture there (the mean over a uniform prior on turn rates), unless the
@@ -13,6 +14,9 @@ whose first forecast is constant turn's bit for bit, by ``(1 - w) mixture + w st
 all sensing instants, over constant turn's (below 1 is better), for each w: the ``--weights``
 given and ``fitted``, the least-squares weight on the training family's first-fix forecasts (every
 family member and size given). Nothing else changes: later instants are the shipped forecasts.
+``--near M`` moves (and fits on) only the mixture UAVs whose nearest neighbour, by the newest
+positions of the first sensed tracks, is within M metres horizontally: whether UAVs close together
+but not aligned, about to steer each other, ask for more of the straight line than the rest.
 
 Flights, sensing and binding as in :mod:`predictors.evaluation.family_sensed` (the same flights as
 ``covert-uav eval-family``'s rows). ``--behaviours``: the held-out files reported beside the
@@ -46,20 +50,32 @@ def first_fix_runs(fly, member: str, info: dict, num_uavs: int, noise_m: float, 
                        info["max_turn_rate_radps"], flights, steps, config=cfg, scenario=info.get("scenario"))
     out = {name: run.forecasts[:, :, horizon - 1] for name, run in runs.items()}
     out["future"] = runs["constant_turn"].futures[:, :, horizon - 1]
+    out["nearest"] = nearest_neighbour(runs["constant_turn"].tracks[:, 0, -1])
     return out
 
 
-def mixture_mask(run: dict[str, np.ndarray]) -> np.ndarray:
-    """(F, L): the UAVs whose first forecast is constant turn's mixture bit for bit (not aligned)."""
-    return np.all(run["gkae+tracker"][:, 0] == run["constant_turn"][:, 0], axis=-1)
+def nearest_neighbour(positions: np.ndarray) -> np.ndarray:
+    """(F, L) m: each UAV's horizontal distance to its nearest other UAV, from positions (F, L, 3)
+    (inf for a swarm of one)."""
+    xy = positions[..., :2]
+    d = np.sqrt(((xy[:, :, None] - xy[:, None]) ** 2).sum(-1))
+    d[:, np.arange(d.shape[1]), np.arange(d.shape[1])] = np.inf
+    return d.min(-1)
 
 
-def fit_weight(runs: list[dict[str, np.ndarray]]) -> float:
+def mixture_mask(run: dict[str, np.ndarray], near: float = np.inf) -> np.ndarray:
+    """(F, L): the UAVs whose first forecast is constant turn's mixture bit for bit (not aligned),
+    and, for a finite ``near``, whose nearest neighbour at the first fix is within ``near`` m."""
+    mixture = np.all(run["gkae+tracker"][:, 0] == run["constant_turn"][:, 0], axis=-1)
+    return mixture if np.isinf(near) else mixture & (run["nearest"] < near)
+
+
+def fit_weight(runs: list[dict[str, np.ndarray]], near: float = np.inf) -> float:
     """The least-squares w of ``(1 - w) mixture + w straight line`` over the first-fix forecasts of
-    the mixture UAVs of ``runs``."""
+    the mixture UAVs of ``runs`` (those within ``near`` m of another)."""
     num = den = 0.0
     for run in runs:
-        m = mixture_mask(run)
+        m = mixture_mask(run, near)
         toward = (run["constant_velocity+tracker"][:, 0] - run["constant_turn"][:, 0])[m]
         miss = (run["future"][:, 0] - run["constant_turn"][:, 0])[m]
         num += float((toward * miss).sum())
@@ -69,11 +85,12 @@ def fit_weight(runs: list[dict[str, np.ndarray]]) -> float:
     return num / den
 
 
-def ratio(run: dict[str, np.ndarray], weight: float) -> float:
+def ratio(run: dict[str, np.ndarray], weight: float, near: float = np.inf) -> float:
     """RMSE over every instant of the shipped forecasts with the mixture UAVs' first forecasts
-    moved ``weight`` of the way to the straight line, over constant turn's RMSE."""
+    (those within ``near`` m of another) moved ``weight`` of the way to the straight line, over
+    constant turn's RMSE."""
     f = run["gkae+tracker"].copy()
-    m = mixture_mask(run)
+    m = mixture_mask(run, near)
     f[:, 0][m] = ((1 - weight) * run["constant_turn"][:, 0] + weight * run["constant_velocity+tracker"][:, 0])[m]
 
     def rmse(x):
@@ -110,11 +127,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=800, help="steps per flight")
     p.add_argument("--horizon", type=int, default=80)
     p.add_argument("--weights", type=_floats, default=[0.0, 0.05, 0.1, 0.2])
+    p.add_argument("--near", type=float, default=np.inf,
+                   help="move only the mixture UAVs within this many m of another at the first fix (default: all)")
     a = p.parse_args(argv)
     sizes = [int(x) for x in a.uavs.split(",") if x]
     if not sizes or min(sizes) < 1 or a.flights < 1 or a.steps < 1 or a.noise <= 0:
         p.error(f"--uavs, --flights, --steps must be positive and --noise > 0, got {a.uavs!r}, {a.flights}, "
                 f"{a.steps}, {a.noise}")
+    if not a.near > 0:
+        p.error(f"--near must be a positive distance in m, got {a.near}")
     sources = [("family", *_behaviours(None))]
     for text in (x for x in a.behaviours.split(",") if x):
         path = Path(text) if Path(text).is_file() else ROOT / text
@@ -134,16 +155,17 @@ def main(argv: list[str] | None = None) -> int:
             family_runs.append(run)
         if not wanted or member in wanted:
             rows.append((source, member, _kind(info), L, run))
-    fitted = fit_weight(family_runs)
+    fitted = fit_weight(family_runs, a.near)
     weights = [*a.weights, fitted]
-    print(f"{a.noise:g} m, RMSE at {a.horizon} steps over constant turn's, the mixture UAVs' first forecasts moved "
+    which = "the mixture UAVs'" if np.isinf(a.near) else f"the mixture UAVs within {a.near:g} m of another:"
+    print(f"{a.noise:g} m, RMSE at {a.horizon} steps over constant turn's, {which} first forecasts moved "
           f"w of the way to the straight line; fitted on the family: w = {fitted:.3f}")
-    print("| set | member | kind | L | mixture UAVs | " + " | ".join(f"w = {w:g}" for w in a.weights) + " | fitted |")
+    print("| set | member | kind | L | moved UAVs | " + " | ".join(f"w = {w:g}" for w in a.weights) + " | fitted |")
     print("|---|---|---|---|---|" + "---|" * len(weights))
     for source, member, kind, L, run in rows:
-        share = float(mixture_mask(run).mean())
-        print(f"| {source} | {member} | {kind} | {L} | {share:.2f} | " + " | ".join(f"{ratio(run, w):.3f}" for w in weights)
-              + " |")
+        share = float(mixture_mask(run, a.near).mean())
+        print(f"| {source} | {member} | {kind} | {L} | {share:.2f} | "
+              + " | ".join(f"{ratio(run, w, a.near):.3f}" for w in weights) + " |")
     return 0
 
 

@@ -89,6 +89,43 @@ def test_the_compiled_tracker_reports_the_reference_consistency():
     np.testing.assert_array_equal(ref, fast)
 
 
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+@pytest.mark.parametrize("config, dropout", [(TrackerConfig(), 0.0), (TrackerConfig(), 0.3),
+                                             (TrackerConfig(measurement_std_m=2.0), 0.2),
+                                             (TrackerConfig(turn_grid=201), 0.2)])  # > 128 filters: halved sums
+def test_the_recorded_consistency_is_the_reference_from_the_state_before_the_correction(backend, config, dropout):
+    """Both trackers take the consistency's first term from their own correction; the reference
+    (:func:`track_consistency`) computes both terms from the state just before it, bit for bit."""
+    if backend == "numba" and not available():
+        pytest.skip("the compiled tracker cannot run here")
+    from predictors.tracking.consistency import track_consistency
+
+    rng = np.random.default_rng(7)
+    truth = np.stack([simulate_flight("mixed", 4, 10 + 80 * 6, np.random.default_rng([7, i])) for i in range(3)])
+    tracker = new_tracker(config, backend=backend)
+    tracker.reset(3)
+    tracker.record_consistency = True
+    refs = []
+    correct = tracker._correct
+
+    def spy(z, vis):
+        refs.append(track_consistency(tracker, z, vis))
+        return correct(z, vis)
+
+    tracker._correct = spy
+    compared = 0
+    for i in range(6):
+        tracks = truth[:, 80 * i : 80 * i + 10] + rng.normal(0.0, 2.0, (3, 10, 4, 3))
+        visible = np.ones((3, 4), bool) if i == 0 else rng.random((3, 4)) >= dropout
+        tracker.update(np.where(visible[:, None, :, None], tracks, np.nan), visible, 0 if i == 0 else 80)
+        if i == 0:
+            assert np.isnan(tracker.consistency).all()
+            continue
+        np.testing.assert_array_equal(tracker.consistency.view(np.uint64), refs[-1].view(np.uint64))
+        compared += int(np.isfinite(tracker.consistency).sum())
+    assert compared >= 40  # most UAV-instants carry a value
+
+
 def blend_of(a_bins, b_bins, K: int = 4, levels=(1.0, 5.0), edges=((0.0, 10.0), (0.0, 5.0)), alignment=None) -> ConsistencyBlend:
     """A blend whose gains are a_bins[level][bin] (and b) at every step, or a_bins[level][group][bin]
     with an alignment threshold."""

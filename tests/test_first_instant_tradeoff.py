@@ -63,3 +63,31 @@ def test_the_script_runs_on_a_tiny_budget_and_refuses_bad_settings(capsys):
     with pytest.raises(SystemExit):
         script.main(["--members", "nosuch"])
     assert "--members: unknown ['nosuch']" in capsys.readouterr().err
+
+
+def test_nearest_neighbour_distances_by_hand_and_the_near_mask_keeps_only_close_mixture_uavs():
+    positions = np.array([[[0.0, 0.0, 100.0], [30.0, 40.0, 150.0], [300.0, 0.0, 100.0]]])  # (F=1, L=3, 3)
+    np.testing.assert_allclose(script.nearest_neighbour(positions), [[50.0, 50.0, np.hypot(270.0, 40.0)]])
+    assert np.isinf(script.nearest_neighbour(positions[:, :1])).all()  # a swarm of one
+    run = _run(0.3)
+    run["nearest"] = np.array([[10.0, 10.0], [500.0, 10.0], [99.0, 500.0]])
+    np.testing.assert_array_equal(script.mixture_mask(run, near=100.0), [[True, False], [False, False], [True, False]])
+    np.testing.assert_array_equal(script.mixture_mask(run), script.mixture_mask(run, near=np.inf))
+    # the fit and the ratio read only the UAVs the mask keeps: flights 0 and 2 carry the planted weight
+    run["future"][1, 0, 0] = run["constant_turn"][1, 0, 0] + 0.9 * (run["constant_velocity+tracker"][1, 0, 0]
+                                                                    - run["constant_turn"][1, 0, 0])
+    assert script.fit_weight([run], near=100.0) == pytest.approx(0.3, abs=1e-12)
+    assert script.fit_weight([run]) > 0.3
+    moved = run["gkae+tracker"].copy()
+    moved[[0, 2], 0, 0] = run["future"][[0, 2], 0, 0]
+
+    def rmse(x):
+        return np.sqrt(((x - run["future"]) ** 2).sum(-1).mean())
+
+    assert script.ratio(run, 0.3, near=100.0) == pytest.approx(rmse(moved) / rmse(run["constant_turn"]), rel=1e-12)
+
+
+def test_a_near_distance_that_is_not_positive_is_refused_by_name(capsys):
+    with pytest.raises(SystemExit):
+        script.main(["--near", "0"])
+    assert "--near must be a positive distance in m, got 0.0" in capsys.readouterr().err

@@ -161,16 +161,17 @@ def information_update(p0, v0, a0, b0, c0, ysum, ey, yy, m, S1, S2, std, fused,
 
 
 @njit(**_OPTIONS)
-def log_weights(logw0, log_pis2, log_det, quad, m, out):
-    """``logw0 + loglik``, less its maximum over the bank (the log-sum-exp follows in numpy)."""
+def log_weights(logw0, log_pis2, log_det, quad, m, out, top):
+    """``logw0 + loglik``, less its maximum over the bank, which goes to ``top`` (B, L) (the
+    log-sum-exp follows in numpy)."""
     B, L, K = logw0.shape
     for i in range(B):
         for j in range(L):
             for k in range(K):
                 out[i, j, k] = logw0[i, j, k] + ((-m * log_pis2[i] - log_det[i, j, k]) - quad[i, j, k])
-            top = _rowmax(out[i, j])
+            top[i, j] = _rowmax(out[i, j])
             for k in range(K):
-                out[i, j, k] -= top
+                out[i, j, k] -= top[i, j]
 
 
 @njit(**_OPTIONS)

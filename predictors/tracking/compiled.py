@@ -108,18 +108,23 @@ class CompiledTracker(Tracker):
         self.z = self.z @ F.T
         self.zcov = F @ self.zcov @ F.T + q
 
-    def _correct(self, z: np.ndarray, vis: np.ndarray) -> None:
-        m = z.shape[2]
+    def _lags(self, m: int):
+        """The lag terms of a track of m positions with their conjugate transpose and the altitude's design."""
         E, S1, S2 = self.lag_terms(m)
         if ("compiled", "lags", m) not in self._cache:
             lags = np.arange(m - 1, -1, -1, dtype=float)
             Hm = np.stack([np.ones(m), -lags], axis=-1)
             self._cache[("compiled", "lags", m)] = (np.conj(E).T, Hm, Hm.T @ Hm)
-        conj_E_T, Hm, HtH = self._cache[("compiled", "lags", m)]
+        return (S1, S2) + self._cache[("compiled", "lags", m)]
+
+    def _bank_update(self, z: np.ndarray, fresh: np.ndarray, std: np.ndarray):
+        """The Kalman update of the bank on the m positions z (B, L, m, 3) with noise std (B,), with the
+        first-sight prior where ``fresh``: the posterior (p, v, a, b, c), the new log weights less their maximum, that
+        maximum (B, L), the log-sum-exp of the rest (B, L, 1) and the reference points (B, L)."""
+        m = z.shape[2]
+        S1, S2, conj_E_T, _, _ = self._lags(m)
         k, fused = self._k, self._fused
         B, L, K = self.p.shape
-        std = self._std()
-        fresh = vis & ~self.seen
         zt = z.transpose(0, 2, 1, 3)  # (B, m, L, 3): the caller's array before its moveaxis
         shape = (B, L, K)
         y = np.empty((B, m, L), complex).transpose(0, 2, 1)  # numpy's layout of y, for the same BLAS call
@@ -132,11 +137,27 @@ class CompiledTracker(Tracker):
         ey = y @ conj_E_T
         p, v, c = np.empty(shape, complex), np.empty(shape, complex), np.empty(shape, complex)
         a, b, quad, detprod, pis2 = np.empty(shape), np.empty(shape), np.empty(shape), np.empty(shape), np.empty(B)
-        k.information_update(p0, v0, a0, b0, c0, ysum, ey, yy, m, S1, S2, std, fused, p, v, a, b, c, quad, detprod,
-                             pis2)
-        logw = np.empty(shape)
-        k.log_weights(logw0, np.log(pis2), np.log(detprod), quad, m, logw)
+        k.information_update(p0, v0, a0, b0, c0, ysum, ey, yy, m, S1, S2, std, fused, p, v, a, b, c, quad,
+                             detprod, pis2)
+        logw, top = np.empty(shape), np.empty((B, L))
+        k.log_weights(logw0, np.log(pis2), np.log(detprod), quad, m, logw, top)
         log_sum = np.log(np.exp(logw).sum(axis=-1, keepdims=True))
+        return (p, v, a, b, c), logw, top, log_sum, ref
+
+    def _fresh_start_evidence(self, z: np.ndarray) -> np.ndarray:
+        B, L, _ = self.p.shape
+        with np.errstate(all="ignore"):  # unseen UAVs' placeholder tracks; the caller masks them
+            _, _, top, log_sum, _ = self._bank_update(z, np.ones((B, L), dtype=bool), self._std())
+            return top + log_sum[..., 0]
+
+    def _correct(self, z: np.ndarray, vis: np.ndarray) -> np.ndarray:
+        m = z.shape[2]
+        _, _, _, Hm, HtH = self._lags(m)
+        k = self._k
+        B, L, K = self.p.shape
+        std = self._std()
+        fresh = vis & ~self.seen
+        (p, v, a, b, c), logw, top, log_sum, ref = self._bank_update(z, fresh, std)
         k.keep_visible(vis, log_sum, ref, p, v, a, b, c, logw, self.p, self.v, self.a, self.b, self.c, self.logw)
         self.p, self.v, self.a, self.b, self.c, self.logw = p, v, a, b, c, logw
         # the altitude: (altitude, vertical velocity) per UAV
@@ -149,6 +170,7 @@ class CompiledTracker(Tracker):
         new = (post @ rhs[..., None])[..., 0]
         self.z = np.where(vis[..., None], new, self.z)
         self.zcov = np.where(vis[..., None, None], post, self.zcov)
+        return top + log_sum[..., 0]
 
     def _estimate(self) -> TrackState:
         B, L, K = self.p.shape

@@ -45,7 +45,7 @@ import numpy as np
 from covert_env.validation import check_integer, check_nonnegative, check_positive, check_real
 
 from predictors.tracking.limits import PhysicalLimits
-from predictors.tracking.consistency import track_consistency
+from predictors.tracking.consistency import fresh_start_evidence, from_evidence
 from predictors.tracking.kalman import (PRIOR_POSITION_VAR, PRIOR_VELOCITY_VAR, _inv2, lag_sums,  # noqa: F401  (re-exported)
                                         predict, transition, update)
 
@@ -238,9 +238,10 @@ class Tracker:
         if m > 0:
             z = np.where(vis[:, None, :, None], tracks[:, H - m:], 0.0)  # (B, m, L, 3), oldest first
             self._estimate_noise(z, vis)
+            evidence = self._correct(np.moveaxis(z, 1, 2), vis)
             if self.record_consistency and not first:
-                self.consistency = track_consistency(self, np.moveaxis(z, 1, 2), vis)
-            self._correct(np.moveaxis(z, 1, 2), vis)
+                fresh = self._fresh_start_evidence(np.moveaxis(z, 1, 2))
+                self.consistency = from_evidence(evidence, fresh, vis & self.seen)
             self.seen |= vis
         return self.state
 
@@ -281,8 +282,15 @@ class Tracker:
             self._cache[key] = (E, E.sum(axis=1), (np.abs(E) ** 2).sum(axis=1))
         return self._cache[key]
 
-    def _correct(self, z: np.ndarray, vis: np.ndarray) -> None:
-        """Update every filter of the bank on the m positions z (B, L, m, 3) ending at the state's time."""
+    def _fresh_start_evidence(self, z: np.ndarray) -> np.ndarray:
+        """(B, L): :func:`~predictors.tracking.consistency.fresh_start_evidence` of the track z (B, L, m, 3)."""
+        return fresh_start_evidence(self, z)
+
+    def _correct(self, z: np.ndarray, vis: np.ndarray) -> np.ndarray:
+        """Update every filter of the bank on the m positions z (B, L, m, 3) ending at the state's time.
+        Returns log sum_k w_k p_k(track) (B, L) under the bank before the update, the first term of
+        the track consistency (:mod:`predictors.tracking.consistency`; meaningless where a UAV is
+        fresh or not visible)."""
         m = z.shape[2]
         E, S1, S2 = self.lag_terms(m)
         s2 = (2.0 * self.measurement_std_m**2)[:, None, None]  # complex variance, (B, 1, 1)
@@ -303,8 +311,10 @@ class Tracker:
         yy = (y.real**2 + y.imag**2).sum(-1, keepdims=True)
         p, v, a, b, c, loglik = update(p0, v0, a0, b0, c0, y.sum(-1, keepdims=True), ey, yy, m, S1, S2, s2)
         logw = logw0 + loglik
-        logw -= logw.max(axis=-1, keepdims=True)
-        logw -= np.log(np.exp(logw).sum(axis=-1, keepdims=True))
+        top = logw.max(axis=-1, keepdims=True)
+        logw -= top
+        log_sum = np.log(np.exp(logw).sum(axis=-1, keepdims=True))
+        logw -= log_sum
         p += ref
         if vis.all():
             self.p, self.v, self.a, self.b, self.c, self.logw = p, v, a, b, c, logw
@@ -314,6 +324,7 @@ class Tracker:
             self.a, self.b, self.c = np.where(keep, a, self.a), np.where(keep, b, self.b), np.where(keep, c, self.c)
             self.logw = np.where(keep, logw, self.logw)
         self._correct_altitude(z[..., 2], vis)
+        return (top + log_sum)[..., 0]
 
     def _correct_altitude(self, zz: np.ndarray, vis: np.ndarray) -> None:
         """Linear Kalman update of (altitude, vertical velocity) on the m altitudes (B, L, m)."""
