@@ -81,7 +81,8 @@ def fit_weight(runs: list[dict[str, np.ndarray]], near: float = np.inf) -> float
         num += float((toward * miss).sum())
         den += float((toward * toward).sum())
     if den == 0.0:
-        raise ValueError("fit_weight: no first fix forecast by the mixture in these runs")
+        within = "" if np.isinf(near) else f" within {near:g} m of another UAV"
+        raise ValueError(f"fit_weight: no first fix forecast by the mixture{within} in these runs")
     return num / den
 
 
@@ -155,17 +156,20 @@ def main(argv: list[str] | None = None) -> int:
             family_runs.append(run)
         if not wanted or member in wanted:
             rows.append((source, member, _kind(info), L, run))
-    fitted = fit_weight(family_runs, a.near)
-    weights = [*a.weights, fitted]
+    try:
+        fitted = fit_weight(family_runs, a.near)
+        fit_note = f"fitted on the family: w = {fitted:.3f}"
+    except ValueError as err:  # a tiny budget or a small --near: no family UAV to fit on
+        fitted, fit_note = None, f"nothing to fit ({err})"
     which = "the mixture UAVs'" if np.isinf(a.near) else f"the mixture UAVs within {a.near:g} m of another:"
     print(f"{a.noise:g} m, RMSE at {a.horizon} steps over constant turn's, {which} first forecasts moved "
-          f"w of the way to the straight line; fitted on the family: w = {fitted:.3f}")
+          f"w of the way to the straight line; {fit_note}")
     print("| set | member | kind | L | moved UAVs | " + " | ".join(f"w = {w:g}" for w in a.weights) + " | fitted |")
-    print("|---|---|---|---|---|" + "---|" * len(weights))
+    print("|---|---|---|---|---|" + "---|" * (len(a.weights) + 1))
     for source, member, kind, L, run in rows:
         share = float(mixture_mask(run, a.near).mean())
-        print(f"| {source} | {member} | {kind} | {L} | {share:.2f} | "
-              + " | ".join(f"{ratio(run, w, a.near):.3f}" for w in weights) + " |")
+        cells = [f"{ratio(run, w, a.near):.3f}" for w in a.weights] + ["-" if fitted is None else f"{ratio(run, fitted, a.near):.3f}"]
+        print(f"| {source} | {member} | {kind} | {L} | {share:.2f} | " + " | ".join(cells) + " |")
     return 0
 
 

@@ -87,6 +87,18 @@ def test_nearest_neighbour_distances_by_hand_and_the_near_mask_keeps_only_close_
     assert script.ratio(run, 0.3, near=100.0) == pytest.approx(rmse(moved) / rmse(run["constant_turn"]), rel=1e-12)
 
 
+def test_no_family_uav_near_enough_is_said_and_leaves_the_fitted_column_empty(capsys):
+    run = _run(0.3)
+    run["nearest"] = np.full((3, 2), 500.0)
+    with pytest.raises(ValueError, match="no first fix forecast by the mixture within 100 m of another UAV"):
+        script.fit_weight([run], near=100.0)
+    assert script.main(["--uavs", "2", "--flights", "1", "--steps", "240", "--members", "scatter", "--near", "1e-9"]) == 0
+    out = capsys.readouterr().out
+    assert "nothing to fit (fit_weight: no first fix forecast by the mixture within 1e-09 m" in out
+    row = next(line for line in out.splitlines() if line.startswith("| heldout_swarms_3 | scatter |"))
+    assert row.endswith("| - |") and "| 0.00 |" in row  # no UAV moved, no fitted weight
+
+
 def test_a_near_distance_that_is_not_positive_is_refused_by_name(capsys):
     with pytest.raises(SystemExit):
         script.main(["--near", "0"])
