@@ -486,6 +486,53 @@ def test_the_projection_keeps_lawful_forecasts_and_bounds_the_others():
     np.testing.assert_allclose(fixed[0, :19], wild[1:20], atol=1e-9)  # untouched before the jump
 
 
+def _flights_near_the_bounds(B: int, T: int, L: int, turn_std: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Starts (B, L, 3) and forecasts (B, T, L, 3) m of UAVs at 0.1-3 m per step turning by
+    ``turn_std`` rad per step: a share of them break one bound or the other."""
+    rng = np.random.default_rng(seed)
+    heading = rng.uniform(0, 2 * np.pi, (B, L))[:, None] + np.cumsum(rng.normal(0, turn_std, (B, T, L)), 1)
+    speed = rng.uniform(0.01, 3.0, (B, 1, L))
+    steps = np.stack([speed * np.cos(heading), speed * np.sin(heading), rng.normal(0, 0.05, (B, T, L))], -1)
+    start = rng.uniform(0, 1000, (B, L, 3))
+    return start, start[:, None] + np.cumsum(steps, 1)
+
+
+@pytest.mark.parametrize("turn_std", [0.002, 0.01, 0.03])
+def test_the_compiled_bound_check_gives_numpys_flags(turn_std):
+    from predictors.tracking.limits import violations
+
+    limits = PhysicalLimits(45.0, 0.3)  # 4.5 m per step, 0.03 rad per step
+    start, forecast = _flights_near_the_bounds(300, 80, 4, turn_std, seed=int(turn_std * 1e4))
+    forecast[0, 5, 1] = np.nan  # a NaN step breaks nothing in either
+    forecast[1, :, 2] = start[1, 2]  # a hovering UAV has no heading
+    forecast[2, 40, 3, 0] += 4.0  # a jump
+    want = violations(start, forecast, limits, backend="numpy")
+    assert 0.05 < want.mean() < 0.95 or turn_std != 0.01  # both flags occur in the middle case
+    for f in (forecast, np.moveaxis(np.moveaxis(forecast, 1, 2).copy(), 2, 1)):  # another memory layout
+        np.testing.assert_array_equal(violations(start, f, limits, backend="numba"), want)
+    for T in (1, 2):  # one step: the speed bound alone
+        np.testing.assert_array_equal(violations(start, forecast[:, :T], limits, backend="numba"),
+                                      violations(start, forecast[:, :T], limits, backend="numpy"))
+
+
+def test_the_bound_check_by_hand_on_both_backends():
+    from predictors.tracking.limits import violations
+
+    limits = PhysicalLimits(45.0, 0.3)  # 4.5 m per step, 0.03 rad per step
+    start = np.zeros((1, 4, 3))
+    straight = np.arange(1, 6)[:, None] * np.array([4.0, 0.0, 0.0])
+    fast = np.arange(1, 6)[:, None] * np.array([4.6, 0.0, 0.0])
+    bend = straight.copy()
+    bend[3:] = straight[2] + np.arange(1, 3)[:, None] * 4.0 * np.array([np.cos(0.05), np.sin(0.05), 0.0])
+    gentle = straight.copy()
+    gentle[3:] = straight[2] + np.arange(1, 3)[:, None] * 4.0 * np.array([np.cos(0.02), np.sin(0.02), 0.0])
+    forecast = np.stack([straight, fast, bend, gentle], axis=1)[None]  # (1, 5, 4, 3)
+    for backend in ("numpy", "numba"):
+        np.testing.assert_array_equal(violations(start, forecast, limits, backend=backend), [[False, True, True, False]])
+    with pytest.raises(ValueError, match="backend must be one of"):
+        violations(start, forecast, limits, backend="cuda")
+
+
 def test_any_predictor_forecasts_from_the_tracker_through_the_generic_path():
     """"gkae+tracker": the GKAE fed the smoothed track the tracker's state implies."""
     from covert_env.config import make_config

@@ -4,7 +4,8 @@ A fixed-wing UAV of the simulator (docs/model.md section 2) flies at
 ``uav_speed_mps`` and turns at a bounded rate, so a forecast that implies more
 is wrong whatever the track said (noise, spikes, an unstable learned model).
 :class:`PhysicalLimits` states the bounds; :func:`violations` finds forecasts
-that break them and :func:`project` moves them onto the closest flight that
+that break them (compiled with the numba backend, :mod:`predictors.tracking._limit_kernels`;
+numpy's is the reference) and :func:`project` moves them onto the closest flight that
 does not, step by step. Every predictor applies them in
 :meth:`predictors.base.Predictor.predict_batch` and counts what it corrected.
 
@@ -124,17 +125,43 @@ def _turns(steps: np.ndarray) -> np.ndarray:
 VIOLATIONS_CHUNK = 128
 
 
-def violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) -> np.ndarray:
+def violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits, backend: str | None = None) -> np.ndarray:
     """Which UAV forecasts break the bounds: bool (B, L).
 
     ``start`` (B, L, 3) m is the position the forecast starts from (the track's
     last one); ``forecast`` (B, T, L, 3) m. A heading change beyond the bound is a
-    cosine below the bound's (no angle computed); the work runs along the horizon,
-    ``VIOLATIONS_CHUNK`` swarms at a time."""
+    cosine below the bound's (no angle computed). With the numba backend
+    (``covert_env.kernels.BACKEND``, or ``backend``) and float64 arrays, one compiled
+    pass per UAV (:mod:`predictors.tracking._limit_kernels`, the same flags); else numpy,
+    along the horizon, ``VIOLATIONS_CHUNK`` swarms at a time."""
+    compiled = _compiled(backend) if forecast.dtype == np.float64 and start.dtype == np.float64 else None
+    if compiled is not None:
+        out = np.empty(forecast.shape[0:1] + forecast.shape[2:3], dtype=bool)
+        compiled.violations(start, forecast, (limits.max_step_m * (1.0 + TOLERANCE)) ** 2,
+                                  (MIN_TURN_STEP_FRACTION * limits.max_step_m) ** 2, _cos_bound(limits), out)
+        return out
     n = VIOLATIONS_CHUNK
     if len(forecast) <= n:
         return _violations(start, forecast, limits)
     return np.concatenate([_violations(start[i : i + n], forecast[i : i + n], limits) for i in range(0, len(forecast), n)])
+
+
+def _compiled(backend: str | None):
+    """The compiled bound check's module for ``backend`` "numba" (None: the env's backend), or None."""
+    from covert_env import kernels
+
+    if kernels.check_backend(backend) != "numba":
+        return None
+    try:
+        from predictors.tracking import _limit_kernels
+    except ImportError:  # numba missing: the numpy check (the env's kernels warn about it)
+        return None
+    return _limit_kernels
+
+
+def _cos_bound(limits: PhysicalLimits) -> float:
+    """The cosine below which a heading change between two steps breaks the turn bound."""
+    return float(np.cos(min(limits.max_turn_rad * (1.0 + TOLERANCE), np.pi)))
 
 
 def _violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits) -> np.ndarray:
@@ -153,7 +180,7 @@ def _violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits)
     both = long_enough[..., 1:] & long_enough[..., :-1]
     dot = steps[:, :, 0, 1:] * steps[:, :, 0, :-1]
     dot += steps[:, :, 1, 1:] * steps[:, :, 1, :-1]
-    bound = np.cos(min(limits.max_turn_rad * (1.0 + TOLERANCE), np.pi))
+    bound = _cos_bound(limits)
     too_sharp = (both & (dot < bound * np.sqrt(planar[..., 1:] * planar[..., :-1]))).any(axis=-1)
     return too_fast | too_sharp
 
