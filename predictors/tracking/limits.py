@@ -134,8 +134,8 @@ def violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits, 
     (``covert_env.kernels.BACKEND``, or ``backend``) and float64 arrays, one compiled
     pass per UAV (:mod:`predictors.tracking._limit_kernels`, the same flags); else numpy,
     along the horizon, ``VIOLATIONS_CHUNK`` swarms at a time."""
-    compiled = _compiled(backend) if forecast.dtype == np.float64 and start.dtype == np.float64 else None
-    if compiled is not None:
+    compiled = _compiled(backend)  # (checks the name either way)
+    if compiled is not None and forecast.dtype == np.float64 and start.dtype == np.float64:
         out = np.empty(forecast.shape[0:1] + forecast.shape[2:3], dtype=bool)
         compiled.violations(start, forecast, (limits.max_step_m * (1.0 + TOLERANCE)) ** 2,
                                   (MIN_TURN_STEP_FRACTION * limits.max_step_m) ** 2, _cos_bound(limits), out)
