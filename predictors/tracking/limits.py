@@ -138,7 +138,7 @@ def violations(start: np.ndarray, forecast: np.ndarray, limits: PhysicalLimits, 
     if compiled is not None and forecast.dtype == np.float64 and start.dtype == np.float64:
         out = np.empty(forecast.shape[0:1] + forecast.shape[2:3], dtype=bool)
         compiled.violations(start, forecast, (limits.max_step_m * (1.0 + TOLERANCE)) ** 2,
-                                  (MIN_TURN_STEP_FRACTION * limits.max_step_m) ** 2, _cos_bound(limits), out)
+                            (MIN_TURN_STEP_FRACTION * limits.max_step_m) ** 2, _cos_bound(limits), out)
         return out
     n = VIOLATIONS_CHUNK
     if len(forecast) <= n:
