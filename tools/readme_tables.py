@@ -4,8 +4,8 @@ Each table lives between ``<!-- table:NAME -->`` and ``<!-- /table:NAME -->`` in
 whichever page holds it (README.md or any ``docs/*.md``; :func:`pages` lists them) and is
 rebuilt from ``docs/results/<file>.json``, written by the command in :data:`SOURCES`::
 
-    python -m tools.readme_tables --run    # run every command (about 5 min on 2 cores, and the mutation
-                                           # run's 30 more: --run TABLE ... for some), then rewrite
+    python -m tools.readme_tables --run    # run every command (tens of minutes on 2 cores: the
+                                           # connectivity suite alone about 13; --run TABLE ... for some), then rewrite
     python -m tools.readme_tables          # rewrite every page from the JSON files as they are
     python -m tools.readme_tables --check  # exit 1 if a page is out of date or a table is in no page
 
@@ -25,7 +25,7 @@ from typing import Any, Callable
 
 from tools.forecast_tables import FORECAST_SOURCES
 from tools.rl_tables import eval_rl_table, rl_results_table
-from tools.suite_tables import frontier_table
+from tools.suite_tables import frontier_table, presets_table
 from tools.table_format import _ci, _g, _markdown, _pct, _tasks
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -341,6 +341,7 @@ SOURCES: dict[str, tuple[str, Callable[[Any], str], tuple[str, ...]]] = {
     "throughput": ("throughput.json", throughput_table, ("benchmarks/throughput.py",)),
     "family": ("predictors.json", family_table, ("eval-family", "--dataset", "data/family.npz")),
     **FORECAST_SOURCES,
+    "presets": ("benchmark_paper.json", presets_table, ("benchmark", "--no-plots", "--suite", "paper")),
     "connectivity": ("connectivity.json", connectivity_table, ("benchmark", "--no-plots", "--suite", "connectivity")),
     "connectivity_scale": ("covert_connectivity_scale.json", connectivity_scale_table, ("benchmarks/covert_connectivity_scale.py",)),
     "mutations": ("mutations.json", mutations_table, ("tools/mutate.py",)),

@@ -48,3 +48,44 @@ def frontier_table(payload: dict[str, Any]) -> str:
             "[95% interval]: episode bootstrap, paired.")
     return _markdown(["task", "bound links", "baseline links", "gap, pts", "forecaster", "reach at <= 1% detected",
                       "VoP"], body) + "\n\n" + note
+
+
+#: the shipped-preset table's columns: (header, row name, what the cell shows)
+PRESET_COLUMNS = (
+    ("uniform + oracle, detected", "uniform+oracle", ("detection_rate",)),
+    ("per_node + oracle, detected", "per_node+oracle", ("detection_rate",)),
+    ("bound, links", "covert_first+oracle:nomargin", ("link_satisfaction",)),
+    ("last_seen + speed margin, links", "covert_first+last_seen:speedmargin", ("link_satisfaction",)),
+    ("covert_first + gkae, links / detected", "covert_first+gkae", ("link_satisfaction", "detection_rate")),
+    ("+ tracker, calibrated, links / detected", "covert_first+gkae+tracker:calibrated",
+     ("link_satisfaction", "detection_rate")),
+    ("rl_gate, links / detected", "rl_gate+gkae", ("link_satisfaction", "detection_rate")),
+)
+
+
+def presets_table(payload: dict[str, Any]) -> str:
+    """``covert-uav benchmark --suite paper --json``: per preset the closed forms' detection with
+    the true future, the bound's and the baseline's links, and the covertness-first and RL rows
+    (a cell with an interval that is one value shows the value alone; "no file": no shipped policy)."""
+    from tools.readme_tables import _markdown
+
+    def cell(r: dict[str, Any] | None, keys: tuple[str, ...]) -> str:
+        if r is None:
+            return "(no file)"
+        parts = []
+        for key in keys:
+            low, high = r["ci"][key]
+            parts.append(f"{100 * r[key]:.1f}" + ("" if f"{100 * low:.1f}" == f"{100 * high:.1f}"
+                                                    else f" [{100 * low:.1f}, {100 * high:.1f}]"))
+        return " / ".join(parts)
+
+    rows = {(r["task"], r["controller"]): r for r in payload["rows"]}
+    body = [[task["preset"] if task.get("preset") else task["name"]]
+            + [cell(rows.get((task["name"], name)), keys) for _, name, keys in PRESET_COLUMNS]
+            for task in (t["task"] for t in payload["tasks"])]
+    first = payload["tasks"][0]["task"] if payload["tasks"] else {"episodes": 0, "steps": 0}
+    note = (f"{first['episodes']} episodes x {first['steps']} steps per row, every row on the preset's seeds. "
+            "Node-steps at C links and steps detected, % [95% interval over episodes]; the bound is "
+            "covert_first with the true future and no margin, the baseline last-seen positions with the "
+            "guaranteed speed margin.")
+    return _markdown(["preset"] + [h for h, _, _ in PRESET_COLUMNS], body) + "\n\n" + note
