@@ -59,3 +59,26 @@ def test_tables_live_in_any_page_and_check_covers_every_page(tmp_path, monkeypat
     page.write_text("<!-- table:benchmark -->\n<!-- /table:benchmark -->\n")
     with pytest.raises(ValueError, match="table:benchmark is marked in .*README.md and in .*benchmark.md"):
         readme_tables.main(["--check", *results])
+
+
+def test_the_presets_table_by_hand():
+    """One preset, by hand: an interval that is one value shows the value alone, two keys share a
+    cell, and a row without a shipped policy says so."""
+    from tools.suite_tables import PRESET_COLUMNS, presets_table
+
+    def row(controller, links, det, links_ci=(0.9, 0.99), det_ci=(0.0, 0.0)):
+        return {"task": "preset_hard", "controller": controller, "link_satisfaction": links, "detection_rate": det,
+                "ci": {"link_satisfaction": list(links_ci), "detection_rate": list(det_ci)}}
+
+    rows = [row(name, 0.95, 0.0) for _, name, _ in PRESET_COLUMNS if name != "rl_gate+gkae"]
+    rows[0] = row("uniform+oracle", 1.0, 0.8331, (1.0, 1.0), (0.6869, 0.9589))
+    payload = {"tasks": [{"task": {"name": "preset_hard", "preset": "hard", "episodes": 16, "steps": 400}}],
+               "rows": rows}
+    out = presets_table(payload)
+    line = next(x for x in out.splitlines() if x.startswith("| hard |"))
+    cells = [c.strip() for c in line.strip("|").split("|")]
+    assert cells[1] == "83.3 [68.7, 95.9]"  # uniform: detection with its interval
+    assert cells[3] == "95.0 [90.0, 99.0]"  # the bound's links
+    assert cells[5] == "95.0 [90.0, 99.0] / 0.0"  # links, then a detection interval of one value
+    assert cells[7] == "(no file)"
+    assert "16 episodes x 400 steps per row" in out
