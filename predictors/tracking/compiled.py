@@ -154,7 +154,7 @@ class CompiledTracker(Tracker):
         m = z.shape[2]
         _, _, _, Hm, HtH = self._lags(m)
         k = self._k
-        B, L, K = self.p.shape
+        B, L, _ = self.p.shape
         std = self._std()
         fresh = vis & ~self.seen
         (p, v, a, b, c), logw, top, log_sum, ref = self._bank_update(z, fresh, std)
