@@ -45,6 +45,7 @@ from covert_env.actions import action_to_power
 from covert_env.config import PRESETS, ScenarioConfig, make_config
 
 from .base import Controller
+from .predictor_record import PREDICTOR_DIGEST_KEY
 from .rl_features import FEATURE_VERSION, central_row_size, central_rows, gate_action
 
 MODELS_DIR = Path(__file__).resolve().parent / "models"
@@ -62,9 +63,11 @@ SB3_MEMBERS = ("data", "policy.pth", "policy.optimizer.pth", "pytorch_variables.
 META_KEYS = frozenset({
     "algorithm", "controller", "kind", "feature_version", "preset", "predictor", "scenario", "num_nodes",
     "num_uavs", "seed", "spec", "command", "stable_baselines3", "env_steps_done", "wall_s", "weights_sha256",
+    PREDICTOR_DIGEST_KEY,
 })
-#: the keys only a finished run has (a training checkpoint lacks them); every other key is required
-OPTIONAL_META_KEYS = frozenset({"env_steps_done", "wall_s"})
+#: the keys a file may lack: those only a finished run has (a training checkpoint lacks them) and the
+#: predictor file's digest (files written before it was recorded); every other key is required
+OPTIONAL_META_KEYS = frozenset({"env_steps_done", "wall_s", PREDICTOR_DIGEST_KEY})
 
 
 def policy_path(preset: str, kind: str = "central", predictor: str = "gkae") -> Path:

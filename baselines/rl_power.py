@@ -34,6 +34,7 @@ from covert_env.config import PRESETS, ScenarioConfig, make_config
 from covert_env.observation import node_observation_size
 
 from .base import Controller, check_scenario_config
+from .predictor_record import PREDICTOR_DIGEST_KEY, predictor_digest
 from .power_net import KINDS, POWER_FEATURE_VERSION, central_rows, make_net, row_size
 from .rl_policy import MODELS_DIR, check_policy_scenario, preset_of
 
@@ -60,7 +61,7 @@ def policy_metadata(spec: Any, command: str, **extra: Any) -> dict[str, Any]:
     return {
         "algorithm": "PPO", "engine": "torch", "controller": CONTROLLER_NAMES[spec.kind], "kind": spec.kind,
         "feature_version": POWER_FEATURE_VERSION, "preset": spec.preset, "predictor": spec.predictor,
-        "scenario": config.to_dict(), "num_nodes": config.ground.num_nodes, "num_uavs": config.uav.num_uavs,
+        PREDICTOR_DIGEST_KEY: predictor_digest(spec.predictor, config), "scenario": config.to_dict(), "num_nodes": config.ground.num_nodes, "num_uavs": config.uav.num_uavs,
         "row_size": row_size(config, spec.kind), "hidden": spec.hidden, "seed": spec.seed,
         "spec": dataclasses.asdict(spec), "command": command, "torch": str(torch.__version__), **extra,
     }

@@ -40,6 +40,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from covert_env.config import make_config
 
+from .predictor_record import PREDICTOR_DIGEST_KEY, predictor_digest
 from .rl_policy import atomic_write, save_policy
 from .rl_features import FEATURE_VERSION, central_row_size, central_rows, gate_action, node_row_size, node_rows
 from .rl_spec import KINDS, TrainSpec  # noqa: F401  (both part of this module's API)
@@ -363,6 +364,7 @@ def policy_metadata(spec: TrainSpec, command: str) -> dict[str, Any]:
         "feature_version": FEATURE_VERSION,
         "preset": spec.preset,
         "predictor": spec.predictor,
+        PREDICTOR_DIGEST_KEY: predictor_digest(spec.predictor, config),
         "scenario": config.to_dict(),
         "num_nodes": config.ground.num_nodes, "num_uavs": config.uav.num_uavs,
         "seed": spec.seed,

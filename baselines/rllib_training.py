@@ -197,12 +197,16 @@ def train_rllib(spec: TrainSpec, out: str | Path, *, resume: bool = False, addre
     try:
         config = algorithm_config(spec, num_env_runners, threads, action)
         algo = config.build_algo()
+        from covert_env.config import make_config
+
         from .power_net import POWER_FEATURE_VERSION
+        from .predictor_record import PREDICTOR_DIGEST_KEY, predictor_digest
 
         meta = {"algorithm": "PPO", "engine": "rllib", "kind": "shared", "action": action,
                 "controller": "rl_power_shared" if action == "ppo" else "rl_gate_shared",
                 "feature_version": POWER_FEATURE_VERSION if action == "ppo" else FEATURE_VERSION,
                 "preset": spec.preset, "predictor": spec.predictor,
+                PREDICTOR_DIGEST_KEY: predictor_digest(spec.predictor, make_config(spec.preset)),
                 "num_nodes": _num_nodes(spec), "num_uavs": _num_uavs(spec),
                 "seed": spec.seed, "policy_id": POLICY_ID, "ray": ray.__version__}
         done = 0

@@ -258,6 +258,7 @@ class Resources:
         self.progress = progress
         self._predictors: dict[str, Any] = {}
         self._failed: dict[str, str] = {}
+        self._noted: set[str] = set()
 
     def predictor(self, name: str) -> Any | None:
         """``"oracle"``, a loaded predictor, or None (with a printed note) if unavailable."""
@@ -275,6 +276,21 @@ class Resources:
                 self.note(f"note: predictor {name!r} is not available ({err}); skipping its rows")
                 return None
         return self._predictors[name]
+
+    def note_predictor_file(self, controller: Any, name: str, config: Any) -> None:
+        """Print, once per message, that a learned controller's policy was trained beside another
+        model file of predictor ``name`` than this run loads (:mod:`baselines.predictor_record`)."""
+        from baselines.predictor_record import mismatch_note
+
+        meta = getattr(controller, "meta", None)
+        if not isinstance(meta, Mapping):
+            return
+        where = f"{getattr(controller, 'name', 'the')} policy {str(getattr(controller, 'path', ''))!r}"
+        text = mismatch_note(meta, name, config, self.model_path(self.run_name(name, config)), where,
+                             hint=f"--model {name.split('+')[0]}=FILE")
+        if text is not None and text not in self._noted:
+            self._noted.add(text)
+            self.note("note: " + text)
 
     def model_path(self, name: str) -> str | None:
         import predictors
@@ -329,6 +345,7 @@ class Resources:
         if self.predictor(run) is None:
             return None
         if learned:
+            self.note_predictor_file(controller, name, config)
             options["predictor"] = name
         return RowPlan(Pairing(p.controller, name, p.variant, scale=p.scale).label, p, p.controller, options, run,
                        self.model_path(run))

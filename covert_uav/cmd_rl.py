@@ -275,6 +275,13 @@ def cmd_eval(args: argparse.Namespace) -> int:
     policy = load_controller(args.policy, args.preset, args.predictor, overrides)
     predictor = args.predictor or policy.predictor_name
     forecaster = predictor_from_cli(predictor) if ":" in predictor else predictor  # NAME:PATH, a model file
+    from baselines.predictor_record import mismatch_note
+
+    name, _, model_path = predictor.partition(":")
+    text = mismatch_note(getattr(policy, "meta", {}), name, policy.config, model_path or None,
+                         f"{policy.name} policy {str(policy.path)!r}", hint=f"--predictor {name}:FILE")
+    if text is not None:
+        print("note: " + text, file=sys.stderr)
     seeds = list(range(1000, 1000 + args.seeds))
     controllers: dict[str, Any] = {policy.name: policy}
     if not args.no_references:

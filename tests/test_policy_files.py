@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from baselines.predictor_record import PREDICTOR_DIGEST_KEY
 from baselines.rl_policy import (DIGEST_MEMBER, MODELS_DIR, META_KEYS, SB3_MEMBERS, file_digest, load_policy,
                                  save_policy, signed_zip)
 
@@ -103,7 +104,7 @@ def test_there_are_many_variants_and_the_intact_copy_loads(tmp_path):
     copy = tmp_path / "intact.zip"
     copy.write_bytes(SOURCE.read_bytes())
     model, meta = load_policy(copy, "central")
-    assert set(meta) == META_KEYS and meta["preset"] == "paper"
+    assert set(meta) == META_KEYS - {PREDICTOR_DIGEST_KEY} and meta["preset"] == "paper"  # written before that record
     assert _members(SOURCE.read_bytes())[DIGEST_MEMBER].decode() == file_digest(_members(SOURCE.read_bytes()))
 
 
