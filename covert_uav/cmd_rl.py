@@ -135,8 +135,30 @@ def _pick(value: Any, default: Any) -> Any:
     return default if value is None else value
 
 
+#: spec fields whose option is named otherwise (the rest are --FIELD-WITH-DASHES)
+_FLAG_OF_FIELD = {"env_steps": "--timesteps", "num_envs": "--n-envs", "rollout_steps": "--n-steps",
+                  "n_epochs": "--epochs", "epochs": "--epochs"}
+
+
+def _validated(spec: Any, args: argparse.Namespace) -> Any:
+    """``spec.validate()``, its error prefixed with the option that set the field it names."""
+    try:
+        return spec.validate()
+    except ValueError as err:
+        field = str(err).split(" ", 1)[0]
+        flag = _FLAG_OF_FIELD.get(field, "--" + field.replace("_", "-"))
+        if hasattr(args, flag[2:].replace("-", "_")):
+            raise ValueError(f"{flag}: {err}") from None
+        raise
+
+
 def _specs(args: argparse.Namespace) -> tuple[str, Any]:
     """(engine, spec) from the arguments."""
+    from covert_env.config import PRESETS
+    from covert_env.validation import unknown_name
+
+    if args.preset not in PRESETS:
+        raise unknown_name("preset", args.preset, sorted(PRESETS), prefix="--preset: ")
     engine = args.engine or ("torch" if args.algo == "ppo" else "sb3")
     kind = args.kind or DEFAULT_KIND.get(engine, "central")
     if engine == "rllib" and kind != "shared":
@@ -156,8 +178,8 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
             n_epochs=_pick(args.epochs, _D.n_epochs), learning_rate=_pick(args.learning_rate, _D.learning_rate),
             detection_weight=_pick(args.detection_weight, _D.detection_weight if args.algo == "gate" else 1.0),
             checkpoint_every=_pick(args.checkpoint_every, _D.checkpoint_every),
-        ).validate()
-        return engine, spec
+        )
+        return engine, _validated(spec, args)
     spec = PowerSpec(
         preset=args.preset, predictor=args.predictor, kind=kind, env_steps=_pick(args.timesteps, _P.env_steps),
         seed=args.seed, num_envs=_pick(args.n_envs, _P.num_envs), rollout_steps=_pick(args.n_steps, _P.rollout_steps),
@@ -170,8 +192,8 @@ def _specs(args: argparse.Namespace) -> tuple[str, Any]:
         eval_envs=args.eval_envs, eval_steps=args.eval_steps,
         checkpoint_every=_pick(args.checkpoint_every, _P.checkpoint_every), init_from=args.init_from,
         learning_rate_final=args.learning_rate_final, select=args.select, workers=args.workers,
-    ).validate()
-    return engine, spec
+    )
+    return engine, _validated(spec, args)
 
 
 def cmd_train(args: argparse.Namespace) -> int:

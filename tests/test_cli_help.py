@@ -127,6 +127,21 @@ def test_a_misspelled_name_on_the_command_line_gets_a_did_you_mean(argv, expecte
     assert expected in err and re.search(r"expected .*\['\w+', '\w+'", err), err  # the valid names, then the guess
 
 
+@pytest.mark.parametrize("argv, expected", [
+    (["--timesteps", "0"], "--timesteps: env_steps must be at least 1, got 0"),
+    (["--algo", "gate", "--timesteps", "0"], "--timesteps: env_steps must be at least 1, got 0"),
+    (["--n-steps", "0"], "--n-steps: rollout_steps must be at least 1, got 0"),
+    (["--algo", "gate", "--n-steps", "0"], "--n-steps: n_steps must be at least 1, got 0"),
+    (["--n-envs", "0"], "--n-envs: num_envs must be at least 1, got 0"),
+    (["--gamma", "2"], "--gamma: gamma must be <= 1.0, got 2.0"),
+    (["--preset", "papr"], "--preset: unknown preset 'papr'"),
+])
+def test_train_rl_errors_name_the_option_that_set_the_field(argv, expected, tmp_path, capsys):
+    assert cli.main(["train-rl", *argv, "--out", str(tmp_path / "x.pt")]) == 2
+    assert expected in capsys.readouterr().err
+    assert not (tmp_path / "x.pt").exists()
+
+
 def test_make_config_and_the_registries_offer_the_same_did_you_mean():
     import baselines
     import predictors
