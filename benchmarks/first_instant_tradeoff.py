@@ -117,7 +117,7 @@ def _floats(text: str) -> list[float]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from covert_uav.cmd_train_gkae import _behaviours
+    from predictors.evaluation.behaviours import load_behaviours as _behaviours
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--behaviours", default=",".join(HELDOUT), help="comma list of held-out behaviours files")

@@ -106,7 +106,7 @@ def refresh(args: argparse.Namespace) -> int:
 
 def _one(behaviours: Path | None, member: str, L: int, args: argparse.Namespace) -> tuple[list[dict], str]:
     """The rows of one member and size, or none and why (a behaviour that cannot be branched)."""
-    from covert_uav.cmd_train_gkae import _behaviours
+    from predictors.evaluation.behaviours import load_behaviours as _behaviours
     from predictors.evaluation.forecast_floor import floor_rows
 
     members, fly = _behaviours(behaviours)
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse(argv)
     if args.refresh is not None:
         return refresh(args)
-    from covert_uav.cmd_train_gkae import _behaviours
+    from predictors.evaluation.behaviours import load_behaviours as _behaviours
 
     files = args.behaviours or [None]
     members = {m: file for file in files for m in _behaviours(file)[0]}  # member -> the file that flies it

@@ -62,7 +62,7 @@ def instant_rmse(names: list[str], fly, member: str, num_uavs: int, noise_m: flo
 def main(argv: list[str] | None = None) -> int:
     from pathlib import Path
 
-    from covert_uav.cmd_train_gkae import _behaviours
+    from predictors.evaluation.behaviours import load_behaviours as _behaviours
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--behaviours", default="", help="a behaviours file, relative to the working directory or to the "

@@ -214,26 +214,10 @@ SENSED_PREDICTORS = "constant_turn,gkae+tracker,gkae_nograph+tracker,kae+tracker
 
 
 def _behaviours(path: Path | None):
-    """(members, fly) of the family, or of a behaviours file."""
-    from predictors.evaluation.family_sensed import family_fly, family_members
+    """(members, fly) of the family, or of a behaviours file (:func:`predictors.evaluation.behaviours.load_behaviours`)."""
+    from predictors.evaluation.behaviours import load_behaviours
 
-    if path is None:
-        return family_members(), family_fly
-    import importlib.util
-
-    from covert_env.config import make_config
-
-    spec = importlib.util.spec_from_file_location("behaviours", path)
-    if spec is None or not path.is_file():
-        raise ValueError(f"--behaviours: {path} is not a Python file")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up by name
-    spec.loader.exec_module(module)
-    bound = getattr(module, "MAX_TURN_RATE_RADPS", make_config("paper").uav.max_turn_rate_radps)
-    members = {name: {"max_turn_rate_radps": bound, "coupled": bool(m.coupled),
-                      "constant_turn_exact": bool(m.constant_turn_exact), "drift": bool(getattr(m, "drift", False))}
-               for name, m in module.MEMBERS.items()}
-    return members, module.simulate_flight
+    return load_behaviours(path)
 
 
 def eval_family_sensed(args: argparse.Namespace) -> int:

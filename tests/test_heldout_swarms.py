@@ -66,7 +66,7 @@ def test_heldout_flights_are_deterministic_under_a_seed_and_bad_names_are_refuse
 
 @pytest.mark.parametrize("file", FILES)
 def test_the_cli_reads_the_heldout_file_as_behaviours_of_ones_own(file):
-    from covert_uav.cmd_train_gkae import _behaviours
+    from predictors.evaluation.behaviours import load_behaviours as _behaviours
 
     models = SETS[file]
     members, fly = _behaviours(ROOT / file)

@@ -80,7 +80,7 @@ def _branching(fly: Fly, hooks: dict[str, Callable]) -> Iterator[dict[str, int]]
 
     calls = {name: 0 for name in hooks}
     saved: list[tuple[dict, str, Any]] = []
-    own = getattr(fly, "__globals__", None)
+    own = getattr(getattr(fly, "__wrapped__", fly), "__globals__", None)  # a checked flight's own function
     for name, hook in hooks.items():
         original = families.__dict__[name]
 
