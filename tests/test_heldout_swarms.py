@@ -1,4 +1,4 @@
-"""The held-out swarm models (benchmarks/heldout_swarms.py, heldout_swarms_2.py and heldout_swarms_3.py):
+"""The held-out swarm models (benchmarks/heldout_swarms.py and heldout_swarms_2.py to _4.py):
 lawful flights, honest flags, determinism, and the behaviours-file interface ``eval-family
 --behaviours`` reads."""
 
@@ -16,7 +16,8 @@ from predictors.training.families import MEMBERS as FAMILY
 from predictors.training.windows import cut_windows
 from tests.scripts import ROOT, load_script
 
-FILES = ("benchmarks/heldout_swarms.py", "benchmarks/heldout_swarms_2.py", "benchmarks/heldout_swarms_3.py")
+FILES = ("benchmarks/heldout_swarms.py", "benchmarks/heldout_swarms_2.py", "benchmarks/heldout_swarms_3.py",
+         "benchmarks/heldout_swarms_4.py")
 SETS = {file: load_script(file) for file in FILES}
 heldout = SETS[FILES[0]]
 EVERY_MEMBER = [(file, member) for file, module in SETS.items() for member in sorted(module.MEMBERS)]

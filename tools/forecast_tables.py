@@ -167,7 +167,7 @@ FORECAST_SOURCES = {
                              ("eval-family", "--behaviours", f"benchmarks/{script}", "--noise-levels", "0,1,5",
                               "--predictors", HELDOUT_SENSED_CV))
        for name, script in (("heldout_sensed", "heldout_swarms.py"), ("heldout2_sensed", "heldout_swarms_2.py"),
-                            ("heldout3_sensed", "heldout_swarms_3.py"))
+                            ("heldout3_sensed", "heldout_swarms_3.py"), ("heldout4_sensed", "heldout_swarms_4.py"))
        for level in (0.0, 1.0, 5.0)},
     "heldout_dropout_1": ("heldout_dropout.json", lambda p: family_sensed_table(p, 1.0),
                           ("eval-family", "--behaviours", "benchmarks/heldout_swarms.py", "--noise-levels", "1",
