@@ -87,6 +87,25 @@ def test_numpy_inference_equals_torch_forward(tracks, model, koopman):
     np.testing.assert_allclose(net.forecast(feats, 20), ref.numpy(), rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.parametrize("model", ["gkae", "kae"])
+def test_a_swarm_of_one_uav_has_no_pairs_and_numpy_still_equals_torch(tracks, model):
+    net = _untrained(model).net
+    one = tracks[:, :, :1]  # each swarm's first UAV alone: the graph encoder has no pair to read
+    base, theta = constant_turn_base(one, 20)
+    feats = net.features(one, theta)
+    with torch.no_grad():
+        ref, _ = net(tensors(feats), 20)
+    out = net.forecast(feats, 20)
+    assert out.shape[:3] == (len(tracks), 20, 1) and np.isfinite(out).all()
+    np.testing.assert_allclose(out, ref.numpy(), rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["gkae", "gkae_nograph", "kae", "gru", "transformer", "gkae+tracker"])
+def test_every_shipped_learned_model_forecasts_a_lone_uav(tracks, name):
+    out = predictors.get(name).predict(tracks[0][:, :1], 30)
+    assert out.shape == (30, 1, 3) and np.isfinite(out).all()
+
+
 def test_base_equals_constant_turn_with_two_steps(tracks):
     base, _ = constant_turn_base(tracks, 80)
     np.testing.assert_allclose(base, ConstantTurn(fit_steps=2).predict_batch(tracks, 80), atol=2e-3)

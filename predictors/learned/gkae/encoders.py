@@ -113,21 +113,21 @@ class GatedGraphEncoder(nn.Module):
         B, L = own.shape[:2]
         P = L * (L - 1)
         rows, cols = np.nonzero(~np.eye(L, dtype=bool))  # ego l, then each j != l
-        geo = geometry[:, rows, cols].reshape(B * P, -1)
+        geo = geometry[:, rows, cols].reshape(B * P, geometry.shape[-1])  # explicit widths: P = 0 for one UAV
         a = adj[:, rows, cols].reshape(B, L, L - 1)
         norm = a / np.maximum(a.sum(-1, keepdims=True), 1.0)
         x = own.reshape(B * L, -1)
         for Mg, Mj, Ml, c1, M2, c2, gate_w, gate_b, N1x, N1a, d1, N2, d2 in w:
-            pre = (geo @ Mg).reshape(B, P, -1)
+            pre = (geo @ Mg).reshape(B, P, Mg.shape[1])
             pre += np.take((x @ Mj + c1).reshape(B, L, -1), cols, axis=1)
             pre += np.take((x @ Ml).reshape(B, L, -1), rows, axis=1)
-            h = elu_np(pre, inplace=True).reshape(B * P, -1)
+            h = elu_np(pre, inplace=True).reshape(B * P, Mg.shape[1])
             gate = (h @ gate_w).reshape(B, L, L - 1)
             gate += gate_b
             gate *= 0.5
             np.tanh(gate, out=gate)
             weight = norm * (0.5 + 0.5 * gate)  # sigmoid, without exp overflow
-            pooled = np.matmul(weight[:, :, None, :], h.reshape(B, L, L - 1, -1))  # (B, L, 1, hidden): sum_j a_lj h_lj
+            pooled = np.matmul(weight[:, :, None, :], h.reshape(B, L, L - 1, Mg.shape[1]))  # (B, L, 1, hidden): sum_j a_lj h_lj
             agg = pooled.reshape(B * L, -1) @ M2
             agg += weight.sum(-1).reshape(B * L, 1) * c2
             y = x @ N1x
@@ -136,7 +136,7 @@ class GatedGraphEncoder(nn.Module):
             y = elu_np(y, inplace=True) @ N2
             y += d2
             x = elu_np(y, inplace=True)
-        return x.reshape(B, L, -1)
+        return x.reshape(B, L, x.shape[-1])
 
     def numpy_weights(self) -> list:
         """Per round the contiguous blocks :meth:`numpy_forward` multiplies by: Mg, Mj, Ml, c1
