@@ -78,6 +78,9 @@ def build_config(env_name: str, preset: Any, config: ScenarioConfig | None, over
             f"Its keywords are {', '.join(env_keywords)}, and any configuration field "
             f"(covert_env.config.FIELD_NAMES), e.g. uav_altitude_m, target_snr_db."
         )
+    if config is not None and preset != "paper":  # "paper": the envs' default, so not known to be given
+        raise ValueError(f"{env_name}(): give preset or config, not both (got preset={preset!r} and a config, which "
+                         f"fixes every field; make_config({preset!r}, ...) builds a config from a preset)")
     return make_config(config if config is not None else preset, **overrides)
 
 

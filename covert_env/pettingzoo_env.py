@@ -135,11 +135,17 @@ class CovertParallelEnv(RenderingMixin, ParallelEnv):
 
     @functools.lru_cache(maxsize=None)
     def observation_space(self, agent: str) -> spaces.Box:
+        self._check_agent(agent)
         return self._obs_space
 
     @functools.lru_cache(maxsize=None)
     def action_space(self, agent: str) -> spaces.Box:
+        self._check_agent(agent)
         return self._act_space
+
+    def _check_agent(self, agent: str) -> None:
+        if agent not in self._index:
+            raise ValueError(f"unknown agent {agent!r}; agents are {self.possible_agents[0]}..{self.possible_agents[-1]}")
 
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         # ``options`` is ignored (PettingZoo's API test passes arbitrary ones); configuration goes to the constructor.

@@ -137,3 +137,19 @@ def test_learned_predictors_refuse_huge_tracks_naming_the_tracks(name):
             p.predict(track * scale, 20)
         assert "horizon" not in str(err.value)
     assert np.isfinite(p.predict(track, 20)).all()  # the same tracks at their own scale forecast
+
+
+@pytest.mark.parametrize("make", [covert_env.CovertCommEnv, covert_env.parallel_env, covert_env.CovertCommVectorEnv])
+def test_a_preset_and_a_config_together_are_refused_naming_both(make):
+    with pytest.raises(ValueError, match=r"give preset or config, not both \(got preset='hard' and a config"):
+        make(preset="hard", config=make_config("paper"))
+    env = make(config=make_config("hard"))  # the config alone (the default preset is not "given")
+    assert env.config == make_config("hard")
+
+
+def test_the_parallel_env_refuses_the_spaces_of_an_unknown_agent():
+    env = covert_env.parallel_env()
+    assert env.action_space("node_24") is env.action_space("node_0")
+    for space in (env.action_space, env.observation_space):
+        with pytest.raises(ValueError, match=r"unknown agent 'node_25'; agents are node_0..node_24"):
+            space("node_25")
