@@ -223,6 +223,12 @@ class Predictor:
 
     def _forecast_kept(self, arr: np.ndarray, vis: np.ndarray, elapsed: int, horizon: int) -> np.ndarray:
         """Stateless default: each UAV's last sensed track, forecast further ahead by its age."""
+        oldest = self._keep(arr, vis, elapsed, horizon)
+        return self._aged(self.predict_batch(self._kept, horizon + oldest), horizon)
+
+    def _keep(self, arr: np.ndarray, vis: np.ndarray, elapsed: int, horizon: int) -> int:
+        """Keep each visible UAV's newest track (``_kept``) and every UAV's age, the steps since its
+        track ended (``_age``); returns the oldest age, refusing one that needs a forecast too long."""
         if self._kept is None:
             self._kept, self._age = arr.copy(), np.zeros(vis.shape, dtype=int)
         elif self._kept.shape != arr.shape:
@@ -236,8 +242,11 @@ class Predictor:
                 f"a UAV unseen for {oldest} steps needs a forecast of {horizon + oldest} steps, "
                 f"beyond MAX_HORIZON_STEPS={MAX_HORIZON_STEPS}"
             )
-        full = self.predict_batch(self._kept, horizon + oldest)  # (B, horizon + oldest, L, 3)
-        if oldest == 0:
+        return oldest
+
+    def _aged(self, full: np.ndarray, horizon: int) -> np.ndarray:
+        """The ``horizon`` steps from now of forecasts (B, horizon + oldest age, L, 3) from the kept tracks."""
+        if int(self._age.max()) == 0:
             return full
         idx = np.arange(horizon)[None, :, None] + self._age[:, None, :]  # (B, horizon, L)
         return np.take_along_axis(full, idx[..., None], axis=1)

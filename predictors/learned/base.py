@@ -38,6 +38,7 @@ from predictors.learned.features import (HISTORY_FEATURES, STATE_FEATURES, Track
 from predictors.tracking.limits import project, violations
 from predictors.tracking.tracker import Tracker, TrackerConfig
 from predictors.learned.fileio import load_model, load_state, save_model
+from predictors.learned.clean_blend import CleanTrackBlend, turn_miss
 from predictors.learned.consistency_blend import ConsistencyBlend
 from predictors.learned.gate import CorrectionGate, check_gate_for
 
@@ -186,6 +187,11 @@ class LearnedPredictor(Predictor):
     #: (:mod:`predictors.training.horizon_gain`, fitted on the family's clean flights for a clean-track
     #: model; stored in the model file's info; past its last step the last gain holds); None: h = 1
     horizon_gain: np.ndarray | None = None
+    #: through ``sense`` without a tracker (a clean-track model), from a UAV's second instant on, the
+    #: learned forecast moved toward constant turn or the straight line by how far constant turn from
+    #: its previous track missed its newest position (:mod:`predictors.learned.clean_blend`; stored in
+    #: the model file's info); None: the learned forecast
+    clean_blend: CleanTrackBlend | None = None
 
     def __init__(self, net: CorrectionNet | None = None, info: dict[str, Any] | None = None):
         """``net=None``: an untrained default network (weights from seed 0)."""
@@ -206,6 +212,7 @@ class LearnedPredictor(Predictor):
         self.consistency_blend = ConsistencyBlend.from_info(self.info.get("consistency_blend"))
         if self.info.get("horizon_gain") is not None:
             self.horizon_gain = checked_horizon_gain(self.info["horizon_gain"]["gain"])
+        self.clean_blend = CleanTrackBlend.from_info(self.info.get("clean_blend"))
         self._tracker_input = TrackerInput(with_state=bool(getattr(net.config, "state_features", 0)))
 
     @classmethod
@@ -321,6 +328,39 @@ class LearnedPredictor(Predictor):
                     f"in the area frame, steps of a few metres"
                 )
         return out
+
+    def _forecast_kept(self, arr: np.ndarray, vis: np.ndarray, elapsed: int, horizon: int) -> np.ndarray:
+        """As :meth:`Predictor._forecast_kept`, with the :attr:`clean_blend` (if any) from a UAV's second instant on."""
+        blend = self.clean_blend
+        if blend is None:
+            return super()._forecast_kept(arr, vis, elapsed, horizon)
+        first = self._kept is None
+        previous, steps = (None, None) if first else (self._kept.copy(), self._age + elapsed)
+        oldest = self._keep(arr, vis, elapsed, horizon)
+        turn, straight = self._plain_forecasters()
+        if first:
+            self._turn_miss = np.full(vis.shape, np.nan)
+        else:  # a UAV seen now gets a new miss; one not seen keeps the miss of its last sight
+            miss = turn_miss(turn, previous, np.where(vis, steps, 0), arr[:, -1], blend.reference_steps)
+            self._turn_miss = np.where(vis, miss, self._turn_miss)
+        length = horizon + oldest
+        full = self.predict_batch(self._kept, length)
+        if np.isfinite(self._turn_miss).any():
+            full = self._limit(self._kept, blend.apply(full, turn.predict_batch(self._kept, length),
+                                                       straight.predict_batch(self._kept, length), self._turn_miss))
+        return self._aged(full, horizon)
+
+    def _plain_forecasters(self) -> tuple[Predictor, Predictor]:
+        """Constant turn and the straight line, as the registry gives them, held to this model's bounds."""
+        from predictors.classical.constant_turn import ConstantTurn
+        from predictors.classical.constant_velocity import ConstantVelocity
+
+        plain = getattr(self, "_plain", None)
+        if plain is None:
+            plain = self._plain = (ConstantTurn(), ConstantVelocity())
+        for p in plain:
+            p.limits = self.limits
+        return plain
 
     # -- files ---------------------------------------------------------------
 
