@@ -182,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
     for item in tables.render(results, wide=args.wide):
         screen.print(item)
         screen.print()
-    payload = res.payload(results, command=["covert-uav", "benchmark", *sys.argv[2:]],
+    payload = res.payload(results, command=["covert-uav", *getattr(args, "argv", ["benchmark", *sys.argv[2:]])],
                           suite="full" if args.full else args.suite,
                           overrides=overrides, run={"workers": workers, "address": args.address,
                                                     "wall_s": time.perf_counter() - start, "cpu_s": _cpu_s()})

@@ -52,7 +52,7 @@ def fit_gate_cmd(args: argparse.Namespace) -> int:
         data = load_training_data(args.dataset, horizon=args.pred_steps)
     config = TrainConfig(pred_steps=args.pred_steps, normaliser=args.normaliser, threads=args.threads)
     gate, report = fit_gate_for(model, data, config, skip_broad=args.skip_broad, history=args.history)
-    command = "covert-uav " + shlex.join(sys.argv[1:])
+    command = "covert-uav " + shlex.join(getattr(args, "argv", sys.argv[1:]))
     if gate is not None:
         gate = type(gate)(gate.features, gate.mean, gate.scale, gate.layers, {**gate.info, "command": command})
     model.set_gate(gate).save(args.out)

@@ -202,7 +202,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             ("gate", "central"): "ppo", ("gate", "shared"): "ppo_shared"}[(args.algo, spec.kind)]
     suffix = "" if engine == "rllib" else (".pt" if engine == "torch" else ".zip")
     out = Path(args.out or f"outputs/train-rl/{'rllib_' if engine == 'rllib' else ''}{name}_{args.preset}{suffix}")
-    command = "covert-uav train-rl " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if len(sys.argv) > 2 else ""
+    command = "covert-uav " + shlex.join(getattr(args, "argv", sys.argv[1:]))
     note = lambda msg: print(msg, file=sys.stderr)
     t0 = time.time()
     last = [0.0]

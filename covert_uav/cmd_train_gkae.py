@@ -183,7 +183,7 @@ def train_cmd(args: argparse.Namespace) -> int:
     from predictors.training.tracked_data import load_training_data
     from predictors.training.trainer import train
 
-    command = "covert-uav " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    command = "covert-uav " + shlex.join(getattr(args, "argv", sys.argv[1:]))
     if getattr(args, "export_unfinished", False):
         from predictors.training.trainer import export_unfinished
 

@@ -92,6 +92,8 @@ def test_set_reaches_the_config_and_the_output(tmp_path, capsys):
                      "--set", "num_nodes=12", "--set", "required_links=3", "--no-progress", "--json", str(path)]) == 0
     payload = json.loads(path.read_text())
     assert payload["set"] == {"num_nodes": 12, "required_links": 3}
+    assert payload["command"] == ["covert-uav", "benchmark", "--quick", "--preset", "hard", "--controllers", "per_node+oracle",
+                                  "--set", "num_nodes=12", "--set", "required_links=3", "--no-progress", "--json", str(path)]
     assert payload["tasks"][0]["config"]["num_nodes"] == 12
     assert "task preset_hard: hard + --set num_nodes=12, --set required_links=3, detector" in capsys.readouterr().out
     sim = tmp_path / "s.json"

@@ -138,7 +138,8 @@ def test_train_rl_command_writes_policy_metadata_and_curve(tmp_path):
     assert rc == 0
     meta = json.loads(out.with_suffix(".json").read_text())
     assert (meta["preset"], meta["predictor"], meta["env_steps_done"], meta["seed"]) == ("hard", "constant_velocity", 32, 0)
-    assert meta["wall_s"] > 0 and "train-rl" in meta["command"] or meta["command"] == ""
+    assert meta["wall_s"] > 0 and meta["command"].startswith("covert-uav train-rl --algo gate --preset hard ")
+    assert meta["command"].endswith(f"--no-progress --out {out}")  # the arguments given to cli.main, not the test runner's
     lines = out.with_suffix(".csv").read_text().splitlines()
     assert lines[0].startswith("env_steps,wall_s,reward,detection_rate,link_satisfaction")
     assert [int(line.split(",")[0]) for line in lines[1:]] == [16, 32]
