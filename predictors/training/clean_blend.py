@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
-import json
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +35,7 @@ import numpy as np
 from covert_env.config import make_config
 from covert_env.validation import check_integer, check_real
 from predictors.learned.clean_blend import CleanTrackBlend, turn_miss
-from predictors.training.consistency_blend import relative_mse, solve_gains
+from predictors.training.consistency_blend import relative_mse, save_fitted, solve_gains
 
 
 #: a group's constant-turn MSE below this (m^2) counts as this in its weight: on clean tracks constant
@@ -154,7 +153,6 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     import predictors
-    from predictors.learned.fileio import atomic_write
     from predictors.training.broad_blend import comma_numbers
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -182,14 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     k = min(79, blend.ct_gain.shape[1] - 1)
     print(f"edges {np.round(blend.edges, 2).tolist()} m; at step {k + 1} a {np.round(blend.ct_gain[:, k], 2).tolist()} "
           f"b {np.round(blend.cv_gain[:, k], 2).tolist()}")
-    for key, row in report["relative_mse_at_80"].items():
-        print(f"{key:24s} n={row['count']:4d}  MSE / constant turn at 80: learned {row['learned']:.3f}  blend {row['blend']:.3f}")
-    model.info = {**model.info, "clean_blend": {**blend.to_info(), "fit": report["fit"]}}
-    model.clean_blend = blend
-    model.save(a.out)
-    if a.report:
-        atomic_write(a.report, lambda fh: fh.write(json.dumps(report, indent=1).encode()))
-    print(f"wrote {a.out}")
+    save_fitted(model, "clean_blend", blend, report, a.out, a.report)
     return 0
 
 

@@ -288,7 +288,6 @@ def fit(model, fit: ConsistencyFit = ConsistencyFit(), members=None, progress=pr
 
 
 def main(argv: list[str] | None = None) -> int:
-    from predictors.learned.fileio import atomic_write
     from predictors.training.broad_blend import comma_numbers, model_arguments, tracked_model
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -324,15 +323,23 @@ def main(argv: list[str] | None = None) -> int:
             name = f" group {j}" if blend.num_groups > 1 else ""
             print(f"{level:g} m{name}: edges {np.round(blend.edges[i], 1).tolist()}; at step {k + 1} "
                   f"a {np.round(blend.ct_gain[i, j, :, k], 2).tolist()} b {np.round(blend.cv_gain[i, j, :, k], 2).tolist()}")
+    save_fitted(model, "consistency_blend", blend, report, a.out, a.report)
+    return 0
+
+
+def save_fitted(model, name: str, blend, report: dict, out: str, report_path: str = "") -> None:
+    """Print a blend fit's per-group table, put ``blend`` on ``model`` as attribute ``name`` and into
+    its info (with the fit's settings), write the model file to ``out`` and the report to ``report_path``."""
+    from predictors.learned.fileio import atomic_write
+
     for key, row in report["relative_mse_at_80"].items():
         print(f"{key:30s} n={row['count']:4d}  MSE / constant turn at 80: learned {row['learned']:.3f}  blend {row['blend']:.3f}")
-    model.info = {**model.info, "consistency_blend": {**blend.to_info(), "fit": report["fit"]}}
-    model.consistency_blend = blend
-    model.save(a.out)
-    if a.report:
-        atomic_write(a.report, lambda fh: fh.write(json.dumps(report, indent=1).encode()))
-    print(f"wrote {a.out}")
-    return 0
+    model.info = {**model.info, name: {**blend.to_info(), "fit": report["fit"]}}
+    setattr(model, name, blend)
+    model.save(out)
+    if report_path:
+        atomic_write(report_path, lambda fh: fh.write(json.dumps(report, indent=1).encode()))
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":
